@@ -1,0 +1,38 @@
+//! # sim-engine
+//!
+//! The simulation core of seasim: the UXA-90 hip joint driven by a series elastic actuator (the
+//! reduced plant of eqs 1-27) under the backstepping sliding-mode controller of eqs 28-46, exactly as
+//! the project's MODEL.md resolves the paper's geometry, signs and typos.
+//!
+//! The crate is pure: no I/O, no async, no threads. A caller builds a [`Scenario`], calls
+//! [`simulate`] with an [`Observer`] that receives telemetry and progress and may cancel, and gets an
+//! [`Outcome`] back: the status (`succeeded`, `diverged` at a time, `cancelled`), the tracking
+//! [`Metrics`] and the solver's statistics. The same scenario gives bit-identical results.
+//!
+//! Modules follow the concepts: [`params`] (Table I and the derived geometry), [`controller`]
+//! (eqs 28-46 with exact `du_x`, `du_1` via [`jet`]s), [`reference`], [`disturbance`],
+//! [`integrator`] (RK4 and Dormand-Prince 5(4)), [`stability`] (the explicit-step bound),
+//! [`metrics`] and [`sim`] (the run loop).
+
+pub mod controller;
+pub mod disturbance;
+pub mod error;
+pub mod integrator;
+pub mod jet;
+pub mod metrics;
+pub mod params;
+pub mod reference;
+pub mod sim;
+pub mod stability;
+
+pub use controller::{ControlOutput, Controller, Gains, Switching};
+pub use disturbance::{Disturbance, Noise, Profile, PulseShape};
+pub use error::EngineError;
+pub use metrics::{Metrics, MetricsConfig};
+pub use params::{Geometry, Linkage, PlantParams};
+pub use reference::{FourierFit, FourierSeries, Reference, SmoothStep, fit_fourier};
+pub use sim::{
+    CHECK_EVERY_STEPS, DivergenceLimits, Observer, Outcome, Progress, Recorder, Sample, Scenario,
+    Solver, SolverStats, Status, simulate,
+};
+pub use stability::{Method, StabilityBound};
