@@ -1,1 +1,20 @@
-pub fn x(){}
+//! # seasim-api
+//!
+//! The wire types of seasim, shared by the server and its clients: the [`ScenarioSpec`] a user
+//! submits (JSON, unknown fields refused, every field optional with the paper's value as default),
+//! its validation into a [`sim_engine::Scenario`] with errors that name the field
+//! ([`FieldError`]), and the [`RunResult`] that comes back.
+//!
+//! Parsing and validation happen here, at the boundary: the engine receives only typed values that
+//! make sense.
+
+mod error;
+mod result;
+mod scenario;
+
+pub use error::FieldError;
+pub use result::{FitReport, MetricsReport, RunResult, RunStatus, SolverReport};
+pub use scenario::{
+    Compiled, DisturbanceSpec, GainsSpec, InitialStateSpec, MetricsSpec, ParamsSpec, ReferenceSpec,
+    ShapeSpec, SolverSpec, SwitchingSpec, ScenarioSpec, Limits, parse_scenario,
+};

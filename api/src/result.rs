@@ -1,0 +1,194 @@
+//! What a run returns: status, tracking metrics and the solver's statistics, as JSON.
+
+use serde::{Deserialize, Serialize};
+use sim_engine::{FourierFit, Method, Outcome, Status};
+use utoipa::ToSchema;
+
+/// How a run ended.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, ToSchema)]
+#[serde(rename_all = "snake_case")]
+pub enum RunStatus {
+    /// Ran to the end.
+    Succeeded,
+    /// The state blew up; `diverged_at_s` says when.
+    Diverged,
+    /// Stopped on request.
+    Cancelled,
+    /// Could not finish (a limit was reached); `message` says which.
+    Failed,
+}
+
+impl RunStatus {
+    /// The status word used on the wire.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            RunStatus::Succeeded => "succeeded",
+            RunStatus::Diverged => "diverged",
+            RunStatus::Cancelled => "cancelled",
+            RunStatus::Failed => "failed",
+        }
+    }
+}
+
+/// Tracking metrics (units in the names; windowed ones cover `[metrics.transient_s, end]`).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct MetricsReport {
+    /// Largest |e| over the whole run (rad).
+    pub max_abs_error_rad: f64,
+    /// Largest |e| after the transient (rad).
+    pub max_abs_error_after_transient_rad: f64,
+    /// RMS error over the window (rad).
+    pub rms_error_rad: f64,
+    /// Integral of |e| over the window (rad s).
+    pub iae_rad_s: f64,
+    /// Integral of e^2 over the window (rad^2 s).
+    pub ise_rad2_s: f64,
+    /// Integral of t |e| over the window (rad s^2).
+    pub itae_rad_s2: f64,
+    /// First time after which |e| stays in the settling band (s); null if it ends outside.
+    pub settling_time_s: Option<f64>,
+    /// Swing of e past zero, opposite to its initial sign (rad); null if e(0) = 0.
+    pub overshoot_rad: Option<f64>,
+    /// `overshoot_rad / |e(0)|`.
+    pub overshoot_ratio: Option<f64>,
+    /// Largest |e| / |phi_d| after the transient where |phi_d| >= `metrics.rel_floor_rad`.
+    pub max_rel_error_after_transient: Option<f64>,
+    /// Largest |Delta| (m).
+    pub peak_abs_delta_m: f64,
+    /// Largest |U_eq| (m/s^2).
+    pub peak_abs_u_eq_m_s2: f64,
+    /// RMS U_eq over the window (m/s^2).
+    pub rms_u_eq_m_s2: f64,
+    /// Total variation of U_eq over the window (m/s^2): chattering.
+    pub total_variation_u_eq_m_s2: f64,
+    /// Length of the window (s).
+    pub window_s: f64,
+    /// Integrator steps taken (accepted).
+    pub steps: u64,
+    /// Right-hand-side evaluations by the integrator.
+    pub rhs_evals: u64,
+}
+
+/// What the integrator did.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct SolverReport {
+    /// `rk4` or `dopri5`.
+    pub kind: String,
+    /// The RK4 step, or the last adaptive step (s).
+    pub dt_s: f64,
+    /// Smallest accepted step (s).
+    pub min_dt_s: f64,
+    /// Largest accepted step (s).
+    pub max_dt_s: f64,
+    /// The scenario's explicit-step stability bound for this method (s).
+    pub stability_bound_s: f64,
+    /// Rejected adaptive steps.
+    pub rejected_steps: u64,
+    /// Extra evaluations for telemetry at interpolated states.
+    pub telemetry_evals: u64,
+}
+
+/// The quality of a `fourier_fit` reference.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct FitReport {
+    /// RMS residual over the samples (rad).
+    pub residual_rms_rad: f64,
+    /// Largest absolute residual (rad).
+    pub residual_max_rad: f64,
+    /// Harmonics used.
+    pub harmonics: usize,
+}
+
+/// The result of one run.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct RunResult {
+    /// How it ended.
+    pub status: RunStatus,
+    /// For anything but success: what happened, e.g. `diverged at t = 0.4719 s: ...`.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub message: Option<String>,
+    /// When it diverged (s).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub diverged_at_s: Option<f64>,
+    /// Simulated time reached (s).
+    pub end_time_s: f64,
+    /// Metrics over what was simulated.
+    pub metrics: MetricsReport,
+    /// Integrator statistics.
+    pub solver: SolverReport,
+    /// Fit quality of a fitted reference.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub reference_fit: Option<FitReport>,
+}
+
+impl RunResult {
+    /// The wire form of an engine outcome.
+    pub fn from_outcome(out: &Outcome, fit: Option<&FourierFit>) -> Self {
+        let (status, message, diverged_at_s) = match &out.status {
+            Status::Succeeded => (RunStatus::Succeeded, None, None),
+            Status::Diverged { at_s, reason } => (
+                RunStatus::Diverged,
+                Some(format!("diverged at t = {at_s:.6} s: {reason}")),
+                Some(*at_s),
+            ),
+            Status::Cancelled { at_s } => (
+                RunStatus::Cancelled,
+                Some(format!("cancelled at t = {at_s:.6} s")),
+                None,
+            ),
+            Status::StepLimit { at_s } => (
+                RunStatus::Failed,
+                Some(format!(
+                    "step limit of the adaptive solver reached at t = {at_s:.6} s; loosen rtol/atol \
+                     or use smooth switching"
+                )),
+                None,
+            ),
+        };
+        let m = &out.metrics;
+        let st = &out.stats;
+        RunResult {
+            status,
+            message,
+            diverged_at_s,
+            end_time_s: out.end_time_s,
+            metrics: MetricsReport {
+                max_abs_error_rad: m.max_abs_error_rad,
+                max_abs_error_after_transient_rad: m.max_abs_error_after_transient_rad,
+                rms_error_rad: m.rms_error_rad,
+                iae_rad_s: m.iae_rad_s,
+                ise_rad2_s: m.ise_rad2_s,
+                itae_rad_s2: m.itae_rad_s2,
+                settling_time_s: m.settling_time_s,
+                overshoot_rad: m.overshoot_rad,
+                overshoot_ratio: m.overshoot_ratio,
+                max_rel_error_after_transient: m.max_rel_error_after_transient,
+                peak_abs_delta_m: m.peak_abs_delta_m,
+                peak_abs_u_eq_m_s2: m.peak_abs_u_eq_m_s2,
+                rms_u_eq_m_s2: m.rms_u_eq_m_s2,
+                total_variation_u_eq_m_s2: m.total_variation_u_eq_m_s2,
+                window_s: m.window_s,
+                steps: st.steps,
+                rhs_evals: st.rhs_evals,
+            },
+            solver: SolverReport {
+                kind: match st.method {
+                    Method::Rk4 => "rk4",
+                    Method::Dopri5 => "dopri5",
+                }
+                .to_string(),
+                dt_s: st.dt_s,
+                min_dt_s: st.min_dt_s,
+                max_dt_s: st.max_dt_s,
+                stability_bound_s: st.stability_bound_s,
+                rejected_steps: st.rejected_steps,
+                telemetry_evals: st.telemetry_evals,
+            },
+            reference_fit: fit.map(|f| FitReport {
+                residual_rms_rad: f.residual_rms_rad,
+                residual_max_rad: f.residual_max_rad,
+                harmonics: f.series.cos.len(),
+            }),
+        }
+    }
+}

@@ -1,0 +1,761 @@
+//! The scenario a user submits, and its validation into an engine [`Scenario`].
+
+use crate::FieldError;
+use serde::{Deserialize, Serialize};
+use sim_engine::reference::MAX_HARMONICS;
+use sim_engine::{
+    Disturbance, FourierFit, Gains, MetricsConfig, Noise, PlantParams, Profile, PulseShape,
+    Reference, Scenario, SmoothStep, Solver, Switching, fit_fourier,
+};
+use utoipa::ToSchema;
+
+/// Limits on what one scenario may ask for. The server may tighten them from its configuration.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Limits {
+    /// Longest simulated duration (s).
+    pub max_duration_s: f64,
+    /// Most integrator steps.
+    pub max_steps: u64,
+    /// Most telemetry samples (`duration_s * telemetry_hz`).
+    pub max_samples: f64,
+}
+
+impl Default for Limits {
+    fn default() -> Self {
+        Self {
+            max_duration_s: 3600.0,
+            max_steps: 200_000_000,
+            max_samples: 10_000_000.0,
+        }
+    }
+}
+
+/// A scenario: every field may be left out and then takes the paper's value (Table I, the Fig. 2
+/// gains, sign switching, the default gait, no disturbance, zero initial state, 6 s, 1 kHz telemetry).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields, default)]
+pub struct ScenarioSpec {
+    /// A label for the run (shown in listings and viewers).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub name: Option<String>,
+    /// Simulated time (s), in `(0, 3600]`.
+    pub duration_s: f64,
+    /// Controller gains.
+    pub gains: GainsSpec,
+    /// Switching function of the sliding-mode term.
+    pub switching: SwitchingSpec,
+    /// Reference trajectory `phi_d(t)`.
+    pub reference: ReferenceSpec,
+    /// Disturbance torques on the link, summed.
+    pub disturbances: Vec<DisturbanceSpec>,
+    /// The true plant's parameters (defaults: Table I).
+    pub plant: ParamsSpec,
+    /// The controller's nominal parameters (defaults: Table I, independently of `plant`).
+    pub nominal: ParamsSpec,
+    /// Initial state.
+    pub initial_state: InitialStateSpec,
+    /// Integrator.
+    pub solver: SolverSpec,
+    /// Telemetry sampling rate (Hz), in `(0, 100000]`.
+    pub telemetry_hz: f64,
+    /// Metric settings.
+    pub metrics: MetricsSpec,
+    /// Seed for the random parts (noise). The same scenario and seed give bit-identical results.
+    pub seed: u64,
+}
+
+impl Default for ScenarioSpec {
+    fn default() -> Self {
+        Self {
+            name: None,
+            duration_s: 6.0,
+            gains: GainsSpec::default(),
+            switching: SwitchingSpec::Sign,
+            reference: ReferenceSpec::Gait { period_s: 1.2 },
+            disturbances: Vec::new(),
+            plant: ParamsSpec::default(),
+            nominal: ParamsSpec::default(),
+            initial_state: InitialStateSpec::default(),
+            solver: SolverSpec::Rk4 { dt_s: None },
+            telemetry_hz: 1000.0,
+            metrics: MetricsSpec::default(),
+            seed: 0,
+        }
+    }
+}
+
+/// Controller gains (eqs 30, 34, 41, 46); missing ones take the paper's Fig. 2 values.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields, default)]
+pub struct GainsSpec {
+    /// Sliding-surface slope (1/s), default 10.
+    pub c: f64,
+    /// Switching gain (rad/s^2), default 3.
+    pub rho: f64,
+    /// First backstepping gain (1/s), default 1.
+    pub k1: f64,
+    /// Second backstepping gain (1/s), default 5.
+    pub k2: f64,
+    /// Lyapunov weight, default 1 (the paper).
+    pub lambda: f64,
+}
+
+impl Default for GainsSpec {
+    fn default() -> Self {
+        let g = Gains::default();
+        Self {
+            c: g.c,
+            rho: g.rho,
+            k1: g.k1,
+            k2: g.k2,
+            lambda: g.lambda,
+        }
+    }
+}
+
+/// Switching function.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, ToSchema)]
+#[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
+pub enum SwitchingSpec {
+    /// `sign(s)`, as in the paper.
+    Sign,
+    /// `sat(s / eps)`.
+    Sat {
+        /// Boundary-layer half-width (rad/s).
+        eps: f64,
+    },
+    /// `tanh(s / eps)`.
+    Tanh {
+        /// Boundary-layer width (rad/s).
+        eps: f64,
+    },
+}
+
+/// Reference trajectory.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+#[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
+pub enum ReferenceSpec {
+    /// The default hip gait of MODEL.md section 4, optionally with another period.
+    Gait {
+        /// Gait period (s), default 1.2.
+        #[serde(default = "default_gait_period")]
+        period_s: f64,
+    },
+    /// `offset_rad + amplitude_rad sin(2 pi frequency_hz t + phase_rad)`.
+    Sinusoid {
+        /// Mean (rad).
+        #[serde(default)]
+        offset_rad: f64,
+        /// Amplitude (rad).
+        amplitude_rad: f64,
+        /// Frequency (Hz).
+        frequency_hz: f64,
+        /// Phase (rad).
+        #[serde(default)]
+        phase_rad: f64,
+    },
+    /// A C4-smooth step from `initial_rad` to `final_rad` over `rise_s` starting at `start_s`.
+    SmoothStep {
+        /// Value before (rad).
+        #[serde(default)]
+        initial_rad: f64,
+        /// Value after (rad).
+        final_rad: f64,
+        /// Start (s).
+        #[serde(default)]
+        start_s: f64,
+        /// Rise time (s).
+        rise_s: f64,
+    },
+    /// Samples of one periodic cycle, fitted by a truncated Fourier series of `harmonics` harmonics
+    /// (least squares); the fit residual comes back in the result.
+    FourierFit {
+        /// Cycle period (s).
+        period_s: f64,
+        /// Sample values (rad).
+        values_rad: Vec<f64>,
+        /// Sample times within the cycle (s); default: evenly spaced from 0, `period_s / n` apart.
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        times_s: Option<Vec<f64>>,
+        /// Number of harmonics.
+        harmonics: usize,
+    },
+}
+
+fn default_gait_period() -> f64 {
+    1.2
+}
+
+/// Pulse shape.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, ToSchema)]
+#[serde(rename_all = "snake_case")]
+pub enum ShapeSpec {
+    /// Constant over the width.
+    Rect,
+    /// Half a sine period over the width.
+    HalfSine,
+}
+
+/// One disturbance torque component (N m); the plant sees their sum.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+#[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
+pub enum DisturbanceSpec {
+    /// A constant torque.
+    Constant {
+        /// Torque (N m).
+        torque_nm: f64,
+    },
+    /// A torque switched on at `start_s`.
+    Step {
+        /// Torque (N m).
+        torque_nm: f64,
+        /// Switch-on time (s).
+        start_s: f64,
+    },
+    /// One pulse.
+    Pulse {
+        /// Shape, default `rect`.
+        #[serde(default = "default_shape")]
+        shape: ShapeSpec,
+        /// Peak torque (N m).
+        torque_nm: f64,
+        /// Start (s).
+        start_s: f64,
+        /// Width (s).
+        width_s: f64,
+    },
+    /// A pulse every `period_s` (default: the gait period), e.g. heel strikes.
+    Periodic {
+        /// Shape, default `half_sine`.
+        #[serde(default = "default_periodic_shape")]
+        shape: ShapeSpec,
+        /// Peak torque (N m).
+        torque_nm: f64,
+        /// Time between pulses (s); default the reference's period.
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        period_s: Option<f64>,
+        /// Start of the first pulse (s).
+        #[serde(default)]
+        start_s: f64,
+        /// Width of each pulse (s).
+        width_s: f64,
+    },
+    /// `amplitude_nm sin(2 pi frequency_hz t + phase_rad)`.
+    Sinusoid {
+        /// Amplitude (N m).
+        amplitude_nm: f64,
+        /// Frequency (Hz).
+        frequency_hz: f64,
+        /// Phase (rad).
+        #[serde(default)]
+        phase_rad: f64,
+    },
+    /// Seeded band-limited noise (random-phase multisine) of RMS `rms_nm` up to `cutoff_hz`.
+    Noise {
+        /// RMS torque (N m).
+        rms_nm: f64,
+        /// Highest frequency (Hz).
+        cutoff_hz: f64,
+        /// Number of sinusoids, default 32.
+        #[serde(default = "default_components")]
+        components: usize,
+    },
+}
+
+fn default_shape() -> ShapeSpec {
+    ShapeSpec::Rect
+}
+fn default_periodic_shape() -> ShapeSpec {
+    ShapeSpec::HalfSine
+}
+fn default_components() -> usize {
+    32
+}
+
+/// Physical and geometric parameters, named as in MODEL.md; missing ones take Table I.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields, default)]
+pub struct ParamsSpec {
+    /// Link mass (kg).
+    pub m: f64,
+    /// Joint viscous friction (N m s/rad).
+    #[serde(rename = "B")]
+    pub b: f64,
+    /// SEA spring stiffness (N/m).
+    pub k: f64,
+    /// SEA output mass in eq. 25 (kg).
+    pub m_s: f64,
+    /// |CD| (m).
+    pub d1: f64,
+    /// |DF| (m).
+    pub d2: f64,
+    /// |FE| (m).
+    pub d3: f64,
+    /// |EA| (m).
+    pub d4: f64,
+    /// |AB| (m).
+    pub d5: f64,
+    /// Gravitational acceleration (m/s^2).
+    pub g: f64,
+}
+
+impl Default for ParamsSpec {
+    fn default() -> Self {
+        let p = PlantParams::default();
+        Self {
+            m: p.m,
+            b: p.b,
+            k: p.k,
+            m_s: p.m_s,
+            d1: p.d1,
+            d2: p.d2,
+            d3: p.d3,
+            d4: p.d4,
+            d5: p.d5,
+            g: p.g,
+        }
+    }
+}
+
+/// Initial state; default all zeros (leg hanging at rest, spring relaxed).
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields, default)]
+pub struct InitialStateSpec {
+    /// Joint angle (rad).
+    pub phi_rad: f64,
+    /// Joint velocity (rad/s).
+    pub dphi_rad_s: f64,
+    /// Spring deflection (m).
+    pub delta_m: f64,
+    /// Spring deflection rate (m/s).
+    pub ddelta_m_s: f64,
+}
+
+/// Integrator.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, ToSchema)]
+#[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
+pub enum SolverSpec {
+    /// Fixed-step RK4. Without `dt_s` the engine picks a step under the stability bound; a `dt_s`
+    /// above the bound is refused.
+    Rk4 {
+        /// Step (s).
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        dt_s: Option<f64>,
+    },
+    /// Adaptive Dormand-Prince 5(4).
+    Dopri5 {
+        /// Relative tolerance, default 1e-6.
+        #[serde(default = "default_rtol")]
+        rtol: f64,
+        /// Absolute tolerance, default 1e-9.
+        #[serde(default = "default_atol")]
+        atol: f64,
+        /// Largest step (s); default the telemetry period.
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        max_dt_s: Option<f64>,
+    },
+}
+
+fn default_rtol() -> f64 {
+    1e-6
+}
+fn default_atol() -> f64 {
+    1e-9
+}
+
+/// Metric settings.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields, default)]
+pub struct MetricsSpec {
+    /// Start of the evaluation window (s), default 1.0.
+    pub transient_s: f64,
+    /// Settling band on |e| (rad), default 0.02.
+    pub settle_band_rad: f64,
+    /// Smallest |phi_d| at which |e|/|phi_d| is taken (rad), default 0.05.
+    pub rel_floor_rad: f64,
+}
+
+impl Default for MetricsSpec {
+    fn default() -> Self {
+        let m = MetricsConfig::default();
+        Self {
+            transient_s: m.transient_s,
+            settle_band_rad: m.settle_band_rad,
+            rel_floor_rad: m.rel_floor_rad,
+        }
+    }
+}
+
+/// Parse a scenario from JSON text. An empty document (`{}`) is the paper's scenario. Errors name
+/// the JSON path of the field at fault (unknown fields, wrong types, malformed JSON).
+pub fn parse_scenario(json: &str) -> Result<ScenarioSpec, FieldError> {
+    let de = &mut serde_json::Deserializer::from_str(json);
+    serde_path_to_error::deserialize(de).map_err(|e| {
+        let path = e.path().to_string();
+        let inner = e.into_inner();
+        let field = if path == "." { String::new() } else { path };
+        FieldError::new(field, inner.to_string())
+    })
+}
+
+/// A validated scenario, ready for the engine.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Compiled {
+    /// The engine scenario.
+    pub scenario: Scenario,
+    /// The Fourier fit, for a `fourier_fit` reference.
+    pub fit: Option<FourierFit>,
+}
+
+/// Checks one number: finite and within `[lo, hi]` (or `(lo, hi]` when `open_lo`).
+struct Check<'a> {
+    path: &'a str,
+}
+
+impl Check<'_> {
+    fn num(&self, field: &str, v: f64, lo: f64, hi: f64, open_lo: bool) -> Result<f64, FieldError> {
+        let name = if self.path.is_empty() {
+            field.to_string()
+        } else if field.is_empty() {
+            self.path.to_string()
+        } else {
+            format!("{}.{field}", self.path)
+        };
+        if !v.is_finite() {
+            return Err(FieldError::new(name, format!("must be a finite number, got {v}")));
+        }
+        let below = if open_lo { v <= lo } else { v < lo };
+        if below || v > hi {
+            let l = if open_lo { "(" } else { "[" };
+            return Err(FieldError::new(
+                name,
+                format!("must be in {l}{lo}, {hi}], got {v}"),
+            ));
+        }
+        Ok(v)
+    }
+    fn pos(&self, field: &str, v: f64, hi: f64) -> Result<f64, FieldError> {
+        self.num(field, v, 0.0, hi, true)
+    }
+    fn within(&self, field: &str, v: f64, bound: f64) -> Result<f64, FieldError> {
+        self.num(field, v, -bound, bound, false)
+    }
+}
+
+/// Largest torque a disturbance component may have (N m).
+const MAX_TORQUE_NM: f64 = 1e4;
+
+impl ScenarioSpec {
+    /// Validate every field and build the engine scenario, with the default [`Limits`].
+    pub fn compile(&self) -> Result<Compiled, FieldError> {
+        self.compile_with(&Limits::default())
+    }
+
+    /// Validate every field against `limits` and build the engine scenario. Physics-level checks
+    /// (the RK4 stability bound, the step count) happen here too, so a scenario that compiles runs.
+    pub fn compile_with(&self, limits: &Limits) -> Result<Compiled, FieldError> {
+        let top = Check { path: "" };
+        let duration_s = top.pos("duration_s", self.duration_s, limits.max_duration_s)?;
+        let telemetry_hz = top.pos("telemetry_hz", self.telemetry_hz, 100_000.0)?;
+        if duration_s * telemetry_hz > limits.max_samples {
+            return Err(FieldError::new(
+                "telemetry_hz",
+                format!(
+                    "{telemetry_hz} Hz over {duration_s} s is {:.0} samples, over the limit of {:.0}",
+                    duration_s * telemetry_hz,
+                    limits.max_samples
+                ),
+            ));
+        }
+        if let Some(name) = &self.name
+            && name.len() > 200
+        {
+            return Err(FieldError::new("name", "must be at most 200 bytes"));
+        }
+
+        let g = Check { path: "gains" };
+        let gs = &self.gains;
+        let gains = Gains {
+            c: g.pos("c", gs.c, 1e4)?,
+            rho: g.num("rho", gs.rho, 0.0, 1e6, false)?,
+            k1: g.pos("k1", gs.k1, 1e6)?,
+            k2: g.pos("k2", gs.k2, 1e6)?,
+            lambda: g.pos("lambda", gs.lambda, 1e6)?,
+        };
+        let sw = Check { path: "switching" };
+        let switching = match self.switching {
+            SwitchingSpec::Sign => Switching::Sign,
+            SwitchingSpec::Sat { eps } => Switching::Sat {
+                eps: sw.pos("eps", eps, 1e6)?,
+            },
+            SwitchingSpec::Tanh { eps } => Switching::Tanh {
+                eps: sw.pos("eps", eps, 1e6)?,
+            },
+        };
+
+        let (reference, fit) = self.reference.compile()?;
+        let period = reference.period_s();
+        let disturbance = Profile {
+            parts: self
+                .disturbances
+                .iter()
+                .enumerate()
+                .map(|(i, d)| d.compile(i, period, self.seed))
+                .collect::<Result<_, _>>()?,
+        };
+
+        let plant = self.plant.compile("plant")?;
+        let nominal = self.nominal.compile("nominal")?;
+        let is = Check {
+            path: "initial_state",
+        };
+        let x0 = &self.initial_state;
+        let initial_state = [
+            is.within("phi_rad", x0.phi_rad, std::f64::consts::PI)?,
+            is.within("dphi_rad_s", x0.dphi_rad_s, 100.0)?,
+            is.within("delta_m", x0.delta_m, 0.1)?,
+            is.within("ddelta_m_s", x0.ddelta_m_s, 100.0)?,
+        ];
+
+        let so = Check { path: "solver" };
+        let solver = match self.solver {
+            SolverSpec::Rk4 { dt_s } => Solver::Rk4 {
+                dt_s: dt_s.map(|dt| so.pos("dt_s", dt, 1e-2)).transpose()?,
+            },
+            SolverSpec::Dopri5 {
+                rtol,
+                atol,
+                max_dt_s,
+            } => Solver::Dopri5 {
+                rtol: so.num("rtol", rtol, 1e-13, 1.0, false)?,
+                atol: so.pos("atol", atol, 1.0)?,
+                max_dt_s: max_dt_s.map(|h| so.pos("max_dt_s", h, 1.0)).transpose()?,
+            },
+        };
+
+        let mc = Check { path: "metrics" };
+        let metrics = MetricsConfig {
+            transient_s: mc.num("transient_s", self.metrics.transient_s, 0.0, 1e6, false)?,
+            settle_band_rad: mc.pos("settle_band_rad", self.metrics.settle_band_rad, 10.0)?,
+            rel_floor_rad: mc.pos("rel_floor_rad", self.metrics.rel_floor_rad, 10.0)?,
+        };
+
+        let scenario = Scenario {
+            duration_s,
+            plant,
+            nominal,
+            gains,
+            switching,
+            reference,
+            disturbance,
+            initial_state,
+            solver,
+            telemetry_hz,
+            metrics,
+            max_steps: limits.max_steps,
+            ..Scenario::default()
+        };
+        if let Solver::Rk4 { .. } = scenario.solver {
+            scenario.rk4_step()?;
+        }
+        Ok(Compiled { scenario, fit })
+    }
+}
+
+impl ReferenceSpec {
+    fn compile(&self) -> Result<(Reference, Option<FourierFit>), FieldError> {
+        let r = Check { path: "reference" };
+        Ok(match self {
+            ReferenceSpec::Gait { period_s } => {
+                let period = r.num("period_s", *period_s, 0.01, 1e4, false)?;
+                let mut gait = Reference::default_gait();
+                if let Reference::Fourier(f) = &mut gait {
+                    f.period_s = period;
+                }
+                (gait, None)
+            }
+            ReferenceSpec::Sinusoid {
+                offset_rad,
+                amplitude_rad,
+                frequency_hz,
+                phase_rad,
+            } => (
+                Reference::sinusoid(
+                    r.within("offset_rad", *offset_rad, std::f64::consts::PI)?,
+                    r.within("amplitude_rad", *amplitude_rad, std::f64::consts::PI)?,
+                    r.pos("frequency_hz", *frequency_hz, 100.0)?,
+                    r.within("phase_rad", *phase_rad, 1e3)?,
+                ),
+                None,
+            ),
+            ReferenceSpec::SmoothStep {
+                initial_rad,
+                final_rad,
+                start_s,
+                rise_s,
+            } => (
+                Reference::SmoothStep(SmoothStep {
+                    initial_rad: r.within("initial_rad", *initial_rad, std::f64::consts::PI)?,
+                    final_rad: r.within("final_rad", *final_rad, std::f64::consts::PI)?,
+                    start_s: r.num("start_s", *start_s, 0.0, 1e6, false)?,
+                    rise_s: r.num("rise_s", *rise_s, 1e-3, 1e6, false)?,
+                }),
+                None,
+            ),
+            ReferenceSpec::FourierFit {
+                period_s,
+                values_rad,
+                times_s,
+                harmonics,
+            } => {
+                let period = r.num("period_s", *period_s, 0.01, 1e4, false)?;
+                if values_rad.len() > 100_000 {
+                    return Err(FieldError::new(
+                        "reference.values_rad",
+                        format!("at most 100000 samples, got {}", values_rad.len()),
+                    ));
+                }
+                for (i, v) in values_rad.iter().enumerate() {
+                    r.within(&format!("values_rad[{i}]"), *v, std::f64::consts::PI)?;
+                }
+                let n = values_rad.len();
+                let times: Vec<f64> = match times_s {
+                    Some(t) => {
+                        for (i, v) in t.iter().enumerate() {
+                            r.num(&format!("times_s[{i}]"), *v, 0.0, period, false)?;
+                        }
+                        t.clone()
+                    }
+                    None => (0..n).map(|i| period * i as f64 / n as f64).collect(),
+                };
+                if *harmonics == 0 || *harmonics > MAX_HARMONICS {
+                    return Err(FieldError::new(
+                        "reference.harmonics",
+                        format!("must be between 1 and {MAX_HARMONICS}, got {harmonics}"),
+                    ));
+                }
+                let fit = fit_fourier(period, &times, values_rad, *harmonics)?;
+                (Reference::Fourier(fit.series.clone()), Some(fit))
+            }
+        })
+    }
+}
+
+impl DisturbanceSpec {
+    fn compile(&self, i: usize, ref_period: Option<f64>, seed: u64) -> Result<Disturbance, FieldError> {
+        let path = format!("disturbances[{i}]");
+        let c = Check { path: &path };
+        let shape = |s: ShapeSpec| match s {
+            ShapeSpec::Rect => PulseShape::Rect,
+            ShapeSpec::HalfSine => PulseShape::HalfSine,
+        };
+        Ok(match self {
+            DisturbanceSpec::Constant { torque_nm } => Disturbance::Constant {
+                torque_nm: c.within("torque_nm", *torque_nm, MAX_TORQUE_NM)?,
+            },
+            DisturbanceSpec::Step { torque_nm, start_s } => Disturbance::Step {
+                torque_nm: c.within("torque_nm", *torque_nm, MAX_TORQUE_NM)?,
+                start_s: c.num("start_s", *start_s, 0.0, 1e6, false)?,
+            },
+            DisturbanceSpec::Pulse {
+                shape: s,
+                torque_nm,
+                start_s,
+                width_s,
+            } => Disturbance::Pulse {
+                shape: shape(*s),
+                torque_nm: c.within("torque_nm", *torque_nm, MAX_TORQUE_NM)?,
+                start_s: c.num("start_s", *start_s, 0.0, 1e6, false)?,
+                width_s: c.pos("width_s", *width_s, 1e6)?,
+            },
+            DisturbanceSpec::Periodic {
+                shape: s,
+                torque_nm,
+                period_s,
+                start_s,
+                width_s,
+            } => {
+                let period = match period_s.or(ref_period) {
+                    Some(p) => c.pos("period_s", p, 1e4)?,
+                    None => {
+                        return Err(FieldError::new(
+                            format!("{path}.period_s"),
+                            "is required: the reference is not periodic",
+                        ));
+                    }
+                };
+                let width = c.pos("width_s", *width_s, 1e4)?;
+                if width > period {
+                    return Err(FieldError::new(
+                        format!("{path}.width_s"),
+                        format!("{width} s is longer than the period of {period} s"),
+                    ));
+                }
+                Disturbance::Periodic {
+                    shape: shape(*s),
+                    torque_nm: c.within("torque_nm", *torque_nm, MAX_TORQUE_NM)?,
+                    period_s: period,
+                    start_s: c.num("start_s", *start_s, 0.0, 1e6, false)?,
+                    width_s: width,
+                }
+            }
+            DisturbanceSpec::Sinusoid {
+                amplitude_nm,
+                frequency_hz,
+                phase_rad,
+            } => Disturbance::Sinusoid {
+                amplitude_nm: c.within("amplitude_nm", *amplitude_nm, MAX_TORQUE_NM)?,
+                frequency_hz: c.pos("frequency_hz", *frequency_hz, 1e5)?,
+                phase_rad: c.within("phase_rad", *phase_rad, 1e3)?,
+            },
+            DisturbanceSpec::Noise {
+                rms_nm,
+                cutoff_hz,
+                components,
+            } => {
+                if *components == 0 || *components > 1024 {
+                    return Err(FieldError::new(
+                        format!("{path}.components"),
+                        format!("must be between 1 and 1024, got {components}"),
+                    ));
+                }
+                // Each noise component gets its own stream, derived from the scenario seed.
+                let stream = seed ^ (i as u64 + 1).wrapping_mul(0x9E37_79B9_7F4A_7C15);
+                Disturbance::Noise(Noise::new(
+                    c.num("rms_nm", *rms_nm, 0.0, MAX_TORQUE_NM, false)?,
+                    c.pos("cutoff_hz", *cutoff_hz, 1e5)?,
+                    *components,
+                    stream,
+                ))
+            }
+        })
+    }
+}
+
+impl ParamsSpec {
+    fn compile(&self, path: &str) -> Result<PlantParams, FieldError> {
+        let c = Check { path };
+        let p = PlantParams {
+            m: c.pos("m", self.m, 1e3)?,
+            b: c.num("B", self.b, 0.0, 1e4, false)?,
+            k: c.pos("k", self.k, 1e9)?,
+            m_s: c.pos("m_s", self.m_s, 1e3)?,
+            d1: c.num("d1", self.d1, 0.0, 10.0, false)?,
+            d2: c.num("d2", self.d2, 0.0, 10.0, false)?,
+            d3: c.pos("d3", self.d3, 10.0)?,
+            d4: c.pos("d4", self.d4, 10.0)?,
+            d5: c.pos("d5", self.d5, 10.0)?,
+            g: c.num("g", self.g, 0.0, 100.0, false)?,
+        };
+        // The SEA must have a moment arm at the hanging pose, or the joint cannot be actuated.
+        let geom = sim_engine::Geometry::new(p);
+        let arm = geom.arm(0.0);
+        if !(arm.is_finite() && arm.abs() > 1e-6) {
+            return Err(FieldError::new(
+                path,
+                format!("this geometry gives the SEA no moment arm at phi = 0 (arm = {arm:e} m)"),
+            ));
+        }
+        Ok(p)
+    }
+}
