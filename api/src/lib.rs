@@ -11,8 +11,10 @@
 mod error;
 mod result;
 mod scenario;
+mod sweep;
 
 pub use error::FieldError;
+pub use sweep::{Axis, MAX_SWEEP_POINTS, Range, SweepMode, SweepPoint, SweepSpec};
 pub use result::{FitReport, MetricsReport, RunResult, RunStatus, SolverReport};
 pub use scenario::{
     Compiled, DisturbanceSpec, GainsSpec, InitialStateSpec, MetricsSpec, ParamsSpec, ReferenceSpec,

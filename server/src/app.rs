@@ -1,0 +1,216 @@
+//! The router with its layers, and the server's life cycle (start, graceful shutdown).
+
+use crate::config::Config;
+use crate::error::AppError;
+use crate::live::{Hub, StopReason};
+use crate::routes::{jobs, ops, sweeps};
+use crate::state::{AppState, Inner, Queue, Runner};
+use crate::stats::Stats;
+use crate::store::sqlite::SqliteStore;
+use crate::store::{JobStatus, Store};
+use crate::{worker, ws};
+use axum::Router;
+use axum::extract::{DefaultBodyLimit, MatchedPath, Request, State};
+use axum::http::{HeaderValue, Method, StatusCode, header};
+use axum::middleware::{self, Next};
+use axum::response::{IntoResponse, Response};
+use axum::routing::get;
+use std::net::SocketAddr;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+use tower_http::compression::CompressionLayer;
+use tower_http::cors::{AllowOrigin, Any, CorsLayer};
+use tower_http::timeout::TimeoutLayer;
+use tower_http::trace::TraceLayer;
+
+/// Build the router over `state`.
+pub fn router(state: AppState) -> Router {
+    let cfg = &state.config;
+    let rest = Router::new()
+        .route("/jobs", get(jobs::list).post(jobs::submit))
+        .route("/jobs/{id}", get(jobs::get).delete(jobs::cancel))
+        .route("/jobs/{id}/trace", get(jobs::trace))
+        .route("/sweeps", axum::routing::post(sweeps::submit))
+        .route("/sweeps/{id}", get(sweeps::get))
+        .route("/sweeps/{id}/results.csv", get(sweeps::results_csv))
+        .layer(CompressionLayer::new())
+        .layer(TimeoutLayer::with_status_code(
+            StatusCode::REQUEST_TIMEOUT,
+            Duration::from_secs_f64(cfg.request_timeout_s),
+        ));
+    // WebSocket streams live as long as their job: no timeout, no compression.
+    let v1 = rest
+        .route("/jobs/{id}/stream", get(ws::stream))
+        .route_layer(middleware::from_fn_with_state(state.clone(), auth));
+    let ops_routes = Router::new()
+        .route("/healthz", get(ops::healthz))
+        .route("/readyz", get(ops::readyz))
+        .route("/metrics", get(ops::metrics))
+        .route("/openapi.json", get(ops::openapi))
+        .layer(CompressionLayer::new());
+    Router::new()
+        .nest("/v1", v1)
+        .merge(ops_routes)
+        .fallback(|| async { AppError::NotFound("route".into()) })
+        .layer(DefaultBodyLimit::max(cfg.body_limit))
+        .layer(middleware::from_fn_with_state(state.clone(), record_latency))
+        .layer(TraceLayer::new_for_http())
+        .layer(cors(&cfg.cors_origins))
+        .with_state(state)
+}
+
+fn cors(origins: &[String]) -> CorsLayer {
+    let base = CorsLayer::new()
+        .allow_methods([Method::GET, Method::POST, Method::DELETE])
+        .allow_headers([header::CONTENT_TYPE, header::AUTHORIZATION, header::ACCEPT]);
+    if origins.iter().any(|o| o == "*") {
+        base.allow_origin(Any)
+    } else {
+        let list: Vec<HeaderValue> = origins
+            .iter()
+            .filter_map(|o| HeaderValue::from_str(o.trim()).ok())
+            .collect();
+        base.allow_origin(AllowOrigin::list(list))
+    }
+}
+
+/// Constant-time comparison, so the token cannot be guessed byte by byte from timings.
+fn same(a: &[u8], b: &[u8]) -> bool {
+    a.len() == b.len() && a.iter().zip(b).fold(0u8, |acc, (x, y)| acc | (x ^ y)) == 0
+}
+
+async fn auth(State(state): State<AppState>, req: Request, next: Next) -> Response {
+    if let Some(token) = &state.config.token {
+        let given = req
+            .headers()
+            .get(header::AUTHORIZATION)
+            .and_then(|v| v.to_str().ok())
+            .and_then(|v| v.strip_prefix("Bearer "));
+        if !given.is_some_and(|g| same(g.as_bytes(), token.as_bytes())) {
+            return AppError::Unauthorized.into_response();
+        }
+    }
+    next.run(req).await
+}
+
+async fn record_latency(State(state): State<AppState>, req: Request, next: Next) -> Response {
+    let route = req
+        .extensions()
+        .get::<MatchedPath>()
+        .map_or_else(|| "unmatched".to_string(), |p| p.as_str().to_string());
+    let method = req.method().to_string();
+    let t = Instant::now();
+    let resp = next.run(req).await;
+    state.stats.observe_request(
+        &method,
+        &route,
+        resp.status().as_u16(),
+        t.elapsed().as_secs_f64(),
+    );
+    resp
+}
+
+/// A server that runs until [`RunningServer::shutdown`].
+#[derive(Debug)]
+pub struct RunningServer {
+    /// Where it listens.
+    pub addr: SocketAddr,
+    /// Its state.
+    pub state: AppState,
+    serve: tokio::task::JoinHandle<std::io::Result<()>>,
+    workers: Vec<tokio::task::JoinHandle<()>>,
+    stop_http: tokio::sync::watch::Sender<bool>,
+}
+
+/// Open the store, re-queue what was running when the last process ended, start the workers and
+/// listen on `config.addr`.
+pub async fn start(config: Config, runner: Runner) -> Result<RunningServer, String> {
+    std::fs::create_dir_all(&config.data_dir)
+        .map_err(|e| format!("{}: {e}", config.data_dir.display()))?;
+    let store = SqliteStore::open(&config.db_path())
+        .await
+        .map_err(|e| format!("{}: {e}", config.db_path().display()))?;
+    start_with_store(config, runner, Arc::new(store)).await
+}
+
+/// [`start`] with a store of the caller's choosing.
+pub async fn start_with_store(
+    config: Config,
+    runner: Runner,
+    store: Arc<dyn Store>,
+) -> Result<RunningServer, String> {
+    let requeued = store.requeue_running().await.map_err(|e| e.to_string())?;
+    if requeued > 0 {
+        tracing::warn!(jobs = requeued, "re-queued jobs that were running when the server last stopped");
+    }
+    let queued = store
+        .count_by_status()
+        .await
+        .map_err(|e| e.to_string())?
+        .into_iter()
+        .find(|(s, _)| *s == JobStatus::Queued)
+        .map_or(0, |(_, n)| n as usize);
+    let queue = Queue::new(config.queue_size.max(queued));
+    queue.set(queued);
+    let mut limits = config.limits();
+    limits.max_samples = limits.max_samples.min(2_000_000.0);
+    let (shutdown_tx, _) = tokio::sync::watch::channel(false);
+    let workers_n = config.worker_count();
+    let state = AppState(Arc::new(Inner {
+        config,
+        limits,
+        store,
+        hub: Hub::default(),
+        queue,
+        stats: Stats::default(),
+        runner,
+        shutting_down: AtomicBool::new(false),
+        shutdown_tx,
+    }));
+    let listener = tokio::net::TcpListener::bind(state.config.addr)
+        .await
+        .map_err(|e| format!("bind {}: {e}", state.config.addr))?;
+    let addr = listener.local_addr().map_err(|e| e.to_string())?;
+    let workers = worker::spawn_workers(&state, workers_n);
+    let (stop_http, mut stop_rx) = tokio::sync::watch::channel(false);
+    let app = router(state.clone());
+    let serve = tokio::spawn(async move {
+        axum::serve(listener, app)
+            .with_graceful_shutdown(async move {
+                let _ = stop_rx.wait_for(|v| *v).await;
+            })
+            .await
+    });
+    tracing::info!(%addr, workers = workers_n, "seasim-server listening");
+    Ok(RunningServer {
+        addr,
+        state,
+        serve,
+        workers,
+        stop_http,
+    })
+}
+
+impl RunningServer {
+    /// The base URL, `http://addr`.
+    pub fn url(&self) -> String {
+        format!("http://{}", self.addr)
+    }
+
+    /// Graceful shutdown: stop accepting requests, stop workers claiming, put running jobs back in
+    /// the queue (they run again at the next start), wait for everything to settle.
+    pub async fn shutdown(self) {
+        self.state.shutting_down.store(true, Ordering::Release);
+        let _ = self.state.shutdown_tx.send(true);
+        for live in self.state.hub.all() {
+            live.request_stop(StopReason::Shutdown);
+        }
+        let _ = self.stop_http.send(true);
+        // Open WebSocket streams end when their jobs do; do not wait on them forever.
+        let _ = tokio::time::timeout(Duration::from_secs(5), self.serve).await;
+        for w in self.workers {
+            let _ = w.await;
+        }
+    }
+}

@@ -1,0 +1,89 @@
+//! Server configuration: command-line flags, each with an environment variable.
+
+use clap::Args;
+use std::net::SocketAddr;
+use std::path::PathBuf;
+
+/// How the server runs.
+#[derive(Debug, Clone, Args)]
+pub struct Config {
+    /// Address to listen on.
+    #[arg(long, env = "SEASIM_ADDR", default_value = "127.0.0.1:8080")]
+    pub addr: SocketAddr,
+    /// Directory for the job database (and recordings).
+    #[arg(long, env = "SEASIM_DATA_DIR", default_value = "seasim-data")]
+    pub data_dir: PathBuf,
+    /// SQLite database file; default `<data-dir>/seasim.db`.
+    #[arg(long, env = "SEASIM_DB")]
+    pub db: Option<PathBuf>,
+    /// Worker tasks running simulations; default the number of cores.
+    #[arg(long, env = "SEASIM_WORKERS")]
+    pub workers: Option<usize>,
+    /// Most jobs waiting in the queue; a submission past it gets 429.
+    #[arg(long, env = "SEASIM_QUEUE_SIZE", default_value_t = 1024)]
+    pub queue_size: usize,
+    /// Longest simulated duration a job may ask for (s).
+    #[arg(long, env = "SEASIM_MAX_DURATION_S", default_value_t = 3600.0)]
+    pub max_duration_s: f64,
+    /// Most integrator steps a job may take.
+    #[arg(long, env = "SEASIM_MAX_STEPS", default_value_t = 200_000_000)]
+    pub max_steps: u64,
+    /// Most wall-clock time a job may run (s); past it the job fails.
+    #[arg(long, env = "SEASIM_MAX_WALL_S", default_value_t = 600.0)]
+    pub max_wall_s: f64,
+    /// Largest request body (bytes).
+    #[arg(long, env = "SEASIM_BODY_LIMIT", default_value_t = 4 * 1024 * 1024)]
+    pub body_limit: usize,
+    /// Timeout of a request (s); WebSocket streams are exempt.
+    #[arg(long, env = "SEASIM_REQUEST_TIMEOUT_S", default_value_t = 30.0)]
+    pub request_timeout_s: f64,
+    /// Allowed CORS origins, comma-separated (`*` for any); none by default.
+    #[arg(long, env = "SEASIM_CORS_ORIGINS", value_delimiter = ',')]
+    pub cors_origins: Vec<String>,
+    /// Bearer token required on `/v1` (unset: open, for local use).
+    #[arg(long, env = "SEASIM_TOKEN", hide_env_values = true)]
+    pub token: Option<String>,
+}
+
+impl Config {
+    /// A configuration for tests and embedding: loopback port 0, the given data directory.
+    pub fn local(data_dir: PathBuf) -> Self {
+        Self {
+            addr: SocketAddr::from(([127, 0, 0, 1], 0)),
+            data_dir,
+            db: None,
+            workers: None,
+            queue_size: 1024,
+            max_duration_s: 3600.0,
+            max_steps: 200_000_000,
+            max_wall_s: 600.0,
+            body_limit: 4 * 1024 * 1024,
+            request_timeout_s: 30.0,
+            cors_origins: Vec::new(),
+            token: None,
+        }
+    }
+
+    /// The number of workers to start.
+    pub fn worker_count(&self) -> usize {
+        self.workers
+            .unwrap_or_else(|| std::thread::available_parallelism().map_or(2, |n| n.get()))
+            .max(1)
+    }
+
+    /// The SQLite file.
+    pub fn db_path(&self) -> PathBuf {
+        self.db
+            .clone()
+            .unwrap_or_else(|| self.data_dir.join("seasim.db"))
+    }
+
+    /// Scenario limits from the configuration.
+    pub fn limits(&self) -> seasim_api::Limits {
+        seasim_api::Limits {
+            max_duration_s: self.max_duration_s,
+            max_steps: self.max_steps,
+            ..seasim_api::Limits::default()
+        }
+    }
+}

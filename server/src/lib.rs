@@ -1,0 +1,24 @@
+//! # seasim-server
+//!
+//! The networked service around `sim-engine`: scenario jobs over HTTP (`/v1/jobs`), live states over
+//! WebSocket, a worker pool that runs simulations off the async runtime, a durable store (SQLite by
+//! default) that is also the queue, and gain sweeps (`/v1/sweeps`).
+//!
+//! Start it with [`app::start`]; the binary `seasim-server` wraps that with flags and signals.
+
+pub mod app;
+pub mod config;
+pub mod error;
+pub mod live;
+pub mod routes;
+pub mod state;
+pub mod stats;
+pub mod store;
+pub mod trace;
+pub mod worker;
+pub mod ws;
+
+pub use app::{RunningServer, router, start, start_with_store};
+pub use config::Config;
+pub use error::AppError;
+pub use state::{AppState, Runner, engine_runner};

@@ -1,0 +1,292 @@
+//! Live jobs: what a running (or queued) job publishes to WebSocket clients, and its cancel flag.
+//!
+//! Each live job has a bounded broadcast channel. The simulation thread sends into it without ever
+//! waiting: a slow client falls behind, loses the oldest messages and is told how many it missed,
+//! while the simulation runs on and memory stays bounded. A snapshot of where the job stands lets a
+//! client that joins late start from the current state.
+
+use crate::store::JobStatus;
+use serde::Serialize;
+use sim_engine::Sample;
+use std::collections::HashMap;
+use std::sync::atomic::{AtomicBool, AtomicU8, Ordering};
+use std::sync::{Arc, Mutex};
+use tokio::sync::broadcast;
+use uuid::Uuid;
+
+/// Messages buffered per live job: about 4 s of 1 kHz telemetry.
+pub const CHANNEL_CAPACITY: usize = 4096;
+
+/// One message of a job's stream.
+#[derive(Debug, Clone, Serialize)]
+#[serde(tag = "type", rename_all = "snake_case")]
+pub enum LiveMsg {
+    /// A telemetry sample.
+    Sample(SampleMsg),
+    /// Progress of the simulation.
+    Progress {
+        /// Simulated time reached (s).
+        t_s: f64,
+        /// Fraction of the duration.
+        fraction: f64,
+        /// Steps so far.
+        steps: u64,
+    },
+    /// The job changed status (e.g. queued -> running).
+    Status {
+        /// New status.
+        status: JobStatus,
+    },
+    /// The job ended.
+    Final {
+        /// Final status.
+        status: JobStatus,
+        /// The `RunResult`, when it ran.
+        #[serde(skip_serializing_if = "Option::is_none")]
+        result: Option<serde_json::Value>,
+        /// Why it failed.
+        #[serde(skip_serializing_if = "Option::is_none")]
+        error: Option<String>,
+    },
+}
+
+/// A telemetry sample on the wire.
+#[derive(Debug, Clone, Copy, Serialize)]
+pub struct SampleMsg {
+    /// Time (s).
+    pub t: f64,
+    /// Reference (rad).
+    pub phi_d: f64,
+    /// Joint angle (rad).
+    pub phi: f64,
+    /// Error (rad).
+    pub e: f64,
+    /// Joint velocity (rad/s).
+    pub dphi: f64,
+    /// Spring deflection (m).
+    pub delta: f64,
+    /// Its rate (m/s).
+    pub ddelta: f64,
+    /// Control input (m/s^2).
+    pub u_eq: f64,
+    /// Sliding variable (rad/s).
+    pub s: f64,
+    /// Disturbance (N m).
+    pub tau_d: f64,
+}
+
+impl From<&Sample> for SampleMsg {
+    fn from(s: &Sample) -> Self {
+        Self {
+            t: s.t,
+            phi_d: s.phi_d,
+            phi: s.phi,
+            e: s.e,
+            dphi: s.dphi,
+            delta: s.delta,
+            ddelta: s.ddelta,
+            u_eq: s.u_eq,
+            s: s.s,
+            tau_d: s.tau_d,
+        }
+    }
+}
+
+/// Where a live job stands, for clients that join late.
+#[derive(Debug, Clone, Default)]
+pub struct Snapshot {
+    /// Status (None until known).
+    pub status: Option<JobStatus>,
+    /// Fraction done.
+    pub fraction: f64,
+    /// Simulated time reached (s).
+    pub t_s: f64,
+    /// The latest sample.
+    pub last_sample: Option<SampleMsg>,
+    /// The final message, once sent.
+    pub final_msg: Option<Arc<LiveMsg>>,
+}
+
+/// Why a worker should stop a running job.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum StopReason {
+    /// Keep going.
+    None = 0,
+    /// A user cancelled it.
+    Cancelled = 1,
+    /// The server is shutting down: put it back in the queue.
+    Shutdown = 2,
+}
+
+/// A live job.
+#[derive(Debug)]
+pub struct LiveJob {
+    /// The job.
+    pub id: Uuid,
+    tx: broadcast::Sender<Arc<LiveMsg>>,
+    stop: AtomicU8,
+    running: AtomicBool,
+    snapshot: Mutex<Snapshot>,
+}
+
+impl LiveJob {
+    fn new(id: Uuid) -> Self {
+        let (tx, _) = broadcast::channel(CHANNEL_CAPACITY);
+        Self {
+            id,
+            tx,
+            stop: AtomicU8::new(0),
+            running: AtomicBool::new(false),
+            snapshot: Mutex::new(Snapshot {
+                status: Some(JobStatus::Queued),
+                ..Snapshot::default()
+            }),
+        }
+    }
+
+    /// Subscribe, then read the snapshot: together they miss nothing (a message sent after the
+    /// subscription arrives on the receiver; anything before is summarised by the snapshot).
+    pub fn subscribe(&self) -> (broadcast::Receiver<Arc<LiveMsg>>, Snapshot) {
+        let rx = self.tx.subscribe();
+        let snap = self.lock().clone();
+        (rx, snap)
+    }
+
+    fn lock(&self) -> std::sync::MutexGuard<'_, Snapshot> {
+        // A poisoned snapshot is still a valid snapshot: take it.
+        self.snapshot.lock().unwrap_or_else(|p| p.into_inner())
+    }
+
+    /// Publish a sample (never blocks).
+    pub fn sample(&self, s: &Sample) {
+        let m = SampleMsg::from(s);
+        self.lock().last_sample = Some(m);
+        let _ = self.tx.send(Arc::new(LiveMsg::Sample(m)));
+    }
+
+    /// Publish progress.
+    pub fn progress(&self, t_s: f64, fraction: f64, steps: u64) {
+        {
+            let mut s = self.lock();
+            s.t_s = t_s;
+            s.fraction = fraction;
+        }
+        let _ = self.tx.send(Arc::new(LiveMsg::Progress {
+            t_s,
+            fraction,
+            steps,
+        }));
+    }
+
+    /// Publish a status change.
+    pub fn status(&self, status: JobStatus) {
+        self.running
+            .store(status == JobStatus::Running, Ordering::Release);
+        self.lock().status = Some(status);
+        let _ = self.tx.send(Arc::new(LiveMsg::Status { status }));
+    }
+
+    /// Publish the final message.
+    pub fn finish(&self, msg: LiveMsg) {
+        let msg = Arc::new(msg);
+        {
+            let mut s = self.lock();
+            if let LiveMsg::Final { status, .. } = &*msg {
+                s.status = Some(*status);
+            }
+            s.final_msg = Some(msg.clone());
+        }
+        let _ = self.tx.send(msg);
+    }
+
+    /// Ask the worker to stop.
+    pub fn request_stop(&self, r: StopReason) {
+        // Cancellation wins over shutdown: a cancelled job must not be re-queued.
+        let _ = self
+            .stop
+            .fetch_update(Ordering::AcqRel, Ordering::Acquire, |cur| {
+                (r as u8 > cur || r == StopReason::Cancelled).then_some(r as u8)
+            });
+    }
+
+    /// Whether and why to stop.
+    pub fn stop_reason(&self) -> StopReason {
+        match self.stop.load(Ordering::Acquire) {
+            1 => StopReason::Cancelled,
+            2 => StopReason::Shutdown,
+            _ => StopReason::None,
+        }
+    }
+
+    /// Fraction done, if running.
+    pub fn fraction(&self) -> f64 {
+        self.lock().fraction
+    }
+}
+
+/// All live jobs.
+#[derive(Debug, Default)]
+pub struct Hub {
+    jobs: Mutex<HashMap<Uuid, Arc<LiveJob>>>,
+}
+
+impl Hub {
+    fn map(&self) -> std::sync::MutexGuard<'_, HashMap<Uuid, Arc<LiveJob>>> {
+        self.jobs.lock().unwrap_or_else(|p| p.into_inner())
+    }
+
+    /// The live job for `id`, created if missing.
+    pub fn open(&self, id: Uuid) -> Arc<LiveJob> {
+        self.map()
+            .entry(id)
+            .or_insert_with(|| Arc::new(LiveJob::new(id)))
+            .clone()
+    }
+
+    /// The live job for `id`, if there is one.
+    pub fn get(&self, id: Uuid) -> Option<Arc<LiveJob>> {
+        self.map().get(&id).cloned()
+    }
+
+    /// Forget a job that has ended (its subscribers keep their receivers).
+    pub fn close(&self, id: Uuid) {
+        self.map().remove(&id);
+    }
+
+    /// Every live job.
+    pub fn all(&self) -> Vec<Arc<LiveJob>> {
+        self.map().values().cloned().collect()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn cancellation_wins_over_shutdown() {
+        let j = LiveJob::new(Uuid::new_v4());
+        assert_eq!(j.stop_reason(), StopReason::None);
+        j.request_stop(StopReason::Shutdown);
+        assert_eq!(j.stop_reason(), StopReason::Shutdown);
+        j.request_stop(StopReason::Cancelled);
+        assert_eq!(j.stop_reason(), StopReason::Cancelled);
+        j.request_stop(StopReason::Shutdown);
+        assert_eq!(j.stop_reason(), StopReason::Cancelled);
+    }
+
+    #[tokio::test]
+    async fn a_slow_subscriber_lags_but_never_blocks_the_sender() {
+        let j = LiveJob::new(Uuid::new_v4());
+        let (mut rx, snap) = j.subscribe();
+        assert_eq!(snap.status, Some(JobStatus::Queued));
+        let s = Sample::default();
+        for _ in 0..(CHANNEL_CAPACITY + 100) {
+            j.sample(&s);
+        }
+        match rx.recv().await {
+            Err(broadcast::error::RecvError::Lagged(n)) => assert_eq!(n, 100),
+            other => panic!("expected lag, got {other:?}"),
+        }
+    }
+}

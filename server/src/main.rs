@@ -1,0 +1,123 @@
+//! `seasim-server`: the seasim HTTP/WebSocket service.
+//!
+//! `seasim-server` serves until SIGTERM or Ctrl-C; `seasim-server demo` starts the server, runs the
+//! paper's scenario through its HTTP API end to end, prints the metrics and stops.
+
+use clap::{Parser, Subcommand};
+use seasim_server::{Config, engine_runner, start};
+use std::process::ExitCode;
+use std::time::Duration;
+
+#[derive(Debug, Parser)]
+#[command(name = "seasim-server", version, about = "Simulation service for an SEA-driven humanoid hip joint")]
+struct Cli {
+    #[command(flatten)]
+    config: Config,
+    #[command(subcommand)]
+    command: Option<Command>,
+}
+
+#[derive(Debug, Subcommand)]
+enum Command {
+    /// Start the server, submit the paper's scenario over HTTP, wait, print its result, stop.
+    Demo,
+}
+
+async fn shutdown_signal() {
+    let ctrl_c = async {
+        let _ = tokio::signal::ctrl_c().await;
+    };
+    #[cfg(unix)]
+    let term = async {
+        match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
+            Ok(mut s) => {
+                s.recv().await;
+            }
+            Err(_) => std::future::pending::<()>().await,
+        }
+    };
+    #[cfg(not(unix))]
+    let term = std::future::pending::<()>();
+    tokio::select! {
+        _ = ctrl_c => {}
+        _ = term => {}
+    }
+}
+
+async fn demo(base: &str) -> Result<String, String> {
+    let http = reqwest::Client::new();
+    let err = |e: reqwest::Error| e.to_string();
+    let accepted: serde_json::Value = http
+        .post(format!("{base}/v1/jobs"))
+        .header("content-type", "application/json")
+        .body("{}")
+        .send()
+        .await
+        .map_err(err)?
+        .error_for_status()
+        .map_err(err)?
+        .json()
+        .await
+        .map_err(err)?;
+    let id = accepted["id"].as_str().ok_or("no job id in the answer")?.to_string();
+    eprintln!("submitted the paper's scenario as job {id}");
+    let mut last = -1.0;
+    loop {
+        let job: serde_json::Value = http
+            .get(format!("{base}/v1/jobs/{id}"))
+            .send()
+            .await
+            .map_err(err)?
+            .json()
+            .await
+            .map_err(err)?;
+        let status = job["status"].as_str().unwrap_or("?");
+        let progress = job["progress"].as_f64().unwrap_or(0.0);
+        if progress - last >= 0.25 || status != "running" && status != "queued" {
+            eprintln!("job {id}: {status} {:.0} %", progress * 100.0);
+            last = progress;
+        }
+        if !matches!(status, "queued" | "running") {
+            return serde_json::to_string_pretty(&job["result"]).map_err(|e| e.to_string());
+        }
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+}
+
+#[tokio::main]
+async fn main() -> ExitCode {
+    tracing_subscriber::fmt()
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env()
+                .unwrap_or_else(|_| "info,tower_http=warn,sqlx=warn".into()),
+        )
+        .with_writer(std::io::stderr)
+        .init();
+    let cli = Cli::parse();
+    let server = match start(cli.config, engine_runner()).await {
+        Ok(s) => s,
+        Err(e) => {
+            eprintln!("seasim-server: {e}");
+            return ExitCode::from(1);
+        }
+    };
+    let code = match cli.command {
+        Some(Command::Demo) => match demo(&server.url()).await {
+            Ok(result) => {
+                println!("{result}");
+                ExitCode::SUCCESS
+            }
+            Err(e) => {
+                eprintln!("seasim-server demo: {e}");
+                ExitCode::from(1)
+            }
+        },
+        None => {
+            shutdown_signal().await;
+            tracing::info!("shutting down");
+            ExitCode::SUCCESS
+        }
+    };
+    server.shutdown().await;
+    code
+}

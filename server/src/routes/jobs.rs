@@ -1,0 +1,389 @@
+//! `/v1/jobs`: submit, inspect, list, cancel, and fetch traces.
+
+use crate::error::AppError;
+use crate::live::{LiveMsg, StopReason};
+use crate::state::{AppState, now_ms};
+use crate::store::{JobRecord, JobStatus, ListFilter, NewJob};
+use crate::trace;
+use axum::Json;
+use axum::body::Bytes;
+use axum::extract::rejection::BytesRejection;
+use axum::extract::{Path, Query, State};
+use axum::http::{HeaderMap, HeaderValue, StatusCode, header};
+use axum::response::{IntoResponse, Response};
+use seasim_api::{RunResult, parse_scenario};
+use serde::{Deserialize, Serialize};
+use utoipa::{IntoParams, ToSchema};
+use uuid::Uuid;
+
+/// Links of a job.
+#[derive(Debug, Serialize, Deserialize, ToSchema)]
+pub struct JobLinks {
+    /// This job.
+    #[serde(rename = "self")]
+    pub self_: String,
+    /// Its live WebSocket stream.
+    pub stream: String,
+    /// Its telemetry.
+    pub trace: String,
+}
+
+impl JobLinks {
+    fn new(id: Uuid) -> Self {
+        Self {
+            self_: format!("/v1/jobs/{id}"),
+            stream: format!("/v1/jobs/{id}/stream"),
+            trace: format!("/v1/jobs/{id}/trace"),
+        }
+    }
+}
+
+/// Answer to a submission.
+#[derive(Debug, Serialize, Deserialize, ToSchema)]
+pub struct JobAccepted {
+    /// The job's id.
+    pub id: Uuid,
+    /// Always `queued`.
+    pub status: JobStatus,
+    /// Where to look next.
+    pub links: JobLinks,
+}
+
+/// A job as the API shows it.
+#[derive(Debug, Serialize, Deserialize, ToSchema)]
+pub struct JobView {
+    /// Id.
+    pub id: Uuid,
+    /// Label.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub name: Option<String>,
+    /// Status.
+    pub status: JobStatus,
+    /// Fraction of the simulated duration done (1 when ended).
+    pub progress: f64,
+    /// Submission time (ms since the Unix epoch).
+    pub created_ms: i64,
+    /// Start of the last attempt (ms).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub started_ms: Option<i64>,
+    /// End (ms).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub finished_ms: Option<i64>,
+    /// Wall time of the last attempt (s).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub wall_s: Option<f64>,
+    /// Attempts started (more than one after a restart).
+    pub attempts: i64,
+    /// Owning sweep.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub sweep_id: Option<Uuid>,
+    /// Status and metrics, when it ran.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub result: Option<RunResult>,
+    /// Why it failed.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub error: Option<String>,
+    /// Links.
+    pub links: JobLinks,
+}
+
+impl JobView {
+    /// The view of a stored job, with live progress when it runs.
+    pub fn new(state: &AppState, r: JobRecord) -> Self {
+        let progress = if r.status.is_final() {
+            1.0
+        } else {
+            state.hub.get(r.id).map_or(0.0, |l| l.fraction())
+        };
+        let wall_s = match (r.started_ms, r.finished_ms) {
+            (Some(a), Some(b)) => Some((b - a) as f64 / 1000.0),
+            _ => None,
+        };
+        Self {
+            id: r.id,
+            name: r.name,
+            status: r.status,
+            progress,
+            created_ms: r.created_ms,
+            started_ms: r.started_ms,
+            finished_ms: r.finished_ms,
+            wall_s,
+            attempts: r.attempts,
+            sweep_id: r.sweep_id,
+            result: r.result.as_deref().and_then(|s| serde_json::from_str(s).ok()),
+            error: r.error,
+            links: JobLinks::new(r.id),
+        }
+    }
+}
+
+/// Parse and validate a scenario body into a job row.
+pub fn new_job(state: &AppState, text: &str, sweep_id: Option<Uuid>) -> Result<NewJob, AppError> {
+    let spec = parse_scenario(text).map_err(AppError::Malformed)?;
+    spec.compile_with(&state.limits).map_err(AppError::Invalid)?;
+    Ok(NewJob {
+        id: Uuid::new_v4(),
+        name: spec.name.clone(),
+        scenario: serde_json::to_string(&spec).map_err(|e| AppError::Internal(e.to_string()))?,
+        sweep_id,
+        created_ms: now_ms(),
+    })
+}
+
+/// Store jobs and wake the workers, with queue room reserved first: a refused submission writes
+/// nothing.
+pub async fn enqueue(state: &AppState, jobs: &[NewJob]) -> Result<(), AppError> {
+    state.queue.reserve(jobs.len())?;
+    if let Err(e) = state.store.insert_jobs(jobs).await {
+        state.queue.release(jobs.len());
+        return Err(e.into());
+    }
+    after_insert(state, jobs);
+    Ok(())
+}
+
+/// Open live channels for freshly stored jobs and wake workers.
+pub fn after_insert(state: &AppState, jobs: &[NewJob]) {
+    for j in jobs {
+        state.hub.open(j.id);
+    }
+    state.queue.notify.notify_one();
+}
+
+fn parse_id(id: &str) -> Result<Uuid, AppError> {
+    Uuid::parse_str(id).map_err(|_| AppError::NotFound(format!("job {id}")))
+}
+
+/// Submit a scenario.
+#[utoipa::path(post, path = "/v1/jobs", request_body = seasim_api::ScenarioSpec,
+    responses(
+        (status = 202, description = "Accepted and queued", body = JobAccepted),
+        (status = 400, description = "Malformed JSON, unknown field or wrong type"),
+        (status = 413, description = "Body too large"),
+        (status = 422, description = "A field cannot be run (range, stability bound, limits)"),
+        (status = 429, description = "Queue full; see Retry-After"),
+    ), tag = "jobs")]
+pub async fn submit(
+    State(state): State<AppState>,
+    body: Result<Bytes, BytesRejection>,
+) -> Result<Response, AppError> {
+    if state.is_shutting_down() {
+        return Err(AppError::Unavailable("the server is shutting down".into()));
+    }
+    let text = super::body(body, state.config.body_limit)?;
+    let job = new_job(&state, &text, None)?;
+    enqueue(&state, std::slice::from_ref(&job)).await?;
+    let location = format!("/v1/jobs/{}", job.id);
+    let mut resp = (
+        StatusCode::ACCEPTED,
+        Json(JobAccepted {
+            id: job.id,
+            status: JobStatus::Queued,
+            links: JobLinks::new(job.id),
+        }),
+    )
+        .into_response();
+    if let Ok(v) = HeaderValue::from_str(&location) {
+        resp.headers_mut().insert(header::LOCATION, v);
+    }
+    Ok(resp)
+}
+
+/// One job: status, progress, timing and, when done, its result.
+#[utoipa::path(get, path = "/v1/jobs/{id}", params(("id" = Uuid, Path, description = "Job id")),
+    responses((status = 200, body = JobView), (status = 404, description = "No such job")), tag = "jobs")]
+pub async fn get(State(state): State<AppState>, Path(id): Path<String>) -> Result<Json<JobView>, AppError> {
+    let id = parse_id(&id)?;
+    let rec = state
+        .store
+        .get_job(id)
+        .await?
+        .ok_or_else(|| AppError::NotFound(format!("job {id}")))?;
+    Ok(Json(JobView::new(&state, rec)))
+}
+
+/// Listing parameters.
+#[derive(Debug, Deserialize, IntoParams)]
+#[into_params(parameter_in = Query)]
+pub struct ListQuery {
+    /// Only jobs with this status.
+    pub status: Option<String>,
+    /// Page size (1-1000, default 50).
+    pub limit: Option<i64>,
+    /// Jobs to skip (default 0).
+    pub offset: Option<i64>,
+}
+
+/// A page of jobs.
+#[derive(Debug, Serialize, Deserialize, ToSchema)]
+pub struct JobPage {
+    /// Jobs, newest first.
+    pub jobs: Vec<JobView>,
+    /// Jobs matching the filter.
+    pub total: i64,
+    /// Offset of the next page, if any.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub next_offset: Option<i64>,
+}
+
+/// Jobs, newest first.
+#[utoipa::path(get, path = "/v1/jobs", params(ListQuery), responses((status = 200, body = JobPage)), tag = "jobs")]
+pub async fn list(
+    State(state): State<AppState>,
+    Query(q): Query<ListQuery>,
+) -> Result<Json<JobPage>, AppError> {
+    let status = q
+        .status
+        .as_deref()
+        .map(|s| {
+            JobStatus::parse(s).ok_or_else(|| AppError::BadQuery {
+                field: "status".into(),
+                reason: format!(
+                    "unknown status `{s}`; one of queued, running, succeeded, diverged, failed, cancelled"
+                ),
+            })
+        })
+        .transpose()?;
+    let limit = q.limit.unwrap_or(50);
+    if !(1..=1000).contains(&limit) {
+        return Err(AppError::BadQuery {
+            field: "limit".into(),
+            reason: format!("must be between 1 and 1000, got {limit}"),
+        });
+    }
+    let offset = q.offset.unwrap_or(0);
+    if offset < 0 {
+        return Err(AppError::BadQuery {
+            field: "offset".into(),
+            reason: format!("must be >= 0, got {offset}"),
+        });
+    }
+    let (rows, total) = state
+        .store
+        .list_jobs(&ListFilter {
+            status,
+            limit,
+            offset,
+        })
+        .await?;
+    let n = rows.len() as i64;
+    Ok(Json(JobPage {
+        jobs: rows.into_iter().map(|r| JobView::new(&state, r)).collect(),
+        total,
+        next_offset: (offset + n < total).then_some(offset + n),
+    }))
+}
+
+/// Answer to a cancellation.
+#[derive(Debug, Serialize, Deserialize, ToSchema)]
+pub struct CancelAnswer {
+    /// The job.
+    pub id: Uuid,
+    /// `cancelled` (it was queued) or `cancelling` (it was running and stops within milliseconds).
+    pub status: String,
+}
+
+/// Cancel a job.
+#[utoipa::path(delete, path = "/v1/jobs/{id}", params(("id" = Uuid, Path, description = "Job id")),
+    responses((status = 200, body = CancelAnswer, description = "Cancelled while queued"),
+              (status = 202, body = CancelAnswer, description = "Running; stopping"),
+              (status = 404, description = "No such job"), (status = 409, description = "Already ended")), tag = "jobs")]
+pub async fn cancel(State(state): State<AppState>, Path(id): Path<String>) -> Result<Response, AppError> {
+    let id = parse_id(&id)?;
+    let rec = state
+        .store
+        .get_job(id)
+        .await?
+        .ok_or_else(|| AppError::NotFound(format!("job {id}")))?;
+    if rec.status.is_final() {
+        return Err(AppError::Conflict(format!(
+            "job {id} has already ended ({})",
+            rec.status.as_str()
+        )));
+    }
+    if state.store.cancel_queued(id, now_ms()).await? {
+        state.queue.release(1);
+        let live = state.hub.open(id);
+        live.finish(LiveMsg::Final {
+            status: JobStatus::Cancelled,
+            result: None,
+            error: None,
+        });
+        state.hub.close(id);
+        return Ok((
+            StatusCode::OK,
+            Json(CancelAnswer {
+                id,
+                status: "cancelled".into(),
+            }),
+        )
+            .into_response());
+    }
+    // Not queued any more: it is running (or just ended).
+    match state.hub.get(id) {
+        Some(live) => {
+            live.request_stop(StopReason::Cancelled);
+            Ok((
+                StatusCode::ACCEPTED,
+                Json(CancelAnswer {
+                    id,
+                    status: "cancelling".into(),
+                }),
+            )
+                .into_response())
+        }
+        None => Err(AppError::Conflict(format!("job {id} has already ended"))),
+    }
+}
+
+/// Trace format.
+#[derive(Debug, Deserialize, IntoParams)]
+#[into_params(parameter_in = Query)]
+pub struct TraceQuery {
+    /// `json` (columns) or `csv`; default from `Accept`, else JSON.
+    pub format: Option<String>,
+}
+
+/// A job's telemetry, as columnar JSON or CSV.
+#[utoipa::path(get, path = "/v1/jobs/{id}/trace", params(("id" = Uuid, Path, description = "Job id"), TraceQuery),
+    responses((status = 200, description = "JSON `{t: [...], phi_d: [...], ...}` or CSV"),
+              (status = 404, description = "No such job or no trace"), (status = 409, description = "Not finished yet")), tag = "jobs")]
+pub async fn trace(
+    State(state): State<AppState>,
+    Path(id): Path<String>,
+    Query(q): Query<TraceQuery>,
+    headers: HeaderMap,
+) -> Result<Response, AppError> {
+    let id = parse_id(&id)?;
+    let csv = match q.format.as_deref() {
+        Some("csv") => true,
+        Some("json") => false,
+        Some(other) => {
+            return Err(AppError::BadQuery {
+                field: "format".into(),
+                reason: format!("unknown format `{other}`; `json` or `csv`"),
+            });
+        }
+        None => headers
+            .get(header::ACCEPT)
+            .and_then(|v| v.to_str().ok())
+            .is_some_and(|a| a.contains("text/csv")),
+    };
+    let rec = state
+        .store
+        .get_job(id)
+        .await?
+        .ok_or_else(|| AppError::NotFound(format!("job {id}")))?;
+    let Some(buf) = state.store.get_trace(id).await? else {
+        return Err(if rec.status.is_final() {
+            AppError::NotFound(format!("trace of job {id} (it ended {} without one)", rec.status.as_str()))
+        } else {
+            AppError::Conflict(format!("job {id} is {}; its trace is stored when it ends", rec.status.as_str()))
+        });
+    };
+    Ok(if csv {
+        ([(header::CONTENT_TYPE, "text/csv; charset=utf-8")], trace::to_csv(&buf)).into_response()
+    } else {
+        Json(trace::to_json(&buf)).into_response()
+    })
+}

@@ -1,0 +1,85 @@
+//! Operations: health, readiness, Prometheus metrics, the OpenAPI document.
+
+use crate::error::AppError;
+use crate::state::AppState;
+use crate::store::JobStatus;
+use axum::Json;
+use axum::extract::State;
+use axum::http::header;
+use axum::response::IntoResponse;
+use serde_json::json;
+use utoipa::OpenApi;
+
+/// Liveness: the process answers.
+#[utoipa::path(get, path = "/healthz", responses((status = 200, description = "Alive")), tag = "ops")]
+pub async fn healthz() -> impl IntoResponse {
+    Json(json!({"status": "ok"}))
+}
+
+/// Readiness: the store answers and the server is not shutting down.
+#[utoipa::path(get, path = "/readyz", responses((status = 200, description = "Ready"), (status = 503, description = "Not ready")), tag = "ops")]
+pub async fn readyz(State(state): State<AppState>) -> Result<impl IntoResponse, AppError> {
+    if state.is_shutting_down() {
+        return Err(AppError::Unavailable("shutting down".into()));
+    }
+    state
+        .store
+        .ping()
+        .await
+        .map_err(|e| AppError::Unavailable(e.to_string()))?;
+    Ok(Json(json!({
+        "status": "ready",
+        "workers": state.config.worker_count(),
+        "queue_depth": state.queue.depth(),
+        "queue_capacity": state.queue.capacity(),
+    })))
+}
+
+/// Prometheus metrics.
+#[utoipa::path(get, path = "/metrics", responses((status = 200, description = "Prometheus text format")), tag = "ops")]
+pub async fn metrics(State(state): State<AppState>) -> Result<impl IntoResponse, AppError> {
+    let counts = state.store.count_by_status().await?;
+    let jobs: Vec<(&str, i64)> = JobStatus::ALL
+        .iter()
+        .map(|s| {
+            let n = counts.iter().find(|(c, _)| c == s).map_or(0, |(_, n)| *n);
+            (s.as_str(), n)
+        })
+        .collect();
+    let text = state.stats.render(
+        &jobs,
+        state.queue.depth(),
+        state.queue.capacity(),
+        state.config.worker_count(),
+    );
+    Ok(([(header::CONTENT_TYPE, "text/plain; version=0.0.4")], text))
+}
+
+/// The API's OpenAPI 3 document, generated from the wire types.
+#[derive(Debug, OpenApi)]
+#[openapi(
+    info(title = "seasim", description = "Simulation service for an SEA-driven humanoid hip joint under backstepping sliding-mode control."),
+    paths(
+        crate::routes::jobs::submit,
+        crate::routes::jobs::list,
+        crate::routes::jobs::get,
+        crate::routes::jobs::cancel,
+        crate::routes::jobs::trace,
+        crate::routes::sweeps::submit,
+        crate::routes::sweeps::get,
+        crate::routes::sweeps::results_csv,
+        healthz, readyz, metrics,
+    ),
+    components(schemas(
+        seasim_api::ScenarioSpec, seasim_api::RunResult, seasim_api::FieldError, seasim_api::SweepSpec,
+        crate::routes::jobs::JobView, crate::routes::jobs::JobAccepted, crate::routes::jobs::JobPage,
+        crate::routes::sweeps::SweepView, crate::routes::sweeps::SweepAccepted,
+    )),
+    tags((name = "jobs"), (name = "sweeps"), (name = "ops"))
+)]
+pub struct ApiDoc;
+
+/// `GET /openapi.json`.
+pub async fn openapi() -> impl IntoResponse {
+    Json(ApiDoc::openapi())
+}

@@ -1,0 +1,339 @@
+//! `/v1/sweeps`: many points of one base scenario, run as jobs, read back as one table.
+
+use crate::error::AppError;
+use crate::routes::jobs::after_insert;
+use crate::state::{AppState, now_ms};
+use crate::store::{JobStatus, NewJob, NewSweep, SweepPointRecord};
+use axum::Json;
+use axum::body::Bytes;
+use axum::extract::rejection::BytesRejection;
+use axum::extract::{Path, Query, State};
+use axum::http::{StatusCode, header};
+use axum::response::{IntoResponse, Response};
+use seasim_api::{FieldError, MetricsReport, RunResult, SweepSpec};
+use serde::{Deserialize, Serialize};
+use std::collections::HashMap;
+use utoipa::{IntoParams, ToSchema};
+use uuid::Uuid;
+
+/// Answer to a sweep submission.
+#[derive(Debug, Serialize, Deserialize, ToSchema)]
+pub struct SweepAccepted {
+    /// The sweep's id.
+    pub id: Uuid,
+    /// Points in the sweep.
+    pub points: usize,
+    /// Distinct scenarios among them (each runs once).
+    pub unique_points: usize,
+    /// The sweep and its table.
+    pub links: SweepLinks,
+}
+
+/// Links of a sweep.
+#[derive(Debug, Serialize, Deserialize, ToSchema)]
+pub struct SweepLinks {
+    /// Progress and results table.
+    #[serde(rename = "self")]
+    pub self_: String,
+    /// The table as CSV.
+    pub results_csv: String,
+}
+
+/// Submit a sweep.
+#[utoipa::path(post, path = "/v1/sweeps", request_body = SweepSpec,
+    responses((status = 202, body = SweepAccepted), (status = 400, description = "Malformed"),
+              (status = 422, description = "An axis or a point is invalid"), (status = 429, description = "Queue full")), tag = "sweeps")]
+pub async fn submit(
+    State(state): State<AppState>,
+    body: Result<Bytes, BytesRejection>,
+) -> Result<Response, AppError> {
+    if state.is_shutting_down() {
+        return Err(AppError::Unavailable("the server is shutting down".into()));
+    }
+    let text = super::body(body, state.config.body_limit)?;
+    let de = &mut serde_json::Deserializer::from_str(&text);
+    let spec: SweepSpec = serde_path_to_error_compat(de)?;
+    let points = spec.expand(&state.limits).map_err(AppError::Invalid)?;
+    let sweep_id = Uuid::new_v4();
+    let created_ms = now_ms();
+    let mut by_key: HashMap<&str, Uuid> = HashMap::new();
+    let mut jobs: Vec<NewJob> = Vec::new();
+    let mut rows = Vec::with_capacity(points.len());
+    for p in &points {
+        let job_id = *by_key.entry(p.key.as_str()).or_insert_with(|| {
+            let id = Uuid::new_v4();
+            jobs.push(NewJob {
+                id,
+                name: Some(
+                    spec.name
+                        .as_deref()
+                        .map_or_else(|| format!("sweep {sweep_id} point {}", p.index), |n| format!("{n} #{}", p.index)),
+                ),
+                scenario: p.key.clone(),
+                sweep_id: Some(sweep_id),
+                created_ms,
+            });
+            id
+        });
+        rows.push(SweepPointRecord {
+            index: p.index as i64,
+            values: p.values.clone(),
+            job_id,
+        });
+    }
+    state.queue.reserve(jobs.len())?;
+    let sweep = NewSweep {
+        id: sweep_id,
+        name: spec.name.clone(),
+        spec: text.clone(),
+        axes: spec.axes.iter().map(|a| a.path.clone()).collect(),
+        created_ms,
+    };
+    if let Err(e) = state.store.insert_sweep(&sweep, &rows, &jobs).await {
+        state.queue.release(jobs.len());
+        return Err(e.into());
+    }
+    after_insert(&state, &jobs);
+    Ok((
+        StatusCode::ACCEPTED,
+        Json(SweepAccepted {
+            id: sweep_id,
+            points: points.len(),
+            unique_points: jobs.len(),
+            links: SweepLinks {
+                self_: format!("/v1/sweeps/{sweep_id}"),
+                results_csv: format!("/v1/sweeps/{sweep_id}/results.csv"),
+            },
+        }),
+    )
+        .into_response())
+}
+
+fn serde_path_to_error_compat(
+    de: &mut serde_json::Deserializer<serde_json::de::StrRead<'_>>,
+) -> Result<SweepSpec, AppError> {
+    serde_path_to_error::deserialize(de).map_err(|e| {
+        let path = e.path().to_string();
+        let field = if path == "." { String::new() } else { path };
+        AppError::Malformed(FieldError::new(field, e.into_inner().to_string()))
+    })
+}
+
+/// Table options.
+#[derive(Debug, Deserialize, IntoParams)]
+#[into_params(parameter_in = Query)]
+pub struct TableQuery {
+    /// Sort rows by this metric (any key of the metrics object); default by point index.
+    pub sort: Option<String>,
+    /// `asc` (default) or `desc`.
+    pub order: Option<String>,
+}
+
+/// One row of a sweep's table.
+#[derive(Debug, Serialize, Deserialize, ToSchema)]
+pub struct SweepRow {
+    /// Point index.
+    pub index: i64,
+    /// Axis path -> value.
+    pub values: serde_json::Map<String, serde_json::Value>,
+    /// The job that ran it (shared by identical points).
+    pub job_id: Uuid,
+    /// Its status.
+    pub status: JobStatus,
+    /// Its metrics, when it ran.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub metrics: Option<MetricsReport>,
+    /// Divergence or failure message.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub message: Option<String>,
+}
+
+/// A sweep's progress and table.
+#[derive(Debug, Serialize, Deserialize, ToSchema)]
+pub struct SweepView {
+    /// Id.
+    pub id: Uuid,
+    /// Label.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub name: Option<String>,
+    /// Axis paths.
+    pub axes: Vec<String>,
+    /// Points.
+    pub points: usize,
+    /// Distinct jobs.
+    pub unique_points: usize,
+    /// Points whose job has ended.
+    pub done: usize,
+    /// `done / points`.
+    pub progress: f64,
+    /// Points by status.
+    pub by_status: HashMap<String, usize>,
+    /// One row per point.
+    pub rows: Vec<SweepRow>,
+}
+
+/// The metric names a table can be sorted by, in column order.
+pub const METRIC_KEYS: [&str; 17] = [
+    "max_abs_error_rad",
+    "max_abs_error_after_transient_rad",
+    "rms_error_rad",
+    "iae_rad_s",
+    "ise_rad2_s",
+    "itae_rad_s2",
+    "settling_time_s",
+    "overshoot_rad",
+    "overshoot_ratio",
+    "max_rel_error_after_transient",
+    "peak_abs_delta_m",
+    "peak_abs_u_eq_m_s2",
+    "rms_u_eq_m_s2",
+    "total_variation_u_eq_m_s2",
+    "window_s",
+    "steps",
+    "rhs_evals",
+];
+
+fn metric(m: &MetricsReport, key: &str) -> Option<f64> {
+    serde_json::to_value(m).ok()?.get(key)?.as_f64()
+}
+
+async fn build(state: &AppState, id: &str, q: &TableQuery) -> Result<SweepView, AppError> {
+    let id = Uuid::parse_str(id).map_err(|_| AppError::NotFound(format!("sweep {id}")))?;
+    let sweep = state
+        .store
+        .get_sweep(id)
+        .await?
+        .ok_or_else(|| AppError::NotFound(format!("sweep {id}")))?;
+    let mut ids: Vec<Uuid> = sweep.points.iter().map(|p| p.job_id).collect();
+    ids.sort();
+    ids.dedup();
+    let jobs: HashMap<Uuid, _> = state
+        .store
+        .get_jobs(&ids)
+        .await?
+        .into_iter()
+        .map(|j| (j.id, j))
+        .collect();
+    let mut by_status: HashMap<String, usize> = HashMap::new();
+    let mut done = 0;
+    let mut rows = Vec::with_capacity(sweep.points.len());
+    for p in &sweep.points {
+        let job = jobs
+            .get(&p.job_id)
+            .ok_or_else(|| AppError::Internal(format!("sweep {id} lost job {}", p.job_id)))?;
+        let result: Option<RunResult> = job.result.as_deref().and_then(|s| serde_json::from_str(s).ok());
+        *by_status.entry(job.status.as_str().to_string()).or_default() += 1;
+        if job.status.is_final() {
+            done += 1;
+        }
+        rows.push(SweepRow {
+            index: p.index,
+            values: sweep
+                .axes
+                .iter()
+                .zip(&p.values)
+                .map(|(a, v)| (a.clone(), serde_json::Value::from(*v)))
+                .collect(),
+            job_id: p.job_id,
+            status: job.status,
+            metrics: result.as_ref().map(|r| r.metrics),
+            message: result.and_then(|r| r.message).or_else(|| job.error.clone()),
+        });
+    }
+    if let Some(key) = &q.sort {
+        if !METRIC_KEYS.contains(&key.as_str()) {
+            return Err(AppError::BadQuery {
+                field: "sort".into(),
+                reason: format!("unknown metric `{key}`; one of {}", METRIC_KEYS.join(", ")),
+            });
+        }
+        let desc = match q.order.as_deref() {
+            None | Some("asc") => false,
+            Some("desc") => true,
+            Some(o) => {
+                return Err(AppError::BadQuery {
+                    field: "order".into(),
+                    reason: format!("`{o}` is neither `asc` nor `desc`"),
+                });
+            }
+        };
+        // Rows without the metric (not run yet, null) go last either way.
+        rows.sort_by(|a, b| {
+            let va = a.metrics.as_ref().and_then(|m| metric(m, key));
+            let vb = b.metrics.as_ref().and_then(|m| metric(m, key));
+            match (va, vb) {
+                (Some(x), Some(y)) => {
+                    let o = x.total_cmp(&y);
+                    if desc { o.reverse() } else { o }
+                }
+                (Some(_), None) => std::cmp::Ordering::Less,
+                (None, Some(_)) => std::cmp::Ordering::Greater,
+                (None, None) => a.index.cmp(&b.index),
+            }
+        });
+    }
+    let points = sweep.points.len();
+    Ok(SweepView {
+        id,
+        name: sweep.name,
+        axes: sweep.axes,
+        points,
+        unique_points: ids.len(),
+        done,
+        progress: if points > 0 { done as f64 / points as f64 } else { 1.0 },
+        by_status,
+        rows,
+    })
+}
+
+/// A sweep's progress and results table.
+#[utoipa::path(get, path = "/v1/sweeps/{id}", params(("id" = Uuid, Path, description = "Sweep id"), TableQuery),
+    responses((status = 200, body = SweepView), (status = 404, description = "No such sweep")), tag = "sweeps")]
+pub async fn get(
+    State(state): State<AppState>,
+    Path(id): Path<String>,
+    Query(q): Query<TableQuery>,
+) -> Result<Json<SweepView>, AppError> {
+    Ok(Json(build(&state, &id, &q).await?))
+}
+
+/// The results table as CSV: index, one column per axis, job, status, then every metric.
+#[utoipa::path(get, path = "/v1/sweeps/{id}/results.csv", params(("id" = Uuid, Path, description = "Sweep id"), TableQuery),
+    responses((status = 200, description = "CSV table"), (status = 404, description = "No such sweep")), tag = "sweeps")]
+pub async fn results_csv(
+    State(state): State<AppState>,
+    Path(id): Path<String>,
+    Query(q): Query<TableQuery>,
+) -> Result<Response, AppError> {
+    let v = build(&state, &id, &q).await?;
+    let mut out = String::from("index");
+    for a in &v.axes {
+        out.push(',');
+        out.push_str(a);
+    }
+    out.push_str(",job_id,status");
+    for k in METRIC_KEYS {
+        out.push(',');
+        out.push_str(k);
+    }
+    out.push('\n');
+    for r in &v.rows {
+        out.push_str(&r.index.to_string());
+        for a in &v.axes {
+            out.push(',');
+            out.push_str(&r.values.get(a).and_then(|x| x.as_f64()).map_or(String::new(), |x| x.to_string()));
+        }
+        out.push(',');
+        out.push_str(&r.job_id.to_string());
+        out.push(',');
+        out.push_str(r.status.as_str());
+        for k in METRIC_KEYS {
+            out.push(',');
+            if let Some(x) = r.metrics.as_ref().and_then(|m| metric(m, k)) {
+                out.push_str(&x.to_string());
+            }
+        }
+        out.push('\n');
+    }
+    Ok(([(header::CONTENT_TYPE, "text/csv; charset=utf-8")], out).into_response())
+}

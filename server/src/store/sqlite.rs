@@ -1,0 +1,331 @@
+//! The embedded default store: one SQLite file (WAL mode) through sqlx.
+
+use super::{
+    Completion, JobRecord, JobStatus, ListFilter, NewJob, NewSweep, Store, StoreError,
+    StoreResult, SweepPointRecord, SweepRecord,
+};
+use async_trait::async_trait;
+use sqlx::sqlite::{SqliteConnectOptions, SqliteJournalMode, SqlitePoolOptions, SqliteSynchronous};
+use sqlx::{Row, SqlitePool};
+use std::path::Path;
+use std::str::FromStr;
+use std::time::Duration;
+use uuid::Uuid;
+
+/// Schema, applied idempotently at open.
+const SCHEMA: &[&str] = &[
+    "CREATE TABLE IF NOT EXISTS jobs (
+        seq INTEGER PRIMARY KEY AUTOINCREMENT,
+        id TEXT NOT NULL UNIQUE,
+        status TEXT NOT NULL,
+        name TEXT,
+        scenario TEXT NOT NULL,
+        sweep_id TEXT,
+        created_ms INTEGER NOT NULL,
+        started_ms INTEGER,
+        finished_ms INTEGER,
+        attempts INTEGER NOT NULL DEFAULT 0,
+        result TEXT,
+        error TEXT
+    )",
+    "CREATE INDEX IF NOT EXISTS jobs_status_seq ON jobs (status, seq)",
+    "CREATE TABLE IF NOT EXISTS traces (
+        job_id TEXT PRIMARY KEY,
+        samples BLOB NOT NULL
+    )",
+    "CREATE TABLE IF NOT EXISTS sweeps (
+        id TEXT PRIMARY KEY,
+        name TEXT,
+        spec TEXT NOT NULL,
+        axes TEXT NOT NULL,
+        created_ms INTEGER NOT NULL
+    )",
+    "CREATE TABLE IF NOT EXISTS sweep_points (
+        sweep_id TEXT NOT NULL,
+        idx INTEGER NOT NULL,
+        vals TEXT NOT NULL,
+        job_id TEXT NOT NULL,
+        PRIMARY KEY (sweep_id, idx)
+    )",
+];
+
+/// Jobs and sweeps in a SQLite file.
+#[derive(Debug, Clone)]
+pub struct SqliteStore {
+    pool: SqlitePool,
+}
+
+impl SqliteStore {
+    /// Open (creating if needed) the database file at `path`.
+    pub async fn open(path: &Path) -> StoreResult<Self> {
+        let opts = SqliteConnectOptions::from_str(&format!("sqlite://{}", path.display()))
+            .map_err(StoreError::from)?
+            .create_if_missing(true)
+            .journal_mode(SqliteJournalMode::Wal)
+            // WAL + NORMAL: a committed transaction survives a process crash (SIGKILL); only an OS
+            // crash or power loss can lose the last commits.
+            .synchronous(SqliteSynchronous::Normal)
+            .busy_timeout(Duration::from_secs(10));
+        let pool = SqlitePoolOptions::new()
+            .max_connections(8)
+            .connect_with(opts)
+            .await?;
+        for stmt in SCHEMA {
+            sqlx::query(stmt).execute(&pool).await?;
+        }
+        Ok(Self { pool })
+    }
+}
+
+fn uuid(s: &str) -> StoreResult<Uuid> {
+    Uuid::parse_str(s).map_err(|e| StoreError(format!("bad uuid {s}: {e}")))
+}
+
+const JOB_COLS: &str = "seq, id, status, name, scenario, sweep_id, created_ms, started_ms, \
+                        finished_ms, attempts, result, error";
+
+fn job_row(r: &sqlx::sqlite::SqliteRow) -> StoreResult<JobRecord> {
+    let status: String = r.try_get("status")?;
+    let sweep: Option<String> = r.try_get("sweep_id")?;
+    Ok(JobRecord {
+        id: uuid(r.try_get::<&str, _>("id")?)?,
+        seq: r.try_get("seq")?,
+        status: JobStatus::parse(&status)
+            .ok_or_else(|| StoreError(format!("bad status {status}")))?,
+        name: r.try_get("name")?,
+        scenario: r.try_get("scenario")?,
+        sweep_id: sweep.as_deref().map(uuid).transpose()?,
+        created_ms: r.try_get("created_ms")?,
+        started_ms: r.try_get("started_ms")?,
+        finished_ms: r.try_get("finished_ms")?,
+        attempts: r.try_get("attempts")?,
+        result: r.try_get("result")?,
+        error: r.try_get("error")?,
+    })
+}
+
+async fn insert_job_rows(
+    tx: &mut sqlx::Transaction<'_, sqlx::Sqlite>,
+    jobs: &[NewJob],
+) -> StoreResult<()> {
+    for j in jobs {
+        sqlx::query(
+            "INSERT INTO jobs (id, status, name, scenario, sweep_id, created_ms) \
+             VALUES (?, 'queued', ?, ?, ?, ?)",
+        )
+        .bind(j.id.to_string())
+        .bind(&j.name)
+        .bind(&j.scenario)
+        .bind(j.sweep_id.map(|s| s.to_string()))
+        .bind(j.created_ms)
+        .execute(&mut **tx)
+        .await?;
+    }
+    Ok(())
+}
+
+#[async_trait]
+impl Store for SqliteStore {
+    async fn insert_jobs(&self, jobs: &[NewJob]) -> StoreResult<()> {
+        let mut tx = self.pool.begin().await?;
+        insert_job_rows(&mut tx, jobs).await?;
+        tx.commit().await?;
+        Ok(())
+    }
+
+    async fn insert_sweep(
+        &self,
+        sweep: &NewSweep,
+        points: &[SweepPointRecord],
+        jobs: &[NewJob],
+    ) -> StoreResult<()> {
+        let mut tx = self.pool.begin().await?;
+        sqlx::query("INSERT INTO sweeps (id, name, spec, axes, created_ms) VALUES (?, ?, ?, ?, ?)")
+            .bind(sweep.id.to_string())
+            .bind(&sweep.name)
+            .bind(&sweep.spec)
+            .bind(serde_json::to_string(&sweep.axes).map_err(|e| StoreError(e.to_string()))?)
+            .bind(sweep.created_ms)
+            .execute(&mut *tx)
+            .await?;
+        insert_job_rows(&mut tx, jobs).await?;
+        for p in points {
+            sqlx::query("INSERT INTO sweep_points (sweep_id, idx, vals, job_id) VALUES (?, ?, ?, ?)")
+                .bind(sweep.id.to_string())
+                .bind(p.index)
+                .bind(serde_json::to_string(&p.values).map_err(|e| StoreError(e.to_string()))?)
+                .bind(p.job_id.to_string())
+                .execute(&mut *tx)
+                .await?;
+        }
+        tx.commit().await?;
+        Ok(())
+    }
+
+    async fn get_job(&self, id: Uuid) -> StoreResult<Option<JobRecord>> {
+        let row = sqlx::query(&format!("SELECT {JOB_COLS} FROM jobs WHERE id = ?"))
+            .bind(id.to_string())
+            .fetch_optional(&self.pool)
+            .await?;
+        row.as_ref().map(job_row).transpose()
+    }
+
+    async fn get_jobs(&self, ids: &[Uuid]) -> StoreResult<Vec<JobRecord>> {
+        let mut out = Vec::with_capacity(ids.len());
+        // Chunks keep the statement under SQLite's parameter limit.
+        for chunk in ids.chunks(500) {
+            let marks = vec!["?"; chunk.len()].join(",");
+            let sql = format!("SELECT {JOB_COLS} FROM jobs WHERE id IN ({marks})");
+            let mut q = sqlx::query(&sql);
+            for id in chunk {
+                q = q.bind(id.to_string());
+            }
+            for r in q.fetch_all(&self.pool).await? {
+                out.push(job_row(&r)?);
+            }
+        }
+        Ok(out)
+    }
+
+    async fn list_jobs(&self, f: &ListFilter) -> StoreResult<(Vec<JobRecord>, i64)> {
+        let (where_sql, status) = match f.status {
+            Some(s) => ("WHERE status = ?", Some(s.as_str())),
+            None => ("", None),
+        };
+        let sql = format!("SELECT {JOB_COLS} FROM jobs {where_sql} ORDER BY seq DESC LIMIT ? OFFSET ?");
+        let mut q = sqlx::query(&sql);
+        if let Some(s) = status {
+            q = q.bind(s);
+        }
+        let rows = q.bind(f.limit).bind(f.offset).fetch_all(&self.pool).await?;
+        let jobs = rows.iter().map(job_row).collect::<StoreResult<Vec<_>>>()?;
+        let count_sql = format!("SELECT COUNT(*) AS n FROM jobs {where_sql}");
+        let mut cq = sqlx::query(&count_sql);
+        if let Some(s) = status {
+            cq = cq.bind(s);
+        }
+        let total: i64 = cq.fetch_one(&self.pool).await?.try_get("n")?;
+        Ok((jobs, total))
+    }
+
+    async fn claim_next(&self, now_ms: i64) -> StoreResult<Option<JobRecord>> {
+        // One statement: SQLite serialises writers, so two workers never claim the same row.
+        let row = sqlx::query(&format!(
+            "UPDATE jobs SET status = 'running', started_ms = ?, attempts = attempts + 1 \
+             WHERE seq = (SELECT seq FROM jobs WHERE status = 'queued' ORDER BY seq LIMIT 1) \
+             AND status = 'queued' RETURNING {JOB_COLS}"
+        ))
+        .bind(now_ms)
+        .fetch_optional(&self.pool)
+        .await?;
+        row.as_ref().map(job_row).transpose()
+    }
+
+    async fn complete(&self, id: Uuid, c: &Completion<'_>) -> StoreResult<()> {
+        let mut tx = self.pool.begin().await?;
+        sqlx::query("UPDATE jobs SET status = ?, result = ?, error = ?, finished_ms = ? WHERE id = ?")
+            .bind(c.status.as_str())
+            .bind(c.result)
+            .bind(c.error)
+            .bind(c.finished_ms)
+            .bind(id.to_string())
+            .execute(&mut *tx)
+            .await?;
+        if let Some(t) = c.trace {
+            sqlx::query("INSERT OR REPLACE INTO traces (job_id, samples) VALUES (?, ?)")
+                .bind(id.to_string())
+                .bind(t)
+                .execute(&mut *tx)
+                .await?;
+        }
+        tx.commit().await?;
+        Ok(())
+    }
+
+    async fn requeue(&self, id: Uuid) -> StoreResult<()> {
+        sqlx::query("UPDATE jobs SET status = 'queued' WHERE id = ? AND status = 'running'")
+            .bind(id.to_string())
+            .execute(&self.pool)
+            .await?;
+        Ok(())
+    }
+
+    async fn requeue_running(&self) -> StoreResult<u64> {
+        let r = sqlx::query("UPDATE jobs SET status = 'queued' WHERE status = 'running'")
+            .execute(&self.pool)
+            .await?;
+        Ok(r.rows_affected())
+    }
+
+    async fn cancel_queued(&self, id: Uuid, now_ms: i64) -> StoreResult<bool> {
+        let r = sqlx::query(
+            "UPDATE jobs SET status = 'cancelled', finished_ms = ? WHERE id = ? AND status = 'queued'",
+        )
+        .bind(now_ms)
+        .bind(id.to_string())
+        .execute(&self.pool)
+        .await?;
+        Ok(r.rows_affected() == 1)
+    }
+
+    async fn get_trace(&self, id: Uuid) -> StoreResult<Option<Vec<u8>>> {
+        let row = sqlx::query("SELECT samples FROM traces WHERE job_id = ?")
+            .bind(id.to_string())
+            .fetch_optional(&self.pool)
+            .await?;
+        Ok(row.map(|r| r.try_get("samples")).transpose()?)
+    }
+
+    async fn count_by_status(&self) -> StoreResult<Vec<(JobStatus, i64)>> {
+        let rows = sqlx::query("SELECT status, COUNT(*) AS n FROM jobs GROUP BY status")
+            .fetch_all(&self.pool)
+            .await?;
+        rows.iter()
+            .map(|r| {
+                let s: String = r.try_get("status")?;
+                let n: i64 = r.try_get("n")?;
+                Ok((
+                    JobStatus::parse(&s).ok_or_else(|| StoreError(format!("bad status {s}")))?,
+                    n,
+                ))
+            })
+            .collect()
+    }
+
+    async fn get_sweep(&self, id: Uuid) -> StoreResult<Option<SweepRecord>> {
+        let Some(row) = sqlx::query("SELECT id, name, axes, created_ms FROM sweeps WHERE id = ?")
+            .bind(id.to_string())
+            .fetch_optional(&self.pool)
+            .await?
+        else {
+            return Ok(None);
+        };
+        let axes: String = row.try_get("axes")?;
+        let points = sqlx::query("SELECT idx, vals, job_id FROM sweep_points WHERE sweep_id = ? ORDER BY idx")
+            .bind(id.to_string())
+            .fetch_all(&self.pool)
+            .await?
+            .iter()
+            .map(|r| {
+                let vals: String = r.try_get("vals")?;
+                Ok(SweepPointRecord {
+                    index: r.try_get("idx")?,
+                    values: serde_json::from_str(&vals).map_err(|e| StoreError(e.to_string()))?,
+                    job_id: uuid(r.try_get::<&str, _>("job_id")?)?,
+                })
+            })
+            .collect::<StoreResult<Vec<_>>>()?;
+        Ok(Some(SweepRecord {
+            id,
+            name: row.try_get("name")?,
+            axes: serde_json::from_str(&axes).map_err(|e| StoreError(e.to_string()))?,
+            created_ms: row.try_get("created_ms")?,
+            points,
+        }))
+    }
+
+    async fn ping(&self) -> StoreResult<()> {
+        sqlx::query("SELECT 1").execute(&self.pool).await?;
+        Ok(())
+    }
+}

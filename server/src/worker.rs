@@ -1,0 +1,233 @@
+//! Workers: claim queued jobs from the store and run them off the async runtime.
+//!
+//! Each worker is an async task that hands the CPU-bound simulation to `spawn_blocking`, so the
+//! runtime's threads stay free for HTTP. A panic inside a simulation surfaces as a `JoinError` and
+//! fails that job only.
+
+use crate::live::{LiveJob, LiveMsg, StopReason};
+use crate::state::{AppState, now_ms};
+use crate::store::{Completion, JobRecord, JobStatus};
+use crate::trace;
+use seasim_api::{RunResult, RunStatus, parse_scenario};
+use sim_engine::{Observer, Progress, Sample};
+use std::sync::Arc;
+use std::sync::atomic::Ordering;
+use std::time::{Duration, Instant};
+
+/// Start `n` workers.
+pub fn spawn_workers(state: &AppState, n: usize) -> Vec<tokio::task::JoinHandle<()>> {
+    (0..n)
+        .map(|i| {
+            let st = state.clone();
+            tokio::spawn(async move { worker(st, i).await })
+        })
+        .collect()
+}
+
+async fn worker(state: AppState, index: usize) {
+    let mut shutdown = state.shutdown_tx.subscribe();
+    loop {
+        if state.is_shutting_down() {
+            break;
+        }
+        match state.store.claim_next(now_ms()).await {
+            Ok(Some(job)) => {
+                state.queue.release(1);
+                // More may be waiting: pass the wake-up on to another idle worker.
+                state.queue.notify.notify_one();
+                run_job(&state, job).await;
+            }
+            Ok(None) => {
+                tokio::select! {
+                    _ = state.queue.notify.notified() => {}
+                    _ = tokio::time::sleep(Duration::from_millis(500)) => {}
+                    _ = shutdown.changed() => {}
+                }
+            }
+            Err(e) => {
+                tracing::error!(worker = index, error = %e, "claiming a job failed");
+                tokio::time::sleep(Duration::from_secs(1)).await;
+            }
+        }
+    }
+}
+
+/// Why a job stopped early, besides the engine's own statuses.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Interrupt {
+    Stop(StopReason),
+    WallLimit,
+}
+
+/// The engine's observer for a server job: keeps the trace, feeds the live stream, answers
+/// cancellation (user, shutdown, wall-time limit).
+struct JobObserver {
+    live: Arc<LiveJob>,
+    trace: Vec<u8>,
+    started: Instant,
+    max_wall: Duration,
+    interrupt: Option<Interrupt>,
+}
+
+impl Observer for JobObserver {
+    fn sample(&mut self, s: &Sample) {
+        trace::push(&mut self.trace, s);
+        self.live.sample(s);
+    }
+
+    fn progress(&mut self, p: &Progress) {
+        self.live.progress(p.t_s, p.fraction, p.steps);
+    }
+
+    fn cancelled(&mut self) -> bool {
+        match self.live.stop_reason() {
+            StopReason::None => {}
+            r => {
+                self.interrupt = Some(Interrupt::Stop(r));
+                return true;
+            }
+        }
+        if self.started.elapsed() > self.max_wall {
+            self.interrupt = Some(Interrupt::WallLimit);
+            return true;
+        }
+        false
+    }
+}
+
+fn panic_message(p: Box<dyn std::any::Any + Send>) -> String {
+    p.downcast_ref::<&str>()
+        .map(|s| s.to_string())
+        .or_else(|| p.downcast_ref::<String>().cloned())
+        .unwrap_or_else(|| "unknown panic".into())
+}
+
+/// What became of one attempt.
+struct Ending {
+    status: JobStatus,
+    result: Option<RunResult>,
+    error: Option<String>,
+    trace: Option<Vec<u8>>,
+}
+
+async fn run_job(state: &AppState, job: JobRecord) {
+    let live = state.hub.open(job.id);
+    live.status(JobStatus::Running);
+    let started = Instant::now();
+    state.stats.busy_workers.fetch_add(1, Ordering::Relaxed);
+    let ending = attempt(state, &job, live.clone(), started).await;
+    state.stats.busy_workers.fetch_sub(1, Ordering::Relaxed);
+
+    let Some(ending) = ending else {
+        // Shutdown: back in the queue for the next start; nothing is lost.
+        if let Err(e) = state.store.requeue(job.id).await {
+            tracing::error!(job = %job.id, error = %e, "requeue at shutdown failed");
+        }
+        live.status(JobStatus::Queued);
+        return;
+    };
+    let result_json = ending
+        .result
+        .as_ref()
+        .and_then(|r| serde_json::to_string(r).ok());
+    let completion = Completion {
+        status: ending.status,
+        result: result_json.as_deref(),
+        error: ending.error.as_deref(),
+        trace: ending.trace.as_deref(),
+        finished_ms: now_ms(),
+    };
+    if let Err(e) = state.store.complete(job.id, &completion).await {
+        // The job stays `running` in the store and is run again after a restart.
+        tracing::error!(job = %job.id, error = %e, "storing a job's result failed");
+        return;
+    }
+    tracing::info!(job = %job.id, status = ending.status.as_str(), wall_s = started.elapsed().as_secs_f64(), "job ended");
+    live.finish(LiveMsg::Final {
+        status: ending.status,
+        result: ending.result.and_then(|r| serde_json::to_value(r).ok()),
+        error: ending.error,
+    });
+    state.hub.close(job.id);
+}
+
+/// Run one attempt; `None` means it was interrupted by shutdown and must be re-queued.
+async fn attempt(
+    state: &AppState,
+    job: &JobRecord,
+    live: Arc<LiveJob>,
+    started: Instant,
+) -> Option<Ending> {
+    let failed = |error: String| Ending {
+        status: JobStatus::Failed,
+        result: None,
+        error: Some(error),
+        trace: None,
+    };
+    let compiled = match parse_scenario(&job.scenario).and_then(|s| s.compile_with(&state.limits)) {
+        Ok(c) => c,
+        Err(e) => return Some(failed(format!("invalid scenario: {e}"))),
+    };
+    let samples = (compiled.scenario.duration_s * compiled.scenario.telemetry_hz) as usize + 2;
+    let runner = state.runner.clone();
+    let max_wall = Duration::from_secs_f64(state.config.max_wall_s);
+    let handle = tokio::task::spawn_blocking(move || {
+        let mut obs = JobObserver {
+            live,
+            trace: Vec::with_capacity(samples * 80),
+            started,
+            max_wall,
+            interrupt: None,
+        };
+        let out = runner(&compiled.scenario, &mut obs);
+        (out, obs.trace, obs.interrupt, compiled.fit)
+    });
+    let (out, trace, interrupt, fit) = match handle.await {
+        Ok(v) => v,
+        Err(e) if e.is_panic() => {
+            let msg = panic_message(e.into_panic());
+            tracing::error!(job = %job.id, panic = %msg, "a simulation panicked");
+            return Some(failed(format!("internal error: the simulation panicked: {msg}")));
+        }
+        Err(e) => return Some(failed(format!("internal error: {e}"))),
+    };
+    let outcome = match out {
+        Ok(o) => o,
+        Err(e) => return Some(failed(format!("invalid scenario: {e}"))),
+    };
+    state
+        .stats
+        .observe_run(outcome.stats.steps, started.elapsed().as_nanos() as u64);
+    let mut result = RunResult::from_outcome(&outcome, fit.as_ref());
+    let status = match interrupt {
+        Some(Interrupt::Stop(StopReason::Shutdown)) => return None,
+        Some(Interrupt::WallLimit) => {
+            let msg = format!(
+                "wall-time limit of {} s reached at t = {:.6} s",
+                state.config.max_wall_s, outcome.end_time_s
+            );
+            result.status = RunStatus::Failed;
+            result.message = Some(msg.clone());
+            return Some(Ending {
+                status: JobStatus::Failed,
+                result: Some(result),
+                error: Some(msg),
+                trace: Some(trace),
+            });
+        }
+        _ => match result.status {
+            RunStatus::Succeeded => JobStatus::Succeeded,
+            RunStatus::Diverged => JobStatus::Diverged,
+            RunStatus::Cancelled => JobStatus::Cancelled,
+            RunStatus::Failed => JobStatus::Failed,
+        },
+    };
+    Some(Ending {
+        status,
+        error: (status == JobStatus::Failed)
+            .then(|| result.message.clone())
+            .flatten(),
+        result: Some(result),
+        trace: Some(trace),
+    })
+}
