@@ -14,9 +14,9 @@ mod scenario;
 mod sweep;
 
 pub use error::FieldError;
-pub use sweep::{Axis, MAX_SWEEP_POINTS, Range, SweepMode, SweepPoint, SweepSpec};
 pub use result::{FitReport, MetricsReport, RunResult, RunStatus, SolverReport};
 pub use scenario::{
-    Compiled, DisturbanceSpec, GainsSpec, InitialStateSpec, MetricsSpec, ParamsSpec, ReferenceSpec,
-    ShapeSpec, SolverSpec, SwitchingSpec, ScenarioSpec, Limits, parse_scenario,
+    Compiled, DisturbanceSpec, GainsSpec, InitialStateSpec, Limits, MetricsSpec, ParamsSpec,
+    ReferenceSpec, ScenarioSpec, ShapeSpec, SolverSpec, SwitchingSpec, parse_scenario,
 };
+pub use sweep::{Axis, MAX_SWEEP_POINTS, Range, SweepMode, SweepPoint, SweepSpec, parse_sweep};

@@ -70,7 +70,7 @@ impl Default for ScenarioSpec {
             name: None,
             duration_s: 6.0,
             gains: GainsSpec::default(),
-            switching: SwitchingSpec::Sign,
+            switching: SwitchingSpec::Sign {},
             reference: ReferenceSpec::Gait { period_s: 1.2 },
             disturbances: Vec::new(),
             plant: ParamsSpec::default(),
@@ -117,8 +117,8 @@ impl Default for GainsSpec {
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, ToSchema)]
 #[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
 pub enum SwitchingSpec {
-    /// `sign(s)`, as in the paper.
-    Sign,
+    /// `sign(s)`, as in the paper. (A struct variant, so that stray fields such as `eps` are refused.)
+    Sign {},
     /// `sat(s / eps)`.
     Sat {
         /// Boundary-layer half-width (rad/s).
@@ -389,13 +389,96 @@ impl Default for MetricsSpec {
 /// Parse a scenario from JSON text. An empty document (`{}`) is the paper's scenario. Errors name
 /// the JSON path of the field at fault (unknown fields, wrong types, malformed JSON).
 pub fn parse_scenario(json: &str) -> Result<ScenarioSpec, FieldError> {
+    // Shapes first, on well-formed JSON; a syntax error is left to the typed parse, which knows
+    // the path.
+    if let Ok(v) = serde_json::from_str::<serde_json::Value>(json) {
+        check_objects(&v)?;
+    }
     let de = &mut serde_json::Deserializer::from_str(json);
-    serde_path_to_error::deserialize(de).map_err(|e| {
-        let path = e.path().to_string();
-        let inner = e.into_inner();
-        let field = if path == "." { String::new() } else { path };
-        FieldError::new(field, inner.to_string())
-    })
+    let spec: ScenarioSpec = serde_path_to_error::deserialize(&mut *de).map_err(path_error)?;
+    de.end().map_err(|e| FieldError::new("", e.to_string()))?;
+    Ok(spec)
+}
+
+/// The sections that are JSON objects.
+const OBJECT_SECTIONS: [&str; 8] = [
+    "gains",
+    "switching",
+    "reference",
+    "plant",
+    "nominal",
+    "initial_state",
+    "solver",
+    "metrics",
+];
+
+fn json_kind(v: &serde_json::Value) -> &'static str {
+    match v {
+        serde_json::Value::Null => "null",
+        serde_json::Value::Bool(_) => "boolean",
+        serde_json::Value::Number(_) => "number",
+        serde_json::Value::String(_) => "string",
+        serde_json::Value::Array(_) => "sequence",
+        serde_json::Value::Object(_) => "map",
+    }
+}
+
+/// serde's derived visitors also take a struct as a positional array (`{"gains": [20]}` would set
+/// `c`); a scenario and its sections are objects only.
+fn check_objects(v: &serde_json::Value) -> Result<(), FieldError> {
+    let not_object = |field: String, v: &serde_json::Value| {
+        FieldError::new(
+            field,
+            format!("invalid type: {}, expected an object", json_kind(v)),
+        )
+    };
+    // Other wrong types get serde's own message; only arrays would slip through.
+    let Some(obj) = v.as_object() else {
+        return if v.is_array() {
+            Err(not_object(String::new(), v))
+        } else {
+            Ok(())
+        };
+    };
+    for key in OBJECT_SECTIONS {
+        if let Some(x) = obj.get(key)
+            && x.is_array()
+        {
+            return Err(not_object(key.to_string(), x));
+        }
+    }
+    if let Some(serde_json::Value::Array(items)) = obj.get("disturbances") {
+        for (i, x) in items.iter().enumerate() {
+            if x.is_array() {
+                return Err(not_object(format!("disturbances[{i}]"), x));
+            }
+        }
+    }
+    Ok(())
+}
+
+/// A deserialisation error with its JSON path. serde_path_to_error writes `?` for positions it
+/// cannot name (inside a truncated document): those segments are dropped. Inside `kind`-tagged
+/// sections serde buffers the content and the path stops at the section; for unknown fields the
+/// key is in the message, and is appended.
+pub(crate) fn path_error(e: serde_path_to_error::Error<serde_json::Error>) -> FieldError {
+    let path = e.path().to_string();
+    let reason = e.into_inner().to_string();
+    let mut segs: Vec<&str> = if path == "." {
+        Vec::new()
+    } else {
+        path.split('.').filter(|s| *s != "?").collect()
+    };
+    let unknown = reason
+        .strip_prefix("unknown field `")
+        .and_then(|r| r.split('`').next());
+    if let Some(key) = unknown
+        && segs.last().is_none_or(|l| *l != key)
+        && !segs.is_empty()
+    {
+        segs.push(key);
+    }
+    FieldError::new(segs.join("."), reason)
 }
 
 /// A validated scenario, ready for the engine.
@@ -422,7 +505,10 @@ impl Check<'_> {
             format!("{}.{field}", self.path)
         };
         if !v.is_finite() {
-            return Err(FieldError::new(name, format!("must be a finite number, got {v}")));
+            return Err(FieldError::new(
+                name,
+                format!("must be a finite number, got {v}"),
+            ));
         }
         let below = if open_lo { v <= lo } else { v < lo };
         if below || v > hi {
@@ -484,7 +570,7 @@ impl ScenarioSpec {
         };
         let sw = Check { path: "switching" };
         let switching = match self.switching {
-            SwitchingSpec::Sign => Switching::Sign,
+            SwitchingSpec::Sign {} => Switching::Sign,
             SwitchingSpec::Sat { eps } => Switching::Sat {
                 eps: sw.pos("eps", eps, 1e6)?,
             },
@@ -642,7 +728,12 @@ impl ReferenceSpec {
 }
 
 impl DisturbanceSpec {
-    fn compile(&self, i: usize, ref_period: Option<f64>, seed: u64) -> Result<Disturbance, FieldError> {
+    fn compile(
+        &self,
+        i: usize,
+        ref_period: Option<f64>,
+        seed: u64,
+    ) -> Result<Disturbance, FieldError> {
         let path = format!("disturbances[{i}]");
         let c = Check { path: &path };
         let shape = |s: ShapeSpec| match s {

@@ -5,6 +5,7 @@
 //! random sample of it. Every point is validated like a submitted scenario; points that come out
 //! identical share one run.
 
+use crate::scenario::path_error;
 use crate::{FieldError, Limits, ScenarioSpec, parse_scenario};
 use rand_chacha::ChaCha8Rng;
 use rand_chacha::rand_core::{RngCore, SeedableRng};
@@ -103,7 +104,10 @@ impl Axis {
         match (&self.values, &self.range) {
             (Some(v), None) => {
                 if v.is_empty() {
-                    return Err(FieldError::new(format!("{field}.values"), "must not be empty"));
+                    return Err(FieldError::new(
+                        format!("{field}.values"),
+                        "must not be empty",
+                    ));
                 }
                 if let Some(j) = v.iter().position(|x| !x.is_finite()) {
                     return Err(FieldError::new(
@@ -171,7 +175,9 @@ impl AxisValues {
         let u = (rng.next_u64() >> 11) as f64 * (1.0 / (1u64 << 53) as f64);
         match self {
             AxisValues::List(v) => v[((u * v.len() as f64) as usize).min(v.len() - 1)],
-            AxisValues::Range(r) if r.log => (r.start.ln() + u * (r.stop.ln() - r.start.ln())).exp(),
+            AxisValues::Range(r) if r.log => {
+                (r.start.ln() + u * (r.stop.ln() - r.start.ln())).exp()
+            }
             AxisValues::Range(r) => r.start + u * (r.stop - r.start),
         }
     }
@@ -195,7 +201,9 @@ fn set_path(doc: &mut Value, path: &str, v: f64) -> Result<(), String> {
         let mut indices = Vec::new();
         let mut r = rest;
         while !r.is_empty() {
-            let close = r.find(']').ok_or_else(|| format!("unclosed `[` in `{seg}`"))?;
+            let close = r
+                .find(']')
+                .ok_or_else(|| format!("unclosed `[` in `{seg}`"))?;
             if !r.starts_with('[') {
                 return Err(format!("bad index syntax in `{seg}`"));
             }
@@ -245,6 +253,14 @@ fn number(v: f64) -> Value {
     } else {
         serde_json::Number::from_f64(v).map_or(Value::Null, Value::Number)
     }
+}
+
+/// Parse a sweep request from JSON text; errors name the JSON path of the field at fault.
+pub fn parse_sweep(json: &str) -> Result<SweepSpec, FieldError> {
+    let de = &mut serde_json::Deserializer::from_str(json);
+    let spec: SweepSpec = serde_path_to_error::deserialize(&mut *de).map_err(path_error)?;
+    de.end().map_err(|e| FieldError::new("", e.to_string()))?;
+    Ok(spec)
 }
 
 impl SweepSpec {
@@ -324,10 +340,16 @@ impl SweepSpec {
                         .join(", ")
                 };
                 let spec = parse_scenario(&doc.to_string()).map_err(|e| {
-                    FieldError::new(e.field, format!("at sweep point {index} ({}): {}", describe(), e.reason))
+                    FieldError::new(
+                        e.field,
+                        format!("at sweep point {index} ({}): {}", describe(), e.reason),
+                    )
                 })?;
                 spec.compile_with(limits).map_err(|e| {
-                    FieldError::new(e.field, format!("at sweep point {index} ({}): {}", describe(), e.reason))
+                    FieldError::new(
+                        e.field,
+                        format!("at sweep point {index} ({}): {}", describe(), e.reason),
+                    )
                 })?;
                 let key = serde_json::to_string(&spec).unwrap_or_default();
                 Ok(SweepPoint {
@@ -351,6 +373,7 @@ fn prefix(p: &str, e: FieldError) -> FieldError {
 }
 
 #[cfg(test)]
+#[allow(clippy::unwrap_used)]
 mod tests {
     use super::*;
     use serde_json::json;
@@ -437,14 +460,26 @@ mod tests {
         let invalid = sweep(json!({"axes": [{"path": "gains.c", "values": [1, -1]}]}));
         let e = invalid.expand(&Limits::default()).unwrap_err();
         assert_eq!(e.field, "gains.c");
-        assert!(e.reason.contains("sweep point 1 (gains.c = -1)"), "{}", e.reason);
+        assert!(
+            e.reason.contains("sweep point 1 (gains.c = -1)"),
+            "{}",
+            e.reason
+        );
         let both = sweep(json!({"axes": [{"path": "gains.c"}]}));
-        assert_eq!(both.expand(&Limits::default()).unwrap_err().field, "axes[0]");
+        assert_eq!(
+            both.expand(&Limits::default()).unwrap_err().field,
+            "axes[0]"
+        );
         let huge = sweep(json!({"axes": [
             {"path": "gains.c", "range": {"start": 1, "stop": 2, "num": 200}},
             {"path": "gains.k1", "range": {"start": 1, "stop": 2, "num": 200}}]}));
         assert_eq!(huge.expand(&Limits::default()).unwrap_err().field, "axes");
         let seeded = sweep(json!({"axes": [{"path": "seed", "values": [1, 2]}]}));
-        assert_eq!(seeded.expand(&Limits::default()).expect("integers")[1].spec.seed, 2);
+        assert_eq!(
+            seeded.expand(&Limits::default()).expect("integers")[1]
+                .spec
+                .seed,
+            2
+        );
     }
 }

@@ -54,7 +54,10 @@ pub fn router(state: AppState) -> Router {
         .merge(ops_routes)
         .fallback(|| async { AppError::NotFound("route".into()) })
         .layer(DefaultBodyLimit::max(cfg.body_limit))
-        .layer(middleware::from_fn_with_state(state.clone(), record_latency))
+        .layer(middleware::from_fn_with_state(
+            state.clone(),
+            record_latency,
+        ))
         .layer(TraceLayer::new_for_http())
         .layer(cors(&cfg.cors_origins))
         .with_state(state)
@@ -142,7 +145,10 @@ pub async fn start_with_store(
 ) -> Result<RunningServer, String> {
     let requeued = store.requeue_running().await.map_err(|e| e.to_string())?;
     if requeued > 0 {
-        tracing::warn!(jobs = requeued, "re-queued jobs that were running when the server last stopped");
+        tracing::warn!(
+            jobs = requeued,
+            "re-queued jobs that were running when the server last stopped"
+        );
     }
     let queued = store
         .count_by_status()

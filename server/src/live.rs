@@ -205,7 +205,7 @@ impl LiveJob {
         let _ = self
             .stop
             .fetch_update(Ordering::AcqRel, Ordering::Acquire, |cur| {
-                (r as u8 > cur || r == StopReason::Cancelled).then_some(r as u8)
+                (cur != StopReason::Cancelled as u8 && r != StopReason::None).then_some(r as u8)
             });
     }
 

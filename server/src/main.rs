@@ -9,7 +9,11 @@ use std::process::ExitCode;
 use std::time::Duration;
 
 #[derive(Debug, Parser)]
-#[command(name = "seasim-server", version, about = "Simulation service for an SEA-driven humanoid hip joint")]
+#[command(
+    name = "seasim-server",
+    version,
+    about = "Simulation service for an SEA-driven humanoid hip joint"
+)]
 struct Cli {
     #[command(flatten)]
     config: Config,
@@ -59,7 +63,10 @@ async fn demo(base: &str) -> Result<String, String> {
         .json()
         .await
         .map_err(err)?;
-    let id = accepted["id"].as_str().ok_or("no job id in the answer")?.to_string();
+    let id = accepted["id"]
+        .as_str()
+        .ok_or("no job id in the answer")?
+        .to_string();
     eprintln!("submitted the paper's scenario as job {id}");
     let mut last = -1.0;
     loop {

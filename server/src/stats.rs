@@ -85,24 +85,43 @@ impl Stats {
         );
         let steps = self.steps_total.load(Ordering::Relaxed);
         let busy_s = self.sim_busy_ns.load(Ordering::Relaxed) as f64 * 1e-9;
-        let _ = writeln!(o, "# HELP seasim_sim_steps_total Integrator steps of finished attempts.");
+        let _ = writeln!(
+            o,
+            "# HELP seasim_sim_steps_total Integrator steps of finished attempts."
+        );
         let _ = writeln!(o, "# TYPE seasim_sim_steps_total counter");
         let _ = writeln!(o, "seasim_sim_steps_total {steps}");
-        let _ = writeln!(o, "# HELP seasim_sim_busy_seconds_total Wall time spent simulating, summed over workers.");
+        let _ = writeln!(
+            o,
+            "# HELP seasim_sim_busy_seconds_total Wall time spent simulating, summed over workers."
+        );
         let _ = writeln!(o, "# TYPE seasim_sim_busy_seconds_total counter");
         let _ = writeln!(o, "seasim_sim_busy_seconds_total {busy_s}");
-        let _ = writeln!(o, "# HELP seasim_sim_steps_per_second Steps per busy worker-second, over all finished attempts.");
+        let _ = writeln!(
+            o,
+            "# HELP seasim_sim_steps_per_second Steps per busy worker-second, over all finished attempts."
+        );
         let _ = writeln!(o, "# TYPE seasim_sim_steps_per_second gauge");
-        let rate = if busy_s > 0.0 { steps as f64 / busy_s } else { 0.0 };
+        let rate = if busy_s > 0.0 {
+            steps as f64 / busy_s
+        } else {
+            0.0
+        };
         let _ = writeln!(o, "seasim_sim_steps_per_second {rate}");
-        let _ = writeln!(o, "# HELP seasim_telemetry_dropped_total Telemetry samples a live viewer did not get.");
+        let _ = writeln!(
+            o,
+            "# HELP seasim_telemetry_dropped_total Telemetry samples a live viewer did not get."
+        );
         let _ = writeln!(o, "# TYPE seasim_telemetry_dropped_total counter");
         let _ = writeln!(
             o,
             "seasim_telemetry_dropped_total {}",
             self.telemetry_dropped.load(Ordering::Relaxed)
         );
-        let _ = writeln!(o, "# HELP seasim_http_request_duration_seconds Request latency.");
+        let _ = writeln!(
+            o,
+            "# HELP seasim_http_request_duration_seconds Request latency."
+        );
         let _ = writeln!(o, "# TYPE seasim_http_request_duration_seconds histogram");
         let m = self.latency.lock().unwrap_or_else(|p| p.into_inner());
         for ((method, route, status), h) in m.iter() {
@@ -118,8 +137,16 @@ impl Stats {
                 "seasim_http_request_duration_seconds_bucket{{{labels},le=\"+Inf\"}} {}",
                 h.count
             );
-            let _ = writeln!(o, "seasim_http_request_duration_seconds_sum{{{labels}}} {}", h.sum);
-            let _ = writeln!(o, "seasim_http_request_duration_seconds_count{{{labels}}} {}", h.count);
+            let _ = writeln!(
+                o,
+                "seasim_http_request_duration_seconds_sum{{{labels}}} {}",
+                h.sum
+            );
+            let _ = writeln!(
+                o,
+                "seasim_http_request_duration_seconds_count{{{labels}}} {}",
+                h.count
+            );
         }
         o
     }

@@ -187,7 +187,9 @@ async fn attempt(
         Err(e) if e.is_panic() => {
             let msg = panic_message(e.into_panic());
             tracing::error!(job = %job.id, panic = %msg, "a simulation panicked");
-            return Some(failed(format!("internal error: the simulation panicked: {msg}")));
+            return Some(failed(format!(
+                "internal error: the simulation panicked: {msg}"
+            )));
         }
         Err(e) => return Some(failed(format!("internal error: {e}"))),
     };

@@ -57,7 +57,8 @@ pub async fn stream(
     };
     Ok(ws.on_upgrade(move |socket: WebSocket| async move {
         let (sink, stream) = socket.split();
-        let sink = sink.with(|s: String| async move { Ok::<_, axum::Error>(Message::Text(s.into())) });
+        let sink =
+            sink.with(|s: String| async move { Ok::<_, axum::Error>(Message::Text(s.into())) });
         let incoming = stream.map(|_| ());
         let _ = pump(Box::pin(sink), incoming, source, rate).await;
     }))
@@ -76,18 +77,27 @@ pub enum Source {
 pub fn final_from_record(rec: &crate::store::JobRecord) -> LiveMsg {
     LiveMsg::Final {
         status: rec.status,
-        result: rec.result.as_deref().and_then(|s| serde_json::from_str(s).ok()),
+        result: rec
+            .result
+            .as_deref()
+            .and_then(|s| serde_json::from_str(s).ok()),
         error: rec.error.clone(),
     }
 }
 
 fn text(m: &LiveMsg) -> String {
-    serde_json::to_string(m).unwrap_or_else(|e| json!({"type": "error", "message": e.to_string()}).to_string())
+    serde_json::to_string(m)
+        .unwrap_or_else(|e| json!({"type": "error", "message": e.to_string()}).to_string())
 }
 
 /// Forward a job's messages to `sink` until the final one (or until the client goes away: `incoming`
 /// ends). Samples are decimated to `rate_hz` of simulated time.
-pub async fn pump<Si, St>(mut sink: Si, incoming: St, source: Source, rate_hz: f64) -> Result<(), Si::Error>
+pub async fn pump<Si, St>(
+    mut sink: Si,
+    incoming: St,
+    source: Source,
+    rate_hz: f64,
+) -> Result<(), Si::Error>
 where
     Si: Sink<String> + Unpin,
     St: Stream<Item = ()> + Send,

@@ -10,7 +10,10 @@ use std::time::Duration;
 
 fn paper_runs(c: &mut Criterion) {
     let paper = Scenario::default();
-    let steps = simulate(&paper, &mut ()).expect("paper scenario runs").stats.steps;
+    let steps = simulate(&paper, &mut ())
+        .expect("paper scenario runs")
+        .stats
+        .steps;
     let mut g = c.benchmark_group("paper_6s");
     g.sample_size(10)
         .sampling_mode(SamplingMode::Flat)

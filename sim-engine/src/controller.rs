@@ -132,13 +132,7 @@ impl Controller {
     /// Compute `U_eq` for state `(phi, dphi, delta, ddelta)` and reference derivatives `r`, where
     /// `(sin_phi, cos_phi) = phi.sin_cos()` is shared with the plant.
     #[inline(always)]
-    pub fn control(
-        &self,
-        x: [f64; 4],
-        sin_phi: f64,
-        cos_phi: f64,
-        r: &RefDerivs,
-    ) -> ControlOutput {
+    pub fn control(&self, x: [f64; 4], sin_phi: f64, cos_phi: f64, r: &RefDerivs) -> ControlOutput {
         let [phi, dphi, delta, ddelta] = x;
         let nom = &self.nominal;
         let p = &nom.params;
@@ -185,8 +179,7 @@ impl Controller {
 
         // eq. 46 with g2 = 1: U_eq = omega^2 Delta + F_R / m_s + k2 (u_1 - dDelta) + du_1 + (u_x - Delta).
         let f_r = nom.mgd3 * sin_phi / arm.v;
-        let u_eq =
-            nom.omega2 * delta + f_r / p.m_s + k2 * (u_1 - ddelta) + du_1 + (u_x.v - delta);
+        let u_eq = nom.omega2 * delta + f_r / p.m_s + k2 * (u_1 - ddelta) + du_1 + (u_x.v - delta);
 
         ControlOutput {
             u_eq,

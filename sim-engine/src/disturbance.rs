@@ -177,6 +177,10 @@ impl Profile {
     /// Total torque at `t_s` (N m).
     #[inline]
     pub fn eval(&self, t_s: f64) -> f64 {
+        // An empty f64 sum is -0.0; a run without disturbance reports +0.
+        if self.parts.is_empty() {
+            return 0.0;
+        }
         self.parts.iter().map(|d| d.eval(t_s)).sum()
     }
 
@@ -246,7 +250,11 @@ mod tests {
         let c = Noise::new(0.3, 20.0, 64, 8);
         assert_eq!(a, b);
         assert_ne!(a, c);
-        assert!(a.components.iter().all(|&(w, _)| w > 0.0 && w <= TAU * 20.0));
+        assert!(
+            a.components
+                .iter()
+                .all(|&(w, _)| w > 0.0 && w <= TAU * 20.0)
+        );
         let n = 200_000;
         let dt = 1e-3;
         let ms = (0..n).map(|i| a.eval(i as f64 * dt).powi(2)).sum::<f64>() / n as f64;

@@ -261,7 +261,11 @@ mod tests {
             let th = i as f64 / 10.0;
             let y = dopri5_dense(&st.cont, th);
             let t = th * h;
-            assert!((y[0] - t.cos()).abs() < 1e-8, "theta {th}: {}", y[0] - t.cos());
+            assert!(
+                (y[0] - t.cos()).abs() < 1e-8,
+                "theta {th}: {}",
+                y[0] - t.cos()
+            );
             assert!((y[1] + t.sin()).abs() < 1e-8);
         }
         assert_eq!(dopri5_dense(&st.cont, 1.0), st.x1);

@@ -250,7 +250,11 @@ mod tests {
         // int t e^{-t} = -(t + 1) e^{-t}
         let itae = 0.5 * ((a + 1.0) * (-a).exp() - (b + 1.0) * (-b).exp());
         assert!(close(m.max_abs_error_rad, 0.5, 1e-12));
-        assert!(close(m.max_abs_error_after_transient_rad, 0.5 * (-1.0f64).exp(), 1e-9));
+        assert!(close(
+            m.max_abs_error_after_transient_rad,
+            0.5 * (-1.0f64).exp(),
+            1e-9
+        ));
         assert!(close(m.iae_rad_s, iae, 1e-9), "{} {}", m.iae_rad_s, iae);
         assert!(close(m.ise_rad2_s, ise, 1e-9));
         assert!(close(m.itae_rad_s2, itae, 1e-9));
@@ -260,7 +264,11 @@ mod tests {
         let ts = m.settling_time_s.expect("settles");
         assert!((ts - 25f64.ln()).abs() < 2e-5, "{ts}");
         assert_eq!(m.overshoot_rad, Some(0.0));
-        assert!(close(m.max_rel_error_after_transient.expect("rel"), 0.5 * (-1.0f64).exp(), 1e-9));
+        assert!(close(
+            m.max_rel_error_after_transient.expect("rel"),
+            0.5 * (-1.0f64).exp(),
+            1e-9
+        ));
         assert!(close(m.peak_abs_delta_m, 0.004, 1e-12));
         assert!(close(m.peak_abs_u_eq_m_s2, 8.0, 1e-12));
         // U = 2t: int_1^4 4 t^2 = 4/3 (64 - 1) = 84; RMS = sqrt(84 / 3); TV = 2 (4 - 1) = 6.
@@ -287,7 +295,11 @@ mod tests {
         assert!(close(m.overshoot_rad.expect("defined"), 0.4, 1e-9));
         assert!(close(m.overshoot_ratio.expect("defined"), 1.0, 1e-9));
         // Only samples with |phi_d| = 2 count: max |e| there is 0.4 (at t = 1), so ratio 0.2.
-        assert!(close(m.max_rel_error_after_transient.expect("rel"), 0.2, 1e-6));
+        assert!(close(
+            m.max_rel_error_after_transient.expect("rel"),
+            0.2,
+            1e-6
+        ));
         // |e| <= 0.02 iff |cos(pi t)| <= 0.05: from t = 1.5 - asin(0.05) / pi on, to the end.
         let ts = m.settling_time_s.expect("settles at the end");
         let expect = 1.5 - 0.05f64.asin() / std::f64::consts::PI;

@@ -237,8 +237,9 @@ mod tests {
                 + 2.0 * g.d6 * (p.d5 * theta.sin() + p.d4 * theta.cos()))
             .sqrt();
             assert!(close(g.sea_length(phi), l_eq3, 1e-14));
-            let arm_eq26 = g.d6 * g.d7 * (phi + g.sigma_g + std::f64::consts::FRAC_PI_2 - g.alpha).sin()
-                / l_eq3;
+            let arm_eq26 =
+                g.d6 * g.d7 * (phi + g.sigma_g + std::f64::consts::FRAC_PI_2 - g.alpha).sin()
+                    / l_eq3;
             assert!(close(g.arm(phi), arm_eq26, 1e-14));
             let lk = g.linkage(phi);
             let bc = (lk.c[0] - lk.b[0]).hypot(lk.c[1] - lk.b[1]);

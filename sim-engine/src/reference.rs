@@ -36,7 +36,12 @@ impl Reference {
     }
 
     /// `offset + amplitude sin(2 pi f t + phase)`.
-    pub fn sinusoid(offset_rad: f64, amplitude_rad: f64, frequency_hz: f64, phase_rad: f64) -> Self {
+    pub fn sinusoid(
+        offset_rad: f64,
+        amplitude_rad: f64,
+        frequency_hz: f64,
+        phase_rad: f64,
+    ) -> Self {
         let (sp, cp) = phase_rad.sin_cos();
         // A sin(wt + p) = A cos(p) sin(wt) + A sin(p) cos(wt)
         Reference::Fourier(FourierSeries {
@@ -289,7 +294,8 @@ mod tests {
         let w = TAU / 1.2;
         for i in 0..100 {
             let t = 0.037 * i as f64;
-            let want = 0.15 + 0.30 * (w * t).cos() + 0.05 * (w * t).sin() - 0.04 * (2.0 * w * t).cos()
+            let want = 0.15 + 0.30 * (w * t).cos() + 0.05 * (w * t).sin()
+                - 0.04 * (2.0 * w * t).cos()
                 + 0.03 * (2.0 * w * t).sin();
             let got = r.eval(t)[0];
             assert!((got - want).abs() < 1e-13, "t={t}: {got} vs {want}");
@@ -300,7 +306,10 @@ mod tests {
             fd_check(&r, t);
         }
         let (lo, hi) = r.range(6.0);
-        assert!((lo + 0.19).abs() < 0.01 && (hi - 0.44).abs() < 0.01, "{lo} {hi}");
+        assert!(
+            (lo + 0.19).abs() < 0.01 && (hi - 0.44).abs() < 0.01,
+            "{lo} {hi}"
+        );
     }
 
     #[test]
@@ -320,7 +329,10 @@ mod tests {
         });
         assert_eq!(st.eval(0.2), [0.0; 5]);
         assert_eq!(st.eval(1.0), [0.5, 0.0, 0.0, 0.0, 0.0]);
-        assert!((st.eval(0.7)[0] - 0.25).abs() < 1e-15, "symmetric about the middle");
+        assert!(
+            (st.eval(0.7)[0] - 0.25).abs() < 1e-15,
+            "symmetric about the middle"
+        );
         for i in 1..40 {
             // The step's 5th derivative is large: a finer difference keeps truncation small.
             fd_check_h(&st, 0.5 + 0.01 * i as f64, 1e-5);
@@ -343,7 +355,10 @@ mod tests {
         assert!((fit.series.sin[1] - 0.03).abs() < 1e-13);
         assert!(fit.series.cos[3].abs() < 1e-13);
         // A square wave cannot be fitted exactly by 3 harmonics: the residual says so.
-        let sq: Vec<f64> = times.iter().map(|&t| if t < 0.6 { 0.2 } else { -0.2 }).collect();
+        let sq: Vec<f64> = times
+            .iter()
+            .map(|&t| if t < 0.6 { 0.2 } else { -0.2 })
+            .collect();
         let fit = fit_fourier(1.2, &times, &sq, 3).expect("fit");
         assert!(fit.residual_rms_rad > 0.01, "{}", fit.residual_rms_rad);
     }

@@ -511,7 +511,9 @@ pub fn simulate(scenario: &Scenario, obs: &mut dyn Observer) -> Result<Outcome, 
         } => {
             let bound = scenario.stability_bound(Method::Dopri5);
             let max_dt = max_dt_s.unwrap_or(1.0 / scenario.telemetry_hz);
-            Ok(run_dopri5(scenario, &mut sys, obs, rtol, atol, max_dt, bound))
+            Ok(run_dopri5(
+                scenario, &mut sys, obs, rtol, atol, max_dt, bound,
+            ))
         }
     }
 }
@@ -519,6 +521,8 @@ pub fn simulate(scenario: &Scenario, obs: &mut dyn Observer) -> Result<Outcome, 
 /// Shared bookkeeping of both run loops.
 struct Run<'s> {
     sc: &'s Scenario,
+    method: Method,
+    bound: StabilityBound,
     metrics: MetricsAccumulator,
     telemetry: Telemetry,
     steps: u64,
@@ -528,9 +532,11 @@ struct Run<'s> {
 }
 
 impl<'s> Run<'s> {
-    fn new(sc: &'s Scenario) -> Self {
+    fn new(sc: &'s Scenario, method: Method, bound: StabilityBound) -> Self {
         Self {
             sc,
+            method,
+            bound,
             metrics: MetricsAccumulator::new(sc.metrics),
             telemetry: Telemetry::new(sc.telemetry_hz, sc.duration_s),
             steps: 0,
@@ -558,7 +564,7 @@ impl<'s> Run<'s> {
             return Some(Status::Diverged { at_s: t1, reason });
         }
         self.metrics.push(sys.node(t1, x1));
-        if self.steps % CHECK_EVERY_STEPS == 0 {
+        if self.steps.is_multiple_of(CHECK_EVERY_STEPS) {
             obs.progress(&Progress {
                 t_s: t1,
                 fraction: t1 / self.sc.duration_s,
@@ -575,9 +581,7 @@ impl<'s> Run<'s> {
         self,
         status: Status,
         end_time_s: f64,
-        method: Method,
         dt_s: f64,
-        bound: StabilityBound,
         rejected_steps: u64,
         rhs_evals: u64,
     ) -> Outcome {
@@ -585,11 +589,11 @@ impl<'s> Run<'s> {
             status,
             metrics: self.metrics.finish(),
             stats: SolverStats {
-                method,
+                method: self.method,
                 dt_s,
                 min_dt_s: if self.steps > 0 { self.min_dt } else { 0.0 },
                 max_dt_s: self.max_dt,
-                stability_bound_s: bound.dt_max_s,
+                stability_bound_s: self.bound.dt_max_s,
                 steps: self.steps,
                 rejected_steps,
                 rhs_evals,
@@ -613,7 +617,7 @@ fn run_rk4(
     dt: f64,
     bound: StabilityBound,
 ) -> Outcome {
-    let mut run = Run::new(sc);
+    let mut run = Run::new(sc, Method::Rk4, bound);
     let (mut x, mut k1) = start(sc, sys);
     let n = (sc.duration_s / dt).ceil().max(1.0) as u64;
     let mut status = Status::Succeeded;
@@ -639,16 +643,16 @@ fn run_rk4(
                 break;
             }
             let (x0, f0) = (x, k1);
-            run.telemetry_evals += run.telemetry.emit(sys, obs, t, h, |th| {
-                hermite(&x0, &f0, &x1, &k1_next, h, th)
-            });
+            run.telemetry_evals += run
+                .telemetry
+                .emit(sys, obs, t, h, |th| hermite(&x0, &f0, &x1, &k1_next, h, th));
             x = x1;
             k1 = k1_next;
             t = t1;
         }
     }
     let evals = sys.evals;
-    run.finish(status, t, Method::Rk4, dt, bound, 0, evals)
+    run.finish(status, t, dt, 0, evals)
 }
 
 fn run_dopri5(
@@ -660,7 +664,7 @@ fn run_dopri5(
     max_dt: f64,
     bound: StabilityBound,
 ) -> Outcome {
-    let mut run = Run::new(sc);
+    let mut run = Run::new(sc, Method::Dopri5, bound);
     let (mut x, mut k1) = start(sc, sys);
     let mut t = 0.0;
     let mut h = (0.5 * bound.dt_max_s).min(max_dt).min(sc.duration_s);
@@ -716,5 +720,5 @@ fn run_dopri5(
         }
     }
     let evals = sys.evals;
-    run.finish(status, t, Method::Dopri5, h, bound, rejected, evals)
+    run.finish(status, t, h, rejected, evals)
 }

@@ -65,10 +65,22 @@ pub fn error_dynamics(ctrl: &Controller, g: f64) -> Matrix4<f64> {
     let gs = ctrl.gains;
     let sw = gs.rho * ctrl.switching.slope_at_zero();
     Matrix4::new(
-        -gs.c, 1.0, 0.0, 0.0, //
-        0.0, -sw, g, 0.0, //
-        0.0, -gs.lambda * g, -gs.k1, 1.0, //
-        0.0, 0.0, -1.0, -gs.k2,
+        -gs.c,
+        1.0,
+        0.0,
+        0.0, //
+        0.0,
+        -sw,
+        g,
+        0.0, //
+        0.0,
+        -gs.lambda * g,
+        -gs.k1,
+        1.0, //
+        0.0,
+        0.0,
+        -1.0,
+        -gs.k2,
     )
 }
 
@@ -125,7 +137,11 @@ pub fn stability_bound(
     let (lo, hi) = (phi_lo - PHI_MARGIN_RAD, phi_hi + PHI_MARGIN_RAD);
     let n = 2000;
     let g_max = (0..=n)
-        .map(|i| ctrl.nominal.g_of(lo + (hi - lo) * i as f64 / n as f64).abs())
+        .map(|i| {
+            ctrl.nominal
+                .g_of(lo + (hi - lo) * i as f64 / n as f64)
+                .abs()
+        })
         .fold(0.0, f64::max);
     let dt_max_s = max_stable_step(method, &error_dynamics(ctrl, -g_max));
     StabilityBound {

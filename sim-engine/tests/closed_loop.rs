@@ -39,10 +39,7 @@ fn flow(sys: &mut NominalFlow, t0: f64, x0: State<4>, span: f64) -> State<4> {
 }
 
 fn check_derivatives(base: &Controller, switching: Switching, t0: f64, x0: [f64; 4]) {
-    let ctrl = Controller {
-        switching,
-        ..*base
-    };
+    let ctrl = Controller { switching, ..*base };
     let reference = Reference::default_gait();
     let sys = NominalFlow {
         geom: ctrl.nominal,
@@ -116,7 +113,9 @@ fn lyapunov(ctrl: &Controller, reference: &Reference, smp: &sim_engine::Sample) 
         &reference.eval(smp.t),
     );
     let l = ctrl.gains.lambda;
-    0.5 * u.s * u.s + (u.u_x - smp.delta).powi(2) / (2.0 * l) + (u.u_1 - smp.ddelta).powi(2) / (2.0 * l)
+    0.5 * u.s * u.s
+        + (u.u_x - smp.delta).powi(2) / (2.0 * l)
+        + (u.u_1 - smp.ddelta).powi(2) / (2.0 * l)
 }
 
 #[test]
@@ -151,20 +150,30 @@ fn lyapunov_function_never_increases_with_sat_switching() {
                 w[1]
             );
         }
-        assert!(v[v.len() - 1] < 1e-6 * v[0], "V decays: {} -> {}", v[0], v[v.len() - 1]);
+        assert!(
+            v[v.len() - 1] < 1e-6 * v[0],
+            "V decays: {} -> {}",
+            v[0],
+            v[v.len() - 1]
+        );
         eprintln!("lambda {lambda}: largest relative rise {worst:e}");
     }
 }
 
 #[test]
 fn stability_bound_refuses_1e5_and_accepts_5e6() {
-    let mut sc = Scenario::default();
-    sc.solver = Solver::Rk4 { dt_s: Some(1e-5) };
+    let mut sc = Scenario {
+        solver: Solver::Rk4 { dt_s: Some(1e-5) },
+        ..Scenario::default()
+    };
     let err = simulate(&sc, &mut ()).unwrap_err();
     assert_eq!(err.field_name(), "solver.dt_s");
     let msg = err.to_string();
     let bound = sc.stability_bound(sim_engine::Method::Rk4).dt_max_s;
-    assert!(msg.contains(&format!("{bound:.4e}")), "names the bound: {msg}");
+    assert!(
+        msg.contains(&format!("{bound:.4e}")),
+        "names the bound: {msg}"
+    );
     sc.solver = Solver::Rk4 { dt_s: Some(5e-6) };
     sc.duration_s = 1.0;
     let out = simulate(&sc, &mut ()).expect("5e-6 s is accepted");
@@ -185,7 +194,11 @@ fn paper_scenario_tracks_under_a_milliradian_after_two_seconds() {
         m.max_abs_error_after_transient_rad
     );
     // The initial error is the reference's starting value, 0.15 + 0.30 - 0.04.
-    assert!((m.max_abs_error_rad - 0.41).abs() < 0.01, "{}", m.max_abs_error_rad);
+    assert!(
+        (m.max_abs_error_rad - 0.41).abs() < 0.01,
+        "{}",
+        m.max_abs_error_rad
+    );
     assert!(m.settling_time_s.expect("settles") < 1.0);
     // Auto step: under the bound and dividing the 1 ms telemetry period.
     let per = 1e-3 / out.stats.dt_s;
@@ -242,7 +255,9 @@ fn same_scenario_gives_bit_identical_results() {
 
 #[test]
 fn disturbances_reach_the_plant_and_degrade_tracking() {
-    let clean = simulate(&Scenario::default(), &mut ()).expect("runs").metrics;
+    let clean = simulate(&Scenario::default(), &mut ())
+        .expect("runs")
+        .metrics;
     let mut rec = Recorder::default();
     let sc = Scenario {
         duration_s: 6.0,
@@ -251,7 +266,10 @@ fn disturbances_reach_the_plant_and_degrade_tracking() {
     let dirty = simulate(&sc, &mut rec).expect("runs").metrics;
     assert!(dirty.rms_error_rad > clean.rms_error_rad);
     let tau: Vec<f64> = rec.samples.iter().map(|s| s.tau_d).collect();
-    assert!(tau.iter().any(|t| t.abs() > 0.1), "tau_d is in the telemetry");
+    assert!(
+        tau.iter().any(|t| t.abs() > 0.1),
+        "tau_d is in the telemetry"
+    );
 }
 
 #[test]

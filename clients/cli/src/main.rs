@@ -16,7 +16,11 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 #[derive(Debug, Parser)]
-#[command(name = "seasim", version, about = "Simulate an SEA-driven humanoid hip joint under backstepping sliding-mode control")]
+#[command(
+    name = "seasim",
+    version,
+    about = "Simulate an SEA-driven humanoid hip joint under backstepping sliding-mode control"
+)]
 struct Cli {
     #[command(subcommand)]
     command: Command,

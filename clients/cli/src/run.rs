@@ -63,8 +63,8 @@ pub fn run(path: Option<&Path>, trace: Option<&Path>, pretty: bool) -> Result<()
                 out: w,
                 error: None,
             };
-            let out = simulate(&compiled.scenario, &mut obs)
-                .map_err(|e| CliError::Input(e.into()))?;
+            let out =
+                simulate(&compiled.scenario, &mut obs).map_err(|e| CliError::Input(e.into()))?;
             if let Some(e) = obs.error.take() {
                 return Err(CliError::io(tp, e));
             }

@@ -110,7 +110,10 @@ impl JobView {
             wall_s,
             attempts: r.attempts,
             sweep_id: r.sweep_id,
-            result: r.result.as_deref().and_then(|s| serde_json::from_str(s).ok()),
+            result: r
+                .result
+                .as_deref()
+                .and_then(|s| serde_json::from_str(s).ok()),
             error: r.error,
             links: JobLinks::new(r.id),
         }
@@ -120,7 +123,8 @@ impl JobView {
 /// Parse and validate a scenario body into a job row.
 pub fn new_job(state: &AppState, text: &str, sweep_id: Option<Uuid>) -> Result<NewJob, AppError> {
     let spec = parse_scenario(text).map_err(AppError::Malformed)?;
-    spec.compile_with(&state.limits).map_err(AppError::Invalid)?;
+    spec.compile_with(&state.limits)
+        .map_err(AppError::Invalid)?;
     Ok(NewJob {
         id: Uuid::new_v4(),
         name: spec.name.clone(),
@@ -192,7 +196,10 @@ pub async fn submit(
 /// One job: status, progress, timing and, when done, its result.
 #[utoipa::path(get, path = "/v1/jobs/{id}", params(("id" = Uuid, Path, description = "Job id")),
     responses((status = 200, body = JobView), (status = 404, description = "No such job")), tag = "jobs")]
-pub async fn get(State(state): State<AppState>, Path(id): Path<String>) -> Result<Json<JobView>, AppError> {
+pub async fn get(
+    State(state): State<AppState>,
+    Path(id): Path<String>,
+) -> Result<Json<JobView>, AppError> {
     let id = parse_id(&id)?;
     let rec = state
         .store
@@ -288,7 +295,10 @@ pub struct CancelAnswer {
     responses((status = 200, body = CancelAnswer, description = "Cancelled while queued"),
               (status = 202, body = CancelAnswer, description = "Running; stopping"),
               (status = 404, description = "No such job"), (status = 409, description = "Already ended")), tag = "jobs")]
-pub async fn cancel(State(state): State<AppState>, Path(id): Path<String>) -> Result<Response, AppError> {
+pub async fn cancel(
+    State(state): State<AppState>,
+    Path(id): Path<String>,
+) -> Result<Response, AppError> {
     let id = parse_id(&id)?;
     let rec = state
         .store
@@ -376,13 +386,23 @@ pub async fn trace(
         .ok_or_else(|| AppError::NotFound(format!("job {id}")))?;
     let Some(buf) = state.store.get_trace(id).await? else {
         return Err(if rec.status.is_final() {
-            AppError::NotFound(format!("trace of job {id} (it ended {} without one)", rec.status.as_str()))
+            AppError::NotFound(format!(
+                "trace of job {id} (it ended {} without one)",
+                rec.status.as_str()
+            ))
         } else {
-            AppError::Conflict(format!("job {id} is {}; its trace is stored when it ends", rec.status.as_str()))
+            AppError::Conflict(format!(
+                "job {id} is {}; its trace is stored when it ends",
+                rec.status.as_str()
+            ))
         });
     };
     Ok(if csv {
-        ([(header::CONTENT_TYPE, "text/csv; charset=utf-8")], trace::to_csv(&buf)).into_response()
+        (
+            [(header::CONTENT_TYPE, "text/csv; charset=utf-8")],
+            trace::to_csv(&buf),
+        )
+            .into_response()
     } else {
         Json(trace::to_json(&buf)).into_response()
     })

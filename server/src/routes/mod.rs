@@ -18,6 +18,10 @@ pub fn body(b: Result<Bytes, BytesRejection>, limit: usize) -> Result<String, Ap
             AppError::Malformed(seasim_api::FieldError::new("", r.body_text()))
         }
     })?;
-    String::from_utf8(bytes.to_vec())
-        .map_err(|e| AppError::Malformed(seasim_api::FieldError::new("", format!("body is not UTF-8: {e}"))))
+    String::from_utf8(bytes.to_vec()).map_err(|e| {
+        AppError::Malformed(seasim_api::FieldError::new(
+            "",
+            format!("body is not UTF-8: {e}"),
+        ))
+    })
 }

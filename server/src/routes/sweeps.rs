@@ -10,7 +10,7 @@ use axum::extract::rejection::BytesRejection;
 use axum::extract::{Path, Query, State};
 use axum::http::{StatusCode, header};
 use axum::response::{IntoResponse, Response};
-use seasim_api::{FieldError, MetricsReport, RunResult, SweepSpec};
+use seasim_api::{MetricsReport, RunResult, SweepSpec};
 use serde::{Deserialize, Serialize};
 use std::collections::HashMap;
 use utoipa::{IntoParams, ToSchema};
@@ -51,8 +51,7 @@ pub async fn submit(
         return Err(AppError::Unavailable("the server is shutting down".into()));
     }
     let text = super::body(body, state.config.body_limit)?;
-    let de = &mut serde_json::Deserializer::from_str(&text);
-    let spec: SweepSpec = serde_path_to_error_compat(de)?;
+    let spec: SweepSpec = seasim_api::parse_sweep(&text).map_err(AppError::Malformed)?;
     let points = spec.expand(&state.limits).map_err(AppError::Invalid)?;
     let sweep_id = Uuid::new_v4();
     let created_ms = now_ms();
@@ -64,11 +63,10 @@ pub async fn submit(
             let id = Uuid::new_v4();
             jobs.push(NewJob {
                 id,
-                name: Some(
-                    spec.name
-                        .as_deref()
-                        .map_or_else(|| format!("sweep {sweep_id} point {}", p.index), |n| format!("{n} #{}", p.index)),
-                ),
+                name: Some(spec.name.as_deref().map_or_else(
+                    || format!("sweep {sweep_id} point {}", p.index),
+                    |n| format!("{n} #{}", p.index),
+                )),
                 scenario: p.key.clone(),
                 sweep_id: Some(sweep_id),
                 created_ms,
@@ -107,16 +105,6 @@ pub async fn submit(
         }),
     )
         .into_response())
-}
-
-fn serde_path_to_error_compat(
-    de: &mut serde_json::Deserializer<serde_json::de::StrRead<'_>>,
-) -> Result<SweepSpec, AppError> {
-    serde_path_to_error::deserialize(de).map_err(|e| {
-        let path = e.path().to_string();
-        let field = if path == "." { String::new() } else { path };
-        AppError::Malformed(FieldError::new(field, e.into_inner().to_string()))
-    })
 }
 
 /// Table options.
@@ -221,8 +209,13 @@ async fn build(state: &AppState, id: &str, q: &TableQuery) -> Result<SweepView, 
         let job = jobs
             .get(&p.job_id)
             .ok_or_else(|| AppError::Internal(format!("sweep {id} lost job {}", p.job_id)))?;
-        let result: Option<RunResult> = job.result.as_deref().and_then(|s| serde_json::from_str(s).ok());
-        *by_status.entry(job.status.as_str().to_string()).or_default() += 1;
+        let result: Option<RunResult> = job
+            .result
+            .as_deref()
+            .and_then(|s| serde_json::from_str(s).ok());
+        *by_status
+            .entry(job.status.as_str().to_string())
+            .or_default() += 1;
         if job.status.is_final() {
             done += 1;
         }
@@ -280,7 +273,11 @@ async fn build(state: &AppState, id: &str, q: &TableQuery) -> Result<SweepView, 
         points,
         unique_points: ids.len(),
         done,
-        progress: if points > 0 { done as f64 / points as f64 } else { 1.0 },
+        progress: if points > 0 {
+            done as f64 / points as f64
+        } else {
+            1.0
+        },
         by_status,
         rows,
     })
@@ -321,7 +318,12 @@ pub async fn results_csv(
         out.push_str(&r.index.to_string());
         for a in &v.axes {
             out.push(',');
-            out.push_str(&r.values.get(a).and_then(|x| x.as_f64()).map_or(String::new(), |x| x.to_string()));
+            out.push_str(
+                &r.values
+                    .get(a)
+                    .and_then(|x| x.as_f64())
+                    .map_or(String::new(), |x| x.to_string()),
+            );
         }
         out.push(',');
         out.push_str(&r.job_id.to_string());

@@ -1,8 +1,8 @@
 //! The embedded default store: one SQLite file (WAL mode) through sqlx.
 
 use super::{
-    Completion, JobRecord, JobStatus, ListFilter, NewJob, NewSweep, Store, StoreError,
-    StoreResult, SweepPointRecord, SweepRecord,
+    Completion, JobRecord, JobStatus, ListFilter, NewJob, NewSweep, Store, StoreError, StoreResult,
+    SweepPointRecord, SweepRecord,
 };
 use async_trait::async_trait;
 use sqlx::sqlite::{SqliteConnectOptions, SqliteJournalMode, SqlitePoolOptions, SqliteSynchronous};
@@ -150,13 +150,15 @@ impl Store for SqliteStore {
             .await?;
         insert_job_rows(&mut tx, jobs).await?;
         for p in points {
-            sqlx::query("INSERT INTO sweep_points (sweep_id, idx, vals, job_id) VALUES (?, ?, ?, ?)")
-                .bind(sweep.id.to_string())
-                .bind(p.index)
-                .bind(serde_json::to_string(&p.values).map_err(|e| StoreError(e.to_string()))?)
-                .bind(p.job_id.to_string())
-                .execute(&mut *tx)
-                .await?;
+            sqlx::query(
+                "INSERT INTO sweep_points (sweep_id, idx, vals, job_id) VALUES (?, ?, ?, ?)",
+            )
+            .bind(sweep.id.to_string())
+            .bind(p.index)
+            .bind(serde_json::to_string(&p.values).map_err(|e| StoreError(e.to_string()))?)
+            .bind(p.job_id.to_string())
+            .execute(&mut *tx)
+            .await?;
         }
         tx.commit().await?;
         Ok(())
@@ -192,7 +194,8 @@ impl Store for SqliteStore {
             Some(s) => ("WHERE status = ?", Some(s.as_str())),
             None => ("", None),
         };
-        let sql = format!("SELECT {JOB_COLS} FROM jobs {where_sql} ORDER BY seq DESC LIMIT ? OFFSET ?");
+        let sql =
+            format!("SELECT {JOB_COLS} FROM jobs {where_sql} ORDER BY seq DESC LIMIT ? OFFSET ?");
         let mut q = sqlx::query(&sql);
         if let Some(s) = status {
             q = q.bind(s);
@@ -223,14 +226,16 @@ impl Store for SqliteStore {
 
     async fn complete(&self, id: Uuid, c: &Completion<'_>) -> StoreResult<()> {
         let mut tx = self.pool.begin().await?;
-        sqlx::query("UPDATE jobs SET status = ?, result = ?, error = ?, finished_ms = ? WHERE id = ?")
-            .bind(c.status.as_str())
-            .bind(c.result)
-            .bind(c.error)
-            .bind(c.finished_ms)
-            .bind(id.to_string())
-            .execute(&mut *tx)
-            .await?;
+        sqlx::query(
+            "UPDATE jobs SET status = ?, result = ?, error = ?, finished_ms = ? WHERE id = ?",
+        )
+        .bind(c.status.as_str())
+        .bind(c.result)
+        .bind(c.error)
+        .bind(c.finished_ms)
+        .bind(id.to_string())
+        .execute(&mut *tx)
+        .await?;
         if let Some(t) = c.trace {
             sqlx::query("INSERT OR REPLACE INTO traces (job_id, samples) VALUES (?, ?)")
                 .bind(id.to_string())
@@ -301,20 +306,22 @@ impl Store for SqliteStore {
             return Ok(None);
         };
         let axes: String = row.try_get("axes")?;
-        let points = sqlx::query("SELECT idx, vals, job_id FROM sweep_points WHERE sweep_id = ? ORDER BY idx")
-            .bind(id.to_string())
-            .fetch_all(&self.pool)
-            .await?
-            .iter()
-            .map(|r| {
-                let vals: String = r.try_get("vals")?;
-                Ok(SweepPointRecord {
-                    index: r.try_get("idx")?,
-                    values: serde_json::from_str(&vals).map_err(|e| StoreError(e.to_string()))?,
-                    job_id: uuid(r.try_get::<&str, _>("job_id")?)?,
-                })
+        let points = sqlx::query(
+            "SELECT idx, vals, job_id FROM sweep_points WHERE sweep_id = ? ORDER BY idx",
+        )
+        .bind(id.to_string())
+        .fetch_all(&self.pool)
+        .await?
+        .iter()
+        .map(|r| {
+            let vals: String = r.try_get("vals")?;
+            Ok(SweepPointRecord {
+                index: r.try_get("idx")?,
+                values: serde_json::from_str(&vals).map_err(|e| StoreError(e.to_string()))?,
+                job_id: uuid(r.try_get::<&str, _>("job_id")?)?,
             })
-            .collect::<StoreResult<Vec<_>>>()?;
+        })
+        .collect::<StoreResult<Vec<_>>>()?;
         Ok(Some(SweepRecord {
             id,
             name: row.try_get("name")?,

@@ -1,0 +1,1380 @@
+//! Validation at the boundary: every class of bad scenario input is refused with the JSON path of the
+//! field at fault and a reason that says what is wrong, and good input compiles to exactly the engine
+//! scenario it describes.
+//!
+//! Tests marked `#[ignore]` state the documented contract where the current code falls short; run
+//! them with `cargo test -p seasim-api --test validation -- --ignored`.
+
+#![allow(clippy::unwrap_used)] // Tests: a failed unwrap is a failed test.
+
+use seasim_api::{
+    DisturbanceSpec, FieldError, GainsSpec, InitialStateSpec, Limits, MetricsSpec, ParamsSpec,
+    ReferenceSpec, ScenarioSpec, ShapeSpec, SolverSpec, SwitchingSpec, parse_scenario,
+};
+use sim_engine::{Gains, Method, PlantParams, Reference, Scenario, Solver, Switching};
+
+// ---------------------------------------------------------------------------------------------
+// Helpers
+// ---------------------------------------------------------------------------------------------
+
+/// `json` must fail to parse; returns the error.
+fn parse_err(json: &str) -> FieldError {
+    match parse_scenario(json) {
+        Ok(spec) => panic!("{json:?} parsed, but should not have: {spec:?}"),
+        Err(e) => e,
+    }
+}
+
+/// `json` must parse and then fail to compile; returns the error.
+fn compile_err_json(json: &str) -> FieldError {
+    let spec = parse_scenario(json).unwrap_or_else(|e| panic!("{json:?} does not parse: {e}"));
+    compile_err(&spec)
+}
+
+/// `spec` must fail to compile; returns the error.
+fn compile_err(spec: &ScenarioSpec) -> FieldError {
+    match spec.compile() {
+        Ok(c) => panic!("{spec:?} compiled, but should not have: {c:?}"),
+        Err(e) => e,
+    }
+}
+
+#[track_caller]
+fn assert_field(e: &FieldError, field: &str, reason: &str, what: &str) {
+    assert_eq!(e.field, field, "field of the error for {what} ({e})");
+    assert!(
+        e.reason.contains(reason),
+        "reason of the error for {what} should contain {reason:?}, got {:?}",
+        e.reason
+    );
+}
+
+#[track_caller]
+fn assert_parse_err(json: &str, field: &str, reason: &str) {
+    assert_field(&parse_err(json), field, reason, json);
+}
+
+#[track_caller]
+fn assert_compile_err(json: &str, field: &str, reason: &str) {
+    assert_field(&compile_err_json(json), field, reason, json);
+}
+
+fn compile_json(json: &str) -> sim_engine::Scenario {
+    let spec = parse_scenario(json).unwrap_or_else(|e| panic!("{json:?} does not parse: {e}"));
+    spec.compile()
+        .unwrap_or_else(|e| panic!("{json:?} does not compile: {e}"))
+        .scenario
+}
+
+fn fourier_fit(values: Vec<f64>, times: Option<Vec<f64>>, harmonics: usize) -> ScenarioSpec {
+    ScenarioSpec {
+        reference: ReferenceSpec::FourierFit {
+            period_s: 1.2,
+            values_rad: values,
+            times_s: times,
+            harmonics,
+        },
+        ..ScenarioSpec::default()
+    }
+}
+
+/// One gait-like cycle of `n` samples.
+fn cycle(n: usize) -> Vec<f64> {
+    (0..n)
+        .map(|i| {
+            let x = std::f64::consts::TAU * i as f64 / n as f64;
+            0.15 + 0.3 * x.cos() + 0.05 * x.sin() - 0.04 * (2.0 * x).cos()
+        })
+        .collect()
+}
+
+// ---------------------------------------------------------------------------------------------
+// The error type
+// ---------------------------------------------------------------------------------------------
+
+#[test]
+fn field_error_displays_as_field_colon_reason() {
+    let e = FieldError::new("gains.c", "must be positive");
+    assert_eq!(e.to_string(), "gains.c: must be positive");
+    assert_eq!(e.field, "gains.c");
+    assert_eq!(e.reason, "must be positive");
+}
+
+// ---------------------------------------------------------------------------------------------
+// Parse errors
+// ---------------------------------------------------------------------------------------------
+
+#[test]
+fn malformed_json_has_an_empty_field() {
+    assert_parse_err("", "", "EOF while parsing");
+    assert_parse_err("not json", "", "expected ident");
+    assert_parse_err("   ", "", "EOF while parsing");
+    // A document that is not an object at all.
+    assert_parse_err("null", "", "invalid type: null");
+    assert_parse_err("6", "", "invalid type: integer `6`");
+    assert_parse_err("\"paper\"", "", "invalid type: string");
+}
+
+/// A truncated document is malformed JSON as a whole: the error should not point at a made-up path.
+#[test]
+fn truncated_json_has_an_empty_field() {
+    assert_parse_err("{", "", "EOF while parsing");
+    assert_parse_err("{\"duration_s\": 6,", "", "EOF while parsing");
+}
+
+/// Whatever the field of a malformed document is, it is never a path with a `?` in it.
+#[test]
+fn malformed_json_never_names_a_question_mark_path() {
+    for json in [
+        "{",
+        "{\"duration_s\": 6,",
+        "{\"gains\": {",
+        "{\"gains\": {\"c\": 1",
+    ] {
+        let e = parse_err(json);
+        assert!(!e.field.contains('?'), "{json:?} gave field {:?}", e.field);
+    }
+}
+
+#[test]
+fn trailing_characters_are_refused() {
+    assert_parse_err("{} x", "", "trailing characters");
+    assert_parse_err("{}{}", "", "trailing characters");
+    assert_parse_err(
+        "{\"duration_s\": 1} {\"duration_s\": 2}",
+        "",
+        "trailing characters",
+    );
+}
+
+#[test]
+fn trailing_whitespace_is_fine() {
+    assert_eq!(parse_scenario(" {}\n\t ").unwrap(), ScenarioSpec::default());
+}
+
+/// A scenario and its nested sections are JSON objects; arrays are not objects.
+#[test]
+fn arrays_are_not_objects() {
+    assert_parse_err("[]", "", "invalid type: sequence");
+    assert_parse_err(r#"{"gains":[20]}"#, "gains", "invalid type: sequence");
+    assert_parse_err(r#"{"plant":[2.0]}"#, "plant", "invalid type: sequence");
+}
+
+#[test]
+fn unknown_fields_at_the_top_and_in_plain_sections_are_named() {
+    assert_parse_err(r#"{"foo": 1}"#, "foo", "unknown field `foo`");
+    // The reason lists what is allowed.
+    assert_parse_err(r#"{"foo": 1}"#, "foo", "`duration_s`");
+    assert_parse_err(r#"{"gains": {"cc": 1}}"#, "gains.cc", "unknown field `cc`");
+    assert_parse_err(r#"{"plant": {"kk": 1}}"#, "plant.kk", "unknown field `kk`");
+    // `B` is spelled as in the paper; the Rust name is not accepted.
+    assert_parse_err(r#"{"plant": {"b": 1}}"#, "plant.b", "unknown field `b`");
+    assert_parse_err(
+        r#"{"initial_state": {"phi": 1}}"#,
+        "initial_state.phi",
+        "unknown field `phi`",
+    );
+    assert_parse_err(
+        r#"{"metrics": {"transient": 1}}"#,
+        "metrics.transient",
+        "unknown field `transient`",
+    );
+}
+
+/// Unknown fields inside `kind`-tagged sections are refused, and the reason names the key.
+#[test]
+fn unknown_fields_in_tagged_sections_are_refused() {
+    for (json, key) in [
+        (r#"{"solver": {"kind": "rk4", "dtt": 1e-6}}"#, "dtt"),
+        (r#"{"solver": {"kind": "dopri5", "rtoll": 1e-6}}"#, "rtoll"),
+        (
+            r#"{"disturbances": [{"kind": "constant", "torque_nm": 1, "foo": 2}]}"#,
+            "foo",
+        ),
+        (
+            r#"{"reference": {"kind": "gait", "period": 1.0}}"#,
+            "period",
+        ),
+        (
+            r#"{"switching": {"kind": "sat", "eps": 0.1, "width": 1}}"#,
+            "width",
+        ),
+    ] {
+        let e = parse_err(json);
+        assert!(
+            e.reason.contains(&format!("unknown field `{key}`")),
+            "{json}: {e}"
+        );
+    }
+}
+
+/// The documented contract: errors name the JSON path of the field at fault, inside tagged sections
+/// too (as they do for plain sections, e.g. `gains.cc`).
+#[test]
+fn unknown_fields_in_tagged_sections_have_their_full_path() {
+    assert_parse_err(
+        r#"{"solver": {"kind": "rk4", "dtt": 1e-6}}"#,
+        "solver.dtt",
+        "unknown field `dtt`",
+    );
+    assert_parse_err(
+        r#"{"disturbances": [{"kind": "constant", "torque_nm": 1, "foo": 2}]}"#,
+        "disturbances[0].foo",
+        "unknown field `foo`",
+    );
+    assert_parse_err(
+        r#"{"reference": {"kind": "gait", "period": 1.0}}"#,
+        "reference.period",
+        "unknown field `period`",
+    );
+}
+
+/// A wrong type inside a `kind`-tagged section: serde buffers the section's content before the
+/// variant is known, so the path stops at the section and the message gives only the type.
+#[test]
+#[ignore = "known limitation: inside kind-tagged sections a wrong type is reported on the section \
+            (`disturbances[0]`), not the field"]
+fn wrong_types_in_tagged_sections_have_their_full_path() {
+    assert_parse_err(
+        r#"{"disturbances": [{"kind": "constant", "torque_nm": "x"}]}"#,
+        "disturbances[0].torque_nm",
+        "invalid type: string \"x\", expected f64",
+    );
+}
+
+/// `sign` has no parameters; a stray `eps` (probably meant for `sat`) must not be silently dropped.
+#[test]
+fn parameters_on_sign_switching_are_refused() {
+    let e = parse_err(r#"{"switching": {"kind": "sign", "eps": 0.05}}"#);
+    assert!(e.field.starts_with("switching"), "{e}");
+    assert!(e.reason.contains("unknown field `eps`"), "{e}");
+}
+
+#[test]
+fn wrong_types_are_named() {
+    assert_parse_err(
+        r#"{"gains": {"c": "ten"}}"#,
+        "gains.c",
+        "invalid type: string \"ten\", expected f64",
+    );
+    assert_parse_err(
+        r#"{"duration_s": true}"#,
+        "duration_s",
+        "invalid type: boolean `true`, expected f64",
+    );
+    assert_parse_err(
+        r#"{"duration_s": null}"#,
+        "duration_s",
+        "invalid type: null, expected f64",
+    );
+    assert_parse_err(r#"{"seed": -1}"#, "seed", "expected u64");
+    assert_parse_err(r#"{"seed": 1.5}"#, "seed", "expected u64");
+    assert_parse_err(r#"{"name": 7}"#, "name", "expected a string");
+    assert_parse_err(r#"{"gains": 3}"#, "gains", "invalid type: integer `3`");
+    assert_parse_err(
+        r#"{"disturbances": {}}"#,
+        "disturbances",
+        "expected a sequence",
+    );
+    assert_parse_err(
+        r#"{"switching": "sign"}"#,
+        "switching",
+        "invalid type: string \"sign\"",
+    );
+}
+
+#[test]
+fn missing_required_variant_fields_are_named() {
+    assert_parse_err(
+        r#"{"switching": {"kind": "sat"}}"#,
+        "switching",
+        "missing field `eps`",
+    );
+    assert_parse_err(r#"{"switching": {}}"#, "switching", "missing field `kind`");
+    assert_parse_err(
+        r#"{"disturbances": [{"kind": "constant"}]}"#,
+        "disturbances[0]",
+        "missing field `torque_nm`",
+    );
+    assert_parse_err(
+        r#"{"reference": {"kind": "sinusoid", "amplitude_rad": 0.1}}"#,
+        "reference",
+        "missing field `frequency_hz`",
+    );
+}
+
+#[test]
+fn unknown_kind_tags_are_named() {
+    assert_parse_err(
+        r#"{"switching": {"kind": "signum"}}"#,
+        "switching.kind",
+        "unknown variant `signum`, expected one of `sign`, `sat`, `tanh`",
+    );
+    assert_parse_err(
+        r#"{"reference": {"kind": "square"}}"#,
+        "reference.kind",
+        "unknown variant `square`, expected one of `gait`, `sinusoid`, `smooth_step`, `fourier_fit`",
+    );
+    assert_parse_err(
+        r#"{"disturbances": [{"kind": "constant", "torque_nm": 1}, {"kind": "impulse"}]}"#,
+        "disturbances[1].kind",
+        "unknown variant `impulse`",
+    );
+    assert_parse_err(
+        r#"{"solver": {"kind": "euler"}}"#,
+        "solver.kind",
+        "unknown variant `euler`, expected `rk4` or `dopri5`",
+    );
+    assert_parse_err(
+        r#"{"disturbances": [{"kind": "pulse", "shape": "square", "torque_nm": 1, "start_s": 0, "width_s": 1}]}"#,
+        "disturbances[0]",
+        "unknown variant `square`, expected `rect` or `half_sine`",
+    );
+}
+
+/// serde_json refuses numbers beyond f64 (it does not round them to infinity): the error names the
+/// field, inside tagged sections too.
+#[test]
+fn numbers_out_of_f64_range_are_refused_with_their_field() {
+    for (json, field) in [
+        (r#"{"duration_s": 1e999}"#, "duration_s"),
+        (r#"{"duration_s": -1e999}"#, "duration_s"),
+        (r#"{"gains": {"c": 1e999}}"#, "gains.c"),
+        (r#"{"plant": {"k": 1e400}}"#, "plant.k"),
+        (
+            r#"{"solver": {"kind": "rk4", "dt_s": 1e999}}"#,
+            "solver.dt_s",
+        ),
+        (
+            r#"{"reference": {"kind": "sinusoid", "amplitude_rad": 0.1, "frequency_hz": 1e999}}"#,
+            "reference.frequency_hz",
+        ),
+        (
+            r#"{"disturbances": [{"kind": "constant", "torque_nm": 1e999}]}"#,
+            "disturbances[0].torque_nm",
+        ),
+    ] {
+        assert_parse_err(json, field, "number out of range");
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
+// Non-finite values (impossible in JSON, possible for a Rust caller)
+// ---------------------------------------------------------------------------------------------
+
+#[test]
+fn non_finite_numbers_are_refused_by_compile() {
+    let d = ScenarioSpec::default;
+    let cases: Vec<(ScenarioSpec, &str, &str)> = vec![
+        (
+            ScenarioSpec {
+                gains: GainsSpec {
+                    c: f64::NAN,
+                    ..GainsSpec::default()
+                },
+                ..d()
+            },
+            "gains.c",
+            "must be a finite number, got NaN",
+        ),
+        (
+            ScenarioSpec {
+                gains: GainsSpec {
+                    rho: f64::INFINITY,
+                    ..GainsSpec::default()
+                },
+                ..d()
+            },
+            "gains.rho",
+            "must be a finite number, got inf",
+        ),
+        (
+            ScenarioSpec {
+                plant: ParamsSpec {
+                    k: f64::INFINITY,
+                    ..ParamsSpec::default()
+                },
+                ..d()
+            },
+            "plant.k",
+            "must be a finite number, got inf",
+        ),
+        (
+            ScenarioSpec {
+                nominal: ParamsSpec {
+                    k: f64::NEG_INFINITY,
+                    ..ParamsSpec::default()
+                },
+                ..d()
+            },
+            "nominal.k",
+            "must be a finite number, got -inf",
+        ),
+        (
+            ScenarioSpec {
+                plant: ParamsSpec {
+                    b: f64::NAN,
+                    ..ParamsSpec::default()
+                },
+                ..d()
+            },
+            "plant.B",
+            "must be a finite number, got NaN",
+        ),
+        (
+            ScenarioSpec {
+                disturbances: vec![
+                    DisturbanceSpec::Constant { torque_nm: 1.0 },
+                    DisturbanceSpec::Step {
+                        torque_nm: f64::NAN,
+                        start_s: 1.0,
+                    },
+                ],
+                ..d()
+            },
+            "disturbances[1].torque_nm",
+            "must be a finite number, got NaN",
+        ),
+        (
+            ScenarioSpec {
+                disturbances: vec![DisturbanceSpec::Noise {
+                    rms_nm: 1.0,
+                    cutoff_hz: f64::INFINITY,
+                    components: 8,
+                }],
+                ..d()
+            },
+            "disturbances[0].cutoff_hz",
+            "must be a finite number, got inf",
+        ),
+        (
+            ScenarioSpec {
+                reference: ReferenceSpec::Sinusoid {
+                    offset_rad: 0.0,
+                    amplitude_rad: 0.2,
+                    frequency_hz: f64::INFINITY,
+                    phase_rad: 0.0,
+                },
+                ..d()
+            },
+            "reference.frequency_hz",
+            "must be a finite number, got inf",
+        ),
+        (
+            ScenarioSpec {
+                reference: ReferenceSpec::Gait { period_s: f64::NAN },
+                ..d()
+            },
+            "reference.period_s",
+            "must be a finite number, got NaN",
+        ),
+        (
+            fourier_fit(
+                {
+                    let mut v = cycle(16);
+                    v[3] = f64::NAN;
+                    v
+                },
+                None,
+                2,
+            ),
+            "reference.values_rad[3]",
+            "must be a finite number, got NaN",
+        ),
+        (
+            ScenarioSpec {
+                duration_s: f64::NAN,
+                ..d()
+            },
+            "duration_s",
+            "must be a finite number, got NaN",
+        ),
+        (
+            ScenarioSpec {
+                telemetry_hz: f64::INFINITY,
+                ..d()
+            },
+            "telemetry_hz",
+            "must be a finite number, got inf",
+        ),
+        (
+            ScenarioSpec {
+                initial_state: InitialStateSpec {
+                    dphi_rad_s: f64::NAN,
+                    ..InitialStateSpec::default()
+                },
+                ..d()
+            },
+            "initial_state.dphi_rad_s",
+            "must be a finite number, got NaN",
+        ),
+        (
+            ScenarioSpec {
+                solver: SolverSpec::Rk4 {
+                    dt_s: Some(f64::NAN),
+                },
+                ..d()
+            },
+            "solver.dt_s",
+            "must be a finite number, got NaN",
+        ),
+        (
+            ScenarioSpec {
+                solver: SolverSpec::Dopri5 {
+                    rtol: f64::NAN,
+                    atol: 1e-9,
+                    max_dt_s: None,
+                },
+                ..d()
+            },
+            "solver.rtol",
+            "must be a finite number, got NaN",
+        ),
+        (
+            ScenarioSpec {
+                switching: SwitchingSpec::Tanh { eps: f64::NAN },
+                ..d()
+            },
+            "switching.eps",
+            "must be a finite number, got NaN",
+        ),
+        (
+            ScenarioSpec {
+                metrics: MetricsSpec {
+                    transient_s: f64::INFINITY,
+                    ..MetricsSpec::default()
+                },
+                ..d()
+            },
+            "metrics.transient_s",
+            "must be a finite number, got inf",
+        ),
+    ];
+    for (spec, field, reason) in &cases {
+        assert_field(&compile_err(spec), field, reason, field);
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
+// Range checks
+// ---------------------------------------------------------------------------------------------
+
+#[test]
+fn zero_and_negative_are_refused_where_positive_is_required() {
+    for (section, field, range) in [
+        ("gains", "c", "(0, 10000]"),
+        ("gains", "k1", "(0, 1000000]"),
+        ("gains", "k2", "(0, 1000000]"),
+        ("gains", "lambda", "(0, 1000000]"),
+        ("plant", "m", "(0, 1000]"),
+        ("plant", "d3", "(0, 10]"),
+        ("plant", "k", "(0, 1000000000]"),
+        ("nominal", "m_s", "(0, 1000]"),
+    ] {
+        for v in ["0", "-1"] {
+            let json = format!(r#"{{"{section}": {{"{field}": {v}}}}}"#);
+            assert_compile_err(
+                &json,
+                &format!("{section}.{field}"),
+                &format!("must be in {range}, got {v}"),
+            );
+        }
+    }
+    for kind in ["sat", "tanh"] {
+        for v in ["0", "-0.1"] {
+            assert_compile_err(
+                &format!(r#"{{"switching": {{"kind": "{kind}", "eps": {v}}}}}"#),
+                "switching.eps",
+                &format!("must be in (0, 1000000], got {v}"),
+            );
+        }
+    }
+    for (v, shown) in [("0", "0"), ("-1e-6", "-0.000001")] {
+        assert_compile_err(
+            &format!(r#"{{"solver": {{"kind": "rk4", "dt_s": {v}}}}}"#),
+            "solver.dt_s",
+            &format!("must be in (0, 0.01], got {shown}"),
+        );
+    }
+    for v in ["0", "-1000"] {
+        assert_compile_err(
+            &format!(r#"{{"telemetry_hz": {v}}}"#),
+            "telemetry_hz",
+            &format!("must be in (0, 100000], got {v}"),
+        );
+    }
+    for v in ["0", "-6"] {
+        assert_compile_err(
+            &format!(r#"{{"duration_s": {v}}}"#),
+            "duration_s",
+            &format!("must be in (0, 3600], got {v}"),
+        );
+    }
+    // Negative zero is not positive either.
+    assert_compile_err(r#"{"duration_s": -0.0}"#, "duration_s", "got -0");
+}
+
+/// Fields that may be zero accept it (and refuse just below).
+#[test]
+fn zero_is_accepted_where_allowed() {
+    let sc = compile_json(r#"{"gains": {"rho": 0}, "plant": {"B": 0}}"#);
+    assert_eq!(sc.gains.rho, 0.0);
+    assert_eq!(sc.plant.b, 0.0);
+    assert_compile_err(
+        r#"{"gains": {"rho": -1e-3}}"#,
+        "gains.rho",
+        "must be in [0, 1000000], got -0.001",
+    );
+    assert_compile_err(r#"{"plant": {"B": -0.5}}"#, "plant.B", "got -0.5");
+}
+
+#[test]
+fn absurd_values_are_refused() {
+    assert_compile_err(
+        r#"{"duration_s": 1e6}"#,
+        "duration_s",
+        "must be in (0, 3600], got 1000000",
+    );
+    assert_compile_err(
+        r#"{"telemetry_hz": 1e9}"#,
+        "telemetry_hz",
+        "must be in (0, 100000], got 1000000000",
+    );
+    assert_compile_err(
+        r#"{"disturbances": [{"kind": "constant", "torque_nm": 1e9}]}"#,
+        "disturbances[0].torque_nm",
+        "must be in [-10000, 10000], got 1000000000",
+    );
+    assert_compile_err(
+        r#"{"disturbances": [{"kind": "step", "torque_nm": 1, "start_s": 0}, {"kind": "sinusoid", "amplitude_nm": -1e9, "frequency_hz": 1}]}"#,
+        "disturbances[1].amplitude_nm",
+        "must be in [-10000, 10000], got -1000000000",
+    );
+    assert_compile_err(
+        r#"{"plant": {"k": 1e12}}"#,
+        "plant.k",
+        "must be in (0, 1000000000], got 1000000000000",
+    );
+    assert_compile_err(
+        r#"{"gains": {"c": 1e5}}"#,
+        "gains.c",
+        "must be in (0, 10000], got 100000",
+    );
+    let long = "x".repeat(201);
+    assert_compile_err(
+        &format!(r#"{{"name": "{long}"}}"#),
+        "name",
+        "at most 200 bytes",
+    );
+    // 200 bytes is fine.
+    let ok = "y".repeat(200);
+    compile_json(&format!(r#"{{"name": "{ok}"}}"#));
+}
+
+#[test]
+fn initial_state_out_of_range_is_refused() {
+    assert_compile_err(
+        r#"{"initial_state": {"phi_rad": 4}}"#,
+        "initial_state.phi_rad",
+        "must be in [-3.141592653589793, 3.141592653589793], got 4",
+    );
+    assert_compile_err(
+        r#"{"initial_state": {"dphi_rad_s": -101}}"#,
+        "initial_state.dphi_rad_s",
+        "must be in [-100, 100], got -101",
+    );
+    assert_compile_err(
+        r#"{"initial_state": {"delta_m": 0.2}}"#,
+        "initial_state.delta_m",
+        "must be in [-0.1, 0.1], got 0.2",
+    );
+    assert_compile_err(
+        r#"{"initial_state": {"ddelta_m_s": 1e3}}"#,
+        "initial_state.ddelta_m_s",
+        "must be in [-100, 100], got 1000",
+    );
+    let sc = compile_json(r#"{"initial_state": {"phi_rad": 0.1, "delta_m": -0.001}}"#);
+    assert_eq!(sc.initial_state, [0.1, 0.0, -0.001, 0.0]);
+}
+
+// ---------------------------------------------------------------------------------------------
+// Limits: duration, steps, telemetry samples
+// ---------------------------------------------------------------------------------------------
+
+#[test]
+fn too_many_steps_are_refused_on_duration() {
+    assert_compile_err(
+        r#"{"duration_s": 3600, "solver": {"kind": "rk4", "dt_s": 1e-9}}"#,
+        "duration_s",
+        "needs 3600000000000 RK4 steps of 1.0000e-9 s, over the limit of 200000000",
+    );
+    // The longest duration allowed at the auto step of the paper scenario is also over the limit.
+    assert_compile_err(
+        r#"{"duration_s": 3600}"#,
+        "duration_s",
+        "over the limit of 200000000",
+    );
+}
+
+#[test]
+fn too_many_telemetry_samples_are_refused() {
+    assert_compile_err(
+        r#"{"duration_s": 3600, "telemetry_hz": 1e4}"#,
+        "telemetry_hz",
+        "is 36000000 samples, over the limit of 10000000",
+    );
+    // Exactly at the limit is fine.
+    let sc = compile_json(r#"{"duration_s": 1000, "telemetry_hz": 1e4}"#);
+    assert_eq!(sc.duration_s * sc.telemetry_hz, 1e7);
+}
+
+#[test]
+fn tightened_limits_apply() {
+    let d = Limits::default();
+    assert_eq!(d.max_duration_s, 3600.0);
+    assert_eq!(d.max_steps, 200_000_000);
+    assert_eq!(d.max_samples, 10_000_000.0);
+
+    let spec = ScenarioSpec::default();
+    let short = Limits {
+        max_duration_s: 5.0,
+        ..d
+    };
+    assert_field(
+        &spec.compile_with(&short).unwrap_err(),
+        "duration_s",
+        "must be in (0, 5], got 6",
+        "max_duration_s 5",
+    );
+    let six = Limits {
+        max_duration_s: 6.0,
+        ..d
+    };
+    assert!(spec.compile_with(&six).is_ok());
+
+    // The paper scenario takes 882000 steps at the auto step.
+    let few_steps = Limits {
+        max_steps: 1000,
+        ..d
+    };
+    assert_field(
+        &spec.compile_with(&few_steps).unwrap_err(),
+        "duration_s",
+        "over the limit of 1000",
+        "max_steps 1000",
+    );
+    let enough = Limits {
+        max_steps: 1_000_000,
+        ..d
+    };
+    let c = spec.compile_with(&enough).unwrap();
+    assert_eq!(
+        c.scenario.max_steps, 1_000_000,
+        "the step limit reaches the engine"
+    );
+
+    let few_samples = Limits {
+        max_samples: 5000.0,
+        ..d
+    };
+    assert_field(
+        &spec.compile_with(&few_samples).unwrap_err(),
+        "telemetry_hz",
+        "is 6000 samples, over the limit of 5000",
+        "max_samples 5000",
+    );
+    let exact = Limits {
+        max_samples: 6000.0,
+        ..d
+    };
+    assert!(spec.compile_with(&exact).is_ok());
+}
+
+// ---------------------------------------------------------------------------------------------
+// The RK4 stability bound
+// ---------------------------------------------------------------------------------------------
+
+#[test]
+fn rk4_step_above_the_stability_bound_is_refused() {
+    let bound = Scenario::default().stability_bound(Method::Rk4).dt_max_s;
+    assert!(
+        5e-6 < bound && bound < 1e-5,
+        "precondition: the paper's RK4 bound {bound} lies between 5e-6 and 1e-5 s"
+    );
+    let e = compile_err_json(r#"{"solver": {"kind": "rk4", "dt_s": 1e-5}}"#);
+    assert_field(
+        &e,
+        "solver.dt_s",
+        &format!("1e-5 s is above the RK4 stability bound of {bound:.4e} s"),
+        "dt_s 1e-5",
+    );
+    assert!(e.reason.contains("leave dt_s out"), "{e}");
+
+    let sc = compile_json(r#"{"solver": {"kind": "rk4", "dt_s": 5e-6}}"#);
+    assert_eq!(sc.solver, Solver::Rk4 { dt_s: Some(5e-6) });
+    assert_eq!(sc.rk4_step().unwrap().0, 5e-6);
+
+    // Dopri5 has no fixed step to check.
+    compile_json(r#"{"solver": {"kind": "dopri5", "max_dt_s": 1e-3}}"#);
+}
+
+// ---------------------------------------------------------------------------------------------
+// Fourier fit
+// ---------------------------------------------------------------------------------------------
+
+#[test]
+fn fourier_fit_errors_are_named() {
+    assert_field(
+        &compile_err(&fourier_fit(cycle(4), None, 2)),
+        "reference.values_rad",
+        "2 harmonics need at least 5 samples, got 4",
+        "too few samples",
+    );
+    assert_field(
+        &compile_err(&fourier_fit(Vec::new(), None, 1)),
+        "reference.values_rad",
+        "need at least 3 samples, got 0",
+        "no samples",
+    );
+    assert_field(
+        &compile_err(&fourier_fit(cycle(16), None, 0)),
+        "reference.harmonics",
+        "must be between 1 and 64, got 0",
+        "0 harmonics",
+    );
+    assert_field(
+        &compile_err(&fourier_fit(cycle(200), None, 65)),
+        "reference.harmonics",
+        "must be between 1 and 64, got 65",
+        "65 harmonics",
+    );
+    let times: Vec<f64> = (0..10).map(|i| 0.1 * i as f64).collect();
+    assert_field(
+        &compile_err(&fourier_fit(cycle(16), Some(times), 2)),
+        "reference.times_s",
+        "has 10 entries but values_rad has 16",
+        "times_s length",
+    );
+    assert_field(
+        &compile_err(&fourier_fit(cycle(16), Some(vec![0.3; 16]), 2)),
+        "reference.times_s",
+        "do not determine 2 harmonics (rank 1 of 5)",
+        "all samples at one phase",
+    );
+    let mut late = (0..16).map(|i| 0.075 * i as f64).collect::<Vec<_>>();
+    late[7] = 1.3;
+    assert_field(
+        &compile_err(&fourier_fit(cycle(16), Some(late), 2)),
+        "reference.times_s[7]",
+        "must be in [0, 1.2], got 1.3",
+        "a time past the period",
+    );
+    let mut wild = cycle(16);
+    wild[5] = 4.0;
+    assert_field(
+        &compile_err(&fourier_fit(wild, None, 2)),
+        "reference.values_rad[5]",
+        "got 4",
+        "a value past pi",
+    );
+}
+
+#[test]
+fn fourier_fit_of_the_gait_recovers_it() {
+    let c = fourier_fit(cycle(48), None, 2).compile().unwrap();
+    let fit = c.fit.expect("a fourier_fit reference reports its fit");
+    assert!(fit.residual_max_rad < 1e-12, "{fit:?}");
+    let Reference::Fourier(series) = &c.scenario.reference else {
+        panic!("a fitted reference is a Fourier series");
+    };
+    assert_eq!(series, &fit.series);
+    assert_eq!(series.period_s, 1.2);
+    let close = |a: f64, b: f64| (a - b).abs() < 1e-12;
+    assert!(close(series.a0, 0.15), "{series:?}");
+    assert!(
+        close(series.cos[0], 0.3) && close(series.sin[0], 0.05),
+        "{series:?}"
+    );
+    assert!(
+        close(series.cos[1], -0.04) && close(series.sin[1], 0.0),
+        "{series:?}"
+    );
+    // Other references report no fit.
+    assert!(ScenarioSpec::default().compile().unwrap().fit.is_none());
+}
+
+// ---------------------------------------------------------------------------------------------
+// Disturbances
+// ---------------------------------------------------------------------------------------------
+
+#[test]
+fn periodic_disturbance_wider_than_its_period_is_refused() {
+    // Period from the gait (1.2 s).
+    assert_compile_err(
+        r#"{"disturbances": [{"kind": "periodic", "torque_nm": 5, "width_s": 2}]}"#,
+        "disturbances[0].width_s",
+        "2 s is longer than the period of 1.2 s",
+    );
+    // Explicit period.
+    assert_compile_err(
+        r#"{"disturbances": [{"kind": "constant", "torque_nm": 1}, {"kind": "periodic", "torque_nm": 5, "period_s": 0.5, "width_s": 0.6}]}"#,
+        "disturbances[1].width_s",
+        "0.6 s is longer than the period of 0.5 s",
+    );
+    // As wide as the period is fine, and the gait's period is taken.
+    let sc =
+        compile_json(r#"{"disturbances": [{"kind": "periodic", "torque_nm": 5, "width_s": 1.2}]}"#);
+    assert_eq!(
+        sc.disturbance.parts,
+        vec![sim_engine::Disturbance::Periodic {
+            shape: sim_engine::PulseShape::HalfSine,
+            torque_nm: 5.0,
+            period_s: 1.2,
+            start_s: 0.0,
+            width_s: 1.2,
+        }]
+    );
+}
+
+#[test]
+fn periodic_disturbance_needs_a_period_with_a_step_reference() {
+    let step = r#""reference": {"kind": "smooth_step", "final_rad": 0.3, "rise_s": 0.5}"#;
+    assert_compile_err(
+        &format!(
+            r#"{{{step}, "disturbances": [{{"kind": "periodic", "torque_nm": 5, "width_s": 0.1}}]}}"#
+        ),
+        "disturbances[0].period_s",
+        "is required: the reference is not periodic",
+    );
+    let sc = compile_json(&format!(
+        r#"{{{step}, "disturbances": [{{"kind": "periodic", "torque_nm": 5, "period_s": 0.8, "width_s": 0.1}}]}}"#
+    ));
+    assert!(matches!(
+        sc.disturbance.parts[0],
+        sim_engine::Disturbance::Periodic { period_s: 0.8, .. }
+    ));
+    assert_compile_err(
+        r#"{"disturbances": [{"kind": "periodic", "torque_nm": 5, "period_s": 0, "width_s": 0.1}]}"#,
+        "disturbances[0].period_s",
+        "must be in (0, 10000], got 0",
+    );
+}
+
+#[test]
+fn noise_components_are_bounded() {
+    for n in [0, 2000] {
+        assert_compile_err(
+            &format!(
+                r#"{{"disturbances": [{{"kind": "noise", "rms_nm": 1, "cutoff_hz": 20, "components": {n}}}]}}"#
+            ),
+            "disturbances[0].components",
+            &format!("must be between 1 and 1024, got {n}"),
+        );
+    }
+    for n in [1, 1024] {
+        compile_json(&format!(
+            r#"{{"disturbances": [{{"kind": "noise", "rms_nm": 1, "cutoff_hz": 20, "components": {n}}}]}}"#
+        ));
+    }
+}
+
+#[test]
+fn noise_is_seeded() {
+    let with_seed = |seed: u64| {
+        let spec = ScenarioSpec {
+            seed,
+            disturbances: vec![
+                DisturbanceSpec::Noise {
+                    rms_nm: 0.5,
+                    cutoff_hz: 30.0,
+                    components: 16,
+                },
+                DisturbanceSpec::Noise {
+                    rms_nm: 0.5,
+                    cutoff_hz: 30.0,
+                    components: 16,
+                },
+            ],
+            ..ScenarioSpec::default()
+        };
+        spec.compile().unwrap().scenario.disturbance
+    };
+    let a = with_seed(1);
+    let b = with_seed(2);
+    assert_eq!(a, with_seed(1), "the same seed gives the same noise");
+    assert_ne!(a, b, "another seed gives other noise");
+    assert_ne!(a.parts[0], b.parts[0]);
+    assert_ne!(a.parts[1], b.parts[1]);
+    // Two identical components of one scenario draw from their own streams.
+    assert_ne!(a.parts[0], a.parts[1]);
+    // And the signals differ, not just the representation.
+    let t = 0.3711;
+    assert_ne!(a.eval(t), b.eval(t));
+    assert_eq!(a.eval(t), with_seed(1).eval(t));
+}
+
+// ---------------------------------------------------------------------------------------------
+// Geometry
+// ---------------------------------------------------------------------------------------------
+
+/// arm(0) = d6 (d5 cos(alpha) + d4 sin(alpha)) / L(0) is positive for every geometry in range, but
+/// tiny d4 and d5 (the pelvis anchor B at the hip) make it vanish.
+#[test]
+fn a_geometry_without_moment_arm_is_refused() {
+    assert_compile_err(
+        r#"{"plant": {"d4": 1e-9, "d5": 1e-9}}"#,
+        "plant",
+        "this geometry gives the SEA no moment arm at phi = 0",
+    );
+    assert_compile_err(
+        r#"{"nominal": {"d1": 0, "d5": 1e-8}}"#,
+        "nominal",
+        "no moment arm at phi = 0",
+    );
+    // Table I has an arm of about 8 cm.
+    let g = sim_engine::Geometry::new(PlantParams::default());
+    assert!((g.arm(0.0) - 0.0803).abs() < 1e-3);
+}
+
+// ---------------------------------------------------------------------------------------------
+// Good input
+// ---------------------------------------------------------------------------------------------
+
+#[test]
+fn empty_document_is_the_paper_scenario() {
+    let spec = parse_scenario("{}").unwrap();
+    assert_eq!(spec, ScenarioSpec::default());
+    let c = spec.compile().unwrap();
+    assert_eq!(c.scenario, Scenario::default());
+    assert!(c.fit.is_none());
+}
+
+#[test]
+fn partial_objects_keep_the_other_defaults() {
+    let spec = parse_scenario(r#"{"gains": {"c": 20}}"#).unwrap();
+    assert_eq!(spec.gains.c, 20.0);
+    assert_eq!(spec.gains.rho, 3.0);
+    assert_eq!(
+        spec,
+        ScenarioSpec {
+            gains: GainsSpec {
+                c: 20.0,
+                ..GainsSpec::default()
+            },
+            ..ScenarioSpec::default()
+        }
+    );
+    let sc = spec.compile().unwrap().scenario;
+    assert_eq!(
+        sc,
+        Scenario {
+            gains: Gains {
+                c: 20.0,
+                ..Gains::default()
+            },
+            ..Scenario::default()
+        }
+    );
+    assert_eq!(sc.gains.rho, 3.0);
+
+    // Tagged sections with defaulted fields.
+    let sc = compile_json(r#"{"reference": {"kind": "gait"}}"#);
+    assert_eq!(sc, Scenario::default());
+    let sc = compile_json(r#"{"reference": {"kind": "gait", "period_s": 1.0}}"#);
+    let Reference::Fourier(f) = &sc.reference else {
+        panic!("the gait is a Fourier series")
+    };
+    assert_eq!(f.period_s, 1.0);
+    let Reference::Fourier(paper) = Reference::default_gait() else {
+        unreachable!()
+    };
+    assert_eq!((f.a0, &f.cos, &f.sin), (paper.a0, &paper.cos, &paper.sin));
+
+    let spec = parse_scenario(r#"{"solver": {"kind": "dopri5"}}"#).unwrap();
+    assert_eq!(
+        spec.solver,
+        SolverSpec::Dopri5 {
+            rtol: 1e-6,
+            atol: 1e-9,
+            max_dt_s: None
+        }
+    );
+    let spec = parse_scenario(
+        r#"{"disturbances": [
+            {"kind": "pulse", "torque_nm": 1, "start_s": 1, "width_s": 0.1},
+            {"kind": "periodic", "torque_nm": 1, "width_s": 0.1},
+            {"kind": "noise", "rms_nm": 1, "cutoff_hz": 10}
+        ]}"#,
+    )
+    .unwrap();
+    assert!(matches!(
+        spec.disturbances[0],
+        DisturbanceSpec::Pulse {
+            shape: ShapeSpec::Rect,
+            ..
+        }
+    ));
+    assert!(matches!(
+        spec.disturbances[1],
+        DisturbanceSpec::Periodic {
+            shape: ShapeSpec::HalfSine,
+            period_s: None,
+            start_s: 0.0,
+            ..
+        }
+    ));
+    assert!(matches!(
+        spec.disturbances[2],
+        DisturbanceSpec::Noise { components: 32, .. }
+    ));
+}
+
+#[test]
+fn plant_override_leaves_nominal_at_table_one() {
+    let sc = compile_json(r#"{"plant": {"k": 30000, "m": 2.5, "B": 0.7}}"#);
+    assert_eq!(sc.nominal, PlantParams::default());
+    assert_eq!(
+        sc.plant,
+        PlantParams {
+            k: 30_000.0,
+            m: 2.5,
+            b: 0.7,
+            ..PlantParams::default()
+        }
+    );
+    assert_eq!(
+        sc,
+        Scenario {
+            plant: sc.plant,
+            ..Scenario::default()
+        }
+    );
+    // And the other way round.
+    let sc = compile_json(r#"{"nominal": {"m_s": 2.2}}"#);
+    assert_eq!(sc.plant, PlantParams::default());
+    assert_eq!(sc.nominal.m_s, 2.2);
+}
+
+#[test]
+fn switching_variants_compile_to_their_engine_form() {
+    assert_eq!(compile_json("{}").switching, Switching::Sign);
+    assert_eq!(
+        compile_json(r#"{"switching": {"kind": "sat", "eps": 0.05}}"#).switching,
+        Switching::Sat { eps: 0.05 }
+    );
+    assert_eq!(
+        compile_json(r#"{"switching": {"kind": "tanh", "eps": 0.2}}"#).switching,
+        Switching::Tanh { eps: 0.2 }
+    );
+}
+
+/// [`cycle`] rounded to 3 decimals: numbers with short decimal forms.
+fn cycle_3dp(n: usize) -> Vec<f64> {
+    cycle(n)
+        .into_iter()
+        .map(|v| (v * 1000.0).round() / 1000.0)
+        .collect()
+}
+
+/// Scenarios that together use every variant of every tagged section.
+fn every_variant() -> Vec<ScenarioSpec> {
+    let all_disturbances = vec![
+        DisturbanceSpec::Constant { torque_nm: 0.1 },
+        DisturbanceSpec::Step {
+            torque_nm: -0.2,
+            start_s: 1.5,
+        },
+        DisturbanceSpec::Pulse {
+            shape: ShapeSpec::Rect,
+            torque_nm: 1.0,
+            start_s: 2.0,
+            width_s: 0.05,
+        },
+        DisturbanceSpec::Pulse {
+            shape: ShapeSpec::HalfSine,
+            torque_nm: -1.0,
+            start_s: 3.0,
+            width_s: 0.05,
+        },
+        DisturbanceSpec::Periodic {
+            shape: ShapeSpec::HalfSine,
+            torque_nm: 2.0,
+            period_s: None,
+            start_s: 0.1,
+            width_s: 0.08,
+        },
+        DisturbanceSpec::Periodic {
+            shape: ShapeSpec::Rect,
+            torque_nm: 0.5,
+            period_s: Some(0.7),
+            start_s: 0.0,
+            width_s: 0.02,
+        },
+        DisturbanceSpec::Sinusoid {
+            amplitude_nm: 0.3,
+            frequency_hz: 2.5,
+            phase_rad: 0.25,
+        },
+        DisturbanceSpec::Noise {
+            rms_nm: 0.1,
+            cutoff_hz: 40.0,
+            components: 7,
+        },
+    ];
+    let first = ScenarioSpec {
+        name: Some("every variant \u{e9} \"quoted\"".into()),
+        duration_s: 2.5,
+        gains: GainsSpec {
+            c: 12.0,
+            rho: 2.5,
+            k1: 1.5,
+            k2: 4.0,
+            lambda: 0.9,
+        },
+        switching: SwitchingSpec::Sat { eps: 0.05 },
+        reference: ReferenceSpec::Gait { period_s: 1.1 },
+        disturbances: all_disturbances.clone(),
+        plant: ParamsSpec {
+            k: 21_000.0,
+            m: 2.1,
+            ..ParamsSpec::default()
+        },
+        nominal: ParamsSpec {
+            b: 0.45,
+            ..ParamsSpec::default()
+        },
+        initial_state: InitialStateSpec {
+            phi_rad: 0.1,
+            dphi_rad_s: -0.2,
+            delta_m: 1e-4,
+            ddelta_m_s: 0.0,
+        },
+        solver: SolverSpec::Rk4 { dt_s: Some(5e-6) },
+        telemetry_hz: 500.0,
+        metrics: MetricsSpec {
+            transient_s: 0.5,
+            settle_band_rad: 0.01,
+            rel_floor_rad: 0.1,
+        },
+        seed: u64::MAX,
+    };
+    vec![
+        first.clone(),
+        ScenarioSpec {
+            name: None,
+            switching: SwitchingSpec::Tanh { eps: 0.1 },
+            reference: ReferenceSpec::Sinusoid {
+                offset_rad: 0.1,
+                amplitude_rad: 0.3,
+                frequency_hz: 0.8,
+                phase_rad: -0.4,
+            },
+            solver: SolverSpec::Rk4 { dt_s: None },
+            seed: 0,
+            ..first.clone()
+        },
+        ScenarioSpec {
+            switching: SwitchingSpec::Sign {},
+            reference: ReferenceSpec::SmoothStep {
+                initial_rad: 0.0,
+                final_rad: 0.4,
+                start_s: 0.5,
+                rise_s: 0.8,
+            },
+            disturbances: all_disturbances
+                .iter()
+                .filter(|d| !matches!(d, DisturbanceSpec::Periodic { period_s: None, .. }))
+                .cloned()
+                .collect(),
+            solver: SolverSpec::Dopri5 {
+                rtol: 1e-7,
+                atol: 1e-10,
+                max_dt_s: Some(1e-3),
+            },
+            ..first.clone()
+        },
+        ScenarioSpec {
+            reference: ReferenceSpec::FourierFit {
+                period_s: 1.2,
+                values_rad: cycle_3dp(24),
+                times_s: Some((0..24).map(|i| i as f64 / 20.0).collect()),
+                harmonics: 3,
+            },
+            solver: SolverSpec::Dopri5 {
+                rtol: 1e-6,
+                atol: 1e-9,
+                max_dt_s: None,
+            },
+            ..first.clone()
+        },
+        ScenarioSpec {
+            reference: ReferenceSpec::FourierFit {
+                period_s: 1.2,
+                values_rad: cycle_3dp(24),
+                times_s: None,
+                harmonics: 2,
+            },
+            ..first
+        },
+        ScenarioSpec::default(),
+    ]
+}
+
+#[test]
+fn serialize_then_parse_round_trips_every_variant() {
+    for spec in every_variant() {
+        spec.compile()
+            .unwrap_or_else(|e| panic!("the round-trip scenario should be valid: {e}\n{spec:?}"));
+        let compact = serde_json::to_string(&spec).unwrap();
+        assert_eq!(parse_scenario(&compact).unwrap(), spec, "{compact}");
+        let pretty = serde_json::to_string_pretty(&spec).unwrap();
+        assert_eq!(parse_scenario(&pretty).unwrap(), spec, "{pretty}");
+        // And the parsed copy compiles to the same engine scenario.
+        assert_eq!(
+            parse_scenario(&compact).unwrap().compile().unwrap(),
+            spec.compile().unwrap()
+        );
+    }
+}
+
+#[test]
+fn serialized_form_uses_the_wire_names() {
+    let v: serde_json::Value = serde_json::to_value(ScenarioSpec::default()).unwrap();
+    assert_eq!(v["plant"]["B"], 0.5);
+    assert!(v["plant"].get("b").is_none());
+    assert_eq!(v["switching"], serde_json::json!({"kind": "sign"}));
+    assert_eq!(v["solver"], serde_json::json!({"kind": "rk4"}));
+    assert_eq!(
+        v["reference"],
+        serde_json::json!({"kind": "gait", "period_s": 1.2})
+    );
+    assert!(v.get("name").is_none(), "no name, no key");
+    assert_eq!(v["seed"], 0);
+}
+
+/// Any finite f64 survives serialize -> parse bit for bit (the same scenario and seed must give
+/// bit-identical results, also after a trip through JSON).
+#[test]
+fn arbitrary_f64_values_round_trip_exactly() {
+    let x = 0.414_807_621_135_331_65_f64;
+    assert_eq!(x.to_string(), "0.41480762113533165");
+    let spec = parse_scenario(&format!(r#"{{"duration_s": {x}}}"#)).unwrap();
+    assert_eq!(
+        spec.duration_s.to_bits(),
+        x.to_bits(),
+        "{} != {x}",
+        spec.duration_s
+    );
+
+    let spec = ScenarioSpec {
+        reference: ReferenceSpec::FourierFit {
+            period_s: 1.2,
+            values_rad: cycle(24),
+            times_s: Some((0..24).map(|i| 0.05 * i as f64).collect()),
+            harmonics: 3,
+        },
+        ..ScenarioSpec::default()
+    };
+    let json = serde_json::to_string(&spec).unwrap();
+    assert_eq!(parse_scenario(&json).unwrap(), spec, "{json}");
+}

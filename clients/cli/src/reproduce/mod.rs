@@ -1,0 +1,58 @@
+//! `seasim reproduce`: rerun the paper's Figs 2 and 3 and judge MODEL.md's claims about them.
+//!
+//! - [`runs`]: the 13 distinct gain sets (the Fig. 2 gains, then each sweep's other values) and how
+//!   each is simulated;
+//! - [`claims`]: the claims of MODEL.md section 7 and the rules that judge them from the runs;
+//! - [`plots`]: `fig2.{png,svg}` and `fig3.{png,svg}`;
+//! - [`report`]: `report.md` and `runs.json`.
+
+mod claims;
+mod plots;
+mod report;
+mod runs;
+
+use crate::CliError;
+use std::path::Path;
+
+/// `seasim reproduce --out DIR`: write the figures, `report.md` and `runs.json` into `out` and print
+/// one line per claim.
+pub fn reproduce(out: &Path) -> Result<(), CliError> {
+    std::fs::create_dir_all(out).map_err(|e| CliError::io(out, e))?;
+    let runs = runs::run_all();
+    let claims = claims::judge(&runs);
+
+    let base = runs
+        .iter()
+        .find(|r| r.knob.is_none())
+        .ok_or_else(|| CliError::Other("reproduce: the Fig. 2 run is missing".into()))?;
+    plots::fig2(out, base)?;
+    plots::fig3(out, &runs)?;
+
+    let md_path = out.join("report.md");
+    std::fs::write(&md_path, report::markdown(&runs, &claims))
+        .map_err(|e| CliError::io(&md_path, e))?;
+    let json_path = out.join("runs.json");
+    let file = report::RunsFile {
+        definitions: report::Definitions::current(),
+        runs: &runs,
+        claims: &claims,
+    };
+    let json = serde_json::to_string_pretty(&file)
+        .map_err(|e| CliError::Other(format!("{}: {e}", json_path.display())))?;
+    std::fs::write(&json_path, json).map_err(|e| CliError::io(&json_path, e))?;
+
+    for c in &claims {
+        println!(
+            "({}) {}: {} -- {}",
+            c.id,
+            c.verdict.as_str(),
+            c.claim,
+            c.measured
+        );
+    }
+    println!(
+        "wrote fig2.png, fig2.svg, fig3.png, fig3.svg, report.md, runs.json to {}",
+        out.display()
+    );
+    Ok(())
+}

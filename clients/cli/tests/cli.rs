@@ -1,0 +1,366 @@
+//! The `seasim` binary end to end: `run` (file, stdin, default, trace, exit codes) and `bench`.
+
+#![allow(clippy::unwrap_used)] // Tests: a failed unwrap is a failed test.
+
+use serde_json::Value;
+use std::io::Write;
+use std::path::Path;
+use std::process::{Command, Output, Stdio};
+
+const BIN: &str = env!("CARGO_BIN_EXE_seasim");
+
+/// The metric keys every result carries.
+const METRIC_KEYS: [&str; 17] = [
+    "max_abs_error_rad",
+    "max_abs_error_after_transient_rad",
+    "rms_error_rad",
+    "iae_rad_s",
+    "ise_rad2_s",
+    "itae_rad_s2",
+    "settling_time_s",
+    "overshoot_rad",
+    "overshoot_ratio",
+    "max_rel_error_after_transient",
+    "peak_abs_delta_m",
+    "peak_abs_u_eq_m_s2",
+    "rms_u_eq_m_s2",
+    "total_variation_u_eq_m_s2",
+    "window_s",
+    "steps",
+    "rhs_evals",
+];
+
+fn seasim(args: &[&str]) -> Output {
+    Command::new(BIN)
+        .args(args)
+        .stdin(Stdio::null())
+        .output()
+        .expect("run seasim")
+}
+
+fn seasim_stdin(args: &[&str], input: &str) -> Output {
+    let mut child = Command::new(BIN)
+        .args(args)
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("spawn seasim");
+    child
+        .stdin
+        .take()
+        .expect("stdin")
+        .write_all(input.as_bytes())
+        .expect("write stdin");
+    child.wait_with_output().expect("wait for seasim")
+}
+
+fn text(bytes: &[u8]) -> String {
+    String::from_utf8(bytes.to_vec()).expect("UTF-8 output")
+}
+
+/// The command must have exited with `code`.
+#[track_caller]
+fn assert_exit(out: &Output, code: i32) {
+    assert_eq!(
+        out.status.code(),
+        Some(code),
+        "exit status; stdout: {}\nstderr: {}",
+        text(&out.stdout),
+        text(&out.stderr)
+    );
+}
+
+/// A successful command's stdout as JSON.
+#[track_caller]
+fn json_out(out: &Output) -> Value {
+    assert_exit(out, 0);
+    serde_json::from_slice(&out.stdout)
+        .unwrap_or_else(|e| panic!("stdout is not JSON ({e}): {}", text(&out.stdout)))
+}
+
+fn write_file(dir: &Path, name: &str, content: &str) -> String {
+    let p = dir.join(name);
+    std::fs::write(&p, content).expect("write scenario file");
+    p.to_str().expect("UTF-8 path").to_string()
+}
+
+#[test]
+fn run_without_file_is_the_empty_scenario() {
+    let dir = tempfile::tempdir().unwrap();
+    let empty = write_file(dir.path(), "empty.json", "{}");
+    let default = seasim(&["run"]);
+    let from_file = seasim(&["run", &empty]);
+    assert_exit(&default, 0);
+    assert_exit(&from_file, 0);
+    assert_eq!(
+        text(&default.stdout),
+        text(&from_file.stdout),
+        "`seasim run` and `seasim run {{}}` print the same bytes"
+    );
+    assert!(default.stderr.is_empty(), "{}", text(&default.stderr));
+    assert!(text(&default.stdout).ends_with("}\n"), "one JSON line");
+    assert_eq!(
+        text(&default.stdout).lines().count(),
+        1,
+        "compact by default"
+    );
+
+    let v = json_out(&default);
+    assert_eq!(v["status"], "succeeded");
+    assert!(v.get("message").is_none(), "no message on success: {v}");
+    assert!(v.get("diverged_at_s").is_none(), "{v}");
+    assert_eq!(v["end_time_s"], 6.0);
+    let m = v["metrics"].as_object().expect("metrics object");
+    for key in METRIC_KEYS {
+        assert!(m.contains_key(key), "metrics.{key} missing: {v}");
+    }
+    assert_eq!(m.len(), METRIC_KEYS.len(), "no other metric keys: {v}");
+    // The paper scenario tracks: small error after the transient, a finite step count.
+    let after = m["max_abs_error_after_transient_rad"].as_f64().unwrap();
+    assert!(after > 0.0 && after < 0.05, "{after}");
+    let steps = m["steps"].as_u64().unwrap();
+    assert!(steps > 0);
+    assert!(m["rhs_evals"].as_u64().unwrap() >= 4 * steps);
+    assert_eq!(v["solver"]["kind"], "rk4");
+    let dt = v["solver"]["dt_s"].as_f64().unwrap();
+    let bound = v["solver"]["stability_bound_s"].as_f64().unwrap();
+    assert!(dt > 0.0 && dt < bound, "dt {dt} under the bound {bound}");
+    assert_eq!(steps, (6.0 / dt).round() as u64);
+    assert!(v.get("reference_fit").is_none());
+}
+
+#[test]
+fn stdin_and_pretty() {
+    let dir = tempfile::tempdir().unwrap();
+    let scenario = r#"{"duration_s": 0.5, "gains": {"c": 12}}"#;
+    let file = write_file(dir.path(), "short.json", scenario);
+    let from_stdin = seasim_stdin(&["run", "-"], scenario);
+    let from_file = seasim(&["run", &file]);
+    assert_exit(&from_stdin, 0);
+    assert_exit(&from_file, 0);
+    assert_eq!(text(&from_stdin.stdout), text(&from_file.stdout));
+    let v = json_out(&from_stdin);
+    assert_eq!(v["status"], "succeeded");
+    assert_eq!(v["end_time_s"], 0.5);
+
+    let pretty = seasim(&["run", &file, "--pretty"]);
+    assert!(
+        text(&pretty.stdout).lines().count() > 10,
+        "--pretty indents: {}",
+        text(&pretty.stdout)
+    );
+    assert_eq!(json_out(&pretty), v, "--pretty prints the same result");
+
+    // Bad input on stdin is bad input too.
+    let bad = seasim_stdin(&["run", "-"], r#"{"gains": {"k1": 0}}"#);
+    assert_exit(&bad, 2);
+    assert!(
+        text(&bad.stderr).contains("gains.k1"),
+        "{}",
+        text(&bad.stderr)
+    );
+}
+
+#[test]
+fn bad_input_exits_2_and_names_the_field() {
+    let dir = tempfile::tempdir().unwrap();
+    for (name, content, message) in [
+        (
+            "range.json",
+            r#"{"gains": {"c": -1}}"#,
+            "seasim: invalid scenario: gains.c: must be in (0, 10000], got -1",
+        ),
+        (
+            "unknown.json",
+            r#"{"gains": {"cc": 1}}"#,
+            "seasim: invalid scenario: gains.cc: unknown field `cc`",
+        ),
+        (
+            "type.json",
+            r#"{"duration_s": "six"}"#,
+            "seasim: invalid scenario: duration_s: invalid type: string \"six\"",
+        ),
+        (
+            "malformed.json",
+            "not json",
+            "seasim: invalid scenario: : expected ident",
+        ),
+        (
+            "step.json",
+            r#"{"solver": {"kind": "rk4", "dt_s": 1e-5}}"#,
+            "seasim: invalid scenario: solver.dt_s: 1e-5 s is above the RK4 stability bound",
+        ),
+        (
+            "kind.json",
+            r#"{"disturbances": [{"kind": "impulse"}]}"#,
+            "seasim: invalid scenario: disturbances[0].kind: unknown variant `impulse`",
+        ),
+    ] {
+        let path = write_file(dir.path(), name, content);
+        let out = seasim(&["run", &path]);
+        assert_exit(&out, 2);
+        let err = text(&out.stderr);
+        assert!(
+            err.starts_with(message),
+            "{name}: stderr should start with {message:?}, got {err:?}"
+        );
+        assert_eq!(err.lines().count(), 1, "one line: {err:?}");
+        assert!(out.stdout.is_empty(), "{name}: no result on stdout");
+    }
+}
+
+#[test]
+fn missing_file_exits_1() {
+    let dir = tempfile::tempdir().unwrap();
+    let missing = dir.path().join("no-such-scenario.json");
+    let missing = missing.to_str().unwrap();
+    let out = seasim(&["run", missing]);
+    assert_exit(&out, 1);
+    let err = text(&out.stderr);
+    assert!(
+        err.starts_with(&format!("seasim: {missing}: ")),
+        "stderr names the file: {err:?}"
+    );
+    assert!(!err.contains("invalid scenario"), "{err:?}");
+    assert!(out.stdout.is_empty());
+
+    // An unwritable trace file is an I/O error as well.
+    let ok = write_file(dir.path(), "short.json", r#"{"duration_s": 0.01}"#);
+    let trace = dir.path().join("no-such-dir").join("trace.csv");
+    let out = seasim(&["run", &ok, "--trace", trace.to_str().unwrap()]);
+    assert_exit(&out, 1);
+    assert!(
+        text(&out.stderr).contains("trace.csv"),
+        "{}",
+        text(&out.stderr)
+    );
+}
+
+#[test]
+fn trace_csv_of_the_paper_scenario() {
+    let dir = tempfile::tempdir().unwrap();
+    let csv = dir.path().join("trace.csv");
+    let with_trace = seasim(&["run", "--trace", csv.to_str().unwrap()]);
+    let without = seasim(&["run"]);
+    assert_exit(&with_trace, 0);
+    assert_eq!(
+        text(&with_trace.stdout),
+        text(&without.stdout),
+        "tracing does not change the result"
+    );
+    let v = json_out(&with_trace);
+    assert_eq!(v["solver"]["telemetry_evals"], 6001);
+
+    let body = std::fs::read_to_string(&csv).unwrap();
+    assert!(body.ends_with('\n'));
+    let mut lines = body.lines();
+    assert_eq!(
+        lines.next(),
+        Some("t,phi_d,phi,e,dphi,delta,ddelta,u_eq,s,tau_d")
+    );
+    let rows: Vec<Vec<f64>> = lines
+        .enumerate()
+        .map(|(i, line)| {
+            let cols: Vec<f64> = line
+                .split(',')
+                .map(|c| {
+                    c.parse::<f64>()
+                        .unwrap_or_else(|e| panic!("row {i}: {c:?} is not a number ({e})"))
+                })
+                .collect();
+            assert_eq!(cols.len(), 10, "row {i}: {line}");
+            assert!(cols.iter().all(|c| c.is_finite()), "row {i}: {line}");
+            cols
+        })
+        .collect();
+    assert_eq!(rows.len(), 6001, "6 s at 1 kHz, both ends included");
+    assert_eq!(rows[0][0], 0.0);
+    assert_eq!(rows[6000][0], 6.0);
+    for (k, r) in rows.iter().enumerate() {
+        assert_eq!(r[0], k as f64 / 1000.0, "sample {k} at k / 1 kHz");
+        let (phi_d, phi, e) = (r[1], r[2], r[3]);
+        assert!(
+            (e - (phi_d - phi)).abs() <= 1e-15,
+            "row {k}: e = {e}, phi_d - phi = {}",
+            phi_d - phi
+        );
+        assert_eq!(r[9], 0.0, "row {k}: no disturbance in the paper scenario");
+    }
+    // The first row is the initial state under the gait reference: phi_d(0) = 0.15 + 0.30 - 0.04.
+    assert!((rows[0][1] - 0.41).abs() < 1e-12, "{:?}", rows[0]);
+    assert_eq!(&rows[0][2..3], &[0.0]);
+    assert_eq!(&rows[0][4..7], &[0.0, 0.0, 0.0]);
+    // The largest |e| over the 1 kHz samples agrees with the metric taken over every step (samples
+    // are interpolated between steps, so allow a hair above it).
+    let max_e = rows.iter().map(|r| r[3].abs()).fold(0.0, f64::max);
+    let metric = v["metrics"]["max_abs_error_rad"].as_f64().unwrap();
+    assert!(
+        max_e <= metric * (1.0 + 1e-6) && max_e >= 0.99 * metric,
+        "{max_e} vs {metric}"
+    );
+}
+
+#[test]
+fn diverging_run_exits_0_with_status_diverged() {
+    let dir = tempfile::tempdir().unwrap();
+    // A stiffer true spring than the controller's nominal model: the auto step (chosen from the
+    // nominal model) is then above the plant's own stability limit.
+    let file = write_file(dir.path(), "stiff.json", r#"{"plant": {"k": 60000}}"#);
+    let csv = dir.path().join("stiff.csv");
+    let out = seasim(&["run", &file, "--trace", csv.to_str().unwrap()]);
+    let v = json_out(&out);
+    assert_eq!(v["status"], "diverged", "{v}");
+    let at = v["diverged_at_s"].as_f64().expect("diverged_at_s");
+    assert!(at > 0.0 && at < 6.0, "diverged_at_s {at}");
+    assert_eq!(v["end_time_s"].as_f64().unwrap(), at);
+    let message = v["message"].as_str().expect("message");
+    assert!(message.starts_with("diverged at t ="), "{message}");
+    assert!(
+        message.contains(&format!("{at:.6} s")),
+        "{message} names {at}"
+    );
+    for key in METRIC_KEYS {
+        assert!(
+            v["metrics"].get(key).is_some(),
+            "metrics.{key} missing: {v}"
+        );
+    }
+    // The trace stops where the run did.
+    let body = std::fs::read_to_string(&csv).unwrap();
+    let last_t: f64 = body
+        .lines()
+        .last()
+        .unwrap()
+        .split(',')
+        .next()
+        .unwrap()
+        .parse()
+        .unwrap();
+    assert!(
+        last_t <= at,
+        "last sample {last_t} after divergence at {at}"
+    );
+    assert!(body.lines().count() > 1, "samples before the divergence");
+}
+
+#[test]
+fn bench_reports_the_run_steps() {
+    let dir = tempfile::tempdir().unwrap();
+    let file = write_file(dir.path(), "short.json", r#"{"duration_s": 0.5}"#);
+    let run = json_out(&seasim(&["run", &file]));
+    let bench = json_out(&seasim(&["bench", &file, "--repeat", "1"]));
+    let steps = bench["steps"].as_u64().expect("steps");
+    assert_eq!(steps, run["metrics"]["steps"].as_u64().unwrap());
+    assert_eq!(bench["rhs_evals"], run["metrics"]["rhs_evals"]);
+    assert_eq!(bench["repeat"], 1);
+    assert_eq!(bench["solver"], "rk4");
+    let wall = bench["wall_s"].as_f64().expect("wall_s");
+    assert!(wall > 0.0, "{bench}");
+    let rate = bench["steps_per_s"].as_f64().expect("steps_per_s");
+    assert!(rate > 0.0, "{bench}");
+    assert!(
+        (rate - steps as f64 / wall).abs() <= 1e-9 * rate,
+        "steps_per_s = steps / wall_s: {bench}"
+    );
+}

@@ -1,0 +1,92 @@
+//! Test helpers: a real server on a loopback port 0 with its own temporary data directory.
+
+#![allow(dead_code)]
+
+use seasim_server::{Config, Runner, RunningServer, engine_runner, start};
+use serde_json::Value;
+use std::time::Duration;
+
+/// A running test server; shut it down with [`TestApp::stop`] (the data directory goes with it).
+pub struct TestApp {
+    pub server: RunningServer,
+    pub url: String,
+    pub http: reqwest::Client,
+    pub dir: tempfile::TempDir,
+}
+
+/// Start a server with defaults (2 workers).
+pub async fn spawn_app() -> TestApp {
+    spawn_app_with(|_| {}, engine_runner()).await
+}
+
+/// Start a server with a tweaked configuration and runner.
+pub async fn spawn_app_with(tweak: impl FnOnce(&mut Config), runner: Runner) -> TestApp {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let mut cfg = Config::local(dir.path().to_path_buf());
+    cfg.workers = Some(2);
+    tweak(&mut cfg);
+    let server = start(cfg, runner).await.expect("server starts");
+    let url = server.url();
+    TestApp {
+        server,
+        url,
+        http: reqwest::Client::new(),
+        dir,
+    }
+}
+
+impl TestApp {
+    pub async fn stop(self) {
+        self.server.shutdown().await;
+    }
+
+    pub async fn post(&self, path: &str, body: &str) -> reqwest::Response {
+        self.http
+            .post(format!("{}{path}", self.url))
+            .header("content-type", "application/json")
+            .body(body.to_string())
+            .send()
+            .await
+            .expect("request")
+    }
+
+    pub async fn get_json(&self, path: &str) -> (u16, Value) {
+        let r = self
+            .http
+            .get(format!("{}{path}", self.url))
+            .send()
+            .await
+            .expect("request");
+        let status = r.status().as_u16();
+        (status, r.json().await.expect("json body"))
+    }
+
+    /// Submit a scenario; returns the job id.
+    pub async fn submit(&self, scenario: &str) -> String {
+        let r = self.post("/v1/jobs", scenario).await;
+        assert_eq!(r.status().as_u16(), 202, "submission accepted");
+        let v: Value = r.json().await.expect("json");
+        v["id"].as_str().expect("id").to_string()
+    }
+
+    /// Poll a job until it ends; returns its view.
+    pub async fn wait(&self, id: &str) -> Value {
+        for _ in 0..6000 {
+            let (code, v) = self.get_json(&format!("/v1/jobs/{id}")).await;
+            assert_eq!(code, 200);
+            if !matches!(v["status"].as_str(), Some("queued") | Some("running")) {
+                return v;
+            }
+            tokio::time::sleep(Duration::from_millis(10)).await;
+        }
+        panic!("job {id} did not end in 60 s");
+    }
+}
+
+/// The result `seasim run` gives for a scenario, as JSON.
+pub fn local_result(scenario: &str) -> Value {
+    let spec = seasim_api::parse_scenario(scenario).expect("parses");
+    let c = spec.compile().expect("compiles");
+    let out = sim_engine::simulate(&c.scenario, &mut ()).expect("runs");
+    serde_json::to_value(seasim_api::RunResult::from_outcome(&out, c.fit.as_ref())).expect("json")
+}
