@@ -137,12 +137,14 @@ pub async fn start(config: Config, runner: Runner) -> Result<RunningServer, Stri
     start_with_store(config, runner, Arc::new(store)).await
 }
 
-/// [`start`] with a store of the caller's choosing.
-pub async fn start_with_store(
+/// The shared state over `store`, after putting back in the queue the jobs that were running when
+/// the last process ended. No listener, no workers: [`start_with_store`] adds those, and tests use
+/// this alone to drive [`router`] with `tower::ServiceExt::oneshot`.
+pub async fn build_state(
     config: Config,
     runner: Runner,
     store: Arc<dyn Store>,
-) -> Result<RunningServer, String> {
+) -> Result<AppState, String> {
     let requeued = store.requeue_running().await.map_err(|e| e.to_string())?;
     if requeued > 0 {
         tracing::warn!(
@@ -157,13 +159,14 @@ pub async fn start_with_store(
         .into_iter()
         .find(|(s, _)| *s == JobStatus::Queued)
         .map_or(0, |(_, n)| n as usize);
+    // Jobs accepted before a restart always fit, even if the queue was made smaller since.
     let queue = Queue::new(config.queue_size.max(queued));
     queue.set(queued);
     let mut limits = config.limits();
+    // Traces are kept in memory while a job runs: at most 2 million samples (160 MB).
     limits.max_samples = limits.max_samples.min(2_000_000.0);
     let (shutdown_tx, _) = tokio::sync::watch::channel(false);
-    let workers_n = config.worker_count();
-    let state = AppState(Arc::new(Inner {
+    Ok(AppState(Arc::new(Inner {
         config,
         limits,
         store,
@@ -173,7 +176,17 @@ pub async fn start_with_store(
         runner,
         shutting_down: AtomicBool::new(false),
         shutdown_tx,
-    }));
+    })))
+}
+
+/// [`start`] with a store of the caller's choosing.
+pub async fn start_with_store(
+    config: Config,
+    runner: Runner,
+    store: Arc<dyn Store>,
+) -> Result<RunningServer, String> {
+    let workers_n = config.worker_count();
+    let state = build_state(config, runner, store).await?;
     let listener = tokio::net::TcpListener::bind(state.config.addr)
         .await
         .map_err(|e| format!("bind {}: {e}", state.config.addr))?;

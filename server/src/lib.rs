@@ -18,7 +18,7 @@ pub mod trace;
 pub mod worker;
 pub mod ws;
 
-pub use app::{RunningServer, router, start, start_with_store};
+pub use app::{RunningServer, build_state, router, start, start_with_store};
 pub use config::Config;
 pub use error::AppError;
 pub use state::{AppState, Runner, engine_runner};

@@ -120,6 +120,8 @@ async fn main() -> ExitCode {
             }
         },
         None => {
+            // One machine-readable line on stdout: scripts and tests read the address from it.
+            println!("seasim-server listening on {}", server.url());
             shutdown_signal().await;
             tracing::info!("shutting down");
             ExitCode::SUCCESS

@@ -169,3 +169,120 @@ fn state_msg(s: &Snapshot) -> String {
     })
     .to_string()
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::live::{CHANNEL_CAPACITY, Hub};
+    use serde_json::Value;
+    use sim_engine::Sample;
+    use std::sync::Mutex;
+
+    /// A sink that collects what it is sent.
+    fn collector() -> (
+        impl Sink<String, Error = std::convert::Infallible> + Unpin,
+        Arc<Mutex<Vec<Value>>>,
+    ) {
+        let out = Arc::new(Mutex::new(Vec::new()));
+        let o = out.clone();
+        let sink = futures_util::sink::unfold((), move |(), s: String| {
+            let o = o.clone();
+            async move {
+                o.lock()
+                    .expect("lock")
+                    .push(serde_json::from_str(&s).expect("json"));
+                Ok(())
+            }
+        });
+        (Box::pin(sink), out)
+    }
+
+    fn sample(t: f64) -> Sample {
+        Sample {
+            t,
+            ..Sample::default()
+        }
+    }
+
+    #[tokio::test]
+    async fn decimates_samples_and_ends_with_the_final_message() {
+        let hub = Hub::default();
+        let live = hub.open(Uuid::new_v4());
+        live.status(JobStatus::Running);
+        let (sink, out) = collector();
+        let src = Source::Live(live.subscribe());
+        let task = tokio::spawn(pump(sink, futures_util::stream::pending(), src, 50.0));
+        for k in 0..=1000 {
+            live.sample(&sample(k as f64 * 1e-3));
+            if k % 200 == 0 {
+                tokio::task::yield_now().await;
+            }
+        }
+        live.finish(LiveMsg::Final {
+            status: JobStatus::Succeeded,
+            result: None,
+            error: None,
+        });
+        task.await.expect("pump").expect("sink");
+        let msgs = out.lock().expect("lock").clone();
+        assert_eq!(msgs[0]["type"], "state");
+        assert_eq!(msgs[0]["status"], "running");
+        assert_eq!(msgs.last().expect("last")["type"], "final");
+        let ts: Vec<f64> = msgs
+            .iter()
+            .filter(|m| m["type"] == "sample")
+            .map(|m| m["t"].as_f64().expect("t"))
+            .collect();
+        // 1 s of samples at 1 kHz decimated to 50 Hz: 51 samples, 20 ms apart.
+        assert_eq!(ts.len(), 51, "{ts:?}");
+        assert!(ts.windows(2).all(|w| (w[1] - w[0] - 0.02).abs() < 1e-9));
+    }
+
+    #[tokio::test]
+    async fn a_slow_reader_is_told_what_it_missed() {
+        let hub = Hub::default();
+        let live = hub.open(Uuid::new_v4());
+        let src = Source::Live(live.subscribe());
+        // Everything is sent before the reader starts: the channel overflows.
+        let extra = 500;
+        for k in 0..(CHANNEL_CAPACITY + extra) {
+            live.sample(&sample(k as f64));
+        }
+        live.finish(LiveMsg::Final {
+            status: JobStatus::Succeeded,
+            result: None,
+            error: None,
+        });
+        let (sink, out) = collector();
+        pump(sink, futures_util::stream::pending(), src, 1e5)
+            .await
+            .expect("sink");
+        let msgs = out.lock().expect("lock").clone();
+        let lagged: Vec<&Value> = msgs.iter().filter(|m| m["type"] == "lagged").collect();
+        assert_eq!(lagged.len(), 1);
+        assert_eq!(lagged[0]["missed"], extra + 1);
+        assert_eq!(msgs.last().expect("last")["type"], "final");
+    }
+
+    #[tokio::test]
+    async fn a_job_that_has_ended_gets_state_and_final() {
+        let (sink, out) = collector();
+        let fin = LiveMsg::Final {
+            status: JobStatus::Diverged,
+            result: None,
+            error: None,
+        };
+        pump(
+            sink,
+            futures_util::stream::pending(),
+            Source::Done(fin),
+            50.0,
+        )
+        .await
+        .expect("sink");
+        let msgs = out.lock().expect("lock").clone();
+        assert_eq!(msgs.len(), 2);
+        assert_eq!(msgs[0]["status"], "diverged");
+        assert_eq!(msgs[1]["type"], "final");
+    }
+}
