@@ -1,0 +1,443 @@
+//! Load benchmark of the job service (not a timed test; `harness = false`).
+//!
+//! `cargo bench -p seasim-server --bench load`
+//!
+//! 1. Engine alone (before): the same N compiled scenarios run with `sim_engine::simulate(.., &mut ())`
+//!    on as many threads as the server has workers.
+//! 2. Server: an in-process server on 127.0.0.1 port 0 (temporary data directory, workers = cores,
+//!    queue large enough for every job) takes N submissions from concurrent client tasks; each
+//!    submission's latency (request sent -> 202 received) is recorded, then the queued/running totals
+//!    are polled every 50 ms until every job has ended.
+//! 3. Engine alone (after), as in 1; the engine figure is the mean of both runs, since the machine's
+//!    speed may drift.
+//!
+//! The server runs on its own multi-threaded Tokio runtime (as in the binary); the clients and the
+//! poller run on a separate current-thread runtime on the main thread, like an external client.
+//!
+//! Environment: `SEASIM_LOAD_JOBS` (default 1000), `SEASIM_LOAD_DURATION_S` (simulated time per job,
+//! default 1.0), `SEASIM_LOAD_CLIENTS` (default 32).
+//!
+//! Prints one JSON report on stdout. Targets (p99 submit < 10 ms, throughput fraction >= 0.90) are
+//! reported, not enforced; the exit status is non-zero only if a job did not succeed or the run
+//! itself broke.
+
+use seasim_server::{Config, engine_runner, start};
+use serde_json::{Value, json};
+use std::collections::HashMap;
+use std::process::ExitCode;
+use std::str::FromStr;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+
+const P99_TARGET_MS: f64 = 10.0;
+const FRACTION_TARGET: f64 = 0.90;
+const POLL_EVERY: Duration = Duration::from_millis(50);
+/// Give up waiting for the jobs after this long.
+const WAIT_LIMIT: Duration = Duration::from_secs(600);
+
+type BenchResult<T> = Result<T, String>;
+
+fn env_or<T: FromStr>(name: &str, default: T) -> BenchResult<T>
+where
+    T::Err: std::fmt::Display,
+{
+    match std::env::var(name) {
+        Ok(v) => v.trim().parse().map_err(|e| format!("{name}={v}: {e}")),
+        Err(_) => Ok(default),
+    }
+}
+
+fn epoch_ms() -> i64 {
+    SystemTime::now()
+        .duration_since(UNIX_EPOCH)
+        .map_or(0, |d| d.as_millis() as i64)
+}
+
+/// Nearest-rank percentile of sorted values.
+fn percentile(sorted: &[f64], p: f64) -> f64 {
+    if sorted.is_empty() {
+        return f64::NAN;
+    }
+    let rank = (p * sorted.len() as f64).ceil() as usize;
+    sorted[rank.clamp(1, sorted.len()) - 1]
+}
+
+fn round3(x: f64) -> f64 {
+    (x * 1000.0).round() / 1000.0
+}
+
+/// What one engine-alone run measured.
+struct EngineRun {
+    wall_s: f64,
+    steps: u64,
+}
+
+/// Run every scenario once on `threads` threads, each taking the next job until none is left.
+fn engine_alone(scenarios: &[sim_engine::Scenario], threads: usize) -> BenchResult<EngineRun> {
+    let next = AtomicUsize::new(0);
+    let t = Instant::now();
+    let per_thread: Vec<BenchResult<u64>> = std::thread::scope(|s| {
+        let handles: Vec<_> = (0..threads)
+            .map(|_| {
+                s.spawn(|| {
+                    let mut steps = 0u64;
+                    loop {
+                        let i = next.fetch_add(1, Ordering::Relaxed);
+                        let Some(sc) = scenarios.get(i) else {
+                            break;
+                        };
+                        let out = sim_engine::simulate(sc, &mut ())
+                            .map_err(|e| format!("engine run {i}: {e}"))?;
+                        if !matches!(out.status, sim_engine::Status::Succeeded) {
+                            return Err(format!(
+                                "engine run {i} did not succeed: {:?}",
+                                out.status
+                            ));
+                        }
+                        steps += out.stats.steps;
+                    }
+                    Ok(steps)
+                })
+            })
+            .collect();
+        handles
+            .into_iter()
+            .map(|h| {
+                h.join()
+                    .unwrap_or_else(|_| Err("an engine thread panicked".to_string()))
+            })
+            .collect()
+    });
+    let wall_s = t.elapsed().as_secs_f64();
+    let mut steps = 0;
+    for r in per_thread {
+        steps += r?;
+    }
+    Ok(EngineRun { wall_s, steps })
+}
+
+/// What the server phase measured.
+struct ServerRun {
+    latencies_ms: Vec<f64>,
+    /// First submission sent -> last job finished (from the jobs' `finished_ms`).
+    wall_s: f64,
+    /// First submission sent -> the poller saw no job queued or running.
+    observed_wall_s: f64,
+    /// First submission sent -> last 202 received.
+    submit_phase_s: f64,
+    steps: u64,
+    succeeded: usize,
+    not_succeeded: Vec<String>,
+    rejected: usize,
+    /// Mean of the jobs' `started_ms -> finished_ms` (ms resolution).
+    mean_job_wall_ms: f64,
+    /// Mean created -> started (queueing) time.
+    mean_queue_wait_s: f64,
+    /// Wall time the workers spent in attempts (server counter), summed over workers.
+    sim_busy_s: f64,
+    polls: usize,
+}
+
+async fn submit_all(
+    url: &str,
+    body: &str,
+    jobs: usize,
+    clients: usize,
+) -> BenchResult<(Vec<String>, Vec<f64>, usize, Instant, i64, Instant)> {
+    let next = Arc::new(AtomicUsize::new(0));
+    let t0 = Instant::now();
+    let t0_ms = epoch_ms();
+    let mut tasks = tokio::task::JoinSet::new();
+    for _ in 0..clients {
+        let next = next.clone();
+        let endpoint = format!("{url}/v1/jobs");
+        let body = body.to_string();
+        tasks.spawn(async move {
+            let http = reqwest::Client::new();
+            let mut ids = Vec::new();
+            let mut lat = Vec::new();
+            let mut rejected = 0usize;
+            while next.fetch_add(1, Ordering::Relaxed) < jobs {
+                let t = Instant::now();
+                let r = http
+                    .post(&endpoint)
+                    .header("content-type", "application/json")
+                    .body(body.clone())
+                    .send()
+                    .await
+                    .map_err(|e| format!("submit: {e}"))?;
+                let status = r.status().as_u16();
+                let bytes = r.bytes().await.map_err(|e| format!("submit body: {e}"))?;
+                let ms = t.elapsed().as_secs_f64() * 1000.0;
+                if status != 202 {
+                    rejected += 1;
+                    eprintln!(
+                        "submission answered {status}: {}",
+                        String::from_utf8_lossy(&bytes)
+                    );
+                    continue;
+                }
+                lat.push(ms);
+                let v: Value =
+                    serde_json::from_slice(&bytes).map_err(|e| format!("202 body: {e}"))?;
+                let id = v["id"].as_str().ok_or("202 body without an id")?;
+                ids.push(id.to_string());
+            }
+            Ok::<_, String>((ids, lat, rejected))
+        });
+    }
+    let mut ids = Vec::with_capacity(jobs);
+    let mut lat = Vec::with_capacity(jobs);
+    let mut rejected = 0;
+    while let Some(r) = tasks.join_next().await {
+        let (i, l, rj) = r.map_err(|e| format!("client task: {e}"))??;
+        ids.extend(i);
+        lat.extend(l);
+        rejected += rj;
+    }
+    Ok((ids, lat, rejected, t0, t0_ms, Instant::now()))
+}
+
+async fn get_json(http: &reqwest::Client, url: &str) -> BenchResult<Value> {
+    let r = http
+        .get(url)
+        .send()
+        .await
+        .map_err(|e| format!("GET {url}: {e}"))?;
+    let code = r.status().as_u16();
+    if code != 200 {
+        return Err(format!("GET {url}: {code}"));
+    }
+    r.json().await.map_err(|e| format!("GET {url}: {e}"))
+}
+
+async fn total(http: &reqwest::Client, url: &str, status: &str) -> BenchResult<i64> {
+    let v = get_json(http, &format!("{url}/v1/jobs?status={status}&limit=1")).await?;
+    v["total"]
+        .as_i64()
+        .ok_or_else(|| format!("listing of {status} jobs without a total"))
+}
+
+async fn server_phase(
+    url: &str,
+    body: &str,
+    jobs: usize,
+    clients: usize,
+) -> BenchResult<(ServerRun, Vec<String>)> {
+    let (ids, mut latencies_ms, rejected, t0, t0_ms, submitted) =
+        submit_all(url, body, jobs, clients).await?;
+    let submit_phase_s = (submitted - t0).as_secs_f64();
+
+    // Every accepted job is in the store now: queued = 0 then running = 0 means all have ended
+    // (a job never goes back to the queue while the server runs).
+    let http = reqwest::Client::new();
+    let mut polls = 0;
+    loop {
+        polls += 1;
+        if total(&http, url, "queued").await? == 0 && total(&http, url, "running").await? == 0 {
+            break;
+        }
+        if t0.elapsed() > WAIT_LIMIT {
+            return Err(format!("jobs still pending after {WAIT_LIMIT:?}"));
+        }
+        tokio::time::sleep(POLL_EVERY).await;
+    }
+    let observed_wall_s = t0.elapsed().as_secs_f64();
+
+    // Read every job back, 1000 a page.
+    let mut views: HashMap<String, Value> = HashMap::with_capacity(ids.len());
+    let mut offset = 0i64;
+    loop {
+        let page = get_json(&http, &format!("{url}/v1/jobs?limit=1000&offset={offset}")).await?;
+        for j in page["jobs"].as_array().ok_or("page without jobs")? {
+            if let Some(id) = j["id"].as_str() {
+                views.insert(id.to_string(), j.clone());
+            }
+        }
+        match page["next_offset"].as_i64() {
+            Some(o) => offset = o,
+            None => break,
+        }
+    }
+
+    let mut steps = 0u64;
+    let mut succeeded = 0;
+    let mut not_succeeded = Vec::new();
+    let mut last_finished_ms = t0_ms;
+    let (mut job_ms_sum, mut wait_ms_sum, mut timed) = (0i64, 0i64, 0i64);
+    for id in &ids {
+        let Some(v) = views.get(id) else {
+            not_succeeded.push(format!("{id}: missing from the listing"));
+            continue;
+        };
+        let status = v["status"].as_str().unwrap_or("?");
+        if status != "succeeded" {
+            not_succeeded.push(format!("{id}: {status} {}", v["error"]));
+            continue;
+        }
+        succeeded += 1;
+        steps += v["result"]["metrics"]["steps"].as_u64().unwrap_or(0);
+        if let (Some(c), Some(s), Some(f)) = (
+            v["created_ms"].as_i64(),
+            v["started_ms"].as_i64(),
+            v["finished_ms"].as_i64(),
+        ) {
+            last_finished_ms = last_finished_ms.max(f);
+            job_ms_sum += f - s;
+            wait_ms_sum += s - c;
+            timed += 1;
+        }
+    }
+    latencies_ms.sort_by(f64::total_cmp);
+    let timed = timed.max(1) as f64;
+    Ok((
+        ServerRun {
+            latencies_ms,
+            wall_s: ((last_finished_ms - t0_ms) as f64 / 1000.0).max(1e-3),
+            observed_wall_s,
+            submit_phase_s,
+            steps,
+            succeeded,
+            not_succeeded,
+            rejected,
+            mean_job_wall_ms: job_ms_sum as f64 / timed,
+            mean_queue_wait_s: wait_ms_sum as f64 / timed / 1000.0,
+            sim_busy_s: 0.0,
+            polls,
+        },
+        ids,
+    ))
+}
+
+fn run() -> BenchResult<bool> {
+    let jobs: usize = env_or("SEASIM_LOAD_JOBS", 1000)?;
+    let duration_s: f64 = env_or("SEASIM_LOAD_DURATION_S", 1.0)?;
+    let clients: usize = env_or::<usize>("SEASIM_LOAD_CLIENTS", 32)?.max(1);
+    if jobs == 0 {
+        return Err("SEASIM_LOAD_JOBS must be at least 1".into());
+    }
+    let body = json!({ "duration_s": duration_s }).to_string();
+
+    let dir = tempfile::tempdir().map_err(|e| format!("temp dir: {e}"))?;
+    let mut cfg = Config::local(dir.path().to_path_buf());
+    cfg.workers = None; // the number of cores
+    cfg.queue_size = cfg.queue_size.max(jobs);
+    let workers = cfg.worker_count();
+
+    // The same scenario the server runs, compiled once per job outside the timed part.
+    let spec = seasim_api::parse_scenario(&body).map_err(|e| format!("scenario: {e}"))?;
+    let compiled = spec.compile().map_err(|e| format!("scenario: {e}"))?;
+    let scenarios = vec![compiled.scenario; jobs];
+
+    eprintln!("load: {jobs} jobs of {duration_s} s, {clients} clients, {workers} workers");
+    eprintln!("load: engine alone (before)...");
+    let before = engine_alone(&scenarios, workers)?;
+    eprintln!("load: engine alone (before): {:.3} s", before.wall_s);
+
+    let server_rt = tokio::runtime::Builder::new_multi_thread()
+        .enable_all()
+        .build()
+        .map_err(|e| format!("server runtime: {e}"))?;
+    let client_rt = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+        .map_err(|e| format!("client runtime: {e}"))?;
+    let server = server_rt.block_on(start(cfg, engine_runner()))?;
+    let url = server.url();
+    eprintln!("load: server at {url}, submitting...");
+    let phase = client_rt.block_on(server_phase(&url, &body, jobs, clients));
+    let sim_busy_ns = server
+        .state
+        .stats
+        .sim_busy_ns
+        .load(std::sync::atomic::Ordering::Relaxed);
+    server_rt.block_on(server.shutdown());
+    drop(server_rt);
+    let (mut srv, _ids) = phase?;
+    srv.sim_busy_s = sim_busy_ns as f64 / 1e9;
+    eprintln!("load: server: {:.3} s", srv.wall_s);
+
+    eprintln!("load: engine alone (after)...");
+    let after = engine_alone(&scenarios, workers)?;
+    eprintln!("load: engine alone (after): {:.3} s", after.wall_s);
+
+    let engine_wall_s = (before.wall_s + after.wall_s) / 2.0;
+    let engine_steps = before.steps; // identical runs
+    let engine_steps_per_s = engine_steps as f64 / engine_wall_s;
+    let server_steps_per_s = srv.steps as f64 / srv.wall_s;
+    let fraction = server_steps_per_s / engine_steps_per_s;
+    let lat = &srv.latencies_ms;
+    let p99 = percentile(lat, 0.99);
+    let all_ok = srv.succeeded == jobs && srv.rejected == 0 && srv.not_succeeded.is_empty();
+    let steps_match = srv.steps == engine_steps;
+    let report = json!({
+        "jobs": jobs,
+        "clients": clients,
+        "workers": workers,
+        "duration_s": duration_s,
+        "engine_order": "before and after the server phase; mean used",
+        "submit_latency_ms": {
+            "p50": round3(percentile(lat, 0.50)),
+            "p90": round3(percentile(lat, 0.90)),
+            "p99": round3(p99),
+            "max": round3(lat.last().copied().unwrap_or(f64::NAN)),
+            "mean": round3(lat.iter().sum::<f64>() / lat.len().max(1) as f64),
+        },
+        "submit_phase_s": round3(srv.submit_phase_s),
+        "succeeded": srv.succeeded,
+        "rejected": srv.rejected,
+        "not_succeeded": srv.not_succeeded.len(),
+        "server_wall_s": round3(srv.wall_s),
+        "server_observed_wall_s": round3(srv.observed_wall_s),
+        "server_jobs_per_s": round3(srv.succeeded as f64 / srv.wall_s),
+        "server_steps": srv.steps,
+        "server_steps_per_s": server_steps_per_s.round(),
+        "server_mean_job_wall_ms": round3(srv.mean_job_wall_ms),
+        "server_mean_queue_wait_s": round3(srv.mean_queue_wait_s),
+        "server_sim_busy_s": round3(srv.sim_busy_s),
+        "server_polls": srv.polls,
+        "engine_wall_s": round3(engine_wall_s),
+        "engine_wall_before_s": round3(before.wall_s),
+        "engine_wall_after_s": round3(after.wall_s),
+        "engine_jobs_per_s": round3(jobs as f64 / engine_wall_s),
+        "engine_steps": engine_steps,
+        "engine_steps_per_s": engine_steps_per_s.round(),
+        "engine_mean_job_ms": round3(engine_wall_s * 1000.0 * workers as f64 / jobs as f64),
+        "steps_match": steps_match,
+        "throughput_fraction": round3(fraction),
+        "targets": {
+            "p99_submit_lt_10ms": p99 < P99_TARGET_MS,
+            "throughput_fraction_ge_0_90": fraction >= FRACTION_TARGET,
+        },
+    });
+    println!(
+        "{}",
+        serde_json::to_string_pretty(&report).map_err(|e| format!("report: {e}"))?
+    );
+    for m in srv.not_succeeded.iter().take(10) {
+        eprintln!("load: job did not succeed: {m}");
+    }
+    if !steps_match && all_ok {
+        eprintln!(
+            "load: warning: server steps {} != engine steps {engine_steps}",
+            srv.steps
+        );
+    }
+    Ok(all_ok)
+}
+
+fn main() -> ExitCode {
+    // `cargo bench` passes `--bench`; nothing to parse.
+    match run() {
+        Ok(true) => ExitCode::SUCCESS,
+        Ok(false) => {
+            eprintln!("load: FAILED: not every job succeeded");
+            ExitCode::FAILURE
+        }
+        Err(e) => {
+            eprintln!("load: error: {e}");
+            ExitCode::FAILURE
+        }
+    }
+}
