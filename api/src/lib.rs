@@ -14,7 +14,7 @@ mod scenario;
 mod sweep;
 
 pub use error::FieldError;
-pub use result::{FitReport, MetricsReport, RunResult, RunStatus, SolverReport};
+pub use result::{FitReport, MetricsReport, RunResult, RunStatus, SolverReport, ViewerReport};
 pub use scenario::{
     Compiled, DisturbanceSpec, GainsSpec, InitialStateSpec, Limits, MetricsSpec, ParamsSpec,
     ReferenceSpec, ScenarioSpec, ShapeSpec, SolverSpec, SwitchingSpec, parse_scenario,

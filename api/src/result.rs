@@ -99,6 +99,20 @@ pub struct FitReport {
     pub harmonics: usize,
 }
 
+/// What became of the live telemetry of a run streamed to a Rerun viewer.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct ViewerReport {
+    /// Where it streamed.
+    pub url: String,
+    /// Samples handed to the viewer's stream.
+    pub samples_sent: u64,
+    /// Samples not delivered: dropped while the viewer was slow, absent or gone, plus every sent
+    /// sample when the final flush was not confirmed.
+    pub samples_dropped: u64,
+    /// Whether the viewer confirmed the final flush.
+    pub delivered: bool,
+}
+
 /// The result of one run.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
 pub struct RunResult {
@@ -119,6 +133,9 @@ pub struct RunResult {
     /// Fit quality of a fitted reference.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub reference_fit: Option<FitReport>,
+    /// Live streaming to a viewer, when the server streams.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub viewer: Option<ViewerReport>,
 }
 
 impl RunResult {
@@ -189,6 +206,7 @@ impl RunResult {
                 residual_max_rad: f.residual_max_rad,
                 harmonics: f.series.cos.len(),
             }),
+            viewer: None,
         }
     }
 }

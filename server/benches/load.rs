@@ -21,14 +21,17 @@
 //! reported, not enforced; the exit status is non-zero only if a job did not succeed or the run
 //! itself broke.
 
+use seasim_server::live::{Hub, LiveJob, StopReason};
 use seasim_server::{Config, engine_runner, start};
 use serde_json::{Value, json};
+use sim_engine::{Observer, Progress, Sample};
 use std::collections::HashMap;
 use std::process::ExitCode;
 use std::str::FromStr;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+use uuid::Uuid;
 
 const P99_TARGET_MS: f64 = 10.0;
 const FRACTION_TARGET: f64 = 0.90;
@@ -73,8 +76,40 @@ struct EngineRun {
     steps: u64,
 }
 
-/// Run every scenario once on `threads` threads, each taking the next job until none is left.
+/// An observer doing what the server's job observer does per sample and per progress report:
+/// append to the encoded trace and publish to the job's live channel (no viewer attached).
+struct ServerLikeObserver {
+    live: Arc<LiveJob>,
+    trace: Vec<u8>,
+}
+
+impl Observer for ServerLikeObserver {
+    fn sample(&mut self, s: &Sample) {
+        seasim_server::trace::push(&mut self.trace, s);
+        self.live.sample(s);
+    }
+
+    fn progress(&mut self, p: &Progress) {
+        self.live.progress(p.t_s, p.fraction, p.steps);
+    }
+
+    fn cancelled(&mut self) -> bool {
+        !matches!(self.live.stop_reason(), StopReason::None)
+    }
+}
+
+/// Run every scenario once on `threads` threads, each taking the next job until none is left,
+/// observed by `()`.
 fn engine_alone(scenarios: &[sim_engine::Scenario], threads: usize) -> BenchResult<EngineRun> {
+    engine_with(scenarios, threads, None)
+}
+
+/// [`engine_alone`], observed by `()` or (with a hub) by a [`ServerLikeObserver`].
+fn engine_with(
+    scenarios: &[sim_engine::Scenario],
+    threads: usize,
+    hub: Option<&Hub>,
+) -> BenchResult<EngineRun> {
     let next = AtomicUsize::new(0);
     let t = Instant::now();
     let per_thread: Vec<BenchResult<u64>> = std::thread::scope(|s| {
@@ -87,8 +122,21 @@ fn engine_alone(scenarios: &[sim_engine::Scenario], threads: usize) -> BenchResu
                         let Some(sc) = scenarios.get(i) else {
                             break;
                         };
-                        let out = sim_engine::simulate(sc, &mut ())
-                            .map_err(|e| format!("engine run {i}: {e}"))?;
+                        let out = match hub {
+                            None => sim_engine::simulate(sc, &mut ()),
+                            Some(hub) => {
+                                let id = Uuid::new_v4();
+                                let samples = (sc.duration_s * sc.telemetry_hz) as usize + 2;
+                                let mut obs = ServerLikeObserver {
+                                    live: hub.open(id),
+                                    trace: Vec::with_capacity(samples * 80),
+                                };
+                                let out = sim_engine::simulate(sc, &mut obs);
+                                hub.close(id);
+                                out
+                            }
+                        }
+                        .map_err(|e| format!("engine run {i}: {e}"))?;
                         if !matches!(out.status, sim_engine::Status::Succeeded) {
                             return Err(format!(
                                 "engine run {i} did not succeed: {:?}",
@@ -137,6 +185,36 @@ struct ServerRun {
     /// Wall time the workers spent in attempts (server counter), summed over workers.
     sim_busy_s: f64,
     polls: usize,
+    /// Mean and count of `POST /v1/jobs` -> 202 as the server timed them (its `/metrics`).
+    server_side_submit_mean_ms: f64,
+    /// Fraction of those the server answered within 10 ms (its histogram bucket `le="0.01"`).
+    server_side_submit_within_10ms: f64,
+}
+
+/// The server's own view of `POST /v1/jobs` -> 202: (mean ms, fraction within 10 ms).
+fn submit_stats_from_metrics(text: &str) -> (f64, f64) {
+    let labels = "method=\"POST\",route=\"/v1/jobs\",status=\"202\"";
+    let value = |prefix: &str| {
+        text.lines()
+            .find(|l| l.starts_with(prefix) && l.contains(labels))
+            .and_then(|l| l.rsplit(' ').next())
+            .and_then(|v| v.parse::<f64>().ok())
+    };
+    let sum = value("seasim_http_request_duration_seconds_sum{");
+    let count = value("seasim_http_request_duration_seconds_count{");
+    let within = text
+        .lines()
+        .find(|l| {
+            l.starts_with("seasim_http_request_duration_seconds_bucket{")
+                && l.contains(labels)
+                && l.contains("le=\"0.01\"")
+        })
+        .and_then(|l| l.rsplit(' ').next())
+        .and_then(|v| v.parse::<f64>().ok());
+    match (sum, count) {
+        (Some(s), Some(c)) if c > 0.0 => (s / c * 1000.0, within.map_or(f64::NAN, |w| w / c)),
+        _ => (f64::NAN, f64::NAN),
+    }
 }
 
 async fn submit_all(
@@ -290,6 +368,16 @@ async fn server_phase(
         }
     }
     latencies_ms.sort_by(f64::total_cmp);
+    let metrics = http
+        .get(format!("{url}/metrics"))
+        .send()
+        .await
+        .map_err(|e| format!("GET /metrics: {e}"))?
+        .text()
+        .await
+        .map_err(|e| format!("GET /metrics: {e}"))?;
+    let (server_side_submit_mean_ms, server_side_submit_within_10ms) =
+        submit_stats_from_metrics(&metrics);
     let timed = timed.max(1) as f64;
     Ok((
         ServerRun {
@@ -305,9 +393,39 @@ async fn server_phase(
             mean_queue_wait_s: wait_ms_sum as f64 / timed / 1000.0,
             sim_busy_s: 0.0,
             polls,
+            server_side_submit_mean_ms,
+            server_side_submit_within_10ms,
         },
         ids,
     ))
+}
+
+/// Where a job's time goes outside the server: parse + compile, one thread alone, and the engine
+/// under the server's observer work (trace + live channel).
+fn diagnose(body: &str, scenarios: &[sim_engine::Scenario], workers: usize) -> BenchResult<Value> {
+    let reps = 200;
+    let t = Instant::now();
+    for _ in 0..reps {
+        let spec = seasim_api::parse_scenario(body).map_err(|e| format!("scenario: {e}"))?;
+        std::hint::black_box(spec.compile().map_err(|e| format!("scenario: {e}"))?);
+    }
+    let compile_us = t.elapsed().as_secs_f64() * 1e6 / reps as f64;
+
+    let few = &scenarios[..scenarios.len().min(20)];
+    eprintln!("load: diag: engine on one thread ({} jobs)...", few.len());
+    let one = engine_alone(few, 1)?;
+    eprintln!("load: diag: engine with the server's observer work...");
+    let hub = Hub::default();
+    let observed = engine_with(scenarios, workers, Some(&hub))?;
+    eprintln!("load: diag: engine alone again...");
+    let plain = engine_alone(scenarios, workers)?;
+    Ok(json!({
+        "parse_compile_us": round3(compile_us),
+        "engine_1thread_job_ms": round3(one.wall_s * 1000.0 / few.len() as f64),
+        "engine_plain_wall_s": round3(plain.wall_s),
+        "engine_server_observer_wall_s": round3(observed.wall_s),
+        "observer_overhead_fraction": round3(observed.wall_s / plain.wall_s - 1.0),
+    }))
 }
 
 fn run() -> BenchResult<bool> {
@@ -347,11 +465,10 @@ fn run() -> BenchResult<bool> {
     let url = server.url();
     eprintln!("load: server at {url}, submitting...");
     let phase = client_rt.block_on(server_phase(&url, &body, jobs, clients));
-    let sim_busy_ns = server
-        .state
-        .stats
-        .sim_busy_ns
-        .load(std::sync::atomic::Ordering::Relaxed);
+    let sim_busy_ns = server.state.stats.sim_busy_ns.load(Ordering::Relaxed);
+    // Every job has ended: nothing should be left live or counted as queued.
+    let hub_left = server.state.hub.all().len();
+    let queue_left = server.state.queue.depth();
     server_rt.block_on(server.shutdown());
     drop(server_rt);
     let (mut srv, _ids) = phase?;
@@ -362,7 +479,15 @@ fn run() -> BenchResult<bool> {
     let after = engine_alone(&scenarios, workers)?;
     eprintln!("load: engine alone (after): {:.3} s", after.wall_s);
 
+    // Optional breakdown of the per-job overhead (SEASIM_LOAD_DIAG=1).
+    let diag = if env_or("SEASIM_LOAD_DIAG", 0u8)? != 0 {
+        Some(diagnose(&body, &scenarios, workers)?)
+    } else {
+        None
+    };
+
     let engine_wall_s = (before.wall_s + after.wall_s) / 2.0;
+    let spread = (before.wall_s - after.wall_s).abs() / engine_wall_s;
     let engine_steps = before.steps; // identical runs
     let engine_steps_per_s = engine_steps as f64 / engine_wall_s;
     let server_steps_per_s = srv.steps as f64 / srv.wall_s;
@@ -396,16 +521,23 @@ fn run() -> BenchResult<bool> {
         "server_mean_job_wall_ms": round3(srv.mean_job_wall_ms),
         "server_mean_queue_wait_s": round3(srv.mean_queue_wait_s),
         "server_sim_busy_s": round3(srv.sim_busy_s),
+        "server_mean_attempt_ms": round3(srv.sim_busy_s * 1000.0 / jobs as f64),
+        "server_side_submit_mean_ms": round3(srv.server_side_submit_mean_ms),
+        "server_side_submit_within_10ms": round3(srv.server_side_submit_within_10ms),
+        "live_jobs_left": hub_left,
+        "queue_depth_left": queue_left,
         "server_polls": srv.polls,
         "engine_wall_s": round3(engine_wall_s),
         "engine_wall_before_s": round3(before.wall_s),
         "engine_wall_after_s": round3(after.wall_s),
+        "engine_before_after_spread": round3(spread),
         "engine_jobs_per_s": round3(jobs as f64 / engine_wall_s),
         "engine_steps": engine_steps,
         "engine_steps_per_s": engine_steps_per_s.round(),
         "engine_mean_job_ms": round3(engine_wall_s * 1000.0 * workers as f64 / jobs as f64),
         "steps_match": steps_match,
         "throughput_fraction": round3(fraction),
+        "diagnostics": diag,
         "targets": {
             "p99_submit_lt_10ms": p99 < P99_TARGET_MS,
             "throughput_fraction_ge_0_90": fraction >= FRACTION_TARGET,
@@ -415,6 +547,18 @@ fn run() -> BenchResult<bool> {
         "{}",
         serde_json::to_string_pretty(&report).map_err(|e| format!("report: {e}"))?
     );
+    if spread > 0.10 {
+        eprintln!(
+            "load: warning: the engine-alone runs differ by {:.0}%: the machine was not quiet",
+            spread * 100.0
+        );
+    }
+    if hub_left != 0 || queue_left != 0 {
+        eprintln!(
+            "load: warning: after every job ended, {hub_left} live jobs and a queue depth of \
+             {queue_left} remain"
+        );
+    }
     for m in srv.not_succeeded.iter().take(10) {
         eprintln!("load: job did not succeed: {m}");
     }

@@ -31,6 +31,7 @@ pub fn router(state: AppState) -> Router {
         .route("/jobs", get(jobs::list).post(jobs::submit))
         .route("/jobs/{id}", get(jobs::get).delete(jobs::cancel))
         .route("/jobs/{id}/trace", get(jobs::trace))
+        .route("/jobs/{id}/recording.rrd", get(jobs::recording))
         .route("/sweeps", axum::routing::post(sweeps::submit))
         .route("/sweeps/{id}", get(sweeps::get))
         .route("/sweeps/{id}/results.csv", get(sweeps::results_csv))
@@ -166,6 +167,7 @@ pub async fn build_state(
     // Traces are kept in memory while a job runs: at most 2 million samples (160 MB).
     limits.max_samples = limits.max_samples.min(2_000_000.0);
     let (shutdown_tx, _) = tokio::sync::watch::channel(false);
+    let viz = crate::viz::Viz::start(&config)?;
     Ok(AppState(Arc::new(Inner {
         config,
         limits,
@@ -174,6 +176,7 @@ pub async fn build_state(
         queue,
         stats: Stats::default(),
         runner,
+        viz,
         shutting_down: AtomicBool::new(false),
         shutdown_tx,
     })))

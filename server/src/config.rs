@@ -43,6 +43,16 @@ pub struct Config {
     /// Bearer token required on `/v1` (unset: open, for local use).
     #[arg(long, env = "SEASIM_TOKEN", hide_env_values = true)]
     pub token: Option<String>,
+    /// Stream every job live to this Rerun viewer or hub (e.g. `rerun+http://127.0.0.1:9876/proxy`).
+    #[arg(long, env = "SEASIM_RERUN_URL", conflicts_with = "rerun_serve")]
+    pub rerun_url: Option<String>,
+    /// Host a Rerun gRPC hub on this port (same IP as `--addr`); every job streams to it and viewers
+    /// connect whenever they like (`rerun rerun+http://IP:PORT/proxy`).
+    #[arg(long, env = "SEASIM_RERUN_SERVE")]
+    pub rerun_serve: Option<u16>,
+    /// Most memory the hub buffers for viewers (oldest data dropped first): `25%`, `512MiB`, ...
+    #[arg(long, env = "SEASIM_RERUN_MEMORY_LIMIT", default_value = "25%")]
+    pub rerun_memory_limit: String,
 }
 
 impl Config {
@@ -61,6 +71,9 @@ impl Config {
             request_timeout_s: 30.0,
             cors_origins: Vec::new(),
             token: None,
+            rerun_url: None,
+            rerun_serve: None,
+            rerun_memory_limit: "25%".into(),
         }
     }
 
@@ -76,6 +89,11 @@ impl Config {
         self.db
             .clone()
             .unwrap_or_else(|| self.data_dir.join("seasim.db"))
+    }
+
+    /// Where a job's `.rrd` recording is written.
+    pub fn recording_path(&self, id: uuid::Uuid) -> PathBuf {
+        self.data_dir.join(format!("{id}.rrd"))
     }
 
     /// Scenario limits from the configuration.

@@ -15,6 +15,7 @@ pub mod state;
 pub mod stats;
 pub mod store;
 pub mod trace;
+pub mod viz;
 pub mod worker;
 pub mod ws;
 

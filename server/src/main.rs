@@ -122,6 +122,9 @@ async fn main() -> ExitCode {
         None => {
             // One machine-readable line on stdout: scripts and tests read the address from it.
             println!("seasim-server listening on {}", server.url());
+            if let Some(hub) = server.state.viz.hub_url() {
+                println!("rerun hub at {hub}");
+            }
             shutdown_signal().await;
             tracing::info!("shutting down");
             ExitCode::SUCCESS

@@ -5,6 +5,7 @@ use crate::error::AppError;
 use crate::live::Hub;
 use crate::stats::Stats;
 use crate::store::Store;
+use crate::viz::Viz;
 use sim_engine::{EngineError, Observer, Outcome, Scenario};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
@@ -97,6 +98,8 @@ pub struct Inner {
     pub stats: Stats,
     /// Runs simulations.
     pub runner: Runner,
+    /// Rerun streaming and recordings.
+    pub viz: Viz,
     /// Set when shutdown begins: workers stop claiming, running jobs go back to the queue.
     pub shutting_down: AtomicBool,
     /// Tells idle workers to exit.

@@ -28,6 +28,24 @@ pub fn rows(buf: &[u8]) -> impl Iterator<Item = [f64; 10]> + '_ {
     })
 }
 
+/// Decode into samples.
+pub fn samples(buf: &[u8]) -> Vec<Sample> {
+    rows(buf)
+        .map(|r| Sample {
+            t: r[0],
+            phi_d: r[1],
+            phi: r[2],
+            e: r[3],
+            dphi: r[4],
+            delta: r[5],
+            ddelta: r[6],
+            u_eq: r[7],
+            s: r[8],
+            tau_d: r[9],
+        })
+        .collect()
+}
+
 /// The trace as CSV with the header `t,phi_d,...,tau_d`.
 pub fn to_csv(buf: &[u8]) -> String {
     let mut out = String::with_capacity(buf.len() * 3);
@@ -84,6 +102,7 @@ mod tests {
         push(&mut buf, &s);
         let r: Vec<[f64; 10]> = rows(&buf).collect();
         assert_eq!(r, vec![s.fields(), s.fields()]);
+        assert_eq!(samples(&buf), vec![s, s]);
         let csv = to_csv(&buf);
         let line = csv.lines().nth(1).expect("row");
         let parsed: Vec<f64> = line.split(',').map(|x| x.parse().expect("f64")).collect();

@@ -63,6 +63,7 @@ enum Interrupt {
 /// cancellation (user, shutdown, wall-time limit).
 struct JobObserver {
     live: Arc<LiveJob>,
+    viz: crate::viz::JobViz,
     trace: Vec<u8>,
     started: Instant,
     max_wall: Duration,
@@ -73,6 +74,7 @@ impl Observer for JobObserver {
     fn sample(&mut self, s: &Sample) {
         trace::push(&mut self.trace, s);
         self.live.sample(s);
+        self.viz.sample(s);
     }
 
     fn progress(&mut self, p: &Progress) {
@@ -171,18 +173,38 @@ async fn attempt(
     let samples = (compiled.scenario.duration_s * compiled.scenario.telemetry_hz) as usize + 2;
     let runner = state.runner.clone();
     let max_wall = Duration::from_secs_f64(state.config.max_wall_s);
+    let name = job
+        .name
+        .clone()
+        .unwrap_or_else(|| format!("job {}", job.id));
+    let viz = state.viz.job(
+        &job.id.to_string(),
+        &name,
+        &job.scenario,
+        sim_engine::Geometry::new(compiled.scenario.plant),
+        compiled.scenario.telemetry_hz,
+    );
+    let rrd_path = state.config.recording_path(job.id);
     let handle = tokio::task::spawn_blocking(move || {
         let mut obs = JobObserver {
             live,
+            viz,
             trace: Vec::with_capacity(samples * 80),
             started,
             max_wall,
             interrupt: None,
         };
         let out = runner(&compiled.scenario, &mut obs);
-        (out, obs.trace, obs.interrupt, compiled.fit)
+        let JobObserver {
+            viz,
+            trace,
+            interrupt,
+            ..
+        } = obs;
+        let viewer = viz.finish(&trace::samples(&trace), &rrd_path);
+        (out, trace, interrupt, compiled.fit, viewer)
     });
-    let (out, trace, interrupt, fit) = match handle.await {
+    let (out, trace, interrupt, fit, viewer) = match handle.await {
         Ok(v) => v,
         Err(e) if e.is_panic() => {
             let msg = panic_message(e.into_panic());
@@ -201,6 +223,13 @@ async fn attempt(
         .stats
         .observe_run(outcome.stats.steps, started.elapsed().as_nanos() as u64);
     let mut result = RunResult::from_outcome(&outcome, fit.as_ref());
+    if let Some(v) = &viewer {
+        state
+            .stats
+            .telemetry_dropped
+            .fetch_add(v.samples_dropped, Ordering::Relaxed);
+    }
+    result.viewer = viewer;
     let status = match interrupt {
         Some(Interrupt::Stop(StopReason::Shutdown)) => return None,
         Some(Interrupt::WallLimit) => {

@@ -35,6 +35,9 @@ enum Command {
         /// Write the telemetry as CSV to this file.
         #[arg(long)]
         trace: Option<PathBuf>,
+        /// Write a Rerun recording (`.rrd`) of the run to this file.
+        #[arg(long)]
+        rrd: Option<PathBuf>,
         /// Indent the JSON output.
         #[arg(long)]
         pretty: bool,
@@ -97,8 +100,14 @@ fn main() -> ExitCode {
         Command::Run {
             scenario,
             trace,
+            rrd,
             pretty,
-        } => run::run(scenario.as_deref(), trace.as_deref(), pretty),
+        } => run::run(
+            scenario.as_deref(),
+            trace.as_deref(),
+            rrd.as_deref(),
+            pretty,
+        ),
         Command::Bench { scenario, repeat } => bench::bench(scenario.as_deref(), repeat),
         Command::Reproduce { out } => reproduce::reproduce(&out),
     };

@@ -24,14 +24,21 @@ pub fn load(path: Option<&Path>) -> Result<(ScenarioSpec, Compiled), CliError> {
     Ok((spec, compiled))
 }
 
-/// Writes telemetry samples as CSV rows as they arrive.
-struct CsvTrace<W: Write> {
-    out: W,
+/// Writes telemetry samples as CSV rows as they arrive, and keeps them for a recording.
+struct Telemetry<W: Write> {
+    csv: Option<W>,
     error: Option<std::io::Error>,
+    keep: Option<Vec<Sample>>,
 }
 
-impl<W: Write> Observer for CsvTrace<W> {
+impl<W: Write> Observer for Telemetry<W> {
     fn sample(&mut self, s: &Sample) {
+        if let Some(k) = &mut self.keep {
+            k.push(*s);
+        }
+        let Some(out) = &mut self.csv else {
+            return;
+        };
         if self.error.is_some() {
             return;
         }
@@ -45,34 +52,44 @@ impl<W: Write> Observer for CsvTrace<W> {
             line.push_str(&v.to_string());
         }
         line.push('\n');
-        if let Err(e) = self.out.write_all(line.as_bytes()) {
+        if let Err(e) = out.write_all(line.as_bytes()) {
             self.error = Some(e);
         }
     }
 }
 
 /// `seasim run`.
-pub fn run(path: Option<&Path>, trace: Option<&Path>, pretty: bool) -> Result<(), CliError> {
-    let (_spec, compiled) = load(path)?;
-    let outcome = match trace {
+pub fn run(
+    path: Option<&Path>,
+    trace: Option<&Path>,
+    rrd: Option<&Path>,
+    pretty: bool,
+) -> Result<(), CliError> {
+    let (spec, compiled) = load(path)?;
+    let csv = match trace {
         Some(tp) => {
             let file = std::fs::File::create(tp).map_err(|e| CliError::io(tp, e))?;
             let mut w = BufWriter::new(file);
             writeln!(w, "{}", Sample::CSV_HEADER).map_err(|e| CliError::io(tp, e))?;
-            let mut obs = CsvTrace {
-                out: w,
-                error: None,
-            };
-            let out =
-                simulate(&compiled.scenario, &mut obs).map_err(|e| CliError::Input(e.into()))?;
-            if let Some(e) = obs.error.take() {
-                return Err(CliError::io(tp, e));
-            }
-            obs.out.flush().map_err(|e| CliError::io(tp, e))?;
-            out
+            Some(w)
         }
-        None => simulate(&compiled.scenario, &mut ()).map_err(|e| CliError::Input(e.into()))?,
+        None => None,
     };
+    let mut obs = Telemetry {
+        csv,
+        error: None,
+        keep: rrd.map(|_| Vec::new()),
+    };
+    let outcome = simulate(&compiled.scenario, &mut obs).map_err(|e| CliError::Input(e.into()))?;
+    if let (Some(tp), Some(w)) = (trace, obs.csv.as_mut()) {
+        if let Some(e) = obs.error.take() {
+            return Err(CliError::io(tp, e));
+        }
+        w.flush().map_err(|e| CliError::io(tp, e))?;
+    }
+    if let (Some(rp), Some(samples)) = (rrd, obs.keep.as_ref()) {
+        write_recording(rp, &spec, &compiled, samples)?;
+    }
     let result = RunResult::from_outcome(&outcome, compiled.fit.as_ref());
     let text = if pretty {
         serde_json::to_string_pretty(&result)
@@ -82,4 +99,34 @@ pub fn run(path: Option<&Path>, trace: Option<&Path>, pretty: bool) -> Result<()
     .map_err(|e| CliError::Other(e.to_string()))?;
     println!("{text}");
     Ok(())
+}
+
+#[cfg(feature = "rerun")]
+fn write_recording(
+    path: &Path,
+    spec: &ScenarioSpec,
+    compiled: &Compiled,
+    samples: &[Sample],
+) -> Result<(), CliError> {
+    let meta = seasim_rerun::JobMeta {
+        recording_id: format!("local-{}", std::process::id()),
+        name: spec.name.clone().unwrap_or_else(|| "seasim run".into()),
+        scenario_json: serde_json::to_string_pretty(spec)
+            .map_err(|e| CliError::Other(e.to_string()))?,
+        geometry: sim_engine::Geometry::new(compiled.scenario.plant),
+        telemetry_hz: compiled.scenario.telemetry_hz,
+    };
+    seasim_rerun::write_rrd(path, &meta, samples).map_err(CliError::Other)
+}
+
+#[cfg(not(feature = "rerun"))]
+fn write_recording(
+    _path: &Path,
+    _spec: &ScenarioSpec,
+    _compiled: &Compiled,
+    _samples: &[Sample],
+) -> Result<(), CliError> {
+    Err(CliError::Other(
+        "--rrd needs a build with the `rerun` feature".into(),
+    ))
 }

@@ -364,3 +364,20 @@ fn bench_reports_the_run_steps() {
         "steps_per_s = steps / wall_s: {bench}"
     );
 }
+
+#[test]
+fn rrd_recording_is_written_next_to_an_unchanged_result() {
+    let dir = tempfile::tempdir().unwrap();
+    let scenario = write_file(dir.path(), "s.json", r#"{"duration_s": 0.5}"#);
+    let rrd = dir.path().join("run.rrd");
+    let with = seasim(&["run", &scenario, "--rrd", rrd.to_str().unwrap()]);
+    assert_exit(&with, 0);
+    let without = seasim(&["run", &scenario]);
+    assert_eq!(with.stdout, without.stdout, "recording does not change the result");
+    let bytes = std::fs::read(&rrd).unwrap();
+    // An .rrd starts with the RRF2 magic.
+    assert_eq!(&bytes[..4], b"RRF2", "{:?}", &bytes[..8.min(bytes.len())]);
+    assert!(bytes.len() > 20_000);
+    let bad = seasim(&["run", &scenario, "--rrd", "/no/such/dir/run.rrd"]);
+    assert_exit(&bad, 1);
+}

@@ -407,3 +407,39 @@ pub async fn trace(
         Json(trace::to_json(&buf)).into_response()
     })
 }
+
+/// A job's Rerun recording (`rerun FILE.rrd` opens it).
+#[utoipa::path(get, path = "/v1/jobs/{id}/recording.rrd", params(("id" = Uuid, Path, description = "Job id")),
+    responses((status = 200, description = "The .rrd file", content_type = "application/octet-stream"),
+              (status = 404, description = "No such job or no recording"), (status = 409, description = "Not finished yet")), tag = "jobs")]
+pub async fn recording(
+    State(state): State<AppState>,
+    Path(id): Path<String>,
+) -> Result<Response, AppError> {
+    let id = parse_id(&id)?;
+    let rec = state
+        .store
+        .get_job(id)
+        .await?
+        .ok_or_else(|| AppError::NotFound(format!("job {id}")))?;
+    if !rec.status.is_final() {
+        return Err(AppError::Conflict(format!(
+            "job {id} is {}; its recording is written when it ends",
+            rec.status.as_str()
+        )));
+    }
+    match tokio::fs::read(state.config.recording_path(id)).await {
+        Ok(bytes) => Ok((
+            [
+                (header::CONTENT_TYPE, "application/octet-stream".to_string()),
+                (
+                    header::CONTENT_DISPOSITION,
+                    format!("attachment; filename=\"{id}.rrd\""),
+                ),
+            ],
+            bytes,
+        )
+            .into_response()),
+        Err(_) => Err(AppError::NotFound(format!("recording of job {id}"))),
+    }
+}

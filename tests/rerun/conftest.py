@@ -1,0 +1,150 @@
+"""Fixtures for the Rerun end-to-end tests: the seasim-server binary, the wheel's `rerun` binary,
+free loopback ports, and processes that are always cleaned up."""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import signal
+import socket
+import subprocess
+import sys
+import time
+import urllib.request
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def server_bin() -> Path:
+    explicit = os.environ.get("SEASIM_SERVER_BIN")
+    if explicit:
+        return Path(explicit)
+    target = Path(os.environ.get("CARGO_TARGET_DIR", ROOT / "target"))
+    return target / "debug" / "seasim-server"
+
+
+def rerun_bin() -> Path:
+    """The wheel's native `rerun` binary. The `rerun` script on PATH is a Python launcher that runs
+    it as a child process: signals sent to the launcher would not reach the receiver."""
+    import rerun
+
+    native = Path(rerun.__file__).resolve().parent.parent / "rerun_cli" / "rerun"
+    if native.exists():
+        return native
+    found = shutil.which("rerun", path=str(Path(sys.executable).parent))
+    if not found:
+        raise RuntimeError("the rerun-sdk wheel's `rerun` binary was not found")
+    return Path(found)
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def wait_port(port: int, timeout: float = 30.0) -> None:
+    deadline = time.time() + timeout
+    while time.time() < deadline:
+        with socket.socket() as s:
+            if s.connect_ex(("127.0.0.1", port)) == 0:
+                return
+        time.sleep(0.05)
+    raise TimeoutError(f"nothing listens on 127.0.0.1:{port}")
+
+
+class Server:
+    """A seasim-server process on a loopback port 0 with its own data directory."""
+
+    def __init__(self, data_dir: Path, *args: str) -> None:
+        self.proc = subprocess.Popen(
+            [str(server_bin()), "--addr", "127.0.0.1:0", "--data-dir", str(data_dir), *args],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.DEVNULL,
+            text=True,
+            env={**os.environ, "RUST_LOG": "warn"},
+        )
+        line = self.proc.stdout.readline().strip()
+        prefix = "seasim-server listening on "
+        if not line.startswith(prefix):
+            self.stop()
+            raise RuntimeError(f"unexpected first line from the server: {line!r}")
+        self.url = line[len(prefix):]
+
+    def request(self, method: str, path: str, body: bytes | None = None) -> tuple[int, bytes]:
+        req = urllib.request.Request(self.url + path, data=body, method=method)
+        req.add_header("content-type", "application/json")
+        try:
+            with urllib.request.urlopen(req, timeout=30) as r:
+                return r.status, r.read()
+        except urllib.error.HTTPError as e:
+            return e.code, e.read()
+
+    def json(self, method: str, path: str, body: object | None = None) -> tuple[int, object]:
+        data = None if body is None else json.dumps(body).encode()
+        code, raw = self.request(method, path, data)
+        return code, json.loads(raw) if raw else None
+
+    def submit(self, scenario: dict) -> str:
+        code, v = self.json("POST", "/v1/jobs", scenario)
+        assert code == 202, v
+        return v["id"]
+
+    def wait(self, job_id: str, timeout: float = 120.0) -> dict:
+        deadline = time.time() + timeout
+        while time.time() < deadline:
+            code, v = self.json("GET", f"/v1/jobs/{job_id}")
+            assert code == 200, v
+            if v["status"] not in ("queued", "running"):
+                return v
+            time.sleep(0.02)
+        raise TimeoutError(f"job {job_id} did not end")
+
+    def stop(self) -> None:
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGTERM)
+            try:
+                self.proc.wait(timeout=20)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait()
+
+
+class Receiver:
+    """The wheel's `rerun` binary, headless, receiving on a loopback port and saving to a file."""
+
+    def __init__(self, port: int, save: Path) -> None:
+        self.port = port
+        self.save = save
+        self.proc = subprocess.Popen(
+            [str(rerun_bin()), "--bind", "127.0.0.1", "--port", str(port), "--save", str(save)],
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+        )
+        wait_port(port)
+
+    @property
+    def url(self) -> str:
+        return f"rerun+http://127.0.0.1:{self.port}/proxy"
+
+    def stop(self) -> None:
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGTERM)
+            try:
+                self.proc.wait(timeout=30)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait()
+
+
+@pytest.fixture
+def procs():
+    """Everything started through this list is stopped at the end of the test."""
+    started: list = []
+    yield started
+    for p in reversed(started):
+        p.stop()

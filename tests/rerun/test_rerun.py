@@ -1,0 +1,166 @@
+"""Rerun end to end: recordings equal the JSON traces, live streams reach a real receiver, and a
+missing or vanishing viewer never holds up a job."""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import numpy as np
+import pyarrow as pa
+from rerun.experimental import RrdReader
+
+from conftest import Receiver, Server, free_port
+
+SERIES = {
+    "/joint/phi": "phi",
+    "/joint/phi_d": "phi_d",
+    "/joint/error": "e",
+    "/actuator/delta": "delta",
+    "/control/u_eq": "u_eq",
+    "/control/s": "s",
+    "/disturbance/tau_d": "tau_d",
+}
+
+
+def _seconds(col: pa.Array) -> np.ndarray:
+    """A `sim_time` column (duration) as float seconds."""
+    if pa.types.is_duration(col.type):
+        unit = {"s": 1.0, "ms": 1e-3, "us": 1e-6, "ns": 1e-9}[col.type.unit]
+        return col.cast(pa.int64()).to_numpy(zero_copy_only=False) * unit
+    return np.asarray(col.to_numpy(zero_copy_only=False), dtype=float)
+
+
+def read_series(path: Path, recording_id: str | None = None) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """Every scalar series of one recording in an .rrd file: entity -> (t, value), sorted by t."""
+    reader = RrdReader(path)
+    store = None
+    if recording_id is not None:
+        matches = [r for r in reader.recordings() if r.recording_id == recording_id]
+        assert matches, f"no recording {recording_id} in {path}: {reader.recordings()}"
+        store = matches[0]
+    parts: dict[str, list[tuple[np.ndarray, np.ndarray]]] = {}
+    for chunk in reader.stream(store=store):
+        ent = chunk.entity_path
+        if ent not in SERIES or chunk.is_static:
+            continue
+        rb = chunk.to_record_batch()
+        names = rb.schema.names
+        tcol = next(n for n in names if n.endswith("sim_time") or n == "sim_time")
+        vcol = next(n for n in names if n.lower().endswith("scalars"))
+        t = _seconds(rb.column(tcol))
+        v = np.array([x[0] for x in rb.column(vcol).to_pylist()], dtype=float)
+        parts.setdefault(ent, []).append((t, v))
+    out = {}
+    for ent, ps in parts.items():
+        t = np.concatenate([p[0] for p in ps])
+        v = np.concatenate([p[1] for p in ps])
+        order = np.argsort(t, kind="stable")
+        out[ent] = (t[order], v[order])
+    return out
+
+
+def assert_series_equal_trace(series: dict, trace: dict) -> None:
+    assert set(series) == set(SERIES), f"series in the recording: {sorted(series)}"
+    t_ref = np.asarray(trace["t"], dtype=float)
+    for ent, col in SERIES.items():
+        t, v = series[ent]
+        assert len(t) == len(t_ref), f"{ent}: {len(t)} samples, the trace has {len(t_ref)}"
+        # sim_time is stored in nanoseconds.
+        np.testing.assert_allclose(t, t_ref, rtol=0, atol=1e-9, err_msg=ent)
+        np.testing.assert_array_equal(v, np.asarray(trace[col], dtype=float), err_msg=ent)
+
+
+def test_recording_equals_the_json_trace(tmp_path, procs):
+    server = Server(tmp_path / "data", "--workers", "1")
+    procs.append(server)
+    job = server.submit({"duration_s": 1.0, "name": "recorded",
+                         "disturbances": [{"kind": "sinusoid", "amplitude_nm": 0.2, "frequency_hz": 3}]})
+    v = server.wait(job)
+    assert v["status"] == "succeeded"
+    assert "viewer" not in v["result"], "no live viewer configured"
+    code, raw = server.request("GET", f"/v1/jobs/{job}/recording.rrd")
+    assert code == 200
+    rrd = tmp_path / "job.rrd"
+    rrd.write_bytes(raw)
+    _, trace = server.json("GET", f"/v1/jobs/{job}/trace")
+    assert_series_equal_trace(read_series(rrd), trace)
+    reader = RrdReader(rrd)
+    [entry] = reader.recordings()
+    assert entry.recording_id == job
+    assert entry.application_id == "seasim"
+    assert reader.blueprints(), "a blueprint lays out the views"
+    entities = {c.entity_path for c in reader.stream()}
+    assert {"/linkage/leg", "/linkage/points", "/linkage/pelvis", "/scenario"} <= entities
+
+
+def test_three_jobs_at_once_reach_a_headless_receiver(tmp_path, procs):
+    recv = Receiver(free_port(), tmp_path / "recv.rrd")
+    procs.append(recv)
+    server = Server(tmp_path / "data", "--workers", "3", "--rerun-url", recv.url)
+    procs.append(server)
+    jobs = [server.submit({"duration_s": 1.0 + 0.25 * i, "name": f"live {i}"}) for i in range(3)]
+    views = [server.wait(j) for j in jobs]
+    for v in views:
+        assert v["status"] == "succeeded"
+        viewer = v["result"]["viewer"]
+        assert viewer["delivered"] is True, viewer
+        assert viewer["samples_dropped"] == 0, viewer
+        assert viewer["samples_sent"] == len(server.json("GET", f"/v1/jobs/{v['id']}/trace")[1]["t"])
+    recv.stop()
+    assert recv.proc.returncode is not None
+    reader = RrdReader(recv.save)
+    ids = {r.recording_id for r in reader.recordings()}
+    for j in jobs:
+        assert j in ids, f"recording {j} missing from {ids}"
+        _, trace = server.json("GET", f"/v1/jobs/{j}/trace")
+        assert_series_equal_trace(read_series(recv.save, j), trace)
+
+
+def _baseline_wall(server: Server) -> float:
+    v = server.wait(server.submit({"duration_s": 3.0}))
+    assert v["status"] == "succeeded"
+    return v["wall_s"]
+
+
+def test_nobody_listening_does_not_hold_up_a_job(tmp_path, procs):
+    port = free_port()  # nothing listens here
+    server = Server(tmp_path / "data", "--workers", "1", "--rerun-url", f"rerun+http://127.0.0.1:{port}/proxy")
+    procs.append(server)
+    t0 = time.time()
+    v = server.wait(server.submit({"duration_s": 3.0}))
+    took = time.time() - t0
+    assert v["status"] == "succeeded"
+    viewer = v["result"]["viewer"]
+    assert viewer["delivered"] is False
+    assert viewer["samples_dropped"] > 0, viewer
+    assert took < 15, f"took {took:.1f} s"
+    code, raw = server.request("GET", "/metrics")
+    dropped = [l for l in raw.decode().splitlines() if l.startswith("seasim_telemetry_dropped_total ")]
+    assert dropped and int(float(dropped[0].split()[1])) >= viewer["samples_dropped"]
+
+
+def test_a_receiver_that_stops_mid_job_does_not_fail_it(tmp_path, procs):
+    recv = Receiver(free_port(), tmp_path / "recv.rrd")
+    procs.append(recv)
+    server = Server(tmp_path / "data", "--workers", "1", "--rerun-url", recv.url)
+    procs.append(server)
+    job = server.submit({"duration_s": 40.0})
+    deadline = time.time() + 30
+    while time.time() < deadline:
+        _, v = server.json("GET", f"/v1/jobs/{job}")
+        if v["status"] == "running" and v["progress"] > 0.1:
+            break
+        time.sleep(0.01)
+    recv.proc.kill()
+    recv.proc.wait()
+    v = server.wait(job)
+    assert v["status"] == "succeeded"
+    viewer = v["result"]["viewer"]
+    assert viewer["delivered"] is False
+    assert viewer["samples_dropped"] > 0, viewer
+    # Normal time: the same job without a viewer takes about as long (generous bound for CI noise).
+    alone = Server(tmp_path / "data2", "--workers", "1")
+    procs.append(alone)
+    base = alone.wait(alone.submit({"duration_s": 40.0}))["wall_s"]
+    assert v["wall_s"] < 2.0 * base + 3.0, f"{v['wall_s']} s vs {base} s without a viewer"
