@@ -373,7 +373,10 @@ fn rrd_recording_is_written_next_to_an_unchanged_result() {
     let with = seasim(&["run", &scenario, "--rrd", rrd.to_str().unwrap()]);
     assert_exit(&with, 0);
     let without = seasim(&["run", &scenario]);
-    assert_eq!(with.stdout, without.stdout, "recording does not change the result");
+    assert_eq!(
+        with.stdout, without.stdout,
+        "recording does not change the result"
+    );
     let bytes = std::fs::read(&rrd).unwrap();
     // An .rrd starts with the RRF2 magic.
     assert_eq!(&bytes[..4], b"RRF2", "{:?}", &bytes[..8.min(bytes.len())]);
