@@ -4,12 +4,15 @@ use rerun::blueprint::{
     Blueprint, BlueprintActivation, Horizontal, Spatial2DView, TextDocumentView, TimeSeriesView,
     Vertical,
 };
+use rerun::external::re_log_types::BlueprintActivationCommand;
+use rerun::log::LogMsg;
 use rerun::{
     LineStrips2D, Points2D, RecordingStream, RecordingStreamBuilder, RecordingStreamResult,
     Scalars, SeriesLines, TextDocument, TimeColumn,
 };
 use sim_engine::{Geometry, Sample};
 use std::path::Path;
+use std::sync::OnceLock;
 
 /// Application id of every seasim recording.
 pub const APP_ID: &str = "seasim";
@@ -127,6 +130,37 @@ fn blueprint() -> Blueprint {
     ]))
 }
 
+/// The blueprint's messages, made once. `Blueprint::send` builds them through a temporary memory
+/// stream whose two threads the SDK 0.36 never ends (measured: two more threads after every call), so
+/// the messages are built once per process and re-sent to each recording.
+fn blueprint_msgs() -> Option<&'static (Vec<LogMsg>, BlueprintActivationCommand)> {
+    static BP: OnceLock<Option<(Vec<LogMsg>, BlueprintActivationCommand)>> = OnceLock::new();
+    BP.get_or_init(|| {
+        let (rec, storage) = RecordingStreamBuilder::new(APP_ID).memory().ok()?;
+        blueprint()
+            .send(
+                &rec,
+                BlueprintActivation {
+                    make_active: true,
+                    make_default: true,
+                },
+            )
+            .ok()?;
+        rec.flush_blocking().ok()?;
+        let mut msgs = Vec::new();
+        let mut cmd = None;
+        for m in storage.take() {
+            match m {
+                LogMsg::BlueprintActivationCommand(c) => cmd = Some(c),
+                m if !m.store_id().is_recording() => msgs.push(m),
+                _ => {}
+            }
+        }
+        Some((msgs, cmd?))
+    })
+    .as_ref()
+}
+
 /// Log the parts that do not change: the scenario, the series' names and colours, the pelvis, and
 /// the blueprint.
 pub fn log_static(rec: &RecordingStream, meta: &JobMeta) -> RecordingStreamResult<()> {
@@ -154,13 +188,9 @@ pub fn log_static(rec: &RecordingStream, meta: &JobMeta) -> RecordingStreamResul
             .with_radii([0.003])
             .with_colors([[90, 90, 90]]),
     )?;
-    blueprint().send(
-        rec,
-        BlueprintActivation {
-            make_active: true,
-            make_default: true,
-        },
-    )?;
+    if let Some((msgs, cmd)) = blueprint_msgs() {
+        rec.send_blueprint(msgs.clone(), cmd.clone());
+    }
     Ok(())
 }
 

@@ -3,29 +3,35 @@
 //! `cargo bench -p seasim-server --bench load`
 //!
 //! 1. Engine alone (before): the same N compiled scenarios run with `sim_engine::simulate(.., &mut ())`
-//!    on as many threads as the server has workers.
+//!    on as many threads as the server has workers, each thread taking the next job.
 //! 2. Server: an in-process server on 127.0.0.1 port 0 (temporary data directory, workers = cores,
 //!    queue large enough for every job) takes N submissions from concurrent client tasks; each
-//!    submission's latency (request sent -> 202 received) is recorded, then the queued/running totals
-//!    are polled every 50 ms until every job has ended.
-//! 3. Engine alone (after), as in 1; the engine figure is the mean of both runs, since the machine's
-//!    speed may drift.
+//!    submission's latency (request sent -> 202 received, body read) is recorded, then the
+//!    queued/running totals are polled every 50 ms until every job has ended. Server wall time runs
+//!    from the first submission to the last job's `finished_ms`.
+//! 3. Engine alone (after), as in 1. The engine figure is the mean of both runs, since the machine's
+//!    speed may drift; their spread and the CPU other processes took during each phase are reported
+//!    so that a noisy run can be told from a slow server.
 //!
 //! The server runs on its own multi-threaded Tokio runtime (as in the binary); the clients and the
 //! poller run on a separate current-thread runtime on the main thread, like an external client.
 //!
 //! Environment: `SEASIM_LOAD_JOBS` (default 1000), `SEASIM_LOAD_DURATION_S` (simulated time per job,
-//! default 1.0), `SEASIM_LOAD_CLIENTS` (default 32).
+//! default 1.0), `SEASIM_LOAD_CLIENTS` (default 32), `SEASIM_LOAD_DIAG=1` (also break the per-job
+//! cost down: parse + compile, one thread alone, and the engine doing the worker's per-job observer
+//! and recording work without HTTP or the store; adds about one engine phase).
 //!
 //! Prints one JSON report on stdout. Targets (p99 submit < 10 ms, throughput fraction >= 0.90) are
 //! reported, not enforced; the exit status is non-zero only if a job did not succeed or the run
 //! itself broke.
 
 use seasim_server::live::{Hub, LiveJob, StopReason};
+use seasim_server::viz::{JobViz, Viz};
 use seasim_server::{Config, engine_runner, start};
 use serde_json::{Value, json};
 use sim_engine::{Observer, Progress, Sample};
-use std::collections::HashMap;
+use std::collections::{BTreeMap, HashMap};
+use std::path::Path;
 use std::process::ExitCode;
 use std::str::FromStr;
 use std::sync::Arc;
@@ -38,6 +44,8 @@ const FRACTION_TARGET: f64 = 0.90;
 const POLL_EVERY: Duration = Duration::from_millis(50);
 /// Give up waiting for the jobs after this long.
 const WAIT_LIMIT: Duration = Duration::from_secs(600);
+/// Kernel clock ticks per second of `/proc/*/stat` (USER_HZ; 100 on Linux).
+const TICKS_PER_S: f64 = 100.0;
 
 type BenchResult<T> = Result<T, String>;
 
@@ -70,16 +78,190 @@ fn round3(x: f64) -> f64 {
     (x * 1000.0).round() / 1000.0
 }
 
-/// What one engine-alone run measured.
+// ---------------------------------------------------------------------------------------------
+// CPU accounting (Linux /proc; every figure is None elsewhere).
+
+/// Machine-wide and own CPU time at one instant.
+#[derive(Debug, Clone, Copy)]
+struct Cpu {
+    at: Instant,
+    /// Busy ticks of all CPUs (`/proc/stat`, everything but idle and iowait).
+    machine_busy: Option<u64>,
+    /// This process's user + system ticks, dead threads included (`/proc/self/stat`).
+    process: Option<u64>,
+}
+
+impl Cpu {
+    fn now() -> Self {
+        let machine_busy = std::fs::read_to_string("/proc/stat").ok().and_then(|s| {
+            let line = s.lines().next()?;
+            let v: Vec<u64> = line
+                .split_whitespace()
+                .skip(1)
+                .filter_map(|x| x.parse().ok())
+                .collect();
+            // user nice system idle iowait irq softirq steal ...
+            let total: u64 = v.iter().take(8).sum();
+            Some(total - v.get(3)? - v.get(4)?)
+        });
+        let process = std::fs::read_to_string("/proc/self/stat")
+            .ok()
+            .and_then(|s| {
+                // Fields after the command (which may hold spaces) start at `state` (field 3).
+                let rest = &s[s.rfind(')')? + 2..];
+                let f: Vec<&str> = rest.split_whitespace().collect();
+                Some(f.get(11)?.parse::<u64>().ok()? + f.get(12)?.parse::<u64>().ok()?)
+            });
+        Self {
+            at: Instant::now(),
+            machine_busy,
+            process,
+        }
+    }
+
+    /// Since `earlier`: (this process's CPU in cores, other processes' CPU in cores).
+    fn since(&self, earlier: &Cpu) -> (Option<f64>, Option<f64>) {
+        let wall = (self.at - earlier.at).as_secs_f64().max(1e-9);
+        let own = match (self.process, earlier.process) {
+            (Some(a), Some(b)) => Some(a.saturating_sub(b) as f64 / TICKS_PER_S),
+            _ => None,
+        };
+        let machine = match (self.machine_busy, earlier.machine_busy) {
+            (Some(a), Some(b)) => Some(a.saturating_sub(b) as f64 / TICKS_PER_S),
+            _ => None,
+        };
+        let others = match (machine, own) {
+            (Some(m), Some(o)) => Some(((m - o) / wall).max(0.0)),
+            _ => None,
+        };
+        (own.map(|o| o / wall), others)
+    }
+}
+
+/// Per-thread scheduler figures: name, ns on a CPU, ns waiting on a run queue.
+fn threads() -> HashMap<u64, (String, u64, u64)> {
+    let mut out = HashMap::new();
+    let Ok(dir) = std::fs::read_dir("/proc/self/task") else {
+        return out;
+    };
+    for e in dir.flatten() {
+        let Some(tid) = e.file_name().to_str().and_then(|s| s.parse::<u64>().ok()) else {
+            continue;
+        };
+        let p = e.path();
+        let name = std::fs::read_to_string(p.join("comm")).unwrap_or_default();
+        let Ok(sched) = std::fs::read_to_string(p.join("schedstat")) else {
+            continue;
+        };
+        let v: Vec<u64> = sched
+            .split_whitespace()
+            .filter_map(|x| x.parse().ok())
+            .collect();
+        if let (Some(run), Some(wait)) = (v.first(), v.get(1)) {
+            out.insert(tid, (name.trim().to_string(), *run, *wait));
+        }
+    }
+    out
+}
+
+/// Thread groups' CPU and run-queue wait between two [`threads`] snapshots, in seconds, grouped by
+/// thread name without trailing digits. Threads that ended in between are missing (see the
+/// process total).
+fn thread_groups(
+    before: &HashMap<u64, (String, u64, u64)>,
+    after: &HashMap<u64, (String, u64, u64)>,
+) -> BTreeMap<String, Value> {
+    let mut groups: BTreeMap<String, (usize, u64, u64)> = BTreeMap::new();
+    for (tid, (name, run, wait)) in after {
+        let (r0, w0) = before.get(tid).map_or((0, 0), |(_, r, w)| (*r, *w));
+        let key = name
+            .trim_end_matches(|c: char| c.is_ascii_digit())
+            .to_string();
+        let g = groups.entry(key).or_default();
+        g.0 += 1;
+        g.1 += run.saturating_sub(r0);
+        g.2 += wait.saturating_sub(w0);
+    }
+    groups
+        .into_iter()
+        .filter(|(_, (_, run, wait))| run + wait > 1_000_000)
+        .map(|(k, (n, run, wait))| {
+            (
+                k,
+                json!({
+                    "threads": n,
+                    "cpu_s": round3(run as f64 / 1e9),
+                    "runqueue_wait_s": round3(wait as f64 / 1e9),
+                }),
+            )
+        })
+        .collect()
+}
+
+/// The `n` threads that used the most CPU between two [`threads`] snapshots: `name/tid: cpu s`.
+fn top_threads(
+    before: &HashMap<u64, (String, u64, u64)>,
+    after: &HashMap<u64, (String, u64, u64)>,
+    n: usize,
+) -> Vec<String> {
+    let mut v: Vec<(u64, String)> = after
+        .iter()
+        .map(|(tid, (name, run, _))| {
+            let r0 = before.get(tid).map_or(0, |(_, r, _)| *r);
+            (run.saturating_sub(r0), format!("{name}/{tid}"))
+        })
+        .collect();
+    v.sort_by_key(|x| std::cmp::Reverse(x.0));
+    v.into_iter()
+        .take(n)
+        .map(|(run, name)| format!("{name}: {:.3} s", run as f64 / 1e9))
+        .collect()
+}
+
+fn dir_mb(dir: &Path) -> f64 {
+    std::fs::read_dir(dir).map_or(0.0, |d| {
+        d.flatten()
+            .filter_map(|e| e.metadata().ok())
+            .map(|m| m.len() as f64)
+            .sum::<f64>()
+            / 1e6
+    })
+}
+
+// ---------------------------------------------------------------------------------------------
+// Engine alone.
+
+/// What one engine run measured.
 struct EngineRun {
     wall_s: f64,
     steps: u64,
+    /// Own CPU (cores) and other processes' CPU (cores) over the run.
+    own_cores: Option<f64>,
+    others_cores: Option<f64>,
 }
 
-/// An observer doing what the server's job observer does per sample and per progress report:
-/// append to the encoded trace and publish to the job's live channel (no viewer attached).
+impl EngineRun {
+    fn json(&self) -> Value {
+        json!({
+            "wall_s": round3(self.wall_s),
+            "own_cpu_cores": self.own_cores.map(round3),
+            "other_processes_cpu_cores": self.others_cores.map(round3),
+        })
+    }
+}
+
+/// What the server's worker does per job besides simulating: the job observer (encoded trace, live
+/// channel, Rerun live push) and, at the end, the Rerun recording written from the trace.
+struct WorkerWork<'a> {
+    hub: &'a Hub,
+    viz: &'a Viz,
+    dir: &'a Path,
+}
+
+/// An observer doing what the server's job observer does per sample and per progress report.
 struct ServerLikeObserver {
     live: Arc<LiveJob>,
+    viz: JobViz,
     trace: Vec<u8>,
 }
 
@@ -87,6 +269,7 @@ impl Observer for ServerLikeObserver {
     fn sample(&mut self, s: &Sample) {
         seasim_server::trace::push(&mut self.trace, s);
         self.live.sample(s);
+        self.viz.sample(s);
     }
 
     fn progress(&mut self, p: &Progress) {
@@ -98,20 +281,45 @@ impl Observer for ServerLikeObserver {
     }
 }
 
-/// Run every scenario once on `threads` threads, each taking the next job until none is left,
-/// observed by `()`.
-fn engine_alone(scenarios: &[sim_engine::Scenario], threads: usize) -> BenchResult<EngineRun> {
-    engine_with(scenarios, threads, None)
+fn simulate_one(
+    sc: &sim_engine::Scenario,
+    work: Option<&WorkerWork<'_>>,
+) -> Result<sim_engine::Outcome, sim_engine::EngineError> {
+    let Some(w) = work else {
+        return sim_engine::simulate(sc, &mut ());
+    };
+    let id = Uuid::new_v4();
+    let samples = (sc.duration_s * sc.telemetry_hz) as usize + 2;
+    let mut obs = ServerLikeObserver {
+        live: w.hub.open(id),
+        viz: w.viz.job(
+            &id.to_string(),
+            "load",
+            "{}",
+            sim_engine::Geometry::new(sc.plant),
+            sc.telemetry_hz,
+        ),
+        trace: Vec::with_capacity(samples * 80),
+    };
+    let out = sim_engine::simulate(sc, &mut obs);
+    let ServerLikeObserver { viz, trace, .. } = obs;
+    let _ = viz.finish(
+        &seasim_server::trace::samples(&trace),
+        &w.dir.join(format!("{id}.rrd")),
+    );
+    w.hub.close(id);
+    out
 }
 
-/// [`engine_alone`], observed by `()` or (with a hub) by a [`ServerLikeObserver`].
-fn engine_with(
+/// Run every scenario once on `threads` threads, each taking the next job until none is left,
+/// observed by `()` or (with `work`) doing the worker's per-job work too.
+fn engine_run(
     scenarios: &[sim_engine::Scenario],
     threads: usize,
-    hub: Option<&Hub>,
+    work: Option<&WorkerWork<'_>>,
 ) -> BenchResult<EngineRun> {
     let next = AtomicUsize::new(0);
-    let t = Instant::now();
+    let cpu0 = Cpu::now();
     let per_thread: Vec<BenchResult<u64>> = std::thread::scope(|s| {
         let handles: Vec<_> = (0..threads)
             .map(|_| {
@@ -122,21 +330,8 @@ fn engine_with(
                         let Some(sc) = scenarios.get(i) else {
                             break;
                         };
-                        let out = match hub {
-                            None => sim_engine::simulate(sc, &mut ()),
-                            Some(hub) => {
-                                let id = Uuid::new_v4();
-                                let samples = (sc.duration_s * sc.telemetry_hz) as usize + 2;
-                                let mut obs = ServerLikeObserver {
-                                    live: hub.open(id),
-                                    trace: Vec::with_capacity(samples * 80),
-                                };
-                                let out = sim_engine::simulate(sc, &mut obs);
-                                hub.close(id);
-                                out
-                            }
-                        }
-                        .map_err(|e| format!("engine run {i}: {e}"))?;
+                        let out =
+                            simulate_one(sc, work).map_err(|e| format!("engine run {i}: {e}"))?;
                         if !matches!(out.status, sim_engine::Status::Succeeded) {
                             return Err(format!(
                                 "engine run {i} did not succeed: {:?}",
@@ -157,13 +352,22 @@ fn engine_with(
             })
             .collect()
     });
-    let wall_s = t.elapsed().as_secs_f64();
+    let cpu1 = Cpu::now();
+    let (own_cores, others_cores) = cpu1.since(&cpu0);
     let mut steps = 0;
     for r in per_thread {
         steps += r?;
     }
-    Ok(EngineRun { wall_s, steps })
+    Ok(EngineRun {
+        wall_s: (cpu1.at - cpu0.at).as_secs_f64(),
+        steps,
+        own_cores,
+        others_cores,
+    })
 }
+
+// ---------------------------------------------------------------------------------------------
+// Server phase.
 
 /// What the server phase measured.
 struct ServerRun {
@@ -182,10 +386,8 @@ struct ServerRun {
     mean_job_wall_ms: f64,
     /// Mean created -> started (queueing) time.
     mean_queue_wait_s: f64,
-    /// Wall time the workers spent in attempts (server counter), summed over workers.
-    sim_busy_s: f64,
     polls: usize,
-    /// Mean and count of `POST /v1/jobs` -> 202 as the server timed them (its `/metrics`).
+    /// Mean of `POST /v1/jobs` -> 202 as the server timed it (its `/metrics`).
     server_side_submit_mean_ms: f64,
     /// Fraction of those the server answered within 10 ms (its histogram bucket `le="0.01"`).
     server_side_submit_within_10ms: f64,
@@ -194,35 +396,29 @@ struct ServerRun {
 /// The server's own view of `POST /v1/jobs` -> 202: (mean ms, fraction within 10 ms).
 fn submit_stats_from_metrics(text: &str) -> (f64, f64) {
     let labels = "method=\"POST\",route=\"/v1/jobs\",status=\"202\"";
-    let value = |prefix: &str| {
+    let value = |prefix: &str, extra: &str| {
         text.lines()
-            .find(|l| l.starts_with(prefix) && l.contains(labels))
+            .find(|l| l.starts_with(prefix) && l.contains(labels) && l.contains(extra))
             .and_then(|l| l.rsplit(' ').next())
             .and_then(|v| v.parse::<f64>().ok())
     };
-    let sum = value("seasim_http_request_duration_seconds_sum{");
-    let count = value("seasim_http_request_duration_seconds_count{");
-    let within = text
-        .lines()
-        .find(|l| {
-            l.starts_with("seasim_http_request_duration_seconds_bucket{")
-                && l.contains(labels)
-                && l.contains("le=\"0.01\"")
-        })
-        .and_then(|l| l.rsplit(' ').next())
-        .and_then(|v| v.parse::<f64>().ok());
+    let sum = value("seasim_http_request_duration_seconds_sum{", "");
+    let count = value("seasim_http_request_duration_seconds_count{", "");
+    let within = value(
+        "seasim_http_request_duration_seconds_bucket{",
+        "le=\"0.01\"",
+    );
     match (sum, count) {
         (Some(s), Some(c)) if c > 0.0 => (s / c * 1000.0, within.map_or(f64::NAN, |w| w / c)),
         _ => (f64::NAN, f64::NAN),
     }
 }
 
-async fn submit_all(
-    url: &str,
-    body: &str,
-    jobs: usize,
-    clients: usize,
-) -> BenchResult<(Vec<String>, Vec<f64>, usize, Instant, i64, Instant)> {
+/// Accepted ids, sorted latencies, rejections, and when the first submission was sent (instant
+/// and epoch ms) and the last answer received.
+type Submitted = (Vec<String>, Vec<f64>, usize, Instant, i64, Instant);
+
+async fn submit_all(url: &str, body: &str, jobs: usize, clients: usize) -> BenchResult<Submitted> {
     let next = Arc::new(AtomicUsize::new(0));
     let t0 = Instant::now();
     let t0_ms = epoch_ms();
@@ -274,6 +470,7 @@ async fn submit_all(
         lat.extend(l);
         rejected += rj;
     }
+    lat.sort_by(f64::total_cmp);
     Ok((ids, lat, rejected, t0, t0_ms, Instant::now()))
 }
 
@@ -302,8 +499,8 @@ async fn server_phase(
     body: &str,
     jobs: usize,
     clients: usize,
-) -> BenchResult<(ServerRun, Vec<String>)> {
-    let (ids, mut latencies_ms, rejected, t0, t0_ms, submitted) =
+) -> BenchResult<ServerRun> {
+    let (ids, latencies_ms, rejected, t0, t0_ms, submitted) =
         submit_all(url, body, jobs, clients).await?;
     let submit_phase_s = (submitted - t0).as_secs_f64();
 
@@ -367,7 +564,6 @@ async fn server_phase(
             timed += 1;
         }
     }
-    latencies_ms.sort_by(f64::total_cmp);
     let metrics = http
         .get(format!("{url}/metrics"))
         .send()
@@ -379,30 +575,88 @@ async fn server_phase(
     let (server_side_submit_mean_ms, server_side_submit_within_10ms) =
         submit_stats_from_metrics(&metrics);
     let timed = timed.max(1) as f64;
-    Ok((
-        ServerRun {
-            latencies_ms,
-            wall_s: ((last_finished_ms - t0_ms) as f64 / 1000.0).max(1e-3),
-            observed_wall_s,
-            submit_phase_s,
-            steps,
-            succeeded,
-            not_succeeded,
-            rejected,
-            mean_job_wall_ms: job_ms_sum as f64 / timed,
-            mean_queue_wait_s: wait_ms_sum as f64 / timed / 1000.0,
-            sim_busy_s: 0.0,
-            polls,
-            server_side_submit_mean_ms,
-            server_side_submit_within_10ms,
-        },
-        ids,
-    ))
+    Ok(ServerRun {
+        latencies_ms,
+        wall_s: ((last_finished_ms - t0_ms) as f64 / 1000.0).max(1e-3),
+        observed_wall_s,
+        submit_phase_s,
+        steps,
+        succeeded,
+        not_succeeded,
+        rejected,
+        mean_job_wall_ms: job_ms_sum as f64 / timed,
+        mean_queue_wait_s: wait_ms_sum as f64 / timed / 1000.0,
+        polls,
+        server_side_submit_mean_ms,
+        server_side_submit_within_10ms,
+    })
 }
 
-/// Where a job's time goes outside the server: parse + compile, one thread alone, and the engine
-/// under the server's observer work (trace + live channel).
-fn diagnose(body: &str, scenarios: &[sim_engine::Scenario], workers: usize) -> BenchResult<Value> {
+// ---------------------------------------------------------------------------------------------
+// Diagnostics.
+
+/// Submission latency with the CPUs free: a server whose runner holds every claimed job without
+/// using CPU until the submissions are done, then fails it at once. Returns sorted latencies (ms)
+/// and the submission rate (jobs/s).
+fn submit_only(body: &str, jobs: usize, clients: usize) -> BenchResult<(Vec<f64>, f64)> {
+    let dir = tempfile::tempdir().map_err(|e| format!("temp dir: {e}"))?;
+    let mut cfg = Config::local(dir.path().to_path_buf());
+    cfg.queue_size = cfg.queue_size.max(jobs);
+    let gate = Arc::new((std::sync::Mutex::new(false), std::sync::Condvar::new()));
+    let g = gate.clone();
+    let runner: seasim_server::Runner = Arc::new(move |_sc, _obs| {
+        let (open, cv) = &*g;
+        let mut o = open.lock().unwrap_or_else(|p| p.into_inner());
+        while !*o {
+            o = cv.wait(o).unwrap_or_else(|p| p.into_inner());
+        }
+        Err(sim_engine::EngineError::field("load", "diagnostic run"))
+    });
+    let server_rt = tokio::runtime::Builder::new_multi_thread()
+        .enable_all()
+        .build()
+        .map_err(|e| format!("server runtime: {e}"))?;
+    let client_rt = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+        .map_err(|e| format!("client runtime: {e}"))?;
+    let server = server_rt.block_on(start(cfg, runner))?;
+    let submitted = client_rt.block_on(submit_all(&server.url(), body, jobs, clients));
+    {
+        let (open, cv) = &*gate;
+        *open.lock().unwrap_or_else(|p| p.into_inner()) = true;
+        cv.notify_all();
+    }
+    server_rt.block_on(server.shutdown());
+    let (_, lat, rejected, t0, _, t1) = submitted?;
+    if rejected > 0 {
+        return Err(format!("{rejected} diagnostic submissions refused"));
+    }
+    let rate = lat.len() as f64 / (t1 - t0).as_secs_f64().max(1e-9);
+    Ok((lat, rate))
+}
+
+fn latency_json(lat: &[f64], rate: f64) -> Value {
+    json!({
+        "p50": round3(percentile(lat, 0.50)),
+        "p90": round3(percentile(lat, 0.90)),
+        "p99": round3(percentile(lat, 0.99)),
+        "max": round3(lat.last().copied().unwrap_or(f64::NAN)),
+        "submits_per_s": round3(rate),
+    })
+}
+
+/// Where a job's time goes outside HTTP and the store: parse + compile, one thread alone, and the
+/// engine doing the worker's per-job observer and recording work.
+fn diagnose(
+    body: &str,
+    scenarios: &[sim_engine::Scenario],
+    workers: usize,
+    clients: usize,
+) -> BenchResult<Value> {
+    eprintln!("load: diag: submissions with idle CPUs...");
+    let (lat_many, rate_many) = submit_only(body, scenarios.len(), clients)?;
+    let (lat_one, rate_one) = submit_only(body, scenarios.len().min(200), 1)?;
     let reps = 200;
     let t = Instant::now();
     for _ in 0..reps {
@@ -413,25 +667,50 @@ fn diagnose(body: &str, scenarios: &[sim_engine::Scenario], workers: usize) -> B
 
     let few = &scenarios[..scenarios.len().min(20)];
     eprintln!("load: diag: engine on one thread ({} jobs)...", few.len());
-    let one = engine_alone(few, 1)?;
-    eprintln!("load: diag: engine with the server's observer work...");
-    let hub = Hub::default();
-    let observed = engine_with(scenarios, workers, Some(&hub))?;
-    eprintln!("load: diag: engine alone again...");
-    let plain = engine_alone(scenarios, workers)?;
+    let one = engine_run(few, 1, None)?;
+    let one_work = {
+        let dir = tempfile::tempdir().map_err(|e| format!("temp dir: {e}"))?;
+        let (hub, viz) = (Hub::default(), Viz::default());
+        let work = WorkerWork {
+            hub: &hub,
+            viz: &viz,
+            dir: dir.path(),
+        };
+        engine_run(few, 1, Some(&work))?
+    };
+    eprintln!("load: diag: engine doing the worker's per-job work...");
+    let dir = tempfile::tempdir().map_err(|e| format!("temp dir: {e}"))?;
+    let (hub, viz) = (Hub::default(), Viz::default());
+    let work = WorkerWork {
+        hub: &hub,
+        viz: &viz,
+        dir: dir.path(),
+    };
+    let threads_before = threads().len();
+    let observed = engine_run(scenarios, workers, Some(&work))?;
+    std::thread::sleep(Duration::from_secs(1));
+    let threads_after = threads().len();
+    let n = scenarios.len() as f64;
     Ok(json!({
+        "idle_cpu_submit_latency_ms": latency_json(&lat_many, rate_many),
+        "idle_cpu_one_client_submit_latency_ms": latency_json(&lat_one, rate_one),
         "parse_compile_us": round3(compile_us),
         "engine_1thread_job_ms": round3(one.wall_s * 1000.0 / few.len() as f64),
-        "engine_plain_wall_s": round3(plain.wall_s),
-        "engine_server_observer_wall_s": round3(observed.wall_s),
-        "observer_overhead_fraction": round3(observed.wall_s / plain.wall_s - 1.0),
+        "worker_work_1thread_job_ms": round3(one_work.wall_s * 1000.0 / few.len() as f64),
+        "worker_work": observed.json(),
+        "worker_work_jobs_per_s": round3(n / observed.wall_s),
+        "worker_work_data_mb": round3(dir_mb(dir.path())),
+        "worker_work_process_threads": { "before": threads_before, "after_1s": threads_after },
     }))
 }
+
+// ---------------------------------------------------------------------------------------------
 
 fn run() -> BenchResult<bool> {
     let jobs: usize = env_or("SEASIM_LOAD_JOBS", 1000)?;
     let duration_s: f64 = env_or("SEASIM_LOAD_DURATION_S", 1.0)?;
     let clients: usize = env_or::<usize>("SEASIM_LOAD_CLIENTS", 32)?.max(1);
+    let diag_on = env_or("SEASIM_LOAD_DIAG", 0u8)? != 0;
     if jobs == 0 {
         return Err("SEASIM_LOAD_JOBS must be at least 1".into());
     }
@@ -450,38 +729,59 @@ fn run() -> BenchResult<bool> {
 
     eprintln!("load: {jobs} jobs of {duration_s} s, {clients} clients, {workers} workers");
     eprintln!("load: engine alone (before)...");
-    let before = engine_alone(&scenarios, workers)?;
+    let before = engine_run(&scenarios, workers, None)?;
     eprintln!("load: engine alone (before): {:.3} s", before.wall_s);
 
+    // Name the server's threads: the runtime starts its workers first, then blocking threads.
+    let spawned = Arc::new(AtomicUsize::new(0));
     let server_rt = tokio::runtime::Builder::new_multi_thread()
         .enable_all()
+        .thread_name_fn(move || {
+            let i = spawned.fetch_add(1, Ordering::Relaxed);
+            if i < workers {
+                format!("srv-runtime-{i}")
+            } else {
+                format!("srv-blocking-{i}")
+            }
+        })
         .build()
         .map_err(|e| format!("server runtime: {e}"))?;
     let client_rt = tokio::runtime::Builder::new_current_thread()
         .enable_all()
+        .thread_name("clients-blocking")
         .build()
         .map_err(|e| format!("client runtime: {e}"))?;
+    let threads_at_start = threads().len();
     let server = server_rt.block_on(start(cfg, engine_runner()))?;
     let url = server.url();
     eprintln!("load: server at {url}, submitting...");
+    let (cpu0, threads0) = (Cpu::now(), threads());
     let phase = client_rt.block_on(server_phase(&url, &body, jobs, clients));
+    let (cpu1, threads1) = (Cpu::now(), threads());
     let sim_busy_ns = server.state.stats.sim_busy_ns.load(Ordering::Relaxed);
     // Every job has ended: nothing should be left live or counted as queued.
     let hub_left = server.state.hub.all().len();
     let queue_left = server.state.queue.depth();
     server_rt.block_on(server.shutdown());
     drop(server_rt);
-    let (mut srv, _ids) = phase?;
-    srv.sim_busy_s = sim_busy_ns as f64 / 1e9;
+    std::thread::sleep(Duration::from_secs(1));
+    let threads_after_shutdown = threads().len();
+    let srv = phase?;
+    let data_mb = dir_mb(dir.path());
+    let (srv_own, srv_others) = cpu1.since(&cpu0);
+    let groups = thread_groups(&threads0, &threads1);
+    let top = top_threads(&threads0, &threads1, 6);
+    let phase_s = (cpu1.at - cpu0.at).as_secs_f64();
+    let live_threads_cpu_s: f64 = groups.values().filter_map(|g| g["cpu_s"].as_f64()).sum();
+    let exited_threads_cpu_s = srv_own.map(|o| (o * phase_s - live_threads_cpu_s).max(0.0));
     eprintln!("load: server: {:.3} s", srv.wall_s);
 
     eprintln!("load: engine alone (after)...");
-    let after = engine_alone(&scenarios, workers)?;
+    let after = engine_run(&scenarios, workers, None)?;
     eprintln!("load: engine alone (after): {:.3} s", after.wall_s);
 
-    // Optional breakdown of the per-job overhead (SEASIM_LOAD_DIAG=1).
-    let diag = if env_or("SEASIM_LOAD_DIAG", 0u8)? != 0 {
-        Some(diagnose(&body, &scenarios, workers)?)
+    let diag = if diag_on {
+        Some(diagnose(&body, &scenarios, workers, clients)?)
     } else {
         None
     };
@@ -496,11 +796,12 @@ fn run() -> BenchResult<bool> {
     let p99 = percentile(lat, 0.99);
     let all_ok = srv.succeeded == jobs && srv.rejected == 0 && srv.not_succeeded.is_empty();
     let steps_match = srv.steps == engine_steps;
-    let report = json!({
+    let mut report = json!({
         "jobs": jobs,
         "clients": clients,
         "workers": workers,
         "duration_s": duration_s,
+        "rerun_feature": cfg!(feature = "rerun"),
         "engine_order": "before and after the server phase; mean used",
         "submit_latency_ms": {
             "p50": round3(percentile(lat, 0.50)),
@@ -510,6 +811,10 @@ fn run() -> BenchResult<bool> {
             "mean": round3(lat.iter().sum::<f64>() / lat.len().max(1) as f64),
         },
         "submit_phase_s": round3(srv.submit_phase_s),
+        "server_side_submit_mean_ms": round3(srv.server_side_submit_mean_ms),
+        "server_side_submit_within_10ms": round3(srv.server_side_submit_within_10ms),
+    });
+    let server_part = json!({
         "succeeded": srv.succeeded,
         "rejected": srv.rejected,
         "not_succeeded": srv.not_succeeded.len(),
@@ -519,17 +824,27 @@ fn run() -> BenchResult<bool> {
         "server_steps": srv.steps,
         "server_steps_per_s": server_steps_per_s.round(),
         "server_mean_job_wall_ms": round3(srv.mean_job_wall_ms),
+        "server_mean_attempt_ms": round3(sim_busy_ns as f64 / 1e6 / jobs as f64),
         "server_mean_queue_wait_s": round3(srv.mean_queue_wait_s),
-        "server_sim_busy_s": round3(srv.sim_busy_s),
-        "server_mean_attempt_ms": round3(srv.sim_busy_s * 1000.0 / jobs as f64),
-        "server_side_submit_mean_ms": round3(srv.server_side_submit_mean_ms),
-        "server_side_submit_within_10ms": round3(srv.server_side_submit_within_10ms),
+        "server_polls": srv.polls,
+        "server_data_dir_mb": round3(data_mb),
+        "server_own_cpu_cores": srv_own.map(round3),
+        "server_other_processes_cpu_cores": srv_others.map(round3),
+        "server_threads": groups,
+        "server_top_threads": top,
+        "server_exited_threads_cpu_s": exited_threads_cpu_s.map(round3),
+        "process_threads": {
+            "before_server": threads_at_start,
+            "all_jobs_ended": threads1.len(),
+            "after_shutdown_1s": threads_after_shutdown,
+        },
         "live_jobs_left": hub_left,
         "queue_depth_left": queue_left,
-        "server_polls": srv.polls,
+    });
+    let engine_part = json!({
         "engine_wall_s": round3(engine_wall_s),
-        "engine_wall_before_s": round3(before.wall_s),
-        "engine_wall_after_s": round3(after.wall_s),
+        "engine_before": before.json(),
+        "engine_after": after.json(),
         "engine_before_after_spread": round3(spread),
         "engine_jobs_per_s": round3(jobs as f64 / engine_wall_s),
         "engine_steps": engine_steps,
@@ -543,13 +858,23 @@ fn run() -> BenchResult<bool> {
             "throughput_fraction_ge_0_90": fraction >= FRACTION_TARGET,
         },
     });
+    for part in [server_part, engine_part] {
+        if let (Some(r), Value::Object(m)) = (report.as_object_mut(), part) {
+            r.extend(m);
+        }
+    }
     println!(
         "{}",
         serde_json::to_string_pretty(&report).map_err(|e| format!("report: {e}"))?
     );
-    if spread > 0.10 {
+    let noisy = [before.others_cores, srv_others, after.others_cores]
+        .into_iter()
+        .flatten()
+        .any(|c| c > 0.1);
+    if spread > 0.10 || noisy {
         eprintln!(
-            "load: warning: the engine-alone runs differ by {:.0}%: the machine was not quiet",
+            "load: warning: the machine was not quiet (engine runs {:.0}% apart, or other \
+             processes took over 0.1 core in a phase)",
             spread * 100.0
         );
     }
@@ -559,14 +884,14 @@ fn run() -> BenchResult<bool> {
              {queue_left} remain"
         );
     }
-    for m in srv.not_succeeded.iter().take(10) {
-        eprintln!("load: job did not succeed: {m}");
-    }
     if !steps_match && all_ok {
         eprintln!(
             "load: warning: server steps {} != engine steps {engine_steps}",
             srv.steps
         );
+    }
+    for m in srv.not_succeeded.iter().take(10) {
+        eprintln!("load: job did not succeed: {m}");
     }
     Ok(all_ok)
 }
