@@ -20,6 +20,17 @@ pub struct Limits {
     pub max_samples: f64,
 }
 
+impl Limits {
+    /// No limit at all: for re-reading a scenario that was accepted under the limits of its day.
+    pub fn unlimited() -> Self {
+        Self {
+            max_duration_s: f64::INFINITY,
+            max_steps: u64::MAX,
+            max_samples: f64::INFINITY,
+        }
+    }
+}
+
 impl Default for Limits {
     fn default() -> Self {
         Self {

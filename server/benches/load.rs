@@ -251,11 +251,11 @@ impl EngineRun {
 }
 
 /// What the server's worker does per job besides simulating: the job observer (encoded trace, live
-/// channel, Rerun live push) and, at the end, the Rerun recording written from the trace.
+/// channel, Rerun live push) and ending the Rerun live stream. (Recordings are rendered on demand,
+/// not per job.)
 struct WorkerWork<'a> {
     hub: &'a Hub,
     viz: &'a Viz,
-    dir: &'a Path,
 }
 
 /// An observer doing what the server's job observer does per sample and per progress report.
@@ -303,10 +303,8 @@ fn simulate_one(
     };
     let out = sim_engine::simulate(sc, &mut obs);
     let ServerLikeObserver { viz, trace, .. } = obs;
-    let _ = viz.finish(
-        &seasim_server::trace::samples(&trace),
-        &w.dir.join(format!("{id}.rrd")),
-    );
+    let _ = viz.finish();
+    drop(trace);
     w.hub.close(id);
     out
 }
@@ -647,7 +645,7 @@ fn latency_json(lat: &[f64], rate: f64) -> Value {
 }
 
 /// Where a job's time goes outside HTTP and the store: parse + compile, one thread alone, and the
-/// engine doing the worker's per-job observer and recording work.
+/// engine doing the worker's per-job observer work.
 fn diagnose(
     body: &str,
     scenarios: &[sim_engine::Scenario],
@@ -669,22 +667,18 @@ fn diagnose(
     eprintln!("load: diag: engine on one thread ({} jobs)...", few.len());
     let one = engine_run(few, 1, None)?;
     let one_work = {
-        let dir = tempfile::tempdir().map_err(|e| format!("temp dir: {e}"))?;
         let (hub, viz) = (Hub::default(), Viz::default());
         let work = WorkerWork {
             hub: &hub,
             viz: &viz,
-            dir: dir.path(),
         };
         engine_run(few, 1, Some(&work))?
     };
     eprintln!("load: diag: engine doing the worker's per-job work...");
-    let dir = tempfile::tempdir().map_err(|e| format!("temp dir: {e}"))?;
     let (hub, viz) = (Hub::default(), Viz::default());
     let work = WorkerWork {
         hub: &hub,
         viz: &viz,
-        dir: dir.path(),
     };
     let threads_before = threads().len();
     let observed = engine_run(scenarios, workers, Some(&work))?;
@@ -699,7 +693,6 @@ fn diagnose(
         "worker_work_1thread_job_ms": round3(one_work.wall_s * 1000.0 / few.len() as f64),
         "worker_work": observed.json(),
         "worker_work_jobs_per_s": round3(n / observed.wall_s),
-        "worker_work_data_mb": round3(dir_mb(dir.path())),
         "worker_work_process_threads": { "before": threads_before, "after_1s": threads_after },
     }))
 }

@@ -194,7 +194,7 @@ pub async fn start_with_store(
         .await
         .map_err(|e| format!("bind {}: {e}", state.config.addr))?;
     let addr = listener.local_addr().map_err(|e| e.to_string())?;
-    let workers = worker::spawn_workers(&state, workers_n);
+    let workers = worker::spawn_workers(&state, workers_n)?;
     let (stop_http, mut stop_rx) = tokio::sync::watch::channel(false);
     let app = router(state.clone());
     let serve = tokio::spawn(async move {

@@ -19,6 +19,10 @@ pub struct Config {
     /// Worker tasks running simulations; default the number of cores.
     #[arg(long, env = "SEASIM_WORKERS")]
     pub workers: Option<usize>,
+    /// Nice value of the simulation threads (Linux; 0 = the server's own priority). Above 0 the
+    /// HTTP side gets a core the moment a request arrives, even with every core simulating.
+    #[arg(long, env = "SEASIM_WORKER_NICE", default_value_t = 10, value_parser = clap::value_parser!(i32).range(0..=19))]
+    pub worker_nice: i32,
     /// Most jobs waiting in the queue; a submission past it gets 429.
     #[arg(long, env = "SEASIM_QUEUE_SIZE", default_value_t = 1024)]
     pub queue_size: usize,
@@ -63,6 +67,7 @@ impl Config {
             data_dir,
             db: None,
             workers: None,
+            worker_nice: 10,
             queue_size: 1024,
             max_duration_s: 3600.0,
             max_steps: 200_000_000,

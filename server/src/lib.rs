@@ -11,6 +11,7 @@ pub mod config;
 pub mod error;
 pub mod live;
 pub mod routes;
+pub mod sim_thread;
 pub mod state;
 pub mod stats;
 pub mod store;

@@ -161,7 +161,10 @@ impl LiveJob {
     pub fn sample(&self, s: &Sample) {
         let m = SampleMsg::from(s);
         self.lock().last_sample = Some(m);
-        let _ = self.tx.send(Arc::new(LiveMsg::Sample(m)));
+        // Nobody watching (the usual case in a sweep): the snapshot is all a late joiner needs.
+        if self.tx.receiver_count() > 0 {
+            let _ = self.tx.send(Arc::new(LiveMsg::Sample(m)));
+        }
     }
 
     /// Publish progress.

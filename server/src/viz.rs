@@ -1,10 +1,11 @@
 //! Rerun for server jobs (cargo feature `rerun`, on by default): every job streams live to the
-//! configured viewer or the in-process hub, and leaves `<data dir>/<job id>.rrd` behind.
+//! configured viewer or the in-process hub, and has a `.rrd` recording.
 //!
 //! The simulation thread only pushes samples into a [`seasim_rerun::LiveJob`] (a bounded,
-//! never-blocking channel). The recording file is written from the job's complete trace once the
-//! run ends, on a plain thread, through a file stream of its own: a stalled gRPC viewer cannot
-//! stall it, and it holds exactly the samples of the JSON trace.
+//! never-blocking channel). A job's recording is rendered from its stored trace when it is first
+//! asked for ([`render_recording`]) and kept as `<data dir>/<job id>.rrd`: it holds exactly the
+//! samples of the JSON trace, and a sweep of thousands of jobs, most of which nobody opens in a
+//! viewer, does not spend CPU time on recordings while its simulations wait for cores.
 
 use crate::config::Config;
 use seasim_api::ViewerReport;
@@ -30,8 +31,6 @@ pub struct JobViz {
     live: Option<LiveJob>,
     #[cfg(feature = "rerun")]
     url: Option<String>,
-    #[cfg(feature = "rerun")]
-    meta: JobMeta,
 }
 
 impl Viz {
@@ -103,9 +102,8 @@ impl Viz {
                 telemetry_hz,
             };
             JobViz {
-                live: self.live.as_ref().map(|l| l.job(meta.clone())),
+                live: self.live.as_ref().map(|l| l.job(meta)),
                 url: self.live.as_ref().map(|l| l.url().to_string()),
-                meta,
             }
         }
         #[cfg(not(feature = "rerun"))]
@@ -124,37 +122,63 @@ impl JobViz {
         }
     }
 
-    /// End the live stream (waiting briefly for the viewer to confirm) and write the recording of
-    /// `samples` to `path`. Blocking: call it off the async runtime.
-    #[allow(unused_variables)]
-    pub fn finish(self, samples: &[Sample], path: &Path) -> Option<ViewerReport> {
+    /// End the live stream, waiting briefly for the viewer to confirm. Blocking: call it off the
+    /// async runtime.
+    pub fn finish(self) -> Option<ViewerReport> {
         #[cfg(feature = "rerun")]
         {
-            let report = self.live.map(|l| {
+            let url = self.url;
+            self.live.map(|l| {
                 let r = l.finish(
                     seasim_rerun::live::FLUSH_TIMEOUT + std::time::Duration::from_millis(500),
                 );
                 ViewerReport {
-                    url: self.url.clone().unwrap_or_default(),
+                    url: url.unwrap_or_default(),
                     samples_sent: r.samples_sent,
                     samples_dropped: r.samples_dropped,
                     delivered: r.delivered,
                 }
-            });
-            // A plain thread: the SDK must not see the blocking pool's runtime context.
-            let meta = self.meta;
-            let path = path.to_path_buf();
-            let samples = samples.to_vec();
-            let written =
-                std::thread::spawn(move || seasim_rerun::write_rrd(&path, &meta, &samples))
-                    .join()
-                    .unwrap_or_else(|_| Err("the recording writer panicked".into()));
-            if let Err(e) = written {
-                tracing::warn!(error = %e, "writing a job's recording failed");
-            }
-            report
+            })
         }
         #[cfg(not(feature = "rerun"))]
         None
     }
+}
+
+/// Write the recording of a finished job to `path`: its scenario as a document, the linkage and
+/// every sample of `samples` (its stored trace). The file appears whole or not at all (written
+/// beside `path`, then renamed), so concurrent requests for the same recording are safe. Blocking:
+/// it runs the SDK's file stream on a plain thread of its own, which must not see an async
+/// runtime.
+#[allow(unused_variables)]
+pub fn render_recording(
+    id: &str,
+    name: &str,
+    scenario_json: &str,
+    plant: Geometry,
+    telemetry_hz: f64,
+    samples: Vec<Sample>,
+    path: &Path,
+) -> Result<(), String> {
+    #[cfg(feature = "rerun")]
+    {
+        let meta = JobMeta {
+            recording_id: id.to_string(),
+            name: name.to_string(),
+            scenario_json: scenario_json.to_string(),
+            geometry: plant,
+            telemetry_hz,
+        };
+        let tmp = path.with_extension(format!("rrd.{}.tmp", uuid::Uuid::new_v4()));
+        let out = tmp.clone();
+        std::thread::spawn(move || seasim_rerun::write_rrd(&out, &meta, &samples))
+            .join()
+            .unwrap_or_else(|_| Err("the recording writer panicked".into()))
+            .and_then(|()| std::fs::rename(&tmp, path).map_err(|e| e.to_string()))
+            .inspect_err(|_| {
+                let _ = std::fs::remove_file(&tmp);
+            })
+    }
+    #[cfg(not(feature = "rerun"))]
+    Err("this build has no Rerun support (cargo feature `rerun`)".into())
 }

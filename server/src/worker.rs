@@ -1,10 +1,12 @@
 //! Workers: claim queued jobs from the store and run them off the async runtime.
 //!
-//! Each worker is an async task that hands the CPU-bound simulation to `spawn_blocking`, so the
-//! runtime's threads stay free for HTTP. A panic inside a simulation surfaces as a `JoinError` and
-//! fails that job only.
+//! Each worker is an async task with a simulation thread of its own ([`SimThread`]): the task
+//! claims jobs and stores their ends, the thread simulates, so the runtime's threads stay free for
+//! HTTP. A panic inside a simulation is caught on its thread and fails that job only. Storing a
+//! job's end overlaps with simulating the next one, so the thread does not idle on the database.
 
 use crate::live::{LiveJob, LiveMsg, StopReason};
+use crate::sim_thread::{SimError, SimThread};
 use crate::state::{AppState, now_ms};
 use crate::store::{Completion, JobRecord, JobStatus};
 use crate::trace;
@@ -13,19 +15,25 @@ use sim_engine::{Observer, Progress, Sample};
 use std::sync::Arc;
 use std::sync::atomic::Ordering;
 use std::time::{Duration, Instant};
+use tokio::task::JoinHandle;
 
-/// Start `n` workers.
-pub fn spawn_workers(state: &AppState, n: usize) -> Vec<tokio::task::JoinHandle<()>> {
+/// Start `n` workers, each with its simulation thread at the configured nice value.
+pub fn spawn_workers(state: &AppState, n: usize) -> Result<Vec<JoinHandle<()>>, String> {
     (0..n)
         .map(|i| {
+            let sim = SimThread::spawn(i, state.config.worker_nice)
+                .map_err(|e| format!("starting simulation thread {i}: {e}"))?;
             let st = state.clone();
-            tokio::spawn(async move { worker(st, i).await })
+            Ok(tokio::spawn(async move { worker(st, i, sim).await }))
         })
         .collect()
 }
 
-async fn worker(state: AppState, index: usize) {
+async fn worker(state: AppState, index: usize, sim: SimThread) {
     let mut shutdown = state.shutdown_tx.subscribe();
+    // The previous job's end being stored while the next one runs; awaited before the next is
+    // handed over, and before the worker exits, so at most one is in flight and none is lost.
+    let mut storing: Option<JoinHandle<()>> = None;
     loop {
         if state.is_shutting_down() {
             break;
@@ -35,7 +43,11 @@ async fn worker(state: AppState, index: usize) {
                 state.queue.release(1);
                 // More may be waiting: pass the wake-up on to another idle worker.
                 state.queue.notify.notify_one();
-                run_job(&state, job).await;
+                let ran = run_job(&state, &sim, job).await;
+                if let Some(prev) = storing.take() {
+                    let _ = prev.await;
+                }
+                storing = Some(tokio::spawn(store_end(state.clone(), ran)));
             }
             Ok(None) => {
                 tokio::select! {
@@ -49,6 +61,9 @@ async fn worker(state: AppState, index: usize) {
                 tokio::time::sleep(Duration::from_secs(1)).await;
             }
         }
+    }
+    if let Some(prev) = storing.take() {
+        let _ = prev.await;
     }
 }
 
@@ -97,13 +112,6 @@ impl Observer for JobObserver {
     }
 }
 
-fn panic_message(p: Box<dyn std::any::Any + Send>) -> String {
-    p.downcast_ref::<&str>()
-        .map(|s| s.to_string())
-        .or_else(|| p.downcast_ref::<String>().cloned())
-        .unwrap_or_else(|| "unknown panic".into())
-}
-
 /// What became of one attempt.
 struct Ending {
     status: JobStatus,
@@ -112,14 +120,39 @@ struct Ending {
     trace: Option<Vec<u8>>,
 }
 
-async fn run_job(state: &AppState, job: JobRecord) {
+/// A finished attempt, to be stored.
+struct Ran {
+    job: JobRecord,
+    live: Arc<LiveJob>,
+    started: Instant,
+    /// `None`: interrupted by shutdown, to be re-queued.
+    ending: Option<Ending>,
+}
+
+async fn run_job(state: &AppState, sim: &SimThread, job: JobRecord) -> Ran {
     let live = state.hub.open(job.id);
     live.status(JobStatus::Running);
     let started = Instant::now();
     state.stats.busy_workers.fetch_add(1, Ordering::Relaxed);
-    let ending = attempt(state, &job, live.clone(), started).await;
+    let ending = attempt(state, sim, &job, live.clone(), started).await;
     state.stats.busy_workers.fetch_sub(1, Ordering::Relaxed);
+    Ran {
+        job,
+        live,
+        started,
+        ending,
+    }
+}
 
+/// Store a job's end, then tell its watchers: a client that sees the final message finds the
+/// result already stored.
+async fn store_end(state: AppState, ran: Ran) {
+    let Ran {
+        job,
+        live,
+        started,
+        ending,
+    } = ran;
     let Some(ending) = ending else {
         // Shutdown: back in the queue for the next start; nothing is lost.
         if let Err(e) = state.store.requeue(job.id).await {
@@ -156,6 +189,7 @@ async fn run_job(state: &AppState, job: JobRecord) {
 /// Run one attempt; `None` means it was interrupted by shutdown and must be re-queued.
 async fn attempt(
     state: &AppState,
+    sim: &SimThread,
     job: &JobRecord,
     live: Arc<LiveJob>,
     started: Instant,
@@ -184,8 +218,7 @@ async fn attempt(
         sim_engine::Geometry::new(compiled.scenario.plant),
         compiled.scenario.telemetry_hz,
     );
-    let rrd_path = state.config.recording_path(job.id);
-    let handle = tokio::task::spawn_blocking(move || {
+    let ran = sim.run(move || {
         let mut obs = JobObserver {
             live,
             viz,
@@ -201,13 +234,12 @@ async fn attempt(
             interrupt,
             ..
         } = obs;
-        let viewer = viz.finish(&trace::samples(&trace), &rrd_path);
+        let viewer = viz.finish();
         (out, trace, interrupt, compiled.fit, viewer)
     });
-    let (out, trace, interrupt, fit, viewer) = match handle.await {
+    let (out, trace, interrupt, fit, viewer) = match ran.await {
         Ok(v) => v,
-        Err(e) if e.is_panic() => {
-            let msg = panic_message(e.into_panic());
+        Err(SimError::Panicked(msg)) => {
             tracing::error!(job = %job.id, panic = %msg, "a simulation panicked");
             return Some(failed(format!(
                 "internal error: the simulation panicked: {msg}"

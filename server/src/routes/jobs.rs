@@ -138,20 +138,30 @@ pub fn new_job(state: &AppState, text: &str, sweep_id: Option<Uuid>) -> Result<N
 /// nothing.
 pub async fn enqueue(state: &AppState, jobs: &[NewJob]) -> Result<(), AppError> {
     state.queue.reserve(jobs.len())?;
+    before_insert(state, jobs);
     if let Err(e) = state.store.insert_jobs(jobs).await {
-        state.queue.release(jobs.len());
+        insert_failed(state, jobs);
         return Err(e.into());
     }
-    after_insert(state, jobs);
+    state.queue.notify.notify_one();
     Ok(())
 }
 
-/// Open live channels for freshly stored jobs and wake workers.
-pub fn after_insert(state: &AppState, jobs: &[NewJob]) {
+/// Open the live channels of jobs about to be stored. This comes before the insert: once a job is
+/// stored a worker may claim, run and close it at once, and a channel opened after that would
+/// stay open for good.
+pub fn before_insert(state: &AppState, jobs: &[NewJob]) {
     for j in jobs {
         state.hub.open(j.id);
     }
-    state.queue.notify.notify_one();
+}
+
+/// Undo [`before_insert`] and the queue reservation after a failed insert.
+pub fn insert_failed(state: &AppState, jobs: &[NewJob]) {
+    for j in jobs {
+        state.hub.close(j.id);
+    }
+    state.queue.release(jobs.len());
 }
 
 fn parse_id(id: &str) -> Result<Uuid, AppError> {
@@ -428,18 +438,67 @@ pub async fn recording(
             rec.status.as_str()
         )));
     }
-    match tokio::fs::read(state.config.recording_path(id)).await {
-        Ok(bytes) => Ok((
-            [
-                (header::CONTENT_TYPE, "application/octet-stream".to_string()),
-                (
-                    header::CONTENT_DISPOSITION,
-                    format!("attachment; filename=\"{id}.rrd\""),
-                ),
-            ],
-            bytes,
+    let path = state.config.recording_path(id);
+    let bytes = match tokio::fs::read(&path).await {
+        Ok(bytes) => bytes,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
+            render_recording(&state, &rec, &path).await?;
+            tokio::fs::read(&path)
+                .await
+                .map_err(|e| AppError::Internal(format!("reading {}: {e}", path.display())))?
+        }
+        Err(e) => {
+            return Err(AppError::Internal(format!(
+                "reading {}: {e}",
+                path.display()
+            )));
+        }
+    };
+    Ok((
+        [
+            (header::CONTENT_TYPE, "application/octet-stream".to_string()),
+            (
+                header::CONTENT_DISPOSITION,
+                format!("attachment; filename=\"{id}.rrd\""),
+            ),
+        ],
+        bytes,
+    )
+        .into_response())
+}
+
+/// Render a finished job's recording from its stored trace into `path` (the first request for it
+/// does this; later ones read the file).
+async fn render_recording(
+    state: &AppState,
+    rec: &JobRecord,
+    path: &std::path::Path,
+) -> Result<(), AppError> {
+    let id = rec.id;
+    let buf =
+        state.store.get_trace(id).await?.ok_or_else(|| {
+            AppError::NotFound(format!("recording of job {id}: it has no telemetry"))
+        })?;
+    // The scenario was validated when it was submitted; the limits of today's configuration do not
+    // apply to a recording of a run that already happened.
+    let compiled = parse_scenario(&rec.scenario)
+        .and_then(|s| s.compile_with(&seasim_api::Limits::unlimited()))
+        .map_err(|e| AppError::Internal(format!("stored scenario of job {id}: {e}")))?;
+    let name = rec.name.clone().unwrap_or_else(|| format!("job {id}"));
+    let scenario_json = rec.scenario.clone();
+    let path = path.to_path_buf();
+    tokio::task::spawn_blocking(move || {
+        crate::viz::render_recording(
+            &id.to_string(),
+            &name,
+            &scenario_json,
+            sim_engine::Geometry::new(compiled.scenario.plant),
+            compiled.scenario.telemetry_hz,
+            trace::samples(&buf),
+            &path,
         )
-            .into_response()),
-        Err(_) => Err(AppError::NotFound(format!("recording of job {id}"))),
-    }
+    })
+    .await
+    .map_err(|e| AppError::Internal(format!("recording of job {id}: {e}")))?
+    .map_err(|e| AppError::Internal(format!("recording of job {id}: {e}")))
 }

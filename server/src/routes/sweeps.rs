@@ -1,7 +1,7 @@
 //! `/v1/sweeps`: many points of one base scenario, run as jobs, read back as one table.
 
 use crate::error::AppError;
-use crate::routes::jobs::after_insert;
+use crate::routes::jobs::{before_insert, insert_failed};
 use crate::state::{AppState, now_ms};
 use crate::store::{JobStatus, NewJob, NewSweep, SweepPointRecord};
 use axum::Json;
@@ -87,11 +87,12 @@ pub async fn submit(
         axes: spec.axes.iter().map(|a| a.path.clone()).collect(),
         created_ms,
     };
+    before_insert(&state, &jobs);
     if let Err(e) = state.store.insert_sweep(&sweep, &rows, &jobs).await {
-        state.queue.release(jobs.len());
+        insert_failed(&state, &jobs);
         return Err(e.into());
     }
-    after_insert(&state, &jobs);
+    state.queue.notify.notify_one();
     Ok((
         StatusCode::ACCEPTED,
         Json(SweepAccepted {

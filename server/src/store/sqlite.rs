@@ -50,9 +50,16 @@ const SCHEMA: &[&str] = &[
 ];
 
 /// Jobs and sweeps in a SQLite file.
+///
+/// SQLite admits one writer at a time. Writes therefore go through a pool of exactly one
+/// connection, where they wait in order on the pool's async semaphore; with several writing
+/// connections they would instead collide on the file lock, and a loser sleeps through SQLite's
+/// busy-retry schedule (1, 2, 5, 10 ... 100 ms), which is what made submissions slow under load.
+/// Reads use their own pool: in WAL mode they never wait for the writer.
 #[derive(Debug, Clone)]
 pub struct SqliteStore {
-    pool: SqlitePool,
+    write: SqlitePool,
+    read: SqlitePool,
 }
 
 impl SqliteStore {
@@ -66,14 +73,18 @@ impl SqliteStore {
             // crash or power loss can lose the last commits.
             .synchronous(SqliteSynchronous::Normal)
             .busy_timeout(Duration::from_secs(10));
-        let pool = SqlitePoolOptions::new()
-            .max_connections(8)
-            .connect_with(opts)
+        let write = SqlitePoolOptions::new()
+            .max_connections(1)
+            .connect_with(opts.clone())
             .await?;
         for stmt in SCHEMA {
-            sqlx::query(stmt).execute(&pool).await?;
+            sqlx::query(stmt).execute(&write).await?;
         }
-        Ok(Self { pool })
+        let read = SqlitePoolOptions::new()
+            .max_connections(4)
+            .connect_with(opts.read_only(true))
+            .await?;
+        Ok(Self { write, read })
     }
 }
 
@@ -127,7 +138,7 @@ async fn insert_job_rows(
 #[async_trait]
 impl Store for SqliteStore {
     async fn insert_jobs(&self, jobs: &[NewJob]) -> StoreResult<()> {
-        let mut tx = self.pool.begin().await?;
+        let mut tx = self.write.begin().await?;
         insert_job_rows(&mut tx, jobs).await?;
         tx.commit().await?;
         Ok(())
@@ -139,7 +150,7 @@ impl Store for SqliteStore {
         points: &[SweepPointRecord],
         jobs: &[NewJob],
     ) -> StoreResult<()> {
-        let mut tx = self.pool.begin().await?;
+        let mut tx = self.write.begin().await?;
         sqlx::query("INSERT INTO sweeps (id, name, spec, axes, created_ms) VALUES (?, ?, ?, ?, ?)")
             .bind(sweep.id.to_string())
             .bind(&sweep.name)
@@ -167,7 +178,7 @@ impl Store for SqliteStore {
     async fn get_job(&self, id: Uuid) -> StoreResult<Option<JobRecord>> {
         let row = sqlx::query(&format!("SELECT {JOB_COLS} FROM jobs WHERE id = ?"))
             .bind(id.to_string())
-            .fetch_optional(&self.pool)
+            .fetch_optional(&self.read)
             .await?;
         row.as_ref().map(job_row).transpose()
     }
@@ -182,7 +193,7 @@ impl Store for SqliteStore {
             for id in chunk {
                 q = q.bind(id.to_string());
             }
-            for r in q.fetch_all(&self.pool).await? {
+            for r in q.fetch_all(&self.read).await? {
                 out.push(job_row(&r)?);
             }
         }
@@ -200,14 +211,14 @@ impl Store for SqliteStore {
         if let Some(s) = status {
             q = q.bind(s);
         }
-        let rows = q.bind(f.limit).bind(f.offset).fetch_all(&self.pool).await?;
+        let rows = q.bind(f.limit).bind(f.offset).fetch_all(&self.read).await?;
         let jobs = rows.iter().map(job_row).collect::<StoreResult<Vec<_>>>()?;
         let count_sql = format!("SELECT COUNT(*) AS n FROM jobs {where_sql}");
         let mut cq = sqlx::query(&count_sql);
         if let Some(s) = status {
             cq = cq.bind(s);
         }
-        let total: i64 = cq.fetch_one(&self.pool).await?.try_get("n")?;
+        let total: i64 = cq.fetch_one(&self.read).await?.try_get("n")?;
         Ok((jobs, total))
     }
 
@@ -219,13 +230,13 @@ impl Store for SqliteStore {
              AND status = 'queued' RETURNING {JOB_COLS}"
         ))
         .bind(now_ms)
-        .fetch_optional(&self.pool)
+        .fetch_optional(&self.write)
         .await?;
         row.as_ref().map(job_row).transpose()
     }
 
     async fn complete(&self, id: Uuid, c: &Completion<'_>) -> StoreResult<()> {
-        let mut tx = self.pool.begin().await?;
+        let mut tx = self.write.begin().await?;
         sqlx::query(
             "UPDATE jobs SET status = ?, result = ?, error = ?, finished_ms = ? WHERE id = ?",
         )
@@ -250,14 +261,14 @@ impl Store for SqliteStore {
     async fn requeue(&self, id: Uuid) -> StoreResult<()> {
         sqlx::query("UPDATE jobs SET status = 'queued' WHERE id = ? AND status = 'running'")
             .bind(id.to_string())
-            .execute(&self.pool)
+            .execute(&self.write)
             .await?;
         Ok(())
     }
 
     async fn requeue_running(&self) -> StoreResult<u64> {
         let r = sqlx::query("UPDATE jobs SET status = 'queued' WHERE status = 'running'")
-            .execute(&self.pool)
+            .execute(&self.write)
             .await?;
         Ok(r.rows_affected())
     }
@@ -268,7 +279,7 @@ impl Store for SqliteStore {
         )
         .bind(now_ms)
         .bind(id.to_string())
-        .execute(&self.pool)
+        .execute(&self.write)
         .await?;
         Ok(r.rows_affected() == 1)
     }
@@ -276,14 +287,14 @@ impl Store for SqliteStore {
     async fn get_trace(&self, id: Uuid) -> StoreResult<Option<Vec<u8>>> {
         let row = sqlx::query("SELECT samples FROM traces WHERE job_id = ?")
             .bind(id.to_string())
-            .fetch_optional(&self.pool)
+            .fetch_optional(&self.read)
             .await?;
         Ok(row.map(|r| r.try_get("samples")).transpose()?)
     }
 
     async fn count_by_status(&self) -> StoreResult<Vec<(JobStatus, i64)>> {
         let rows = sqlx::query("SELECT status, COUNT(*) AS n FROM jobs GROUP BY status")
-            .fetch_all(&self.pool)
+            .fetch_all(&self.read)
             .await?;
         rows.iter()
             .map(|r| {
@@ -300,7 +311,7 @@ impl Store for SqliteStore {
     async fn get_sweep(&self, id: Uuid) -> StoreResult<Option<SweepRecord>> {
         let Some(row) = sqlx::query("SELECT id, name, axes, created_ms FROM sweeps WHERE id = ?")
             .bind(id.to_string())
-            .fetch_optional(&self.pool)
+            .fetch_optional(&self.read)
             .await?
         else {
             return Ok(None);
@@ -310,7 +321,7 @@ impl Store for SqliteStore {
             "SELECT idx, vals, job_id FROM sweep_points WHERE sweep_id = ? ORDER BY idx",
         )
         .bind(id.to_string())
-        .fetch_all(&self.pool)
+        .fetch_all(&self.read)
         .await?
         .iter()
         .map(|r| {
@@ -332,7 +343,7 @@ impl Store for SqliteStore {
     }
 
     async fn ping(&self) -> StoreResult<()> {
-        sqlx::query("SELECT 1").execute(&self.pool).await?;
+        sqlx::query("SELECT 1").execute(&self.read).await?;
         Ok(())
     }
 }
