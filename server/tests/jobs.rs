@@ -69,13 +69,10 @@ async fn trace_as_json_and_csv() {
         .collect();
     assert_eq!(row[0], 0.1);
     assert_eq!(row[2], tr["phi"][100].as_f64().expect("phi"));
-    let r = app
-        .http
-        .get(format!("{}/v1/jobs/{id}/trace?format=xml", app.url))
-        .send()
-        .await
-        .expect("req");
-    assert_eq!(r.status().as_u16(), 400);
+    let (code, _) = app
+        .get_bytes(&format!("/v1/jobs/{id}/trace?format=xml"))
+        .await;
+    assert_eq!(code, 400);
     app.stop().await;
 }
 
@@ -489,4 +486,57 @@ async fn graceful_shutdown_requeues_running_jobs_and_a_restart_finishes_them() {
     assert_eq!(status, "succeeded");
     assert_eq!(attempts, 2, "ran once before the shutdown and once after");
     server.shutdown().await;
+}
+
+#[cfg(feature = "rerun")]
+#[tokio::test]
+async fn a_recording_is_rendered_from_the_trace_on_first_request_then_kept() {
+    let app = spawn_app().await;
+    let id = app.submit(r#"{"duration_s": 0.2, "name": "rec"}"#).await;
+    assert_eq!(app.wait(&id).await["status"], "succeeded");
+    let file = app.dir.path().join(format!("{id}.rrd"));
+    assert!(
+        !file.exists(),
+        "no recording is written until one is asked for"
+    );
+
+    let path = format!("/v1/jobs/{id}/recording.rrd");
+    let (code, first) = app.get_bytes(&path).await;
+    assert_eq!(code, 200);
+    assert!(first.starts_with(b"RRF2"), "an .rrd stream");
+    assert!(file.exists(), "the rendered recording is kept");
+    assert_eq!(std::fs::read(&file).expect("kept file"), first);
+    let (code, again) = app.get_bytes(&path).await;
+    assert_eq!((code, again), (200, first));
+    let leftovers: Vec<_> = std::fs::read_dir(app.dir.path())
+        .expect("data dir")
+        .filter_map(|e| e.ok())
+        .filter(|e| e.file_name().to_string_lossy().ends_with(".tmp"))
+        .collect();
+    assert!(leftovers.is_empty(), "temporary files left: {leftovers:?}");
+    app.stop().await;
+}
+
+#[tokio::test]
+async fn every_ended_job_leaves_the_live_hub() {
+    let app = spawn_app().await;
+    // Jobs this short can end before their submission has answered: their live channels must
+    // still be opened before and closed after, never left behind.
+    let mut ids = Vec::new();
+    for _ in 0..40 {
+        ids.push(app.submit(r#"{"duration_s": 0.002}"#).await);
+    }
+    for id in &ids {
+        assert_eq!(app.wait(id).await["status"], "succeeded");
+    }
+    let mut left = usize::MAX;
+    for _ in 0..200 {
+        left = app.server.state.hub.all().len();
+        if left == 0 {
+            break;
+        }
+        tokio::time::sleep(Duration::from_millis(10)).await;
+    }
+    assert_eq!(left, 0, "live entries left after every job ended");
+    app.stop().await;
 }

@@ -51,6 +51,12 @@ impl TestApp {
     }
 
     pub async fn get_json(&self, path: &str) -> (u16, Value) {
+        let (status, body) = self.get_bytes(path).await;
+        (status, serde_json::from_slice(&body).expect("json body"))
+    }
+
+    /// GET `path`: status and raw body.
+    pub async fn get_bytes(&self, path: &str) -> (u16, Vec<u8>) {
         let r = self
             .http
             .get(format!("{}{path}", self.url))
@@ -58,7 +64,7 @@ impl TestApp {
             .await
             .expect("request");
         let status = r.status().as_u16();
-        (status, r.json().await.expect("json body"))
+        (status, r.bytes().await.expect("body").to_vec())
     }
 
     /// Submit a scenario; returns the job id.
