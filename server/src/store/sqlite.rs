@@ -10,6 +10,7 @@ use sqlx::{Row, SqlitePool};
 use std::path::Path;
 use std::str::FromStr;
 use std::time::Duration;
+use tokio::sync::{mpsc, oneshot};
 use uuid::Uuid;
 
 /// Schema, applied idempotently at open.
@@ -56,10 +57,65 @@ const SCHEMA: &[&str] = &[
 /// connections they would instead collide on the file lock, and a loser sleeps through SQLite's
 /// busy-retry schedule (1, 2, 5, 10 ... 100 ms), which is what made submissions slow under load.
 /// Reads use their own pool: in WAL mode they never wait for the writer.
+///
+/// Submissions are committed in groups: each [`Store::insert_jobs`] call hands its rows to one
+/// committing task and waits for its commit; the task takes every request that has arrived in the
+/// meantime into one transaction. Under a burst of submissions that turns hundreds of
+/// transactions into a few, without any caller being answered before its rows are durable.
 #[derive(Debug, Clone)]
 pub struct SqliteStore {
     write: SqlitePool,
     read: SqlitePool,
+    inserts: mpsc::Sender<InsertRequest>,
+}
+
+/// One caller's jobs, waiting for the group commit.
+#[derive(Debug)]
+struct InsertRequest {
+    jobs: Vec<NewJob>,
+    done: oneshot::Sender<StoreResult<()>>,
+}
+
+/// Most requests committed together.
+const GROUP_MAX: usize = 256;
+
+/// The committing task: one transaction per group of waiting requests. If a group fails, its
+/// requests are retried one transaction each, so one request's bad rows fail that request alone.
+async fn group_commits(write: SqlitePool, mut rx: mpsc::Receiver<InsertRequest>) {
+    let mut group = Vec::with_capacity(GROUP_MAX);
+    while rx.recv_many(&mut group, GROUP_MAX).await > 0 {
+        let all = group.iter().flat_map(|r| r.jobs.iter());
+        match insert_in_one_transaction(&write, all).await {
+            Ok(()) => {
+                for req in group.drain(..) {
+                    let _ = req.done.send(Ok(()));
+                }
+            }
+            Err(e) if group.len() == 1 => {
+                for req in group.drain(..) {
+                    let _ = req.done.send(Err(StoreError(e.0.clone())));
+                }
+            }
+            Err(_) => {
+                for req in group.drain(..) {
+                    let r = insert_in_one_transaction(&write, req.jobs.iter()).await;
+                    let _ = req.done.send(r);
+                }
+            }
+        }
+    }
+}
+
+async fn insert_in_one_transaction<'a>(
+    write: &SqlitePool,
+    jobs: impl Iterator<Item = &'a NewJob>,
+) -> StoreResult<()> {
+    let mut tx = write.begin().await?;
+    for j in jobs {
+        insert_job_row(&mut tx, j).await?;
+    }
+    tx.commit().await?;
+    Ok(())
 }
 
 impl SqliteStore {
@@ -84,7 +140,13 @@ impl SqliteStore {
             .max_connections(4)
             .connect_with(opts.read_only(true))
             .await?;
-        Ok(Self { write, read })
+        let (inserts, rx) = mpsc::channel(GROUP_MAX);
+        tokio::spawn(group_commits(write.clone(), rx));
+        Ok(Self {
+            write,
+            read,
+            inserts,
+        })
     }
 }
 
@@ -115,33 +177,35 @@ fn job_row(r: &sqlx::sqlite::SqliteRow) -> StoreResult<JobRecord> {
     })
 }
 
-async fn insert_job_rows(
+async fn insert_job_row(
     tx: &mut sqlx::Transaction<'_, sqlx::Sqlite>,
-    jobs: &[NewJob],
+    j: &NewJob,
 ) -> StoreResult<()> {
-    for j in jobs {
-        sqlx::query(
-            "INSERT INTO jobs (id, status, name, scenario, sweep_id, created_ms) \
-             VALUES (?, 'queued', ?, ?, ?, ?)",
-        )
-        .bind(j.id.to_string())
-        .bind(&j.name)
-        .bind(&j.scenario)
-        .bind(j.sweep_id.map(|s| s.to_string()))
-        .bind(j.created_ms)
-        .execute(&mut **tx)
-        .await?;
-    }
+    sqlx::query(
+        "INSERT INTO jobs (id, status, name, scenario, sweep_id, created_ms) \
+         VALUES (?, 'queued', ?, ?, ?, ?)",
+    )
+    .bind(j.id.to_string())
+    .bind(&j.name)
+    .bind(&j.scenario)
+    .bind(j.sweep_id.map(|s| s.to_string()))
+    .bind(j.created_ms)
+    .execute(&mut **tx)
+    .await?;
     Ok(())
 }
 
 #[async_trait]
 impl Store for SqliteStore {
     async fn insert_jobs(&self, jobs: &[NewJob]) -> StoreResult<()> {
-        let mut tx = self.write.begin().await?;
-        insert_job_rows(&mut tx, jobs).await?;
-        tx.commit().await?;
-        Ok(())
+        let (done, committed) = oneshot::channel();
+        let req = InsertRequest {
+            jobs: jobs.to_vec(),
+            done,
+        };
+        let gone = || StoreError("the committing task has stopped".into());
+        self.inserts.send(req).await.map_err(|_| gone())?;
+        committed.await.map_err(|_| gone())?
     }
 
     async fn insert_sweep(
@@ -159,7 +223,9 @@ impl Store for SqliteStore {
             .bind(sweep.created_ms)
             .execute(&mut *tx)
             .await?;
-        insert_job_rows(&mut tx, jobs).await?;
+        for j in jobs {
+            insert_job_row(&mut tx, j).await?;
+        }
         for p in points {
             sqlx::query(
                 "INSERT INTO sweep_points (sweep_id, idx, vals, job_id) VALUES (?, ?, ?, ?)",
