@@ -69,26 +69,31 @@ impl Reference {
         }
     }
 
-    /// Smallest and largest `phi_d` over `[0, duration_s]` (rad), sampled finely enough to resolve every
-    /// harmonic.
+    /// Smallest and largest `phi_d` over `[0, duration_s]` (rad).
+    ///
+    /// A smooth step is monotone, so its range is its two levels. A Fourier series is sampled at
+    /// 1025 points over one period (or the whole run, if shorter): the extremes it misses lie
+    /// between samples, within `max |phi_d''| * (span / 2048)^2 / 2` (about 1e-5 rad for the default
+    /// gait), far inside the 0.1 rad margin the stability bound adds on both sides.
     pub fn range(&self, duration_s: f64) -> (f64, f64) {
-        let span = match self {
-            Reference::Fourier(f) => duration_s.min(f.period_s),
-            Reference::SmoothStep(_) => duration_s,
-        };
-        let n = 4096;
-        let mut lo = f64::INFINITY;
-        let mut hi = f64::NEG_INFINITY;
-        for i in 0..=n {
-            let v = self.eval(span * i as f64 / n as f64)[0];
-            lo = lo.min(v);
-            hi = hi.max(v);
+        match self {
+            Reference::SmoothStep(s) => (
+                s.initial_rad.min(s.final_rad),
+                s.initial_rad.max(s.final_rad),
+            ),
+            Reference::Fourier(f) => {
+                let span = duration_s.min(f.period_s);
+                let n = 1024;
+                let mut lo = f64::INFINITY;
+                let mut hi = f64::NEG_INFINITY;
+                for i in 0..=n {
+                    let v = f.eval(span * i as f64 / n as f64)[0];
+                    lo = lo.min(v);
+                    hi = hi.max(v);
+                }
+                (lo, hi)
+            }
         }
-        if let Reference::SmoothStep(s) = self {
-            lo = lo.min(s.initial_rad.min(s.final_rad));
-            hi = hi.max(s.initial_rad.max(s.final_rad));
-        }
-        (lo, hi)
     }
 }
 
@@ -310,6 +315,37 @@ mod tests {
             (lo + 0.19).abs() < 0.01 && (hi - 0.44).abs() < 0.01,
             "{lo} {hi}"
         );
+    }
+
+    #[test]
+    fn range_is_within_its_documented_error_of_a_fine_sampling() {
+        for r in [
+            Reference::default_gait(),
+            Reference::sinusoid(0.1, 0.2, 0.8, 0.3),
+        ] {
+            let (lo, hi) = r.range(6.0);
+            let period = r.period_s().unwrap_or(6.0).min(6.0);
+            let n = 1 << 18;
+            let (mut flo, mut fhi) = (f64::INFINITY, f64::NEG_INFINITY);
+            for i in 0..=n {
+                let v = r.eval(period * i as f64 / n as f64)[0];
+                flo = flo.min(v);
+                fhi = fhi.max(v);
+            }
+            // Sampled extremes never overshoot, and miss by at most 1e-5 rad.
+            assert!(lo >= flo && hi <= fhi, "{lo} {hi} vs {flo} {fhi}");
+            assert!(
+                lo - flo < 1e-5 && fhi - hi < 1e-5,
+                "{lo} {hi} vs {flo} {fhi}"
+            );
+        }
+        let s = Reference::SmoothStep(SmoothStep {
+            initial_rad: 0.3,
+            final_rad: -0.2,
+            start_s: 1.0,
+            rise_s: 0.5,
+        });
+        assert_eq!(s.range(6.0), (-0.2, 0.3));
     }
 
     #[test]
