@@ -31,8 +31,9 @@ pub fn spawn_workers(state: &AppState, n: usize) -> Result<Vec<JoinHandle<()>>, 
 
 async fn worker(state: AppState, index: usize, sim: SimThread) {
     let mut shutdown = state.shutdown_tx.subscribe();
-    // The previous job's end being stored while the next one runs; awaited before the next is
-    // handed over, and before the worker exits, so at most one is in flight and none is lost.
+    // The previous job's end, being stored while the next job runs; awaited before the next end
+    // is handed over to be stored, and before the worker exits, so at most one is in flight and
+    // none is lost at shutdown.
     let mut storing: Option<JoinHandle<()>> = None;
     loop {
         if state.is_shutting_down() {
