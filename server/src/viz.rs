@@ -94,13 +94,7 @@ impl Viz {
     ) -> JobViz {
         #[cfg(feature = "rerun")]
         {
-            let meta = JobMeta {
-                recording_id: id.to_string(),
-                name: name.to_string(),
-                scenario_json: scenario_json.to_string(),
-                geometry: plant,
-                telemetry_hz,
-            };
+            let meta = job_meta(id, name, scenario_json, plant, telemetry_hz);
             JobViz {
                 live: self.live.as_ref().map(|l| l.job(meta)),
                 url: self.live.as_ref().map(|l| l.url().to_string()),
@@ -145,6 +139,24 @@ impl JobViz {
     }
 }
 
+/// What a job's recording is labelled with: id, name, scenario and linkage.
+#[cfg(feature = "rerun")]
+fn job_meta(
+    id: &str,
+    name: &str,
+    scenario_json: &str,
+    plant: Geometry,
+    telemetry_hz: f64,
+) -> JobMeta {
+    JobMeta {
+        recording_id: id.to_string(),
+        name: name.to_string(),
+        scenario_json: scenario_json.to_string(),
+        geometry: plant,
+        telemetry_hz,
+    }
+}
+
 /// Write the recording of a finished job to `path`: its scenario as a document, the linkage and
 /// every sample of `samples` (its stored trace). The file appears whole or not at all (written
 /// beside `path`, then renamed), so concurrent requests for the same recording are safe. Blocking:
@@ -162,13 +174,7 @@ pub fn render_recording(
 ) -> Result<(), String> {
     #[cfg(feature = "rerun")]
     {
-        let meta = JobMeta {
-            recording_id: id.to_string(),
-            name: name.to_string(),
-            scenario_json: scenario_json.to_string(),
-            geometry: plant,
-            telemetry_hz,
-        };
+        let meta = job_meta(id, name, scenario_json, plant, telemetry_hz);
         let tmp = path.with_extension(format!("rrd.{}.tmp", uuid::Uuid::new_v4()));
         let out = tmp.clone();
         std::thread::spawn(move || seasim_rerun::write_rrd(&out, &meta, &samples))

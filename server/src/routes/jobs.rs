@@ -164,6 +164,15 @@ pub fn insert_failed(state: &AppState, jobs: &[NewJob]) {
     state.queue.release(jobs.len());
 }
 
+/// The stored job `id`, or 404.
+async fn stored_job(state: &AppState, id: Uuid) -> Result<JobRecord, AppError> {
+    state
+        .store
+        .get_job(id)
+        .await?
+        .ok_or_else(|| AppError::NotFound(format!("job {id}")))
+}
+
 fn parse_id(id: &str) -> Result<Uuid, AppError> {
     Uuid::parse_str(id).map_err(|_| AppError::NotFound(format!("job {id}")))
 }
@@ -211,11 +220,7 @@ pub async fn get(
     Path(id): Path<String>,
 ) -> Result<Json<JobView>, AppError> {
     let id = parse_id(&id)?;
-    let rec = state
-        .store
-        .get_job(id)
-        .await?
-        .ok_or_else(|| AppError::NotFound(format!("job {id}")))?;
+    let rec = stored_job(&state, id).await?;
     Ok(Json(JobView::new(&state, rec)))
 }
 
@@ -310,11 +315,7 @@ pub async fn cancel(
     Path(id): Path<String>,
 ) -> Result<Response, AppError> {
     let id = parse_id(&id)?;
-    let rec = state
-        .store
-        .get_job(id)
-        .await?
-        .ok_or_else(|| AppError::NotFound(format!("job {id}")))?;
+    let rec = stored_job(&state, id).await?;
     if rec.status.is_final() {
         return Err(AppError::Conflict(format!(
             "job {id} has already ended ({})",
@@ -389,11 +390,7 @@ pub async fn trace(
             .and_then(|v| v.to_str().ok())
             .is_some_and(|a| a.contains("text/csv")),
     };
-    let rec = state
-        .store
-        .get_job(id)
-        .await?
-        .ok_or_else(|| AppError::NotFound(format!("job {id}")))?;
+    let rec = stored_job(&state, id).await?;
     let Some(buf) = state.store.get_trace(id).await? else {
         return Err(if rec.status.is_final() {
             AppError::NotFound(format!(
@@ -427,11 +424,7 @@ pub async fn recording(
     Path(id): Path<String>,
 ) -> Result<Response, AppError> {
     let id = parse_id(&id)?;
-    let rec = state
-        .store
-        .get_job(id)
-        .await?
-        .ok_or_else(|| AppError::NotFound(format!("job {id}")))?;
+    let rec = stored_job(&state, id).await?;
     if !rec.status.is_final() {
         return Err(AppError::Conflict(format!(
             "job {id} is {}; its recording is written when it ends",
