@@ -1,7 +1,8 @@
 //! Live jobs: what a running (or queued) job publishes to WebSocket clients, and its cancel flag.
 //!
-//! Each live job has a bounded broadcast channel. The simulation thread sends into it without ever
-//! waiting: a slow client falls behind, loses the oldest messages and is told how many it missed,
+//! A live job that somebody watches has a bounded broadcast channel, made by the first subscriber
+//! (a queue of a thousand unwatched jobs would otherwise hold a thousand buffers of
+//! [`CHANNEL_CAPACITY`] slots). The simulation thread sends into it without ever waiting: a slow client falls behind, loses the oldest messages and is told how many it missed,
 //! while the simulation runs on and memory stays bounded. A snapshot of where the job stands lets a
 //! client that joins late start from the current state.
 
@@ -10,7 +11,7 @@ use serde::Serialize;
 use sim_engine::Sample;
 use std::collections::HashMap;
 use std::sync::atomic::{AtomicBool, AtomicU8, Ordering};
-use std::sync::{Arc, Mutex};
+use std::sync::{Arc, Mutex, OnceLock};
 use tokio::sync::broadcast;
 use uuid::Uuid;
 
@@ -123,7 +124,8 @@ pub enum StopReason {
 pub struct LiveJob {
     /// The job.
     pub id: Uuid,
-    tx: broadcast::Sender<Arc<LiveMsg>>,
+    /// Made by the first subscriber; until then every message lives only in the snapshot.
+    tx: OnceLock<broadcast::Sender<Arc<LiveMsg>>>,
     stop: AtomicU8,
     running: AtomicBool,
     snapshot: Mutex<Snapshot>,
@@ -131,10 +133,9 @@ pub struct LiveJob {
 
 impl LiveJob {
     fn new(id: Uuid) -> Self {
-        let (tx, _) = broadcast::channel(CHANNEL_CAPACITY);
         Self {
             id,
-            tx,
+            tx: OnceLock::new(),
             stop: AtomicU8::new(0),
             running: AtomicBool::new(false),
             snapshot: Mutex::new(Snapshot {
@@ -145,11 +146,25 @@ impl LiveJob {
     }
 
     /// Subscribe, then read the snapshot: together they miss nothing (a message sent after the
-    /// subscription arrives on the receiver; anything before is summarised by the snapshot).
+    /// subscription arrives on the receiver; anything before is summarised by the snapshot, which
+    /// every publisher updates before it looks for a channel).
     pub fn subscribe(&self) -> (broadcast::Receiver<Arc<LiveMsg>>, Snapshot) {
-        let rx = self.tx.subscribe();
+        let rx = self
+            .tx
+            .get_or_init(|| broadcast::channel(CHANNEL_CAPACITY).0)
+            .subscribe();
         let snap = self.lock().clone();
         (rx, snap)
+    }
+
+    /// Send `msg` to the subscribers, if any (never blocks; with none it is dropped, the snapshot
+    /// having been updated). `msg` is built only when somebody listens.
+    fn send(&self, msg: impl FnOnce() -> LiveMsg) {
+        if let Some(tx) = self.tx.get()
+            && tx.receiver_count() > 0
+        {
+            let _ = tx.send(Arc::new(msg()));
+        }
     }
 
     fn lock(&self) -> std::sync::MutexGuard<'_, Snapshot> {
@@ -162,9 +177,7 @@ impl LiveJob {
         let m = SampleMsg::from(s);
         self.lock().last_sample = Some(m);
         // Nobody watching (the usual case in a sweep): the snapshot is all a late joiner needs.
-        if self.tx.receiver_count() > 0 {
-            let _ = self.tx.send(Arc::new(LiveMsg::Sample(m)));
-        }
+        self.send(|| LiveMsg::Sample(m));
     }
 
     /// Publish progress.
@@ -174,11 +187,11 @@ impl LiveJob {
             s.t_s = t_s;
             s.fraction = fraction;
         }
-        let _ = self.tx.send(Arc::new(LiveMsg::Progress {
+        self.send(|| LiveMsg::Progress {
             t_s,
             fraction,
             steps,
-        }));
+        });
     }
 
     /// Publish a status change.
@@ -186,7 +199,7 @@ impl LiveJob {
         self.running
             .store(status == JobStatus::Running, Ordering::Release);
         self.lock().status = Some(status);
-        let _ = self.tx.send(Arc::new(LiveMsg::Status { status }));
+        self.send(|| LiveMsg::Status { status });
     }
 
     /// Publish the final message.
@@ -199,7 +212,9 @@ impl LiveJob {
             }
             s.final_msg = Some(msg.clone());
         }
-        let _ = self.tx.send(msg);
+        if let Some(tx) = self.tx.get() {
+            let _ = tx.send(msg);
+        }
     }
 
     /// Ask the worker to stop.
@@ -290,6 +305,35 @@ mod tests {
         match rx.recv().await {
             Err(broadcast::error::RecvError::Lagged(n)) => assert_eq!(n, 100),
             other => panic!("expected lag, got {other:?}"),
+        }
+    }
+
+    #[tokio::test]
+    async fn an_unwatched_job_has_no_channel_and_a_late_joiner_gets_where_it_stands() {
+        let j = LiveJob::new(Uuid::new_v4());
+        j.status(JobStatus::Running);
+        let s = Sample {
+            t: 0.25,
+            phi: 0.1,
+            ..Sample::default()
+        };
+        j.sample(&s);
+        j.progress(0.25, 0.5, 1000);
+        assert!(
+            j.tx.get().is_none(),
+            "nobody subscribed, yet a channel was made"
+        );
+
+        let (mut rx, snap) = j.subscribe();
+        assert!(j.tx.get().is_some());
+        assert_eq!(snap.status, Some(JobStatus::Running));
+        assert_eq!((snap.t_s, snap.fraction), (0.25, 0.5));
+        assert_eq!(snap.last_sample.map(|m| (m.t, m.phi)), Some((0.25, 0.1)));
+        // From now on messages arrive on the receiver.
+        j.progress(0.5, 1.0, 2000);
+        match rx.recv().await.as_deref() {
+            Ok(LiveMsg::Progress { steps, .. }) => assert_eq!(*steps, 2000),
+            other => panic!("expected progress, got {other:?}"),
         }
     }
 }

@@ -19,6 +19,8 @@
 
 use crate::controller::Controller;
 use nalgebra::{Complex, Matrix4};
+use std::collections::VecDeque;
+use std::sync::Mutex;
 
 /// An explicit method's stability polynomial.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -89,9 +91,16 @@ pub fn error_dynamics(ctrl: &Controller, g: f64) -> Matrix4<f64> {
 /// for growing modes (and tolerance for eigenvalues that are imaginary up to rounding).
 pub fn max_stable_step(method: Method, a: &Matrix4<f64>) -> f64 {
     let mut h_best = f64::INFINITY;
-    for mu in a.complex_eigenvalues().iter() {
+    let eigenvalues = a.complex_eigenvalues();
+    for (i, mu) in eigenvalues.iter().enumerate() {
         let r = mu.norm();
         if r == 0.0 {
+            continue;
+        }
+        // `R` has real coefficients, so `|R(conj z)| = |R(z)|` bit for bit (negating an imaginary
+        // part is exact and every operation is symmetric in it): the conjugate of an eigenvalue
+        // already done gives the same step.
+        if mu.im != 0.0 && eigenvalues.iter().take(i).any(|m| *m == mu.conj()) {
             continue;
         }
         let unstable = |h: f64| {
@@ -114,6 +123,10 @@ pub fn max_stable_step(method: Method, a: &Matrix4<f64>) -> f64 {
         if let Some(mut hi) = found {
             for _ in 0..80 {
                 let mid = 0.5 * (lo + hi);
+                // `lo` and `hi` are adjacent floats: no later iteration can move either.
+                if mid <= lo || mid >= hi {
+                    break;
+                }
                 if unstable(mid) {
                     hi = mid;
                 } else {
@@ -126,8 +139,70 @@ pub fn max_stable_step(method: Method, a: &Matrix4<f64>) -> f64 {
     h_best
 }
 
+/// How many recent results each memo keeps.
+const MEMO_CAPACITY: usize = 64;
+
+/// The most recent results of a pure computation, keyed by the exact bits of every input it reads,
+/// so a hit returns exactly what computing again would (`0.0` and `-0.0`, or two NaNs of different
+/// payloads, are different keys: at worst a value is computed twice). Submissions, sweep points and
+/// the run itself share plants and references, and the bound costs about a hundred microseconds per
+/// scenario (two thousand `g(phi)` evaluations and a scan of each eigenvalue's stability ray), which
+/// is most of what validating a scenario costs. Least recently used entries go first.
+struct Memo<const N: usize> {
+    entries: Mutex<VecDeque<([u64; N], f64)>>,
+}
+
+impl<const N: usize> Memo<N> {
+    const fn new() -> Self {
+        Self {
+            entries: Mutex::new(VecDeque::new()),
+        }
+    }
+
+    /// The value stored for `key`, or `compute()` (outside the lock; two threads may both compute
+    /// a value, and they compute the same one).
+    fn get_or_compute(&self, key: [u64; N], compute: impl FnOnce() -> f64) -> f64 {
+        {
+            // The entries are whole after any panic (pushes and removals only), so a poisoned lock
+            // is taken as it is.
+            let mut entries = self.entries.lock().unwrap_or_else(|p| p.into_inner());
+            if let Some(i) = entries.iter().position(|(k, _)| *k == key) {
+                let hit = entries.remove(i).expect("index found above");
+                entries.push_back(hit);
+                return hit.1;
+            }
+        }
+        let value = compute();
+        let mut entries = self.entries.lock().unwrap_or_else(|p| p.into_inner());
+        if !entries.iter().any(|(k, _)| *k == key) {
+            if entries.len() == MEMO_CAPACITY {
+                entries.pop_front();
+            }
+            entries.push_back((key, value));
+        }
+        value
+    }
+}
+
+/// `max |g|` over an angle range, by nominal parameters and range.
+static G_MAX_MEMO: Memo<12> = Memo::new();
+/// The stable step, by method, the gains as the error dynamics use them, and `max |g|`.
+static STEP_MEMO: Memo<7> = Memo::new();
+
+/// `max |g(phi)|` of the nominal model on 2001 evenly spaced angles of `[lo, hi]` (rad).
+fn g_max_over(ctrl: &Controller, lo: f64, hi: f64) -> f64 {
+    let n = 2000;
+    (0..=n)
+        .map(|i| {
+            ctrl.nominal
+                .g_of(lo + (hi - lo) * i as f64 / n as f64)
+                .abs()
+        })
+        .fold(0.0, f64::max)
+}
+
 /// The stability bound for `ctrl` over joint angles in `[phi_lo, phi_hi]` (rad), widened by
-/// [`PHI_MARGIN_RAD`] on both sides.
+/// [`PHI_MARGIN_RAD`] on both sides. Results are memoised by their exact inputs (see [`Memo`]).
 pub fn stability_bound(
     method: Method,
     ctrl: &Controller,
@@ -135,15 +210,24 @@ pub fn stability_bound(
     phi_hi: f64,
 ) -> StabilityBound {
     let (lo, hi) = (phi_lo - PHI_MARGIN_RAD, phi_hi + PHI_MARGIN_RAD);
-    let n = 2000;
-    let g_max = (0..=n)
-        .map(|i| {
-            ctrl.nominal
-                .g_of(lo + (hi - lo) * i as f64 / n as f64)
-                .abs()
-        })
-        .fold(0.0, f64::max);
-    let dt_max_s = max_stable_step(method, &error_dynamics(ctrl, -g_max));
+    let p = &ctrl.nominal.params;
+    // `g` depends on the nominal parameters alone (the geometry is derived from them).
+    let g_key = [
+        p.m, p.b, p.k, p.m_s, p.d1, p.d2, p.d3, p.d4, p.d5, p.g, lo, hi,
+    ]
+    .map(f64::to_bits);
+    let g_max = G_MAX_MEMO.get_or_compute(g_key, || g_max_over(ctrl, lo, hi));
+    // What `error_dynamics` reads, and the method.
+    let gs = ctrl.gains;
+    let sw = gs.rho * ctrl.switching.slope_at_zero();
+    let method_tag = match method {
+        Method::Rk4 => 0.0,
+        Method::Dopri5 => 1.0,
+    };
+    let step_key = [method_tag, gs.c, sw, gs.lambda, gs.k1, gs.k2, g_max].map(f64::to_bits);
+    let dt_max_s = STEP_MEMO.get_or_compute(step_key, || {
+        max_stable_step(method, &error_dynamics(ctrl, -g_max))
+    });
     StabilityBound {
         dt_max_s,
         g_max,
@@ -176,6 +260,123 @@ mod tests {
         rot[(1, 0)] = -1.0;
         let h = max_stable_step(Method::Rk4, &rot);
         assert!((h - 8f64.sqrt()).abs() < 1e-6, "{h}");
+    }
+
+    /// `max_stable_step` as first written: every eigenvalue, 80 bisections.
+    fn max_stable_step_plain(method: Method, a: &Matrix4<f64>) -> f64 {
+        let mut h_best = f64::INFINITY;
+        for mu in a.complex_eigenvalues().iter() {
+            let r = mu.norm();
+            if r == 0.0 {
+                continue;
+            }
+            let unstable = |h: f64| {
+                let z = mu * h;
+                method.amplification(z) > z.re.exp().max(1.0) * (1.0 + 1e-10)
+            };
+            let (n, h_top) = (800, 4.0 / r);
+            let (mut lo, mut found) = (0.0, None);
+            for i in 1..=n {
+                let h = h_top * i as f64 / n as f64;
+                if unstable(h) {
+                    found = Some(h);
+                    break;
+                }
+                lo = h;
+            }
+            if let Some(mut hi) = found {
+                for _ in 0..80 {
+                    let mid = 0.5 * (lo + hi);
+                    if unstable(mid) {
+                        hi = mid;
+                    } else {
+                        lo = mid;
+                    }
+                }
+                h_best = h_best.min(lo);
+            }
+        }
+        h_best
+    }
+
+    /// Controllers over a spread of gains, switching functions and effectiveness values.
+    fn spread() -> Vec<(Controller, f64)> {
+        let mut out = Vec::new();
+        for (i, c) in [0.5, 5.0, 50.0, 400.0].into_iter().enumerate() {
+            for (j, lambda) in [0.01, 1.0, 9.0].into_iter().enumerate() {
+                for k1 in [1.0, 200.0, 5e4] {
+                    let mut ctrl = paper();
+                    ctrl.gains.c = c;
+                    ctrl.gains.lambda = lambda;
+                    ctrl.gains.k1 = k1;
+                    ctrl.gains.k2 = 0.7 * k1 + c;
+                    ctrl.gains.rho = 3.0 * c;
+                    ctrl.switching = match (i + j) % 3 {
+                        0 => Switching::Sign,
+                        1 => Switching::Sat { eps: 0.05 },
+                        _ => Switching::Tanh { eps: 1e-3 },
+                    };
+                    for g in [-2.9e5, -1.0, 40.0] {
+                        out.push((ctrl, g));
+                    }
+                }
+            }
+        }
+        out
+    }
+
+    #[test]
+    fn the_shortcuts_give_the_plain_scan_bit_for_bit() {
+        for (ctrl, g) in spread() {
+            for method in [Method::Rk4, Method::Dopri5] {
+                let a = error_dynamics(&ctrl, g);
+                let (fast, plain) = (
+                    max_stable_step(method, &a),
+                    max_stable_step_plain(method, &a),
+                );
+                assert_eq!(
+                    fast.to_bits(),
+                    plain.to_bits(),
+                    "{method:?} {:?} g {g}",
+                    ctrl.gains
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn memoised_bounds_equal_computed_ones_bit_for_bit() {
+        let mut plants = vec![paper()];
+        let mut heavier = paper();
+        heavier.nominal = Geometry::new(PlantParams {
+            m: 3.0,
+            k: 35_000.0,
+            ..PlantParams::default()
+        });
+        plants.push(heavier);
+        // More distinct keys than a memo holds, twice over: every lookup after the first pass of a
+        // key may be a hit or (evicted) a miss, and both must give the computed value.
+        for round in 0..2 {
+            for (n, (mut ctrl, _)) in spread().into_iter().enumerate() {
+                ctrl.nominal = plants[n % 2].nominal;
+                let (lo, hi) = (-0.19 - 0.001 * (n % 5) as f64, 0.44);
+                for method in [Method::Rk4, Method::Dopri5] {
+                    let b = stability_bound(method, &ctrl, lo, hi);
+                    let g_max = g_max_over(&ctrl, lo - PHI_MARGIN_RAD, hi + PHI_MARGIN_RAD);
+                    let dt = max_stable_step(method, &error_dynamics(&ctrl, -g_max));
+                    assert_eq!(
+                        b.g_max.to_bits(),
+                        g_max.to_bits(),
+                        "round {round} point {n}"
+                    );
+                    assert_eq!(
+                        b.dt_max_s.to_bits(),
+                        dt.to_bits(),
+                        "round {round} point {n}"
+                    );
+                }
+            }
+        }
     }
 
     #[test]
