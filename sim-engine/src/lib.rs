@@ -4,7 +4,8 @@
 //! reduced plant of eqs 1-27) under the backstepping sliding-mode controller of eqs 28-46, exactly as
 //! the project's MODEL.md resolves the paper's geometry, signs and typos.
 //!
-//! The crate is pure: no I/O, no async, no threads. A caller builds a [`Scenario`], calls
+//! The crate is pure: no I/O, no async, no threads (validation work that repeats, the stability
+//! bound and a reference's range, is memoised by its exact inputs: a hit is what computing gives). A caller builds a [`Scenario`], calls
 //! [`simulate`] with an [`Observer`] that receives telemetry and progress and may cancel, and gets an
 //! [`Outcome`] back: the status (`succeeded`, `diverged` at a time, `cancelled`), the tracking
 //! [`Metrics`] and the solver's statistics. The same scenario gives bit-identical results.
@@ -19,6 +20,7 @@ pub mod disturbance;
 pub mod error;
 pub mod integrator;
 pub mod jet;
+mod memo;
 pub mod metrics;
 pub mod params;
 pub mod reference;

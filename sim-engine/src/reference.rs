@@ -5,6 +5,7 @@
 //! first four derivatives vanish at both ends.
 
 use crate::error::EngineError;
+use crate::memo::Memo;
 use nalgebra::{DMatrix, DVector};
 use std::f64::consts::TAU;
 
@@ -83,15 +84,14 @@ impl Reference {
             ),
             Reference::Fourier(f) => {
                 let span = duration_s.min(f.period_s);
-                let n = 1024;
-                let mut lo = f64::INFINITY;
-                let mut hi = f64::NEG_INFINITY;
-                for i in 0..=n {
-                    let v = f.eval(span * i as f64 / n as f64)[0];
-                    lo = lo.min(v);
-                    hi = hi.max(v);
-                }
-                (lo, hi)
+                let key: Vec<u64> = [span, f.period_s, f.a0]
+                    .iter()
+                    .chain(&f.cos)
+                    .chain(&f.sin)
+                    .map(|x| x.to_bits())
+                    .collect();
+                // `cos` and `sin` have the same length, so the key splits one way only.
+                FOURIER_RANGE_MEMO.get_or_compute(key, || f.range_over(span))
             }
         }
     }
@@ -110,7 +110,23 @@ pub struct FourierSeries {
     pub sin: Vec<f64>,
 }
 
+/// Ranges of Fourier references, by span and coefficients (see [`crate::memo`]).
+static FOURIER_RANGE_MEMO: Memo<Vec<u64>, (f64, f64)> = Memo::new();
+
 impl FourierSeries {
+    /// Lowest and highest value on 1025 evenly spaced times of `[0, span_s]` (rad).
+    fn range_over(&self, span_s: f64) -> (f64, f64) {
+        let n = 1024;
+        let mut lo = f64::INFINITY;
+        let mut hi = f64::NEG_INFINITY;
+        for i in 0..=n {
+            let v = self.eval(span_s * i as f64 / n as f64)[0];
+            lo = lo.min(v);
+            hi = hi.max(v);
+        }
+        (lo, hi)
+    }
+
     /// Evaluate with one `sin_cos` call; higher harmonics by angle addition.
     #[inline]
     pub fn eval(&self, t_s: f64) -> RefDerivs {
@@ -346,6 +362,38 @@ mod tests {
             rise_s: 0.5,
         });
         assert_eq!(s.range(6.0), (-0.2, 0.3));
+    }
+
+    #[test]
+    fn memoised_ranges_equal_computed_ones_bit_for_bit() {
+        let mut refs = Vec::new();
+        for i in 0..40 {
+            let x = i as f64;
+            refs.push(Reference::sinusoid(0.01 * x, 0.2, 0.5 + 0.1 * x, 0.3));
+            let mut gait = Reference::default_gait();
+            if let Reference::Fourier(f) = &mut gait {
+                f.period_s = 0.8 + 0.01 * x;
+            }
+            refs.push(gait);
+        }
+        // More keys than the memo keeps, twice: hits and misses after eviction alike.
+        for _ in 0..2 {
+            for (i, r) in refs.iter().enumerate() {
+                let Reference::Fourier(f) = r else {
+                    unreachable!("only Fourier references above")
+                };
+                // The same coefficients over a shorter span than a period, then a whole one.
+                for duration in [0.3, 6.0] {
+                    let (lo, hi) = r.range(duration);
+                    let (clo, chi) = f.range_over(duration.min(f.period_s));
+                    assert_eq!(
+                        (lo.to_bits(), hi.to_bits()),
+                        (clo.to_bits(), chi.to_bits()),
+                        "{i} over {duration} s"
+                    );
+                }
+            }
+        }
     }
 
     #[test]

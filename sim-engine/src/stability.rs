@@ -18,9 +18,8 @@
 //! axis that is `2 sqrt(2) / (sqrt(lambda) max|g|)`, about 9.7e-6 s for the paper's scenario.
 
 use crate::controller::Controller;
+use crate::memo::Memo;
 use nalgebra::{Complex, Matrix4};
-use std::collections::VecDeque;
-use std::sync::Mutex;
 
 /// An explicit method's stability polynomial.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -139,55 +138,10 @@ pub fn max_stable_step(method: Method, a: &Matrix4<f64>) -> f64 {
     h_best
 }
 
-/// How many recent results each memo keeps.
-const MEMO_CAPACITY: usize = 64;
-
-/// The most recent results of a pure computation, keyed by the exact bits of every input it reads,
-/// so a hit returns exactly what computing again would (`0.0` and `-0.0`, or two NaNs of different
-/// payloads, are different keys: at worst a value is computed twice). Submissions, sweep points and
-/// the run itself share plants and references, and the bound costs about a hundred microseconds per
-/// scenario (two thousand `g(phi)` evaluations and a scan of each eigenvalue's stability ray), which
-/// is most of what validating a scenario costs. Least recently used entries go first.
-struct Memo<const N: usize> {
-    entries: Mutex<VecDeque<([u64; N], f64)>>,
-}
-
-impl<const N: usize> Memo<N> {
-    const fn new() -> Self {
-        Self {
-            entries: Mutex::new(VecDeque::new()),
-        }
-    }
-
-    /// The value stored for `key`, or `compute()` (outside the lock; two threads may both compute
-    /// a value, and they compute the same one).
-    fn get_or_compute(&self, key: [u64; N], compute: impl FnOnce() -> f64) -> f64 {
-        {
-            // The entries are whole after any panic (pushes and removals only), so a poisoned lock
-            // is taken as it is.
-            let mut entries = self.entries.lock().unwrap_or_else(|p| p.into_inner());
-            if let Some(i) = entries.iter().position(|(k, _)| *k == key) {
-                let hit = entries.remove(i).expect("index found above");
-                entries.push_back(hit);
-                return hit.1;
-            }
-        }
-        let value = compute();
-        let mut entries = self.entries.lock().unwrap_or_else(|p| p.into_inner());
-        if !entries.iter().any(|(k, _)| *k == key) {
-            if entries.len() == MEMO_CAPACITY {
-                entries.pop_front();
-            }
-            entries.push_back((key, value));
-        }
-        value
-    }
-}
-
 /// `max |g|` over an angle range, by nominal parameters and range.
-static G_MAX_MEMO: Memo<12> = Memo::new();
+static G_MAX_MEMO: Memo<[u64; 12], f64> = Memo::new();
 /// The stable step, by method, the gains as the error dynamics use them, and `max |g|`.
-static STEP_MEMO: Memo<7> = Memo::new();
+static STEP_MEMO: Memo<[u64; 7], f64> = Memo::new();
 
 /// `max |g(phi)|` of the nominal model on 2001 evenly spaced angles of `[lo, hi]` (rad).
 fn g_max_over(ctrl: &Controller, lo: f64, hi: f64) -> f64 {
@@ -202,7 +156,9 @@ fn g_max_over(ctrl: &Controller, lo: f64, hi: f64) -> f64 {
 }
 
 /// The stability bound for `ctrl` over joint angles in `[phi_lo, phi_hi]` (rad), widened by
-/// [`PHI_MARGIN_RAD`] on both sides. Results are memoised by their exact inputs (see [`Memo`]).
+/// [`PHI_MARGIN_RAD`] on both sides. Results are memoised by their exact inputs (see [`crate::memo`]): it costs about a hundred
+/// microseconds (two thousand `g(phi)` evaluations and a scan of each eigenvalue's stability ray),
+/// most of what validating a scenario costs.
 pub fn stability_bound(
     method: Method,
     ctrl: &Controller,
