@@ -656,13 +656,36 @@ fn diagnose(
     eprintln!("load: diag: submissions with idle CPUs...");
     let (lat_many, rate_many) = submit_only(body, scenarios.len(), clients)?;
     let (lat_one, rate_one) = submit_only(body, scenarios.len().min(200), 1)?;
-    let reps = 200;
-    let t = Instant::now();
-    for _ in 0..reps {
-        let spec = seasim_api::parse_scenario(body).map_err(|e| format!("scenario: {e}"))?;
-        std::hint::black_box(spec.compile().map_err(|e| format!("scenario: {e}"))?);
-    }
-    let compile_us = t.elapsed().as_secs_f64() * 1e6 / reps as f64;
+    // Validation: the same scenario again and again (the engine's memos hit), then scenarios that
+    // are all new in their gains (the stability step is computed), then also in their reference
+    // (its range and `max |g|` too).
+    let reps = 2000;
+    let same = vec![body.to_string(); reps];
+    let gains: Vec<String> = (0..reps)
+        .map(|i| json!({ "gains": { "c": 10.0 + 1e-3 * i as f64 } }).to_string())
+        .collect();
+    let gains_and_gait: Vec<String> = (0..reps)
+        .map(|i| {
+            json!({
+                "gains": { "c": 10.0 + 1e-3 * i as f64 },
+                "reference": { "kind": "gait", "period_s": 1.0 + 1e-6 * i as f64 },
+            })
+            .to_string()
+        })
+        .collect();
+    let compile_us = |bodies: &[String]| -> BenchResult<f64> {
+        let t = Instant::now();
+        for b in bodies {
+            let spec = seasim_api::parse_scenario(b).map_err(|e| format!("scenario: {e}"))?;
+            std::hint::black_box(spec.compile().map_err(|e| format!("scenario: {e}"))?);
+        }
+        Ok(t.elapsed().as_secs_f64() * 1e6 / bodies.len() as f64)
+    };
+    let (same_us, gains_us, gait_us) = (
+        compile_us(&same)?,
+        compile_us(&gains)?,
+        compile_us(&gains_and_gait)?,
+    );
 
     let few = &scenarios[..scenarios.len().min(20)];
     eprintln!("load: diag: engine on one thread ({} jobs)...", few.len());
@@ -689,7 +712,9 @@ fn diagnose(
     Ok(json!({
         "idle_cpu_submit_latency_ms": latency_json(&lat_many, rate_many),
         "idle_cpu_one_client_submit_latency_ms": latency_json(&lat_one, rate_one),
-        "parse_compile_us": round3(compile_us),
+        "parse_compile_us": round3(same_us),
+        "parse_compile_new_gains_us": round3(gains_us),
+        "parse_compile_new_gains_and_gait_us": round3(gait_us),
         "engine_1thread_job_ms": round3(one.wall_s * 1000.0 / few.len() as f64),
         "worker_work_1thread_job_ms": round3(one_work.wall_s * 1000.0 / few.len() as f64),
         "worker_work": observed.json(),
