@@ -2,7 +2,8 @@
 //!
 //! A live job that somebody watches has a bounded broadcast channel, made by the first subscriber
 //! (a queue of a thousand unwatched jobs would otherwise hold a thousand buffers of
-//! [`CHANNEL_CAPACITY`] slots). The simulation thread sends into it without ever waiting: a slow client falls behind, loses the oldest messages and is told how many it missed,
+//! [`CHANNEL_CAPACITY`] slots). The simulation thread sends into it without ever waiting: a slow
+//! client falls behind, loses the oldest messages and is told how many it missed,
 //! while the simulation runs on and memory stays bounded. A snapshot of where the job stands lets a
 //! client that joins late start from the current state.
 

@@ -156,9 +156,9 @@ fn g_max_over(ctrl: &Controller, lo: f64, hi: f64) -> f64 {
 }
 
 /// The stability bound for `ctrl` over joint angles in `[phi_lo, phi_hi]` (rad), widened by
-/// [`PHI_MARGIN_RAD`] on both sides. Results are memoised by their exact inputs (see [`crate::memo`]): it costs about a hundred
-/// microseconds (two thousand `g(phi)` evaluations and a scan of each eigenvalue's stability ray),
-/// most of what validating a scenario costs.
+/// [`PHI_MARGIN_RAD`] on both sides. Computing it takes tens of microseconds (two thousand `g(phi)`
+/// evaluations and a scan of each eigenvalue's stability ray), most of what validating a scenario
+/// costs, so both parts are memoised by their exact inputs (see [`crate::memo`]).
 pub fn stability_bound(
     method: Method,
     ctrl: &Controller,
