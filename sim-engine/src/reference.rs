@@ -84,13 +84,17 @@ impl Reference {
             ),
             Reference::Fourier(f) => {
                 let span = duration_s.min(f.period_s);
-                let key: Vec<u64> = [span, f.period_s, f.a0]
-                    .iter()
-                    .chain(&f.cos)
-                    .chain(&f.sin)
-                    .map(|x| x.to_bits())
+                // The length of `cos` makes the key split one way only, should the two lists
+                // ever differ in length.
+                let key: Vec<u64> = std::iter::once(f.cos.len() as u64)
+                    .chain(
+                        [span, f.period_s, f.a0]
+                            .iter()
+                            .chain(&f.cos)
+                            .chain(&f.sin)
+                            .map(|x| x.to_bits()),
+                    )
                     .collect();
-                // `cos` and `sin` have the same length, so the key splits one way only.
                 FOURIER_RANGE_MEMO.get_or_compute(key, || f.range_over(span))
             }
         }
