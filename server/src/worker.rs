@@ -3,7 +3,8 @@
 //! Each worker is an async task with a simulation thread of its own ([`SimThread`]): the task
 //! claims jobs and stores their ends, the thread simulates, so the runtime's threads stay free for
 //! HTTP. A panic inside a simulation is caught on its thread and fails that job only. Storing a
-//! job's end overlaps with simulating the next one, so the thread does not idle on the database.
+//! job's end overlaps with simulating the next one, and the next job is claimed before that end is
+//! written, so the thread does not idle on the database.
 
 use crate::live::{LiveJob, LiveMsg, StopReason};
 use crate::sim_thread::{SimError, SimThread};
@@ -31,24 +32,29 @@ pub fn spawn_workers(state: &AppState, n: usize) -> Result<Vec<JoinHandle<()>>, 
 
 async fn worker(state: AppState, index: usize, sim: SimThread) {
     let mut shutdown = state.shutdown_tx.subscribe();
-    // The previous job's end, being stored while the next job runs; awaited before the next end
-    // is handed over to be stored, and before the worker exits, so at most one is in flight and
-    // none is lost at shutdown.
+    // The last job's end, not yet handed over to be stored. It is handed over after the next
+    // claim (or before the worker waits or exits), so that the claim does not queue behind the
+    // store's write of that end and the simulation thread gets its next job sooner.
+    let mut ended: Option<Ran> = None;
+    // The end being stored while the next job runs; awaited before the next end is handed over,
+    // and before the worker exits, so at most one is in flight and none is lost at shutdown.
     let mut storing: Option<JoinHandle<()>> = None;
     loop {
         if state.is_shutting_down() {
             break;
         }
-        match state.store.claim_next(now_ms()).await {
+        let claimed = state.store.claim_next(now_ms()).await;
+        if !matches!(claimed, Ok(Some(_))) {
+            // Nothing to run next: the last end is stored before the worker waits.
+            hand_over(&state, &mut storing, ended.take()).await;
+        }
+        match claimed {
             Ok(Some(job)) => {
                 state.queue.release(1);
                 // More may be waiting: pass the wake-up on to another idle worker.
                 state.queue.notify.notify_one();
-                let ran = run_job(&state, &sim, job).await;
-                if let Some(prev) = storing.take() {
-                    let _ = prev.await;
-                }
-                storing = Some(tokio::spawn(store_end(state.clone(), ran)));
+                hand_over(&state, &mut storing, ended.take()).await;
+                ended = Some(run_job(&state, &sim, job).await);
             }
             Ok(None) => {
                 tokio::select! {
@@ -63,9 +69,19 @@ async fn worker(state: AppState, index: usize, sim: SimThread) {
             }
         }
     }
+    hand_over(&state, &mut storing, ended.take()).await;
     if let Some(prev) = storing.take() {
         let _ = prev.await;
     }
+}
+
+/// Hand a job's end over to be stored in the background, once the end before it is stored.
+async fn hand_over(state: &AppState, storing: &mut Option<JoinHandle<()>>, ran: Option<Ran>) {
+    let Some(ran) = ran else { return };
+    if let Some(prev) = storing.take() {
+        let _ = prev.await;
+    }
+    *storing = Some(tokio::spawn(store_end(state.clone(), ran)));
 }
 
 /// Why a job stopped early, besides the engine's own statuses.

@@ -59,3 +59,49 @@ async fn concurrent_inserts_commit_and_a_bad_request_fails_alone() {
     let (_, total) = store.list_jobs(&all).await.expect("list");
     assert_eq!(total, 1 + 63 * 2);
 }
+
+/// More rows than one `INSERT` statement takes: all of them land in order with every field, or,
+/// when the last one cannot be stored, none of them does.
+#[tokio::test]
+async fn a_large_insert_is_all_or_nothing_and_keeps_every_field() {
+    let dir = tempfile::tempdir().expect("dir");
+    let store = SqliteStore::open(&dir.path().join("s.db"))
+        .await
+        .expect("store");
+    let jobs: Vec<NewJob> = (0..1203)
+        .map(|i| NewJob {
+            id: Uuid::new_v4(),
+            name: (i % 2 == 0).then(|| format!("job {i}")),
+            scenario: format!("{{\"duration_s\":{}}}", i + 1),
+            sweep_id: (i % 3 == 0).then(Uuid::new_v4),
+            created_ms: 1000 + i,
+        })
+        .collect();
+
+    let mut with_duplicate = jobs.clone();
+    with_duplicate.push(job(jobs[0].id));
+    assert!(store.insert_jobs(&with_duplicate).await.is_err());
+    let all = ListFilter {
+        status: None,
+        limit: 1,
+        offset: 0,
+    };
+    assert_eq!(store.list_jobs(&all).await.expect("list").1, 0);
+
+    store.insert_jobs(&jobs).await.expect("insert");
+    assert_eq!(store.list_jobs(&all).await.expect("list").1, 1203);
+    for (i, want) in jobs.iter().enumerate() {
+        let got = store
+            .claim_next(7)
+            .await
+            .expect("claim")
+            .expect("a queued job");
+        assert_eq!(got.id, want.id, "claim {i} in submission order");
+        assert_eq!(got.name, want.name);
+        assert_eq!(got.scenario, want.scenario);
+        assert_eq!(got.sweep_id, want.sweep_id);
+        assert_eq!(got.created_ms, want.created_ms);
+        assert_eq!(got.started_ms, Some(7));
+    }
+    assert!(store.claim_next(8).await.expect("claim").is_none());
+}

@@ -6,7 +6,7 @@ use super::{
 };
 use async_trait::async_trait;
 use sqlx::sqlite::{SqliteConnectOptions, SqliteJournalMode, SqlitePoolOptions, SqliteSynchronous};
-use sqlx::{Row, SqlitePool};
+use sqlx::{QueryBuilder, Row, Sqlite, SqliteConnection, SqlitePool};
 use std::path::Path;
 use std::str::FromStr;
 use std::time::Duration;
@@ -84,8 +84,8 @@ const GROUP_MAX: usize = 256;
 async fn group_commits(write: SqlitePool, mut rx: mpsc::Receiver<InsertRequest>) {
     let mut group = Vec::with_capacity(GROUP_MAX);
     while rx.recv_many(&mut group, GROUP_MAX).await > 0 {
-        let all = group.iter().flat_map(|r| r.jobs.iter());
-        match insert_in_one_transaction(&write, all).await {
+        let all: Vec<&NewJob> = group.iter().flat_map(|r| r.jobs.iter()).collect();
+        match insert_atomically(&write, &all).await {
             Ok(()) => {
                 for req in group.drain(..) {
                     let _ = req.done.send(Ok(()));
@@ -98,7 +98,8 @@ async fn group_commits(write: SqlitePool, mut rx: mpsc::Receiver<InsertRequest>)
             }
             Err(_) => {
                 for req in group.drain(..) {
-                    let r = insert_in_one_transaction(&write, req.jobs.iter()).await;
+                    let rows: Vec<&NewJob> = req.jobs.iter().collect();
+                    let r = insert_atomically(&write, &rows).await;
                     let _ = req.done.send(r);
                 }
             }
@@ -106,14 +107,16 @@ async fn group_commits(write: SqlitePool, mut rx: mpsc::Receiver<InsertRequest>)
     }
 }
 
-async fn insert_in_one_transaction<'a>(
-    write: &SqlitePool,
-    jobs: impl Iterator<Item = &'a NewJob>,
-) -> StoreResult<()> {
-    let mut tx = write.begin().await?;
-    for j in jobs {
-        insert_job_row(&mut tx, j).await?;
+/// Insert `jobs` all or none. Up to [`ROWS_PER_INSERT`] rows are one statement, atomic by itself,
+/// so a typical group costs one round trip to the connection's thread instead of one per row plus
+/// `BEGIN` and `COMMIT`; more rows take one transaction.
+async fn insert_atomically(write: &SqlitePool, jobs: &[&NewJob]) -> StoreResult<()> {
+    if jobs.len() <= ROWS_PER_INSERT {
+        let mut conn = write.acquire().await?;
+        return insert_job_rows(&mut conn, jobs).await;
     }
+    let mut tx = write.begin().await?;
+    insert_job_rows(&mut tx, jobs).await?;
     tx.commit().await?;
     Ok(())
 }
@@ -177,21 +180,52 @@ fn job_row(r: &sqlx::sqlite::SqliteRow) -> StoreResult<JobRecord> {
     })
 }
 
-async fn insert_job_row(
-    tx: &mut sqlx::Transaction<'_, sqlx::Sqlite>,
-    j: &NewJob,
+/// Rows per multi-row `INSERT`: with at most 5 parameters a row, a statement stays far under
+/// SQLite's limit of 32 766 parameters.
+const ROWS_PER_INSERT: usize = 500;
+
+/// Insert job rows, [`ROWS_PER_INSERT`] to a statement (atomic only within a statement: callers
+/// with more rows hold a transaction).
+async fn insert_job_rows(conn: &mut SqliteConnection, jobs: &[&NewJob]) -> StoreResult<()> {
+    for chunk in jobs.chunks(ROWS_PER_INSERT) {
+        let mut q = QueryBuilder::<Sqlite>::new(
+            "INSERT INTO jobs (id, status, name, scenario, sweep_id, created_ms) ",
+        );
+        q.push_values(chunk.iter().copied(), |mut row, j| {
+            row.push_bind(j.id.to_string())
+                .push_bind(JobStatus::Queued.as_str())
+                .push_bind(j.name.as_deref())
+                .push_bind(j.scenario.as_str())
+                .push_bind(j.sweep_id.map(|s| s.to_string()))
+                .push_bind(j.created_ms);
+        });
+        q.build().execute(&mut *conn).await?;
+    }
+    Ok(())
+}
+
+/// Insert a sweep's point rows, [`ROWS_PER_INSERT`] to a statement.
+async fn insert_point_rows(
+    conn: &mut SqliteConnection,
+    sweep_id: Uuid,
+    points: &[SweepPointRecord],
 ) -> StoreResult<()> {
-    sqlx::query(
-        "INSERT INTO jobs (id, status, name, scenario, sweep_id, created_ms) \
-         VALUES (?, 'queued', ?, ?, ?, ?)",
-    )
-    .bind(j.id.to_string())
-    .bind(&j.name)
-    .bind(&j.scenario)
-    .bind(j.sweep_id.map(|s| s.to_string()))
-    .bind(j.created_ms)
-    .execute(&mut **tx)
-    .await?;
+    let sweep_id = sweep_id.to_string();
+    for chunk in points.chunks(ROWS_PER_INSERT) {
+        let vals = chunk
+            .iter()
+            .map(|p| serde_json::to_string(&p.values).map_err(|e| StoreError(e.to_string())))
+            .collect::<StoreResult<Vec<_>>>()?;
+        let mut q =
+            QueryBuilder::<Sqlite>::new("INSERT INTO sweep_points (sweep_id, idx, vals, job_id) ");
+        q.push_values(chunk.iter().zip(&vals), |mut row, (p, v)| {
+            row.push_bind(sweep_id.as_str())
+                .push_bind(p.index)
+                .push_bind(v.as_str())
+                .push_bind(p.job_id.to_string());
+        });
+        q.build().execute(&mut *conn).await?;
+    }
     Ok(())
 }
 
@@ -223,20 +257,9 @@ impl Store for SqliteStore {
             .bind(sweep.created_ms)
             .execute(&mut *tx)
             .await?;
-        for j in jobs {
-            insert_job_row(&mut tx, j).await?;
-        }
-        for p in points {
-            sqlx::query(
-                "INSERT INTO sweep_points (sweep_id, idx, vals, job_id) VALUES (?, ?, ?, ?)",
-            )
-            .bind(sweep.id.to_string())
-            .bind(p.index)
-            .bind(serde_json::to_string(&p.values).map_err(|e| StoreError(e.to_string()))?)
-            .bind(p.job_id.to_string())
-            .execute(&mut *tx)
-            .await?;
-        }
+        let rows: Vec<&NewJob> = jobs.iter().collect();
+        insert_job_rows(&mut tx, &rows).await?;
+        insert_point_rows(&mut tx, sweep.id, points).await?;
         tx.commit().await?;
         Ok(())
     }
