@@ -17,8 +17,9 @@
 //! poller run on a separate current-thread runtime on the main thread, like an external client.
 //!
 //! Environment: `SEASIM_LOAD_JOBS` (default 1000), `SEASIM_LOAD_DURATION_S` (simulated time per job,
-//! default 1.0), `SEASIM_LOAD_CLIENTS` (default 32), `SEASIM_LOAD_NICE` (the simulation threads'
-//! nice value, default the server's 10), `SEASIM_LOAD_DIAG=1` (also break the per-job
+//! default 1.0), `SEASIM_LOAD_CLIENTS` (default 32), `SEASIM_LOAD_POLICY` and `SEASIM_LOAD_NICE`
+//! (the simulation threads' scheduling, default the server's: `idle`; nice 10 under `normal`),
+//! `SEASIM_LOAD_DIAG=1` (also break the per-job
 //! cost down: parse + compile, one thread alone, and the engine doing the worker's per-job observer
 //! and recording work without HTTP or the store; adds about one engine phase).
 //!
@@ -740,6 +741,10 @@ fn run() -> BenchResult<bool> {
     cfg.workers = None; // the number of cores
     cfg.queue_size = cfg.queue_size.max(jobs);
     cfg.worker_nice = env_or("SEASIM_LOAD_NICE", cfg.worker_nice)?;
+    if let Ok(p) = std::env::var("SEASIM_LOAD_POLICY") {
+        cfg.worker_policy = clap::ValueEnum::from_str(p.trim(), true)
+            .map_err(|e| format!("SEASIM_LOAD_POLICY={p}: {e}"))?;
+    }
     let workers = cfg.worker_count();
 
     // The same scenario the server runs, compiled once per job outside the timed part.

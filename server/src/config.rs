@@ -1,5 +1,6 @@
 //! Server configuration: command-line flags, each with an environment variable.
 
+use crate::sim_thread::{Priority, WorkerPolicy};
 use clap::Args;
 use std::net::SocketAddr;
 use std::path::PathBuf;
@@ -19,8 +20,14 @@ pub struct Config {
     /// Worker tasks running simulations; default the number of cores.
     #[arg(long, env = "SEASIM_WORKERS")]
     pub workers: Option<usize>,
-    /// Nice value of the simulation threads (Linux; 0 = the server's own priority). Above 0 the
-    /// HTTP side gets a core the moment a request arrives, even with every core simulating.
+    /// Scheduling of the simulation threads (Linux): `idle` (SCHED_IDLE: any other thread of the
+    /// machine preempts them at once, so HTTP and the store answer in time with every core
+    /// simulating) or `normal` (at `--worker-nice`, for a machine shared with other work that
+    /// should not take the simulations' CPU).
+    #[arg(long, env = "SEASIM_WORKER_POLICY", value_enum, default_value_t = WorkerPolicy::Idle)]
+    pub worker_policy: WorkerPolicy,
+    /// Nice value of the simulation threads under `--worker-policy normal` (0 = the server's own
+    /// priority).
     #[arg(long, env = "SEASIM_WORKER_NICE", default_value_t = 10, value_parser = clap::value_parser!(i32).range(0..=19))]
     pub worker_nice: i32,
     /// Most jobs waiting in the queue; a submission past it gets 429.
@@ -67,6 +74,7 @@ impl Config {
             data_dir,
             db: None,
             workers: None,
+            worker_policy: WorkerPolicy::Idle,
             worker_nice: 10,
             queue_size: 1024,
             max_duration_s: 3600.0,
@@ -87,6 +95,14 @@ impl Config {
         self.workers
             .unwrap_or_else(|| std::thread::available_parallelism().map_or(2, |n| n.get()))
             .max(1)
+    }
+
+    /// The simulation threads' priority.
+    pub fn worker_priority(&self) -> Priority {
+        Priority {
+            policy: self.worker_policy,
+            nice: self.worker_nice,
+        }
     }
 
     /// The SQLite file.

@@ -3,14 +3,40 @@
 //! A simulation is CPU-bound for tens of milliseconds to hours, so it must not run on the async
 //! runtime's threads. Each worker owns one OS thread for its whole life rather than borrowing one
 //! from `spawn_blocking` per job: the thread keeps its caches and its place in the scheduler, and it
-//! can run at a lower priority (a higher nice value) than the runtime, so that on a machine with as
-//! many simulations as cores an HTTP request still gets a core the moment it arrives. The
-//! simulations lose nothing by it: they take whatever CPU the requests leave, which is nearly all.
+//! can run below the runtime's priority, so that on a machine with as many simulations as cores an
+//! HTTP request or a store write still gets a core the moment it arrives. The simulations lose
+//! nothing by it: they take whatever CPU the requests leave, which is nearly all.
+//!
+//! Linux offers two ways down, chosen by [`Priority`]: the `SCHED_IDLE` policy (the default), under
+//! which any other runnable thread preempts a simulation at once, and a nice value under the normal
+//! policy, under which a woken thread may wait up to a scheduler slice (milliseconds) for a
+//! simulation to yield the core. A job's end is stored in a few round trips to the database's
+//! thread, each such a wake-up, so the default keeps them short.
 
 use std::panic::{AssertUnwindSafe, catch_unwind};
 use std::sync::mpsc;
 
 type Task = Box<dyn FnOnce() + Send>;
+
+/// How the simulation threads are scheduled (Linux; elsewhere they run at the default priority).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, clap::ValueEnum)]
+pub enum WorkerPolicy {
+    /// `SCHED_IDLE`: a simulation runs only when no other thread of the machine wants the core.
+    #[default]
+    Idle,
+    /// The normal policy at the configured nice value.
+    Normal,
+}
+
+/// A simulation thread's scheduling: the policy and, under [`WorkerPolicy::Normal`], the nice
+/// value (0-19; `SCHED_IDLE` has none).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Priority {
+    /// The policy.
+    pub policy: WorkerPolicy,
+    /// The nice value under the normal policy.
+    pub nice: i32,
+}
 
 /// Why [`SimThread::run`] returned no value.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
@@ -31,15 +57,15 @@ pub struct SimThread {
 }
 
 impl SimThread {
-    /// Start thread `seasim-sim-{index}` at niceness `nice` (Linux; elsewhere the priority is left
-    /// as it is). A nice value the process may not take is logged and the thread runs at the
-    /// default priority.
-    pub fn spawn(index: usize, nice: i32) -> std::io::Result<Self> {
+    /// Start thread `seasim-sim-{index}` at `priority` (Linux; elsewhere the priority is left as
+    /// it is). A priority the process may not take is logged and the thread runs at the default
+    /// priority.
+    pub fn spawn(index: usize, priority: Priority) -> std::io::Result<Self> {
         let (tx, rx) = mpsc::channel::<Task>();
         std::thread::Builder::new()
             .name(format!("seasim-sim-{index}"))
             .spawn(move || {
-                set_nice(nice);
+                set_priority(priority);
                 while let Ok(task) = rx.recv() {
                     task();
                 }
@@ -75,20 +101,49 @@ fn panic_message(p: Box<dyn std::any::Any + Send>) -> String {
 }
 
 #[cfg(target_os = "linux")]
-fn set_nice(nice: i32) {
-    if nice == 0 {
-        return;
-    }
-    // On Linux the nice value belongs to the thread: PRIO_PROCESS with a thread id sets this
-    // thread's alone. Raising it needs no privilege.
-    let tid = rustix::thread::gettid();
-    if let Err(e) = rustix::process::setpriority_process(Some(tid), nice) {
-        tracing::warn!(nice, error = %e, "could not set the simulation thread's nice value");
+fn set_priority(priority: Priority) {
+    use thread_priority::unix::{
+        NormalThreadSchedulePolicy, ThreadSchedulePolicy, set_thread_priority_and_policy,
+        thread_native_id,
+    };
+    match priority.policy {
+        WorkerPolicy::Idle => {
+            // Lowering the policy to SCHED_IDLE needs no privilege.
+            let idle = ThreadSchedulePolicy::Normal(NormalThreadSchedulePolicy::Idle);
+            if let Err(e) = set_thread_priority_and_policy(
+                thread_native_id(),
+                thread_priority::ThreadPriority::Min,
+                idle,
+            ) {
+                tracing::warn!(error = ?e, "could not put the simulation thread under SCHED_IDLE");
+            }
+        }
+        WorkerPolicy::Normal if priority.nice != 0 => {
+            // On Linux the nice value belongs to the thread: PRIO_PROCESS with a thread id sets
+            // this thread's alone. Raising it needs no privilege.
+            let tid = rustix::thread::gettid();
+            if let Err(e) = rustix::process::setpriority_process(Some(tid), priority.nice) {
+                tracing::warn!(nice = priority.nice, error = %e, "could not set the simulation thread's nice value");
+            }
+        }
+        WorkerPolicy::Normal => {}
     }
 }
 
 #[cfg(not(target_os = "linux"))]
-fn set_nice(_nice: i32) {}
+fn set_priority(_priority: Priority) {}
+
+/// Whether the calling thread runs under `SCHED_IDLE` (Linux), for tests.
+#[cfg(target_os = "linux")]
+pub fn current_is_idle() -> bool {
+    use thread_priority::unix::{NormalThreadSchedulePolicy, ThreadSchedulePolicy};
+    matches!(
+        thread_priority::unix::thread_schedule_policy(),
+        Ok(ThreadSchedulePolicy::Normal(
+            NormalThreadSchedulePolicy::Idle
+        ))
+    )
+}
 
 /// The calling thread's nice value (Linux), for tests.
 #[cfg(target_os = "linux")]
@@ -102,7 +157,11 @@ mod tests {
 
     #[tokio::test]
     async fn runs_tasks_and_survives_a_panic() {
-        let t = SimThread::spawn(0, 0).unwrap();
+        let normal = Priority {
+            policy: WorkerPolicy::Normal,
+            nice: 0,
+        };
+        let t = SimThread::spawn(0, normal).unwrap();
         assert_eq!(t.run(|| 2 + 2).await, Ok(4));
         let e = t
             .run(|| -> i32 { panic!("boom in a simulation") })
@@ -120,12 +179,32 @@ mod tests {
     #[tokio::test]
     async fn the_thread_runs_at_the_asked_nice_value_and_the_caller_does_not() {
         let before = current_nice();
-        let t = SimThread::spawn(1, 7).unwrap();
-        let inside = t.run(current_nice).await.unwrap();
+        let niced = Priority {
+            policy: WorkerPolicy::Normal,
+            nice: 7,
+        };
+        let t = SimThread::spawn(1, niced).unwrap();
+        let (inside, idle) = t.run(|| (current_nice(), current_is_idle())).await.unwrap();
         // Nice values are absolute; only a privileged process may lower its own.
         if before <= 7 {
             assert_eq!(inside, 7);
         }
+        assert!(!idle);
         assert_eq!(current_nice(), before);
+        assert!(!current_is_idle());
+    }
+
+    #[cfg(target_os = "linux")]
+    #[tokio::test]
+    async fn an_idle_thread_runs_under_sched_idle_and_the_caller_does_not() {
+        let idle = Priority {
+            policy: WorkerPolicy::Idle,
+            nice: 10,
+        };
+        let t = SimThread::spawn(2, idle).unwrap();
+        assert!(t.run(current_is_idle).await.unwrap());
+        assert!(!current_is_idle());
+        // The thread lives on under the same policy for the next task.
+        assert!(t.run(current_is_idle).await.unwrap());
     }
 }

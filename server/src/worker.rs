@@ -18,11 +18,11 @@ use std::sync::atomic::Ordering;
 use std::time::{Duration, Instant};
 use tokio::task::JoinHandle;
 
-/// Start `n` workers, each with its simulation thread at the configured nice value.
+/// Start `n` workers, each with its simulation thread at the configured priority.
 pub fn spawn_workers(state: &AppState, n: usize) -> Result<Vec<JoinHandle<()>>, String> {
     (0..n)
         .map(|i| {
-            let sim = SimThread::spawn(i, state.config.worker_nice)
+            let sim = SimThread::spawn(i, state.config.worker_priority())
                 .map_err(|e| format!("starting simulation thread {i}: {e}"))?;
             let st = state.clone();
             Ok(tokio::spawn(async move { worker(st, i, sim).await }))

@@ -391,18 +391,19 @@ pub async fn trace(
             .is_some_and(|a| a.contains("text/csv")),
     };
     let rec = stored_job(&state, id).await?;
+    // Only an ended job's trace is served: a job run again after a restart may still hold the
+    // trace of its interrupted attempt until its new end replaces it.
+    if !rec.status.is_final() {
+        return Err(AppError::Conflict(format!(
+            "job {id} is {}; its trace is stored when it ends",
+            rec.status.as_str()
+        )));
+    }
     let Some(buf) = state.store.get_trace(id).await? else {
-        return Err(if rec.status.is_final() {
-            AppError::NotFound(format!(
-                "trace of job {id} (it ended {} without one)",
-                rec.status.as_str()
-            ))
-        } else {
-            AppError::Conflict(format!(
-                "job {id} is {}; its trace is stored when it ends",
-                rec.status.as_str()
-            ))
-        });
+        return Err(AppError::NotFound(format!(
+            "trace of job {id} (it ended {} without one)",
+            rec.status.as_str()
+        )));
     };
     Ok(if csv {
         (

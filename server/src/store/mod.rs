@@ -208,7 +208,8 @@ pub trait Store: Send + Sync + 'static {
     async fn list_jobs(&self, filter: &ListFilter) -> StoreResult<(Vec<JobRecord>, i64)>;
     /// Atomically mark the oldest queued job running and return it.
     async fn claim_next(&self, now_ms: i64) -> StoreResult<Option<JobRecord>>;
-    /// Store a job's end (status, result, trace) in one transaction.
+    /// Store a job's end (status, result, trace). Once the job reads as ended, its trace (or its
+    /// having none) is stored too.
     async fn complete(&self, id: Uuid, c: &Completion<'_>) -> StoreResult<()>;
     /// Put a running job back in the queue (shutdown).
     async fn requeue(&self, id: Uuid) -> StoreResult<()>;

@@ -325,7 +325,26 @@ impl Store for SqliteStore {
     }
 
     async fn complete(&self, id: Uuid, c: &Completion<'_>) -> StoreResult<()> {
-        let mut tx = self.write.begin().await?;
+        // Two statements, each its own transaction, rather than one transaction of four round
+        // trips to the connection's thread: the write connection is free for group commits and
+        // claims in between. The trace goes first, so a job seen ended has its trace; a crash
+        // between the two leaves the job `running`, to be run again, and its new end replaces
+        // the trace (or removes it, for an end without one).
+        match c.trace {
+            Some(t) => {
+                sqlx::query("INSERT OR REPLACE INTO traces (job_id, samples) VALUES (?, ?)")
+                    .bind(id.to_string())
+                    .bind(t)
+                    .execute(&self.write)
+                    .await?;
+            }
+            None => {
+                sqlx::query("DELETE FROM traces WHERE job_id = ?")
+                    .bind(id.to_string())
+                    .execute(&self.write)
+                    .await?;
+            }
+        }
         sqlx::query(
             "UPDATE jobs SET status = ?, result = ?, error = ?, finished_ms = ? WHERE id = ?",
         )
@@ -334,16 +353,8 @@ impl Store for SqliteStore {
         .bind(c.error)
         .bind(c.finished_ms)
         .bind(id.to_string())
-        .execute(&mut *tx)
+        .execute(&self.write)
         .await?;
-        if let Some(t) = c.trace {
-            sqlx::query("INSERT OR REPLACE INTO traces (job_id, samples) VALUES (?, ?)")
-                .bind(id.to_string())
-                .bind(t)
-                .execute(&mut *tx)
-                .await?;
-        }
-        tx.commit().await?;
         Ok(())
     }
 
