@@ -18,7 +18,7 @@
 //!
 //! Environment: `SEASIM_LOAD_JOBS` (default 1000), `SEASIM_LOAD_DURATION_S` (simulated time per job,
 //! default 1.0), `SEASIM_LOAD_CLIENTS` (default 32), `SEASIM_LOAD_POLICY` and `SEASIM_LOAD_NICE`
-//! (the simulation threads' scheduling, default the server's: `idle`; nice 10 under `normal`),
+//! (the simulation threads' scheduling, default the server's: `normal` at nice 10; or `idle`),
 //! `SEASIM_LOAD_DIAG=1` (also break the per-job
 //! cost down: parse + compile, one thread alone, and the engine doing the worker's per-job observer
 //! and recording work without HTTP or the store; adds about one engine phase).

@@ -20,11 +20,11 @@ pub struct Config {
     /// Worker tasks running simulations; default the number of cores.
     #[arg(long, env = "SEASIM_WORKERS")]
     pub workers: Option<usize>,
-    /// Scheduling of the simulation threads (Linux): `idle` (SCHED_IDLE: any other thread of the
-    /// machine preempts them at once, so HTTP and the store answer in time with every core
-    /// simulating) or `normal` (at `--worker-nice`, for a machine shared with other work that
-    /// should not take the simulations' CPU).
-    #[arg(long, env = "SEASIM_WORKER_POLICY", value_enum, default_value_t = WorkerPolicy::Idle)]
+    /// Scheduling of the simulation threads (Linux): `normal` (at `--worker-nice`) or `idle`
+    /// (SCHED_IDLE: any other thread of the machine preempts them at once, so HTTP and the store
+    /// are answered sooner with every core simulating; on a machine shared with other busy work
+    /// the simulations get almost no CPU).
+    #[arg(long, env = "SEASIM_WORKER_POLICY", value_enum, default_value_t = WorkerPolicy::Normal)]
     pub worker_policy: WorkerPolicy,
     /// Nice value of the simulation threads under `--worker-policy normal` (0 = the server's own
     /// priority).
@@ -74,7 +74,7 @@ impl Config {
             data_dir,
             db: None,
             workers: None,
-            worker_policy: WorkerPolicy::Idle,
+            worker_policy: WorkerPolicy::Normal,
             worker_nice: 10,
             queue_size: 1024,
             max_duration_s: 3600.0,

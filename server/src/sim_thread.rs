@@ -7,11 +7,12 @@
 //! HTTP request or a store write still gets a core the moment it arrives. The simulations lose
 //! nothing by it: they take whatever CPU the requests leave, which is nearly all.
 //!
-//! Linux offers two ways down, chosen by [`Priority`]: the `SCHED_IDLE` policy (the default), under
-//! which any other runnable thread preempts a simulation at once, and a nice value under the normal
-//! policy, under which a woken thread may wait up to a scheduler slice (milliseconds) for a
-//! simulation to yield the core. A job's end is stored in a few round trips to the database's
-//! thread, each such a wake-up, so the default keeps them short.
+//! Linux offers two ways down, chosen by [`Priority`]: a nice value under the normal policy (the
+//! default, nice 10), under which a woken thread may wait up to a scheduler slice (milliseconds)
+//! for a simulation to yield the core, and the `SCHED_IDLE` policy, under which any other runnable
+//! thread preempts a simulation at once. A job's end is stored in round trips to the database's
+//! thread, each such a wake-up: under `SCHED_IDLE` far fewer of them took over 3 ms in the load
+//! benchmark, but the simulations' throughput was no better, so it is an option, not the default.
 
 use std::panic::{AssertUnwindSafe, catch_unwind};
 use std::sync::mpsc;
@@ -22,9 +23,9 @@ type Task = Box<dyn FnOnce() + Send>;
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, clap::ValueEnum)]
 pub enum WorkerPolicy {
     /// `SCHED_IDLE`: a simulation runs only when no other thread of the machine wants the core.
-    #[default]
     Idle,
     /// The normal policy at the configured nice value.
+    #[default]
     Normal,
 }
 
