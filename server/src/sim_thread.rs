@@ -4,15 +4,16 @@
 //! runtime's threads. Each worker owns one OS thread for its whole life rather than borrowing one
 //! from `spawn_blocking` per job: the thread keeps its caches and its place in the scheduler, and it
 //! can run below the runtime's priority, so that on a machine with as many simulations as cores an
-//! HTTP request or a store write still gets a core the moment it arrives. The simulations lose
-//! nothing by it: they take whatever CPU the requests leave, which is nearly all.
+//! HTTP request or a store write gets a core ahead of them. The simulations lose nothing by it:
+//! they take whatever CPU the requests leave, which is nearly all.
 //!
 //! Linux offers two ways down, chosen by [`Priority`]: a nice value under the normal policy (the
 //! default, nice 10), under which a woken thread may wait up to a scheduler slice (milliseconds)
 //! for a simulation to yield the core, and the `SCHED_IDLE` policy, under which any other runnable
 //! thread preempts a simulation at once. A job's end is stored in round trips to the database's
-//! thread, each such a wake-up: under `SCHED_IDLE` far fewer of them took over 3 ms in the load
-//! benchmark, but the simulations' throughput was no better, so it is an option, not the default.
+//! thread, each such a wake-up: in a 300-job load benchmark run with temporary timing, 17 job ends
+//! took over 3 ms to store under `SCHED_IDLE` against 73 at nice 10, but the simulations'
+//! throughput was no better, so it is an option, not the default.
 
 use std::panic::{AssertUnwindSafe, catch_unwind};
 use std::sync::mpsc;
