@@ -187,6 +187,13 @@ async fn cancel_running_and_queued_jobs() {
         }
         tokio::time::sleep(Duration::from_millis(5)).await;
     }
+    // No trace is served before a job ends.
+    for id in [&running, &queued] {
+        let (code, v) = app.get_json(&format!("/v1/jobs/{id}/trace")).await;
+        assert_eq!(code, 409, "trace of an unfinished job: {v}");
+        let message = v["message"].as_str().unwrap_or_default();
+        assert!(message.contains("its trace is stored when it ends"), "{v}");
+    }
     let r = app
         .http
         .delete(format!("{}/v1/jobs/{queued}", app.url))
