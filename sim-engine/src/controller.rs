@@ -55,11 +55,65 @@ pub enum Switching {
 }
 
 impl Switching {
+    /// The same function in the form the run loop evaluates (see [`SwitchingLaw`]).
+    pub fn law(self) -> SwitchingLaw {
+        match self {
+            Switching::Sign => SwitchingLaw {
+                kind: SwitchingKind::Sign,
+                eps: 1.0,
+            },
+            Switching::Sat { eps } => SwitchingLaw {
+                kind: SwitchingKind::Sat,
+                eps,
+            },
+            Switching::Tanh { eps } => SwitchingLaw {
+                kind: SwitchingKind::Tanh,
+                eps,
+            },
+        }
+    }
+
+    /// Slope of `sw` at the origin (1/(rad/s)): 0 for `sign`, `1/eps` otherwise.
+    pub fn slope_at_zero(self) -> f64 {
+        match self {
+            Switching::Sign => 0.0,
+            Switching::Sat { eps } | Switching::Tanh { eps } => 1.0 / eps,
+        }
+    }
+}
+
+/// Which switching function a [`SwitchingLaw`] is.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum SwitchingKind {
+    Sign,
+    Sat,
+    Tanh,
+}
+
+/// A [`Switching`] with its width stored as a number in every case (1 for `sign`, which has none).
+///
+/// Why not the enum itself: `Switching::Sign` has no payload, so where `Sat` and `Tanh` keep `eps`
+/// a `Sign` value holds whatever bytes were there when it was built, and the compiler is free to
+/// compute with `eps` ahead of the `match` (both other arms divide by it). With the enum in the
+/// loop, identical `sign` scenarios (equal field for field, equal outcomes) ran 15-17 % slower or
+/// not depending on where they had been built, and taking only `switching` from a fast one made a
+/// slow one fast; with this law in the loop they run alike. That is how the job server came to
+/// simulate about 18 % slower than the engine alone (`cargo bench -p seasim-server --bench load`).
+/// The likely cost is arithmetic on a leftover bit pattern that is a subnormal `f64`; it was not
+/// measured directly (no hardware counters here). A run converts once, before its loop.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SwitchingLaw {
+    kind: SwitchingKind,
+    eps: f64,
+}
+
+impl SwitchingLaw {
     /// `sw(s)` as a jet (value and its two time derivatives through `s(t)`).
     #[inline(always)]
     fn jet(self, s: Jet) -> Jet {
-        match self {
-            Switching::Sign => {
+        let eps = self.eps;
+        match self.kind {
+            SwitchingKind::Sign => {
                 let v = if s.v > 0.0 {
                     1.0
                 } else if s.v < 0.0 {
@@ -69,7 +123,7 @@ impl Switching {
                 };
                 Jet::constant(v)
             }
-            Switching::Sat { eps } => {
+            SwitchingKind::Sat => {
                 let x = s.v / eps;
                 if x.abs() < 1.0 {
                     s * (1.0 / eps)
@@ -77,21 +131,13 @@ impl Switching {
                     Jet::constant(x.signum())
                 }
             }
-            Switching::Tanh { eps } => {
+            SwitchingKind::Tanh => {
                 let inv = 1.0 / eps;
                 let y = (s.v * inv).tanh();
                 let dy = (1.0 - y * y) * inv;
                 let ddy = -2.0 * y * dy * inv;
                 s.compose(y, dy, ddy)
             }
-        }
-    }
-
-    /// Slope of `sw` at the origin (1/(rad/s)): 0 for `sign`, `1/eps` otherwise.
-    pub fn slope_at_zero(self) -> f64 {
-        match self {
-            Switching::Sign => 0.0,
-            Switching::Sat { eps } | Switching::Tanh { eps } => 1.0 / eps,
         }
     }
 }
@@ -133,6 +179,20 @@ impl Controller {
     /// `(sin_phi, cos_phi) = phi.sin_cos()` is shared with the plant.
     #[inline(always)]
     pub fn control(&self, x: [f64; 4], sin_phi: f64, cos_phi: f64, r: &RefDerivs) -> ControlOutput {
+        self.control_with(self.switching.law(), x, sin_phi, cos_phi, r)
+    }
+
+    /// [`Controller::control`] with the switching function given as `law`, which must be
+    /// `self.switching.law()`: a run loop converts once and passes its copy.
+    #[inline(always)]
+    pub fn control_with(
+        &self,
+        law: SwitchingLaw,
+        x: [f64; 4],
+        sin_phi: f64,
+        cos_phi: f64,
+        r: &RefDerivs,
+    ) -> ControlOutput {
         let [phi, dphi, delta, ddelta] = x;
         let nom = &self.nominal;
         let p = &nom.params;
@@ -170,7 +230,7 @@ impl Controller {
         let ddphi_d = Jet::new(r[2], r[3], r[4]);
 
         // eq. 34: u_x = (rho sw(s) + ddphi_d - f + c e2) / g, with du_x and d2u_x.
-        let u_x = (rho * self.switching.jet(s) + ddphi_d - f + c * e2) / g;
+        let u_x = (rho * law.jet(s) + ddphi_d - f + c * e2) / g;
 
         // eq. 41 (lambda-weighted): u_1 = k1 (u_x - Delta) + du_x + lambda s g,
         // and its derivative du_1 = k1 (du_x - dDelta) + d2u_x + lambda (ds g + s dg).
@@ -191,5 +251,45 @@ impl Controller {
             du_1,
             g: g.v,
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::params::PlantParams;
+
+    #[test]
+    fn the_law_is_the_switching_function_bit_for_bit() {
+        let r = [0.2, -0.3, 1.5, -4.0, 9.0];
+        for switching in [
+            Switching::Sign,
+            Switching::Sat { eps: 0.05 },
+            Switching::Tanh { eps: 1e-3 },
+        ] {
+            let ctrl = Controller {
+                nominal: Geometry::new(PlantParams::default()),
+                gains: Gains::default(),
+                switching,
+            };
+            // States on both sides of s = 0 and inside the boundary layers.
+            for (i, x) in [
+                [0.1_f64, 0.2, 1e-4, 0.0],
+                [0.25, -0.3, -2e-4, 0.01],
+                [0.2, -0.3, 0.0, 0.0],
+            ]
+            .into_iter()
+            .enumerate()
+            {
+                let (s, c) = x[0].sin_cos();
+                let a = ctrl.control(x, s, c, &r);
+                let b = ctrl.control_with(switching.law(), x, s, c, &r);
+                assert_eq!(a, b, "{switching:?}, state {i}");
+                assert!(a.u_eq.is_finite());
+            }
+        }
+        assert_eq!(Switching::Sign.law().eps, 1.0);
+        assert_eq!(Switching::Sat { eps: 0.05 }.law().kind, SwitchingKind::Sat);
+        assert_eq!(Switching::Tanh { eps: 2.0 }.law().eps, 2.0);
     }
 }

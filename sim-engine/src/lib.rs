@@ -27,7 +27,7 @@ pub mod reference;
 pub mod sim;
 pub mod stability;
 
-pub use controller::{ControlOutput, Controller, Gains, Switching};
+pub use controller::{ControlOutput, Controller, Gains, Switching, SwitchingLaw};
 pub use disturbance::{Disturbance, Noise, Profile, PulseShape};
 pub use error::EngineError;
 pub use metrics::{Metrics, MetricsConfig};

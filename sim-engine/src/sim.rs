@@ -4,7 +4,7 @@
 //! The run loop allocates nothing: the state lives on the stack, metrics accumulate in place and
 //! telemetry samples are handed to the observer by reference.
 
-use crate::controller::{ControlOutput, Controller, Gains, Switching};
+use crate::controller::{ControlOutput, Controller, Gains, Switching, SwitchingLaw};
 use crate::disturbance::Profile;
 use crate::error::EngineError;
 use crate::integrator::{
@@ -354,6 +354,8 @@ struct ClosedLoop<'a> {
     inv_j: f64,
     inv_ms: f64,
     ctrl: Controller,
+    /// `ctrl.switching.law()`, made once per run.
+    law: SwitchingLaw,
     reference: &'a Reference,
     disturbance: &'a Profile,
     evals: u64,
@@ -370,7 +372,7 @@ impl System<4> for ClosedLoop<'_> {
         let tau_d = self.disturbance.eval(t);
         let u = self
             .ctrl
-            .control([phi, dphi, delta, ddelta], sin_phi, cos_phi, &r);
+            .control_with(self.law, [phi, dphi, delta, ddelta], sin_phi, cos_phi, &r);
         let p = &self.plant;
         let arm = p.arm_sc(sin_phi, cos_phi);
         let gravity = p.mgd3 * sin_phi;
@@ -494,6 +496,9 @@ pub fn simulate(scenario: &Scenario, obs: &mut dyn Observer) -> Result<Outcome, 
         inv_j: 1.0 / plant.j,
         inv_ms: 1.0 / plant.params.m_s,
         ctrl: scenario.controller(),
+        // Through `black_box`, so that the loop computes with the law's own `eps`, never with
+        // the bytes of `scenario.switching` it was made from (see `SwitchingLaw`).
+        law: std::hint::black_box(scenario.switching.law()),
         reference: &scenario.reference,
         disturbance: &scenario.disturbance,
         evals: 0,
