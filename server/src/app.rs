@@ -3,9 +3,11 @@
 use crate::config::Config;
 use crate::error::AppError;
 use crate::live::{Hub, StopReason};
+use crate::relay::{self, Relay};
 use crate::routes::{jobs, ops, sweeps};
 use crate::state::{AppState, Inner, Queue, Runner};
 use crate::stats::Stats;
+use crate::store::postgres::PgStore;
 use crate::store::sqlite::SqliteStore;
 use crate::store::{JobStatus, Store};
 use crate::{worker, ws};
@@ -23,6 +25,17 @@ use tower_http::compression::CompressionLayer;
 use tower_http::cors::{AllowOrigin, Any, CorsLayer};
 use tower_http::timeout::TimeoutLayer;
 use tower_http::trace::TraceLayer;
+
+/// The routes of a worker process: health, readiness and metrics.
+pub fn worker_router(state: AppState) -> Router {
+    Router::new()
+        .route("/healthz", get(ops::healthz))
+        .route("/readyz", get(ops::readyz))
+        .route("/metrics", get(ops::metrics))
+        .fallback(|| async { AppError::NotFound("route".into()) })
+        .layer(TraceLayer::new_for_http())
+        .with_state(state)
+}
 
 /// Build the router over `state`.
 pub fn router(state: AppState) -> Router {
@@ -124,18 +137,38 @@ pub struct RunningServer {
     pub state: AppState,
     serve: tokio::task::JoinHandle<std::io::Result<()>>,
     workers: Vec<tokio::task::JoinHandle<()>>,
+    /// The reaper and the notification listener: stopped once the workers have.
+    background: Vec<tokio::task::JoinHandle<()>>,
     stop_http: tokio::sync::watch::Sender<bool>,
 }
 
-/// Open the store, re-queue what was running when the last process ended, start the workers and
-/// listen on `config.addr`.
+/// Open the store the configuration names (PostgreSQL for `--database-url`, else the embedded
+/// SQLite file), re-queue what was running when the last process ended (embedded store), start
+/// the role's workers and listen on `config.addr`.
 pub async fn start(config: Config, runner: Runner) -> Result<RunningServer, String> {
+    config.validate()?;
     std::fs::create_dir_all(&config.data_dir)
         .map_err(|e| format!("{}: {e}", config.data_dir.display()))?;
+    if let Some(url) = &config.database_url {
+        let pg = PgStore::connect(url)
+            .await
+            .map_err(|e| format!("PostgreSQL: {e}"))?;
+        let pg = Arc::new(pg);
+        return start_with(config, runner, pg.clone(), Some(pg)).await;
+    }
     let store = SqliteStore::open(&config.db_path())
         .await
         .map_err(|e| format!("{}: {e}", config.db_path().display()))?;
-    start_with_store(config, runner, Arc::new(store)).await
+    start_with(config, runner, Arc::new(store), None).await
+}
+
+/// `host/pid`: the prefix of this process's worker ids.
+fn process_id() -> String {
+    let host = rustix::system::uname()
+        .nodename()
+        .to_string_lossy()
+        .into_owned();
+    format!("{host}/{}", std::process::id())
 }
 
 /// The shared state over `store`, after putting back in the queue the jobs that were running when
@@ -146,12 +179,25 @@ pub async fn build_state(
     runner: Runner,
     store: Arc<dyn Store>,
 ) -> Result<AppState, String> {
-    let requeued = store.requeue_running().await.map_err(|e| e.to_string())?;
-    if requeued > 0 {
-        tracing::warn!(
-            jobs = requeued,
-            "re-queued jobs that were running when the server last stopped"
-        );
+    build_state_with(config, runner, store, None).await
+}
+
+async fn build_state_with(
+    config: Config,
+    runner: Runner,
+    store: Arc<dyn Store>,
+    relay: Option<Relay>,
+) -> Result<AppState, String> {
+    // A shared store's running jobs may be running in other processes: they come back through
+    // their leases. The embedded store's belong to the process that stopped.
+    if !store.shared() {
+        let requeued = store.requeue_running().await.map_err(|e| e.to_string())?;
+        if requeued > 0 {
+            tracing::warn!(
+                jobs = requeued,
+                "re-queued jobs that were running when the server last stopped"
+            );
+        }
     }
     let queued = store
         .count_by_status()
@@ -177,6 +223,8 @@ pub async fn build_state(
         stats: Stats::default(),
         runner,
         viz,
+        relay,
+        process_id: process_id(),
         shutting_down: AtomicBool::new(false),
         shutdown_tx,
     })))
@@ -188,15 +236,74 @@ pub async fn start_with_store(
     runner: Runner,
     store: Arc<dyn Store>,
 ) -> Result<RunningServer, String> {
+    start_with(config, runner, store, None).await
+}
+
+/// Put jobs whose lease expired back in the queue, every reap period; with a shared store, also
+/// bring this process's queue count up to date (other processes queue and claim jobs too).
+async fn reap(state: AppState) {
+    let mut tick = tokio::time::interval(state.config.reap_period());
+    tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
+    loop {
+        tick.tick().await;
+        let mut changed = state.store.shared();
+        match state.store.reap_expired().await {
+            Ok(r) if r.requeued + r.cancelled > 0 => {
+                tracing::warn!(
+                    requeued = r.requeued,
+                    cancelled = r.cancelled,
+                    "reaped jobs whose lease expired"
+                );
+                state
+                    .stats
+                    .leases_reaped
+                    .fetch_add(r.requeued + r.cancelled, Ordering::Relaxed);
+                state.queue.notify.notify_one();
+                changed = true;
+            }
+            Ok(_) => {}
+            Err(e) => tracing::warn!(error = %e, "reaping expired leases failed"),
+        }
+        if changed && let Ok(counts) = state.store.count_by_status().await {
+            let queued = counts
+                .iter()
+                .find(|(s, _)| *s == JobStatus::Queued)
+                .map_or(0, |(_, n)| *n as usize);
+            state.queue.set(queued);
+        }
+    }
+}
+
+async fn start_with(
+    config: Config,
+    runner: Runner,
+    store: Arc<dyn Store>,
+    pg: Option<Arc<PgStore>>,
+) -> Result<RunningServer, String> {
+    let role = config.role;
     let workers_n = config.worker_count();
-    let state = build_state(config, runner, store).await?;
+    let relay = pg.clone().filter(|_| role.runs_workers()).map(Relay::start);
+    let state = build_state_with(config, runner, store, relay).await?;
     let listener = tokio::net::TcpListener::bind(state.config.addr)
         .await
         .map_err(|e| format!("bind {}: {e}", state.config.addr))?;
     let addr = listener.local_addr().map_err(|e| e.to_string())?;
     let workers = worker::spawn_workers(&state, workers_n)?;
+    let mut background = vec![tokio::spawn(reap(state.clone()))];
+    if let Some(pg) = pg {
+        background.push(tokio::spawn(relay::listen(
+            state.clone(),
+            pg,
+            role.runs_workers(),
+            role.serves_api(),
+        )));
+    }
     let (stop_http, mut stop_rx) = tokio::sync::watch::channel(false);
-    let app = router(state.clone());
+    let app = if role.serves_api() {
+        router(state.clone())
+    } else {
+        worker_router(state.clone())
+    };
     let serve = tokio::spawn(async move {
         axum::serve(listener, app)
             .with_graceful_shutdown(async move {
@@ -204,12 +311,13 @@ pub async fn start_with_store(
             })
             .await
     });
-    tracing::info!(%addr, workers = workers_n, "seasim-server listening");
+    tracing::info!(%addr, role = role.as_str(), workers = workers_n, "seasim-server listening");
     Ok(RunningServer {
         addr,
         state,
         serve,
         workers,
+        background,
         stop_http,
     })
 }
@@ -233,6 +341,9 @@ impl RunningServer {
         let _ = tokio::time::timeout(Duration::from_secs(5), self.serve).await;
         for w in self.workers {
             let _ = w.await;
+        }
+        for b in self.background {
+            b.abort();
         }
     }
 }

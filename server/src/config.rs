@@ -5,9 +5,53 @@ use clap::Args;
 use std::net::SocketAddr;
 use std::path::PathBuf;
 
+/// Which parts of the service a process runs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, clap::ValueEnum)]
+pub enum Role {
+    /// The HTTP API and the workers in one process.
+    #[default]
+    All,
+    /// The HTTP API only (with a PostgreSQL store; workers run elsewhere).
+    Api,
+    /// Workers only, serving `/healthz`, `/readyz` and `/metrics` on `--addr`.
+    Worker,
+}
+
+impl Role {
+    /// Whether the process serves the API.
+    pub fn serves_api(self) -> bool {
+        self != Role::Worker
+    }
+
+    /// Whether the process runs simulations.
+    pub fn runs_workers(self) -> bool {
+        self != Role::Api
+    }
+
+    /// The flag's word.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Role::All => "all",
+            Role::Api => "api",
+            Role::Worker => "worker",
+        }
+    }
+}
+
 /// How the server runs.
 #[derive(Debug, Clone, Args)]
 pub struct Config {
+    /// What this process runs: `all` (API and workers), `api` or `worker`. `api` and `worker`
+    /// need a PostgreSQL `--database-url`.
+    #[arg(long, env = "SEASIM_ROLE", value_enum, default_value_t = Role::All)]
+    pub role: Role,
+    /// PostgreSQL to use instead of the embedded SQLite file (`postgres://user@host/db`).
+    #[arg(long, env = "DATABASE_URL", hide_env_values = true)]
+    pub database_url: Option<String>,
+    /// How long a running job's lease lasts without a heartbeat (s). A worker that dies holding
+    /// a job loses it this long after its last heartbeat, and the job runs again elsewhere.
+    #[arg(long, env = "SEASIM_LEASE_S", default_value_t = 20.0)]
+    pub lease_s: f64,
     /// Address to listen on.
     #[arg(long, env = "SEASIM_ADDR", default_value = "127.0.0.1:8080")]
     pub addr: SocketAddr,
@@ -70,6 +114,9 @@ impl Config {
     /// A configuration for tests and embedding: loopback port 0, the given data directory.
     pub fn local(data_dir: PathBuf) -> Self {
         Self {
+            role: Role::All,
+            database_url: None,
+            lease_s: 20.0,
             addr: SocketAddr::from(([127, 0, 0, 1], 0)),
             data_dir,
             db: None,
@@ -90,8 +137,56 @@ impl Config {
         }
     }
 
-    /// The number of workers to start.
+    /// Check what the flags cannot check one by one.
+    pub fn validate(&self) -> Result<(), String> {
+        if let Some(url) = &self.database_url
+            && !(url.starts_with("postgres://") || url.starts_with("postgresql://"))
+        {
+            return Err(
+                "--database-url / DATABASE_URL must be a postgres:// URL (leave it unset for \
+                 the embedded SQLite store)"
+                    .into(),
+            );
+        }
+        if self.role != Role::All && self.database_url.is_none() {
+            return Err(format!(
+                "--role {} needs a PostgreSQL store shared with the other processes: set \
+                 --database-url / DATABASE_URL to postgres://... (the embedded SQLite store \
+                 serves one process, --role all)",
+                self.role.as_str()
+            ));
+        }
+        if !(self.lease_s.is_finite() && (1.0..=3600.0).contains(&self.lease_s)) {
+            return Err(format!(
+                "--lease-s must be between 1 and 3600 s, got {}",
+                self.lease_s
+            ));
+        }
+        Ok(())
+    }
+
+    /// A lease's length (ms).
+    pub fn lease_ms(&self) -> i64 {
+        (self.lease_s * 1000.0) as i64
+    }
+
+    /// How often a running attempt renews its lease and reads cancellation requests: a third of
+    /// the lease, at most every second, so a cancel reaches the worker within a second.
+    pub fn heartbeat_period(&self) -> std::time::Duration {
+        std::time::Duration::from_secs_f64((self.lease_s / 3.0).min(1.0))
+    }
+
+    /// How often a process reaps expired leases: a quarter of the lease, so a dead worker's job is
+    /// back in the queue at most 1.25 leases after its last heartbeat.
+    pub fn reap_period(&self) -> std::time::Duration {
+        std::time::Duration::from_secs_f64(self.lease_s / 4.0)
+    }
+
+    /// The number of workers to start (none for `--role api`).
     pub fn worker_count(&self) -> usize {
+        if !self.role.runs_workers() {
+            return 0;
+        }
         self.workers
             .unwrap_or_else(|| std::thread::available_parallelism().map_or(2, |n| n.get()))
             .max(1)

@@ -4,12 +4,17 @@
 //! WebSocket, a worker pool that runs simulations off the async runtime, a durable store (SQLite by
 //! default) that is also the queue, and gain sweeps (`/v1/sweeps`).
 //!
+//! With a PostgreSQL store the service runs as several processes on several machines: API
+//! processes (`--role api`) and worker processes (`--role worker`) coordinate through the
+//! database (leases, `LISTEN/NOTIFY`; see [`store`] and [`relay`]).
+//!
 //! Start it with [`app::start`]; the binary `seasim-server` wraps that with flags and signals.
 
 pub mod app;
 pub mod config;
 pub mod error;
 pub mod live;
+pub mod relay;
 pub mod routes;
 pub mod sim_thread;
 pub mod state;
@@ -21,6 +26,6 @@ pub mod worker;
 pub mod ws;
 
 pub use app::{RunningServer, build_state, router, start, start_with_store};
-pub use config::Config;
+pub use config::{Config, Role};
 pub use error::AppError;
 pub use state::{AppState, Runner, engine_runner};

@@ -8,7 +8,7 @@
 //! client that joins late start from the current state.
 
 use crate::store::JobStatus;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 use sim_engine::Sample;
 use std::collections::HashMap;
 use std::sync::atomic::{AtomicBool, AtomicU8, Ordering};
@@ -20,7 +20,7 @@ use uuid::Uuid;
 pub const CHANNEL_CAPACITY: usize = 4096;
 
 /// One message of a job's stream.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
 #[serde(tag = "type", rename_all = "snake_case")]
 pub enum LiveMsg {
     /// A telemetry sample.
@@ -53,7 +53,7 @@ pub enum LiveMsg {
 }
 
 /// A telemetry sample on the wire.
-#[derive(Debug, Clone, Copy, Serialize)]
+#[derive(Debug, Clone, Copy, Serialize, Deserialize)]
 pub struct SampleMsg {
     /// Time (s).
     pub t: f64,
@@ -128,7 +128,8 @@ pub struct LiveJob {
     /// Made by the first subscriber; until then every message lives only in the snapshot.
     tx: OnceLock<broadcast::Sender<Arc<LiveMsg>>>,
     stop: AtomicU8,
-    running: AtomicBool,
+    /// A worker of this process runs the job (rather than a relay feeding it from another).
+    local: AtomicBool,
     snapshot: Mutex<Snapshot>,
 }
 
@@ -138,7 +139,7 @@ impl LiveJob {
             id,
             tx: OnceLock::new(),
             stop: AtomicU8::new(0),
-            running: AtomicBool::new(false),
+            local: AtomicBool::new(false),
             snapshot: Mutex::new(Snapshot {
                 status: Some(JobStatus::Queued),
                 ..Snapshot::default()
@@ -175,7 +176,24 @@ impl LiveJob {
 
     /// Publish a sample (never blocks).
     pub fn sample(&self, s: &Sample) {
-        let m = SampleMsg::from(s);
+        self.sample_msg(SampleMsg::from(s));
+    }
+
+    /// Publish a message relayed from the process that runs the job.
+    pub fn relayed(&self, msg: LiveMsg) {
+        match msg {
+            LiveMsg::Sample(m) => self.sample_msg(m),
+            LiveMsg::Progress {
+                t_s,
+                fraction,
+                steps,
+            } => self.progress(t_s, fraction, steps),
+            LiveMsg::Status { status } => self.status(status),
+            m @ LiveMsg::Final { .. } => self.finish(m),
+        }
+    }
+
+    fn sample_msg(&self, m: SampleMsg) {
         self.lock().last_sample = Some(m);
         // Nobody watching (the usual case in a sweep): the snapshot is all a late joiner needs.
         self.send(|| LiveMsg::Sample(m));
@@ -197,8 +215,6 @@ impl LiveJob {
 
     /// Publish a status change.
     pub fn status(&self, status: JobStatus) {
-        self.running
-            .store(status == JobStatus::Running, Ordering::Release);
         self.lock().status = Some(status);
         self.send(|| LiveMsg::Status { status });
     }
@@ -235,6 +251,16 @@ impl LiveJob {
             2 => StopReason::Shutdown,
             _ => StopReason::None,
         }
+    }
+
+    /// Mark whether a worker of this process runs the job.
+    pub fn set_local(&self, local: bool) {
+        self.local.store(local, Ordering::Release);
+    }
+
+    /// Whether a worker of this process runs the job.
+    pub fn is_local(&self) -> bool {
+        self.local.load(Ordering::Acquire)
     }
 
     /// Fraction done, if running.

@@ -25,6 +25,33 @@ struct Cli {
 enum Command {
     /// Start the server, submit the paper's scenario over HTTP, wait, print its result, stop.
     Demo,
+    /// Ask the server at `--addr` (0.0.0.0 read as 127.0.0.1) whether it is alive: exit 0 if
+    /// `/healthz` answers 200, 1 otherwise. For container health checks.
+    Healthcheck,
+}
+
+/// Exit 0 if the server at `addr` answers `/healthz` with 200.
+async fn healthcheck(mut addr: std::net::SocketAddr) -> ExitCode {
+    if addr.ip().is_unspecified() {
+        addr.set_ip(std::net::Ipv4Addr::LOCALHOST.into());
+    }
+    let client = reqwest::Client::builder()
+        .timeout(Duration::from_secs(5))
+        .build();
+    let ok = match client {
+        Ok(c) => c
+            .get(format!("http://{addr}/healthz"))
+            .send()
+            .await
+            .is_ok_and(|r| r.status().is_success()),
+        Err(_) => false,
+    };
+    if ok {
+        ExitCode::SUCCESS
+    } else {
+        eprintln!("seasim-server healthcheck: http://{addr}/healthz did not answer 200");
+        ExitCode::from(1)
+    }
 }
 
 async fn shutdown_signal() {
@@ -101,6 +128,9 @@ async fn main() -> ExitCode {
         .with_writer(std::io::stderr)
         .init();
     let cli = Cli::parse();
+    if let Some(Command::Healthcheck) = cli.command {
+        return healthcheck(cli.config.addr).await;
+    }
     let server = match start(cli.config, engine_runner()).await {
         Ok(s) => s,
         Err(e) => {
@@ -119,6 +149,7 @@ async fn main() -> ExitCode {
                 ExitCode::from(1)
             }
         },
+        Some(Command::Healthcheck) => ExitCode::SUCCESS,
         None => {
             // One machine-readable line on stdout: scripts and tests read the address from it.
             println!("seasim-server listening on {}", server.url());

@@ -100,6 +100,10 @@ pub struct Inner {
     pub runner: Runner,
     /// Rerun streaming and recordings.
     pub viz: Viz,
+    /// Relays this process's live jobs to the others (a shared store's workers only).
+    pub relay: Option<crate::relay::Relay>,
+    /// This process's worker ids start with this: `host/pid`.
+    pub process_id: String,
     /// Set when shutdown begins: workers stop claiming, running jobs go back to the queue.
     pub shutting_down: AtomicBool,
     /// Tells idle workers to exit.

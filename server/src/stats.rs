@@ -28,6 +28,13 @@ pub struct Stats {
     pub sim_busy_ns: AtomicU64,
     /// Telemetry samples that could not be delivered to a live viewer.
     pub telemetry_dropped: AtomicU64,
+    /// Attempts of this process whose job was taken from them (lease expired) before their end
+    /// could be stored; their ends were discarded.
+    pub attempts_superseded: AtomicU64,
+    /// Jobs this process put back in the queue (or ended, if cancelled) after their lease expired.
+    pub leases_reaped: AtomicU64,
+    /// Live messages the cross-process relay dropped.
+    pub relay_dropped: AtomicU64,
     latency: Mutex<BTreeMap<(String, String, u16), Histogram>>,
 }
 
@@ -118,6 +125,27 @@ impl Stats {
             "seasim_telemetry_dropped_total {}",
             self.telemetry_dropped.load(Ordering::Relaxed)
         );
+        for (name, help, v) in [
+            (
+                "seasim_attempts_superseded_total",
+                "Attempts whose lease expired before their end was stored (end discarded).",
+                &self.attempts_superseded,
+            ),
+            (
+                "seasim_leases_reaped_total",
+                "Jobs put back in the queue by this process after their lease expired.",
+                &self.leases_reaped,
+            ),
+            (
+                "seasim_relay_dropped_total",
+                "Live messages not relayed to other processes (relay queue full).",
+                &self.relay_dropped,
+            ),
+        ] {
+            let _ = writeln!(o, "# HELP {name} {help}");
+            let _ = writeln!(o, "# TYPE {name} counter");
+            let _ = writeln!(o, "{name} {}", v.load(Ordering::Relaxed));
+        }
         let _ = writeln!(
             o,
             "# HELP seasim_http_request_duration_seconds Request latency."

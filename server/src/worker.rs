@@ -5,16 +5,22 @@
 //! HTTP. A panic inside a simulation is caught on its thread and fails that job only. Storing a
 //! job's end overlaps with simulating the next one, and the next job is claimed before that end is
 //! written, so the thread does not idle on the database.
+//!
+//! A claimed job is held under a lease ([`crate::store::Lease`]); while it runs, a heartbeat task
+//! renews the lease, records progress and reads cancellation requests made through any API
+//! process. An attempt whose lease was lost (the worker stalled past it and the job was given to
+//! another) stops, and its end is never stored.
 
 use crate::live::{LiveJob, LiveMsg, StopReason};
+use crate::relay::{RELAY_HZ, Relay};
 use crate::sim_thread::{SimError, SimThread};
 use crate::state::{AppState, now_ms};
-use crate::store::{Completion, JobRecord, JobStatus};
+use crate::store::{Completion, JobRecord, JobStatus, Lease};
 use crate::trace;
 use seasim_api::{RunResult, RunStatus, parse_scenario};
 use sim_engine::{Observer, Progress, Sample};
 use std::sync::Arc;
-use std::sync::atomic::Ordering;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 use tokio::task::JoinHandle;
 
@@ -30,7 +36,19 @@ pub fn spawn_workers(state: &AppState, n: usize) -> Result<Vec<JoinHandle<()>>, 
         .collect()
 }
 
+/// How long an idle worker waits before it looks at the queue again, even without a wake-up: with
+/// a shared store, jobs are woken for through `LISTEN/NOTIFY`, and this slow poll covers a lost
+/// notification.
+fn idle_poll(state: &AppState) -> Duration {
+    if state.store.shared() {
+        Duration::from_secs(2)
+    } else {
+        Duration::from_millis(500)
+    }
+}
+
 async fn worker(state: AppState, index: usize, sim: SimThread) {
+    let worker_id = format!("{}/{index}", state.process_id);
     let mut shutdown = state.shutdown_tx.subscribe();
     // The last job's end, not yet handed over to be stored. It is handed over after the next
     // claim (or before the worker waits or exits), so that the claim does not queue behind the
@@ -43,23 +61,26 @@ async fn worker(state: AppState, index: usize, sim: SimThread) {
         if state.is_shutting_down() {
             break;
         }
-        let claimed = state.store.claim_next(now_ms()).await;
+        let claimed = state
+            .store
+            .claim_next(&worker_id, state.config.lease_ms())
+            .await;
         if !matches!(claimed, Ok(Some(_))) {
             // Nothing to run next: the last end is stored before the worker waits.
             hand_over(&state, &mut storing, ended.take()).await;
         }
         match claimed {
-            Ok(Some(job)) => {
+            Ok(Some(claimed)) => {
                 state.queue.release(1);
                 // More may be waiting: pass the wake-up on to another idle worker.
                 state.queue.notify.notify_one();
                 hand_over(&state, &mut storing, ended.take()).await;
-                ended = Some(run_job(&state, &sim, job).await);
+                ended = Some(run_job(&state, &sim, claimed.job, claimed.lease).await);
             }
             Ok(None) => {
                 tokio::select! {
                     _ = state.queue.notify.notified() => {}
-                    _ = tokio::time::sleep(Duration::from_millis(500)) => {}
+                    _ = tokio::time::sleep(idle_poll(&state)) => {}
                     _ = shutdown.changed() => {}
                 }
             }
@@ -89,16 +110,35 @@ async fn hand_over(state: &AppState, storing: &mut Option<JoinHandle<()>>, ran: 
 enum Interrupt {
     Stop(StopReason),
     WallLimit,
+    LeaseLost,
 }
 
-/// The engine's observer for a server job: keeps the trace, feeds the live stream, answers
-/// cancellation (user, shutdown, wall-time limit).
+/// Relays a running job's messages to other processes, decimated to [`RELAY_HZ`] of simulated
+/// time.
+struct RelayTap {
+    relay: Relay,
+    state: AppState,
+    job: uuid::Uuid,
+    next_sample_t: f64,
+    next_progress_t: f64,
+}
+
+impl RelayTap {
+    fn send(&self, msg: LiveMsg) {
+        self.relay.send(&self.state.stats, self.job, msg);
+    }
+}
+
+/// The engine's observer for a server job: keeps the trace, feeds the live stream (and the relay),
+/// answers cancellation (user, shutdown, wall-time limit, lost lease).
 struct JobObserver {
     live: Arc<LiveJob>,
     viz: crate::viz::JobViz,
+    relay: Option<RelayTap>,
     trace: Vec<u8>,
     started: Instant,
     max_wall: Duration,
+    lease_lost: Arc<AtomicBool>,
     interrupt: Option<Interrupt>,
 }
 
@@ -107,13 +147,33 @@ impl Observer for JobObserver {
         trace::push(&mut self.trace, s);
         self.live.sample(s);
         self.viz.sample(s);
+        if let Some(tap) = &mut self.relay
+            && s.t + 1e-12 >= tap.next_sample_t
+        {
+            tap.next_sample_t = s.t + 1.0 / RELAY_HZ;
+            tap.send(LiveMsg::Sample(s.into()));
+        }
     }
 
     fn progress(&mut self, p: &Progress) {
         self.live.progress(p.t_s, p.fraction, p.steps);
+        if let Some(tap) = &mut self.relay
+            && p.t_s >= tap.next_progress_t
+        {
+            tap.next_progress_t = p.t_s + 1.0 / RELAY_HZ;
+            tap.send(LiveMsg::Progress {
+                t_s: p.t_s,
+                fraction: p.fraction,
+                steps: p.steps,
+            });
+        }
     }
 
     fn cancelled(&mut self) -> bool {
+        if self.lease_lost.load(Ordering::Acquire) {
+            self.interrupt = Some(Interrupt::LeaseLost);
+            return true;
+        }
         match self.live.stop_reason() {
             StopReason::None => {}
             r => {
@@ -137,27 +197,84 @@ struct Ending {
     trace: Option<Vec<u8>>,
 }
 
+/// How an attempt came out.
+enum Fate {
+    /// It ran to an end (of any status) that is to be stored.
+    Ended(Box<Ending>),
+    /// Interrupted by shutdown: the job goes back in the queue.
+    Shutdown,
+    /// Its lease was lost: the job belongs to another attempt, and nothing is stored.
+    LeaseLost,
+}
+
 /// A finished attempt, to be stored.
 struct Ran {
     job: JobRecord,
+    lease: Lease,
     live: Arc<LiveJob>,
     started: Instant,
-    /// `None`: interrupted by shutdown, to be re-queued.
-    ending: Option<Ending>,
+    fate: Fate,
 }
 
-async fn run_job(state: &AppState, sim: &SimThread, job: JobRecord) -> Ran {
+async fn run_job(state: &AppState, sim: &SimThread, job: JobRecord, lease: Lease) -> Ran {
     let live = state.hub.open(job.id);
+    live.set_local(true);
     live.status(JobStatus::Running);
+    if let Some(relay) = &state.relay {
+        relay.send(
+            &state.stats,
+            job.id,
+            LiveMsg::Status {
+                status: JobStatus::Running,
+            },
+        );
+    }
     let started = Instant::now();
     state.stats.busy_workers.fetch_add(1, Ordering::Relaxed);
-    let ending = attempt(state, sim, &job, live.clone(), started).await;
+    let lease_lost = Arc::new(AtomicBool::new(false));
+    let heartbeat = tokio::spawn(heartbeat(
+        state.clone(),
+        lease.clone(),
+        live.clone(),
+        lease_lost.clone(),
+    ));
+    let fate = attempt(state, sim, &job, live.clone(), started, lease_lost).await;
+    heartbeat.abort();
+    live.set_local(false);
     state.stats.busy_workers.fetch_sub(1, Ordering::Relaxed);
     Ran {
         job,
+        lease,
         live,
         started,
-        ending,
+        fate,
+    }
+}
+
+/// Renew the attempt's lease and record its progress every heartbeat period; pass on cancellation
+/// requests, and raise `lease_lost` (which stops the simulation) if the job was taken from it.
+async fn heartbeat(state: AppState, lease: Lease, live: Arc<LiveJob>, lease_lost: Arc<AtomicBool>) {
+    let period = state.config.heartbeat_period();
+    loop {
+        tokio::time::sleep(period).await;
+        match state
+            .store
+            .heartbeat(&lease, state.config.lease_ms(), live.fraction())
+            .await
+        {
+            Ok(beat) if !beat.held => {
+                tracing::warn!(job = %lease.job_id, attempt = lease.attempt, "the attempt lost its lease; stopping it");
+                lease_lost.store(true, Ordering::Release);
+                return;
+            }
+            Ok(beat) => {
+                if beat.cancel_requested {
+                    live.request_stop(StopReason::Cancelled);
+                }
+            }
+            // The lease lives on until it expires: the next beat may get through.
+            Err(e) => tracing::warn!(job = %lease.job_id, error = %e, "a heartbeat failed"),
+        }
     }
 }
 
@@ -166,17 +283,28 @@ async fn run_job(state: &AppState, sim: &SimThread, job: JobRecord) -> Ran {
 async fn store_end(state: AppState, ran: Ran) {
     let Ran {
         job,
+        lease,
         live,
         started,
-        ending,
+        fate,
     } = ran;
-    let Some(ending) = ending else {
-        // Shutdown: back in the queue for the next start; nothing is lost.
-        if let Err(e) = state.store.requeue(job.id).await {
-            tracing::error!(job = %job.id, error = %e, "requeue at shutdown failed");
+    let ending = match fate {
+        Fate::Ended(ending) => *ending,
+        Fate::Shutdown => {
+            // Back in the queue for the next start (or another worker); nothing is lost.
+            match state.store.release(&lease).await {
+                Ok(true) => live.status(JobStatus::Queued),
+                Ok(false) => superseded(&state, &lease).await,
+                Err(e) => {
+                    tracing::error!(job = %job.id, error = %e, "giving a job back at shutdown failed")
+                }
+            }
+            return;
         }
-        live.status(JobStatus::Queued);
-        return;
+        Fate::LeaseLost => {
+            superseded(&state, &lease).await;
+            return;
+        }
     };
     let result_json = ending
         .result
@@ -189,10 +317,17 @@ async fn store_end(state: AppState, ran: Ran) {
         trace: ending.trace.as_deref(),
         finished_ms: now_ms(),
     };
-    if let Err(e) = state.store.complete(job.id, &completion).await {
-        // The job stays `running` in the store and is run again after a restart.
-        tracing::error!(job = %job.id, error = %e, "storing a job's result failed");
-        return;
+    match state.store.complete(&lease, &completion).await {
+        Ok(true) => {}
+        Ok(false) => {
+            superseded(&state, &lease).await;
+            return;
+        }
+        Err(e) => {
+            // The job stays `running` until its lease expires, then runs again.
+            tracing::error!(job = %job.id, error = %e, "storing a job's result failed");
+            return;
+        }
     }
     tracing::info!(job = %job.id, status = ending.status.as_str(), wall_s = started.elapsed().as_secs_f64(), "job ended");
     live.finish(LiveMsg::Final {
@@ -203,23 +338,38 @@ async fn store_end(state: AppState, ran: Ran) {
     state.hub.close(job.id);
 }
 
-/// Run one attempt; `None` means it was interrupted by shutdown and must be re-queued.
+/// An attempt whose job was taken from it: its end is discarded. Its watchers here get the job's
+/// final message if the attempt that replaced it has already ended.
+async fn superseded(state: &AppState, lease: &Lease) {
+    tracing::warn!(job = %lease.job_id, attempt = lease.attempt, worker = %lease.worker,
+        "the attempt no longer holds its job; its end is discarded");
+    state
+        .stats
+        .attempts_superseded
+        .fetch_add(1, Ordering::Relaxed);
+    crate::relay::finish_if_ended(state, lease.job_id).await;
+}
+
+/// Run one attempt.
 async fn attempt(
     state: &AppState,
     sim: &SimThread,
     job: &JobRecord,
     live: Arc<LiveJob>,
     started: Instant,
-) -> Option<Ending> {
-    let failed = |error: String| Ending {
-        status: JobStatus::Failed,
-        result: None,
-        error: Some(error),
-        trace: None,
+    lease_lost: Arc<AtomicBool>,
+) -> Fate {
+    let failed = |error: String| {
+        Fate::Ended(Box::new(Ending {
+            status: JobStatus::Failed,
+            result: None,
+            error: Some(error),
+            trace: None,
+        }))
     };
     let compiled = match parse_scenario(&job.scenario).and_then(|s| s.compile_with(&state.limits)) {
         Ok(c) => c,
-        Err(e) => return Some(failed(format!("invalid scenario: {e}"))),
+        Err(e) => return failed(format!("invalid scenario: {e}")),
     };
     let samples = (compiled.scenario.duration_s * compiled.scenario.telemetry_hz) as usize + 2;
     let runner = state.runner.clone();
@@ -235,13 +385,22 @@ async fn attempt(
         sim_engine::Geometry::new(compiled.scenario.plant),
         compiled.scenario.telemetry_hz,
     );
+    let relay = state.relay.clone().map(|relay| RelayTap {
+        relay,
+        state: state.clone(),
+        job: job.id,
+        next_sample_t: 0.0,
+        next_progress_t: 0.0,
+    });
     let ran = sim.run(move || {
         let mut obs = JobObserver {
             live,
             viz,
+            relay,
             trace: Vec::with_capacity(samples * 80),
             started,
             max_wall,
+            lease_lost,
             interrupt: None,
         };
         let out = runner(&compiled.scenario, &mut obs);
@@ -258,15 +417,13 @@ async fn attempt(
         Ok(v) => v,
         Err(SimError::Panicked(msg)) => {
             tracing::error!(job = %job.id, panic = %msg, "a simulation panicked");
-            return Some(failed(format!(
-                "internal error: the simulation panicked: {msg}"
-            )));
+            return failed(format!("internal error: the simulation panicked: {msg}"));
         }
-        Err(e) => return Some(failed(format!("internal error: {e}"))),
+        Err(e) => return failed(format!("internal error: {e}")),
     };
     let outcome = match out {
         Ok(o) => o,
-        Err(e) => return Some(failed(format!("invalid scenario: {e}"))),
+        Err(e) => return failed(format!("invalid scenario: {e}")),
     };
     state
         .stats
@@ -280,7 +437,8 @@ async fn attempt(
     }
     result.viewer = viewer;
     let status = match interrupt {
-        Some(Interrupt::Stop(StopReason::Shutdown)) => return None,
+        Some(Interrupt::Stop(StopReason::Shutdown)) => return Fate::Shutdown,
+        Some(Interrupt::LeaseLost) => return Fate::LeaseLost,
         Some(Interrupt::WallLimit) => {
             let msg = format!(
                 "wall-time limit of {} s reached at t = {:.6} s",
@@ -288,12 +446,12 @@ async fn attempt(
             );
             result.status = RunStatus::Failed;
             result.message = Some(msg.clone());
-            return Some(Ending {
+            return Fate::Ended(Box::new(Ending {
                 status: JobStatus::Failed,
                 result: Some(result),
                 error: Some(msg),
                 trace: Some(trace),
-            });
+            }));
         }
         _ => match result.status {
             RunStatus::Succeeded => JobStatus::Succeeded,
@@ -302,12 +460,12 @@ async fn attempt(
             RunStatus::Failed => JobStatus::Failed,
         },
     };
-    Some(Ending {
+    Fate::Ended(Box::new(Ending {
         status,
         error: (status == JobStatus::Failed)
             .then(|| result.message.clone())
             .flatten(),
         result: Some(result),
         trace: Some(trace),
-    })
+    }))
 }

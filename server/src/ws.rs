@@ -51,9 +51,25 @@ pub async fn stream(
         .await?
         .ok_or_else(|| AppError::NotFound(format!("job {id}")))?;
     // Subscribe before the upgrade completes, so nothing between now and the first read is lost.
-    let source = match state.hub.get(id) {
-        Some(live) if !rec.status.is_final() => Source::Live(live.subscribe()),
-        _ => Source::Done(final_from_record(&rec)),
+    // A job that runs in another process gets its entry here, fed by the relay; the job is read
+    // again after subscribing, since it may have ended before the entry existed.
+    let source = if rec.status.is_final() {
+        Source::Done(final_from_record(&rec))
+    } else {
+        let live = state.hub.open(id);
+        if rec.status == JobStatus::Running && !live.is_local() {
+            live.status(JobStatus::Running);
+        }
+        let sub = live.subscribe();
+        match state.store.get_job(id).await? {
+            Some(now) if now.status.is_final() => {
+                if !live.is_local() {
+                    state.hub.close(id);
+                }
+                Source::Done(final_from_record(&now))
+            }
+            _ => Source::Live(sub),
+        }
     };
     Ok(ws.on_upgrade(move |socket: WebSocket| async move {
         let (sink, stream) = socket.split();

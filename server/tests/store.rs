@@ -91,17 +91,26 @@ async fn a_large_insert_is_all_or_nothing_and_keeps_every_field() {
     store.insert_jobs(&jobs).await.expect("insert");
     assert_eq!(store.list_jobs(&all).await.expect("list").1, 1203);
     for (i, want) in jobs.iter().enumerate() {
-        let got = store
-            .claim_next(7)
+        let claimed = store
+            .claim_next("w", 60_000)
             .await
             .expect("claim")
             .expect("a queued job");
+        let got = claimed.job;
         assert_eq!(got.id, want.id, "claim {i} in submission order");
         assert_eq!(got.name, want.name);
         assert_eq!(got.scenario, want.scenario);
         assert_eq!(got.sweep_id, want.sweep_id);
         assert_eq!(got.created_ms, want.created_ms);
-        assert_eq!(got.started_ms, Some(7));
+        assert!(got.started_ms.is_some());
+        assert_eq!((claimed.lease.attempt, got.attempts), (1, 1));
+        assert_eq!(got.worker.as_deref(), Some("w"));
     }
-    assert!(store.claim_next(8).await.expect("claim").is_none());
+    assert!(
+        store
+            .claim_next("w", 60_000)
+            .await
+            .expect("claim")
+            .is_none()
+    );
 }

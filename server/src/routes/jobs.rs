@@ -72,8 +72,11 @@ pub struct JobView {
     /// Wall time of the last attempt (s).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub wall_s: Option<f64>,
-    /// Attempts started (more than one after a restart).
+    /// Attempts started (more than one after a restart or a lost worker).
     pub attempts: i64,
+    /// The worker running it (`host/pid/index`), while it runs.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub worker: Option<String>,
     /// Owning sweep.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub sweep_id: Option<Uuid>,
@@ -88,12 +91,16 @@ pub struct JobView {
 }
 
 impl JobView {
-    /// The view of a stored job, with live progress when it runs.
+    /// The view of a stored job, with live progress when it runs (from this process's hub, or
+    /// from the running attempt's last heartbeat when it runs in another process).
     pub fn new(state: &AppState, r: JobRecord) -> Self {
         let progress = if r.status.is_final() {
             1.0
         } else {
-            state.hub.get(r.id).map_or(0.0, |l| l.fraction())
+            state
+                .hub
+                .get(r.id)
+                .map_or(r.progress, |l| l.fraction().max(r.progress))
         };
         let wall_s = match (r.started_ms, r.finished_ms) {
             (Some(a), Some(b)) => Some((b - a) as f64 / 1000.0),
@@ -109,6 +116,7 @@ impl JobView {
             finished_ms: r.finished_ms,
             wall_s,
             attempts: r.attempts,
+            worker: r.worker,
             sweep_id: r.sweep_id,
             result: r
                 .result
@@ -340,20 +348,23 @@ pub async fn cancel(
         )
             .into_response());
     }
-    // Not queued any more: it is running (or just ended).
-    match state.hub.get(id) {
-        Some(live) => {
-            live.request_stop(StopReason::Cancelled);
-            Ok((
-                StatusCode::ACCEPTED,
-                Json(CancelAnswer {
-                    id,
-                    status: "cancelling".into(),
-                }),
-            )
-                .into_response())
-        }
-        None => Err(AppError::Conflict(format!("job {id} has already ended"))),
+    // Not queued any more: it is running (or just ended). The request reaches the attempt through
+    // the store (its heartbeat reads it, whichever process runs it), and at once if it runs here.
+    let running = state.store.request_cancel(id).await?;
+    let here = state.hub.get(id).filter(|l| l.is_local());
+    if let Some(live) = &here {
+        live.request_stop(StopReason::Cancelled);
+    }
+    match running || here.is_some() {
+        true => Ok((
+            StatusCode::ACCEPTED,
+            Json(CancelAnswer {
+                id,
+                status: "cancelling".into(),
+            }),
+        )
+            .into_response()),
+        false => Err(AppError::Conflict(format!("job {id} has already ended"))),
     }
 }
 

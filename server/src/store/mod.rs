@@ -1,9 +1,20 @@
-//! Durable storage of jobs, sweeps, results and traces, behind the [`Store`] trait so that a second
-//! backend drops in beside the embedded SQLite one ([`sqlite::SqliteStore`]).
+//! Durable storage of jobs, sweeps, results and traces, behind the [`Store`] trait: the embedded
+//! SQLite file for one machine ([`sqlite::SqliteStore`]) and PostgreSQL for a team's deployment of
+//! API and worker processes on several machines ([`postgres::PgStore`]).
 //!
-//! The store *is* the queue: a job is durable from the moment `POST /v1/jobs` answers, workers claim
-//! the oldest queued job atomically, and a restart puts jobs that were running back in the queue.
+//! The store *is* the queue: a job is durable from the moment `POST /v1/jobs` answers, and workers
+//! claim the oldest queued job atomically. A claim is an attempt that holds the job under a
+//! [`Lease`]: a worker id, the attempt number (`jobs.attempts` after the claim) and an expiry that
+//! the worker's heartbeat extends. Any live process reaps expired leases, putting their jobs back
+//! in the queue, so a killed worker's job runs again elsewhere. Every write an attempt makes
+//! (heartbeat, end, release) is fenced by its attempt number: once the job has been taken from it,
+//! a late write changes nothing, so a result is recorded exactly once. Each attempt leaves a row in
+//! `job_attempts` (worker, start, end, outcome) that says who ran what.
+//!
+//! Each backend's schema is a series of numbered migrations (`server/migrations/<backend>/`), run
+//! at start with `sqlx::migrate!`.
 
+pub mod postgres;
 pub mod sqlite;
 
 use async_trait::async_trait;
@@ -18,6 +29,12 @@ pub struct StoreError(pub String);
 impl From<sqlx::Error> for StoreError {
     fn from(e: sqlx::Error) -> Self {
         StoreError(e.to_string())
+    }
+}
+
+impl From<sqlx::migrate::MigrateError> for StoreError {
+    fn from(e: sqlx::migrate::MigrateError) -> Self {
+        StoreError(format!("migrating the schema: {e}"))
     }
 }
 
@@ -118,6 +135,64 @@ pub struct JobRecord {
     pub result: Option<String>,
     /// Why it failed, for `failed` jobs.
     pub error: Option<String>,
+    /// The worker holding the job while it runs.
+    pub worker: Option<String>,
+    /// Fraction done, as of the running attempt's last heartbeat (1 once ended).
+    pub progress: f64,
+}
+
+/// An attempt's hold on a running job. The attempt number fences the attempt's writes: they take
+/// effect only while the job is running under this attempt.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Lease {
+    /// The job.
+    pub job_id: Uuid,
+    /// The attempt (the job's `attempts` count after the claim).
+    pub attempt: i64,
+    /// Who runs it: `host/pid/index`.
+    pub worker: String,
+}
+
+/// A claimed job and the lease its attempt holds.
+#[derive(Debug, Clone)]
+pub struct Claimed {
+    /// The job as the claim left it (running).
+    pub job: JobRecord,
+    /// The attempt's lease.
+    pub lease: Lease,
+}
+
+/// What a heartbeat learned.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Beat {
+    /// The attempt still holds the job (and its lease was extended).
+    pub held: bool,
+    /// A user asked for the job to be cancelled.
+    pub cancel_requested: bool,
+}
+
+/// What a reaping pass did.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct Reaped {
+    /// Jobs put back in the queue.
+    pub requeued: u64,
+    /// Jobs whose cancellation had been asked for, ended `cancelled`.
+    pub cancelled: u64,
+}
+
+/// One row of `job_attempts`.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct AttemptRecord {
+    /// Attempt number.
+    pub attempt: i64,
+    /// Who ran it.
+    pub worker: String,
+    /// Start (ms since the Unix epoch).
+    pub started_ms: i64,
+    /// End, once it ended.
+    pub ended_ms: Option<i64>,
+    /// `running`, `ended`, `expired`, `released` or `interrupted`.
+    pub outcome: String,
 }
 
 /// What a worker stores when a job ends.
@@ -187,10 +262,14 @@ pub struct SweepRecord {
     pub points: Vec<SweepPointRecord>,
 }
 
-/// The storage interface. Implementations must be safe to call from many tasks at once, and
-/// [`Store::claim_next`] must hand each queued job to one caller only.
+/// The storage interface. Implementations must be safe to call from many tasks (and, for a shared
+/// store, many processes) at once, and [`Store::claim_next`] must hand each queued job to one
+/// caller only.
 #[async_trait]
 pub trait Store: Send + Sync + 'static {
+    /// Whether several processes may use this store at once. A store that is not shared belongs to
+    /// one process, which at start re-queues whatever was running when the last one stopped.
+    fn shared(&self) -> bool;
     /// Insert jobs atomically (all or none).
     async fn insert_jobs(&self, jobs: &[NewJob]) -> StoreResult<()>;
     /// Insert a sweep, its points and its (unique) jobs atomically.
@@ -206,17 +285,30 @@ pub trait Store: Send + Sync + 'static {
     async fn get_jobs(&self, ids: &[Uuid]) -> StoreResult<Vec<JobRecord>>;
     /// Jobs newest first, with the total count matching the filter.
     async fn list_jobs(&self, filter: &ListFilter) -> StoreResult<(Vec<JobRecord>, i64)>;
-    /// Atomically mark the oldest queued job running and return it.
-    async fn claim_next(&self, now_ms: i64) -> StoreResult<Option<JobRecord>>;
-    /// Store a job's end (status, result, trace). Once the job reads as ended, its trace (or its
-    /// having none) is stored too.
-    async fn complete(&self, id: Uuid, c: &Completion<'_>) -> StoreResult<()>;
-    /// Put a running job back in the queue (shutdown).
-    async fn requeue(&self, id: Uuid) -> StoreResult<()>;
-    /// Put every running job back in the queue (startup after a crash); returns how many.
+    /// Atomically mark the oldest queued job running under a new attempt by `worker`, leased for
+    /// `lease_ms`, and return it.
+    async fn claim_next(&self, worker: &str, lease_ms: i64) -> StoreResult<Option<Claimed>>;
+    /// Extend the lease by `lease_ms` from now and record `progress`, if the attempt still holds
+    /// the job; say whether it does and whether cancellation was asked for.
+    async fn heartbeat(&self, lease: &Lease, lease_ms: i64, progress: f64) -> StoreResult<Beat>;
+    /// Store an attempt's end (status, result, trace) if the attempt still holds the job; returns
+    /// whether it did. Once the job reads as ended, its trace (or its having none) is stored too.
+    async fn complete(&self, lease: &Lease, c: &Completion<'_>) -> StoreResult<bool>;
+    /// Give a running job back to the queue (shutdown), if the attempt still holds it.
+    async fn release(&self, lease: &Lease) -> StoreResult<bool>;
+    /// Put every running job back in the queue (start of the one process of a store that is not
+    /// shared); returns how many.
     async fn requeue_running(&self) -> StoreResult<u64>;
+    /// Put the jobs whose lease has expired back in the queue (or end them `cancelled` when that
+    /// was asked for).
+    async fn reap_expired(&self) -> StoreResult<Reaped>;
     /// Cancel a job if it is still queued; returns whether it was.
     async fn cancel_queued(&self, id: Uuid, now_ms: i64) -> StoreResult<bool>;
+    /// Ask the attempt running a job to stop (its heartbeat reads the request); returns whether
+    /// the job is running.
+    async fn request_cancel(&self, id: Uuid) -> StoreResult<bool>;
+    /// A job's attempts, in order.
+    async fn attempts(&self, id: Uuid) -> StoreResult<Vec<AttemptRecord>>;
     /// A job's encoded trace.
     async fn get_trace(&self, id: Uuid) -> StoreResult<Option<Vec<u8>>>;
     /// Job counts by status.

@@ -1,9 +1,10 @@
 //! The embedded default store: one SQLite file (WAL mode) through sqlx.
 
 use super::{
-    Completion, JobRecord, JobStatus, ListFilter, NewJob, NewSweep, Store, StoreError, StoreResult,
-    SweepPointRecord, SweepRecord,
+    AttemptRecord, Beat, Claimed, Completion, JobRecord, JobStatus, Lease, ListFilter, NewJob,
+    NewSweep, Reaped, Store, StoreError, StoreResult, SweepPointRecord, SweepRecord,
 };
+use crate::state::now_ms;
 use async_trait::async_trait;
 use sqlx::sqlite::{SqliteConnectOptions, SqliteJournalMode, SqlitePoolOptions, SqliteSynchronous};
 use sqlx::{QueryBuilder, Row, Sqlite, SqliteConnection, SqlitePool};
@@ -13,42 +14,8 @@ use std::time::Duration;
 use tokio::sync::{mpsc, oneshot};
 use uuid::Uuid;
 
-/// Schema, applied idempotently at open.
-const SCHEMA: &[&str] = &[
-    "CREATE TABLE IF NOT EXISTS jobs (
-        seq INTEGER PRIMARY KEY AUTOINCREMENT,
-        id TEXT NOT NULL UNIQUE,
-        status TEXT NOT NULL,
-        name TEXT,
-        scenario TEXT NOT NULL,
-        sweep_id TEXT,
-        created_ms INTEGER NOT NULL,
-        started_ms INTEGER,
-        finished_ms INTEGER,
-        attempts INTEGER NOT NULL DEFAULT 0,
-        result TEXT,
-        error TEXT
-    )",
-    "CREATE INDEX IF NOT EXISTS jobs_status_seq ON jobs (status, seq)",
-    "CREATE TABLE IF NOT EXISTS traces (
-        job_id TEXT PRIMARY KEY,
-        samples BLOB NOT NULL
-    )",
-    "CREATE TABLE IF NOT EXISTS sweeps (
-        id TEXT PRIMARY KEY,
-        name TEXT,
-        spec TEXT NOT NULL,
-        axes TEXT NOT NULL,
-        created_ms INTEGER NOT NULL
-    )",
-    "CREATE TABLE IF NOT EXISTS sweep_points (
-        sweep_id TEXT NOT NULL,
-        idx INTEGER NOT NULL,
-        vals TEXT NOT NULL,
-        job_id TEXT NOT NULL,
-        PRIMARY KEY (sweep_id, idx)
-    )",
-];
+/// The embedded store's migrations (`server/migrations/sqlite`), compiled in.
+static MIGRATOR: sqlx::migrate::Migrator = sqlx::migrate!("migrations/sqlite");
 
 /// Jobs and sweeps in a SQLite file.
 ///
@@ -136,9 +103,7 @@ impl SqliteStore {
             .max_connections(1)
             .connect_with(opts.clone())
             .await?;
-        for stmt in SCHEMA {
-            sqlx::query(stmt).execute(&write).await?;
-        }
+        MIGRATOR.run(&write).await?;
         let read = SqlitePoolOptions::new()
             .max_connections(4)
             .connect_with(opts.read_only(true))
@@ -158,7 +123,7 @@ fn uuid(s: &str) -> StoreResult<Uuid> {
 }
 
 const JOB_COLS: &str = "seq, id, status, name, scenario, sweep_id, created_ms, started_ms, \
-                        finished_ms, attempts, result, error";
+                        finished_ms, attempts, result, error, lease_worker, progress";
 
 fn job_row(r: &sqlx::sqlite::SqliteRow) -> StoreResult<JobRecord> {
     let status: String = r.try_get("status")?;
@@ -177,6 +142,8 @@ fn job_row(r: &sqlx::sqlite::SqliteRow) -> StoreResult<JobRecord> {
         attempts: r.try_get("attempts")?,
         result: r.try_get("result")?,
         error: r.try_get("error")?,
+        worker: r.try_get("lease_worker")?,
+        progress: r.try_get("progress")?,
     })
 }
 
@@ -229,8 +196,40 @@ async fn insert_point_rows(
     Ok(())
 }
 
+/// The `(job id, attempt)` of rows returned by an update of jobs.
+fn attempt_keys(rows: &[sqlx::sqlite::SqliteRow]) -> StoreResult<Vec<(String, i64)>> {
+    rows.iter()
+        .map(|r| Ok((r.try_get("id")?, r.try_get("attempts")?)))
+        .collect()
+}
+
+/// Close the rows of attempts that ended without storing an end, with `outcome`.
+async fn end_attempts(
+    conn: &mut SqliteConnection,
+    attempts: &[(String, i64)],
+    outcome: &str,
+) -> StoreResult<()> {
+    let now = now_ms();
+    for (id, attempt) in attempts {
+        sqlx::query(
+            "UPDATE job_attempts SET ended_ms = ?, outcome = ? WHERE job_id = ? AND attempt = ?",
+        )
+        .bind(now)
+        .bind(outcome)
+        .bind(id)
+        .bind(attempt)
+        .execute(&mut *conn)
+        .await?;
+    }
+    Ok(())
+}
+
 #[async_trait]
 impl Store for SqliteStore {
+    fn shared(&self) -> bool {
+        false
+    }
+
     async fn insert_jobs(&self, jobs: &[NewJob]) -> StoreResult<()> {
         let (done, committed) = oneshot::channel();
         let req = InsertRequest {
@@ -311,66 +310,166 @@ impl Store for SqliteStore {
         Ok((jobs, total))
     }
 
-    async fn claim_next(&self, now_ms: i64) -> StoreResult<Option<JobRecord>> {
-        // One statement: SQLite serialises writers, so two workers never claim the same row.
+    async fn claim_next(&self, worker: &str, lease_ms: i64) -> StoreResult<Option<Claimed>> {
+        // One statement (its attempt row comes from a trigger): SQLite serialises writers, so two
+        // workers never claim the same row.
+        let now = now_ms();
         let row = sqlx::query(&format!(
-            "UPDATE jobs SET status = 'running', started_ms = ?, attempts = attempts + 1 \
+            "UPDATE jobs SET status = 'running', started_ms = ?, attempts = attempts + 1, \
+             lease_worker = ?, lease_expires_ms = ?, cancel_requested = 0, progress = 0 \
              WHERE seq = (SELECT seq FROM jobs WHERE status = 'queued' ORDER BY seq LIMIT 1) \
              AND status = 'queued' RETURNING {JOB_COLS}"
         ))
-        .bind(now_ms)
+        .bind(now)
+        .bind(worker)
+        .bind(now + lease_ms)
         .fetch_optional(&self.write)
         .await?;
-        row.as_ref().map(job_row).transpose()
+        let Some(job) = row.as_ref().map(job_row).transpose()? else {
+            return Ok(None);
+        };
+        let lease = Lease {
+            job_id: job.id,
+            attempt: job.attempts,
+            worker: worker.to_string(),
+        };
+        Ok(Some(Claimed { job, lease }))
     }
 
-    async fn complete(&self, id: Uuid, c: &Completion<'_>) -> StoreResult<()> {
+    async fn heartbeat(&self, lease: &Lease, lease_ms: i64, progress: f64) -> StoreResult<Beat> {
+        let row = sqlx::query(
+            "UPDATE jobs SET lease_expires_ms = ?, progress = ? \
+             WHERE id = ? AND attempts = ? AND status = 'running' RETURNING cancel_requested",
+        )
+        .bind(now_ms() + lease_ms)
+        .bind(progress)
+        .bind(lease.job_id.to_string())
+        .bind(lease.attempt)
+        .fetch_optional(&self.write)
+        .await?;
+        Ok(match row {
+            Some(r) => Beat {
+                held: true,
+                cancel_requested: r.try_get::<bool, _>("cancel_requested")?,
+            },
+            None => Beat {
+                held: false,
+                cancel_requested: false,
+            },
+        })
+    }
+
+    async fn complete(&self, lease: &Lease, c: &Completion<'_>) -> StoreResult<bool> {
         // Two statements, each its own transaction, rather than one transaction of four round
         // trips to the connection's thread: the write connection is free for group commits and
-        // claims in between. The trace goes first, so a job seen ended has its trace; a crash
-        // between the two leaves the job `running`, to be run again, and its new end replaces
-        // the trace (or removes it, for an end without one).
+        // claims in between. Both are fenced by the attempt. The trace goes first, so a job seen
+        // ended has its trace; a crash between the two leaves the job `running`, to be run again,
+        // and its new end replaces the trace (or removes it, for an end without one).
+        let id = lease.job_id.to_string();
+        const HELD: &str =
+            "EXISTS (SELECT 1 FROM jobs WHERE id = ? AND attempts = ? AND status = 'running')";
         match c.trace {
             Some(t) => {
-                sqlx::query("INSERT OR REPLACE INTO traces (job_id, samples) VALUES (?, ?)")
-                    .bind(id.to_string())
-                    .bind(t)
-                    .execute(&self.write)
-                    .await?;
+                sqlx::query(&format!(
+                    "INSERT OR REPLACE INTO traces (job_id, samples) SELECT ?, ? WHERE {HELD}"
+                ))
+                .bind(&id)
+                .bind(t)
+                .bind(&id)
+                .bind(lease.attempt)
+                .execute(&self.write)
+                .await?;
             }
             None => {
-                sqlx::query("DELETE FROM traces WHERE job_id = ?")
-                    .bind(id.to_string())
+                sqlx::query(&format!("DELETE FROM traces WHERE job_id = ? AND {HELD}"))
+                    .bind(&id)
+                    .bind(&id)
+                    .bind(lease.attempt)
                     .execute(&self.write)
                     .await?;
             }
         }
-        sqlx::query(
-            "UPDATE jobs SET status = ?, result = ?, error = ?, finished_ms = ? WHERE id = ?",
+        // The trigger `job_attempt_ended` closes the attempt's row in the same statement.
+        let r = sqlx::query(
+            "UPDATE jobs SET status = ?, result = ?, error = ?, finished_ms = ?, \
+             lease_worker = NULL, lease_expires_ms = NULL, progress = 1 \
+             WHERE id = ? AND attempts = ? AND status = 'running'",
         )
         .bind(c.status.as_str())
         .bind(c.result)
         .bind(c.error)
         .bind(c.finished_ms)
-        .bind(id.to_string())
+        .bind(&id)
+        .bind(lease.attempt)
         .execute(&self.write)
         .await?;
-        Ok(())
+        Ok(r.rows_affected() == 1)
     }
 
-    async fn requeue(&self, id: Uuid) -> StoreResult<()> {
-        sqlx::query("UPDATE jobs SET status = 'queued' WHERE id = ? AND status = 'running'")
-            .bind(id.to_string())
-            .execute(&self.write)
+    async fn release(&self, lease: &Lease) -> StoreResult<bool> {
+        let mut tx = self.write.begin().await?;
+        let r = sqlx::query(
+            "UPDATE jobs SET status = 'queued', lease_worker = NULL, lease_expires_ms = NULL, \
+             progress = 0 WHERE id = ? AND attempts = ? AND status = 'running'",
+        )
+        .bind(lease.job_id.to_string())
+        .bind(lease.attempt)
+        .execute(&mut *tx)
+        .await?;
+        let held = r.rows_affected() == 1;
+        if held {
+            end_attempts(
+                &mut tx,
+                &[(lease.job_id.to_string(), lease.attempt)],
+                "released",
+            )
             .await?;
-        Ok(())
+        }
+        tx.commit().await?;
+        Ok(held)
     }
 
     async fn requeue_running(&self) -> StoreResult<u64> {
-        let r = sqlx::query("UPDATE jobs SET status = 'queued' WHERE status = 'running'")
-            .execute(&self.write)
-            .await?;
-        Ok(r.rows_affected())
+        let mut tx = self.write.begin().await?;
+        let rows = sqlx::query(
+            "UPDATE jobs SET status = 'queued', lease_worker = NULL, lease_expires_ms = NULL, \
+             progress = 0 WHERE status = 'running' RETURNING id, attempts",
+        )
+        .fetch_all(&mut *tx)
+        .await?;
+        let ended = attempt_keys(&rows)?;
+        end_attempts(&mut tx, &ended, "interrupted").await?;
+        tx.commit().await?;
+        Ok(ended.len() as u64)
+    }
+
+    async fn reap_expired(&self) -> StoreResult<Reaped> {
+        let now = now_ms();
+        let mut tx = self.write.begin().await?;
+        let rows = sqlx::query(
+            "UPDATE jobs SET \
+               status = CASE WHEN cancel_requested THEN 'cancelled' ELSE 'queued' END, \
+               finished_ms = CASE WHEN cancel_requested THEN ? ELSE NULL END, \
+               lease_worker = NULL, lease_expires_ms = NULL \
+             WHERE status = 'running' AND lease_expires_ms < ? RETURNING id, attempts, status",
+        )
+        .bind(now)
+        .bind(now)
+        .fetch_all(&mut *tx)
+        .await?;
+        let ended = attempt_keys(&rows)?;
+        // After the trigger, which marks a cancelled job's attempt `ended`.
+        end_attempts(&mut tx, &ended, "expired").await?;
+        tx.commit().await?;
+        let mut reaped = Reaped::default();
+        for r in &rows {
+            if r.try_get::<&str, _>("status")? == "cancelled" {
+                reaped.cancelled += 1;
+            } else {
+                reaped.requeued += 1;
+            }
+        }
+        Ok(reaped)
     }
 
     async fn cancel_queued(&self, id: Uuid, now_ms: i64) -> StoreResult<bool> {
@@ -382,6 +481,36 @@ impl Store for SqliteStore {
         .execute(&self.write)
         .await?;
         Ok(r.rows_affected() == 1)
+    }
+
+    async fn request_cancel(&self, id: Uuid) -> StoreResult<bool> {
+        let r =
+            sqlx::query("UPDATE jobs SET cancel_requested = 1 WHERE id = ? AND status = 'running'")
+                .bind(id.to_string())
+                .execute(&self.write)
+                .await?;
+        Ok(r.rows_affected() == 1)
+    }
+
+    async fn attempts(&self, id: Uuid) -> StoreResult<Vec<AttemptRecord>> {
+        sqlx::query(
+            "SELECT attempt, worker_id, started_ms, ended_ms, outcome FROM job_attempts \
+             WHERE job_id = ? ORDER BY attempt",
+        )
+        .bind(id.to_string())
+        .fetch_all(&self.read)
+        .await?
+        .iter()
+        .map(|r| {
+            Ok(AttemptRecord {
+                attempt: r.try_get("attempt")?,
+                worker: r.try_get("worker_id")?,
+                started_ms: r.try_get("started_ms")?,
+                ended_ms: r.try_get("ended_ms")?,
+                outcome: r.try_get("outcome")?,
+            })
+        })
+        .collect()
     }
 
     async fn get_trace(&self, id: Uuid) -> StoreResult<Option<Vec<u8>>> {

@@ -2,6 +2,8 @@
 
 #![allow(dead_code)]
 
+pub mod pg;
+
 use seasim_server::{Config, Runner, RunningServer, engine_runner, start};
 use serde_json::Value;
 use std::time::Duration;

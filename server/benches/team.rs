@@ -1,0 +1,264 @@
+//! Team deployment benchmark (not a timed test; `harness = false`):
+//!
+//! `cargo bench -p seasim-server --bench team`
+//!
+//! Runs one sweep of N points through real `seasim-server` processes on loopback, three ways:
+//! 1. embedded: one `--role all --workers 1` process on its SQLite file;
+//! 2. PostgreSQL, one worker: an `--role api` process and one `--role worker --workers 1`;
+//! 3. PostgreSQL, two workers: the same with two worker processes.
+//!
+//! A run's wall time is from the sweep's `created_ms` to the last job's `finished_ms` (both read
+//! back through the API), so the sparse polling that waits for the end does not count. The engine
+//! alone (N runs in this process, one thread) is the reference for the simulation's own cost.
+//! Reported: per-job wall time of each run, the PostgreSQL path's per-job overhead against the
+//! embedded one (run 2 - run 1; target < 5 ms) and the two-worker speedup (run 2 / run 3; target
+//! >= 1.8). Targets are reported, not enforced.
+//!
+//! Environment: `SEASIM_TEAM_JOBS` (default 400), `SEASIM_TEAM_DURATION_S` (simulated time per
+//! point, default 0.5), `SEASIM_BENCH_DATABASE_URL` (an admin URL; default
+//! `postgres://postgres@127.0.0.1:5432/test`; the benchmark creates and drops its own databases).
+
+use serde_json::{Value, json};
+use sqlx::Connection;
+use std::io::{BufRead, BufReader};
+use std::process::{Child, Command, ExitCode, Stdio};
+use std::time::{Duration, Instant};
+
+type BenchResult<T> = Result<T, String>;
+
+const OVERHEAD_TARGET_MS: f64 = 5.0;
+const SPEEDUP_TARGET: f64 = 1.8;
+
+/// A server process, killed when dropped.
+struct Proc {
+    child: Child,
+    url: String,
+}
+
+impl Proc {
+    fn start(args: &[&str]) -> BenchResult<Self> {
+        let mut child = Command::new(env!("CARGO_BIN_EXE_seasim-server"))
+            .args(["--addr", "127.0.0.1:0"])
+            .args(args)
+            .env("RUST_LOG", "error")
+            .env_remove("DATABASE_URL")
+            .stdout(Stdio::piped())
+            .spawn()
+            .map_err(|e| format!("starting seasim-server: {e}"))?;
+        let mut out = BufReader::new(child.stdout.take().ok_or("no stdout")?);
+        let mut line = String::new();
+        out.read_line(&mut line).map_err(|e| e.to_string())?;
+        std::thread::spawn(move || std::io::copy(&mut out, &mut std::io::sink()));
+        let url = line
+            .trim()
+            .strip_prefix("seasim-server listening on ")
+            .ok_or_else(|| format!("unexpected first line {line:?}"))?
+            .to_string();
+        Ok(Self { child, url })
+    }
+}
+
+impl Drop for Proc {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+fn env_or<T: std::str::FromStr>(name: &str, default: T) -> BenchResult<T>
+where
+    T::Err: std::fmt::Display,
+{
+    match std::env::var(name) {
+        Ok(v) => v.trim().parse().map_err(|e| format!("{name}={v}: {e}")),
+        Err(_) => Ok(default),
+    }
+}
+
+fn sweep_spec(jobs: usize, duration_s: f64) -> Value {
+    json!({
+        "base": {"duration_s": duration_s},
+        "axes": [{"path": "gains.k2", "range": {"start": 1, "stop": 30, "num": jobs}}]
+    })
+}
+
+/// Submit the sweep to `api`, wait for it, and return its wall time (s): sweep creation to the
+/// last job's end.
+async fn run_sweep(
+    http: &reqwest::Client,
+    api: &str,
+    spec: &Value,
+    jobs: usize,
+) -> BenchResult<f64> {
+    let err = |e: reqwest::Error| e.to_string();
+    let acc: Value = http
+        .post(format!("{api}/v1/sweeps"))
+        .header("content-type", "application/json")
+        .body(spec.to_string())
+        .send()
+        .await
+        .map_err(err)?
+        .json()
+        .await
+        .map_err(err)?;
+    let id = acc["id"]
+        .as_str()
+        .ok_or_else(|| format!("sweep refused: {acc}"))?;
+    let t = Instant::now();
+    loop {
+        let v: Value = http
+            .get(format!("{api}/v1/sweeps/{id}"))
+            .send()
+            .await
+            .map_err(err)?
+            .json()
+            .await
+            .map_err(err)?;
+        if v["done"] == v["points"] {
+            if v["by_status"]["succeeded"].as_u64() != Some(jobs as u64) {
+                return Err(format!("not every point succeeded: {}", v["by_status"]));
+            }
+            break;
+        }
+        if t.elapsed() > Duration::from_secs(900) {
+            return Err("the sweep did not finish in 900 s".into());
+        }
+        tokio::time::sleep(Duration::from_millis(250)).await;
+    }
+    let page: Value = http
+        .get(format!("{api}/v1/jobs?limit=1000"))
+        .send()
+        .await
+        .map_err(err)?
+        .json()
+        .await
+        .map_err(err)?;
+    let views = page["jobs"].as_array().ok_or("no jobs")?;
+    let first = views.iter().filter_map(|j| j["created_ms"].as_i64()).min();
+    let last = views.iter().filter_map(|j| j["finished_ms"].as_i64()).max();
+    match (first, last) {
+        (Some(a), Some(b)) => Ok((b - a) as f64 / 1000.0),
+        _ => Err("no job times".into()),
+    }
+}
+
+/// A fresh database on the admin server; returns its URL and name.
+async fn create_db(admin: &str) -> BenchResult<(String, String)> {
+    let name = format!("seasim_bench_{}", uuid::Uuid::new_v4().simple());
+    let mut c = sqlx::PgConnection::connect(admin)
+        .await
+        .map_err(|e| format!("{admin}: {e}"))?;
+    sqlx::query(&format!("CREATE DATABASE {name}"))
+        .execute(&mut c)
+        .await
+        .map_err(|e| e.to_string())?;
+    let base = admin.rsplit_once('/').map_or(admin, |(b, _)| b);
+    Ok((format!("{base}/{name}"), name))
+}
+
+async fn drop_db(admin: &str, name: &str) {
+    if let Ok(mut c) = sqlx::PgConnection::connect(admin).await {
+        let _ = sqlx::query(&format!("DROP DATABASE IF EXISTS {name} WITH (FORCE)"))
+            .execute(&mut c)
+            .await;
+    }
+}
+
+async fn pg_run(admin: &str, workers: usize, spec: &Value, jobs: usize) -> BenchResult<f64> {
+    let (url, name) = create_db(admin).await?;
+    let result = async {
+        let api = Proc::start(&["--role", "api", "--database-url", &url])?;
+        let ws = (0..workers)
+            .map(|_| Proc::start(&["--role", "worker", "--workers", "1", "--database-url", &url]))
+            .collect::<BenchResult<Vec<_>>>()?;
+        let wall = run_sweep(&reqwest::Client::new(), &api.url, spec, jobs).await;
+        drop(ws);
+        wall
+    }
+    .await;
+    drop_db(admin, &name).await;
+    result
+}
+
+/// The same points run by the engine in this process, one after another.
+fn engine_alone(jobs: usize, duration_s: f64) -> BenchResult<f64> {
+    let t = Instant::now();
+    for k in 0..jobs {
+        let k2 = 1.0 + 29.0 * k as f64 / (jobs.max(2) - 1) as f64;
+        let text = json!({"duration_s": duration_s, "gains": {"k2": k2}}).to_string();
+        let c = seasim_api::parse_scenario(&text)
+            .map_err(|e| e.to_string())?
+            .compile()
+            .map_err(|e| e.to_string())?;
+        sim_engine::simulate(&c.scenario, &mut ()).map_err(|e| e.to_string())?;
+    }
+    Ok(t.elapsed().as_secs_f64())
+}
+
+async fn run() -> BenchResult<Value> {
+    let jobs: usize = env_or("SEASIM_TEAM_JOBS", 400)?;
+    let duration_s: f64 = env_or("SEASIM_TEAM_DURATION_S", 0.5)?;
+    let admin = std::env::var("SEASIM_BENCH_DATABASE_URL")
+        .unwrap_or_else(|_| "postgres://postgres@127.0.0.1:5432/test".into());
+    let spec = sweep_spec(jobs, duration_s);
+    let engine = engine_alone(jobs, duration_s)?;
+    eprintln!("team: engine alone {engine:.2} s");
+
+    let dir = tempfile::tempdir().map_err(|e| e.to_string())?;
+    let data = dir.path().to_string_lossy().into_owned();
+    let embedded = {
+        let p = Proc::start(&["--workers", "1", "--data-dir", &data])?;
+        run_sweep(&reqwest::Client::new(), &p.url, &spec, jobs).await?
+    };
+    eprintln!("team: embedded, 1 worker {embedded:.2} s");
+    let pg1 = pg_run(&admin, 1, &spec, jobs).await?;
+    eprintln!("team: PostgreSQL, 1 worker process {pg1:.2} s");
+    let pg2 = pg_run(&admin, 2, &spec, jobs).await?;
+    eprintln!("team: PostgreSQL, 2 worker processes {pg2:.2} s");
+
+    let per_job = |s: f64| s * 1000.0 / jobs as f64;
+    let overhead = per_job(pg1) - per_job(embedded);
+    let speedup = pg1 / pg2;
+    Ok(json!({
+        "jobs": jobs,
+        "duration_s": duration_s,
+        "per_job_ms": {
+            "engine_alone": per_job(engine),
+            "embedded_1_worker": per_job(embedded),
+            "postgres_1_worker": per_job(pg1),
+            "postgres_2_workers": per_job(pg2),
+        },
+        "postgres_overhead_ms_per_job": overhead,
+        "overhead_target_ms": OVERHEAD_TARGET_MS,
+        "overhead_met": overhead < OVERHEAD_TARGET_MS,
+        "speedup_2_workers": speedup,
+        "speedup_target": SPEEDUP_TARGET,
+        "speedup_met": speedup >= SPEEDUP_TARGET,
+    }))
+}
+
+fn main() -> ExitCode {
+    let rt = match tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+    {
+        Ok(rt) => rt,
+        Err(e) => {
+            eprintln!("team: {e}");
+            return ExitCode::FAILURE;
+        }
+    };
+    match rt.block_on(run()) {
+        Ok(report) => {
+            println!(
+                "{}",
+                serde_json::to_string_pretty(&report).unwrap_or_default()
+            );
+            ExitCode::SUCCESS
+        }
+        Err(e) => {
+            eprintln!("team: error: {e}");
+            ExitCode::FAILURE
+        }
+    }
+}

@@ -1,0 +1,515 @@
+//! The team store: PostgreSQL, shared by any number of API and worker processes on any number of
+//! machines.
+//!
+//! Claims take the oldest queued job with `FOR UPDATE SKIP LOCKED`, so concurrent workers never
+//! wait on each other's row locks. Lease times are read off the database's clock
+//! ([`DB_NOW_MS`]), so hosts whose clocks disagree still agree on when a lease expires. Every
+//! change a waiting process must hear of is announced with `pg_notify` in the statement that makes
+//! it, so the notification is delivered exactly when the change commits:
+//!
+//! - [`JOBS_CHANNEL`]: jobs were queued (idle workers wake and claim);
+//! - [`LIVE_CHANNEL`]: a job ended ([`LiveNote::ended`]), and, from workers, batches of a running
+//!   job's live messages (see [`crate::relay`]).
+
+use super::{
+    AttemptRecord, Beat, Claimed, Completion, JobRecord, JobStatus, Lease, ListFilter, NewJob,
+    NewSweep, Reaped, Store, StoreError, StoreResult, SweepPointRecord, SweepRecord,
+};
+use crate::live::LiveMsg;
+use async_trait::async_trait;
+use serde::{Deserialize, Serialize};
+use sqlx::postgres::{PgConnectOptions, PgPoolOptions, PgRow};
+use sqlx::{PgPool, Postgres, QueryBuilder, Row};
+use std::str::FromStr;
+use std::time::Duration;
+use uuid::Uuid;
+
+/// The PostgreSQL migrations (`server/migrations/postgres`), compiled in.
+static MIGRATOR: sqlx::migrate::Migrator = sqlx::migrate!("migrations/postgres");
+
+/// Channel on which an insert of queued jobs (or a lease given back) wakes idle workers.
+pub const JOBS_CHANNEL: &str = "seasim_jobs";
+/// Channel of [`LiveNote`]s: job ends and relayed live messages.
+pub const LIVE_CHANNEL: &str = "seasim_live";
+/// The database's clock in ms since the Unix epoch, as SQL.
+const DB_NOW_MS: &str = "(extract(epoch FROM clock_timestamp()) * 1000)::bigint";
+
+/// One notification on [`LIVE_CHANNEL`]. PostgreSQL limits a payload to 8000 bytes; the relay
+/// keeps every note under [`crate::relay::PAYLOAD_BUDGET`].
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct LiveNote {
+    /// The job.
+    pub job: Uuid,
+    /// The process that sent it (a process ignores its own notes: its hub already has them).
+    pub from: Uuid,
+    /// The job has ended; its end is stored (read it back for the final message).
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub ended: bool,
+    /// Live messages of a running job, oldest first.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub msgs: Vec<LiveMsg>,
+}
+
+/// Jobs and sweeps in PostgreSQL.
+#[derive(Debug, Clone)]
+pub struct PgStore {
+    pool: PgPool,
+    /// This process's id in [`LiveNote::from`].
+    origin: Uuid,
+}
+
+/// Rows per multi-row `INSERT`: with at most 6 parameters a row, a statement stays under
+/// PostgreSQL's limit of 65 535 parameters.
+const ROWS_PER_INSERT: usize = 1000;
+
+const JOB_COLS: &str = "seq, id, status, name, scenario, sweep_id, created_ms, started_ms, \
+                        finished_ms, attempts, result, error, lease_worker, progress";
+
+fn job_row(r: &PgRow) -> StoreResult<JobRecord> {
+    let status: String = r.try_get("status")?;
+    Ok(JobRecord {
+        id: r.try_get("id")?,
+        seq: r.try_get("seq")?,
+        status: JobStatus::parse(&status)
+            .ok_or_else(|| StoreError(format!("bad status {status}")))?,
+        name: r.try_get("name")?,
+        scenario: r.try_get("scenario")?,
+        sweep_id: r.try_get("sweep_id")?,
+        created_ms: r.try_get("created_ms")?,
+        started_ms: r.try_get("started_ms")?,
+        finished_ms: r.try_get("finished_ms")?,
+        attempts: r.try_get("attempts")?,
+        result: r.try_get("result")?,
+        error: r.try_get("error")?,
+        worker: r.try_get("lease_worker")?,
+        progress: r.try_get("progress")?,
+    })
+}
+
+impl PgStore {
+    /// Connect to `url` (`postgres://...`) and bring the schema up to date.
+    pub async fn connect(url: &str) -> StoreResult<Self> {
+        let opts = PgConnectOptions::from_str(url)?.application_name("seasim-server");
+        let pool = PgPoolOptions::new()
+            .max_connections(16)
+            .acquire_timeout(Duration::from_secs(10))
+            .connect_with(opts)
+            .await?;
+        MIGRATOR.run(&pool).await?;
+        Ok(Self {
+            pool,
+            origin: Uuid::new_v4(),
+        })
+    }
+
+    /// The connection pool (for listeners and the relay).
+    pub fn pool(&self) -> &PgPool {
+        &self.pool
+    }
+
+    /// This process's id in [`LiveNote::from`].
+    pub fn origin(&self) -> Uuid {
+        self.origin
+    }
+
+    /// The payload of a note that `job` has ended.
+    fn ended_note(&self, job: Uuid) -> StoreResult<String> {
+        serde_json::to_string(&LiveNote {
+            job,
+            from: self.origin,
+            ended: true,
+            msgs: Vec::new(),
+        })
+        .map_err(|e| StoreError(e.to_string()))
+    }
+
+    /// Send `payload` on `channel` now.
+    pub async fn notify(&self, channel: &str, payload: &str) -> StoreResult<()> {
+        sqlx::query("SELECT pg_notify($1, $2)")
+            .bind(channel)
+            .bind(payload)
+            .execute(&self.pool)
+            .await?;
+        Ok(())
+    }
+}
+
+/// Insert job rows, [`ROWS_PER_INSERT`] to a statement, each statement announcing the new jobs on
+/// [`JOBS_CHANNEL`] (delivered when the caller's transaction commits).
+async fn insert_job_rows(conn: &mut sqlx::PgConnection, jobs: &[NewJob]) -> StoreResult<()> {
+    for chunk in jobs.chunks(ROWS_PER_INSERT) {
+        let mut q = QueryBuilder::<Postgres>::new(
+            "WITH ins AS (INSERT INTO jobs (id, status, name, scenario, sweep_id, created_ms) ",
+        );
+        q.push_values(chunk, |mut row, j| {
+            row.push_bind(j.id)
+                .push_bind(JobStatus::Queued.as_str())
+                .push_bind(j.name.as_deref())
+                .push_bind(j.scenario.as_str())
+                .push_bind(j.sweep_id)
+                .push_bind(j.created_ms);
+        });
+        q.push(" RETURNING 1) SELECT pg_notify(")
+            .push_bind(JOBS_CHANNEL)
+            .push(", '') WHERE EXISTS (SELECT 1 FROM ins)");
+        q.build().execute(&mut *conn).await?;
+    }
+    Ok(())
+}
+
+#[async_trait]
+impl Store for PgStore {
+    fn shared(&self) -> bool {
+        true
+    }
+
+    async fn insert_jobs(&self, jobs: &[NewJob]) -> StoreResult<()> {
+        if jobs.len() <= ROWS_PER_INSERT {
+            let mut conn = self.pool.acquire().await?;
+            return insert_job_rows(&mut conn, jobs).await;
+        }
+        let mut tx = self.pool.begin().await?;
+        insert_job_rows(&mut tx, jobs).await?;
+        tx.commit().await?;
+        Ok(())
+    }
+
+    async fn insert_sweep(
+        &self,
+        sweep: &NewSweep,
+        points: &[SweepPointRecord],
+        jobs: &[NewJob],
+    ) -> StoreResult<()> {
+        let mut tx = self.pool.begin().await?;
+        sqlx::query(
+            "INSERT INTO sweeps (id, name, spec, axes, created_ms) VALUES ($1, $2, $3, $4, $5)",
+        )
+        .bind(sweep.id)
+        .bind(&sweep.name)
+        .bind(&sweep.spec)
+        .bind(&sweep.axes)
+        .bind(sweep.created_ms)
+        .execute(&mut *tx)
+        .await?;
+        insert_job_rows(&mut tx, jobs).await?;
+        for chunk in points.chunks(ROWS_PER_INSERT) {
+            let mut q = QueryBuilder::<Postgres>::new(
+                "INSERT INTO sweep_points (sweep_id, idx, vals, job_id) ",
+            );
+            q.push_values(chunk, |mut row, p| {
+                row.push_bind(sweep.id)
+                    .push_bind(p.index)
+                    .push_bind(p.values.clone())
+                    .push_bind(p.job_id);
+            });
+            q.build().execute(&mut *tx).await?;
+        }
+        tx.commit().await?;
+        Ok(())
+    }
+
+    async fn get_job(&self, id: Uuid) -> StoreResult<Option<JobRecord>> {
+        let row = sqlx::query(&format!("SELECT {JOB_COLS} FROM jobs WHERE id = $1"))
+            .bind(id)
+            .fetch_optional(&self.pool)
+            .await?;
+        row.as_ref().map(job_row).transpose()
+    }
+
+    async fn get_jobs(&self, ids: &[Uuid]) -> StoreResult<Vec<JobRecord>> {
+        sqlx::query(&format!("SELECT {JOB_COLS} FROM jobs WHERE id = ANY($1)"))
+            .bind(ids)
+            .fetch_all(&self.pool)
+            .await?
+            .iter()
+            .map(job_row)
+            .collect()
+    }
+
+    async fn list_jobs(&self, f: &ListFilter) -> StoreResult<(Vec<JobRecord>, i64)> {
+        let status = f.status.map(JobStatus::as_str);
+        let rows = sqlx::query(&format!(
+            "SELECT {JOB_COLS} FROM jobs WHERE ($1::text IS NULL OR status = $1) \
+             ORDER BY seq DESC LIMIT $2 OFFSET $3"
+        ))
+        .bind(status)
+        .bind(f.limit)
+        .bind(f.offset)
+        .fetch_all(&self.pool)
+        .await?;
+        let jobs = rows.iter().map(job_row).collect::<StoreResult<Vec<_>>>()?;
+        let total: i64 =
+            sqlx::query("SELECT COUNT(*) AS n FROM jobs WHERE ($1::text IS NULL OR status = $1)")
+                .bind(status)
+                .fetch_one(&self.pool)
+                .await?
+                .try_get("n")?;
+        Ok((jobs, total))
+    }
+
+    async fn claim_next(&self, worker: &str, lease_ms: i64) -> StoreResult<Option<Claimed>> {
+        // One statement: the row lock taken by the inner SELECT holds until it commits, and
+        // SKIP LOCKED lets another worker take the next row meanwhile instead of waiting.
+        let row = sqlx::query(&format!(
+            "WITH next AS ( \
+               SELECT seq FROM jobs WHERE status = 'queued' ORDER BY seq LIMIT 1 \
+               FOR UPDATE SKIP LOCKED \
+             ), claimed AS ( \
+               UPDATE jobs j SET status = 'running', started_ms = {DB_NOW_MS}, \
+                 attempts = j.attempts + 1, lease_worker = $1, \
+                 lease_expires_ms = {DB_NOW_MS} + $2, cancel_requested = FALSE, progress = 0 \
+               FROM next WHERE j.seq = next.seq RETURNING j.* \
+             ), attempt AS ( \
+               INSERT INTO job_attempts (job_id, attempt, worker_id, started_ms, outcome) \
+               SELECT id, attempts, $1, started_ms, 'running' FROM claimed \
+             ) \
+             SELECT {JOB_COLS} FROM claimed"
+        ))
+        .bind(worker)
+        .bind(lease_ms)
+        .fetch_optional(&self.pool)
+        .await?;
+        let Some(job) = row.as_ref().map(job_row).transpose()? else {
+            return Ok(None);
+        };
+        let lease = Lease {
+            job_id: job.id,
+            attempt: job.attempts,
+            worker: worker.to_string(),
+        };
+        Ok(Some(Claimed { job, lease }))
+    }
+
+    async fn heartbeat(&self, lease: &Lease, lease_ms: i64, progress: f64) -> StoreResult<Beat> {
+        let row = sqlx::query(&format!(
+            "UPDATE jobs SET lease_expires_ms = {DB_NOW_MS} + $1, progress = $2 \
+             WHERE id = $3 AND attempts = $4 AND status = 'running' RETURNING cancel_requested"
+        ))
+        .bind(lease_ms)
+        .bind(progress)
+        .bind(lease.job_id)
+        .bind(lease.attempt)
+        .fetch_optional(&self.pool)
+        .await?;
+        Ok(match row {
+            Some(r) => Beat {
+                held: true,
+                cancel_requested: r.try_get("cancel_requested")?,
+            },
+            None => Beat {
+                held: false,
+                cancel_requested: false,
+            },
+        })
+    }
+
+    async fn complete(&self, lease: &Lease, c: &Completion<'_>) -> StoreResult<bool> {
+        // One statement, atomic by itself: the fenced update of the job, the trace, the attempt's
+        // row and the note that the job ended take effect together or not at all.
+        let row = sqlx::query(
+            "WITH done AS ( \
+               UPDATE jobs SET status = $3, result = $4, error = $5, finished_ms = $6, \
+                 lease_worker = NULL, lease_expires_ms = NULL, progress = 1 \
+               WHERE id = $1 AND attempts = $2 AND status = 'running' RETURNING id \
+             ), attempt AS ( \
+               UPDATE job_attempts SET ended_ms = $6, outcome = 'ended' \
+               WHERE job_id = $1 AND attempt = $2 AND EXISTS (SELECT 1 FROM done) \
+             ), put AS ( \
+               INSERT INTO traces (job_id, samples) SELECT id, $7 FROM done WHERE $7 IS NOT NULL \
+               ON CONFLICT (job_id) DO UPDATE SET samples = EXCLUDED.samples \
+             ), gone AS ( \
+               DELETE FROM traces WHERE job_id IN (SELECT id FROM done) AND $7 IS NULL \
+             ), note AS ( \
+               SELECT pg_notify($8, $9) FROM done \
+             ) \
+             SELECT (SELECT count(*) FROM done) AS n, (SELECT count(*) FROM note) AS notes",
+        )
+        .bind(lease.job_id)
+        .bind(lease.attempt)
+        .bind(c.status.as_str())
+        .bind(c.result)
+        .bind(c.error)
+        .bind(c.finished_ms)
+        .bind(c.trace)
+        .bind(LIVE_CHANNEL)
+        .bind(self.ended_note(lease.job_id)?)
+        .fetch_one(&self.pool)
+        .await?;
+        Ok(row.try_get::<i64, _>("n")? == 1)
+    }
+
+    async fn release(&self, lease: &Lease) -> StoreResult<bool> {
+        let row = sqlx::query(&format!(
+            "WITH r AS ( \
+               UPDATE jobs SET status = 'queued', lease_worker = NULL, lease_expires_ms = NULL, \
+                 progress = 0 \
+               WHERE id = $1 AND attempts = $2 AND status = 'running' RETURNING id \
+             ), attempt AS ( \
+               UPDATE job_attempts SET ended_ms = {DB_NOW_MS}, outcome = 'released' \
+               WHERE job_id = $1 AND attempt = $2 AND EXISTS (SELECT 1 FROM r) \
+             ), wake AS (SELECT pg_notify($3, '') FROM r) \
+             SELECT (SELECT count(*) FROM r) AS n, (SELECT count(*) FROM wake) AS woken"
+        ))
+        .bind(lease.job_id)
+        .bind(lease.attempt)
+        .bind(JOBS_CHANNEL)
+        .fetch_one(&self.pool)
+        .await?;
+        Ok(row.try_get::<i64, _>("n")? == 1)
+    }
+
+    async fn requeue_running(&self) -> StoreResult<u64> {
+        // A shared store's running jobs may be running elsewhere right now: they come back only
+        // through their leases.
+        Ok(0)
+    }
+
+    async fn reap_expired(&self) -> StoreResult<Reaped> {
+        let rows = sqlx::query(&format!(
+            "WITH expired AS ( \
+               SELECT id, attempts FROM jobs \
+               WHERE status = 'running' AND lease_expires_ms < {DB_NOW_MS} \
+               FOR UPDATE SKIP LOCKED \
+             ), reaped AS ( \
+               UPDATE jobs j SET \
+                 status = CASE WHEN j.cancel_requested THEN 'cancelled' ELSE 'queued' END, \
+                 finished_ms = CASE WHEN j.cancel_requested THEN {DB_NOW_MS} END, \
+                 lease_worker = NULL, lease_expires_ms = NULL \
+               FROM expired e WHERE j.id = e.id RETURNING j.id, j.status, e.attempts \
+             ), attempt AS ( \
+               UPDATE job_attempts a SET ended_ms = {DB_NOW_MS}, outcome = 'expired' \
+               FROM reaped r WHERE a.job_id = r.id AND a.attempt = r.attempts \
+             ), ended AS ( \
+               SELECT pg_notify($1, json_build_object('job', id, 'from', $3::uuid, \
+                 'ended', true)::text) FROM reaped WHERE status = 'cancelled' \
+             ), wake AS ( \
+               SELECT pg_notify($2, '') FROM reaped WHERE status = 'queued' \
+             ) \
+             SELECT status, (SELECT count(*) FROM ended) AS notes, \
+               (SELECT count(*) FROM wake) AS woken FROM reaped"
+        ))
+        .bind(LIVE_CHANNEL)
+        .bind(JOBS_CHANNEL)
+        .bind(self.origin)
+        .fetch_all(&self.pool)
+        .await?;
+        let mut reaped = Reaped::default();
+        for r in &rows {
+            if r.try_get::<&str, _>("status")? == "cancelled" {
+                reaped.cancelled += 1;
+            } else {
+                reaped.requeued += 1;
+            }
+        }
+        Ok(reaped)
+    }
+
+    async fn cancel_queued(&self, id: Uuid, now_ms: i64) -> StoreResult<bool> {
+        let row = sqlx::query(
+            "WITH c AS ( \
+               UPDATE jobs SET status = 'cancelled', finished_ms = $2 \
+               WHERE id = $1 AND status = 'queued' RETURNING id \
+             ), note AS (SELECT pg_notify($3, $4) FROM c) \
+             SELECT (SELECT count(*) FROM c) AS n, (SELECT count(*) FROM note) AS notes",
+        )
+        .bind(id)
+        .bind(now_ms)
+        .bind(LIVE_CHANNEL)
+        .bind(self.ended_note(id)?)
+        .fetch_one(&self.pool)
+        .await?;
+        Ok(row.try_get::<i64, _>("n")? == 1)
+    }
+
+    async fn request_cancel(&self, id: Uuid) -> StoreResult<bool> {
+        let r = sqlx::query(
+            "UPDATE jobs SET cancel_requested = TRUE WHERE id = $1 AND status = 'running'",
+        )
+        .bind(id)
+        .execute(&self.pool)
+        .await?;
+        Ok(r.rows_affected() == 1)
+    }
+
+    async fn attempts(&self, id: Uuid) -> StoreResult<Vec<AttemptRecord>> {
+        sqlx::query(
+            "SELECT attempt, worker_id, started_ms, ended_ms, outcome FROM job_attempts \
+             WHERE job_id = $1 ORDER BY attempt",
+        )
+        .bind(id)
+        .fetch_all(&self.pool)
+        .await?
+        .iter()
+        .map(|r| {
+            Ok(AttemptRecord {
+                attempt: r.try_get("attempt")?,
+                worker: r.try_get("worker_id")?,
+                started_ms: r.try_get("started_ms")?,
+                ended_ms: r.try_get("ended_ms")?,
+                outcome: r.try_get("outcome")?,
+            })
+        })
+        .collect()
+    }
+
+    async fn get_trace(&self, id: Uuid) -> StoreResult<Option<Vec<u8>>> {
+        let row = sqlx::query("SELECT samples FROM traces WHERE job_id = $1")
+            .bind(id)
+            .fetch_optional(&self.pool)
+            .await?;
+        Ok(row.map(|r| r.try_get("samples")).transpose()?)
+    }
+
+    async fn count_by_status(&self) -> StoreResult<Vec<(JobStatus, i64)>> {
+        sqlx::query("SELECT status, COUNT(*) AS n FROM jobs GROUP BY status")
+            .fetch_all(&self.pool)
+            .await?
+            .iter()
+            .map(|r| {
+                let s: String = r.try_get("status")?;
+                let n: i64 = r.try_get("n")?;
+                Ok((
+                    JobStatus::parse(&s).ok_or_else(|| StoreError(format!("bad status {s}")))?,
+                    n,
+                ))
+            })
+            .collect()
+    }
+
+    async fn get_sweep(&self, id: Uuid) -> StoreResult<Option<SweepRecord>> {
+        let Some(row) = sqlx::query("SELECT id, name, axes, created_ms FROM sweeps WHERE id = $1")
+            .bind(id)
+            .fetch_optional(&self.pool)
+            .await?
+        else {
+            return Ok(None);
+        };
+        let points = sqlx::query(
+            "SELECT idx, vals, job_id FROM sweep_points WHERE sweep_id = $1 ORDER BY idx",
+        )
+        .bind(id)
+        .fetch_all(&self.pool)
+        .await?
+        .iter()
+        .map(|r| {
+            Ok(SweepPointRecord {
+                index: r.try_get("idx")?,
+                values: r.try_get("vals")?,
+                job_id: r.try_get("job_id")?,
+            })
+        })
+        .collect::<StoreResult<Vec<_>>>()?;
+        Ok(Some(SweepRecord {
+            id,
+            name: row.try_get("name")?,
+            axes: row.try_get("axes")?,
+            created_ms: row.try_get("created_ms")?,
+            points,
+        }))
+    }
+
+    async fn ping(&self) -> StoreResult<()> {
+        sqlx::query("SELECT 1").execute(&self.pool).await?;
+        Ok(())
+    }
+}

@@ -1,0 +1,145 @@
+//! PostgreSQL for tests: a database of its own per test, created on the server named by
+//! `SEASIM_TEST_DATABASE_URL` (`.ci/run` sets it) and dropped when the test ends.
+
+use sqlx::Connection;
+use std::process::{Child, Command, Stdio};
+
+/// A database made for one test; dropped with it.
+pub struct TestDb {
+    /// `postgres://.../<name>`.
+    pub url: String,
+    admin: String,
+    name: String,
+}
+
+/// The admin URL, or `None` (with a note on stderr) when PostgreSQL tests are not enabled here.
+/// Under CI they always are: a missing URL fails the test.
+pub fn admin_url(test: &str) -> Option<String> {
+    match std::env::var("SEASIM_TEST_DATABASE_URL") {
+        Ok(u) if !u.is_empty() => Some(u),
+        _ if std::env::var("CI").is_ok_and(|v| v == "true" || v == "1") => {
+            panic!("CI must set SEASIM_TEST_DATABASE_URL (see .ci/run)")
+        }
+        _ => {
+            eprintln!(
+                "{test}: skipped (set SEASIM_TEST_DATABASE_URL=postgres://... to run the PostgreSQL tests)"
+            );
+            None
+        }
+    }
+}
+
+impl TestDb {
+    /// Create a fresh database, or `None` when PostgreSQL tests are not enabled.
+    pub async fn create(test: &str) -> Option<Self> {
+        let admin = admin_url(test)?;
+        let name = format!("seasim_test_{}", uuid::Uuid::new_v4().simple());
+        let mut conn = sqlx::PgConnection::connect(&admin)
+            .await
+            .expect("connect to the admin database");
+        sqlx::query(&format!("CREATE DATABASE {name}"))
+            .execute(&mut conn)
+            .await
+            .expect("create the test database");
+        let base = admin
+            .rsplit_once('/')
+            .map_or(admin.as_str(), |(b, _)| b)
+            .to_string();
+        Some(Self {
+            url: format!("{base}/{name}"),
+            admin,
+            name,
+        })
+    }
+
+    /// A connection pool on the test database.
+    pub async fn pool(&self) -> sqlx::PgPool {
+        sqlx::PgPool::connect(&self.url).await.expect("connect")
+    }
+}
+
+impl Drop for TestDb {
+    fn drop(&mut self) {
+        let (admin, name) = (self.admin.clone(), self.name.clone());
+        // Drop runs inside the test's runtime: do the async work on a thread of its own.
+        let _ = std::thread::spawn(move || {
+            let rt = tokio::runtime::Builder::new_current_thread()
+                .enable_all()
+                .build()
+                .expect("runtime");
+            rt.block_on(async {
+                if let Ok(mut c) = sqlx::PgConnection::connect(&admin).await {
+                    let _ = sqlx::query(&format!("DROP DATABASE IF EXISTS {name} WITH (FORCE)"))
+                        .execute(&mut c)
+                        .await;
+                }
+            });
+        })
+        .join();
+    }
+}
+
+/// A `seasim-server` process, killed when dropped.
+pub struct Proc {
+    pub child: Child,
+    /// Its base URL, from its first stdout line.
+    pub url: String,
+}
+
+impl Proc {
+    /// Start the server binary with `args` on loopback port 0.
+    pub fn start(args: &[&str]) -> Self {
+        use std::io::{BufRead, BufReader};
+        let mut child = Command::new(env!("CARGO_BIN_EXE_seasim-server"))
+            .args(["--addr", "127.0.0.1:0"])
+            .args(args)
+            .env("RUST_LOG", "error")
+            .env_remove("DATABASE_URL")
+            .stdout(Stdio::piped())
+            .stderr(Stdio::inherit())
+            .spawn()
+            .expect("server starts");
+        let stdout = child.stdout.take().expect("stdout");
+        let mut out = BufReader::new(stdout);
+        let mut line = String::new();
+        out.read_line(&mut line).expect("address line");
+        // Keep the pipe open (and drained) for the process's life.
+        std::thread::spawn(move || std::io::copy(&mut out, &mut std::io::sink()));
+        let url = line
+            .trim()
+            .strip_prefix("seasim-server listening on ")
+            .unwrap_or_else(|| panic!("address line, got {line:?}"))
+            .to_string();
+        Self { child, url }
+    }
+
+    /// Send a signal (`TERM`, `KILL`, `STOP`, `CONT`).
+    pub fn signal(&self, sig: &str) {
+        let ok = Command::new("kill")
+            .args([format!("-{sig}"), self.child.id().to_string()])
+            .status()
+            .expect("kill runs")
+            .success();
+        assert!(ok, "kill -{sig}");
+    }
+
+    /// Its worker ids' prefix: `host/pid/`.
+    pub fn worker_prefix(&self) -> String {
+        let host = std::fs::read_to_string("/proc/sys/kernel/hostname")
+            .map(|h| h.trim().to_string())
+            .unwrap_or_default();
+        format!("{host}/{}/", self.child.id())
+    }
+
+    /// Wait for it to exit (after TERM).
+    pub fn wait(mut self) {
+        let _ = self.child.wait();
+    }
+}
+
+impl Drop for Proc {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}

@@ -1,0 +1,428 @@
+//! The team deployment, end to end: `--role api` and `--role worker` processes of the real binary
+//! sharing a PostgreSQL database (created and dropped per test). Skipped, with a note, unless
+//! `SEASIM_TEST_DATABASE_URL` is set; `.ci/run` sets it.
+
+mod common;
+
+use common::pg::{Proc, TestDb};
+use common::spawn_app;
+use futures_util::StreamExt;
+use serde_json::{Value, json};
+use sqlx::Row;
+use std::collections::HashMap;
+use std::time::{Duration, Instant};
+
+/// Leases short enough for a test: a dead worker's job is back in the queue within 2.5 s.
+const LEASE: &str = "2";
+
+fn api(db: &TestDb) -> Proc {
+    Proc::start(&[
+        "--role",
+        "api",
+        "--database-url",
+        &db.url,
+        "--lease-s",
+        LEASE,
+    ])
+}
+
+fn worker(db: &TestDb) -> Proc {
+    Proc::start(&[
+        "--role",
+        "worker",
+        "--workers",
+        "1",
+        "--database-url",
+        &db.url,
+        "--lease-s",
+        LEASE,
+    ])
+}
+
+async fn get(http: &reqwest::Client, url: &str) -> Value {
+    http.get(url)
+        .send()
+        .await
+        .expect("request")
+        .json()
+        .await
+        .expect("json")
+}
+
+async fn post(http: &reqwest::Client, url: &str, body: &Value) -> (u16, Value) {
+    let r = http
+        .post(url)
+        .header("content-type", "application/json")
+        .body(body.to_string())
+        .send()
+        .await
+        .expect("request");
+    (r.status().as_u16(), r.json().await.expect("json"))
+}
+
+/// Poll until `done(value)`, or panic after `secs`.
+async fn until(
+    http: &reqwest::Client,
+    url: &str,
+    secs: u64,
+    done: impl Fn(&Value) -> bool,
+) -> Value {
+    let t = Instant::now();
+    loop {
+        let v = get(http, url).await;
+        if done(&v) {
+            return v;
+        }
+        assert!(
+            t.elapsed().as_secs() < secs,
+            "{url}: not done in {secs} s: {v}"
+        );
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+}
+
+/// The id and attempt of a job running on `w`, once there is one.
+async fn running_on(pool: &sqlx::PgPool, w: &Proc) -> (uuid::Uuid, i64) {
+    let t = Instant::now();
+    loop {
+        let row = sqlx::query(
+            "SELECT id, attempts FROM jobs WHERE status = 'running' AND lease_worker LIKE $1 || '%' LIMIT 1",
+        )
+        .bind(w.worker_prefix())
+        .fetch_optional(pool)
+        .await
+        .expect("query");
+        if let Some(r) = row {
+            return (r.get("id"), r.get("attempts"));
+        }
+        assert!(t.elapsed().as_secs() < 60, "no job ran on the worker");
+        tokio::time::sleep(Duration::from_millis(5)).await;
+    }
+}
+
+fn is_ended(v: &Value) -> bool {
+    !matches!(v["status"].as_str(), Some("queued" | "running"))
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_300_point_sweep_survives_a_killed_worker_and_an_api_restart() {
+    let Some(db) =
+        TestDb::create("a_300_point_sweep_survives_a_killed_worker_and_an_api_restart").await
+    else {
+        return;
+    };
+    let http = reqwest::Client::new();
+    let pool = db.pool().await;
+    let mut api_proc = api(&db);
+    let workers: Vec<Proc> = (0..3).map(|_| worker(&db)).collect();
+    let spec = json!({
+        "name": "k2 line",
+        "base": {"duration_s": 0.4},
+        "axes": [{"path": "gains.k2", "range": {"start": 1, "stop": 30, "num": 300}}]
+    });
+    let (code, acc) = post(&http, &format!("{}/v1/sweeps", api_proc.url), &spec).await;
+    assert_eq!(code, 202, "{acc}");
+    assert_eq!(
+        (acc["points"].as_u64(), acc["unique_points"].as_u64()),
+        (Some(300), Some(300))
+    );
+    let sweep = acc["id"].as_str().expect("id").to_string();
+
+    // SIGKILL the first worker in the middle of a job.
+    let (killed_job, killed_attempt) = running_on(&pool, &workers[0]).await;
+    workers[0].signal("KILL");
+    let killed_prefix = workers[0].worker_prefix();
+
+    // Restart the API process once, while the sweep runs.
+    api_proc.signal("TERM");
+    api_proc.wait();
+    api_proc = api(&db);
+
+    let table = until(
+        &http,
+        &format!("{}/v1/sweeps/{sweep}", api_proc.url),
+        300,
+        |v| v["done"] == v["points"],
+    )
+    .await;
+    let rows = table["rows"].as_array().expect("rows");
+    assert_eq!(rows.len(), 300);
+    assert!(rows.iter().all(|r| r["status"] == "succeeded"), "{table}");
+
+    // Every job ended exactly once, by its last attempt, and no attempt is left running.
+    let per_job = sqlx::query(
+        "SELECT j.id, j.attempts, count(a.*) AS rows, \
+           count(*) FILTER (WHERE a.outcome = 'ended') AS ended, \
+           max(a.attempt) FILTER (WHERE a.outcome = 'ended') AS ended_attempt, \
+           count(*) FILTER (WHERE a.outcome = 'running') AS running \
+         FROM jobs j JOIN job_attempts a ON a.job_id = j.id GROUP BY j.id, j.attempts",
+    )
+    .fetch_all(&pool)
+    .await
+    .expect("query");
+    assert_eq!(per_job.len(), 300);
+    for r in &per_job {
+        let (attempts, rows, ended, ended_attempt, running): (i64, i64, i64, Option<i64>, i64) = (
+            r.get("attempts"),
+            r.get("rows"),
+            r.get("ended"),
+            r.get("ended_attempt"),
+            r.get("running"),
+        );
+        assert_eq!(
+            ended,
+            1,
+            "job {} ended {ended} times",
+            r.get::<uuid::Uuid, _>("id")
+        );
+        assert_eq!(ended_attempt, Some(attempts));
+        assert_eq!(rows, attempts);
+        assert_eq!(running, 0);
+    }
+    // The killed worker's job: its attempt expired and another worker ended the job.
+    let killed = sqlx::query(
+        "SELECT attempt, worker_id, outcome FROM job_attempts WHERE job_id = $1 ORDER BY attempt",
+    )
+    .bind(killed_job)
+    .fetch_all(&pool)
+    .await
+    .expect("query");
+    let killed: Vec<(i64, String, String)> = killed
+        .iter()
+        .map(|r| (r.get("attempt"), r.get("worker_id"), r.get("outcome")))
+        .collect();
+    let (a, w, o) = &killed[(killed_attempt - 1) as usize];
+    assert_eq!((*a, o.as_str()), (killed_attempt, "expired"), "{killed:?}");
+    assert!(w.starts_with(&killed_prefix));
+    let (_, w_last, o_last) = killed.last().expect("attempts");
+    assert_eq!(o_last, "ended");
+    assert!(!w_last.starts_with(&killed_prefix), "{killed:?}");
+    let workers_used: i64 = sqlx::query(
+        "SELECT count(DISTINCT worker_id) AS n FROM job_attempts WHERE outcome = 'ended'",
+    )
+    .fetch_one(&pool)
+    .await
+    .expect("query")
+    .get("n");
+    assert!(workers_used >= 2, "{workers_used} workers ended jobs");
+
+    // The same sweep on the embedded store gives the same table, bit for bit.
+    let local = spawn_app().await;
+    let r = local.post("/v1/sweeps", &spec.to_string()).await;
+    assert_eq!(r.status().as_u16(), 202);
+    let lid = r.json::<Value>().await.expect("json")["id"]
+        .as_str()
+        .expect("id")
+        .to_string();
+    let ltable = until(&http, &format!("{}/v1/sweeps/{lid}", local.url), 300, |v| {
+        v["done"] == v["points"]
+    })
+    .await;
+    let by_index: HashMap<i64, &Value> = ltable["rows"]
+        .as_array()
+        .expect("rows")
+        .iter()
+        .map(|r| (r["index"].as_i64().expect("index"), r))
+        .collect();
+    for r in rows {
+        let l = by_index[&r["index"].as_i64().expect("index")];
+        assert_eq!(r["values"], l["values"]);
+        // serde_json parses floats exactly (float_roundtrip): equal values are equal bits.
+        assert_eq!(r["metrics"], l["metrics"], "point {}", r["index"]);
+    }
+    local.stop().await;
+    drop(workers);
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_paused_worker_cannot_overwrite_the_attempt_that_replaced_it() {
+    let Some(db) =
+        TestDb::create("a_paused_worker_cannot_overwrite_the_attempt_that_replaced_it").await
+    else {
+        return;
+    };
+    let http = reqwest::Client::new();
+    let pool = db.pool().await;
+    let api_proc = api(&db);
+    let first = worker(&db);
+    // About a second of simulation.
+    let (code, acc) = post(
+        &http,
+        &format!("{}/v1/jobs", api_proc.url),
+        &json!({"duration_s": 25}),
+    )
+    .await;
+    assert_eq!(code, 202);
+    let id = acc["id"].as_str().expect("id").to_string();
+    let (job, attempt) = running_on(&pool, &first).await;
+    assert_eq!((job.to_string(), attempt), (id.clone(), 1));
+    first.signal("STOP");
+    let second = worker(&db);
+    let url = format!("{}/v1/jobs/{id}", api_proc.url);
+    let done = until(&http, &url, 120, is_ended).await;
+    assert_eq!(done["status"], "succeeded");
+    assert_eq!(done["attempts"], 2);
+    let stored = |pool: &sqlx::PgPool| {
+        let pool = pool.clone();
+        async move {
+            let r =
+                sqlx::query("SELECT status, result, finished_ms, attempts FROM jobs WHERE id = $1")
+                    .bind(job)
+                    .fetch_one(&pool)
+                    .await
+                    .expect("query");
+            (
+                r.get::<String, _>("status"),
+                r.get::<Option<String>, _>("result"),
+                r.get::<Option<i64>, _>("finished_ms"),
+                r.get::<i64, _>("attempts"),
+            )
+        }
+    };
+    let before = stored(&pool).await;
+
+    // Resumed, the first worker finds its attempt superseded and discards its end.
+    first.signal("CONT");
+    let metrics = format!("{}/metrics", first.url);
+    let t = Instant::now();
+    loop {
+        let text = http
+            .get(&metrics)
+            .send()
+            .await
+            .expect("metrics")
+            .text()
+            .await
+            .expect("text");
+        if text
+            .lines()
+            .any(|l| l == "seasim_attempts_superseded_total 1")
+        {
+            break;
+        }
+        assert!(
+            t.elapsed().as_secs() < 60,
+            "the resumed worker never gave up its attempt:\n{text}"
+        );
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+    assert_eq!(stored(&pool).await, before);
+    let att: Vec<(i64, String, String)> = sqlx::query(
+        "SELECT attempt, worker_id, outcome FROM job_attempts WHERE job_id = $1 ORDER BY attempt",
+    )
+    .bind(job)
+    .fetch_all(&pool)
+    .await
+    .expect("query")
+    .iter()
+    .map(|r| (r.get("attempt"), r.get("worker_id"), r.get("outcome")))
+    .collect();
+    assert_eq!(att.len(), 2, "{att:?}");
+    assert_eq!((att[0].0, att[0].2.as_str()), (1, "expired"));
+    assert!(att[0].1.starts_with(&first.worker_prefix()));
+    assert_eq!((att[1].0, att[1].2.as_str()), (2, "ended"));
+    assert!(att[1].1.starts_with(&second.worker_prefix()));
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn cancel_through_the_api_stops_a_job_in_a_worker_process() {
+    let Some(db) = TestDb::create("cancel_through_the_api_stops_a_job_in_a_worker_process").await
+    else {
+        return;
+    };
+    let http = reqwest::Client::new();
+    let pool = db.pool().await;
+    let api_proc = api(&db);
+    let w = worker(&db);
+    let (_, acc) = post(
+        &http,
+        &format!("{}/v1/jobs", api_proc.url),
+        &json!({"duration_s": 600}),
+    )
+    .await;
+    let id = acc["id"].as_str().expect("id").to_string();
+    running_on(&pool, &w).await;
+    let asked = Instant::now();
+    let r = http
+        .delete(format!("{}/v1/jobs/{id}", api_proc.url))
+        .send()
+        .await
+        .expect("delete");
+    assert_eq!(r.status().as_u16(), 202);
+    let done = until(
+        &http,
+        &format!("{}/v1/jobs/{id}", api_proc.url),
+        60,
+        is_ended,
+    )
+    .await;
+    eprintln!(
+        "cancel reached the worker and ended the job in {:?}",
+        asked.elapsed()
+    );
+    assert_eq!(done["status"], "cancelled");
+    assert!(done["result"]["end_time_s"].as_f64().expect("end time") < 600.0);
+    let outcome: String = sqlx::query("SELECT outcome FROM job_attempts WHERE job_id = $1")
+        .bind(uuid::Uuid::parse_str(&id).expect("uuid"))
+        .fetch_one(&pool)
+        .await
+        .expect("query")
+        .get("outcome");
+    assert_eq!(
+        outcome, "ended",
+        "the worker itself stored the cancelled end"
+    );
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_websocket_on_the_api_streams_a_job_running_in_a_worker_process() {
+    let Some(db) =
+        TestDb::create("a_websocket_on_the_api_streams_a_job_running_in_a_worker_process").await
+    else {
+        return;
+    };
+    let http = reqwest::Client::new();
+    let api_proc = api(&db);
+    let _w = worker(&db);
+    let (_, acc) = post(
+        &http,
+        &format!("{}/v1/jobs", api_proc.url),
+        &json!({"duration_s": 20}),
+    )
+    .await;
+    let id = acc["id"].as_str().expect("id").to_string();
+    let ws_url = format!("{}/v1/jobs/{id}/stream", api_proc.url.replace("http", "ws"));
+    let (mut ws, _) = tokio_tungstenite::connect_async(&ws_url).await.expect("ws");
+    let mut msgs = Vec::new();
+    while let Some(m) = ws.next().await {
+        let m = m.expect("message");
+        if m.is_text() {
+            msgs.push(serde_json::from_str::<Value>(m.to_text().expect("text")).expect("json"));
+        }
+    }
+    let count = |k: &str| msgs.iter().filter(|m| m["type"] == k).count();
+    assert_eq!(
+        msgs.first().map(|m| m["type"].clone()),
+        Some(json!("state"))
+    );
+    assert!(
+        count("progress") >= 3,
+        "{} progress messages",
+        count("progress")
+    );
+    assert!(count("sample") >= 10, "{} samples", count("sample"));
+    let times: Vec<f64> = msgs
+        .iter()
+        .filter(|m| m["type"] == "sample")
+        .map(|m| m["t"].as_f64().expect("t"))
+        .collect();
+    assert!(
+        times.windows(2).all(|w| w[1] > w[0]),
+        "samples in time order"
+    );
+    let fin = msgs.last().expect("final");
+    assert_eq!(fin["type"], "final");
+    assert_eq!(fin["status"], "succeeded");
+    let job = get(&http, &format!("{}/v1/jobs/{id}", api_proc.url)).await;
+    assert_eq!(fin["result"], job["result"]);
+}
