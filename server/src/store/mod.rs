@@ -87,11 +87,26 @@ impl JobStatus {
         Self::ALL.into_iter().find(|x| x.as_str() == s)
     }
 
+    /// Parse a status word read back from a store.
+    pub fn stored(s: &str) -> StoreResult<Self> {
+        Self::parse(s).ok_or_else(|| StoreError(format!("bad status {s}")))
+    }
+
     /// Whether the job has ended.
     pub fn is_final(self) -> bool {
         !matches!(self, JobStatus::Queued | JobStatus::Running)
     }
 }
+
+/// The `(status, count)` rows of a `GROUP BY status` as job counts.
+pub fn status_counts(rows: Vec<(String, i64)>) -> StoreResult<Vec<(JobStatus, i64)>> {
+    rows.into_iter()
+        .map(|(s, n)| Ok((JobStatus::stored(&s)?, n)))
+        .collect()
+}
+
+/// The columns of [`AttemptRecord`], for `SELECT`.
+pub const ATTEMPT_COLS: &str = "attempt, worker_id, started_ms, ended_ms, outcome";
 
 /// A job to insert.
 #[derive(Debug, Clone)]
@@ -180,12 +195,24 @@ pub struct Reaped {
     pub cancelled: u64,
 }
 
+impl Reaped {
+    /// Count reaped jobs by the status the reaping gave them (`queued` or `cancelled`).
+    pub fn from_statuses(statuses: &[String]) -> Self {
+        let cancelled = statuses.iter().filter(|s| *s == "cancelled").count() as u64;
+        Self {
+            requeued: statuses.len() as u64 - cancelled,
+            cancelled,
+        }
+    }
+}
+
 /// One row of `job_attempts`.
-#[derive(Debug, Clone, PartialEq, Eq)]
+#[derive(Debug, Clone, PartialEq, Eq, sqlx::FromRow)]
 pub struct AttemptRecord {
     /// Attempt number.
     pub attempt: i64,
     /// Who ran it.
+    #[sqlx(rename = "worker_id")]
     pub worker: String,
     /// Start (ms since the Unix epoch).
     pub started_ms: i64,

@@ -12,8 +12,9 @@
 //!   job's live messages (see [`crate::relay`]).
 
 use super::{
-    AttemptRecord, Beat, Claimed, Completion, JobRecord, JobStatus, Lease, ListFilter, NewJob,
-    NewSweep, Reaped, Store, StoreError, StoreResult, SweepPointRecord, SweepRecord,
+    ATTEMPT_COLS, AttemptRecord, Beat, Claimed, Completion, JobRecord, JobStatus, Lease,
+    ListFilter, NewJob, NewSweep, Reaped, Store, StoreError, StoreResult, SweepPointRecord,
+    SweepRecord, status_counts,
 };
 use crate::live::LiveMsg;
 use async_trait::async_trait;
@@ -70,8 +71,7 @@ fn job_row(r: &PgRow) -> StoreResult<JobRecord> {
     Ok(JobRecord {
         id: r.try_get("id")?,
         seq: r.try_get("seq")?,
-        status: JobStatus::parse(&status)
-            .ok_or_else(|| StoreError(format!("bad status {status}")))?,
+        status: JobStatus::stored(&status)?,
         name: r.try_get("name")?,
         scenario: r.try_get("scenario")?,
         sweep_id: r.try_get("sweep_id")?,
@@ -393,15 +393,11 @@ impl Store for PgStore {
         .bind(self.origin)
         .fetch_all(&self.pool)
         .await?;
-        let mut reaped = Reaped::default();
-        for r in &rows {
-            if r.try_get::<&str, _>("status")? == "cancelled" {
-                reaped.cancelled += 1;
-            } else {
-                reaped.requeued += 1;
-            }
-        }
-        Ok(reaped)
+        let statuses = rows
+            .iter()
+            .map(|r| r.try_get::<String, _>("status"))
+            .collect::<Result<Vec<_>, _>>()?;
+        Ok(Reaped::from_statuses(&statuses))
     }
 
     async fn cancel_queued(&self, id: Uuid, now_ms: i64) -> StoreResult<bool> {
@@ -432,24 +428,12 @@ impl Store for PgStore {
     }
 
     async fn attempts(&self, id: Uuid) -> StoreResult<Vec<AttemptRecord>> {
-        sqlx::query(
-            "SELECT attempt, worker_id, started_ms, ended_ms, outcome FROM job_attempts \
-             WHERE job_id = $1 ORDER BY attempt",
-        )
+        Ok(sqlx::query_as(&format!(
+            "SELECT {ATTEMPT_COLS} FROM job_attempts WHERE job_id = $1 ORDER BY attempt"
+        ))
         .bind(id)
         .fetch_all(&self.pool)
-        .await?
-        .iter()
-        .map(|r| {
-            Ok(AttemptRecord {
-                attempt: r.try_get("attempt")?,
-                worker: r.try_get("worker_id")?,
-                started_ms: r.try_get("started_ms")?,
-                ended_ms: r.try_get("ended_ms")?,
-                outcome: r.try_get("outcome")?,
-            })
-        })
-        .collect()
+        .await?)
     }
 
     async fn get_trace(&self, id: Uuid) -> StoreResult<Option<Vec<u8>>> {
@@ -461,19 +445,11 @@ impl Store for PgStore {
     }
 
     async fn count_by_status(&self) -> StoreResult<Vec<(JobStatus, i64)>> {
-        sqlx::query("SELECT status, COUNT(*) AS n FROM jobs GROUP BY status")
-            .fetch_all(&self.pool)
-            .await?
-            .iter()
-            .map(|r| {
-                let s: String = r.try_get("status")?;
-                let n: i64 = r.try_get("n")?;
-                Ok((
-                    JobStatus::parse(&s).ok_or_else(|| StoreError(format!("bad status {s}")))?,
-                    n,
-                ))
-            })
-            .collect()
+        status_counts(
+            sqlx::query_as("SELECT status, COUNT(*) FROM jobs GROUP BY status")
+                .fetch_all(&self.pool)
+                .await?,
+        )
     }
 
     async fn get_sweep(&self, id: Uuid) -> StoreResult<Option<SweepRecord>> {

@@ -1,8 +1,9 @@
 //! The embedded default store: one SQLite file (WAL mode) through sqlx.
 
 use super::{
-    AttemptRecord, Beat, Claimed, Completion, JobRecord, JobStatus, Lease, ListFilter, NewJob,
-    NewSweep, Reaped, Store, StoreError, StoreResult, SweepPointRecord, SweepRecord,
+    ATTEMPT_COLS, AttemptRecord, Beat, Claimed, Completion, JobRecord, JobStatus, Lease,
+    ListFilter, NewJob, NewSweep, Reaped, Store, StoreError, StoreResult, SweepPointRecord,
+    SweepRecord, status_counts,
 };
 use crate::state::now_ms;
 use async_trait::async_trait;
@@ -131,8 +132,7 @@ fn job_row(r: &sqlx::sqlite::SqliteRow) -> StoreResult<JobRecord> {
     Ok(JobRecord {
         id: uuid(r.try_get::<&str, _>("id")?)?,
         seq: r.try_get("seq")?,
-        status: JobStatus::parse(&status)
-            .ok_or_else(|| StoreError(format!("bad status {status}")))?,
+        status: JobStatus::stored(&status)?,
         name: r.try_get("name")?,
         scenario: r.try_get("scenario")?,
         sweep_id: sweep.as_deref().map(uuid).transpose()?,
@@ -461,15 +461,11 @@ impl Store for SqliteStore {
         // After the trigger, which marks a cancelled job's attempt `ended`.
         end_attempts(&mut tx, &ended, "expired").await?;
         tx.commit().await?;
-        let mut reaped = Reaped::default();
-        for r in &rows {
-            if r.try_get::<&str, _>("status")? == "cancelled" {
-                reaped.cancelled += 1;
-            } else {
-                reaped.requeued += 1;
-            }
-        }
-        Ok(reaped)
+        let statuses = rows
+            .iter()
+            .map(|r| r.try_get::<String, _>("status"))
+            .collect::<Result<Vec<_>, _>>()?;
+        Ok(Reaped::from_statuses(&statuses))
     }
 
     async fn cancel_queued(&self, id: Uuid, now_ms: i64) -> StoreResult<bool> {
@@ -493,24 +489,12 @@ impl Store for SqliteStore {
     }
 
     async fn attempts(&self, id: Uuid) -> StoreResult<Vec<AttemptRecord>> {
-        sqlx::query(
-            "SELECT attempt, worker_id, started_ms, ended_ms, outcome FROM job_attempts \
-             WHERE job_id = ? ORDER BY attempt",
-        )
+        Ok(sqlx::query_as(&format!(
+            "SELECT {ATTEMPT_COLS} FROM job_attempts WHERE job_id = ? ORDER BY attempt"
+        ))
         .bind(id.to_string())
         .fetch_all(&self.read)
-        .await?
-        .iter()
-        .map(|r| {
-            Ok(AttemptRecord {
-                attempt: r.try_get("attempt")?,
-                worker: r.try_get("worker_id")?,
-                started_ms: r.try_get("started_ms")?,
-                ended_ms: r.try_get("ended_ms")?,
-                outcome: r.try_get("outcome")?,
-            })
-        })
-        .collect()
+        .await?)
     }
 
     async fn get_trace(&self, id: Uuid) -> StoreResult<Option<Vec<u8>>> {
@@ -522,19 +506,11 @@ impl Store for SqliteStore {
     }
 
     async fn count_by_status(&self) -> StoreResult<Vec<(JobStatus, i64)>> {
-        let rows = sqlx::query("SELECT status, COUNT(*) AS n FROM jobs GROUP BY status")
-            .fetch_all(&self.read)
-            .await?;
-        rows.iter()
-            .map(|r| {
-                let s: String = r.try_get("status")?;
-                let n: i64 = r.try_get("n")?;
-                Ok((
-                    JobStatus::parse(&s).ok_or_else(|| StoreError(format!("bad status {s}")))?,
-                    n,
-                ))
-            })
-            .collect()
+        status_counts(
+            sqlx::query_as("SELECT status, COUNT(*) FROM jobs GROUP BY status")
+                .fetch_all(&self.read)
+                .await?,
+        )
     }
 
     async fn get_sweep(&self, id: Uuid) -> StoreResult<Option<SweepRecord>> {
