@@ -7,9 +7,11 @@
 //! 2. PostgreSQL, one worker: an `--role api` process and one `--role worker --workers 1`;
 //! 3. PostgreSQL, two workers: the same with two worker processes.
 //!
+//! The engine alone, on one and on two threads in this process, gives the simulations' own cost
+//! and the speedup two simulations get from this machine's cores at all.
+//!
 //! A run's wall time is from the sweep's `created_ms` to the last job's `finished_ms` (both read
-//! back through the API), so the sparse polling that waits for the end does not count. The engine
-//! alone (N runs in this process, one thread) is the reference for the simulation's own cost.
+//! back through the API), so the sparse polling that waits for the end does not count.
 //! Reported: per-job wall time of each run, the PostgreSQL path's per-job overhead against the
 //! embedded one (run 2 - run 1; target < 5 ms) and the two-worker speedup (run 2 / run 3; target
 //! >= 1.8). Targets are reported, not enforced.
@@ -180,18 +182,43 @@ async fn pg_run(admin: &str, workers: usize, spec: &Value, jobs: usize) -> Bench
     result
 }
 
-/// The same points run by the engine in this process, one after another.
-fn engine_alone(jobs: usize, duration_s: f64) -> BenchResult<f64> {
+/// The same points run by the engine in this process on `threads` threads, each taking the next
+/// point: the simulations' own cost, and (two threads against one) how far this machine's cores
+/// let simulations scale at all.
+fn engine_alone(jobs: usize, duration_s: f64, threads: usize) -> BenchResult<f64> {
+    let scenarios = (0..jobs)
+        .map(|k| {
+            let k2 = 1.0 + 29.0 * k as f64 / (jobs.max(2) - 1) as f64;
+            let text = json!({"duration_s": duration_s, "gains": {"k2": k2}}).to_string();
+            seasim_api::parse_scenario(&text)
+                .map_err(|e| e.to_string())?
+                .compile()
+                .map_err(|e| e.to_string())
+        })
+        .collect::<BenchResult<Vec<_>>>()?;
+    let next = std::sync::atomic::AtomicUsize::new(0);
     let t = Instant::now();
-    for k in 0..jobs {
-        let k2 = 1.0 + 29.0 * k as f64 / (jobs.max(2) - 1) as f64;
-        let text = json!({"duration_s": duration_s, "gains": {"k2": k2}}).to_string();
-        let c = seasim_api::parse_scenario(&text)
-            .map_err(|e| e.to_string())?
-            .compile()
-            .map_err(|e| e.to_string())?;
-        sim_engine::simulate(&c.scenario, &mut ()).map_err(|e| e.to_string())?;
-    }
+    std::thread::scope(|s| {
+        let runs: Vec<_> = (0..threads)
+            .map(|_| {
+                s.spawn(|| -> BenchResult<()> {
+                    loop {
+                        let k = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                        let Some(c) = scenarios.get(k) else {
+                            return Ok(());
+                        };
+                        sim_engine::simulate(&c.scenario, &mut ()).map_err(|e| e.to_string())?;
+                    }
+                })
+            })
+            .collect();
+        runs.into_iter()
+            .map(|r| {
+                r.join()
+                    .map_err(|_| "an engine thread panicked".to_string())?
+            })
+            .collect::<BenchResult<Vec<()>>>()
+    })?;
     Ok(t.elapsed().as_secs_f64())
 }
 
@@ -201,8 +228,9 @@ async fn run() -> BenchResult<Value> {
     let admin = std::env::var("SEASIM_BENCH_DATABASE_URL")
         .unwrap_or_else(|_| "postgres://postgres@127.0.0.1:5432/test".into());
     let spec = sweep_spec(jobs, duration_s);
-    let engine = engine_alone(jobs, duration_s)?;
-    eprintln!("team: engine alone {engine:.2} s");
+    let engine = engine_alone(jobs, duration_s, 1)?;
+    let engine2 = engine_alone(jobs, duration_s, 2)?;
+    eprintln!("team: engine alone {engine:.2} s on one thread, {engine2:.2} s on two");
 
     let dir = tempfile::tempdir().map_err(|e| e.to_string())?;
     let data = dir.path().to_string_lossy().into_owned();
@@ -224,6 +252,7 @@ async fn run() -> BenchResult<Value> {
         "duration_s": duration_s,
         "per_job_ms": {
             "engine_alone": per_job(engine),
+            "engine_alone_2_threads": per_job(engine2),
             "embedded_1_worker": per_job(embedded),
             "postgres_1_worker": per_job(pg1),
             "postgres_2_workers": per_job(pg2),
@@ -232,6 +261,7 @@ async fn run() -> BenchResult<Value> {
         "overhead_target_ms": OVERHEAD_TARGET_MS,
         "overhead_met": overhead < OVERHEAD_TARGET_MS,
         "speedup_2_workers": speedup,
+        "speedup_engine_alone_2_threads": engine / engine2,
         "speedup_target": SPEEDUP_TARGET,
         "speedup_met": speedup >= SPEEDUP_TARGET,
     }))

@@ -221,3 +221,45 @@ impl Config {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn api_and_worker_roles_need_a_postgres_url() {
+        let mut c = Config::local(PathBuf::from("d"));
+        assert_eq!(c.validate(), Ok(()));
+        for role in [Role::Api, Role::Worker] {
+            c.role = role;
+            let e = c.validate().expect_err("refused without a URL");
+            assert!(
+                e.starts_with(&format!(
+                    "--role {} needs a PostgreSQL store",
+                    role.as_str()
+                )),
+                "{e}"
+            );
+            c.database_url = Some("sqlite://x.db".into());
+            let e = c.validate().expect_err("refused with a SQLite URL");
+            assert!(e.contains("must be a postgres:// URL"), "{e}");
+            c.database_url = Some("postgres://u@h/db".into());
+            assert_eq!(c.validate(), Ok(()));
+            c.database_url = None;
+        }
+        c.role = Role::All;
+        c.lease_s = 0.5;
+        assert!(c.validate().expect_err("short lease").contains("--lease-s"));
+    }
+
+    #[test]
+    fn an_api_process_runs_no_workers() {
+        let mut c = Config::local(PathBuf::from("d"));
+        c.workers = Some(3);
+        assert_eq!(c.worker_count(), 3);
+        c.role = Role::Api;
+        assert_eq!(c.worker_count(), 0);
+        c.role = Role::Worker;
+        assert_eq!(c.worker_count(), 3);
+    }
+}

@@ -7,7 +7,7 @@ mod common;
 use common::pg::TestDb;
 use seasim_server::store::postgres::PgStore;
 use seasim_server::store::sqlite::SqliteStore;
-use seasim_server::store::{Completion, JobStatus, NewJob, Reaped, Store};
+use seasim_server::store::{Completion, JobStatus, Lease, NewJob, Reaped, Store};
 use std::sync::Arc;
 use std::time::Duration;
 use uuid::Uuid;

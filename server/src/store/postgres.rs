@@ -10,6 +10,15 @@
 //! - [`JOBS_CHANNEL`]: jobs were queued (idle workers wake and claim);
 //! - [`LIVE_CHANNEL`]: a job ended ([`LiveNote::ended`]), and, from workers, batches of a running
 //!   job's live messages (see [`crate::relay`]).
+//!
+//! Submissions commit durably: a `202` means the job survives a crash of the database. The writes
+//! of attempts commit asynchronously (`synchronous_commit = off`), so a worker does not wait for
+//! a WAL flush between two jobs. A database crash can lose their last fraction of a second, which
+//! only rewinds jobs: a lost claim leaves its job queued (to be claimed again, by the same attempt
+//! number but another lease), a lost end leaves it running until its lease expires and it runs
+//! again. Every write of an attempt is fenced by its attempt number *and* its worker id, so an
+//! attempt whose claim was lost cannot write over the attempt that replaced it, and each job's end
+//! is still recorded once.
 
 use super::{
     ATTEMPT_COLS, AttemptRecord, Beat, Claimed, Completion, JobRecord, JobStatus, Lease,
@@ -55,6 +64,9 @@ pub struct LiveNote {
 #[derive(Debug, Clone)]
 pub struct PgStore {
     pool: PgPool,
+    /// For the writes of attempts (claims, heartbeats, ends, releases, reaping), which commit
+    /// without waiting for the WAL flush: see the module docs.
+    attempts_pool: PgPool,
     /// This process's id in [`LiveNote::from`].
     origin: Uuid,
 }
@@ -93,11 +105,17 @@ impl PgStore {
         let pool = PgPoolOptions::new()
             .max_connections(16)
             .acquire_timeout(Duration::from_secs(10))
-            .connect_with(opts)
+            .connect_with(opts.clone())
             .await?;
         MIGRATOR.run(&pool).await?;
+        let attempts_pool = PgPoolOptions::new()
+            .max_connections(8)
+            .acquire_timeout(Duration::from_secs(10))
+            .connect_with(opts.options([("synchronous_commit", "off")]))
+            .await?;
         Ok(Self {
             pool,
+            attempts_pool,
             origin: Uuid::new_v4(),
         })
     }
@@ -267,7 +285,7 @@ impl Store for PgStore {
         ))
         .bind(worker)
         .bind(lease_ms)
-        .fetch_optional(&self.pool)
+        .fetch_optional(&self.attempts_pool)
         .await?;
         let Some(job) = row.as_ref().map(job_row).transpose()? else {
             return Ok(None);
@@ -283,13 +301,15 @@ impl Store for PgStore {
     async fn heartbeat(&self, lease: &Lease, lease_ms: i64, progress: f64) -> StoreResult<Beat> {
         let row = sqlx::query(&format!(
             "UPDATE jobs SET lease_expires_ms = {DB_NOW_MS} + $1, progress = $2 \
-             WHERE id = $3 AND attempts = $4 AND status = 'running' RETURNING cancel_requested"
+             WHERE id = $3 AND attempts = $4 AND lease_worker = $5 AND status = 'running' \
+             RETURNING cancel_requested"
         ))
         .bind(lease_ms)
         .bind(progress)
         .bind(lease.job_id)
         .bind(lease.attempt)
-        .fetch_optional(&self.pool)
+        .bind(&lease.worker)
+        .fetch_optional(&self.attempts_pool)
         .await?;
         Ok(match row {
             Some(r) => Beat {
@@ -310,7 +330,8 @@ impl Store for PgStore {
             "WITH done AS ( \
                UPDATE jobs SET status = $3, result = $4, error = $5, finished_ms = $6, \
                  lease_worker = NULL, lease_expires_ms = NULL, progress = 1 \
-               WHERE id = $1 AND attempts = $2 AND status = 'running' RETURNING id \
+               WHERE id = $1 AND attempts = $2 AND lease_worker = $10 AND status = 'running' \
+               RETURNING id \
              ), attempt AS ( \
                UPDATE job_attempts SET ended_ms = $6, outcome = 'ended' \
                WHERE job_id = $1 AND attempt = $2 AND EXISTS (SELECT 1 FROM done) \
@@ -333,7 +354,8 @@ impl Store for PgStore {
         .bind(c.trace)
         .bind(LIVE_CHANNEL)
         .bind(self.ended_note(lease.job_id)?)
-        .fetch_one(&self.pool)
+        .bind(&lease.worker)
+        .fetch_one(&self.attempts_pool)
         .await?;
         Ok(row.try_get::<i64, _>("n")? == 1)
     }
@@ -343,7 +365,8 @@ impl Store for PgStore {
             "WITH r AS ( \
                UPDATE jobs SET status = 'queued', lease_worker = NULL, lease_expires_ms = NULL, \
                  progress = 0 \
-               WHERE id = $1 AND attempts = $2 AND status = 'running' RETURNING id \
+               WHERE id = $1 AND attempts = $2 AND lease_worker = $4 AND status = 'running' \
+               RETURNING id \
              ), attempt AS ( \
                UPDATE job_attempts SET ended_ms = {DB_NOW_MS}, outcome = 'released' \
                WHERE job_id = $1 AND attempt = $2 AND EXISTS (SELECT 1 FROM r) \
@@ -353,7 +376,8 @@ impl Store for PgStore {
         .bind(lease.job_id)
         .bind(lease.attempt)
         .bind(JOBS_CHANNEL)
-        .fetch_one(&self.pool)
+        .bind(&lease.worker)
+        .fetch_one(&self.attempts_pool)
         .await?;
         Ok(row.try_get::<i64, _>("n")? == 1)
     }
@@ -391,7 +415,7 @@ impl Store for PgStore {
         .bind(LIVE_CHANNEL)
         .bind(JOBS_CHANNEL)
         .bind(self.origin)
-        .fetch_all(&self.pool)
+        .fetch_all(&self.attempts_pool)
         .await?;
         let statuses = rows
             .iter()

@@ -339,12 +339,14 @@ impl Store for SqliteStore {
     async fn heartbeat(&self, lease: &Lease, lease_ms: i64, progress: f64) -> StoreResult<Beat> {
         let row = sqlx::query(
             "UPDATE jobs SET lease_expires_ms = ?, progress = ? \
-             WHERE id = ? AND attempts = ? AND status = 'running' RETURNING cancel_requested",
+             WHERE id = ? AND attempts = ? AND lease_worker = ? AND status = 'running' \
+             RETURNING cancel_requested",
         )
         .bind(now_ms() + lease_ms)
         .bind(progress)
         .bind(lease.job_id.to_string())
         .bind(lease.attempt)
+        .bind(&lease.worker)
         .fetch_optional(&self.write)
         .await?;
         Ok(match row {
@@ -366,8 +368,8 @@ impl Store for SqliteStore {
         // ended has its trace; a crash between the two leaves the job `running`, to be run again,
         // and its new end replaces the trace (or removes it, for an end without one).
         let id = lease.job_id.to_string();
-        const HELD: &str =
-            "EXISTS (SELECT 1 FROM jobs WHERE id = ? AND attempts = ? AND status = 'running')";
+        const HELD: &str = "EXISTS (SELECT 1 FROM jobs WHERE id = ? AND attempts = ? AND lease_worker = ? \
+             AND status = 'running')";
         match c.trace {
             Some(t) => {
                 sqlx::query(&format!(
@@ -377,6 +379,7 @@ impl Store for SqliteStore {
                 .bind(t)
                 .bind(&id)
                 .bind(lease.attempt)
+                .bind(&lease.worker)
                 .execute(&self.write)
                 .await?;
             }
@@ -385,6 +388,7 @@ impl Store for SqliteStore {
                     .bind(&id)
                     .bind(&id)
                     .bind(lease.attempt)
+                    .bind(&lease.worker)
                     .execute(&self.write)
                     .await?;
             }
@@ -393,7 +397,7 @@ impl Store for SqliteStore {
         let r = sqlx::query(
             "UPDATE jobs SET status = ?, result = ?, error = ?, finished_ms = ?, \
              lease_worker = NULL, lease_expires_ms = NULL, progress = 1 \
-             WHERE id = ? AND attempts = ? AND status = 'running'",
+             WHERE id = ? AND attempts = ? AND lease_worker = ? AND status = 'running'",
         )
         .bind(c.status.as_str())
         .bind(c.result)
@@ -401,6 +405,7 @@ impl Store for SqliteStore {
         .bind(c.finished_ms)
         .bind(&id)
         .bind(lease.attempt)
+        .bind(&lease.worker)
         .execute(&self.write)
         .await?;
         Ok(r.rows_affected() == 1)
@@ -410,10 +415,11 @@ impl Store for SqliteStore {
         let mut tx = self.write.begin().await?;
         let r = sqlx::query(
             "UPDATE jobs SET status = 'queued', lease_worker = NULL, lease_expires_ms = NULL, \
-             progress = 0 WHERE id = ? AND attempts = ? AND status = 'running'",
+             progress = 0 WHERE id = ? AND attempts = ? AND lease_worker = ? AND status = 'running'",
         )
         .bind(lease.job_id.to_string())
         .bind(lease.attempt)
+        .bind(&lease.worker)
         .execute(&mut *tx)
         .await?;
         let held = r.rows_affected() == 1;
