@@ -71,6 +71,25 @@ async fn contract(store: Arc<dyn Store>) {
             .await
             .expect("complete")
     );
+    // The right attempt number from another worker (a claim the database lost and gave again).
+    let forged = Lease {
+        worker: "x".into(),
+        ..b.lease.clone()
+    };
+    assert!(
+        !store
+            .heartbeat(&forged, 60_000, 0.5)
+            .await
+            .expect("beat")
+            .held
+    );
+    assert!(
+        !store
+            .complete(&forged, &end("from x", &[3, 3]))
+            .await
+            .expect("complete")
+    );
+    assert!(!store.release(&forged).await.expect("release"));
     let rec = store.get_job(j.id).await.expect("get").expect("job");
     assert_eq!(
         (rec.status, rec.result.as_deref()),
