@@ -92,9 +92,16 @@ fn cors(origins: &[String]) -> CorsLayer {
     }
 }
 
-/// Constant-time comparison, so the token cannot be guessed byte by byte from timings.
-fn same(a: &[u8], b: &[u8]) -> bool {
-    a.len() == b.len() && a.iter().zip(b).fold(0u8, |acc, (x, y)| acc | (x ^ y)) == 0
+/// Whether two tokens are equal, in time independent of both: their SHA-256 digests (fixed
+/// length, whatever the tokens' lengths) are compared byte by byte without stopping early, so
+/// timings reveal neither the token's bytes nor its length.
+pub fn same_token(given: &[u8], token: &[u8]) -> bool {
+    use sha2::{Digest, Sha256};
+    let (a, b) = (Sha256::digest(given), Sha256::digest(token));
+    a.iter()
+        .zip(b.iter())
+        .fold(0u8, |acc, (x, y)| acc | (x ^ y))
+        == 0
 }
 
 async fn auth(State(state): State<AppState>, req: Request, next: Next) -> Response {
@@ -104,7 +111,7 @@ async fn auth(State(state): State<AppState>, req: Request, next: Next) -> Respon
             .get(header::AUTHORIZATION)
             .and_then(|v| v.to_str().ok())
             .and_then(|v| v.strip_prefix("Bearer "));
-        if !given.is_some_and(|g| same(g.as_bytes(), token.as_bytes())) {
+        if !given.is_some_and(|g| same_token(g.as_bytes(), token.as_bytes())) {
             return AppError::Unauthorized.into_response();
         }
     }
@@ -126,6 +133,26 @@ async fn record_latency(State(state): State<AppState>, req: Request, next: Next)
         t.elapsed().as_secs_f64(),
     );
     resp
+}
+
+/// Whether a request's `Origin` may open a WebSocket: no `Origin` (not a browser), the server's own
+/// origin (the `Host` it was reached at), or one allowed by `--cors-origins`. Browsers do not apply
+/// CORS to WebSocket upgrades, so without this check any page a user visits could read a job's
+/// stream.
+pub fn origin_allowed(origin: Option<&str>, host: Option<&str>, allowed: &[String]) -> bool {
+    let Some(origin) = origin else {
+        return true;
+    };
+    if allowed
+        .iter()
+        .any(|o| o.trim() == "*" || o.trim() == origin)
+    {
+        return true;
+    }
+    let origin_host = origin
+        .strip_prefix("http://")
+        .or_else(|| origin.strip_prefix("https://"));
+    matches!((origin_host, host), (Some(o), Some(h)) if o.eq_ignore_ascii_case(h))
 }
 
 /// A server that runs until [`RunningServer::shutdown`].
@@ -345,5 +372,41 @@ impl RunningServer {
         for b in self.background {
             b.abort();
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn tokens_compare_by_digest() {
+        assert!(same_token(b"s3cret", b"s3cret"));
+        for wrong in [&b""[..], b"s3cre", b"s3crets", b"S3cret", b"s3cret\0"] {
+            assert!(!same_token(wrong, b"s3cret"), "{wrong:?}");
+        }
+    }
+
+    #[test]
+    fn origins() {
+        let allowed = vec!["https://ok.example".to_string()];
+        assert!(origin_allowed(None, Some("h:1"), &allowed));
+        assert!(origin_allowed(
+            Some("https://ok.example"),
+            Some("h:1"),
+            &allowed
+        ));
+        assert!(origin_allowed(Some("http://h:1"), Some("h:1"), &allowed));
+        assert!(!origin_allowed(Some("http://h:2"), Some("h:1"), &allowed));
+        assert!(!origin_allowed(
+            Some("https://evil.example"),
+            Some("h:1"),
+            &allowed
+        ));
+        assert!(origin_allowed(
+            Some("https://any"),
+            None,
+            &["*".to_string()]
+        ));
     }
 }

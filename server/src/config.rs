@@ -156,11 +156,38 @@ impl Config {
                 self.role.as_str()
             ));
         }
-        if !(self.lease_s.is_finite() && (1.0..=3600.0).contains(&self.lease_s)) {
-            return Err(format!(
-                "--lease-s must be between 1 and 3600 s, got {}",
-                self.lease_s
-            ));
+        let seconds = [
+            ("--lease-s", self.lease_s, 1.0, 3600.0),
+            ("--max-duration-s", self.max_duration_s, 1e-6, 3600.0),
+            ("--max-wall-s", self.max_wall_s, 1e-3, 1e7),
+            ("--request-timeout-s", self.request_timeout_s, 1e-3, 1e6),
+        ];
+        for (flag, v, lo, hi) in seconds {
+            if !(v.is_finite() && (lo..=hi).contains(&v)) {
+                return Err(format!("{flag} must be between {lo} and {hi} s, got {v}"));
+            }
+        }
+        let counts = [
+            ("--queue-size", self.queue_size as u64, 1, 10_000_000),
+            ("--max-steps", self.max_steps, 1, u64::MAX),
+            ("--body-limit", self.body_limit as u64, 1024, 1 << 30),
+            ("--workers", self.workers.unwrap_or(1) as u64, 1, 1024),
+        ];
+        for (flag, v, lo, hi) in counts {
+            if !(lo..=hi).contains(&v) {
+                return Err(format!("{flag} must be between {lo} and {hi}, got {v}"));
+            }
+        }
+        if self.token.as_deref().is_some_and(|t| t.trim().is_empty()) {
+            return Err("--token / SEASIM_TOKEN is set but empty".into());
+        }
+        for o in &self.cors_origins {
+            let o = o.trim();
+            if o != "*" && !(o.starts_with("http://") || o.starts_with("https://")) {
+                return Err(format!(
+                    "--cors-origins: `{o}` is not `*` or an origin like https://host:port"
+                ));
+            }
         }
         Ok(())
     }
@@ -250,6 +277,29 @@ mod tests {
         c.role = Role::All;
         c.lease_s = 0.5;
         assert!(c.validate().expect_err("short lease").contains("--lease-s"));
+    }
+
+    /// A flag and a way to give it a bad value.
+    type Spoil = (&'static str, fn(&mut Config));
+
+    #[test]
+    fn every_value_is_checked_at_start() {
+        let cases: [Spoil; 8] = [
+            ("--max-wall-s", |c| c.max_wall_s = -1.0),
+            ("--max-wall-s", |c| c.max_wall_s = f64::NAN),
+            ("--max-wall-s", |c| c.max_wall_s = 1e300),
+            ("--request-timeout-s", |c| c.request_timeout_s = 0.0),
+            ("--queue-size", |c| c.queue_size = 0),
+            ("--workers", |c| c.workers = Some(0)),
+            ("--token", |c| c.token = Some(" ".into())),
+            ("--cors-origins", |c| c.cors_origins = vec!["evil".into()]),
+        ];
+        for (flag, spoil) in cases {
+            let mut c = Config::local(PathBuf::from("d"));
+            spoil(&mut c);
+            let e = c.validate().expect_err("refused");
+            assert!(e.starts_with(flag), "{flag}: {e}");
+        }
     }
 
     #[test]

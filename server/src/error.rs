@@ -47,6 +47,12 @@ pub enum AppError {
         /// The limit (bytes).
         limit: usize,
     },
+    /// A request body that is not `application/json`: 415.
+    #[error("the body must be application/json, got {0}")]
+    UnsupportedMediaType(String),
+    /// A WebSocket upgrade from a page whose origin is not allowed: 403.
+    #[error("origin {0} is not allowed (see --cors-origins)")]
+    ForbiddenOrigin(String),
     /// Missing or wrong bearer token: 401.
     #[error("missing or invalid bearer token")]
     Unauthorized,
@@ -83,6 +89,8 @@ impl AppError {
             AppError::QueueFull { .. } => StatusCode::TOO_MANY_REQUESTS,
             AppError::TooLarge { .. } => StatusCode::PAYLOAD_TOO_LARGE,
             AppError::Unauthorized => StatusCode::UNAUTHORIZED,
+            AppError::UnsupportedMediaType(_) => StatusCode::UNSUPPORTED_MEDIA_TYPE,
+            AppError::ForbiddenOrigin(_) => StatusCode::FORBIDDEN,
             AppError::Unavailable(_) => StatusCode::SERVICE_UNAVAILABLE,
             AppError::Internal(_) => StatusCode::INTERNAL_SERVER_ERROR,
         }
@@ -98,6 +106,8 @@ impl AppError {
             AppError::QueueFull { .. } => "queue_full",
             AppError::TooLarge { .. } => "body_too_large",
             AppError::Unauthorized => "unauthorized",
+            AppError::UnsupportedMediaType(_) => "unsupported_media_type",
+            AppError::ForbiddenOrigin(_) => "forbidden_origin",
             AppError::Unavailable(_) => "unavailable",
             AppError::Internal(_) => "internal",
         }

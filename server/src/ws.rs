@@ -35,8 +35,20 @@ pub async fn stream(
     State(state): State<AppState>,
     Path(id): Path<String>,
     Query(q): Query<StreamQuery>,
+    headers: axum::http::HeaderMap,
     ws: WebSocketUpgrade,
 ) -> Result<Response, AppError> {
+    let header = |h| headers.get(h).and_then(|v| v.to_str().ok());
+    let origin = header(axum::http::header::ORIGIN);
+    if !crate::app::origin_allowed(
+        origin,
+        header(axum::http::header::HOST),
+        &state.config.cors_origins,
+    ) {
+        return Err(AppError::ForbiddenOrigin(
+            origin.unwrap_or_default().to_string(),
+        ));
+    }
     let id = Uuid::parse_str(&id).map_err(|_| AppError::NotFound(format!("job {id}")))?;
     let rate = q.rate_hz.unwrap_or(50.0);
     if !(rate.is_finite() && rate > 0.0 && rate <= 1e5) {

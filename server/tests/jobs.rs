@@ -371,6 +371,7 @@ async fn bearer_token_guards_v1_but_not_health() {
         .http
         .post(format!("{}/v1/jobs", app.url))
         .bearer_auth("s3cret")
+        .header("content-type", "application/json")
         .body(SHORT)
         .send()
         .await
@@ -458,6 +459,7 @@ async fn graceful_shutdown_requeues_running_jobs_and_a_restart_finishes_them() {
     let http = reqwest::Client::new();
     let v: Value = http
         .post(format!("{}/v1/jobs", server.url()))
+        .header("content-type", "application/json")
         .body(r#"{"duration_s": 20}"#)
         .send()
         .await
@@ -545,5 +547,42 @@ async fn every_ended_job_leaves_the_live_hub() {
         tokio::time::sleep(Duration::from_millis(10)).await;
     }
     assert_eq!(left, 0, "live entries left after every job ended");
+    app.stop().await;
+}
+
+/// Browsers do not apply CORS to WebSocket upgrades: the server checks `Origin` itself.
+#[tokio::test]
+async fn websocket_upgrades_from_other_origins_are_refused() {
+    use tokio_tungstenite::tungstenite::client::IntoClientRequest;
+    let app = spawn_app_with(
+        |c| c.cors_origins = vec!["http://allowed.example".into()],
+        engine_runner(),
+    )
+    .await;
+    let id = app.submit(SHORT).await;
+    app.wait(&id).await;
+    let ws_url = format!("{}/v1/jobs/{id}/stream", app.url.replace("http", "ws"));
+    let host = app.url.trim_start_matches("http://").to_string();
+    for (origin, ok) in [
+        (None, true),
+        (Some("http://allowed.example".to_string()), true),
+        (Some(format!("http://{host}")), true),
+        (Some("http://evil.example".to_string()), false),
+        (Some("null".to_string()), false),
+    ] {
+        let mut req = ws_url.as_str().into_client_request().expect("request");
+        if let Some(o) = &origin {
+            req.headers_mut()
+                .insert("origin", o.parse().expect("header value"));
+        }
+        match tokio_tungstenite::connect_async(req).await {
+            Ok(_) => assert!(ok, "{origin:?} was let in"),
+            Err(tokio_tungstenite::tungstenite::Error::Http(resp)) => {
+                assert!(!ok, "{origin:?} was refused");
+                assert_eq!(resp.status().as_u16(), 403);
+            }
+            Err(e) => panic!("{origin:?}: {e}"),
+        }
+    }
     app.stop().await;
 }

@@ -52,6 +52,7 @@ async fn sigkill_mid_run_then_restart_finishes_every_job() {
     for s in &scenarios {
         let v: Value = http
             .post(format!("{url}/v1/jobs"))
+            .header("content-type", "application/json")
             .body(s.clone())
             .send()
             .await

@@ -37,6 +37,7 @@ async fn submit_then_read_back_without_workers() {
     let (code, v) = call(
         &app,
         Request::post("/v1/jobs")
+            .header("content-type", "application/json")
             .body(Body::from(r#"{"name": "x"}"#))
             .expect("req"),
     )
@@ -109,4 +110,42 @@ async fn the_openapi_document_describes_the_scenario_fields() {
     ] {
         assert!(props.get(f).is_some(), "ScenarioSpec.{f} documented");
     }
+}
+
+/// A page on another site can post a form (urlencoded, multipart, text/plain) without the browser
+/// asking first; such bodies are refused before they are read, and nothing is stored.
+#[tokio::test]
+async fn a_cross_site_form_post_is_refused_with_415() {
+    let (app, _dir) = app().await;
+    for (path, content_type) in [
+        ("/v1/jobs", Some("application/x-www-form-urlencoded")),
+        ("/v1/jobs", Some("text/plain")),
+        ("/v1/jobs", Some("multipart/form-data; boundary=x")),
+        ("/v1/jobs", None),
+        ("/v1/sweeps", Some("text/plain")),
+    ] {
+        let mut req = Request::post(path);
+        if let Some(t) = content_type {
+            req = req.header("content-type", t);
+        }
+        let (code, v) = call(&app, req.body(Body::from("{}")).expect("req")).await;
+        assert_eq!(code, StatusCode::UNSUPPORTED_MEDIA_TYPE, "{content_type:?}");
+        assert_eq!(v["error"], "unsupported_media_type");
+    }
+    let (code, page) = call(
+        &app,
+        Request::get("/v1/jobs").body(Body::empty()).expect("req"),
+    )
+    .await;
+    assert_eq!(code, StatusCode::OK);
+    assert_eq!(page["total"], 0, "a refused post stored a job");
+    let (code, _) = call(
+        &app,
+        Request::post("/v1/jobs")
+            .header("content-type", "Application/JSON; charset=utf-8")
+            .body(Body::from("{}"))
+            .expect("req"),
+    )
+    .await;
+    assert_eq!(code, StatusCode::ACCEPTED);
 }

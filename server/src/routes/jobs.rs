@@ -191,17 +191,19 @@ fn parse_id(id: &str) -> Result<Uuid, AppError> {
         (status = 202, description = "Accepted and queued", body = JobAccepted),
         (status = 400, description = "Malformed JSON, unknown field or wrong type"),
         (status = 413, description = "Body too large"),
+        (status = 415, description = "The body is not declared application/json"),
         (status = 422, description = "A field cannot be run (range, stability bound, limits)"),
         (status = 429, description = "Queue full; see Retry-After"),
     ), tag = "jobs")]
 pub async fn submit(
     State(state): State<AppState>,
+    headers: HeaderMap,
     body: Result<Bytes, BytesRejection>,
 ) -> Result<Response, AppError> {
     if state.is_shutting_down() {
         return Err(AppError::Unavailable("the server is shutting down".into()));
     }
-    let text = super::body(body, state.config.body_limit)?;
+    let text = super::body(&headers, body, state.config.body_limit)?;
     let job = new_job(&state, &text, None)?;
     enqueue(&state, std::slice::from_ref(&job)).await?;
     let location = format!("/v1/jobs/{}", job.id);

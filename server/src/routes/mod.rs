@@ -7,10 +7,32 @@ pub mod sweeps;
 use crate::error::AppError;
 use axum::body::Bytes;
 use axum::extract::rejection::BytesRejection;
-use axum::http::StatusCode;
+use axum::http::{HeaderMap, StatusCode, header};
 
-/// The request body, with an over-limit body turned into a JSON 413.
-pub fn body(b: Result<Bytes, BytesRejection>, limit: usize) -> Result<String, AppError> {
+/// Whether a `Content-Type` value is JSON (`application/json`, with any parameters).
+fn is_json(content_type: &str) -> bool {
+    content_type
+        .split(';')
+        .next()
+        .is_some_and(|t| t.trim().eq_ignore_ascii_case("application/json"))
+}
+
+/// The request body as text: it must be declared `application/json` (415 otherwise: an HTML form
+/// on another site can post `text/plain`, urlencoded or multipart bodies without the browser
+/// asking the server first, but not JSON), and an over-limit body is a JSON 413.
+pub fn body(
+    headers: &HeaderMap,
+    b: Result<Bytes, BytesRejection>,
+    limit: usize,
+) -> Result<String, AppError> {
+    let content_type = headers
+        .get(header::CONTENT_TYPE)
+        .map(|v| String::from_utf8_lossy(v.as_bytes()).into_owned());
+    match content_type.as_deref() {
+        Some(t) if is_json(t) => {}
+        Some(t) => return Err(AppError::UnsupportedMediaType(t.to_string())),
+        None => return Err(AppError::UnsupportedMediaType("no Content-Type".into())),
+    }
     let bytes = b.map_err(|r| {
         if r.status() == StatusCode::PAYLOAD_TOO_LARGE {
             AppError::TooLarge { limit }

@@ -8,7 +8,7 @@ use axum::Json;
 use axum::body::Bytes;
 use axum::extract::rejection::BytesRejection;
 use axum::extract::{Path, Query, State};
-use axum::http::{StatusCode, header};
+use axum::http::{HeaderMap, StatusCode, header};
 use axum::response::{IntoResponse, Response};
 use seasim_api::{MetricsReport, RunResult, SweepSpec};
 use serde::{Deserialize, Serialize};
@@ -42,15 +42,17 @@ pub struct SweepLinks {
 /// Submit a sweep.
 #[utoipa::path(post, path = "/v1/sweeps", request_body = SweepSpec,
     responses((status = 202, body = SweepAccepted), (status = 400, description = "Malformed"),
+              (status = 413, description = "Body too large"), (status = 415, description = "The body is not declared application/json"),
               (status = 422, description = "An axis or a point is invalid"), (status = 429, description = "Queue full")), tag = "sweeps")]
 pub async fn submit(
     State(state): State<AppState>,
+    headers: HeaderMap,
     body: Result<Bytes, BytesRejection>,
 ) -> Result<Response, AppError> {
     if state.is_shutting_down() {
         return Err(AppError::Unavailable("the server is shutting down".into()));
     }
-    let text = super::body(body, state.config.body_limit)?;
+    let text = super::body(&headers, body, state.config.body_limit)?;
     let spec: SweepSpec = seasim_api::parse_sweep(&text).map_err(AppError::Malformed)?;
     let points = spec.expand(&state.limits).map_err(AppError::Invalid)?;
     let sweep_id = Uuid::new_v4();
