@@ -317,25 +317,80 @@ async fn store_end(state: AppState, ran: Ran) {
         trace: ending.trace.as_deref(),
         finished_ms: now_ms(),
     };
-    match state.store.complete(&lease, &completion).await {
-        Ok(true) => {}
+    let (status, result, error) = match complete_retrying(&state, &lease, &completion).await {
+        Ok(true) => (
+            ending.status,
+            ending.result.and_then(|r| serde_json::to_value(r).ok()),
+            ending.error,
+        ),
         Ok(false) => {
             superseded(&state, &lease).await;
             return;
         }
         Err(e) => {
-            // The job stays `running` until its lease expires, then runs again.
-            tracing::error!(job = %job.id, error = %e, "storing a job's result failed");
-            return;
+            // The end could not be stored as it is (a trace the database refuses, say): store
+            // the job as failed, with the reason and without the trace, so that it neither stays
+            // `running` nor runs again to the same fate.
+            tracing::error!(job = %job.id, error = %e, "storing a job's end failed; failing the job");
+            let msg = format!("internal error: storing the job's end failed: {e}");
+            let failed = Completion {
+                status: JobStatus::Failed,
+                result: None,
+                error: Some(&msg),
+                trace: None,
+                finished_ms: now_ms(),
+            };
+            match complete_retrying(&state, &lease, &failed).await {
+                Ok(true) => (JobStatus::Failed, None, Some(msg)),
+                Ok(false) => {
+                    superseded(&state, &lease).await;
+                    return;
+                }
+                Err(e) => {
+                    // The store takes nothing: the job stays `running` until its lease expires
+                    // and then runs again; its watchers here are told now.
+                    tracing::error!(job = %job.id, error = %e, "the store refuses every write; the job runs again when its lease expires");
+                    live.finish(LiveMsg::Final {
+                        status: JobStatus::Failed,
+                        result: None,
+                        error: Some(format!("{msg}; the store is unavailable: {e}")),
+                    });
+                    state.hub.close(job.id);
+                    return;
+                }
+            }
         }
-    }
-    tracing::info!(job = %job.id, status = ending.status.as_str(), wall_s = started.elapsed().as_secs_f64(), "job ended");
+    };
+    tracing::info!(job = %job.id, status = status.as_str(), wall_s = started.elapsed().as_secs_f64(), "job ended");
     live.finish(LiveMsg::Final {
-        status: ending.status,
-        result: ending.result.and_then(|r| serde_json::to_value(r).ok()),
-        error: ending.error,
+        status,
+        result,
+        error,
     });
     state.hub.close(job.id);
+}
+
+/// Pauses between tries of storing a job's end.
+const END_RETRIES: [Duration; 3] = [
+    Duration::from_millis(50),
+    Duration::from_millis(250),
+    Duration::from_secs(1),
+];
+
+/// [`crate::store::Store::complete`], tried again after each of [`END_RETRIES`] if it fails.
+async fn complete_retrying(
+    state: &AppState,
+    lease: &Lease,
+    c: &Completion<'_>,
+) -> crate::store::StoreResult<bool> {
+    let mut last = state.store.complete(lease, c).await;
+    for pause in END_RETRIES {
+        let Err(e) = &last else { break };
+        tracing::warn!(job = %lease.job_id, error = %e, "storing a job's end failed; trying again");
+        tokio::time::sleep(pause).await;
+        last = state.store.complete(lease, c).await;
+    }
+    last
 }
 
 /// An attempt whose job was taken from it: its end is discarded. Its watchers here get the job's
