@@ -19,4 +19,6 @@ pub use scenario::{
     Compiled, DisturbanceSpec, GainsSpec, InitialStateSpec, Limits, MetricsSpec, ParamsSpec,
     ReferenceSpec, ScenarioSpec, ShapeSpec, SolverSpec, SwitchingSpec, parse_scenario,
 };
-pub use sweep::{Axis, MAX_SWEEP_POINTS, Range, SweepMode, SweepPoint, SweepSpec, parse_sweep};
+pub use sweep::{
+    Axis, MAX_SWEEP_AXES, MAX_SWEEP_POINTS, Range, SweepMode, SweepPoint, SweepSpec, parse_sweep,
+};

@@ -15,6 +15,9 @@ use utoipa::ToSchema;
 
 /// Most points one sweep may have.
 pub const MAX_SWEEP_POINTS: usize = 10_000;
+/// Most axes one sweep may have (a grid of 14 two-valued axes already has more than
+/// [`MAX_SWEEP_POINTS`] points).
+pub const MAX_SWEEP_AXES: usize = 32;
 
 /// A sweep request.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
@@ -264,12 +267,60 @@ pub fn parse_sweep(json: &str) -> Result<SweepSpec, FieldError> {
 }
 
 impl SweepSpec {
-    /// Expand into points, each validated against `limits`. Errors name the axis or the scenario
-    /// field, and for a point that fails validation, which point.
-    pub fn expand(&self, limits: &Limits) -> Result<Vec<SweepPoint>, FieldError> {
+    /// The number of points, from the axes' sizes alone: nothing is expanded, so the cost is
+    /// one step per axis whatever the request asks for. [`SweepSpec::expand`] checks this first.
+    pub fn check_size(&self) -> Result<usize, FieldError> {
         if self.axes.is_empty() {
             return Err(FieldError::new("axes", "needs at least one axis"));
         }
+        if self.axes.len() > MAX_SWEEP_AXES {
+            return Err(FieldError::new(
+                "axes",
+                format!("at most {MAX_SWEEP_AXES} axes, got {}", self.axes.len()),
+            ));
+        }
+        let mut sizes = Vec::with_capacity(self.axes.len());
+        for (i, a) in self.axes.iter().enumerate() {
+            let (field, n) = match (&a.values, &a.range) {
+                (Some(v), _) => (format!("axes[{i}].values"), v.len()),
+                (None, Some(r)) => (format!("axes[{i}].range.num"), r.num),
+                (None, None) => (format!("axes[{i}]"), 1),
+            };
+            if n > MAX_SWEEP_POINTS {
+                return Err(FieldError::new(
+                    field,
+                    format!("at most {MAX_SWEEP_POINTS} values, got {n}"),
+                ));
+            }
+            sizes.push(n);
+        }
+        match self.mode {
+            SweepMode::Grid => sizes
+                .iter()
+                .try_fold(1usize, |acc, &n| acc.checked_mul(n))
+                .filter(|&n| n <= MAX_SWEEP_POINTS)
+                .ok_or_else(|| {
+                    FieldError::new(
+                        "axes",
+                        format!("the grid has more than {MAX_SWEEP_POINTS} points"),
+                    )
+                }),
+            SweepMode::Random { samples, .. } => {
+                if samples == 0 || samples > MAX_SWEEP_POINTS {
+                    return Err(FieldError::new(
+                        "mode.random.samples",
+                        format!("must be between 1 and {MAX_SWEEP_POINTS}, got {samples}"),
+                    ));
+                }
+                Ok(samples)
+            }
+        }
+    }
+
+    /// Expand into points, each validated against `limits`. Errors name the axis or the scenario
+    /// field, and for a point that fails validation, which point.
+    pub fn expand(&self, limits: &Limits) -> Result<Vec<SweepPoint>, FieldError> {
+        self.check_size()?;
         if !self.base.is_object() {
             return Err(FieldError::new("base", "must be a scenario object"));
         }
@@ -480,6 +531,70 @@ mod tests {
                 .spec
                 .seed,
             2
+        );
+    }
+}
+
+#[cfg(test)]
+mod size_tests {
+    use super::*;
+
+    fn range_axis(num: usize) -> Axis {
+        Axis {
+            path: "gains.k1".into(),
+            values: None,
+            range: Some(Range {
+                start: 1.0,
+                stop: 2.0,
+                num,
+                log: false,
+            }),
+        }
+    }
+
+    fn spec(axes: Vec<Axis>, mode: SweepMode) -> SweepSpec {
+        SweepSpec {
+            name: None,
+            base: empty_object(),
+            axes,
+            mode,
+        }
+    }
+
+    #[test]
+    fn the_size_comes_from_the_axes_alone() {
+        let s = spec(vec![range_axis(100), range_axis(50)], SweepMode::Grid);
+        assert_eq!(s.check_size(), Ok(5000));
+        // usize::MAX values on each of 32 axes: refused at once, nothing built.
+        let s = spec(vec![range_axis(usize::MAX); 32], SweepMode::Grid);
+        assert_eq!(
+            s.check_size().expect_err("too big").field,
+            "axes[0].range.num"
+        );
+        let s = spec(vec![range_axis(10); 33], SweepMode::Grid);
+        let e = s.check_size().expect_err("too many axes");
+        assert_eq!(
+            (e.field.as_str(), e.reason.as_str()),
+            ("axes", "at most 32 axes, got 33")
+        );
+        let s = spec(vec![range_axis(10_000); 3], SweepMode::Grid);
+        assert_eq!(
+            s.check_size().expect_err("grid").reason,
+            "the grid has more than 10000 points"
+        );
+        let s = spec(
+            vec![range_axis(10_000); 3],
+            SweepMode::Random {
+                samples: 7,
+                seed: 0,
+            },
+        );
+        assert_eq!(s.check_size(), Ok(7));
+        // `expand` refuses with the size check's error.
+        let s = spec(vec![range_axis(10); 33], SweepMode::Grid);
+        assert_eq!(
+            s.expand(&Limits::default()),
+            Err(s.check_size().expect_err("big"))
         );
     }
 }

@@ -252,6 +252,9 @@ async fn build_state_with(
         viz,
         relay,
         process_id: process_id(),
+        validations: tokio::sync::Semaphore::new(
+            std::thread::available_parallelism().map_or(2, |n| n.get()),
+        ),
         shutting_down: AtomicBool::new(false),
         shutdown_tx,
     })))

@@ -104,6 +104,8 @@ pub struct Inner {
     pub relay: Option<crate::relay::Relay>,
     /// This process's worker ids start with this: `host/pid`.
     pub process_id: String,
+    /// Validations allowed to run at once (one per core): more wait their turn.
+    pub validations: tokio::sync::Semaphore,
     /// Set when shutdown begins: workers stop claiming, running jobs go back to the queue.
     pub shutting_down: AtomicBool,
     /// Tells idle workers to exit.

@@ -176,3 +176,31 @@ async fn identical_points_run_once_and_bad_sweeps_name_the_field() {
     assert_eq!(code, 404);
     app.stop().await;
 }
+
+/// A sweep request's size is checked from its axes before anything is expanded: a body of almost
+/// 4 MiB of range axes is refused by that check (the error it gives, not the expansion's).
+#[tokio::test]
+async fn an_oversized_sweep_is_refused_by_the_size_check() {
+    let app = spawn_app().await;
+    let axis = r#"{"path": "gains.k1", "range": {"start": 1, "stop": 2, "num": 10000}}"#;
+    let n = (4 * 1024 * 1024 - 100) / (axis.len() + 1);
+    let body = format!(r#"{{"axes": [{}]}}"#, vec![axis; n].join(","));
+    assert!(body.len() < 4 * 1024 * 1024);
+    let r = app.post("/v1/sweeps", &body).await;
+    assert_eq!(r.status().as_u16(), 422);
+    let v: Value = r.json().await.expect("json");
+    assert_eq!(v["field"], "axes");
+    assert_eq!(v["message"], format!("at most 32 axes, got {n}"));
+    // Within the axis count, the grid's size is the product of the axes' sizes, not built.
+    let grid = r#"{"axes": [
+        {"path": "gains.k1", "range": {"start": 1, "stop": 2, "num": 10000}},
+        {"path": "gains.k2", "range": {"start": 1, "stop": 2, "num": 10000}},
+        {"path": "gains.c", "range": {"start": 1, "stop": 2, "num": 10000}}]}"#;
+    let r = app.post("/v1/sweeps", grid).await;
+    assert_eq!(r.status().as_u16(), 422);
+    let v: Value = r.json().await.expect("json");
+    assert_eq!(v["message"], "the grid has more than 10000 points");
+    let (_, page) = app.get_json("/v1/jobs").await;
+    assert_eq!(page["total"], 0);
+    app.stop().await;
+}

@@ -204,7 +204,10 @@ pub async fn submit(
         return Err(AppError::Unavailable("the server is shutting down".into()));
     }
     let text = super::body(&headers, body, state.config.body_limit)?;
-    let job = new_job(&state, &text, None)?;
+    let job = {
+        let st = state.clone();
+        super::off_runtime(&state, move || new_job(&st, &text, None)).await??
+    };
     enqueue(&state, std::slice::from_ref(&job)).await?;
     let location = format!("/v1/jobs/{}", job.id);
     let mut resp = (

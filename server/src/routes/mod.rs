@@ -9,6 +9,23 @@ use axum::body::Bytes;
 use axum::extract::rejection::BytesRejection;
 use axum::http::{HeaderMap, StatusCode, header};
 
+/// Run CPU-heavy validation (a scenario's stability bound and reference fit, a sweep's points) on
+/// the blocking pool, at most [`crate::state::Inner::validations`] at once, so that the runtime's
+/// threads keep answering every other request meanwhile.
+pub async fn off_runtime<T: Send + 'static>(
+    state: &crate::state::AppState,
+    f: impl FnOnce() -> T + Send + 'static,
+) -> Result<T, AppError> {
+    let _permit = state
+        .validations
+        .acquire()
+        .await
+        .map_err(|e| AppError::Internal(e.to_string()))?;
+    tokio::task::spawn_blocking(f)
+        .await
+        .map_err(|e| AppError::Internal(format!("validation failed: {e}")))
+}
+
 /// Whether a `Content-Type` value is JSON (`application/json`, with any parameters).
 fn is_json(content_type: &str) -> bool {
     content_type

@@ -54,7 +54,15 @@ pub async fn submit(
     }
     let text = super::body(&headers, body, state.config.body_limit)?;
     let spec: SweepSpec = seasim_api::parse_sweep(&text).map_err(AppError::Malformed)?;
-    let points = spec.expand(&state.limits).map_err(AppError::Invalid)?;
+    // The size first, from the axes alone: an oversized request is refused before anything is
+    // expanded. Expanding and validating every point is then done off the runtime's threads.
+    spec.check_size().map_err(AppError::Invalid)?;
+    let points = {
+        let (spec, limits) = (spec.clone(), state.limits);
+        super::off_runtime(&state, move || spec.expand(&limits))
+            .await?
+            .map_err(AppError::Invalid)?
+    };
     let sweep_id = Uuid::new_v4();
     let created_ms = now_ms();
     let mut by_key: HashMap<&str, Uuid> = HashMap::new();
