@@ -196,13 +196,18 @@ pub struct Reaped {
 }
 
 impl Reaped {
-    /// Count reaped jobs by the status the reaping gave them (`queued` or `cancelled`).
-    pub fn from_statuses(statuses: &[String]) -> Self {
-        let cancelled = statuses.iter().filter(|s| *s == "cancelled").count() as u64;
-        Self {
+    /// Count reaped jobs by the status the reaping gave them (queued or cancelled), as stored.
+    pub fn from_statuses(statuses: &[String]) -> StoreResult<Self> {
+        let mut cancelled = 0;
+        for s in statuses {
+            if JobStatus::stored(s)? == JobStatus::Cancelled {
+                cancelled += 1;
+            }
+        }
+        Ok(Self {
             requeued: statuses.len() as u64 - cancelled,
             cancelled,
-        }
+        })
     }
 }
 

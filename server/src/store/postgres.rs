@@ -421,7 +421,7 @@ impl Store for PgStore {
             .iter()
             .map(|r| r.try_get::<String, _>("status"))
             .collect::<Result<Vec<_>, _>>()?;
-        Ok(Reaped::from_statuses(&statuses))
+        Reaped::from_statuses(&statuses)
     }
 
     async fn cancel_queued(&self, id: Uuid, now_ms: i64) -> StoreResult<bool> {
