@@ -12,12 +12,12 @@ use crate::store::sqlite::SqliteStore;
 use crate::store::{JobStatus, Store};
 use crate::{worker, ws};
 use axum::Router;
-use axum::extract::{DefaultBodyLimit, MatchedPath, Request, State};
+use axum::extract::{ConnectInfo, DefaultBodyLimit, MatchedPath, Request, State};
 use axum::http::{HeaderValue, Method, StatusCode, header};
 use axum::middleware::{self, Next};
 use axum::response::{IntoResponse, Response};
 use axum::routing::get;
-use std::net::SocketAddr;
+use std::net::{IpAddr, Ipv4Addr, SocketAddr};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
@@ -40,13 +40,18 @@ pub fn worker_router(state: AppState) -> Router {
 /// Build the router over `state`.
 pub fn router(state: AppState) -> Router {
     let cfg = &state.config;
-    let rest = Router::new()
+    let submissions = Router::new()
         .route("/jobs", get(jobs::list).post(jobs::submit))
+        .route("/sweeps", axum::routing::post(sweeps::submit))
+        .route_layer(middleware::from_fn_with_state(
+            state.clone(),
+            limit_submissions,
+        ));
+    let rest = submissions
         .route("/jobs/{id}", get(jobs::get).delete(jobs::cancel))
         .route("/jobs/{id}/trace", get(jobs::trace))
         .route("/jobs/{id}/recording.rrd", get(jobs::recording))
-        .route("/sweeps", axum::routing::post(sweeps::submit))
-        .route("/sweeps/{id}", get(sweeps::get))
+        .route("/sweeps/{id}", get(sweeps::get).delete(sweeps::remove))
         .route("/sweeps/{id}/results.csv", get(sweeps::results_csv))
         .layer(CompressionLayer::new())
         .layer(TimeoutLayer::with_status_code(
@@ -92,27 +97,32 @@ fn cors(origins: &[String]) -> CorsLayer {
     }
 }
 
-/// Whether two tokens are equal, in time independent of both: their SHA-256 digests (fixed
-/// length, whatever the tokens' lengths) are compared byte by byte without stopping early, so
-/// timings reveal neither the token's bytes nor its length.
-pub fn same_token(given: &[u8], token: &[u8]) -> bool {
-    use sha2::{Digest, Sha256};
-    let (a, b) = (Sha256::digest(given), Sha256::digest(token));
-    a.iter()
-        .zip(b.iter())
-        .fold(0u8, |acc, (x, y)| acc | (x ^ y))
-        == 0
-}
-
 async fn auth(State(state): State<AppState>, req: Request, next: Next) -> Response {
-    if let Some(token) = &state.config.token {
+    if state.tokens.required() {
         let given = req
             .headers()
             .get(header::AUTHORIZATION)
             .and_then(|v| v.to_str().ok())
             .and_then(|v| v.strip_prefix("Bearer "));
-        if !given.is_some_and(|g| same_token(g.as_bytes(), token.as_bytes())) {
+        if !given.is_some_and(|g| state.tokens.admit(g)) {
             return AppError::Unauthorized.into_response();
+        }
+    }
+    next.run(req).await
+}
+
+/// `--submit-rate`: each client address's submissions are paced. A request that reached the
+/// router without a connection (tests through `oneshot`) counts as the unspecified address.
+async fn limit_submissions(State(state): State<AppState>, req: Request, next: Next) -> Response {
+    if let Some(limit) = &state.submit_limit
+        && req.method() == Method::POST
+    {
+        let client = req
+            .extensions()
+            .get::<ConnectInfo<SocketAddr>>()
+            .map_or(IpAddr::V4(Ipv4Addr::UNSPECIFIED), |c| c.0.ip());
+        if let Err(e) = limit.check(client) {
+            return e.into_response();
         }
     }
     next.run(req).await
@@ -241,6 +251,8 @@ async fn build_state_with(
     limits.max_samples = limits.max_samples.min(2_000_000.0);
     let (shutdown_tx, _) = tokio::sync::watch::channel(false);
     let viz = crate::viz::Viz::start(&config)?;
+    let tokens = crate::access::Tokens::from_config(&config)?;
+    let submit_limit = crate::access::SubmitLimit::from_config(&config);
     Ok(AppState(Arc::new(Inner {
         config,
         limits,
@@ -251,6 +263,8 @@ async fn build_state_with(
         runner,
         viz,
         relay,
+        tokens,
+        submit_limit,
         process_id: process_id(),
         validations: tokio::sync::Semaphore::new(
             std::thread::available_parallelism().map_or(2, |n| n.get()),
@@ -276,6 +290,9 @@ async fn reap(state: AppState) {
     tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
     loop {
         tick.tick().await;
+        if let Some(limit) = &state.submit_limit {
+            limit.forget_idle();
+        }
         let mut changed = state.store.shared();
         match state.store.reap_expired().await {
             Ok(r) if r.requeued + r.cancelled > 0 => {
@@ -320,6 +337,9 @@ async fn start_with(
     let addr = listener.local_addr().map_err(|e| e.to_string())?;
     let workers = worker::spawn_workers(&state, workers_n)?;
     let mut background = vec![tokio::spawn(reap(state.clone()))];
+    if role.serves_api() {
+        background.push(tokio::spawn(crate::retention::run(state.clone())));
+    }
     if let Some(pg) = pg {
         background.push(tokio::spawn(relay::listen(
             state.clone(),
@@ -335,11 +355,14 @@ async fn start_with(
         worker_router(state.clone())
     };
     let serve = tokio::spawn(async move {
-        axum::serve(listener, app)
-            .with_graceful_shutdown(async move {
-                let _ = stop_rx.wait_for(|v| *v).await;
-            })
-            .await
+        axum::serve(
+            listener,
+            app.into_make_service_with_connect_info::<SocketAddr>(),
+        )
+        .with_graceful_shutdown(async move {
+            let _ = stop_rx.wait_for(|v| *v).await;
+        })
+        .await
     });
     tracing::info!(%addr, role = role.as_str(), workers = workers_n, "seasim-server listening");
     Ok(RunningServer {
@@ -381,14 +404,6 @@ impl RunningServer {
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn tokens_compare_by_digest() {
-        assert!(same_token(b"s3cret", b"s3cret"));
-        for wrong in [&b""[..], b"s3cre", b"s3crets", b"S3cret", b"s3cret\0"] {
-            assert!(!same_token(wrong, b"s3cret"), "{wrong:?}");
-        }
-    }
 
     #[test]
     fn origins() {

@@ -96,8 +96,28 @@ pub struct Config {
     #[arg(long, env = "SEASIM_CORS_ORIGINS", value_delimiter = ',')]
     pub cors_origins: Vec<String>,
     /// Bearer token required on `/v1` (unset: open, for local use).
-    #[arg(long, env = "SEASIM_TOKEN", hide_env_values = true)]
+    #[arg(
+        long,
+        env = "SEASIM_TOKEN",
+        hide_env_values = true,
+        conflicts_with = "token_file"
+    )]
     pub token: Option<String>,
+    /// A file of bearer tokens, one per line (blank lines and `#` comments skipped); any of them
+    /// opens `/v1`. Read at start, so tokens stay off the command line and the environment.
+    #[arg(long, env = "SEASIM_TOKEN_FILE")]
+    pub token_file: Option<PathBuf>,
+    /// Submissions (`POST /v1/jobs`, `POST /v1/sweeps`) each client address may make per minute;
+    /// past it, 429 with `Retry-After`. Unset: no limit.
+    #[arg(long, env = "SEASIM_SUBMIT_RATE")]
+    pub submit_rate: Option<u32>,
+    /// Submissions a client may make at once before `--submit-rate` paces it.
+    #[arg(long, env = "SEASIM_SUBMIT_BURST", default_value_t = 10)]
+    pub submit_burst: u32,
+    /// Remove ended jobs, their traces and recordings this long after they ended (`30d`, `12h`,
+    /// `90m`); a sweep goes, with its jobs, once all of them have. Unset: keep everything.
+    #[arg(long, env = "SEASIM_RETAIN")]
+    pub retain: Option<humantime::Duration>,
     /// Stream every job live to this Rerun viewer or hub (e.g. `rerun+http://127.0.0.1:9876/proxy`).
     #[arg(long, env = "SEASIM_RERUN_URL", conflicts_with = "rerun_serve")]
     pub rerun_url: Option<String>,
@@ -131,6 +151,10 @@ impl Config {
             request_timeout_s: 30.0,
             cors_origins: Vec::new(),
             token: None,
+            token_file: None,
+            submit_rate: None,
+            submit_burst: 10,
+            retain: None,
             rerun_url: None,
             rerun_serve: None,
             rerun_memory_limit: "25%".into(),
@@ -177,6 +201,22 @@ impl Config {
             if !(lo..=hi).contains(&v) {
                 return Err(format!("{flag} must be between {lo} and {hi}, got {v}"));
             }
+        }
+        if let Some(r) = self.retain
+            && r.as_secs() < 1
+        {
+            return Err(format!("--retain must be at least 1s, got {r}"));
+        }
+        if self.submit_rate == Some(0) {
+            return Err(
+                "--submit-rate must be at least 1 per minute (unset it for no limit)".into(),
+            );
+        }
+        if !(1..=100_000).contains(&self.submit_burst) {
+            return Err(format!(
+                "--submit-burst must be between 1 and 100000, got {}",
+                self.submit_burst
+            ));
         }
         if self.token.as_deref().is_some_and(|t| t.trim().is_empty()) {
             return Err("--token / SEASIM_TOKEN is set but empty".into());

@@ -41,6 +41,18 @@ pub enum AppError {
         /// Suggested wait (s).
         retry_after_s: u64,
     },
+    /// The client has made more submissions than `--submit-rate` allows: 429 with `Retry-After`.
+    #[error(
+        "too many submissions from {client}: at most {per_minute} a minute; retry in {retry_after_s} s"
+    )]
+    RateLimited {
+        /// The client's address.
+        client: String,
+        /// The limit.
+        per_minute: u32,
+        /// When the next submission is allowed (s).
+        retry_after_s: u64,
+    },
     /// The body is over the size limit: 413.
     #[error("request body over the limit of {limit} bytes")]
     TooLarge {
@@ -86,7 +98,9 @@ impl AppError {
             AppError::Invalid(_) => StatusCode::UNPROCESSABLE_ENTITY,
             AppError::NotFound(_) => StatusCode::NOT_FOUND,
             AppError::Conflict(_) => StatusCode::CONFLICT,
-            AppError::QueueFull { .. } => StatusCode::TOO_MANY_REQUESTS,
+            AppError::QueueFull { .. } | AppError::RateLimited { .. } => {
+                StatusCode::TOO_MANY_REQUESTS
+            }
             AppError::TooLarge { .. } => StatusCode::PAYLOAD_TOO_LARGE,
             AppError::Unauthorized => StatusCode::UNAUTHORIZED,
             AppError::UnsupportedMediaType(_) => StatusCode::UNSUPPORTED_MEDIA_TYPE,
@@ -104,6 +118,7 @@ impl AppError {
             AppError::NotFound(_) => "not_found",
             AppError::Conflict(_) => "conflict",
             AppError::QueueFull { .. } => "queue_full",
+            AppError::RateLimited { .. } => "rate_limited",
             AppError::TooLarge { .. } => "body_too_large",
             AppError::Unauthorized => "unauthorized",
             AppError::UnsupportedMediaType(_) => "unsupported_media_type",
@@ -137,7 +152,8 @@ impl IntoResponse for AppError {
         };
         let mut resp = (self.status(), Json(body)).into_response();
         match &self {
-            AppError::QueueFull { retry_after_s, .. } => {
+            AppError::QueueFull { retry_after_s, .. }
+            | AppError::RateLimited { retry_after_s, .. } => {
                 resp.headers_mut()
                     .insert(header::RETRY_AFTER, HeaderValue::from(*retry_after_s));
             }

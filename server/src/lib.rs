@@ -10,11 +10,13 @@
 //!
 //! Start it with [`app::start`]; the binary `seasim-server` wraps that with flags and signals.
 
+pub mod access;
 pub mod app;
 pub mod config;
 pub mod error;
 pub mod live;
 pub mod relay;
+pub mod retention;
 pub mod routes;
 pub mod sim_thread;
 pub mod state;

@@ -102,6 +102,10 @@ pub struct Inner {
     pub viz: Viz,
     /// Relays this process's live jobs to the others (a shared store's workers only).
     pub relay: Option<crate::relay::Relay>,
+    /// The tokens that open `/v1` (none: open).
+    pub tokens: crate::access::Tokens,
+    /// `--submit-rate`, per client address.
+    pub submit_limit: Option<crate::access::SubmitLimit>,
     /// This process's worker ids start with this: `host/pid`.
     pub process_id: String,
     /// Validations allowed to run at once (one per core): more wait their turn.

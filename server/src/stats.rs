@@ -35,6 +35,10 @@ pub struct Stats {
     pub leases_reaped: AtomicU64,
     /// Live messages the cross-process relay dropped.
     pub relay_dropped: AtomicU64,
+    /// Jobs removed by retention (a sweep's jobs included).
+    pub jobs_removed: AtomicU64,
+    /// Sweeps removed by retention.
+    pub sweeps_removed: AtomicU64,
     latency: Mutex<BTreeMap<(String, String, u16), Histogram>>,
 }
 
@@ -67,8 +71,17 @@ impl Stats {
         queue_depth: usize,
         queue_capacity: usize,
         workers: usize,
+        disk: &[(&str, u64)],
     ) -> String {
         let mut o = String::new();
+        let _ = writeln!(
+            o,
+            "# HELP seasim_disk_bytes Disk in use: the store's data and this process's recordings."
+        );
+        let _ = writeln!(o, "# TYPE seasim_disk_bytes gauge");
+        for (part, bytes) in disk {
+            let _ = writeln!(o, "seasim_disk_bytes{{part=\"{part}\"}} {bytes}");
+        }
         let _ = writeln!(o, "# HELP seasim_jobs Jobs in the store by status.");
         let _ = writeln!(o, "# TYPE seasim_jobs gauge");
         for (s, n) in jobs {
@@ -140,6 +153,16 @@ impl Stats {
                 "seasim_relay_dropped_total",
                 "Live messages not relayed to other processes (relay queue full).",
                 &self.relay_dropped,
+            ),
+            (
+                "seasim_retention_jobs_removed_total",
+                "Ended jobs removed by retention (with their traces and recordings).",
+                &self.jobs_removed,
+            ),
+            (
+                "seasim_retention_sweeps_removed_total",
+                "Sweeps removed by retention, with their jobs.",
+                &self.sweeps_removed,
             ),
         ] {
             let _ = writeln!(o, "# HELP {name} {help}");

@@ -75,8 +75,11 @@ impl Store for RefusesTraces {
     async fn attempts(&self, id: Uuid) -> StoreResult<Vec<AttemptRecord>> {
         self.inner.attempts(id).await
     }
-    async fn get_trace(&self, id: Uuid) -> StoreResult<Option<Vec<u8>>> {
-        self.inner.get_trace(id).await
+    async fn trace_len(&self, id: Uuid) -> StoreResult<Option<u64>> {
+        self.inner.trace_len(id).await
+    }
+    async fn trace_rows(&self, id: Uuid, from: u64, n: u64) -> StoreResult<Option<Vec<u8>>> {
+        self.inner.trace_rows(id, from, n).await
     }
     async fn count_by_status(&self) -> StoreResult<Vec<(JobStatus, i64)>> {
         self.inner.count_by_status().await
@@ -86,6 +89,18 @@ impl Store for RefusesTraces {
     }
     async fn ping(&self) -> StoreResult<()> {
         self.inner.ping().await
+    }
+    async fn expired(&self, cutoff_ms: i64, limit: i64) -> StoreResult<Expired> {
+        self.inner.expired(cutoff_ms, limit).await
+    }
+    async fn remove_jobs(&self, ids: &[Uuid]) -> StoreResult<Vec<Uuid>> {
+        self.inner.remove_jobs(ids).await
+    }
+    async fn remove_sweep(&self, id: Uuid) -> StoreResult<Option<Vec<Uuid>>> {
+        self.inner.remove_sweep(id).await
+    }
+    async fn disk_bytes(&self) -> StoreResult<u64> {
+        self.inner.disk_bytes().await
     }
 }
 

@@ -67,7 +67,7 @@ async fn contract(store: Arc<dyn Store>) {
     assert_eq!((b.job.id, b.lease.attempt), (j.id, 2));
     assert!(
         !store
-            .complete(&a.lease, &end("from a", &[1, 1]))
+            .complete(&a.lease, &end("from a", &[1; 80]))
             .await
             .expect("complete")
     );
@@ -85,7 +85,7 @@ async fn contract(store: Arc<dyn Store>) {
     );
     assert!(
         !store
-            .complete(&forged, &end("from x", &[3, 3]))
+            .complete(&forged, &end("from x", &[3; 80]))
             .await
             .expect("complete")
     );
@@ -109,13 +109,13 @@ async fn contract(store: Arc<dyn Store>) {
     );
     assert!(
         store
-            .complete(&b.lease, &end("from b", &[2, 2]))
+            .complete(&b.lease, &end("from b", &[2; 80]))
             .await
             .expect("complete")
     );
     assert!(
         !store
-            .complete(&a.lease, &end("from a", &[1, 1]))
+            .complete(&a.lease, &end("from a", &[1; 80]))
             .await
             .expect("complete")
     );
@@ -127,7 +127,7 @@ async fn contract(store: Arc<dyn Store>) {
     assert_eq!((rec.attempts, rec.worker, rec.progress), (2, None, 1.0));
     assert_eq!(
         store.get_trace(j.id).await.expect("trace"),
-        Some(vec![2, 2])
+        Some(vec![2; 80])
     );
     let att = store.attempts(j.id).await.expect("attempts");
     let rows: Vec<(i64, &str, &str)> = att

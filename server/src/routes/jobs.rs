@@ -314,21 +314,43 @@ pub async fn list(
 pub struct CancelAnswer {
     /// The job.
     pub id: Uuid,
-    /// `cancelled` (it was queued) or `cancelling` (it was running and stops within milliseconds).
+    /// `cancelled` (it was queued), `cancelling` (it was running and stops within milliseconds)
+    /// or `purged` (its data was removed).
     pub status: String,
 }
 
-/// Cancel a job.
-#[utoipa::path(delete, path = "/v1/jobs/{id}", params(("id" = Uuid, Path, description = "Job id")),
-    responses((status = 200, body = CancelAnswer, description = "Cancelled while queued"),
+/// `DELETE` parameters.
+#[derive(Debug, Deserialize, IntoParams)]
+#[into_params(parameter_in = Query)]
+pub struct DeleteQuery {
+    /// `true`: remove an ended job's data now (result, trace, attempts, recording) instead of
+    /// cancelling it.
+    #[param(value_type = Option<bool>)]
+    pub purge: Option<String>,
+}
+
+/// Whether a `DELETE` asks for `purge=true`.
+pub fn purge_asked(q: &DeleteQuery) -> Result<bool, AppError> {
+    Ok(query_value::<bool>("purge", q.purge.as_deref())?.unwrap_or(false))
+}
+
+/// Cancel a job, or with `?purge=true` remove an ended job's data.
+#[utoipa::path(delete, path = "/v1/jobs/{id}", params(("id" = Uuid, Path, description = "Job id"), DeleteQuery),
+    responses((status = 200, body = CancelAnswer, description = "Cancelled while queued, or purged"),
               (status = 202, body = CancelAnswer, description = "Running; stopping"),
-              (status = 404, description = "No such job"), (status = 409, description = "Already ended")), tag = "jobs")]
+              (status = 404, description = "No such job"),
+              (status = 409, description = "Already ended (cancel); not ended, or part of a sweep (purge)")), tag = "jobs")]
 pub async fn cancel(
     State(state): State<AppState>,
     Path(id): Path<String>,
+    Query(q): Query<DeleteQuery>,
 ) -> Result<Response, AppError> {
     let id = parse_id(&id)?;
+    let purge = purge_asked(&q)?;
     let rec = stored_job(&state, id).await?;
+    if purge {
+        return purge_job(&state, &rec).await;
+    }
     if rec.status.is_final() {
         return Err(AppError::Conflict(format!(
             "job {id} has already ended ({})",
@@ -373,17 +395,52 @@ pub async fn cancel(
     }
 }
 
-/// Trace format.
+/// Remove an ended job that belongs to no sweep, with its trace, attempts and recording.
+async fn purge_job(state: &AppState, rec: &JobRecord) -> Result<Response, AppError> {
+    let id = rec.id;
+    if !rec.status.is_final() {
+        return Err(AppError::Conflict(format!(
+            "job {id} is {}; cancel it, then purge it once it has ended",
+            rec.status.as_str()
+        )));
+    }
+    if let Some(sweep) = rec.sweep_id {
+        return Err(AppError::Conflict(format!(
+            "job {id} belongs to sweep {sweep} and goes with it: DELETE /v1/sweeps/{sweep}?purge=true"
+        )));
+    }
+    if state.store.remove_jobs(&[id]).await?.is_empty() {
+        return Err(AppError::NotFound(format!("job {id}")));
+    }
+    crate::retention::remove_recordings(state, &[id]).await;
+    Ok(Json(CancelAnswer {
+        id,
+        status: "purged".into(),
+    })
+    .into_response())
+}
+
+/// Trace format and the samples to serve.
 #[derive(Debug, Deserialize, IntoParams)]
 #[into_params(parameter_in = Query)]
 pub struct TraceQuery {
     /// `json` (columns) or `csv`; default from `Accept`, else JSON.
     pub format: Option<String>,
+    /// Only samples at or after this time (s).
+    #[param(value_type = Option<f64>)]
+    pub from_s: Option<String>,
+    /// Only samples at or before this time (s).
+    #[param(value_type = Option<f64>)]
+    pub to_s: Option<String>,
+    /// Keep the first sample in range and every `every`-th after it (default 1: all).
+    #[param(value_type = Option<u64>, minimum = 1)]
+    pub every: Option<String>,
 }
 
-/// A job's telemetry, as columnar JSON or CSV.
+/// A job's telemetry, as columnar JSON or CSV, streamed (chunked) in bounded memory.
 #[utoipa::path(get, path = "/v1/jobs/{id}/trace", params(("id" = Uuid, Path, description = "Job id"), TraceQuery),
     responses((status = 200, description = "JSON `{t: [...], phi_d: [...], ...}` or CSV"),
+              (status = 400, description = "A bad query parameter, named"),
               (status = 404, description = "No such job or no trace"), (status = 409, description = "Not finished yet")), tag = "jobs")]
 pub async fn trace(
     State(state): State<AppState>,
@@ -392,20 +449,33 @@ pub async fn trace(
     headers: HeaderMap,
 ) -> Result<Response, AppError> {
     let id = parse_id(&id)?;
-    let csv = match q.format.as_deref() {
-        Some("csv") => true,
-        Some("json") => false,
+    let format = match q.format.as_deref() {
+        Some("csv") => trace::Format::Csv,
+        Some("json") => trace::Format::Json,
         Some(other) => {
             return Err(AppError::BadQuery {
                 field: "format".into(),
                 reason: format!("unknown format `{other}`; `json` or `csv`"),
             });
         }
-        None => headers
+        None => match headers
             .get(header::ACCEPT)
             .and_then(|v| v.to_str().ok())
-            .is_some_and(|a| a.contains("text/csv")),
+            .is_some_and(|a| a.contains("text/csv"))
+        {
+            true => trace::Format::Csv,
+            false => trace::Format::Json,
+        },
     };
+    let sel = trace::Selection::new(
+        query_value("from_s", q.from_s.as_deref())?,
+        query_value("to_s", q.to_s.as_deref())?,
+        query_value("every", q.every.as_deref())?,
+    )
+    .map_err(|(field, reason)| AppError::BadQuery {
+        field: field.into(),
+        reason,
+    })?;
     let rec = stored_job(&state, id).await?;
     // Only an ended job's trace is served: a job run again after a restart may still hold the
     // trace of its interrupted attempt until its new end replaces it.
@@ -415,21 +485,31 @@ pub async fn trace(
             rec.status.as_str()
         )));
     }
-    let Some(buf) = state.store.get_trace(id).await? else {
+    let Some(rows) = state.store.trace_len(id).await? else {
         return Err(AppError::NotFound(format!(
             "trace of job {id} (it ended {} without one)",
             rec.status.as_str()
         )));
     };
-    Ok(if csv {
-        (
-            [(header::CONTENT_TYPE, "text/csv; charset=utf-8")],
-            trace::to_csv(&buf),
-        )
-            .into_response()
-    } else {
-        Json(trace::to_json(&buf)).into_response()
+    Ok((
+        [(header::CONTENT_TYPE, format.content_type())],
+        trace::body(state.store.clone(), id, rows, sel, format),
+    )
+        .into_response())
+}
+
+/// A query parameter parsed as `T`, or a 400 naming it.
+fn query_value<T: std::str::FromStr>(field: &str, raw: Option<&str>) -> Result<Option<T>, AppError>
+where
+    T::Err: std::fmt::Display,
+{
+    raw.map(|v| {
+        v.parse().map_err(|e| AppError::BadQuery {
+            field: field.into(),
+            reason: format!("`{v}`: {e}"),
+        })
     })
+    .transpose()
 }
 
 /// A job's Rerun recording (`rerun FILE.rrd` opens it).
@@ -449,30 +529,37 @@ pub async fn recording(
         )));
     }
     let path = state.config.recording_path(id);
-    let bytes = match tokio::fs::read(&path).await {
-        Ok(bytes) => bytes,
+    let file = match tokio::fs::File::open(&path).await {
+        Ok(file) => file,
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
             render_recording(&state, &rec, &path).await?;
-            tokio::fs::read(&path)
+            tokio::fs::File::open(&path)
                 .await
-                .map_err(|e| AppError::Internal(format!("reading {}: {e}", path.display())))?
+                .map_err(|e| AppError::Internal(format!("opening {}: {e}", path.display())))?
         }
         Err(e) => {
             return Err(AppError::Internal(format!(
-                "reading {}: {e}",
+                "opening {}: {e}",
                 path.display()
             )));
         }
     };
+    let len = file
+        .metadata()
+        .await
+        .map_err(|e| AppError::Internal(format!("reading {}: {e}", path.display())))?
+        .len();
+    // Streamed from the file, with its length.
     Ok((
         [
             (header::CONTENT_TYPE, "application/octet-stream".to_string()),
+            (header::CONTENT_LENGTH, len.to_string()),
             (
                 header::CONTENT_DISPOSITION,
                 format!("attachment; filename=\"{id}.rrd\""),
             ),
         ],
-        bytes,
+        axum::body::Body::from_stream(tokio_util::io::ReaderStream::new(file)),
     )
         .into_response())
 }

@@ -46,11 +46,22 @@ pub async fn metrics(State(state): State<AppState>) -> Result<impl IntoResponse,
             (s.as_str(), n)
         })
         .collect();
+    let store_bytes = state.store.disk_bytes().await?;
+    let dir = state.config.data_dir.clone();
+    let recording_bytes: u64 = tokio::task::spawn_blocking(move || {
+        crate::retention::recordings(&dir)
+            .iter()
+            .map(|(_, _, len)| len)
+            .sum()
+    })
+    .await
+    .map_err(|e| AppError::Internal(e.to_string()))?;
     let text = state.stats.render(
         &jobs,
         state.queue.depth(),
         state.queue.capacity(),
         state.config.worker_count(),
+        &[("store", store_bytes), ("recordings", recording_bytes)],
     );
     Ok(([(header::CONTENT_TYPE, "text/plain; version=0.0.4")], text))
 }
@@ -69,12 +80,14 @@ pub async fn metrics(State(state): State<AppState>) -> Result<impl IntoResponse,
         crate::routes::sweeps::submit,
         crate::routes::sweeps::get,
         crate::routes::sweeps::results_csv,
+        crate::routes::sweeps::remove,
         healthz, readyz, metrics,
     ),
     components(schemas(
         seasim_api::ScenarioSpec, seasim_api::RunResult, seasim_api::FieldError, seasim_api::SweepSpec,
         crate::routes::jobs::JobView, crate::routes::jobs::JobAccepted, crate::routes::jobs::JobPage,
         crate::routes::sweeps::SweepView, crate::routes::sweeps::SweepAccepted,
+        crate::routes::jobs::CancelAnswer, crate::routes::sweeps::SweepPurged,
     )),
     tags((name = "jobs"), (name = "sweeps"), (name = "ops"))
 )]

@@ -196,8 +196,13 @@ fn metric(m: &MetricsReport, key: &str) -> Option<f64> {
     serde_json::to_value(m).ok()?.get(key)?.as_f64()
 }
 
+/// A sweep id from a path (an id that is not a UUID names no sweep).
+fn parse_sweep_id(id: &str) -> Result<Uuid, AppError> {
+    Uuid::parse_str(id).map_err(|_| AppError::NotFound(format!("sweep {id}")))
+}
+
 async fn build(state: &AppState, id: &str, q: &TableQuery) -> Result<SweepView, AppError> {
-    let id = Uuid::parse_str(id).map_err(|_| AppError::NotFound(format!("sweep {id}")))?;
+    let id = parse_sweep_id(id)?;
     let sweep = state
         .store
         .get_sweep(id)
@@ -349,4 +354,52 @@ pub async fn results_csv(
         out.push('\n');
     }
     Ok(([(header::CONTENT_TYPE, "text/csv; charset=utf-8")], out).into_response())
+}
+
+/// Answer to a sweep's removal.
+#[derive(Debug, Serialize, Deserialize, ToSchema)]
+pub struct SweepPurged {
+    /// The sweep.
+    pub id: Uuid,
+    /// Its jobs, removed with it.
+    pub jobs: usize,
+}
+
+/// Remove an ended sweep now (`?purge=true`, required): its points, jobs, traces and recordings.
+#[utoipa::path(delete, path = "/v1/sweeps/{id}", params(("id" = Uuid, Path, description = "Sweep id"), crate::routes::jobs::DeleteQuery),
+    responses((status = 200, body = SweepPurged), (status = 400, description = "`purge=true` missing"),
+              (status = 404, description = "No such sweep"), (status = 409, description = "A job of it has not ended")), tag = "sweeps")]
+pub async fn remove(
+    State(state): State<AppState>,
+    Path(id): Path<String>,
+    Query(q): Query<crate::routes::jobs::DeleteQuery>,
+) -> Result<Json<SweepPurged>, AppError> {
+    let id = parse_sweep_id(&id)?;
+    if !crate::routes::jobs::purge_asked(&q)? {
+        return Err(AppError::BadQuery {
+            field: "purge".into(),
+            reason: "deleting a sweep removes its data: ask for it with ?purge=true".into(),
+        });
+    }
+    let Some(sweep) = state.store.get_sweep(id).await? else {
+        return Err(AppError::NotFound(format!("sweep {id}")));
+    };
+    let Some(jobs) = state.store.remove_sweep(id).await? else {
+        let ids: Vec<Uuid> = sweep.points.iter().map(|p| p.job_id).collect();
+        let open = state
+            .store
+            .get_jobs(&ids)
+            .await?
+            .iter()
+            .filter(|j| !j.status.is_final())
+            .count();
+        return Err(AppError::Conflict(format!(
+            "sweep {id} has {open} jobs not ended; cancel them or wait, then purge it"
+        )));
+    };
+    crate::retention::remove_recordings(&state, &jobs).await;
+    Ok(Json(SweepPurged {
+        id,
+        jobs: jobs.len(),
+    }))
 }

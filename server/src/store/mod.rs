@@ -98,6 +98,19 @@ impl JobStatus {
     }
 }
 
+/// The ended statuses as an SQL list, for `status IN` (checked against [`JobStatus::is_final`]
+/// by a test).
+pub const ENDED_SQL: &str = "('succeeded', 'diverged', 'failed', 'cancelled')";
+
+/// What retention may remove (see [`Store::expired`]).
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct Expired {
+    /// Ended jobs of no sweep.
+    pub jobs: Vec<Uuid>,
+    /// Sweeps whose jobs have all ended.
+    pub sweeps: Vec<Uuid>,
+}
+
 /// The `(status, count)` rows of a `GROUP BY status` as job counts.
 pub fn status_counts(rows: Vec<(String, i64)>) -> StoreResult<Vec<(JobStatus, i64)>> {
     rows.into_iter()
@@ -341,12 +354,54 @@ pub trait Store: Send + Sync + 'static {
     async fn request_cancel(&self, id: Uuid) -> StoreResult<bool>;
     /// A job's attempts, in order.
     async fn attempts(&self, id: Uuid) -> StoreResult<Vec<AttemptRecord>>;
-    /// A job's encoded trace.
-    async fn get_trace(&self, id: Uuid) -> StoreResult<Option<Vec<u8>>>;
+    /// The length, in samples, of a job's stored trace; `None` when it has none.
+    async fn trace_len(&self, id: Uuid) -> StoreResult<Option<u64>>;
+    /// Samples `from .. from + n` of a job's trace, encoded (fewer at its end); `None` when it
+    /// has no trace. Reads only what it returns, so a trace is served in bounded memory.
+    async fn trace_rows(&self, id: Uuid, from: u64, n: u64) -> StoreResult<Option<Vec<u8>>>;
+    /// A job's whole encoded trace.
+    async fn get_trace(&self, id: Uuid) -> StoreResult<Option<Vec<u8>>> {
+        match self.trace_len(id).await? {
+            Some(n) => self.trace_rows(id, 0, n).await,
+            None => Ok(None),
+        }
+    }
     /// Job counts by status.
     async fn count_by_status(&self) -> StoreResult<Vec<(JobStatus, i64)>>;
     /// One sweep with its points.
     async fn get_sweep(&self, id: Uuid) -> StoreResult<Option<SweepRecord>>;
     /// Whether the store answers.
     async fn ping(&self) -> StoreResult<()>;
+    /// Up to `limit` jobs of no sweep that ended before `cutoff_ms`, and up to `limit` sweeps
+    /// made before it whose jobs have all ended before it.
+    async fn expired(&self, cutoff_ms: i64, limit: i64) -> StoreResult<Expired>;
+    /// Remove the jobs among `ids` that have ended and belong to no sweep (a sweep's jobs go with
+    /// the sweep), with their traces and attempts; returns those removed.
+    async fn remove_jobs(&self, ids: &[Uuid]) -> StoreResult<Vec<Uuid>>;
+    /// Remove a sweep whose jobs have all ended, with its points, jobs, traces and attempts;
+    /// returns its jobs' ids, or `None` when there is no such sweep or one of its jobs has not
+    /// ended.
+    async fn remove_sweep(&self, id: Uuid) -> StoreResult<Option<Vec<Uuid>>>;
+    /// Bytes the store's data takes on disk.
+    async fn disk_bytes(&self) -> StoreResult<u64>;
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn ended_sql_lists_exactly_the_final_statuses() {
+        let listed: Vec<&str> = ENDED_SQL
+            .trim_matches(['(', ')'])
+            .split(", ")
+            .map(|s| s.trim_matches('\''))
+            .collect();
+        let fin: Vec<&str> = JobStatus::ALL
+            .into_iter()
+            .filter(|s| s.is_final())
+            .map(JobStatus::as_str)
+            .collect();
+        assert_eq!(listed, fin);
+    }
 }

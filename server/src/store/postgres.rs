@@ -21,11 +21,12 @@
 //! is still recorded once.
 
 use super::{
-    ATTEMPT_COLS, AttemptRecord, Beat, Claimed, Completion, JobRecord, JobStatus, Lease,
-    ListFilter, NewJob, NewSweep, Reaped, Store, StoreError, StoreResult, SweepPointRecord,
-    SweepRecord, status_counts,
+    ATTEMPT_COLS, AttemptRecord, Beat, Claimed, Completion, ENDED_SQL, Expired, JobRecord,
+    JobStatus, Lease, ListFilter, NewJob, NewSweep, Reaped, Store, StoreError, StoreResult,
+    SweepPointRecord, SweepRecord, status_counts,
 };
 use crate::live::LiveMsg;
+use crate::trace::ROW_BYTES;
 use async_trait::async_trait;
 use serde::{Deserialize, Serialize};
 use sqlx::postgres::{PgConnectOptions, PgPoolOptions, PgRow};
@@ -460,12 +461,32 @@ impl Store for PgStore {
         .await?)
     }
 
-    async fn get_trace(&self, id: Uuid) -> StoreResult<Option<Vec<u8>>> {
-        let row = sqlx::query("SELECT samples FROM traces WHERE job_id = $1")
+    async fn trace_len(&self, id: Uuid) -> StoreResult<Option<u64>> {
+        // The length of an out-of-line value is read from its pointer, without fetching it.
+        let row = sqlx::query("SELECT octet_length(samples) AS n FROM traces WHERE job_id = $1")
             .bind(id)
             .fetch_optional(&self.pool)
             .await?;
-        Ok(row.map(|r| r.try_get("samples")).transpose()?)
+        let bytes = row.map(|r| r.try_get::<i32, _>("n")).transpose()?;
+        Ok(bytes.map(|b| b as u64 / ROW_BYTES as u64))
+    }
+
+    async fn trace_rows(&self, id: Uuid, from: u64, n: u64) -> StoreResult<Option<Vec<u8>>> {
+        // `STORAGE EXTERNAL` (uncompressed, migration 0003): a substring fetches only the TOAST
+        // chunks it covers. A bytea is at most 1 GiB, so the offsets fit an int4.
+        let offset = |rows: u64| {
+            i32::try_from(rows * ROW_BYTES as u64)
+                .map_err(|_| StoreError(format!("trace offset of {rows} samples is out of range")))
+        };
+        let row = sqlx::query(
+            "SELECT substring(samples FROM $2 FOR $3) AS part FROM traces WHERE job_id = $1",
+        )
+        .bind(id)
+        .bind(offset(from)? + 1)
+        .bind(offset(n)?)
+        .fetch_optional(&self.pool)
+        .await?;
+        Ok(row.map(|r| r.try_get("part")).transpose()?)
     }
 
     async fn count_by_status(&self) -> StoreResult<Vec<(JobStatus, i64)>> {
@@ -511,5 +532,100 @@ impl Store for PgStore {
     async fn ping(&self) -> StoreResult<()> {
         sqlx::query("SELECT 1").execute(&self.pool).await?;
         Ok(())
+    }
+
+    async fn expired(&self, cutoff_ms: i64, limit: i64) -> StoreResult<Expired> {
+        let jobs: Vec<(Uuid,)> = sqlx::query_as(&format!(
+            "SELECT id FROM jobs WHERE sweep_id IS NULL AND finished_ms < $1 \
+             AND status IN {ENDED_SQL} ORDER BY finished_ms LIMIT $2"
+        ))
+        .bind(cutoff_ms)
+        .bind(limit)
+        .fetch_all(&self.pool)
+        .await?;
+        let sweeps: Vec<(Uuid,)> = sqlx::query_as(&format!(
+            "SELECT id FROM sweeps s WHERE created_ms < $1 AND NOT EXISTS (SELECT 1 FROM jobs j \
+             WHERE j.sweep_id = s.id AND (j.status NOT IN {ENDED_SQL} OR j.finished_ms >= $1)) \
+             ORDER BY created_ms LIMIT $2"
+        ))
+        .bind(cutoff_ms)
+        .bind(limit)
+        .fetch_all(&self.pool)
+        .await?;
+        Ok(Expired {
+            jobs: jobs.into_iter().map(|(id,)| id).collect(),
+            sweeps: sweeps.into_iter().map(|(id,)| id).collect(),
+        })
+    }
+
+    async fn remove_jobs(&self, ids: &[Uuid]) -> StoreResult<Vec<Uuid>> {
+        // The rows that refer to a job go first (foreign keys); an ended job changes no more, so
+        // the jobs picked at the start are still removable at the end.
+        let mut tx = self.pool.begin().await?;
+        let gone: Vec<(Uuid,)> = sqlx::query_as(&format!(
+            "SELECT id FROM jobs WHERE id = ANY($1) AND sweep_id IS NULL \
+             AND status IN {ENDED_SQL} FOR UPDATE"
+        ))
+        .bind(ids)
+        .fetch_all(&mut *tx)
+        .await?;
+        let gone: Vec<Uuid> = gone.into_iter().map(|(id,)| id).collect();
+        for sql in [
+            "DELETE FROM traces WHERE job_id = ANY($1)",
+            "DELETE FROM job_attempts WHERE job_id = ANY($1)",
+            "DELETE FROM jobs WHERE id = ANY($1)",
+        ] {
+            sqlx::query(sql)
+                .bind(gone.as_slice())
+                .execute(&mut *tx)
+                .await?;
+        }
+        tx.commit().await?;
+        Ok(gone)
+    }
+
+    async fn remove_sweep(&self, id: Uuid) -> StoreResult<Option<Vec<Uuid>>> {
+        let mut tx = self.pool.begin().await?;
+        let (exists, running): (bool, i64) = sqlx::query_as(&format!(
+            "SELECT EXISTS (SELECT 1 FROM sweeps WHERE id = $1), \
+             (SELECT COUNT(*) FROM jobs WHERE sweep_id = $1 AND status NOT IN {ENDED_SQL})"
+        ))
+        .bind(id)
+        .fetch_one(&mut *tx)
+        .await?;
+        if !exists || running > 0 {
+            return Ok(None);
+        }
+        let jobs: Vec<(Uuid,)> = sqlx::query_as("SELECT id FROM jobs WHERE sweep_id = $1")
+            .bind(id)
+            .fetch_all(&mut *tx)
+            .await?;
+        let jobs: Vec<Uuid> = jobs.into_iter().map(|(j,)| j).collect();
+        // The rows that refer to others go first (foreign keys). The last statement says whether
+        // this call removed the sweep: a concurrent removal waits on its row, then finds it gone.
+        let mut removed = false;
+        for (sql, by_job) in [
+            ("DELETE FROM traces WHERE job_id = ANY($1)", true),
+            ("DELETE FROM job_attempts WHERE job_id = ANY($1)", true),
+            ("DELETE FROM sweep_points WHERE sweep_id = $1", false),
+            ("DELETE FROM jobs WHERE id = ANY($1)", true),
+            ("DELETE FROM sweeps WHERE id = $1", false),
+        ] {
+            let q = sqlx::query(sql);
+            let q = match by_job {
+                true => q.bind(jobs.as_slice()),
+                false => q.bind(id),
+            };
+            removed = q.execute(&mut *tx).await?.rows_affected() == 1;
+        }
+        tx.commit().await?;
+        Ok(removed.then_some(jobs))
+    }
+
+    async fn disk_bytes(&self) -> StoreResult<u64> {
+        let (bytes,): (i64,) = sqlx::query_as("SELECT pg_database_size(current_database())")
+            .fetch_one(&self.pool)
+            .await?;
+        Ok(bytes as u64)
     }
 }

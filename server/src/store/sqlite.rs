@@ -1,11 +1,12 @@
 //! The embedded default store: one SQLite file (WAL mode) through sqlx.
 
 use super::{
-    ATTEMPT_COLS, AttemptRecord, Beat, Claimed, Completion, JobRecord, JobStatus, Lease,
-    ListFilter, NewJob, NewSweep, Reaped, Store, StoreError, StoreResult, SweepPointRecord,
-    SweepRecord, status_counts,
+    ATTEMPT_COLS, AttemptRecord, Beat, Claimed, Completion, ENDED_SQL, Expired, JobRecord,
+    JobStatus, Lease, ListFilter, NewJob, NewSweep, Reaped, Store, StoreError, StoreResult,
+    SweepPointRecord, SweepRecord, status_counts,
 };
 use crate::state::now_ms;
+use crate::trace::{CHUNK_ROWS, ROW_BYTES};
 use async_trait::async_trait;
 use sqlx::sqlite::{SqliteConnectOptions, SqliteJournalMode, SqlitePoolOptions, SqliteSynchronous};
 use sqlx::{QueryBuilder, Row, Sqlite, SqliteConnection, SqlitePool};
@@ -32,6 +33,7 @@ static MIGRATOR: sqlx::migrate::Migrator = sqlx::migrate!("migrations/sqlite");
 /// transactions into a few, without any caller being answered before its rows are durable.
 #[derive(Debug, Clone)]
 pub struct SqliteStore {
+    path: std::path::PathBuf,
     write: SqlitePool,
     read: SqlitePool,
     inserts: mpsc::Sender<InsertRequest>,
@@ -112,6 +114,7 @@ impl SqliteStore {
         let (inserts, rx) = mpsc::channel(GROUP_MAX);
         tokio::spawn(group_commits(write.clone(), rx));
         Ok(Self {
+            path: path.to_path_buf(),
             write,
             read,
             inserts,
@@ -146,6 +149,9 @@ fn job_row(r: &sqlx::sqlite::SqliteRow) -> StoreResult<JobRecord> {
         progress: r.try_get("progress")?,
     })
 }
+
+/// Bytes per stored piece of a trace (see migration 0003).
+const CHUNK_BYTES: usize = CHUNK_ROWS as usize * ROW_BYTES;
 
 /// Rows per multi-row `INSERT`: with at most 5 parameters a row, a statement stays far under
 /// SQLite's limit of 32 766 parameters.
@@ -370,27 +376,38 @@ impl Store for SqliteStore {
         let id = lease.job_id.to_string();
         const HELD: &str = "EXISTS (SELECT 1 FROM jobs WHERE id = ? AND attempts = ? AND lease_worker = ? \
              AND status = 'running')";
-        match c.trace {
-            Some(t) => {
-                sqlx::query(&format!(
-                    "INSERT OR REPLACE INTO traces (job_id, samples) SELECT ?, ? WHERE {HELD}"
-                ))
-                .bind(&id)
-                .bind(t)
-                .bind(&id)
-                .bind(lease.attempt)
-                .bind(&lease.worker)
-                .execute(&self.write)
-                .await?;
-            }
-            None => {
-                sqlx::query(&format!("DELETE FROM traces WHERE job_id = ? AND {HELD}"))
-                    .bind(&id)
-                    .bind(&id)
-                    .bind(lease.attempt)
-                    .bind(&lease.worker)
-                    .execute(&self.write)
-                    .await?;
+        sqlx::query(&format!(
+            "DELETE FROM trace_chunks WHERE job_id = ? AND {HELD}"
+        ))
+        .bind(&id)
+        .bind(&id)
+        .bind(lease.attempt)
+        .bind(&lease.worker)
+        .execute(&self.write)
+        .await?;
+        if let Some(t) = c.trace {
+            // Pieces of CHUNK_ROWS samples (an empty trace is one empty piece), ROWS_PER_INSERT
+            // to a statement, each statement fenced.
+            let pieces: Vec<(i64, &[u8])> = match t.is_empty() {
+                true => vec![(0, t)],
+                false => (0..).zip(t.chunks(CHUNK_BYTES)).collect(),
+            };
+            for group in pieces.chunks(ROWS_PER_INSERT) {
+                let mut q = QueryBuilder::<Sqlite>::new(
+                    "INSERT INTO trace_chunks (job_id, idx, samples) \
+                     SELECT column1, column2, column3 FROM (",
+                );
+                q.push_values(group, |mut row, (idx, piece)| {
+                    row.push_bind(&id).push_bind(*idx).push_bind(*piece);
+                });
+                q.push(") WHERE EXISTS (SELECT 1 FROM jobs WHERE id = ")
+                    .push_bind(&id)
+                    .push(" AND attempts = ")
+                    .push_bind(lease.attempt)
+                    .push(" AND lease_worker = ")
+                    .push_bind(&lease.worker)
+                    .push(" AND status = 'running')");
+                q.build().execute(&self.write).await?;
             }
         }
         // The trigger `job_attempt_ended` closes the attempt's row in the same statement.
@@ -503,12 +520,42 @@ impl Store for SqliteStore {
         .await?)
     }
 
-    async fn get_trace(&self, id: Uuid) -> StoreResult<Option<Vec<u8>>> {
-        let row = sqlx::query("SELECT samples FROM traces WHERE job_id = ?")
-            .bind(id.to_string())
-            .fetch_optional(&self.read)
-            .await?;
-        Ok(row.map(|r| r.try_get("samples")).transpose()?)
+    async fn trace_len(&self, id: Uuid) -> StoreResult<Option<u64>> {
+        // `length` of a blob reads its size, not its content.
+        let (pieces, bytes): (i64, i64) = sqlx::query_as(
+            "SELECT COUNT(*), COALESCE(SUM(length(samples)), 0) FROM trace_chunks WHERE job_id = ?",
+        )
+        .bind(id.to_string())
+        .fetch_one(&self.read)
+        .await?;
+        Ok((pieces > 0).then_some(bytes as u64 / ROW_BYTES as u64))
+    }
+
+    async fn trace_rows(&self, id: Uuid, from: u64, n: u64) -> StoreResult<Option<Vec<u8>>> {
+        let first = from / CHUNK_ROWS;
+        let last = (from + n.max(1) - 1) / CHUNK_ROWS;
+        let pieces: Vec<(i64, Vec<u8>)> = sqlx::query_as(
+            "SELECT idx, samples FROM trace_chunks WHERE job_id = ? AND idx BETWEEN ? AND ? \
+             ORDER BY idx",
+        )
+        .bind(id.to_string())
+        .bind(first as i64)
+        .bind(last as i64)
+        .fetch_all(&self.read)
+        .await?;
+        if pieces.is_empty() {
+            // No trace at all, or a range past its end.
+            return Ok(self.trace_len(id).await?.map(|_| Vec::new()));
+        }
+        let mut skip = (from - first * CHUNK_ROWS) as usize * ROW_BYTES;
+        let want = n as usize * ROW_BYTES;
+        let mut out = Vec::with_capacity(want.min(pieces.len() * CHUNK_BYTES));
+        for (_, piece) in &pieces {
+            let part = piece.get(skip..).unwrap_or_default();
+            skip = skip.saturating_sub(piece.len());
+            out.extend_from_slice(&part[..part.len().min(want - out.len())]);
+        }
+        Ok(Some(out))
     }
 
     async fn count_by_status(&self) -> StoreResult<Vec<(JobStatus, i64)>> {
@@ -556,5 +603,127 @@ impl Store for SqliteStore {
     async fn ping(&self) -> StoreResult<()> {
         sqlx::query("SELECT 1").execute(&self.read).await?;
         Ok(())
+    }
+
+    async fn expired(&self, cutoff_ms: i64, limit: i64) -> StoreResult<Expired> {
+        let jobs: Vec<(String,)> = sqlx::query_as(&format!(
+            "SELECT id FROM jobs WHERE sweep_id IS NULL AND finished_ms < ? \
+             AND status IN {ENDED_SQL} ORDER BY finished_ms LIMIT ?"
+        ))
+        .bind(cutoff_ms)
+        .bind(limit)
+        .fetch_all(&self.read)
+        .await?;
+        let sweeps: Vec<(String,)> = sqlx::query_as(&format!(
+            "SELECT id FROM sweeps s WHERE created_ms < ? AND NOT EXISTS (SELECT 1 FROM jobs j \
+             WHERE j.sweep_id = s.id AND (j.status NOT IN {ENDED_SQL} OR j.finished_ms >= ?)) \
+             ORDER BY created_ms LIMIT ?"
+        ))
+        .bind(cutoff_ms)
+        .bind(cutoff_ms)
+        .bind(limit)
+        .fetch_all(&self.read)
+        .await?;
+        Ok(Expired {
+            jobs: jobs
+                .iter()
+                .map(|(id,)| uuid(id))
+                .collect::<StoreResult<_>>()?,
+            sweeps: sweeps
+                .iter()
+                .map(|(id,)| uuid(id))
+                .collect::<StoreResult<_>>()?,
+        })
+    }
+
+    async fn remove_jobs(&self, ids: &[Uuid]) -> StoreResult<Vec<Uuid>> {
+        let mut removed = Vec::with_capacity(ids.len());
+        for chunk in ids.chunks(ROWS_PER_INSERT) {
+            let mut tx = self.write.begin().await?;
+            let mut q = QueryBuilder::<Sqlite>::new("DELETE FROM jobs WHERE id IN (");
+            let mut list = q.separated(", ");
+            for id in chunk {
+                list.push_bind(id.to_string());
+            }
+            q.push(format!(
+                ") AND sweep_id IS NULL AND status IN {ENDED_SQL} RETURNING id"
+            ));
+            let gone: Vec<(String,)> = q.build_query_as().fetch_all(&mut *tx).await?;
+            for table in ["trace_chunks", "job_attempts"] {
+                if gone.is_empty() {
+                    break;
+                }
+                let mut q =
+                    QueryBuilder::<Sqlite>::new(format!("DELETE FROM {table} WHERE job_id IN ("));
+                let mut list = q.separated(", ");
+                for (id,) in &gone {
+                    list.push_bind(id.as_str());
+                }
+                q.push(")");
+                q.build().execute(&mut *tx).await?;
+            }
+            tx.commit().await?;
+            for (id,) in &gone {
+                removed.push(uuid(id)?);
+            }
+        }
+        Ok(removed)
+    }
+
+    async fn remove_sweep(&self, id: Uuid) -> StoreResult<Option<Vec<Uuid>>> {
+        let sid = id.to_string();
+        let mut tx = self.write.begin().await?;
+        let (exists, running): (i64, i64) = sqlx::query_as(&format!(
+            "SELECT (SELECT COUNT(*) FROM sweeps WHERE id = ?1), \
+             (SELECT COUNT(*) FROM jobs WHERE sweep_id = ?1 AND status NOT IN {ENDED_SQL})"
+        ))
+        .bind(&sid)
+        .fetch_one(&mut *tx)
+        .await?;
+        if exists == 0 || running > 0 {
+            return Ok(None);
+        }
+        for table in ["trace_chunks", "job_attempts"] {
+            sqlx::query(&format!(
+                "DELETE FROM {table} WHERE job_id IN (SELECT id FROM jobs WHERE sweep_id = ?)"
+            ))
+            .bind(&sid)
+            .execute(&mut *tx)
+            .await?;
+        }
+        sqlx::query("DELETE FROM sweep_points WHERE sweep_id = ?")
+            .bind(&sid)
+            .execute(&mut *tx)
+            .await?;
+        let jobs: Vec<(String,)> =
+            sqlx::query_as("DELETE FROM jobs WHERE sweep_id = ? RETURNING id")
+                .bind(&sid)
+                .fetch_all(&mut *tx)
+                .await?;
+        sqlx::query("DELETE FROM sweeps WHERE id = ?")
+            .bind(&sid)
+            .execute(&mut *tx)
+            .await?;
+        tx.commit().await?;
+        Ok(Some(
+            jobs.iter()
+                .map(|(j,)| uuid(j))
+                .collect::<StoreResult<_>>()?,
+        ))
+    }
+
+    async fn disk_bytes(&self) -> StoreResult<u64> {
+        // The database file and its write-ahead log (freed pages stay in the file for reuse).
+        let mut total = 0;
+        for suffix in ["", "-wal"] {
+            let mut p = self.path.clone().into_os_string();
+            p.push(suffix);
+            match std::fs::metadata(&p) {
+                Ok(m) => total += m.len(),
+                Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
+                Err(e) => return Err(StoreError(format!("{}: {e}", self.path.display()))),
+            }
+        }
+        Ok(total)
     }
 }

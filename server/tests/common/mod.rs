@@ -4,6 +4,7 @@
 
 pub mod pg;
 
+use seasim_server::store::{Completion, JobStatus, NewJob, Store};
 use seasim_server::{Config, Runner, RunningServer, engine_runner, start};
 use serde_json::Value;
 use std::time::Duration;
@@ -69,6 +70,18 @@ impl TestApp {
         (status, r.bytes().await.expect("body").to_vec())
     }
 
+    /// DELETE `path`: status and JSON body.
+    pub async fn delete(&self, path: &str) -> (u16, Value) {
+        let r = self
+            .http
+            .delete(format!("{}{path}", self.url))
+            .send()
+            .await
+            .expect("request");
+        let status = r.status().as_u16();
+        (status, r.json().await.expect("json body"))
+    }
+
     /// Submit a scenario; returns the job id.
     pub async fn submit(&self, scenario: &str) -> String {
         let r = self.post("/v1/jobs", scenario).await;
@@ -97,4 +110,38 @@ pub fn local_result(scenario: &str) -> Value {
     let c = spec.compile().expect("compiles");
     let out = sim_engine::simulate(&c.scenario, &mut ()).expect("runs");
     serde_json::to_value(seasim_api::RunResult::from_outcome(&out, c.fit.as_ref())).expect("json")
+}
+
+/// Insert a job and end it `succeeded` at `finished_ms` with `trace`, through the store's own
+/// claim and end (the store must have no other job queued); returns its id.
+pub async fn ended_job(store: &dyn Store, trace: &[u8], finished_ms: i64) -> uuid::Uuid {
+    let id = uuid::Uuid::new_v4();
+    let job = NewJob {
+        id,
+        name: None,
+        scenario: r#"{"duration_s": 0.1}"#.into(),
+        sweep_id: None,
+        created_ms: 1,
+    };
+    store.insert_jobs(&[job]).await.expect("insert");
+    let claimed = store
+        .claim_next("w", 600_000)
+        .await
+        .expect("claim")
+        .expect("job");
+    assert_eq!(claimed.job.id, id, "no other job queued");
+    let end = Completion {
+        status: JobStatus::Succeeded,
+        result: Some("{}"),
+        error: None,
+        trace: Some(trace),
+        finished_ms,
+    };
+    assert!(
+        store
+            .complete(&claimed.lease, &end)
+            .await
+            .expect("complete")
+    );
+    id
 }

@@ -1,0 +1,343 @@
+//! Retention and purging remove exactly what they should: ended jobs by age with their traces,
+//! attempts and recordings; a sweep whole, once all its jobs ended long enough ago; nothing that
+//! has not ended, nothing recent, nothing else in the data directory.
+
+mod common;
+
+use common::pg::TestDb;
+use common::{ended_job, spawn_app, spawn_app_with};
+use seasim_server::store::postgres::PgStore;
+use seasim_server::store::sqlite::SqliteStore;
+use seasim_server::store::{
+    Completion, Expired, JobStatus, NewJob, NewSweep, Store, SweepPointRecord,
+};
+use seasim_server::{Config, engine_runner, start_with_store};
+use serde_json::Value;
+use std::sync::Arc;
+use std::time::Duration;
+use uuid::Uuid;
+
+fn new_job(sweep_id: Option<Uuid>) -> NewJob {
+    NewJob {
+        id: Uuid::new_v4(),
+        name: None,
+        scenario: r#"{"duration_s": 0.1}"#.into(),
+        sweep_id,
+        created_ms: 1,
+    }
+}
+
+/// Claim the oldest queued job and end it at `finished_ms` with a one-sample trace.
+async fn end_next(store: &dyn Store, finished_ms: i64) -> Uuid {
+    let c = store
+        .claim_next("w", 60_000)
+        .await
+        .expect("claim")
+        .expect("job");
+    let end = Completion {
+        status: JobStatus::Succeeded,
+        result: Some("{}"),
+        error: None,
+        trace: Some(&[0; 80]),
+        finished_ms,
+    };
+    assert!(store.complete(&c.lease, &end).await.expect("complete"));
+    c.job.id
+}
+
+/// A sweep of `n` jobs made at `created_ms`.
+async fn sweep(store: &dyn Store, n: usize, created_ms: i64) -> (Uuid, Vec<Uuid>) {
+    let id = Uuid::new_v4();
+    let jobs: Vec<NewJob> = (0..n).map(|_| new_job(Some(id))).collect();
+    let points: Vec<SweepPointRecord> = jobs
+        .iter()
+        .enumerate()
+        .map(|(i, j)| SweepPointRecord {
+            index: i as i64,
+            values: vec![i as f64],
+            job_id: j.id,
+        })
+        .collect();
+    let s = NewSweep {
+        id,
+        name: None,
+        spec: "{}".into(),
+        axes: vec!["gains.k1".into()],
+        created_ms,
+    };
+    store.insert_sweep(&s, &points, &jobs).await.expect("sweep");
+    (id, jobs.iter().map(|j| j.id).collect())
+}
+
+const OLD: i64 = 1_000;
+const CUTOFF: i64 = 10_000;
+const FRESH: i64 = 20_000;
+
+async fn removal(store: Arc<dyn Store>) {
+    let s = &*store;
+    let old = ended_job(s, &[0; 80], OLD).await;
+    let fresh = ended_job(s, &[0; 80], FRESH).await;
+    let (done_sweep, done_jobs) = sweep(s, 2, 500).await;
+    end_next(s, OLD).await;
+    end_next(s, OLD).await;
+    let (recent_sweep, _) = sweep(s, 2, 500).await;
+    end_next(s, OLD).await;
+    end_next(s, FRESH).await;
+    let (open_sweep, open_jobs) = sweep(s, 2, 500).await;
+    end_next(s, OLD).await;
+    let running = s
+        .claim_next("w", 60_000)
+        .await
+        .expect("claim")
+        .expect("job");
+    assert_eq!(running.job.id, open_jobs[1]);
+    let queued = new_job(None);
+    s.insert_jobs(std::slice::from_ref(&queued))
+        .await
+        .expect("insert");
+
+    assert_eq!(
+        s.expired(CUTOFF, 100).await.expect("expired"),
+        Expired {
+            jobs: vec![old],
+            sweeps: vec![done_sweep],
+        }
+    );
+    // Removal takes ended jobs of no sweep only, whatever their age (purge asks for one now).
+    let mut removed = s
+        .remove_jobs(&[old, fresh, queued.id, running.job.id, open_jobs[0]])
+        .await
+        .expect("remove");
+    removed.sort();
+    let mut want = vec![old, fresh];
+    want.sort();
+    assert_eq!(removed, want);
+    for id in [old, fresh] {
+        assert_eq!(s.get_job(id).await.expect("get"), None);
+        assert_eq!(s.trace_len(id).await.expect("trace"), None);
+        assert_eq!(s.attempts(id).await.expect("attempts"), vec![]);
+    }
+    for id in [queued.id, running.job.id, open_jobs[0]] {
+        assert!(s.get_job(id).await.expect("get").is_some(), "{id} kept");
+    }
+    assert_eq!(s.trace_len(open_jobs[0]).await.expect("trace"), Some(1));
+
+    assert_eq!(s.remove_sweep(open_sweep).await.expect("remove"), None);
+    assert_eq!(s.remove_sweep(Uuid::new_v4()).await.expect("remove"), None);
+    let mut gone = s
+        .remove_sweep(done_sweep)
+        .await
+        .expect("remove")
+        .expect("removed");
+    gone.sort();
+    let mut want = done_jobs.clone();
+    want.sort();
+    assert_eq!(gone, want);
+    assert_eq!(s.get_sweep(done_sweep).await.expect("get"), None);
+    for id in done_jobs {
+        assert_eq!(s.get_job(id).await.expect("get"), None);
+        assert_eq!(s.trace_len(id).await.expect("trace"), None);
+        assert_eq!(s.attempts(id).await.expect("attempts"), vec![]);
+    }
+    for id in [recent_sweep, open_sweep] {
+        assert_eq!(
+            s.get_sweep(id)
+                .await
+                .expect("get")
+                .map(|sw| sw.points.len()),
+            Some(2)
+        );
+    }
+    assert_eq!(
+        s.expired(CUTOFF, 100).await.expect("expired"),
+        Expired::default()
+    );
+    assert!(s.disk_bytes().await.expect("disk") > 0);
+}
+
+#[tokio::test]
+async fn removal_on_sqlite() {
+    let dir = tempfile::tempdir().expect("dir");
+    let store = SqliteStore::open(&dir.path().join("s.db"))
+        .await
+        .expect("store");
+    removal(Arc::new(store)).await;
+}
+
+#[tokio::test]
+async fn removal_on_postgres() {
+    let Some(db) = TestDb::create("removal_on_postgres").await else {
+        return;
+    };
+    let store = PgStore::connect(&db.url).await.expect("store");
+    removal(Arc::new(store)).await;
+}
+
+/// A metric's value from `/metrics`.
+fn metric(text: &str, name: &str) -> f64 {
+    text.lines()
+        .find_map(|l| l.strip_prefix(name)?.strip_prefix(' ')?.parse().ok())
+        .unwrap_or_else(|| panic!("{name} in /metrics"))
+}
+
+#[tokio::test]
+async fn retain_removes_old_ended_jobs_their_files_and_nothing_else() {
+    let dir = tempfile::tempdir().expect("dir");
+    let store = Arc::new(
+        SqliteStore::open(&dir.path().join("seasim.db"))
+            .await
+            .expect("store"),
+    );
+    let now = seasim_server::state::now_ms();
+    let day = 86_400_000;
+    let s = &*store;
+    let old = ended_job(s, &[0; 80], now - 2 * day).await;
+    let fresh = ended_job(s, &[0; 80], now).await;
+    let (old_sweep, old_sweep_jobs) = sweep(s, 2, now - 3 * day).await;
+    end_next(s, now - 2 * day).await;
+    end_next(s, now - 2 * day).await;
+    let orphan = Uuid::new_v4();
+    let file = |id: Uuid| dir.path().join(format!("{id}.rrd"));
+    for id in [old, fresh, orphan, old_sweep_jobs[0], old_sweep_jobs[1]] {
+        std::fs::write(file(id), b"rrd").expect("recording");
+    }
+    std::fs::write(dir.path().join("notes.txt"), b"kept").expect("file");
+
+    let mut cfg = Config::local(dir.path().to_path_buf());
+    cfg.workers = Some(1);
+    cfg.retain = Some("1day".parse().expect("duration"));
+    let server = start_with_store(cfg, engine_runner(), store.clone())
+        .await
+        .expect("server");
+    let url = server.url();
+    let http = reqwest::Client::new();
+    let status = |path: String| {
+        let http = http.clone();
+        let url = format!("{url}{path}");
+        async move {
+            http.get(url)
+                .send()
+                .await
+                .expect("request")
+                .status()
+                .as_u16()
+        }
+    };
+    // The first pass runs at start.
+    let mut waited = 0;
+    while status(format!("/v1/jobs/{old}")).await != 404 {
+        assert!(waited < 200, "the old job was not removed in 10 s");
+        tokio::time::sleep(Duration::from_millis(50)).await;
+        waited += 1;
+    }
+    let metrics = loop {
+        let text = http
+            .get(format!("{url}/metrics"))
+            .send()
+            .await
+            .expect("metrics")
+            .text()
+            .await
+            .expect("text");
+        if metric(&text, "seasim_retention_sweeps_removed_total") == 1.0 {
+            break text;
+        }
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    };
+    assert_eq!(metric(&metrics, "seasim_retention_jobs_removed_total"), 3.0);
+    assert_eq!(
+        metric(&metrics, "seasim_disk_bytes{part=\"recordings\"}"),
+        3.0
+    );
+    assert!(metric(&metrics, "seasim_disk_bytes{part=\"store\"}") > 0.0);
+    assert_eq!(status(format!("/v1/sweeps/{old_sweep}")).await, 404);
+    for id in &old_sweep_jobs {
+        assert_eq!(status(format!("/v1/jobs/{id}")).await, 404);
+    }
+    for id in [old, orphan, old_sweep_jobs[0], old_sweep_jobs[1]] {
+        assert!(!file(id).exists(), "recording of {id} removed");
+    }
+    assert_eq!(status(format!("/v1/jobs/{fresh}")).await, 200);
+    assert_eq!(status(format!("/v1/jobs/{fresh}/trace")).await, 200);
+    assert!(file(fresh).exists(), "the fresh job's recording is kept");
+    assert!(dir.path().join("notes.txt").exists());
+    assert!(dir.path().join("seasim.db").exists());
+    server.shutdown().await;
+}
+
+#[tokio::test]
+async fn purge_removes_one_ended_job_or_sweep_now() {
+    let app = spawn_app().await;
+    let id = app.submit(r#"{"duration_s": 0.2}"#).await;
+    app.wait(&id).await;
+    let file = app.dir.path().join(format!("{id}.rrd"));
+    std::fs::write(&file, b"rrd").expect("recording");
+    let (code, v) = app.delete(&format!("/v1/jobs/{id}?purge=maybe")).await;
+    assert_eq!((code, v["field"].as_str()), (400, Some("purge")), "{v}");
+    let (code, v) = app.delete(&format!("/v1/jobs/{id}?purge=true")).await;
+    assert_eq!((code, v["status"].as_str()), (200, Some("purged")), "{v}");
+    assert_eq!(app.get_bytes(&format!("/v1/jobs/{id}")).await.0, 404);
+    assert_eq!(app.get_bytes(&format!("/v1/jobs/{id}/trace")).await.0, 404);
+    assert!(!file.exists(), "its recording is removed");
+    assert_eq!(
+        app.delete(&format!("/v1/jobs/{id}?purge=true")).await.0,
+        404
+    );
+
+    let r = app
+        .post(
+            "/v1/sweeps",
+            r#"{"base": {"duration_s": 0.2}, "axes": [{"path": "gains.k1", "values": [1, 2]}]}"#,
+        )
+        .await;
+    assert_eq!(r.status().as_u16(), 202);
+    let sweep: Value = r.json().await.expect("json");
+    let sid = sweep["id"].as_str().expect("id").to_string();
+    let (_, table) = app.get_json(&format!("/v1/sweeps/{sid}")).await;
+    let jobs: Vec<String> = table["rows"]
+        .as_array()
+        .expect("rows")
+        .iter()
+        .map(|r| r["job_id"].as_str().expect("job").to_string())
+        .collect();
+    for j in &jobs {
+        app.wait(j).await;
+    }
+    let (code, v) = app
+        .delete(&format!("/v1/jobs/{}?purge=true", jobs[0]))
+        .await;
+    assert_eq!(code, 409, "{v}");
+    assert!(
+        v["message"].as_str().expect("message").contains(&sid),
+        "{v}"
+    );
+    let (code, v) = app.delete(&format!("/v1/sweeps/{sid}")).await;
+    assert_eq!((code, v["field"].as_str()), (400, Some("purge")), "{v}");
+    let (code, v) = app.delete(&format!("/v1/sweeps/{sid}?purge=true")).await;
+    assert_eq!((code, v["jobs"].as_u64()), (200, Some(2)), "{v}");
+    assert_eq!(app.get_bytes(&format!("/v1/sweeps/{sid}")).await.0, 404);
+    for j in &jobs {
+        assert_eq!(app.get_bytes(&format!("/v1/jobs/{j}")).await.0, 404);
+    }
+    app.stop().await;
+}
+
+#[tokio::test]
+async fn a_job_not_ended_is_not_purged() {
+    let app = spawn_app_with(|c| c.workers = Some(1), engine_runner()).await;
+    // Long enough to be running when it is asked for.
+    let id = app.submit(r#"{"duration_s": 1000}"#).await;
+    let (code, v) = app.delete(&format!("/v1/jobs/{id}?purge=true")).await;
+    assert_eq!(code, 409, "{v}");
+    assert!(
+        v["message"]
+            .as_str()
+            .expect("message")
+            .contains("cancel it"),
+        "{v}"
+    );
+    let (code, v) = app.delete(&format!("/v1/jobs/{id}")).await;
+    assert!(matches!(code, 200 | 202), "{v}");
+    app.wait(&id).await;
+    app.stop().await;
+}
