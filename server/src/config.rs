@@ -319,12 +319,14 @@ mod tests {
         assert!(c.validate().expect_err("short lease").contains("--lease-s"));
     }
 
+    use std::time::Duration;
+
     /// A flag and a way to give it a bad value.
     type Spoil = (&'static str, fn(&mut Config));
 
     #[test]
     fn every_value_is_checked_at_start() {
-        let cases: [Spoil; 8] = [
+        let cases: [Spoil; 11] = [
             ("--max-wall-s", |c| c.max_wall_s = -1.0),
             ("--max-wall-s", |c| c.max_wall_s = f64::NAN),
             ("--max-wall-s", |c| c.max_wall_s = 1e300),
@@ -333,6 +335,9 @@ mod tests {
             ("--workers", |c| c.workers = Some(0)),
             ("--token", |c| c.token = Some(" ".into())),
             ("--cors-origins", |c| c.cors_origins = vec!["evil".into()]),
+            ("--retain", |c| c.retain = Some(Duration::from_millis(10).into())),
+            ("--submit-rate", |c| c.submit_rate = Some(0)),
+            ("--submit-burst", |c| c.submit_burst = 0),
         ];
         for (flag, spoil) in cases {
             let mut c = Config::local(PathBuf::from("d"));

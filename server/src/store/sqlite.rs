@@ -368,11 +368,12 @@ impl Store for SqliteStore {
     }
 
     async fn complete(&self, lease: &Lease, c: &Completion<'_>) -> StoreResult<bool> {
-        // Two statements, each its own transaction, rather than one transaction of four round
-        // trips to the connection's thread: the write connection is free for group commits and
-        // claims in between. Both are fenced by the attempt. The trace goes first, so a job seen
-        // ended has its trace; a crash between the two leaves the job `running`, to be run again,
-        // and its new end replaces the trace (or removes it, for an end without one).
+        // Statements that are each their own transaction, rather than one transaction of more
+        // round trips to the connection's thread: the write connection is free for group commits
+        // and claims in between. Every one is fenced by the attempt. The trace goes first (any
+        // pieces left by an interrupted attempt removed, then the new ones), the job row last, so
+        // a job seen ended has its trace; a crash in between leaves the job `running`, to be run
+        // again, and its new end replaces the trace (or removes it, for an end without one).
         let id = lease.job_id.to_string();
         const HELD: &str = "EXISTS (SELECT 1 FROM jobs WHERE id = ? AND attempts = ? AND lease_worker = ? \
              AND status = 'running')";
