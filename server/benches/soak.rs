@@ -304,7 +304,8 @@ async fn purger(url: String, t: Shared, until: Instant, seed: u64) {
             .send()
             .await
         {
-            Ok(r) => answer(&t, "purge", r.status().as_u16(), &[200]),
+            // 404: retention removed it first (it ended over `--retain` ago).
+            Ok(r) => answer(&t, "purge", r.status().as_u16(), &[200, 404]),
             Err(e) => transport(&t, "purge", e),
         }
     }
@@ -408,7 +409,19 @@ fn summary(samples: &[(f64, u64, u64, u64)], warm_s: f64) -> Value {
     let (rss_min, rss_max) = col(|s| s.1);
     let (thr_min, thr_max) = col(|s| s.2);
     let (fd_min, fd_max) = col(|s| s.3);
+    // The resident size at each tenth of the run, to show its shape.
+    let end = samples.last().map_or(0.0, |s| s.0);
+    let series: Vec<Value> = (0..=10)
+        .filter_map(|k| {
+            let at = end * f64::from(k) / 10.0;
+            let s = samples
+                .iter()
+                .min_by(|a, b| (a.0 - at).abs().total_cmp(&(b.0 - at).abs()))?;
+            Some(json!({"t_s": s.0.round(), "rss_mib": mib(s.1), "threads": s.2, "fds": s.3}))
+        })
+        .collect();
     json!({
+        "series": series,
         "samples_after_warmup": after.len(),
         "rss_mib": {
             "at_warmup_end": after.first().map(|s| mib(s.1)),

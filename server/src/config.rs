@@ -335,7 +335,9 @@ mod tests {
             ("--workers", |c| c.workers = Some(0)),
             ("--token", |c| c.token = Some(" ".into())),
             ("--cors-origins", |c| c.cors_origins = vec!["evil".into()]),
-            ("--retain", |c| c.retain = Some(Duration::from_millis(10).into())),
+            ("--retain", |c| {
+                c.retain = Some(Duration::from_millis(10).into())
+            }),
             ("--submit-rate", |c| c.submit_rate = Some(0)),
             ("--submit-burst", |c| c.submit_burst = 0),
         ];
