@@ -343,7 +343,7 @@ mod tests {
     }
 
     #[test]
-    fn json_numbers_are_what_serde_json_writes() {
+    fn json_numbers_read_back_bit_for_bit_and_non_finite_ones_are_null() {
         for v in [
             0.1,
             1.0,
@@ -351,16 +351,18 @@ mod tests {
             1e300,
             7e6,
             1.0 / 3.0,
-            f64::NAN,
-            f64::INFINITY,
+            -0.0,
+            f64::MIN_POSITIVE,
         ] {
             let mut out = Vec::new();
             json_number(&mut out, v);
-            let want = serde_json::to_vec(&v).expect("serialises");
-            assert_eq!(
-                String::from_utf8_lossy(&out),
-                String::from_utf8_lossy(&want)
-            );
+            let back: f64 = serde_json::from_slice(&out).expect("a JSON number");
+            assert_eq!(back.to_bits(), v.to_bits(), "{v}");
+        }
+        for v in [f64::NAN, f64::INFINITY, f64::NEG_INFINITY] {
+            let mut out = Vec::new();
+            json_number(&mut out, v);
+            assert_eq!(out, b"null");
         }
     }
 
