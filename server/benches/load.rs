@@ -35,11 +35,14 @@ use sim_engine::{Observer, Progress, Sample};
 use std::collections::{BTreeMap, HashMap};
 use std::path::Path;
 use std::process::ExitCode;
-use std::str::FromStr;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 use uuid::Uuid;
+
+mod common;
+
+use common::{BenchResult, env_or};
 
 const P99_TARGET_MS: f64 = 10.0;
 const FRACTION_TARGET: f64 = 0.90;
@@ -48,18 +51,6 @@ const POLL_EVERY: Duration = Duration::from_millis(50);
 const WAIT_LIMIT: Duration = Duration::from_secs(600);
 /// Kernel clock ticks per second of `/proc/*/stat` (USER_HZ; 100 on Linux).
 const TICKS_PER_S: f64 = 100.0;
-
-type BenchResult<T> = Result<T, String>;
-
-fn env_or<T: FromStr>(name: &str, default: T) -> BenchResult<T>
-where
-    T::Err: std::fmt::Display,
-{
-    match std::env::var(name) {
-        Ok(v) => v.trim().parse().map_err(|e| format!("{name}={v}: {e}")),
-        Err(_) => Ok(default),
-    }
-}
 
 fn epoch_ms() -> i64 {
     SystemTime::now()

@@ -13,9 +13,11 @@ use serde_json::json;
 use std::process::ExitCode;
 use std::time::{Duration, Instant};
 
-const TARGET_MS: f64 = 50.0;
+mod common;
 
-type BenchResult<T> = Result<T, String>;
+use common::BenchResult;
+
+const TARGET_MS: f64 = 50.0;
 
 fn stats(mut ms: Vec<f64>) -> (f64, f64) {
     ms.sort_by(f64::total_cmp);
@@ -92,27 +94,10 @@ async fn run() -> BenchResult<serde_json::Value> {
 }
 
 fn main() -> ExitCode {
-    let rt = match tokio::runtime::Builder::new_multi_thread()
-        .enable_all()
-        .build()
-    {
-        Ok(rt) => rt,
-        Err(e) => {
-            eprintln!("oversized: {e}");
-            return ExitCode::FAILURE;
-        }
-    };
-    match rt.block_on(run()) {
-        Ok(report) => {
-            println!(
-                "{}",
-                serde_json::to_string_pretty(&report).unwrap_or_default()
-            );
-            ExitCode::SUCCESS
-        }
-        Err(e) => {
-            eprintln!("oversized: error: {e}");
-            ExitCode::FAILURE
-        }
-    }
+    // Targets are reported, not enforced.
+    common::main_with(
+        "oversized",
+        tokio::runtime::Builder::new_multi_thread(),
+        async { run().await.map(|report| (report, true)) },
+    )
 }

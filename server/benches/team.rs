@@ -223,27 +223,10 @@ async fn run() -> BenchResult<Value> {
 }
 
 fn main() -> ExitCode {
-    let rt = match tokio::runtime::Builder::new_current_thread()
-        .enable_all()
-        .build()
-    {
-        Ok(rt) => rt,
-        Err(e) => {
-            eprintln!("team: {e}");
-            return ExitCode::FAILURE;
-        }
-    };
-    match rt.block_on(run()) {
-        Ok(report) => {
-            println!(
-                "{}",
-                serde_json::to_string_pretty(&report).unwrap_or_default()
-            );
-            ExitCode::SUCCESS
-        }
-        Err(e) => {
-            eprintln!("team: error: {e}");
-            ExitCode::FAILURE
-        }
-    }
+    // Targets are reported, not enforced.
+    common::main_with(
+        "team",
+        tokio::runtime::Builder::new_current_thread(),
+        async { run().await.map(|report| (report, true)) },
+    )
 }
