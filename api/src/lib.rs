@@ -3,7 +3,8 @@
 //! The wire types of seasim, shared by the server and its clients: the [`ScenarioSpec`] a user
 //! submits (JSON, unknown fields refused, every field optional with the paper's value as default),
 //! its validation into a [`sim_engine::Scenario`] with errors that name the field
-//! ([`FieldError`]), and the [`RunResult`] that comes back.
+//! ([`FieldError`]), the [`RunResult`] that comes back, and the service's resources (jobs,
+//! sweeps, a job's live stream, the error body) as the server sends them.
 //!
 //! Parsing and validation happen here, at the boundary: the engine receives only typed values that
 //! make sense.
@@ -11,6 +12,7 @@
 mod error;
 mod result;
 mod scenario;
+mod service;
 mod sweep;
 
 pub use error::FieldError;
@@ -18,6 +20,10 @@ pub use result::{FitReport, MetricsReport, RunResult, RunStatus, SolverReport, V
 pub use scenario::{
     Compiled, DisturbanceSpec, GainsSpec, InitialStateSpec, Limits, MetricsSpec, ParamsSpec,
     ReferenceSpec, ScenarioSpec, ShapeSpec, SolverSpec, SwitchingSpec, parse_scenario,
+};
+pub use service::{
+    CancelAnswer, ErrorBody, JobAccepted, JobLinks, JobPage, JobStatus, JobView, LiveMsg,
+    METRIC_KEYS, SampleMsg, SweepAccepted, SweepLinks, SweepPurged, SweepRow, SweepView,
 };
 pub use sweep::{
     Axis, MAX_SWEEP_AXES, MAX_SWEEP_POINTS, Range, SweepMode, SweepPoint, SweepSpec, parse_sweep,

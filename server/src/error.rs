@@ -5,8 +5,8 @@ use crate::store::StoreError;
 use axum::Json;
 use axum::http::{HeaderValue, StatusCode, header};
 use axum::response::{IntoResponse, Response};
+use seasim_api::ErrorBody;
 use seasim_api::FieldError;
-use serde::Serialize;
 
 /// Everything a request can fail with.
 #[derive(Debug, thiserror::Error)]
@@ -82,14 +82,6 @@ impl From<StoreError> for AppError {
     }
 }
 
-#[derive(Serialize)]
-struct ErrorBody<'a> {
-    error: &'a str,
-    #[serde(skip_serializing_if = "Option::is_none")]
-    field: Option<&'a str>,
-    message: String,
-}
-
 impl AppError {
     /// The HTTP status.
     pub fn status(&self) -> StatusCode {
@@ -135,9 +127,9 @@ impl IntoResponse for AppError {
             tracing::error!(error = %m, "internal error");
         }
         let field = match &self {
-            AppError::Malformed(f) | AppError::Invalid(f) => Some(f.field.as_str()),
-            AppError::BadQuery { field, .. } => Some(field.as_str()),
-            AppError::TooLarge { .. } => Some(""),
+            AppError::Malformed(f) | AppError::Invalid(f) => Some(f.field.clone()),
+            AppError::BadQuery { field, .. } => Some(field.clone()),
+            AppError::TooLarge { .. } => Some(String::new()),
             _ => None,
         };
         let message = match &self {
@@ -146,7 +138,7 @@ impl IntoResponse for AppError {
             other => other.to_string(),
         };
         let body = ErrorBody {
-            error: self.code(),
+            error: self.code().to_string(),
             field,
             message,
         };

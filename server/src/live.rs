@@ -8,7 +8,7 @@
 //! client that joins late start from the current state.
 
 use crate::store::JobStatus;
-use serde::{Deserialize, Serialize};
+pub use seasim_api::{LiveMsg, SampleMsg};
 use sim_engine::Sample;
 use std::collections::HashMap;
 use std::sync::atomic::{AtomicBool, AtomicU8, Ordering};
@@ -18,81 +18,6 @@ use uuid::Uuid;
 
 /// Messages buffered per live job: about 4 s of 1 kHz telemetry.
 pub const CHANNEL_CAPACITY: usize = 4096;
-
-/// One message of a job's stream.
-#[derive(Debug, Clone, Serialize, Deserialize)]
-#[serde(tag = "type", rename_all = "snake_case")]
-pub enum LiveMsg {
-    /// A telemetry sample.
-    Sample(SampleMsg),
-    /// Progress of the simulation.
-    Progress {
-        /// Simulated time reached (s).
-        t_s: f64,
-        /// Fraction of the duration.
-        fraction: f64,
-        /// Steps so far.
-        steps: u64,
-    },
-    /// The job changed status (e.g. queued -> running).
-    Status {
-        /// New status.
-        status: JobStatus,
-    },
-    /// The job ended.
-    Final {
-        /// Final status.
-        status: JobStatus,
-        /// The `RunResult`, when it ran.
-        #[serde(skip_serializing_if = "Option::is_none")]
-        result: Option<serde_json::Value>,
-        /// Why it failed.
-        #[serde(skip_serializing_if = "Option::is_none")]
-        error: Option<String>,
-    },
-}
-
-/// A telemetry sample on the wire.
-#[derive(Debug, Clone, Copy, Serialize, Deserialize)]
-pub struct SampleMsg {
-    /// Time (s).
-    pub t: f64,
-    /// Reference (rad).
-    pub phi_d: f64,
-    /// Joint angle (rad).
-    pub phi: f64,
-    /// Error (rad).
-    pub e: f64,
-    /// Joint velocity (rad/s).
-    pub dphi: f64,
-    /// Spring deflection (m).
-    pub delta: f64,
-    /// Its rate (m/s).
-    pub ddelta: f64,
-    /// Control input (m/s^2).
-    pub u_eq: f64,
-    /// Sliding variable (rad/s).
-    pub s: f64,
-    /// Disturbance (N m).
-    pub tau_d: f64,
-}
-
-impl From<&Sample> for SampleMsg {
-    fn from(s: &Sample) -> Self {
-        Self {
-            t: s.t,
-            phi_d: s.phi_d,
-            phi: s.phi,
-            e: s.e,
-            dphi: s.dphi,
-            delta: s.delta,
-            ddelta: s.ddelta,
-            u_eq: s.u_eq,
-            s: s.s,
-            tau_d: s.tau_d,
-        }
-    }
-}
 
 /// Where a live job stands, for clients that join late.
 #[derive(Debug, Clone, Default)]
@@ -190,6 +115,8 @@ impl LiveJob {
             } => self.progress(t_s, fraction, steps),
             LiveMsg::Status { status } => self.status(status),
             m @ LiveMsg::Final { .. } => self.finish(m),
+            // The stream's own messages are not relayed.
+            LiveMsg::State { .. } | LiveMsg::Lagged { .. } | LiveMsg::Error { .. } => {}
         }
     }
 

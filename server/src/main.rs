@@ -4,6 +4,7 @@
 //! paper's scenario through its HTTP API end to end, prints the metrics and stops.
 
 use clap::{Parser, Subcommand};
+use seasim_client::Client;
 use seasim_server::{Config, engine_runner, start};
 use std::process::ExitCode;
 use std::time::Duration;
@@ -35,18 +36,13 @@ async fn healthcheck(mut addr: std::net::SocketAddr) -> ExitCode {
     if addr.ip().is_unspecified() {
         addr.set_ip(std::net::Ipv4Addr::LOCALHOST.into());
     }
-    let client = reqwest::Client::builder()
-        .timeout(Duration::from_secs(5))
-        .build();
-    let ok = match client {
-        Ok(c) => c
-            .get(format!("http://{addr}/healthz"))
-            .send()
+    let healthy = match Client::new(&format!("http://{addr}"), None) {
+        Ok(c) => tokio::time::timeout(Duration::from_secs(5), c.healthy())
             .await
-            .is_ok_and(|r| r.status().is_success()),
+            .unwrap_or(false),
         Err(_) => false,
     };
-    if ok {
+    if healthy {
         ExitCode::SUCCESS
     } else {
         eprintln!("seasim-server healthcheck: http://{addr}/healthz did not answer 200");
@@ -75,47 +71,27 @@ async fn shutdown_signal() {
     }
 }
 
+/// Submit the paper's scenario to the server at `base` and wait for it; its result as JSON.
 async fn demo(base: &str) -> Result<String, String> {
-    let http = reqwest::Client::new();
-    let err = |e: reqwest::Error| e.to_string();
-    let accepted: serde_json::Value = http
-        .post(format!("{base}/v1/jobs"))
-        .header("content-type", "application/json")
-        .body("{}")
-        .send()
+    let client = Client::new(base, None).map_err(|e| e.to_string())?;
+    let id = client
+        .submit("{}".into())
         .await
-        .map_err(err)?
-        .error_for_status()
-        .map_err(err)?
-        .json()
-        .await
-        .map_err(err)?;
-    let id = accepted["id"]
-        .as_str()
-        .ok_or("no job id in the answer")?
-        .to_string();
+        .map_err(|e| e.to_string())?
+        .value
+        .id;
     eprintln!("submitted the paper's scenario as job {id}");
     let mut last = -1.0;
-    loop {
-        let job: serde_json::Value = http
-            .get(format!("{base}/v1/jobs/{id}"))
-            .send()
-            .await
-            .map_err(err)?
-            .json()
-            .await
-            .map_err(err)?;
-        let status = job["status"].as_str().unwrap_or("?");
-        let progress = job["progress"].as_f64().unwrap_or(0.0);
-        if progress - last >= 0.25 || status != "running" && status != "queued" {
-            eprintln!("job {id}: {status} {:.0} %", progress * 100.0);
-            last = progress;
-        }
-        if !matches!(status, "queued" | "running") {
-            return serde_json::to_string_pretty(&job["result"]).map_err(|e| e.to_string());
-        }
-        tokio::time::sleep(Duration::from_millis(100)).await;
-    }
+    let job = client
+        .wait_job(id, |j| {
+            if j.progress - last >= 0.25 || j.status.is_final() {
+                eprintln!("job {id}: {} {:.0} %", j.status, j.progress * 100.0);
+                last = j.progress;
+            }
+        })
+        .await
+        .map_err(|e| e.to_string())?;
+    serde_json::to_string_pretty(&job.value.result).map_err(|e| e.to_string())
 }
 
 #[tokio::main]

@@ -219,9 +219,10 @@ pub fn body(store: Arc<dyn Store>, id: Uuid, rows: u64, sel: Selection, format: 
             }
         }
     });
-    Body::from_stream(stream::unfold(rx, |mut rx| async move {
-        rx.recv().await.map(|piece| (piece, rx))
-    }))
+    // A closed channel answers `None` however often it is polled: the compression layer polls
+    // the body once more after its end.
+    let mut rx = rx;
+    Body::from_stream(stream::poll_fn(move |cx| rx.poll_recv(cx)))
 }
 
 async fn send(tx: &Pieces, piece: &mut Vec<u8>) -> Result<(), StreamError> {

@@ -18,7 +18,6 @@ use axum::extract::{Path, Query, State};
 use axum::response::Response;
 use futures_util::{Sink, SinkExt, Stream, StreamExt};
 use serde::Deserialize;
-use serde_json::json;
 use std::sync::Arc;
 use tokio::sync::broadcast;
 use uuid::Uuid;
@@ -114,8 +113,11 @@ pub fn final_from_record(rec: &crate::store::JobRecord) -> LiveMsg {
 }
 
 fn text(m: &LiveMsg) -> String {
-    serde_json::to_string(m)
-        .unwrap_or_else(|e| json!({"type": "error", "message": e.to_string()}).to_string())
+    serde_json::to_string(m).unwrap_or_else(|e| {
+        text(&LiveMsg::Error {
+            message: e.to_string(),
+        })
+    })
 }
 
 /// Forward a job's messages to `sink` until the final one (or until the client goes away: `incoming`
@@ -174,7 +176,7 @@ where
                     sink.send(text(&m)).await?;
                 }
                 Err(broadcast::error::RecvError::Lagged(n)) => {
-                    sink.send(json!({"type": "lagged", "missed": n}).to_string()).await?;
+                    sink.send(text(&LiveMsg::Lagged { missed: n })).await?;
                 }
                 Err(broadcast::error::RecvError::Closed) => return sink.close().await,
             },
@@ -188,14 +190,12 @@ where
 }
 
 fn state_msg(s: &Snapshot) -> String {
-    json!({
-        "type": "state",
-        "status": s.status.unwrap_or(JobStatus::Queued),
-        "progress": s.fraction,
-        "t_s": s.t_s,
-        "sample": s.last_sample,
+    text(&LiveMsg::State {
+        status: s.status.unwrap_or(JobStatus::Queued),
+        progress: s.fraction,
+        t_s: s.t_s,
+        sample: s.last_sample,
     })
-    .to_string()
 }
 
 #[cfg(test)]

@@ -274,6 +274,24 @@ async fn trace_query_selects_samples_and_names_bad_parameters() {
         );
     }
 
+    // Compressed (as browsers, curl --compressed and httpx ask for it): the whole trace arrives.
+    for format in ["json", "csv"] {
+        let r = http
+            .get(format!("{url}/v1/jobs/{id}/trace?format={format}"))
+            .header("accept-encoding", "gzip")
+            .send()
+            .await
+            .expect("request");
+        assert_eq!(r.status().as_u16(), 200);
+        assert_eq!(r.headers()["content-encoding"], "gzip");
+        let gz = r.bytes().await.expect("the whole compressed body");
+        let mut text = String::new();
+        std::io::Read::read_to_string(&mut flate2::read::GzDecoder::new(&gz[..]), &mut text)
+            .expect("gzip");
+        let (_, plain) = get(format!("?format={format}")).await;
+        assert_eq!(text, plain, "{format}");
+    }
+
     // A range with nothing in it is an empty trace, not an error.
     let (code, body) = get("?from_s=100".into()).await;
     assert_eq!(code, 200);

@@ -4,9 +4,7 @@ free loopback ports, and processes that are always cleaned up."""
 from __future__ import annotations
 
 import json
-import os
 import shutil
-import signal
 import socket
 import subprocess
 import sys
@@ -17,14 +15,8 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[2]
-
-
-def server_bin() -> Path:
-    explicit = os.environ.get("SEASIM_SERVER_BIN")
-    if explicit:
-        return Path(explicit)
-    target = Path(os.environ.get("CARGO_TARGET_DIR", ROOT / "target"))
-    return target / "debug" / "seasim-server"
+sys.path.insert(0, str(ROOT / "tests" / "support"))
+from seasim_process import ServerProcess, stop_process  # noqa: E402
 
 
 def rerun_bin() -> Path:
@@ -57,23 +49,8 @@ def wait_port(port: int, timeout: float = 30.0) -> None:
     raise TimeoutError(f"nothing listens on 127.0.0.1:{port}")
 
 
-class Server:
-    """A seasim-server process on a loopback port 0 with its own data directory."""
-
-    def __init__(self, data_dir: Path, *args: str) -> None:
-        self.proc = subprocess.Popen(
-            [str(server_bin()), "--addr", "127.0.0.1:0", "--data-dir", str(data_dir), *args],
-            stdout=subprocess.PIPE,
-            stderr=subprocess.DEVNULL,
-            text=True,
-            env={**os.environ, "RUST_LOG": "warn"},
-        )
-        line = self.proc.stdout.readline().strip()
-        prefix = "seasim-server listening on "
-        if not line.startswith(prefix):
-            self.stop()
-            raise RuntimeError(f"unexpected first line from the server: {line!r}")
-        self.url = line[len(prefix):]
+class Server(ServerProcess):
+    """A seasim-server process with JSON helpers."""
 
     def request(self, method: str, path: str, body: bytes | None = None) -> tuple[int, bytes]:
         req = urllib.request.Request(self.url + path, data=body, method=method)
@@ -104,15 +81,6 @@ class Server:
             time.sleep(0.02)
         raise TimeoutError(f"job {job_id} did not end")
 
-    def stop(self) -> None:
-        if self.proc.poll() is None:
-            self.proc.send_signal(signal.SIGTERM)
-            try:
-                self.proc.wait(timeout=20)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait()
-
 
 class Receiver:
     """The wheel's `rerun` binary, headless, receiving on a loopback port and saving to a file."""
@@ -132,13 +100,7 @@ class Receiver:
         return f"rerun+http://127.0.0.1:{self.port}/proxy"
 
     def stop(self) -> None:
-        if self.proc.poll() is None:
-            self.proc.send_signal(signal.SIGTERM)
-            try:
-                self.proc.wait(timeout=30)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait()
+        stop_process(self.proc, timeout=30)
 
 
 @pytest.fixture

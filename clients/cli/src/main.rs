@@ -2,12 +2,17 @@
 //!
 //! - `seasim run [SCENARIO.json]` runs a scenario locally (no server) and prints the result as JSON;
 //! - `seasim bench [SCENARIO.json]` measures the engine's throughput;
-//! - `seasim reproduce --out DIR` reruns the paper's Figs 2 and 3 and checks its claims.
+//! - `seasim reproduce --out DIR` reruns the paper's Figs 2 and 3 and checks its claims;
+//! - `seasim submit | status | watch | cancel | trace | sweep | jobs` talk to a server
+//!   (`--server URL`, `SEASIM_URL`; token `--token`, `SEASIM_TOKEN`).
 //!
-//! Exit codes: 0 the command ran (a diverged run is a result, not an error), 1 an I/O failure,
-//! 2 bad input (the message names the field).
+//! Exit codes: 0 the command ran (a diverged local run is a result, not an error; a server job
+//! succeeded or was accepted), 1 a local I/O failure, 2 bad input (the message names the field;
+//! for server commands, the server refused the request), 3 the server could not be reached,
+//! failed (5xx) or refused the token, 4 the server's job ended diverged, failed or cancelled.
 
 mod bench;
+mod remote;
 mod reproduce;
 mod run;
 
@@ -22,6 +27,12 @@ use std::process::ExitCode;
     about = "Simulate an SEA-driven humanoid hip joint under backstepping sliding-mode control"
 )]
 struct Cli {
+    /// The server the server commands talk to.
+    #[arg(long, global = true, env = "SEASIM_URL", default_value = seasim_client::DEFAULT_URL)]
+    server: String,
+    /// Bearer token for a server started with `--token` or `--token-file`.
+    #[arg(long, global = true, env = "SEASIM_TOKEN", hide_env_values = true)]
+    token: Option<String>,
     #[command(subcommand)]
     command: Command,
 }
@@ -56,6 +67,81 @@ enum Command {
         #[arg(long)]
         out: PathBuf,
     },
+    /// Submit a scenario to the server; print the job's id (or, with --wait, the job at its end).
+    Submit {
+        /// Scenario JSON file (`-` for standard input). Missing: the paper's scenario.
+        scenario: Option<PathBuf>,
+        /// Wait for the job to end; exit 4 unless it succeeded.
+        #[arg(long)]
+        wait: bool,
+        /// Print the server's JSON.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Show a job: status, progress and, once it ran, its metrics.
+    Status {
+        /// The job's id.
+        id: String,
+        /// Print the server's JSON.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Follow a job live (simulated time and |e|) to its end, then show its metrics.
+    Watch {
+        /// The job's id.
+        id: String,
+        /// Print the server's JSON of the ended job.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Cancel a queued or running job.
+    Cancel {
+        /// The job's id.
+        id: String,
+        /// Print the server's JSON.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Save a job's telemetry as CSV.
+    Trace {
+        /// The job's id.
+        id: String,
+        /// The CSV file to write.
+        #[arg(long)]
+        out: PathBuf,
+    },
+    /// Submit a sweep; with --wait, follow its points and show its best rows.
+    Sweep {
+        /// Sweep JSON file (`-` for standard input).
+        file: PathBuf,
+        /// Wait for every point to end.
+        #[arg(long)]
+        wait: bool,
+        /// Sort the rows by this metric.
+        #[arg(long, default_value = remote::DEFAULT_SORT)]
+        sort: String,
+        /// Largest first.
+        #[arg(long)]
+        desc: bool,
+        /// Rows shown.
+        #[arg(long, default_value_t = 10)]
+        top: usize,
+        /// Print the server's JSON.
+        #[arg(long)]
+        json: bool,
+    },
+    /// List the newest jobs.
+    Jobs {
+        /// Only jobs with this status (queued, running, succeeded, diverged, failed, cancelled).
+        #[arg(long)]
+        status: Option<String>,
+        /// How many (1-1000).
+        #[arg(long, default_value_t = 20)]
+        limit: u32,
+        /// Print the server's JSON.
+        #[arg(long)]
+        json: bool,
+    },
 }
 
 /// A CLI failure with its exit code.
@@ -72,6 +158,25 @@ pub enum CliError {
         /// What went wrong.
         source: std::io::Error,
     },
+    /// A command-line value that cannot be used (a job id that is not a UUID): exit 2.
+    #[error("{0}")]
+    Usage(String),
+    /// The server refused the request (4xx): exit 2.
+    #[error("{0}")]
+    Refused(String),
+    /// The server could not be reached, failed or refused the token: exit 3.
+    #[error("{0}")]
+    Server(String),
+    /// The server's job ended without succeeding: exit 4.
+    #[error("job {id} ended {status}{}", .message.as_deref().map_or(String::new(), |m| format!(": {m}")))]
+    JobEnded {
+        /// The job.
+        id: uuid::Uuid,
+        /// How it ended.
+        status: seasim_api::JobStatus,
+        /// Why, when the server says.
+        message: Option<String>,
+    },
     /// Anything else that stops the command: exit 1.
     #[error("{0}")]
     Other(String),
@@ -80,7 +185,9 @@ pub enum CliError {
 impl CliError {
     fn exit_code(&self) -> u8 {
         match self {
-            CliError::Input(_) => 2,
+            CliError::Input(_) | CliError::Usage(_) | CliError::Refused(_) => 2,
+            CliError::Server(_) => 3,
+            CliError::JobEnded { .. } => 4,
             CliError::Io { .. } | CliError::Other(_) => 1,
         }
     }
@@ -92,6 +199,62 @@ impl CliError {
             source,
         }
     }
+}
+
+/// Run a server command.
+fn remote_command(server: &str, token: Option<String>, command: Command) -> Result<(), CliError> {
+    use remote::Remote;
+    let client = seasim_client::Client::new(server, token)
+        .map_err(|e| CliError::Usage(format!("--server: {e}")))?;
+    let (cmd, json) = match &command {
+        Command::Submit {
+            scenario,
+            wait,
+            json,
+        } => (
+            Remote::Submit {
+                file: scenario.as_deref(),
+                wait: *wait,
+            },
+            *json,
+        ),
+        Command::Status { id, json } => (Remote::Status(id), *json),
+        Command::Watch { id, json } => (Remote::Watch(id), *json),
+        Command::Cancel { id, json } => (Remote::Cancel(id), *json),
+        Command::Trace { id, out } => (Remote::Trace { id, out }, false),
+        Command::Sweep {
+            file,
+            wait,
+            sort,
+            desc,
+            top,
+            json,
+        } => (
+            Remote::Sweep {
+                file,
+                wait: *wait,
+                sort: Some(sort),
+                desc: *desc,
+                top: *top,
+            },
+            *json,
+        ),
+        Command::Jobs {
+            status,
+            limit,
+            json,
+        } => (
+            Remote::Jobs {
+                status: status.as_deref(),
+                limit: *limit,
+            },
+            *json,
+        ),
+        Command::Run { .. } | Command::Bench { .. } | Command::Reproduce { .. } => {
+            return Err(CliError::Other("not a server command".into()));
+        }
+    };
+    remote::run(&client, cmd, json)
 }
 
 fn main() -> ExitCode {
@@ -110,6 +273,7 @@ fn main() -> ExitCode {
         ),
         Command::Bench { scenario, repeat } => bench::bench(scenario.as_deref(), repeat),
         Command::Reproduce { out } => reproduce::reproduce(&out),
+        command => remote_command(&cli.server, cli.token, command),
     };
     match res {
         Ok(()) => ExitCode::SUCCESS,

@@ -6,19 +6,24 @@ use sim_engine::{Observer, Sample, simulate};
 use std::io::{BufWriter, Read, Write};
 use std::path::Path;
 
-/// Read and validate a scenario file (`-`: standard input; `None`: the paper's scenario).
-pub fn load(path: Option<&Path>) -> Result<(ScenarioSpec, Compiled), CliError> {
-    let text = match path {
-        None => "{}".to_string(),
+/// The text of a scenario file (`-`: standard input; `None`: the paper's scenario, `{}`).
+pub fn read_text(path: Option<&Path>) -> Result<String, CliError> {
+    match path {
+        None => Ok("{}".to_string()),
         Some(p) if p.as_os_str() == "-" => {
             let mut s = String::new();
             std::io::stdin()
                 .read_to_string(&mut s)
                 .map_err(|e| CliError::io(p, e))?;
-            s
+            Ok(s)
         }
-        Some(p) => std::fs::read_to_string(p).map_err(|e| CliError::io(p, e))?,
-    };
+        Some(p) => std::fs::read_to_string(p).map_err(|e| CliError::io(p, e)),
+    }
+}
+
+/// Read and validate a scenario file (`-`: standard input; `None`: the paper's scenario).
+pub fn load(path: Option<&Path>) -> Result<(ScenarioSpec, Compiled), CliError> {
+    let text = read_text(path)?;
     let spec = parse_scenario(&text)?;
     let compiled = spec.compile()?;
     Ok((spec, compiled))

@@ -7,28 +7,11 @@ use std::io::Write;
 use std::path::Path;
 use std::process::{Command, Output, Stdio};
 
-const BIN: &str = env!("CARGO_BIN_EXE_seasim");
+mod common;
 
-/// The metric keys every result carries.
-const METRIC_KEYS: [&str; 17] = [
-    "max_abs_error_rad",
-    "max_abs_error_after_transient_rad",
-    "rms_error_rad",
-    "iae_rad_s",
-    "ise_rad2_s",
-    "itae_rad_s2",
-    "settling_time_s",
-    "overshoot_rad",
-    "overshoot_ratio",
-    "max_rel_error_after_transient",
-    "peak_abs_delta_m",
-    "peak_abs_u_eq_m_s2",
-    "rms_u_eq_m_s2",
-    "total_variation_u_eq_m_s2",
-    "window_s",
-    "steps",
-    "rhs_evals",
-];
+use common::{BIN, assert_exit, text};
+
+use seasim_api::METRIC_KEYS;
 
 fn seasim(args: &[&str]) -> Output {
     Command::new(BIN)
@@ -53,22 +36,6 @@ fn seasim_stdin(args: &[&str], input: &str) -> Output {
         .write_all(input.as_bytes())
         .expect("write stdin");
     child.wait_with_output().expect("wait for seasim")
-}
-
-fn text(bytes: &[u8]) -> String {
-    String::from_utf8(bytes.to_vec()).expect("UTF-8 output")
-}
-
-/// The command must have exited with `code`.
-#[track_caller]
-fn assert_exit(out: &Output, code: i32) {
-    assert_eq!(
-        out.status.code(),
-        Some(code),
-        "exit status; stdout: {}\nstderr: {}",
-        text(&out.stdout),
-        text(&out.stderr)
-    );
 }
 
 /// A successful command's stdout as JSON.

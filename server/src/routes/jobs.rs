@@ -11,120 +11,45 @@ use axum::extract::rejection::BytesRejection;
 use axum::extract::{Path, Query, State};
 use axum::http::{HeaderMap, HeaderValue, StatusCode, header};
 use axum::response::{IntoResponse, Response};
-use seasim_api::{RunResult, parse_scenario};
-use serde::{Deserialize, Serialize};
-use utoipa::{IntoParams, ToSchema};
+use seasim_api::parse_scenario;
+pub use seasim_api::{CancelAnswer, JobAccepted, JobLinks, JobPage, JobView};
+use serde::Deserialize;
+use utoipa::IntoParams;
 use uuid::Uuid;
 
-/// Links of a job.
-#[derive(Debug, Serialize, Deserialize, ToSchema)]
-pub struct JobLinks {
-    /// This job.
-    #[serde(rename = "self")]
-    pub self_: String,
-    /// Its live WebSocket stream.
-    pub stream: String,
-    /// Its telemetry.
-    pub trace: String,
-}
-
-impl JobLinks {
-    fn new(id: Uuid) -> Self {
-        Self {
-            self_: format!("/v1/jobs/{id}"),
-            stream: format!("/v1/jobs/{id}/stream"),
-            trace: format!("/v1/jobs/{id}/trace"),
-        }
-    }
-}
-
-/// Answer to a submission.
-#[derive(Debug, Serialize, Deserialize, ToSchema)]
-pub struct JobAccepted {
-    /// The job's id.
-    pub id: Uuid,
-    /// Always `queued`.
-    pub status: JobStatus,
-    /// Where to look next.
-    pub links: JobLinks,
-}
-
-/// A job as the API shows it.
-#[derive(Debug, Serialize, Deserialize, ToSchema)]
-pub struct JobView {
-    /// Id.
-    pub id: Uuid,
-    /// Label.
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub name: Option<String>,
-    /// Status.
-    pub status: JobStatus,
-    /// Fraction of the simulated duration done (1 when ended).
-    pub progress: f64,
-    /// Submission time (ms since the Unix epoch).
-    pub created_ms: i64,
-    /// Start of the last attempt (ms).
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub started_ms: Option<i64>,
-    /// End (ms).
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub finished_ms: Option<i64>,
-    /// Wall time of the last attempt (s).
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub wall_s: Option<f64>,
-    /// Attempts started (more than one after a restart or a lost worker).
-    pub attempts: i64,
-    /// The worker running it (`host/pid/index`), while it runs.
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub worker: Option<String>,
-    /// Owning sweep.
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub sweep_id: Option<Uuid>,
-    /// Status and metrics, when it ran.
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub result: Option<RunResult>,
-    /// Why it failed.
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub error: Option<String>,
-    /// Links.
-    pub links: JobLinks,
-}
-
-impl JobView {
-    /// The view of a stored job, with live progress when it runs (from this process's hub, or
-    /// from the running attempt's last heartbeat when it runs in another process).
-    pub fn new(state: &AppState, r: JobRecord) -> Self {
-        let progress = if r.status.is_final() {
-            1.0
-        } else {
-            state
-                .hub
-                .get(r.id)
-                .map_or(r.progress, |l| l.fraction().max(r.progress))
-        };
-        let wall_s = match (r.started_ms, r.finished_ms) {
-            (Some(a), Some(b)) => Some((b - a) as f64 / 1000.0),
-            _ => None,
-        };
-        Self {
-            id: r.id,
-            name: r.name,
-            status: r.status,
-            progress,
-            created_ms: r.created_ms,
-            started_ms: r.started_ms,
-            finished_ms: r.finished_ms,
-            wall_s,
-            attempts: r.attempts,
-            worker: r.worker,
-            sweep_id: r.sweep_id,
-            result: r
-                .result
-                .as_deref()
-                .and_then(|s| serde_json::from_str(s).ok()),
-            error: r.error,
-            links: JobLinks::new(r.id),
-        }
+/// The view of a stored job, with live progress when it runs (from this process's hub, or from
+/// the running attempt's last heartbeat when it runs in another process).
+pub fn view(state: &AppState, r: JobRecord) -> JobView {
+    let progress = if r.status.is_final() {
+        1.0
+    } else {
+        state
+            .hub
+            .get(r.id)
+            .map_or(r.progress, |l| l.fraction().max(r.progress))
+    };
+    let wall_s = match (r.started_ms, r.finished_ms) {
+        (Some(a), Some(b)) => Some((b - a) as f64 / 1000.0),
+        _ => None,
+    };
+    JobView {
+        id: r.id,
+        name: r.name,
+        status: r.status,
+        progress,
+        created_ms: r.created_ms,
+        started_ms: r.started_ms,
+        finished_ms: r.finished_ms,
+        wall_s,
+        attempts: r.attempts,
+        worker: r.worker,
+        sweep_id: r.sweep_id,
+        result: r
+            .result
+            .as_deref()
+            .and_then(|s| serde_json::from_str(s).ok()),
+        error: r.error,
+        links: JobLinks::new(r.id),
     }
 }
 
@@ -234,7 +159,7 @@ pub async fn get(
 ) -> Result<Json<JobView>, AppError> {
     let id = parse_id(&id)?;
     let rec = stored_job(&state, id).await?;
-    Ok(Json(JobView::new(&state, rec)))
+    Ok(Json(view(&state, rec)))
 }
 
 /// Listing parameters.
@@ -247,18 +172,6 @@ pub struct ListQuery {
     pub limit: Option<i64>,
     /// Jobs to skip (default 0).
     pub offset: Option<i64>,
-}
-
-/// A page of jobs.
-#[derive(Debug, Serialize, Deserialize, ToSchema)]
-pub struct JobPage {
-    /// Jobs, newest first.
-    pub jobs: Vec<JobView>,
-    /// Jobs matching the filter.
-    pub total: i64,
-    /// Offset of the next page, if any.
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub next_offset: Option<i64>,
 }
 
 /// Jobs, newest first.
@@ -303,20 +216,10 @@ pub async fn list(
         .await?;
     let n = rows.len() as i64;
     Ok(Json(JobPage {
-        jobs: rows.into_iter().map(|r| JobView::new(&state, r)).collect(),
+        jobs: rows.into_iter().map(|r| view(&state, r)).collect(),
         total,
         next_offset: (offset + n < total).then_some(offset + n),
     }))
-}
-
-/// Answer to a cancellation.
-#[derive(Debug, Serialize, Deserialize, ToSchema)]
-pub struct CancelAnswer {
-    /// The job.
-    pub id: Uuid,
-    /// `cancelled` (it was queued), `cancelling` (it was running and stops within milliseconds)
-    /// or `purged` (its data was removed).
-    pub status: String,
 }
 
 /// `DELETE` parameters.

@@ -3,41 +3,19 @@
 use crate::error::AppError;
 use crate::routes::jobs::{before_insert, insert_failed};
 use crate::state::{AppState, now_ms};
-use crate::store::{JobStatus, NewJob, NewSweep, SweepPointRecord};
+use crate::store::{NewJob, NewSweep, SweepPointRecord};
 use axum::Json;
 use axum::body::Bytes;
 use axum::extract::rejection::BytesRejection;
 use axum::extract::{Path, Query, State};
 use axum::http::{HeaderMap, StatusCode, header};
 use axum::response::{IntoResponse, Response};
+pub use seasim_api::{METRIC_KEYS, SweepAccepted, SweepLinks, SweepPurged, SweepRow, SweepView};
 use seasim_api::{MetricsReport, RunResult, SweepSpec};
-use serde::{Deserialize, Serialize};
+use serde::Deserialize;
 use std::collections::HashMap;
-use utoipa::{IntoParams, ToSchema};
+use utoipa::IntoParams;
 use uuid::Uuid;
-
-/// Answer to a sweep submission.
-#[derive(Debug, Serialize, Deserialize, ToSchema)]
-pub struct SweepAccepted {
-    /// The sweep's id.
-    pub id: Uuid,
-    /// Points in the sweep.
-    pub points: usize,
-    /// Distinct scenarios among them (each runs once).
-    pub unique_points: usize,
-    /// The sweep and its table.
-    pub links: SweepLinks,
-}
-
-/// Links of a sweep.
-#[derive(Debug, Serialize, Deserialize, ToSchema)]
-pub struct SweepLinks {
-    /// Progress and results table.
-    #[serde(rename = "self")]
-    pub self_: String,
-    /// The table as CSV.
-    pub results_csv: String,
-}
 
 /// Submit a sweep.
 #[utoipa::path(post, path = "/v1/sweeps", request_body = SweepSpec,
@@ -127,70 +105,6 @@ pub struct TableQuery {
     /// `asc` (default) or `desc`.
     pub order: Option<String>,
 }
-
-/// One row of a sweep's table.
-#[derive(Debug, Serialize, Deserialize, ToSchema)]
-pub struct SweepRow {
-    /// Point index.
-    pub index: i64,
-    /// Axis path -> value.
-    pub values: serde_json::Map<String, serde_json::Value>,
-    /// The job that ran it (shared by identical points).
-    pub job_id: Uuid,
-    /// Its status.
-    pub status: JobStatus,
-    /// Its metrics, when it ran.
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub metrics: Option<MetricsReport>,
-    /// Divergence or failure message.
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub message: Option<String>,
-}
-
-/// A sweep's progress and table.
-#[derive(Debug, Serialize, Deserialize, ToSchema)]
-pub struct SweepView {
-    /// Id.
-    pub id: Uuid,
-    /// Label.
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub name: Option<String>,
-    /// Axis paths.
-    pub axes: Vec<String>,
-    /// Points.
-    pub points: usize,
-    /// Distinct jobs.
-    pub unique_points: usize,
-    /// Points whose job has ended.
-    pub done: usize,
-    /// `done / points`.
-    pub progress: f64,
-    /// Points by status.
-    pub by_status: HashMap<String, usize>,
-    /// One row per point.
-    pub rows: Vec<SweepRow>,
-}
-
-/// The metric names a table can be sorted by, in column order.
-pub const METRIC_KEYS: [&str; 17] = [
-    "max_abs_error_rad",
-    "max_abs_error_after_transient_rad",
-    "rms_error_rad",
-    "iae_rad_s",
-    "ise_rad2_s",
-    "itae_rad_s2",
-    "settling_time_s",
-    "overshoot_rad",
-    "overshoot_ratio",
-    "max_rel_error_after_transient",
-    "peak_abs_delta_m",
-    "peak_abs_u_eq_m_s2",
-    "rms_u_eq_m_s2",
-    "total_variation_u_eq_m_s2",
-    "window_s",
-    "steps",
-    "rhs_evals",
-];
 
 fn metric(m: &MetricsReport, key: &str) -> Option<f64> {
     serde_json::to_value(m).ok()?.get(key)?.as_f64()
@@ -354,15 +268,6 @@ pub async fn results_csv(
         out.push('\n');
     }
     Ok(([(header::CONTENT_TYPE, "text/csv; charset=utf-8")], out).into_response())
-}
-
-/// Answer to a sweep's removal.
-#[derive(Debug, Serialize, Deserialize, ToSchema)]
-pub struct SweepPurged {
-    /// The sweep.
-    pub id: Uuid,
-    /// Its jobs, removed with it.
-    pub jobs: usize,
 }
 
 /// Remove an ended sweep now (`?purge=true`, required): its points, jobs, traces and recordings.

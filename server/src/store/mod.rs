@@ -18,7 +18,6 @@ pub mod postgres;
 pub mod sqlite;
 
 use async_trait::async_trait;
-use serde::{Deserialize, Serialize};
 use uuid::Uuid;
 
 /// A storage failure (the database is unreachable, a row is malformed).
@@ -41,61 +40,11 @@ impl From<sqlx::migrate::MigrateError> for StoreError {
 /// Result of a store call.
 pub type StoreResult<T> = Result<T, StoreError>;
 
-/// Where a job stands.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, utoipa::ToSchema)]
-#[serde(rename_all = "snake_case")]
-pub enum JobStatus {
-    /// Waiting for a worker.
-    Queued,
-    /// A worker is simulating it.
-    Running,
-    /// Ran to the end.
-    Succeeded,
-    /// The simulation diverged (a result, with its time).
-    Diverged,
-    /// Could not be run to the end (a limit, an internal error).
-    Failed,
-    /// Cancelled by a user.
-    Cancelled,
-}
+pub use seasim_api::JobStatus;
 
-impl JobStatus {
-    /// All statuses, in display order.
-    pub const ALL: [JobStatus; 6] = [
-        JobStatus::Queued,
-        JobStatus::Running,
-        JobStatus::Succeeded,
-        JobStatus::Diverged,
-        JobStatus::Failed,
-        JobStatus::Cancelled,
-    ];
-
-    /// The status word stored and sent on the wire.
-    pub fn as_str(self) -> &'static str {
-        match self {
-            JobStatus::Queued => "queued",
-            JobStatus::Running => "running",
-            JobStatus::Succeeded => "succeeded",
-            JobStatus::Diverged => "diverged",
-            JobStatus::Failed => "failed",
-            JobStatus::Cancelled => "cancelled",
-        }
-    }
-
-    /// Parse a status word.
-    pub fn parse(s: &str) -> Option<Self> {
-        Self::ALL.into_iter().find(|x| x.as_str() == s)
-    }
-
-    /// Parse a status word read back from a store.
-    pub fn stored(s: &str) -> StoreResult<Self> {
-        Self::parse(s).ok_or_else(|| StoreError(format!("bad status {s}")))
-    }
-
-    /// Whether the job has ended.
-    pub fn is_final(self) -> bool {
-        !matches!(self, JobStatus::Queued | JobStatus::Running)
-    }
+/// Parse a status word read back from a store.
+pub fn stored_status(s: &str) -> StoreResult<JobStatus> {
+    JobStatus::parse(s).ok_or_else(|| StoreError(format!("bad status {s}")))
 }
 
 /// The ended statuses as an SQL list, for `status IN` (checked against [`JobStatus::is_final`]
@@ -114,7 +63,7 @@ pub struct Expired {
 /// The `(status, count)` rows of a `GROUP BY status` as job counts.
 pub fn status_counts(rows: Vec<(String, i64)>) -> StoreResult<Vec<(JobStatus, i64)>> {
     rows.into_iter()
-        .map(|(s, n)| Ok((JobStatus::stored(&s)?, n)))
+        .map(|(s, n)| Ok((stored_status(&s)?, n)))
         .collect()
 }
 
@@ -213,7 +162,7 @@ impl Reaped {
     pub fn from_statuses(statuses: &[String]) -> StoreResult<Self> {
         let mut cancelled = 0;
         for s in statuses {
-            if JobStatus::stored(s)? == JobStatus::Cancelled {
+            if stored_status(s)? == JobStatus::Cancelled {
                 cancelled += 1;
             }
         }

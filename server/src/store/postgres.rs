@@ -84,7 +84,7 @@ fn job_row(r: &PgRow) -> StoreResult<JobRecord> {
     Ok(JobRecord {
         id: r.try_get("id")?,
         seq: r.try_get("seq")?,
-        status: JobStatus::stored(&status)?,
+        status: super::stored_status(&status)?,
         name: r.try_get("name")?,
         scenario: r.try_get("scenario")?,
         sweep_id: r.try_get("sweep_id")?,

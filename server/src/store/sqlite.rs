@@ -135,7 +135,7 @@ fn job_row(r: &sqlx::sqlite::SqliteRow) -> StoreResult<JobRecord> {
     Ok(JobRecord {
         id: uuid(r.try_get::<&str, _>("id")?)?,
         seq: r.try_get("seq")?,
-        status: JobStatus::stored(&status)?,
+        status: super::stored_status(&status)?,
         name: r.try_get("name")?,
         scenario: r.try_get("scenario")?,
         sweep_id: sweep.as_deref().map(uuid).transpose()?,

@@ -1,0 +1,32 @@
+"""Python client of the seasim service.
+
+``Client`` talks to one server (``SEASIM_URL`` and ``SEASIM_TOKEN`` by default); ``Job`` and
+``Sweep`` are handles on work submitted to it. Answers are the server's JSON as dicts; a trace and
+a sweep's table are pandas DataFrames when pandas is installed.
+"""
+
+from ._client import (
+    DEFAULT_URL,
+    METRIC_KEYS,
+    Client,
+    Job,
+    Refused,
+    SeasimError,
+    ServerError,
+    Sweep,
+    Unauthorized,
+    Unreachable,
+)
+
+__all__ = [
+    "DEFAULT_URL",
+    "METRIC_KEYS",
+    "Client",
+    "Job",
+    "Refused",
+    "SeasimError",
+    "ServerError",
+    "Sweep",
+    "Unauthorized",
+    "Unreachable",
+]
