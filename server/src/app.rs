@@ -10,7 +10,7 @@ use crate::stats::Stats;
 use crate::store::postgres::PgStore;
 use crate::store::sqlite::SqliteStore;
 use crate::store::{JobStatus, Store};
-use crate::{worker, ws};
+use crate::{pages, worker, ws};
 use axum::Router;
 use axum::extract::{ConnectInfo, DefaultBodyLimit, MatchedPath, Request, State};
 use axum::http::{HeaderValue, Method, StatusCode, header};
@@ -21,6 +21,7 @@ use std::net::{IpAddr, Ipv4Addr, SocketAddr};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
+use tower_http::catch_panic::CatchPanicLayer;
 use tower_http::compression::CompressionLayer;
 use tower_http::cors::{AllowOrigin, Any, CorsLayer};
 use tower_http::timeout::TimeoutLayer;
@@ -62,6 +63,13 @@ pub fn router(state: AppState) -> Router {
     let v1 = rest
         .route("/jobs/{id}/stream", get(ws::stream))
         .route_layer(middleware::from_fn_with_state(state.clone(), auth));
+    // The web pages answer to the same token as the API.
+    let pages = Router::new()
+        .route("/", get(pages::index))
+        .route("/jobs/{id}", get(pages::job))
+        .route("/sweeps/{id}", get(pages::sweep))
+        .route_layer(middleware::from_fn_with_state(state.clone(), auth))
+        .layer(CompressionLayer::new());
     let ops_routes = Router::new()
         .route("/healthz", get(ops::healthz))
         .route("/readyz", get(ops::readyz))
@@ -71,6 +79,7 @@ pub fn router(state: AppState) -> Router {
     Router::new()
         .nest("/v1", v1)
         .merge(ops_routes)
+        .merge(pages)
         .fallback(|| async { AppError::NotFound("route".into()) })
         .layer(DefaultBodyLimit::max(cfg.body_limit))
         .layer(middleware::from_fn_with_state(
@@ -79,6 +88,13 @@ pub fn router(state: AppState) -> Router {
         ))
         .layer(TraceLayer::new_for_http())
         .layer(cors(&cfg.cors_origins))
+        // A bug in a handler answers 500 with the JSON error body instead of dropping the
+        // connection.
+        .layer(CatchPanicLayer::custom(
+            |_: Box<dyn std::any::Any + Send>| {
+                AppError::Internal("the request's handler panicked".into()).into_response()
+            },
+        ))
         .with_state(state)
 }
 

@@ -128,6 +128,14 @@ pub struct Config {
     /// Most memory the hub buffers for viewers (oldest data dropped first): `25%`, `512MiB`, ...
     #[arg(long, env = "SEASIM_RERUN_MEMORY_LIMIT", default_value = "25%")]
     pub rerun_memory_limit: String,
+    /// The Rerun web viewer a job page's "open in Rerun" link opens the job's recording in (e.g.
+    /// the deployment's `http://HOST:9090`; allow its origin with `--cors-origins`).
+    #[arg(
+        long,
+        env = "SEASIM_RERUN_WEB_URL",
+        default_value = "https://app.rerun.io/version/0.36.3"
+    )]
+    pub rerun_web_url: String,
 }
 
 impl Config {
@@ -158,6 +166,7 @@ impl Config {
             rerun_url: None,
             rerun_serve: None,
             rerun_memory_limit: "25%".into(),
+            rerun_web_url: "https://app.rerun.io/version/0.36.3".into(),
         }
     }
 

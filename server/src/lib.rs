@@ -15,6 +15,7 @@ pub mod app;
 pub mod config;
 pub mod error;
 pub mod live;
+pub mod pages;
 pub mod relay;
 pub mod retention;
 pub mod routes;

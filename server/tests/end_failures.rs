@@ -87,6 +87,9 @@ impl Store for RefusesTraces {
     async fn get_sweep(&self, id: Uuid) -> StoreResult<Option<SweepRecord>> {
         self.inner.get_sweep(id).await
     }
+    async fn list_sweeps(&self, limit: i64) -> StoreResult<Vec<SweepSummary>> {
+        self.inner.list_sweeps(limit).await
+    }
     async fn ping(&self) -> StoreResult<()> {
         self.inner.ping().await
     }

@@ -6,7 +6,10 @@ from __future__ import annotations
 import os
 import signal
 import subprocess
+from collections.abc import Iterator
 from pathlib import Path
+
+import pytest
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -51,3 +54,11 @@ class ServerProcess:
 
     def stop(self) -> None:
         stop_process(self.proc)
+
+
+@pytest.fixture
+def server(tmp_path: Path) -> Iterator[ServerProcess]:
+    """A server with two workers, stopped at the end of the test."""
+    s = ServerProcess(tmp_path / "data", "--workers", "2")
+    yield s
+    s.stop()

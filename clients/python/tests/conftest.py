@@ -10,14 +10,7 @@ from pathlib import Path
 import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[3] / "tests" / "support"))
-from seasim_process import ServerProcess  # noqa: E402
-
-
-@pytest.fixture
-def server(tmp_path: Path) -> Iterator[ServerProcess]:
-    s = ServerProcess(tmp_path / "data", "--workers", "2")
-    yield s
-    s.stop()
+from seasim_process import ServerProcess, server  # noqa: E402, F401
 
 
 @pytest.fixture

@@ -115,7 +115,8 @@ fn parse_sweep_id(id: &str) -> Result<Uuid, AppError> {
     Uuid::parse_str(id).map_err(|_| AppError::NotFound(format!("sweep {id}")))
 }
 
-async fn build(state: &AppState, id: &str, q: &TableQuery) -> Result<SweepView, AppError> {
+/// A sweep's view with its rows sorted as `q` asks.
+pub async fn build(state: &AppState, id: &str, q: &TableQuery) -> Result<SweepView, AppError> {
     let id = parse_sweep_id(id)?;
     let sweep = state
         .store

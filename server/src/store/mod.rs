@@ -51,6 +51,18 @@ pub fn stored_status(s: &str) -> StoreResult<JobStatus> {
 /// by a test).
 pub const ENDED_SQL: &str = "('succeeded', 'diverged', 'failed', 'cancelled')";
 
+/// [`Store::list_sweeps`]'s query: the newest sweeps first (`{limit}` is the backend's
+/// placeholder), then their points and ended points.
+pub fn list_sweeps_sql(limit: &str) -> String {
+    format!(
+        "SELECT s.id, s.name, s.axes, s.created_ms, COUNT(*) AS points, \
+         SUM(CASE WHEN j.status IN {ENDED_SQL} THEN 1 ELSE 0 END) AS done \
+         FROM (SELECT id, name, axes, created_ms FROM sweeps ORDER BY created_ms DESC LIMIT {limit}) s \
+         JOIN sweep_points p ON p.sweep_id = s.id JOIN jobs j ON j.id = p.job_id \
+         GROUP BY s.id, s.name, s.axes, s.created_ms ORDER BY s.created_ms DESC"
+    )
+}
+
 /// What retention may remove (see [`Store::expired`]).
 #[derive(Debug, Clone, Default, PartialEq, Eq)]
 pub struct Expired {
@@ -256,6 +268,23 @@ pub struct SweepRecord {
     pub points: Vec<SweepPointRecord>,
 }
 
+/// A sweep in a listing: its size and how much of it has ended.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SweepSummary {
+    /// Id.
+    pub id: Uuid,
+    /// Label.
+    pub name: Option<String>,
+    /// Axis paths.
+    pub axes: Vec<String>,
+    /// Creation time (ms).
+    pub created_ms: i64,
+    /// Points.
+    pub points: i64,
+    /// Points whose job has ended.
+    pub done: i64,
+}
+
 /// The storage interface. Implementations must be safe to call from many tasks (and, for a shared
 /// store, many processes) at once, and [`Store::claim_next`] must hand each queued job to one
 /// caller only.
@@ -319,6 +348,8 @@ pub trait Store: Send + Sync + 'static {
     async fn count_by_status(&self) -> StoreResult<Vec<(JobStatus, i64)>>;
     /// One sweep with its points.
     async fn get_sweep(&self, id: Uuid) -> StoreResult<Option<SweepRecord>>;
+    /// The newest `limit` sweeps, newest first, with their progress.
+    async fn list_sweeps(&self, limit: i64) -> StoreResult<Vec<SweepSummary>>;
     /// Whether the store answers.
     async fn ping(&self) -> StoreResult<()>;
     /// Up to `limit` jobs of no sweep that ended before `cutoff_ms`, and up to `limit` sweeps

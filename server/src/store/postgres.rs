@@ -23,7 +23,7 @@
 use super::{
     ATTEMPT_COLS, AttemptRecord, Beat, Claimed, Completion, ENDED_SQL, Expired, JobRecord,
     JobStatus, Lease, ListFilter, NewJob, NewSweep, Reaped, Store, StoreError, StoreResult,
-    SweepPointRecord, SweepRecord, status_counts,
+    SweepPointRecord, SweepRecord, SweepSummary, status_counts,
 };
 use crate::live::LiveMsg;
 use crate::trace::ROW_BYTES;
@@ -527,6 +527,25 @@ impl Store for PgStore {
             created_ms: row.try_get("created_ms")?,
             points,
         }))
+    }
+
+    async fn list_sweeps(&self, limit: i64) -> StoreResult<Vec<SweepSummary>> {
+        sqlx::query(&super::list_sweeps_sql("$1"))
+            .bind(limit)
+            .fetch_all(&self.pool)
+            .await?
+            .iter()
+            .map(|r| {
+                Ok(SweepSummary {
+                    id: r.try_get("id")?,
+                    name: r.try_get("name")?,
+                    axes: r.try_get("axes")?,
+                    created_ms: r.try_get("created_ms")?,
+                    points: r.try_get("points")?,
+                    done: r.try_get("done")?,
+                })
+            })
+            .collect()
     }
 
     async fn ping(&self) -> StoreResult<()> {

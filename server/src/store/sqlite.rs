@@ -3,7 +3,7 @@
 use super::{
     ATTEMPT_COLS, AttemptRecord, Beat, Claimed, Completion, ENDED_SQL, Expired, JobRecord,
     JobStatus, Lease, ListFilter, NewJob, NewSweep, Reaped, Store, StoreError, StoreResult,
-    SweepPointRecord, SweepRecord, status_counts,
+    SweepPointRecord, SweepRecord, SweepSummary, status_counts,
 };
 use crate::state::now_ms;
 use crate::trace::{CHUNK_ROWS, ROW_BYTES};
@@ -599,6 +599,26 @@ impl Store for SqliteStore {
             created_ms: row.try_get("created_ms")?,
             points,
         }))
+    }
+
+    async fn list_sweeps(&self, limit: i64) -> StoreResult<Vec<SweepSummary>> {
+        sqlx::query(&super::list_sweeps_sql("?"))
+            .bind(limit)
+            .fetch_all(&self.read)
+            .await?
+            .iter()
+            .map(|r| {
+                let axes: String = r.try_get("axes")?;
+                Ok(SweepSummary {
+                    id: uuid(r.try_get::<&str, _>("id")?)?,
+                    name: r.try_get("name")?,
+                    axes: serde_json::from_str(&axes).map_err(|e| StoreError(e.to_string()))?,
+                    created_ms: r.try_get("created_ms")?,
+                    points: r.try_get("points")?,
+                    done: r.try_get("done")?,
+                })
+            })
+            .collect()
     }
 
     async fn ping(&self) -> StoreResult<()> {

@@ -1,0 +1,197 @@
+//! The web pages over a real server: what each page shows, their refresh while work runs, the
+//! plots (SVG drawn by the server), and their errors. A real browser renders them in
+//! `tests/web` (run by `.ci/run`).
+
+mod common;
+
+use common::spawn_app;
+use serde_json::Value;
+
+async fn page(app: &common::TestApp, path: &str) -> (u16, String) {
+    let (code, body) = app.get_bytes(path).await;
+    (code, String::from_utf8(body).expect("UTF-8 page"))
+}
+
+async fn wait_sweep(app: &common::TestApp, id: &str) -> Value {
+    for _ in 0..6000 {
+        let (_, v) = app.get_json(&format!("/v1/sweeps/{id}")).await;
+        if v["done"] == v["points"] {
+            return v;
+        }
+        tokio::time::sleep(std::time::Duration::from_millis(10)).await;
+    }
+    panic!("sweep {id} did not end");
+}
+
+#[tokio::test]
+async fn the_pages_show_jobs_sweeps_plots_and_metrics() {
+    let app = spawn_app().await;
+    let (code, empty) = page(&app, "/").await;
+    assert_eq!(code, 200);
+    assert!(empty.contains("No jobs yet") && empty.contains("No sweeps yet"));
+
+    let id = app
+        .submit(r#"{"name": "short <run>", "duration_s": 0.5, "metrics": {"transient_s": 0.1}}"#)
+        .await;
+    let job = app.wait(&id).await;
+    let (code, html) = page(&app, &format!("/jobs/{id}")).await;
+    assert_eq!(code, 200);
+    // Names are escaped; the plot is inline SVG; every metric is in the table, as the API says.
+    assert!(
+        html.contains("short &#60;run&#62;") || html.contains("short &lt;run&gt;"),
+        "{html}"
+    );
+    assert!(!html.contains("short <run>"));
+    assert!(html.contains("<svg") && html.contains("tracking error"));
+    assert!(
+        !html.contains("http-equiv=\"refresh\""),
+        "an ended job's page stays still"
+    );
+    let rms = job["result"]["metrics"]["rms_error_rad"]
+        .as_f64()
+        .unwrap_or(f64::NAN);
+    assert!(
+        html.contains(&format!("{rms:.4e}")),
+        "rms {rms} in the page"
+    );
+    for link in ["trace?format=csv", "recording.rrd", "open-in-rerun"] {
+        assert!(html.contains(link), "{link}");
+    }
+    let recording = format!("{}/v1/jobs/{id}/recording.rrd", app.url);
+    let encoded: String = recording.replace(':', "%3A").replace('/', "%2F");
+    assert!(
+        html.contains(&format!(
+            "https://app.rerun.io/version/0.36.3/?url={encoded}"
+        )),
+        "open in Rerun links the recording"
+    );
+
+    // A long job: its page refreshes itself and has no plot yet.
+    let long = app.submit(r#"{"duration_s": 600}"#).await;
+    let (_, html) = page(&app, &format!("/jobs/{long}")).await;
+    assert!(html.contains("http-equiv=\"refresh\""));
+    assert!(html.contains("The plots appear when the job ends"));
+    let (_, index) = page(&app, "/").await;
+    assert!(
+        index.contains("http-equiv=\"refresh\""),
+        "running work: the list refreshes"
+    );
+    assert!(index.contains(&format!("/jobs/{id}")) && index.contains(&format!("/jobs/{long}")));
+    let (code, _) = app.delete(&format!("/v1/jobs/{long}")).await;
+    assert!(code == 200 || code == 202);
+    app.wait(&long).await;
+
+    // A two-axis grid: a heat map with one cell per point; the table sorted as asked.
+    let r = app
+        .post(
+            "/v1/sweeps",
+            r#"{"name": "c x k2", "base": {"duration_s": 0.3, "metrics": {"transient_s": 0.1}},
+               "axes": [{"path": "gains.c", "values": [2, 10, 40]},
+                        {"path": "gains.k2", "values": [1, 5]}]}"#,
+        )
+        .await;
+    let grid: Value = r.json().await.expect("json");
+    let grid = grid["id"].as_str().expect("id").to_string();
+    let v = wait_sweep(&app, &grid).await;
+    let (code, html) = page(
+        &app,
+        &format!("/sweeps/{grid}?sort=rms_error_rad&order=desc"),
+    )
+    .await;
+    assert_eq!(code, 200);
+    assert!(
+        html.contains("log10 rms_error_rad"),
+        "heat map of the sorted metric"
+    );
+    let mut rms: Vec<f64> = v["rows"]
+        .as_array()
+        .expect("rows")
+        .iter()
+        .map(|r| r["metrics"]["rms_error_rad"].as_f64().expect("rms"))
+        .collect();
+    rms.sort_by(|a, b| b.total_cmp(a));
+    let at = |x: f64| {
+        html.find(&format!("{x:.4e}"))
+            .expect("every point's metric")
+    };
+    assert!(at(rms[0]) < at(rms[5]), "largest first");
+    assert!(
+        html.contains("sort=rms_error_rad&amp;order=asc")
+            || html.contains("sort=rms_error_rad&#38;order=asc"),
+        "clicking again reverses"
+    );
+    let (_, index) = page(&app, "/").await;
+    assert!(index.contains(&format!("/sweeps/{grid}")) && index.contains("gains.c × gains.k2"));
+
+    // One axis: the metric against it; three axes: the table only, said so.
+    let r = app
+        .post(
+            "/v1/sweeps",
+            r#"{"base": {"duration_s": 0.2}, "axes": [{"path": "gains.k2", "values": [1, 5, 20]}]}"#,
+        )
+        .await;
+    let one: Value = r.json().await.expect("json");
+    let one = one["id"].as_str().expect("id").to_string();
+    wait_sweep(&app, &one).await;
+    let (_, html) = page(&app, &format!("/sweeps/{one}")).await;
+    assert!(html.contains("max_abs_error_after_transient_rad against gains.k2"));
+    let r = app
+        .post(
+            "/v1/sweeps",
+            r#"{"base": {"duration_s": 0.1}, "axes": [{"path": "gains.k1", "values": [1]},
+               {"path": "gains.k2", "values": [5]}, {"path": "gains.c", "values": [10]}]}"#,
+        )
+        .await;
+    let three: Value = r.json().await.expect("json");
+    let three = three["id"].as_str().expect("id").to_string();
+    wait_sweep(&app, &three).await;
+    let (_, html) = page(&app, &format!("/sweeps/{three}")).await;
+    assert!(html.contains("sweeps of 3 axes are shown as a table only"));
+    app.stop().await;
+}
+
+#[tokio::test]
+async fn unknown_pages_and_bad_sorts_are_refused() {
+    let app = spawn_app().await;
+    let nobody = uuid::Uuid::new_v4();
+    for path in [
+        format!("/jobs/{nobody}"),
+        format!("/sweeps/{nobody}"),
+        "/jobs/not-a-uuid".into(),
+    ] {
+        let (code, body) = page(&app, &path).await;
+        assert_eq!(code, 404, "{path}: {body}");
+    }
+    let r = app
+        .post(
+            "/v1/sweeps",
+            r#"{"base": {"duration_s": 0.1}, "axes": [{"path": "gains.k2", "values": [1, 5]}]}"#,
+        )
+        .await;
+    let v: Value = r.json().await.expect("json");
+    let id = v["id"].as_str().expect("id");
+    let (code, body) = page(&app, &format!("/sweeps/{id}?sort=speed")).await;
+    assert_eq!(code, 400, "{body}");
+    assert!(body.contains("\"field\":\"sort\""), "{body}");
+    app.stop().await;
+}
+
+#[tokio::test]
+async fn pages_need_the_token_when_the_api_does() {
+    let app = common::spawn_app_with(
+        |c| c.token = Some("page-token".into()),
+        seasim_server::engine_runner(),
+    )
+    .await;
+    let (code, _) = page(&app, "/").await;
+    assert_eq!(code, 401);
+    let r = app
+        .http
+        .get(format!("{}/", app.url))
+        .bearer_auth("page-token")
+        .send()
+        .await
+        .expect("request");
+    assert_eq!(r.status().as_u16(), 200);
+    app.stop().await;
+}

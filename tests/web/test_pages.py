@@ -1,0 +1,115 @@
+"""The web pages rendered by a real browser: the list, a job page with its plots, a sweep page with
+its heat map and sortable table, a one-axis sweep's plot. Each page's screenshot is written where
+the test prints."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from selenium.webdriver.common.by import By
+from selenium.webdriver.support import expected_conditions as ec
+from selenium.webdriver.support.ui import WebDriverWait
+
+import seasim
+
+
+def shoot(browser, shots: Path, name: str) -> None:
+    # The whole page: the window grows to the document's height.
+    height = browser.execute_script("return document.documentElement.scrollHeight")
+    browser.set_window_size(1600, max(900, min(int(height) + 40, 4000)))
+    path = shots / f"{name}.png"
+    browser.save_screenshot(str(path))
+    print(f"screenshot: {path}")
+
+
+def rendered_width(browser, css: str) -> float:
+    return browser.execute_script(
+        "const e = document.querySelector(arguments[0]); return e ? e.getBoundingClientRect().width : 0;",
+        css,
+    )
+
+
+def test_list_job_and_sweep_pages_render(server, browser, shots):
+    with seasim.Client(server.url) as client:
+        job = client.submit({"name": "paper, 3 s", "duration_s": 3.0})
+        grid = client.sweep({
+            "name": "c x k2",
+            "base": {"duration_s": 1.0, "metrics": {"transient_s": 0.3}},
+            "axes": [{"path": "gains.c", "range": {"start": 2, "stop": 40, "num": 4, "log": True}},
+                     {"path": "gains.k2", "range": {"start": 1, "stop": 50, "num": 3, "log": True}}],
+        })
+        line = client.sweep({
+            "name": "k2",
+            "base": {"duration_s": 1.0, "metrics": {"transient_s": 0.3}},
+            "axes": [{"path": "gains.k2", "values": [1, 2, 5, 10, 20, 50]}],
+        })
+        end = job.wait(timeout=300)
+        grid_end = grid.wait(timeout=300)
+        line.wait(timeout=300)
+    wait = WebDriverWait(browser, 30)
+
+    # The list: both sweeps and every job, each linked.
+    browser.get(server.url + "/")
+    wait.until(ec.presence_of_element_located((By.ID, "jobs")))
+    assert len(browser.find_elements(By.CSS_SELECTOR, "#jobs tr")) == 1 + 1 + 12 + 6
+    assert len(browser.find_elements(By.CSS_SELECTOR, "#sweeps tr")) == 1 + 2
+    assert browser.find_elements(By.CSS_SELECTOR, f'a[href="/jobs/{job.id}"]')
+    shoot(browser, shots, "index")
+
+    # The job page: its plots drawn, every metric, the links.
+    browser.find_element(By.CSS_SELECTOR, f'a[href="/jobs/{job.id}"]').click()
+    wait.until(ec.presence_of_element_located((By.CSS_SELECTOR, "#plot svg")))
+    assert rendered_width(browser, "#plot svg") > 600
+    lines = browser.find_elements(By.CSS_SELECTOR, "#plot svg polyline")
+    assert len(lines) >= 3, "phi_d, phi and e are drawn"
+    assert len(browser.find_elements(By.CSS_SELECTOR, "#metrics tr")) == len(seasim.METRIC_KEYS)
+    rms = end["result"]["metrics"]["rms_error_rad"]
+    table = dict(line.rsplit(" ", 1) for line in browser.find_element(By.ID, "metrics").text.splitlines())
+    assert float(table["rms_error_rad"]) == float(f"{rms:.4e}")
+    rerun = browser.find_element(By.ID, "open-in-rerun").get_attribute("href")
+    assert rerun.endswith(f"%2Fv1%2Fjobs%2F{job.id}%2Frecording.rrd")
+    shoot(browser, shots, "job")
+
+    # The grid's page: a heat map with a cell per point, and the table sorted by a click.
+    browser.get(f"{server.url}/sweeps/{grid.id}")
+    wait.until(ec.presence_of_element_located((By.CSS_SELECTOR, "#plot svg")))
+    assert rendered_width(browser, "#plot svg") > 600
+    assert len(browser.find_elements(By.CSS_SELECTOR, "#plot svg rect")) >= 12
+    assert "log10 max_abs_error_after_transient_rad" in browser.find_element(By.ID, "plot").text
+    browser.find_element(By.LINK_TEXT, "rms_error_rad").click()
+    wait.until(ec.url_contains("sort=rms_error_rad"))
+    rows = browser.find_elements(By.CSS_SELECTOR, "#points tr")[1:]
+    assert len(rows) == 12
+    column = [h.text for h in browser.find_elements(By.CSS_SELECTOR, "#points tr th")].index("rms_error_rad")
+    shown = [float(r.find_elements(By.TAG_NAME, "td")[column].text) for r in rows]
+    assert shown == sorted(shown)
+    best = min(r["metrics"]["rms_error_rad"] for r in grid_end["rows"])
+    assert shown[0] == float(f"{best:.4e}")
+    assert "log10 rms_error_rad" in browser.find_element(By.ID, "plot").text
+    shoot(browser, shots, "sweep")
+    browser.find_element(By.LINK_TEXT, "rms_error_rad").click()
+    wait.until(ec.url_contains("order=desc"))
+    rows = browser.find_elements(By.CSS_SELECTOR, "#points tr")[1:]
+    shown = [float(r.find_elements(By.TAG_NAME, "td")[column].text) for r in rows]
+    assert shown == sorted(shown, reverse=True)
+
+    # One axis: the metric against it.
+    browser.get(f"{server.url}/sweeps/{line.id}")
+    wait.until(ec.presence_of_element_located((By.CSS_SELECTOR, "#plot svg")))
+    assert "against gains.k2" in browser.find_element(By.ID, "plot").text
+    assert len(browser.find_elements(By.CSS_SELECTOR, "#plot svg circle")) == 6
+    shoot(browser, shots, "sweep-one-axis")
+
+
+def test_a_running_job_page_refreshes_itself(server, browser):
+    with seasim.Client(server.url) as client:
+        job = client.submit({"duration_s": 600})
+        browser.get(f"{server.url}/jobs/{job.id}")
+        assert browser.find_elements(By.CSS_SELECTOR, 'meta[http-equiv="refresh"]')
+        first = browser.find_element(By.TAG_NAME, "html")
+        job.cancel()
+        job.wait(timeout=60)
+        # The next refresh (2 s) shows the job ended, and that page stays.
+        WebDriverWait(browser, 15).until(ec.staleness_of(first))
+        WebDriverWait(browser, 15).until(lambda b: "cancelled" in b.find_element(By.TAG_NAME, "body").text)
+        assert not browser.find_elements(By.CSS_SELECTOR, 'meta[http-equiv="refresh"]')
