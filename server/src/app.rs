@@ -68,7 +68,8 @@ pub fn router(state: AppState) -> Router {
         .route("/", get(pages::index))
         .route("/jobs/{id}", get(pages::job))
         .route("/sweeps/{id}", get(pages::sweep))
-        .route_layer(middleware::from_fn_with_state(state.clone(), auth))
+        .route_layer(middleware::from_fn_with_state(state.clone(), page_auth))
+        .route("/login", get(pages::login_form).post(pages::login))
         .layer(CompressionLayer::new());
     let ops_routes = Router::new()
         .route("/healthz", get(ops::healthz))
@@ -113,16 +114,35 @@ fn cors(origins: &[String]) -> CorsLayer {
     }
 }
 
+/// The bearer token, or on a `GET` the signed-in browser's cookie ([`pages::TOKEN_COOKIE`]; set
+/// `SameSite=Strict`, and never enough to submit, cancel or purge).
+fn admitted(state: &AppState, req: &Request) -> bool {
+    let headers = req.headers();
+    let bearer = headers
+        .get(header::AUTHORIZATION)
+        .and_then(|v| v.to_str().ok())
+        .and_then(|v| v.strip_prefix("Bearer "));
+    let cookie = (req.method() == Method::GET)
+        .then(|| pages::cookie_token(headers))
+        .flatten();
+    bearer.or(cookie).is_some_and(|g| state.tokens.admit(g))
+}
+
 async fn auth(State(state): State<AppState>, req: Request, next: Next) -> Response {
-    if state.tokens.required() {
-        let given = req
-            .headers()
-            .get(header::AUTHORIZATION)
-            .and_then(|v| v.to_str().ok())
-            .and_then(|v| v.strip_prefix("Bearer "));
-        if !given.is_some_and(|g| state.tokens.admit(g)) {
-            return AppError::Unauthorized.into_response();
-        }
+    if state.tokens.required() && !admitted(&state, &req) {
+        return AppError::Unauthorized.into_response();
+    }
+    next.run(req).await
+}
+
+/// [`auth`] for the pages: a browser that is not signed in is sent to `/login`.
+async fn page_auth(State(state): State<AppState>, req: Request, next: Next) -> Response {
+    if state.tokens.required() && !admitted(&state, &req) {
+        return (
+            StatusCode::SEE_OTHER,
+            [(header::LOCATION, HeaderValue::from_static("/login"))],
+        )
+            .into_response();
     }
     next.run(req).await
 }

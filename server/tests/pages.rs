@@ -177,16 +177,78 @@ async fn unknown_pages_and_bad_sorts_are_refused() {
 }
 
 #[tokio::test]
-async fn pages_need_the_token_when_the_api_does() {
+async fn with_a_token_a_browser_signs_in_and_its_cookie_only_reads() {
     let app = common::spawn_app_with(
         |c| c.token = Some("page-token".into()),
         seasim_server::engine_runner(),
     )
     .await;
-    let (code, _) = page(&app, "/").await;
+    // Not signed in: the pages send the browser to the form; the API answers 401.
+    let http = reqwest::Client::builder()
+        .redirect(reqwest::redirect::Policy::none())
+        .build()
+        .expect("client");
+    let r = http
+        .get(format!("{}/", app.url))
+        .send()
+        .await
+        .expect("request");
+    assert_eq!(r.status().as_u16(), 303);
+    assert_eq!(r.headers()["location"], "/login");
+    let (code, _) = page(&app, "/v1/jobs").await;
     assert_eq!(code, 401);
-    let r = app
-        .http
+    let (code, form) = page(&app, "/login").await;
+    assert_eq!(code, 200);
+    assert!(form.contains("name=\"token\""));
+
+    let sign_in = |token: &'static str| {
+        let (http, url) = (http.clone(), app.url.clone());
+        async move {
+            http.post(format!("{url}/login"))
+                .form(&[("token", token)])
+                .send()
+                .await
+                .expect("request")
+        }
+    };
+    let r = sign_in("wrong").await;
+    assert_eq!(r.status().as_u16(), 401);
+    assert!(r.headers().get("set-cookie").is_none());
+    assert!(r.text().await.expect("page").contains("login-failed"));
+    let r = sign_in("page-token").await;
+    assert_eq!(r.status().as_u16(), 303);
+    let cookie = r.headers()["set-cookie"]
+        .to_str()
+        .expect("cookie")
+        .to_string();
+    assert!(cookie.starts_with("seasim_token=page-token;"), "{cookie}");
+    assert!(
+        cookie.contains("HttpOnly") && cookie.contains("SameSite=Strict"),
+        "{cookie}"
+    );
+    let jar = "seasim_token=page-token";
+
+    // The cookie reads pages and the API...
+    for path in ["/", "/v1/jobs"] {
+        let r = http
+            .get(format!("{}{path}", app.url))
+            .header("cookie", jar)
+            .send()
+            .await
+            .expect("request");
+        assert_eq!(r.status().as_u16(), 200, "{path}");
+    }
+    // ...but never submits: that takes the bearer token.
+    let r = http
+        .post(format!("{}/v1/jobs", app.url))
+        .header("cookie", jar)
+        .header("content-type", "application/json")
+        .body("{}")
+        .send()
+        .await
+        .expect("request");
+    assert_eq!(r.status().as_u16(), 401);
+    let r = http
         .get(format!("{}/", app.url))
         .bearer_auth("page-token")
         .send()

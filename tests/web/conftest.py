@@ -17,6 +17,13 @@ from seasim_process import ServerProcess, server  # noqa: E402, F401
 
 
 @pytest.fixture
+def token_server(tmp_path: Path) -> Iterator[ServerProcess]:
+    s = ServerProcess(tmp_path / "data", "--workers", "1", "--token", "page-token")
+    yield s
+    s.stop()
+
+
+@pytest.fixture
 def browser() -> Iterator[object]:
     from selenium import webdriver
     from selenium.webdriver.chrome.service import Service

@@ -113,3 +113,20 @@ def test_a_running_job_page_refreshes_itself(server, browser):
         WebDriverWait(browser, 15).until(ec.staleness_of(first))
         WebDriverWait(browser, 15).until(lambda b: "cancelled" in b.find_element(By.TAG_NAME, "body").text)
         assert not browser.find_elements(By.CSS_SELECTOR, 'meta[http-equiv="refresh"]')
+
+
+def test_signing_in_with_the_token(token_server, browser, shots):
+    wait = WebDriverWait(browser, 30)
+    browser.get(token_server.url + "/")
+    wait.until(ec.url_contains("/login"))
+    browser.find_element(By.ID, "token").send_keys("not-it")
+    browser.find_element(By.ID, "sign-in").click()
+    wait.until(ec.presence_of_element_located((By.ID, "login-failed")))
+    shoot(browser, shots, "login")
+    browser.find_element(By.ID, "token").send_keys("page-token")
+    browser.find_element(By.ID, "sign-in").click()
+    wait.until(lambda b: b.current_url.rstrip("/") == token_server.url)
+    assert "Recent work" in browser.find_element(By.TAG_NAME, "h1").text
+    # The cookie also reads the API's JSON in this browser.
+    browser.get(token_server.url + "/v1/jobs")
+    assert '"total":0' in browser.find_element(By.TAG_NAME, "body").text.replace(" ", "")

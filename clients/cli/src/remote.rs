@@ -123,6 +123,13 @@ async fn dispatch(client: &Client, cmd: Remote<'_>, json: bool) -> Result<(), Cl
             watch(client, id).await?;
             let job = client.job(id).await?;
             print_job(&job.value, &job.body, json);
+            if !job.value.status.is_final() {
+                // The server closed the stream without a final message (it is shutting down).
+                return Err(CliError::Server(format!(
+                    "the stream of job {id} ended while the job is {}",
+                    job.value.status
+                )));
+            }
             ended(&job.value)
         }
         Remote::Cancel(id) => {

@@ -1,5 +1,7 @@
 //! The web pages: `GET /` (recent jobs and sweeps), `GET /jobs/{id}` (a job's plots, metrics and
-//! links) and `GET /sweeps/{id}` (its table, sortable by any metric, and its heat map).
+//! links) and `GET /sweeps/{id}` (its table, sortable by any metric, and its heat map), and, for a
+//! server with a token, `GET`/`POST /login`, which keeps the token in a cookie ([`TOKEN_COOKIE`]:
+//! HTTP only, same site) that the server accepts on `GET` requests in place of the bearer header.
 //!
 //! Server-rendered HTML (askama templates under `server/templates/`, compiled with the server) with
 //! plots drawn here as SVG ([`plots`]); no script. A page about work still running refreshes
@@ -13,8 +15,9 @@ use crate::state::AppState;
 use crate::store::ListFilter;
 use crate::trace::{self, CHUNK_ROWS};
 use askama::Template;
+use axum::Form;
 use axum::extract::{Path, Query, State};
-use axum::http::{HeaderMap, header};
+use axum::http::{HeaderMap, HeaderValue, StatusCode, header};
 use axum::response::{Html, IntoResponse, Response};
 use seasim_api::{JobView, METRIC_KEYS, MetricsReport, SweepView};
 use serde::Deserialize;
@@ -29,6 +32,78 @@ const KEY_METRICS: [&str; 3] = [
 
 /// Jobs and sweeps on the front page.
 const RECENT: i64 = 50;
+
+/// The cookie a signed-in browser sends the token in.
+pub const TOKEN_COOKIE: &str = "seasim_token";
+
+/// The token in a request's `Cookie` header, if any.
+pub fn cookie_token(headers: &HeaderMap) -> Option<&str> {
+    headers
+        .get_all(header::COOKIE)
+        .iter()
+        .filter_map(|v| v.to_str().ok())
+        .flat_map(|v| v.split(';'))
+        .find_map(|kv| {
+            let (k, v) = kv.trim().split_once('=')?;
+            (k == TOKEN_COOKIE).then_some(v)
+        })
+}
+
+#[derive(Template)]
+#[template(path = "login.html")]
+struct LoginPage {
+    refresh: bool,
+    failed: bool,
+}
+
+/// `GET /login`: the sign-in form.
+pub async fn login_form() -> Result<Response, AppError> {
+    page(&LoginPage {
+        refresh: false,
+        failed: false,
+    })
+}
+
+/// The sign-in form's fields.
+#[derive(Debug, Deserialize)]
+pub struct LoginForm {
+    /// The token.
+    pub token: String,
+}
+
+/// `POST /login`: a token the server admits is kept in the cookie and the browser goes to `/`;
+/// any other gets the form again (401).
+pub async fn login(
+    State(state): State<AppState>,
+    Form(f): Form<LoginForm>,
+) -> Result<Response, AppError> {
+    let token = f.token.trim();
+    // A cookie value cannot hold every byte a token file can; such a token is refused here.
+    let cookie = format!("{TOKEN_COOKIE}={token}; Path=/; HttpOnly; SameSite=Strict");
+    let cookie = HeaderValue::from_str(&cookie).ok().filter(|_| {
+        token
+            .bytes()
+            .all(|b| b.is_ascii_graphic() && !matches!(b, b';' | b',' | b'"' | b'\\'))
+    });
+    match cookie {
+        Some(c) if state.tokens.admit(token) => Ok((
+            StatusCode::SEE_OTHER,
+            [
+                (header::LOCATION, HeaderValue::from_static("/")),
+                (header::SET_COOKIE, c),
+            ],
+        )
+            .into_response()),
+        _ => {
+            let mut resp = page(&LoginPage {
+                refresh: false,
+                failed: true,
+            })?;
+            *resp.status_mut() = StatusCode::UNAUTHORIZED;
+            Ok(resp)
+        }
+    }
+}
 
 fn page(t: &impl Template) -> Result<Response, AppError> {
     let html = t
