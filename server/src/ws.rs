@@ -14,7 +14,7 @@ use crate::live::{LiveMsg, Snapshot};
 use crate::state::AppState;
 use crate::store::JobStatus;
 use axum::extract::ws::{Message, WebSocket, WebSocketUpgrade};
-use axum::extract::{Path, Query, State};
+use axum::extract::{Path, State};
 use axum::response::Response;
 use futures_util::{Sink, SinkExt, Stream, StreamExt};
 use serde::Deserialize;
@@ -26,14 +26,14 @@ use uuid::Uuid;
 #[derive(Debug, Deserialize)]
 pub struct StreamQuery {
     /// Sample rate to send (Hz of simulated time), default 50.
-    pub rate_hz: Option<f64>,
+    pub rate_hz: Option<String>,
 }
 
 /// Upgrade to a WebSocket stream of the job.
 pub async fn stream(
     State(state): State<AppState>,
     Path(id): Path<String>,
-    Query(q): Query<StreamQuery>,
+    crate::routes::ApiQuery(q): crate::routes::ApiQuery<StreamQuery>,
     headers: axum::http::HeaderMap,
     ws: WebSocketUpgrade,
 ) -> Result<Response, AppError> {
@@ -49,7 +49,7 @@ pub async fn stream(
         ));
     }
     let id = Uuid::parse_str(&id).map_err(|_| AppError::NotFound(format!("job {id}")))?;
-    let rate = q.rate_hz.unwrap_or(50.0);
+    let rate = crate::routes::query_value::<f64>("rate_hz", q.rate_hz.as_deref())?.unwrap_or(50.0);
     if !(rate.is_finite() && rate > 0.0 && rate <= 1e5) {
         return Err(AppError::BadQuery {
             field: "rate_hz".into(),

@@ -149,3 +149,93 @@ async fn a_cross_site_form_post_is_refused_with_415() {
     .await;
     assert_eq!(code, StatusCode::ACCEPTED);
 }
+
+/// Every operation documents the error answers it can give, each with the JSON error body; the
+/// query parameters the server checks carry their types, enums and ranges.
+#[tokio::test]
+async fn the_openapi_document_lists_every_error_answer_with_its_body() {
+    let (app, _dir) = app().await;
+    let (_, doc) = call(
+        &app,
+        Request::get("/openapi.json")
+            .body(Body::empty())
+            .expect("req"),
+    )
+    .await;
+    let paths = doc["paths"].as_object().expect("paths");
+    let mut operations = 0;
+    for (path, item) in paths {
+        for (method, op) in item.as_object().expect("path item") {
+            operations += 1;
+            let responses = op["responses"].as_object().expect("responses");
+            let mut must: Vec<&str> = vec!["500"];
+            if path.starts_with("/v1/") {
+                must.extend(["401", "408"]);
+            }
+            for code in must {
+                assert!(
+                    responses.contains_key(code),
+                    "{method} {path} documents {code}"
+                );
+            }
+            for (code, r) in responses {
+                let body = &r["content"]["application/json"]["schema"]["$ref"];
+                if (code.starts_with('4') || code.starts_with('5')) && code != "408" {
+                    assert_eq!(
+                        body, "#/components/schemas/ErrorBody",
+                        "{method} {path} {code} has the error body"
+                    );
+                }
+            }
+        }
+    }
+    assert_eq!(operations, 13);
+    let params = |path: &str| doc["paths"][path]["get"]["parameters"].clone();
+    let find = |ps: &Value, name: &str| {
+        ps.as_array()
+            .expect("parameters")
+            .iter()
+            .find(|p| p["name"] == name)
+            .cloned()
+            .unwrap_or_else(|| panic!("parameter {name}"))
+    };
+    let list = params("/v1/jobs");
+    assert_eq!(find(&list, "limit")["schema"]["minimum"], 1);
+    assert_eq!(find(&list, "limit")["schema"]["maximum"], 1000);
+    assert_eq!(find(&list, "offset")["schema"]["minimum"], 0);
+    assert_eq!(
+        find(&list, "status")["schema"]["$ref"],
+        "#/components/schemas/JobStatus"
+    );
+    let table = params("/v1/sweeps/{id}");
+    let sorts = find(&table, "sort")["schema"]["enum"].clone();
+    assert_eq!(sorts, serde_json::json!(seasim_api::METRIC_KEYS));
+    assert_eq!(
+        find(&table, "order")["schema"]["enum"],
+        serde_json::json!(["asc", "desc"])
+    );
+    let trace = params("/v1/jobs/{id}/trace");
+    assert_eq!(
+        find(&trace, "format")["schema"]["enum"],
+        serde_json::json!(["json", "csv"])
+    );
+    assert_eq!(find(&trace, "every")["schema"]["minimum"], 1);
+}
+
+/// A query the server cannot even split into parameters, or a parameter of the wrong type, is a
+/// JSON 400 like any other bad parameter.
+#[tokio::test]
+async fn malformed_queries_answer_json_400s_naming_the_parameter() {
+    let (app, _dir) = app().await;
+    for (uri, field) in [
+        ("/v1/jobs?limit=abc", "limit"),
+        ("/v1/jobs?offset=1.5", "offset"),
+        ("/v1/jobs?limit=%FF", "limit"),
+        ("/v1/jobs?limit=1&limit=2", ""),
+    ] {
+        let (code, v) = call(&app, Request::get(uri).body(Body::empty()).expect("req")).await;
+        assert_eq!(code, StatusCode::BAD_REQUEST, "{uri}: {v}");
+        assert_eq!(v["error"], "invalid_query", "{uri}: {v}");
+        assert_eq!(v["field"], field, "{uri}: {v}");
+    }
+}

@@ -10,13 +10,13 @@
 pub mod plots;
 
 use crate::error::AppError;
-use crate::routes::{jobs, sweeps};
+use crate::routes::{ApiQuery, jobs, sweeps};
 use crate::state::AppState;
 use crate::store::ListFilter;
 use crate::trace::{self, CHUNK_ROWS};
 use askama::Template;
 use axum::Form;
-use axum::extract::{Path, Query, State};
+use axum::extract::{Path, State};
 use axum::http::{HeaderMap, HeaderValue, StatusCode, header};
 use axum::response::{Html, IntoResponse, Response};
 use seasim_api::{JobView, METRIC_KEYS, MetricsReport, SweepView};
@@ -437,7 +437,7 @@ fn sweep_plot(v: &SweepView, key: &str) -> Result<String, String> {
 pub async fn sweep(
     State(state): State<AppState>,
     Path(id): Path<String>,
-    Query(q): Query<SweepQuery>,
+    ApiQuery(q): ApiQuery<SweepQuery>,
 ) -> Result<Response, AppError> {
     let sort = q
         .sort

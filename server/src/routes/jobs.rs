@@ -1,5 +1,6 @@
 //! `/v1/jobs`: submit, inspect, list, cancel, and fetch traces.
 
+use super::{ApiQuery, query_value};
 use crate::error::AppError;
 use crate::live::{LiveMsg, StopReason};
 use crate::state::{AppState, now_ms};
@@ -8,7 +9,7 @@ use crate::trace;
 use axum::Json;
 use axum::body::Bytes;
 use axum::extract::rejection::BytesRejection;
-use axum::extract::{Path, Query, State};
+use axum::extract::{Path, State};
 use axum::http::{HeaderMap, HeaderValue, StatusCode, header};
 use axum::response::{IntoResponse, Response};
 use seasim_api::parse_scenario;
@@ -118,7 +119,8 @@ fn parse_id(id: &str) -> Result<Uuid, AppError> {
         (status = 413, description = "Body too large"),
         (status = 415, description = "The body is not declared application/json"),
         (status = 422, description = "A field cannot be run (range, stability bound, limits)"),
-        (status = 429, description = "Queue full; see Retry-After"),
+        (status = 429, description = "Queue full or `--submit-rate` reached; see Retry-After"),
+        (status = 503, description = "The server is shutting down"),
     ), tag = "jobs")]
 pub async fn submit(
     State(state): State<AppState>,
@@ -167,18 +169,22 @@ pub async fn get(
 #[into_params(parameter_in = Query)]
 pub struct ListQuery {
     /// Only jobs with this status.
+    #[param(value_type = Option<JobStatus>)]
     pub status: Option<String>,
-    /// Page size (1-1000, default 50).
-    pub limit: Option<i64>,
-    /// Jobs to skip (default 0).
-    pub offset: Option<i64>,
+    /// Page size.
+    #[param(value_type = Option<i64>, minimum = 1, maximum = 1000, default = 50)]
+    pub limit: Option<String>,
+    /// Jobs to skip.
+    #[param(value_type = Option<i64>, minimum = 0, default = 0)]
+    pub offset: Option<String>,
 }
 
 /// Jobs, newest first.
-#[utoipa::path(get, path = "/v1/jobs", params(ListQuery), responses((status = 200, body = JobPage)), tag = "jobs")]
+#[utoipa::path(get, path = "/v1/jobs", params(ListQuery), responses((status = 200, body = JobPage),
+    (status = 400, description = "A bad `status`, `limit` or `offset`, named")), tag = "jobs")]
 pub async fn list(
     State(state): State<AppState>,
-    Query(q): Query<ListQuery>,
+    ApiQuery(q): ApiQuery<ListQuery>,
 ) -> Result<Json<JobPage>, AppError> {
     let status = q
         .status
@@ -192,14 +198,14 @@ pub async fn list(
             })
         })
         .transpose()?;
-    let limit = q.limit.unwrap_or(50);
+    let limit = query_value::<i64>("limit", q.limit.as_deref())?.unwrap_or(50);
     if !(1..=1000).contains(&limit) {
         return Err(AppError::BadQuery {
             field: "limit".into(),
             reason: format!("must be between 1 and 1000, got {limit}"),
         });
     }
-    let offset = q.offset.unwrap_or(0);
+    let offset = query_value::<i64>("offset", q.offset.as_deref())?.unwrap_or(0);
     if offset < 0 {
         return Err(AppError::BadQuery {
             field: "offset".into(),
@@ -241,12 +247,13 @@ pub fn purge_asked(q: &DeleteQuery) -> Result<bool, AppError> {
 #[utoipa::path(delete, path = "/v1/jobs/{id}", params(("id" = Uuid, Path, description = "Job id"), DeleteQuery),
     responses((status = 200, body = CancelAnswer, description = "Cancelled while queued, or purged"),
               (status = 202, body = CancelAnswer, description = "Running; stopping"),
+              (status = 400, description = "`purge` is not `true` or `false`"),
               (status = 404, description = "No such job"),
               (status = 409, description = "Already ended (cancel); not ended, or part of a sweep (purge)")), tag = "jobs")]
 pub async fn cancel(
     State(state): State<AppState>,
     Path(id): Path<String>,
-    Query(q): Query<DeleteQuery>,
+    ApiQuery(q): ApiQuery<DeleteQuery>,
 ) -> Result<Response, AppError> {
     let id = parse_id(&id)?;
     let purge = purge_asked(&q)?;
@@ -328,6 +335,7 @@ async fn purge_job(state: &AppState, rec: &JobRecord) -> Result<Response, AppErr
 #[into_params(parameter_in = Query)]
 pub struct TraceQuery {
     /// `json` (columns) or `csv`; default from `Accept`, else JSON.
+    #[param(schema_with = super::format_param)]
     pub format: Option<String>,
     /// Only samples at or after this time (s).
     #[param(value_type = Option<f64>)]
@@ -348,7 +356,7 @@ pub struct TraceQuery {
 pub async fn trace(
     State(state): State<AppState>,
     Path(id): Path<String>,
-    Query(q): Query<TraceQuery>,
+    ApiQuery(q): ApiQuery<TraceQuery>,
     headers: HeaderMap,
 ) -> Result<Response, AppError> {
     let id = parse_id(&id)?;
@@ -399,20 +407,6 @@ pub async fn trace(
         trace::body(state.store.clone(), id, rows, sel, format),
     )
         .into_response())
-}
-
-/// A query parameter parsed as `T`, or a 400 naming it.
-fn query_value<T: std::str::FromStr>(field: &str, raw: Option<&str>) -> Result<Option<T>, AppError>
-where
-    T::Err: std::fmt::Display,
-{
-    raw.map(|v| {
-        v.parse().map_err(|e| AppError::BadQuery {
-            field: field.into(),
-            reason: format!("`{v}`: {e}"),
-        })
-    })
-    .transpose()
 }
 
 /// A job's Rerun recording (`rerun FILE.rrd` opens it).

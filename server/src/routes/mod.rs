@@ -7,7 +7,79 @@ pub mod sweeps;
 use crate::error::AppError;
 use axum::body::Bytes;
 use axum::extract::rejection::BytesRejection;
+use axum::extract::{FromRequestParts, Query};
+use axum::http::request::Parts;
 use axum::http::{HeaderMap, StatusCode, header};
+use serde::de::DeserializeOwned;
+
+/// A query string deserialized into `T`, or a JSON 400 (`invalid_query`) saying why: axum's own
+/// `Query` would answer a query it cannot split (bad percent-encoding) with plain text. Query
+/// structs keep their values as text and parse each with [`query_value`], so that a bad value is
+/// named.
+#[derive(Debug)]
+pub struct ApiQuery<T>(pub T);
+
+impl<S: Send + Sync, T: DeserializeOwned> FromRequestParts<S> for ApiQuery<T> {
+    type Rejection = AppError;
+
+    async fn from_request_parts(parts: &mut Parts, state: &S) -> Result<Self, AppError> {
+        Query::<T>::from_request_parts(parts, state)
+            .await
+            .map(|Query(q)| ApiQuery(q))
+            .map_err(|e| AppError::BadQuery {
+                field: String::new(),
+                reason: e.body_text(),
+            })
+    }
+}
+
+/// The schema of a text parameter that takes one of `values`.
+fn one_of(values: &[&str], default: &str) -> utoipa::openapi::Object {
+    utoipa::openapi::ObjectBuilder::new()
+        .schema_type(utoipa::openapi::Type::String)
+        .enum_values(Some(values.iter().copied()))
+        .default(Some(default.into()))
+        .build()
+}
+
+/// `sort`: a metric name.
+pub fn metric_param() -> utoipa::openapi::Object {
+    let mut o = one_of(
+        &seasim_api::METRIC_KEYS,
+        "max_abs_error_after_transient_rad",
+    );
+    o.default = None;
+    o
+}
+
+/// `order`: `asc` or `desc`.
+pub fn order_param() -> utoipa::openapi::Object {
+    one_of(&["asc", "desc"], "asc")
+}
+
+/// A trace's `format`: `json` or `csv`.
+pub fn format_param() -> utoipa::openapi::Object {
+    let mut o = one_of(&["json", "csv"], "json");
+    o.default = None;
+    o
+}
+
+/// A query parameter parsed as `T`, or a 400 naming it.
+pub fn query_value<T: std::str::FromStr>(
+    field: &str,
+    raw: Option<&str>,
+) -> Result<Option<T>, AppError>
+where
+    T::Err: std::fmt::Display,
+{
+    raw.map(|v| {
+        v.parse().map_err(|e| AppError::BadQuery {
+            field: field.into(),
+            reason: format!("`{v}`: {e}"),
+        })
+    })
+    .transpose()
+}
 
 /// Run CPU-heavy validation (a scenario's stability bound and reference fit, a sweep's points) on
 /// the blocking pool, at most [`crate::state::Inner::validations`] at once, so that the runtime's

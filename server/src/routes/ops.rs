@@ -85,13 +85,61 @@ pub async fn metrics(State(state): State<AppState>) -> Result<impl IntoResponse,
     ),
     components(schemas(
         seasim_api::ScenarioSpec, seasim_api::RunResult, seasim_api::FieldError, seasim_api::SweepSpec,
+        seasim_api::ErrorBody,
         crate::routes::jobs::JobView, crate::routes::jobs::JobAccepted, crate::routes::jobs::JobPage,
         crate::routes::sweeps::SweepView, crate::routes::sweeps::SweepAccepted,
         crate::routes::jobs::CancelAnswer, crate::routes::sweeps::SweepPurged,
     )),
-    tags((name = "jobs"), (name = "sweeps"), (name = "ops"))
+    tags((name = "jobs"), (name = "sweeps"), (name = "ops")),
+    modifiers(&ErrorResponses)
 )]
 pub struct ApiDoc;
+
+/// The error answers every operation shares, added to the generated document in one place:
+/// every 4xx and 5xx answer (but 408, which the timeout layer sends without a body) carries the
+/// JSON [`seasim_api::ErrorBody`]; every operation can answer 500; those under `/v1` also 401
+/// (a server with `--token`) and, outside the WebSocket stream, 408 (`--request-timeout`).
+#[derive(Debug)]
+pub struct ErrorResponses;
+
+impl utoipa::Modify for ErrorResponses {
+    fn modify(&self, api: &mut utoipa::openapi::OpenApi) {
+        use utoipa::openapi::{ContentBuilder, Ref, RefOr, ResponseBuilder};
+        let error_body = || {
+            ContentBuilder::new()
+                .schema(Some(Ref::from_schema_name("ErrorBody")))
+                .build()
+        };
+        for (path, item) in api.paths.paths.iter_mut() {
+            let ops = [&mut item.get, &mut item.post, &mut item.delete];
+            for op in ops.into_iter().flatten() {
+                let responses = &mut op.responses.responses;
+                let mut add = |code: &str, description: &str| {
+                    responses.entry(code.to_string()).or_insert_with(|| {
+                        RefOr::T(ResponseBuilder::new().description(description).build())
+                    });
+                };
+                add("500", "A fault of the server");
+                if path.starts_with("/v1/") {
+                    add(
+                        "401",
+                        "Missing or wrong bearer token (a server with `--token`)",
+                    );
+                    add("408", "Not answered within `--request-timeout` (no body)");
+                }
+                for (code, r) in responses.iter_mut() {
+                    if let RefOr::T(r) = r
+                        && (code.starts_with('4') || code.starts_with('5'))
+                        && code != "408"
+                        && r.content.is_empty()
+                    {
+                        r.content.insert("application/json".into(), error_body());
+                    }
+                }
+            }
+        }
+    }
+}
 
 /// `GET /openapi.json`.
 pub async fn openapi() -> impl IntoResponse {

@@ -1,5 +1,6 @@
 //! `/v1/sweeps`: many points of one base scenario, run as jobs, read back as one table.
 
+use super::ApiQuery;
 use crate::error::AppError;
 use crate::routes::jobs::{before_insert, insert_failed};
 use crate::state::{AppState, now_ms};
@@ -7,7 +8,7 @@ use crate::store::{NewJob, NewSweep, SweepPointRecord};
 use axum::Json;
 use axum::body::Bytes;
 use axum::extract::rejection::BytesRejection;
-use axum::extract::{Path, Query, State};
+use axum::extract::{Path, State};
 use axum::http::{HeaderMap, StatusCode, header};
 use axum::response::{IntoResponse, Response};
 pub use seasim_api::{METRIC_KEYS, SweepAccepted, SweepLinks, SweepPurged, SweepRow, SweepView};
@@ -21,7 +22,8 @@ use uuid::Uuid;
 #[utoipa::path(post, path = "/v1/sweeps", request_body = SweepSpec,
     responses((status = 202, body = SweepAccepted), (status = 400, description = "Malformed"),
               (status = 413, description = "Body too large"), (status = 415, description = "The body is not declared application/json"),
-              (status = 422, description = "An axis or a point is invalid"), (status = 429, description = "Queue full")), tag = "sweeps")]
+              (status = 422, description = "An axis or a point is invalid"), (status = 429, description = "Queue full or `--submit-rate` reached; see Retry-After"),
+              (status = 503, description = "The server is shutting down")), tag = "sweeps")]
 pub async fn submit(
     State(state): State<AppState>,
     headers: HeaderMap,
@@ -101,8 +103,10 @@ pub async fn submit(
 #[into_params(parameter_in = Query)]
 pub struct TableQuery {
     /// Sort rows by this metric (any key of the metrics object); default by point index.
+    #[param(schema_with = super::metric_param)]
     pub sort: Option<String>,
     /// `asc` (default) or `desc`.
+    #[param(schema_with = super::order_param)]
     pub order: Option<String>,
 }
 
@@ -216,22 +220,24 @@ pub async fn build(state: &AppState, id: &str, q: &TableQuery) -> Result<SweepVi
 
 /// A sweep's progress and results table.
 #[utoipa::path(get, path = "/v1/sweeps/{id}", params(("id" = Uuid, Path, description = "Sweep id"), TableQuery),
-    responses((status = 200, body = SweepView), (status = 404, description = "No such sweep")), tag = "sweeps")]
+    responses((status = 200, body = SweepView), (status = 400, description = "A bad `sort` or `order`, named"),
+              (status = 404, description = "No such sweep")), tag = "sweeps")]
 pub async fn get(
     State(state): State<AppState>,
     Path(id): Path<String>,
-    Query(q): Query<TableQuery>,
+    ApiQuery(q): ApiQuery<TableQuery>,
 ) -> Result<Json<SweepView>, AppError> {
     Ok(Json(build(&state, &id, &q).await?))
 }
 
 /// The results table as CSV: index, one column per axis, job, status, then every metric.
 #[utoipa::path(get, path = "/v1/sweeps/{id}/results.csv", params(("id" = Uuid, Path, description = "Sweep id"), TableQuery),
-    responses((status = 200, description = "CSV table"), (status = 404, description = "No such sweep")), tag = "sweeps")]
+    responses((status = 200, description = "CSV table", content_type = "text/csv"),
+              (status = 400, description = "A bad `sort` or `order`, named"), (status = 404, description = "No such sweep")), tag = "sweeps")]
 pub async fn results_csv(
     State(state): State<AppState>,
     Path(id): Path<String>,
-    Query(q): Query<TableQuery>,
+    ApiQuery(q): ApiQuery<TableQuery>,
 ) -> Result<Response, AppError> {
     let v = build(&state, &id, &q).await?;
     let mut out = String::from("index");
@@ -278,7 +284,7 @@ pub async fn results_csv(
 pub async fn remove(
     State(state): State<AppState>,
     Path(id): Path<String>,
-    Query(q): Query<crate::routes::jobs::DeleteQuery>,
+    ApiQuery(q): ApiQuery<crate::routes::jobs::DeleteQuery>,
 ) -> Result<Json<SweepPurged>, AppError> {
     let id = parse_sweep_id(&id)?;
     if !crate::routes::jobs::purge_asked(&q)? {
