@@ -27,6 +27,11 @@ RUN cargo chef prepare --recipe-path recipe.json
 FROM chef AS builder
 ENV CARGO_INCREMENTAL=0 \
     CARGO_TERM_COLOR=never
+# The pages' plots lay out their text with fontconfig and FreeType (plotters' ttf feature).
+# hadolint ignore=DL3008
+RUN apt-get update \
+    && apt-get install -y --no-install-recommends libfontconfig1-dev libfreetype-dev \
+    && rm -rf /var/lib/apt/lists/*
 COPY --from=planner /src/recipe.json recipe.json
 # Dependencies only: cached until a manifest or Cargo.lock changes.
 RUN cargo chef cook --release --locked -p seasim-server --recipe-path recipe.json
@@ -36,12 +41,13 @@ RUN cargo build --release --locked -p seasim-server \
     && install -m 0755 target/release/seasim-server /usr/local/bin/seasim-server
 
 FROM ${RUNTIME_IMAGE} AS runtime
-# The binary links only glibc (no OpenSSL); ca-certificates is there for a rerun+https:// viewer.
+# The binary links glibc, fontconfig and FreeType (no OpenSSL); the pages' plots need a font
+# (DejaVu); ca-certificates is there for a rerun+https:// viewer.
 # DL3008 (unpinned apt package): the bookworm-slim tag follows Debian point releases, whose archive
-# drops superseded versions, so a pinned ca-certificates would break the build at the next one.
+# drops superseded versions, so a pinned package would break the build at the next one.
 # hadolint ignore=DL3008
 RUN apt-get update \
-    && apt-get install -y --no-install-recommends ca-certificates \
+    && apt-get install -y --no-install-recommends ca-certificates libfontconfig1 libfreetype6 fonts-dejavu-core \
     && rm -rf /var/lib/apt/lists/* \
     && groupadd --system --gid 10001 seasim \
     && useradd --system --uid 10001 --gid seasim --home-dir /var/lib/seasim --no-create-home \
