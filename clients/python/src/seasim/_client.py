@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 import os
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from typing import Any
 
 import httpx
@@ -127,8 +127,13 @@ class Client:
             return r
         raise _error(r.status_code, r.text)
 
-    def json(self, method: str, path: str, **kwargs: Any) -> Any:
-        return self.request(method, path, **kwargs).json()
+    def json(self, method: str, path: str, **kwargs: Any) -> dict[str, Any]:
+        """Send a request; the JSON object it answers."""
+        r = self.request(method, path, **kwargs)
+        v = r.json()
+        if not isinstance(v, dict):
+            raise ServerError(f"{path}: expected a JSON object, got {r.text[:200]!r}", status=r.status_code)
+        return v
 
     def submit(self, scenario: dict[str, Any]) -> Job:
         """Submit a scenario (a dict as the server's scenario JSON); the job is queued."""
@@ -144,7 +149,8 @@ class Client:
         params: dict[str, Any] = {"limit": limit}
         if status is not None:
             params["status"] = status
-        return self.json("GET", "/v1/jobs", params=params)["jobs"]
+        jobs: list[dict[str, Any]] = self.json("GET", "/v1/jobs", params=params)["jobs"]
+        return jobs
 
     def sweep(self, spec: dict[str, Any]) -> Sweep:
         """Submit a sweep (``{"base": scenario, "axes": [...]}``); its points are queued."""
@@ -152,7 +158,12 @@ class Client:
         return Sweep(self, answer["id"], answer["points"], answer["unique_points"])
 
 
-def _wait(poll: Any, done: Any, timeout: float | None, what: str) -> dict[str, Any]:
+def _wait(
+    poll: Callable[[], dict[str, Any]],
+    done: Callable[[dict[str, Any]], bool],
+    timeout: float | None,
+    what: str,
+) -> dict[str, Any]:
     deadline = None if timeout is None else time.monotonic() + timeout
     pause = 0.05
     while True:
