@@ -9,6 +9,7 @@
 //! Parsing and validation happen here, at the boundary: the engine receives only typed values that
 //! make sense.
 
+pub mod bounds;
 mod error;
 mod result;
 mod scenario;

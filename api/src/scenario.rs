@@ -1,6 +1,7 @@
 //! The scenario a user submits, and its validation into an engine [`Scenario`].
 
 use crate::FieldError;
+use crate::bounds::{self, Bound, Section};
 use serde::{Deserialize, Serialize};
 use sim_engine::reference::MAX_HARMONICS;
 use sim_engine::{
@@ -49,7 +50,7 @@ pub struct ScenarioSpec {
     /// A label for the run (shown in listings and viewers).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub name: Option<String>,
-    /// Simulated time (s), in `(0, 3600]`.
+    /// Simulated time (s), in `(0, max]`: `max` is the server's `--max-duration-s` (3600 by default).
     pub duration_s: f64,
     /// Controller gains.
     pub gains: GainsSpec,
@@ -501,46 +502,54 @@ pub struct Compiled {
     pub fit: Option<FourierFit>,
 }
 
-/// Checks one number: finite and within `[lo, hi]` (or `(lo, hi]` when `open_lo`).
+/// Checks numbers of one part of the scenario (`path`) against their ranges ([`crate::bounds`]).
 struct Check<'a> {
     path: &'a str,
 }
 
 impl Check<'_> {
-    fn num(&self, field: &str, v: f64, lo: f64, hi: f64, open_lo: bool) -> Result<f64, FieldError> {
-        let name = if self.path.is_empty() {
+    fn name(&self, field: &str) -> String {
+        if self.path.is_empty() {
             field.to_string()
         } else if field.is_empty() {
             self.path.to_string()
         } else {
             format!("{}.{field}", self.path)
-        };
+        }
+    }
+
+    /// `v` must be finite and within `b`.
+    fn num(&self, field: &str, v: f64, b: Bound) -> Result<f64, FieldError> {
         if !v.is_finite() {
             return Err(FieldError::new(
-                name,
+                self.name(field),
                 format!("must be a finite number, got {v}"),
             ));
         }
-        let below = if open_lo { v <= lo } else { v < lo };
-        if below || v > hi {
-            let l = if open_lo { "(" } else { "[" };
+        let below = if b.open_lo { v <= b.lo } else { v < b.lo };
+        if below || v > b.hi {
+            let l = if b.open_lo { "(" } else { "[" };
             return Err(FieldError::new(
-                name,
-                format!("must be in {l}{lo}, {hi}], got {v}"),
+                self.name(field),
+                format!("must be in {l}{}, {}], got {v}", b.lo, b.hi),
             ));
         }
         Ok(v)
     }
-    fn pos(&self, field: &str, v: f64, hi: f64) -> Result<f64, FieldError> {
-        self.num(field, v, 0.0, hi, true)
+
+    /// `v` (reported as `field`) within the range `section` gives `key`.
+    fn at(&self, section: &Section, key: &str, field: &str, v: f64) -> Result<f64, FieldError> {
+        let b = section.get(key).ok_or_else(|| {
+            FieldError::new(self.name(field), "has no range (a fault of the server)")
+        })?;
+        self.num(field, v, b)
     }
-    fn within(&self, field: &str, v: f64, bound: f64) -> Result<f64, FieldError> {
-        self.num(field, v, -bound, bound, false)
+
+    /// `v` within the range `section` gives `field`.
+    fn field(&self, section: &Section, field: &str, v: f64) -> Result<f64, FieldError> {
+        self.at(section, field, field, v)
     }
 }
-
-/// Largest torque a disturbance component may have (N m).
-const MAX_TORQUE_NM: f64 = 1e4;
 
 impl ScenarioSpec {
     /// Validate every field and build the engine scenario, with the default [`Limits`].
@@ -552,8 +561,12 @@ impl ScenarioSpec {
     /// (the RK4 stability bound, the step count) happen here too, so a scenario that compiles runs.
     pub fn compile_with(&self, limits: &Limits) -> Result<Compiled, FieldError> {
         let top = Check { path: "" };
-        let duration_s = top.pos("duration_s", self.duration_s, limits.max_duration_s)?;
-        let telemetry_hz = top.pos("telemetry_hz", self.telemetry_hz, 100_000.0)?;
+        let duration_s = top.num(
+            "duration_s",
+            self.duration_s,
+            bounds::duration(limits.max_duration_s),
+        )?;
+        let telemetry_hz = top.field(&bounds::TOP, "telemetry_hz", self.telemetry_hz)?;
         if duration_s * telemetry_hz > limits.max_samples {
             return Err(FieldError::new(
                 "telemetry_hz",
@@ -573,20 +586,20 @@ impl ScenarioSpec {
         let g = Check { path: "gains" };
         let gs = &self.gains;
         let gains = Gains {
-            c: g.pos("c", gs.c, 1e4)?,
-            rho: g.num("rho", gs.rho, 0.0, 1e6, false)?,
-            k1: g.pos("k1", gs.k1, 1e6)?,
-            k2: g.pos("k2", gs.k2, 1e6)?,
-            lambda: g.pos("lambda", gs.lambda, 1e6)?,
+            c: g.field(&bounds::GAINS, "c", gs.c)?,
+            rho: g.field(&bounds::GAINS, "rho", gs.rho)?,
+            k1: g.field(&bounds::GAINS, "k1", gs.k1)?,
+            k2: g.field(&bounds::GAINS, "k2", gs.k2)?,
+            lambda: g.field(&bounds::GAINS, "lambda", gs.lambda)?,
         };
         let sw = Check { path: "switching" };
         let switching = match self.switching {
             SwitchingSpec::Sign {} => Switching::Sign,
             SwitchingSpec::Sat { eps } => Switching::Sat {
-                eps: sw.pos("eps", eps, 1e6)?,
+                eps: sw.field(&bounds::SWITCHING_SAT, "eps", eps)?,
             },
             SwitchingSpec::Tanh { eps } => Switching::Tanh {
-                eps: sw.pos("eps", eps, 1e6)?,
+                eps: sw.field(&bounds::SWITCHING_TANH, "eps", eps)?,
             },
         };
 
@@ -608,33 +621,45 @@ impl ScenarioSpec {
         };
         let x0 = &self.initial_state;
         let initial_state = [
-            is.within("phi_rad", x0.phi_rad, std::f64::consts::PI)?,
-            is.within("dphi_rad_s", x0.dphi_rad_s, 100.0)?,
-            is.within("delta_m", x0.delta_m, 0.1)?,
-            is.within("ddelta_m_s", x0.ddelta_m_s, 100.0)?,
+            is.field(&bounds::INITIAL_STATE, "phi_rad", x0.phi_rad)?,
+            is.field(&bounds::INITIAL_STATE, "dphi_rad_s", x0.dphi_rad_s)?,
+            is.field(&bounds::INITIAL_STATE, "delta_m", x0.delta_m)?,
+            is.field(&bounds::INITIAL_STATE, "ddelta_m_s", x0.ddelta_m_s)?,
         ];
 
         let so = Check { path: "solver" };
         let solver = match self.solver {
             SolverSpec::Rk4 { dt_s } => Solver::Rk4 {
-                dt_s: dt_s.map(|dt| so.pos("dt_s", dt, 1e-2)).transpose()?,
+                dt_s: dt_s
+                    .map(|dt| so.field(&bounds::SOLVER_RK4, "dt_s", dt))
+                    .transpose()?,
             },
             SolverSpec::Dopri5 {
                 rtol,
                 atol,
                 max_dt_s,
             } => Solver::Dopri5 {
-                rtol: so.num("rtol", rtol, 1e-13, 1.0, false)?,
-                atol: so.pos("atol", atol, 1.0)?,
-                max_dt_s: max_dt_s.map(|h| so.pos("max_dt_s", h, 1.0)).transpose()?,
+                rtol: so.field(&bounds::SOLVER_DOPRI5, "rtol", rtol)?,
+                atol: so.field(&bounds::SOLVER_DOPRI5, "atol", atol)?,
+                max_dt_s: max_dt_s
+                    .map(|h| so.field(&bounds::SOLVER_DOPRI5, "max_dt_s", h))
+                    .transpose()?,
             },
         };
 
         let mc = Check { path: "metrics" };
         let metrics = MetricsConfig {
-            transient_s: mc.num("transient_s", self.metrics.transient_s, 0.0, 1e6, false)?,
-            settle_band_rad: mc.pos("settle_band_rad", self.metrics.settle_band_rad, 10.0)?,
-            rel_floor_rad: mc.pos("rel_floor_rad", self.metrics.rel_floor_rad, 10.0)?,
+            transient_s: mc.field(&bounds::METRICS, "transient_s", self.metrics.transient_s)?,
+            settle_band_rad: mc.field(
+                &bounds::METRICS,
+                "settle_band_rad",
+                self.metrics.settle_band_rad,
+            )?,
+            rel_floor_rad: mc.field(
+                &bounds::METRICS,
+                "rel_floor_rad",
+                self.metrics.rel_floor_rad,
+            )?,
         };
 
         let scenario = Scenario {
@@ -664,7 +689,7 @@ impl ReferenceSpec {
         let r = Check { path: "reference" };
         Ok(match self {
             ReferenceSpec::Gait { period_s } => {
-                let period = r.num("period_s", *period_s, 0.01, 1e4, false)?;
+                let period = r.field(&bounds::REFERENCE_GAIT, "period_s", *period_s)?;
                 let mut gait = Reference::default_gait();
                 if let Reference::Fourier(f) = &mut gait {
                     f.period_s = period;
@@ -678,10 +703,10 @@ impl ReferenceSpec {
                 phase_rad,
             } => (
                 Reference::sinusoid(
-                    r.within("offset_rad", *offset_rad, std::f64::consts::PI)?,
-                    r.within("amplitude_rad", *amplitude_rad, std::f64::consts::PI)?,
-                    r.pos("frequency_hz", *frequency_hz, 100.0)?,
-                    r.within("phase_rad", *phase_rad, 1e3)?,
+                    r.field(&bounds::REFERENCE_SINUSOID, "offset_rad", *offset_rad)?,
+                    r.field(&bounds::REFERENCE_SINUSOID, "amplitude_rad", *amplitude_rad)?,
+                    r.field(&bounds::REFERENCE_SINUSOID, "frequency_hz", *frequency_hz)?,
+                    r.field(&bounds::REFERENCE_SINUSOID, "phase_rad", *phase_rad)?,
                 ),
                 None,
             ),
@@ -692,10 +717,10 @@ impl ReferenceSpec {
                 rise_s,
             } => (
                 Reference::SmoothStep(SmoothStep {
-                    initial_rad: r.within("initial_rad", *initial_rad, std::f64::consts::PI)?,
-                    final_rad: r.within("final_rad", *final_rad, std::f64::consts::PI)?,
-                    start_s: r.num("start_s", *start_s, 0.0, 1e6, false)?,
-                    rise_s: r.num("rise_s", *rise_s, 1e-3, 1e6, false)?,
+                    initial_rad: r.field(&bounds::REFERENCE_STEP, "initial_rad", *initial_rad)?,
+                    final_rad: r.field(&bounds::REFERENCE_STEP, "final_rad", *final_rad)?,
+                    start_s: r.field(&bounds::REFERENCE_STEP, "start_s", *start_s)?,
+                    rise_s: r.field(&bounds::REFERENCE_STEP, "rise_s", *rise_s)?,
                 }),
                 None,
             ),
@@ -705,7 +730,7 @@ impl ReferenceSpec {
                 times_s,
                 harmonics,
             } => {
-                let period = r.num("period_s", *period_s, 0.01, 1e4, false)?;
+                let period = r.field(&bounds::REFERENCE_FIT, "period_s", *period_s)?;
                 if values_rad.len() > 100_000 {
                     return Err(FieldError::new(
                         "reference.values_rad",
@@ -713,13 +738,21 @@ impl ReferenceSpec {
                     ));
                 }
                 for (i, v) in values_rad.iter().enumerate() {
-                    r.within(&format!("values_rad[{i}]"), *v, std::f64::consts::PI)?;
+                    r.at(
+                        &bounds::REFERENCE_FIT,
+                        "values_rad",
+                        &format!("values_rad[{i}]"),
+                        *v,
+                    )?;
                 }
                 let n = values_rad.len();
                 let times: Vec<f64> = match times_s {
                     Some(t) => {
                         for (i, v) in t.iter().enumerate() {
-                            r.num(&format!("times_s[{i}]"), *v, 0.0, period, false)?;
+                            // Within the table's range and the period.
+                            let name = format!("times_s[{i}]");
+                            r.at(&bounds::REFERENCE_FIT, "times_s", &name, *v)?;
+                            r.num(&name, *v, Bound::closed(0.0, period))?;
                         }
                         t.clone()
                     }
@@ -753,11 +786,11 @@ impl DisturbanceSpec {
         };
         Ok(match self {
             DisturbanceSpec::Constant { torque_nm } => Disturbance::Constant {
-                torque_nm: c.within("torque_nm", *torque_nm, MAX_TORQUE_NM)?,
+                torque_nm: c.field(&bounds::DISTURBANCE_CONSTANT, "torque_nm", *torque_nm)?,
             },
             DisturbanceSpec::Step { torque_nm, start_s } => Disturbance::Step {
-                torque_nm: c.within("torque_nm", *torque_nm, MAX_TORQUE_NM)?,
-                start_s: c.num("start_s", *start_s, 0.0, 1e6, false)?,
+                torque_nm: c.field(&bounds::DISTURBANCE_STEP, "torque_nm", *torque_nm)?,
+                start_s: c.field(&bounds::DISTURBANCE_STEP, "start_s", *start_s)?,
             },
             DisturbanceSpec::Pulse {
                 shape: s,
@@ -766,9 +799,9 @@ impl DisturbanceSpec {
                 width_s,
             } => Disturbance::Pulse {
                 shape: shape(*s),
-                torque_nm: c.within("torque_nm", *torque_nm, MAX_TORQUE_NM)?,
-                start_s: c.num("start_s", *start_s, 0.0, 1e6, false)?,
-                width_s: c.pos("width_s", *width_s, 1e6)?,
+                torque_nm: c.field(&bounds::DISTURBANCE_PULSE, "torque_nm", *torque_nm)?,
+                start_s: c.field(&bounds::DISTURBANCE_PULSE, "start_s", *start_s)?,
+                width_s: c.field(&bounds::DISTURBANCE_PULSE, "width_s", *width_s)?,
             },
             DisturbanceSpec::Periodic {
                 shape: s,
@@ -778,7 +811,7 @@ impl DisturbanceSpec {
                 width_s,
             } => {
                 let period = match period_s.or(ref_period) {
-                    Some(p) => c.pos("period_s", p, 1e4)?,
+                    Some(p) => c.field(&bounds::DISTURBANCE_PERIODIC, "period_s", p)?,
                     None => {
                         return Err(FieldError::new(
                             format!("{path}.period_s"),
@@ -786,7 +819,7 @@ impl DisturbanceSpec {
                         ));
                     }
                 };
-                let width = c.pos("width_s", *width_s, 1e4)?;
+                let width = c.field(&bounds::DISTURBANCE_PERIODIC, "width_s", *width_s)?;
                 if width > period {
                     return Err(FieldError::new(
                         format!("{path}.width_s"),
@@ -795,9 +828,9 @@ impl DisturbanceSpec {
                 }
                 Disturbance::Periodic {
                     shape: shape(*s),
-                    torque_nm: c.within("torque_nm", *torque_nm, MAX_TORQUE_NM)?,
+                    torque_nm: c.field(&bounds::DISTURBANCE_PERIODIC, "torque_nm", *torque_nm)?,
                     period_s: period,
-                    start_s: c.num("start_s", *start_s, 0.0, 1e6, false)?,
+                    start_s: c.field(&bounds::DISTURBANCE_PERIODIC, "start_s", *start_s)?,
                     width_s: width,
                 }
             }
@@ -806,9 +839,17 @@ impl DisturbanceSpec {
                 frequency_hz,
                 phase_rad,
             } => Disturbance::Sinusoid {
-                amplitude_nm: c.within("amplitude_nm", *amplitude_nm, MAX_TORQUE_NM)?,
-                frequency_hz: c.pos("frequency_hz", *frequency_hz, 1e5)?,
-                phase_rad: c.within("phase_rad", *phase_rad, 1e3)?,
+                amplitude_nm: c.field(
+                    &bounds::DISTURBANCE_SINUSOID,
+                    "amplitude_nm",
+                    *amplitude_nm,
+                )?,
+                frequency_hz: c.field(
+                    &bounds::DISTURBANCE_SINUSOID,
+                    "frequency_hz",
+                    *frequency_hz,
+                )?,
+                phase_rad: c.field(&bounds::DISTURBANCE_SINUSOID, "phase_rad", *phase_rad)?,
             },
             DisturbanceSpec::Noise {
                 rms_nm,
@@ -824,8 +865,8 @@ impl DisturbanceSpec {
                 // Each noise component gets its own stream, derived from the scenario seed.
                 let stream = seed ^ (i as u64 + 1).wrapping_mul(0x9E37_79B9_7F4A_7C15);
                 Disturbance::Noise(Noise::new(
-                    c.num("rms_nm", *rms_nm, 0.0, MAX_TORQUE_NM, false)?,
-                    c.pos("cutoff_hz", *cutoff_hz, 1e5)?,
+                    c.field(&bounds::DISTURBANCE_NOISE, "rms_nm", *rms_nm)?,
+                    c.field(&bounds::DISTURBANCE_NOISE, "cutoff_hz", *cutoff_hz)?,
                     *components,
                     stream,
                 ))
@@ -838,16 +879,16 @@ impl ParamsSpec {
     fn compile(&self, path: &str) -> Result<PlantParams, FieldError> {
         let c = Check { path };
         let p = PlantParams {
-            m: c.pos("m", self.m, 1e3)?,
-            b: c.num("B", self.b, 0.0, 1e4, false)?,
-            k: c.pos("k", self.k, 1e9)?,
-            m_s: c.pos("m_s", self.m_s, 1e3)?,
-            d1: c.num("d1", self.d1, 0.0, 10.0, false)?,
-            d2: c.num("d2", self.d2, 0.0, 10.0, false)?,
-            d3: c.pos("d3", self.d3, 10.0)?,
-            d4: c.pos("d4", self.d4, 10.0)?,
-            d5: c.pos("d5", self.d5, 10.0)?,
-            g: c.num("g", self.g, 0.0, 100.0, false)?,
+            m: c.field(&bounds::PARAMS, "m", self.m)?,
+            b: c.field(&bounds::PARAMS, "B", self.b)?,
+            k: c.field(&bounds::PARAMS, "k", self.k)?,
+            m_s: c.field(&bounds::PARAMS, "m_s", self.m_s)?,
+            d1: c.field(&bounds::PARAMS, "d1", self.d1)?,
+            d2: c.field(&bounds::PARAMS, "d2", self.d2)?,
+            d3: c.field(&bounds::PARAMS, "d3", self.d3)?,
+            d4: c.field(&bounds::PARAMS, "d4", self.d4)?,
+            d5: c.field(&bounds::PARAMS, "d5", self.d5)?,
+            g: c.field(&bounds::PARAMS, "g", self.g)?,
         };
         // The SEA must have a moment arm at the hanging pose, or the joint cannot be actuated.
         let geom = sim_engine::Geometry::new(p);

@@ -1378,3 +1378,14 @@ fn arbitrary_f64_values_round_trip_exactly() {
     let json = serde_json::to_string(&spec).unwrap();
     assert_eq!(parse_scenario(&json).unwrap(), spec, "{json}");
 }
+
+/// A nominal model extreme enough to overflow the closed loop's matrix (found by schemathesis:
+/// validating it never returned) is refused at once, naming `nominal`.
+#[test]
+fn an_overflowing_nominal_model_is_refused_at_once() {
+    let json = r#"{"duration_s": 1409.8, "nominal": {"k": 446932039.6, "d2": 2.107,
+        "d4": 7.295e-68, "m_s": 1.175494351e-38, "B": 9486.2, "d3": 3.204e-298, "d5": 5.959,
+        "g": 2.2250738585072014e-308, "m": 992.06, "d1": 2.75},
+        "gains": {"rho": 996939.9, "k2": 387888.1, "c": 1.9, "lambda": 662210.1, "k1": 730268.6}}"#;
+    assert_compile_err(json, "nominal", "no stable RK4 step");
+}

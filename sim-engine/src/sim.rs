@@ -143,6 +143,16 @@ impl Scenario {
     /// one picked safely under it (80 % of the bound, rounded down to divide the telemetry period).
     pub fn rk4_step(&self) -> Result<(f64, StabilityBound), EngineError> {
         let bound = self.stability_bound(Method::Rk4);
+        if !(bound.dt_max_s > 0.0 && bound.g_max.is_finite()) {
+            return Err(EngineError::field(
+                "nominal",
+                format!(
+                    "the nominal model gives the closed loop no stable RK4 step (max |g| = {:e} \
+                     rad/s^2 per m); its parameters are too extreme to simulate",
+                    bound.g_max
+                ),
+            ));
+        }
         let dt = match self.solver {
             Solver::Rk4 { dt_s: Some(dt) } => {
                 if dt > bound.dt_max_s {

@@ -89,8 +89,17 @@ pub fn error_dynamics(ctrl: &Controller, g: f64) -> Matrix4<f64> {
 /// every `0 < h' <= h`: absolute stability for decaying modes, no spurious growth beyond the true one
 /// for growing modes (and tolerance for eigenvalues that are imaginary up to rounding).
 pub fn max_stable_step(method: Method, a: &Matrix4<f64>) -> f64 {
+    // A nominal model extreme enough to overflow gives a matrix of infinities, and the Schur
+    // iteration behind `complex_eigenvalues` is unbounded: it would never return. Such a matrix,
+    // or one whose iteration does not converge, has no stable step.
+    if !a.iter().all(|x| x.is_finite()) {
+        return 0.0;
+    }
+    let Some(schur) = nalgebra::Schur::try_new(*a, f64::EPSILON, SCHUR_MAX_ITERATIONS) else {
+        return 0.0;
+    };
     let mut h_best = f64::INFINITY;
-    let eigenvalues = a.complex_eigenvalues();
+    let eigenvalues = schur.complex_eigenvalues();
     for (i, mu) in eigenvalues.iter().enumerate() {
         let r = mu.norm();
         if r == 0.0 {
@@ -137,6 +146,9 @@ pub fn max_stable_step(method: Method, a: &Matrix4<f64>) -> f64 {
     }
     h_best
 }
+
+/// Iterations the Schur decomposition of a 4x4 matrix may take (it converges in a few dozen).
+const SCHUR_MAX_ITERATIONS: usize = 10_000;
 
 /// `max |g|` over an angle range, by nominal parameters and range.
 static G_MAX_MEMO: Memo<[u64; 12], f64> = Memo::new();
@@ -216,6 +228,18 @@ mod tests {
         rot[(1, 0)] = -1.0;
         let h = max_stable_step(Method::Rk4, &rot);
         assert!((h - 8f64.sqrt()).abs() < 1e-6, "{h}");
+    }
+
+    /// A matrix of infinities (an overflowing nominal model) has no stable step, and saying so
+    /// takes no time: the unbounded Schur iteration would never return.
+    #[test]
+    fn an_overflowing_matrix_has_no_stable_step() {
+        let mut a = Matrix4::<f64>::zeros();
+        a[(0, 1)] = f64::INFINITY;
+        a[(1, 0)] = f64::NEG_INFINITY;
+        assert_eq!(max_stable_step(Method::Rk4, &a), 0.0);
+        a[(0, 1)] = f64::NAN;
+        assert_eq!(max_stable_step(Method::Dopri5, &a), 0.0);
     }
 
     /// `max_stable_step` as first written: every eigenvalue, 80 bisections.

@@ -239,8 +239,8 @@ pub struct DeleteQuery {
 }
 
 /// Whether a `DELETE` asks for `purge=true`.
-pub fn purge_asked(q: &DeleteQuery) -> Result<bool, AppError> {
-    Ok(query_value::<bool>("purge", q.purge.as_deref())?.unwrap_or(false))
+pub fn purge_asked(purge: Option<&str>) -> Result<bool, AppError> {
+    Ok(query_value::<bool>("purge", purge)?.unwrap_or(false))
 }
 
 /// Cancel a job, or with `?purge=true` remove an ended job's data.
@@ -256,7 +256,7 @@ pub async fn cancel(
     ApiQuery(q): ApiQuery<DeleteQuery>,
 ) -> Result<Response, AppError> {
     let id = parse_id(&id)?;
-    let purge = purge_asked(&q)?;
+    let purge = purge_asked(q.purge.as_deref())?;
     let rec = stored_job(&state, id).await?;
     if purge {
         return purge_job(&state, &rec).await;

@@ -57,6 +57,14 @@ pub fn order_param() -> utoipa::openapi::Object {
     one_of(&["asc", "desc"], "asc")
 }
 
+/// A flag that must be `true`.
+pub fn true_param() -> utoipa::openapi::Object {
+    utoipa::openapi::ObjectBuilder::new()
+        .schema_type(utoipa::openapi::Type::Boolean)
+        .enum_values(Some([true]))
+        .build()
+}
+
 /// A trace's `format`: `json` or `csv`.
 pub fn format_param() -> utoipa::openapi::Object {
     let mut o = one_of(&["json", "csv"], "json");

@@ -141,7 +141,69 @@ impl utoipa::Modify for ErrorResponses {
     }
 }
 
+/// The document this server serves: [`ApiDoc`] with every scenario field's range, the duration's
+/// being this server's `--max-duration`.
+pub fn document(max_duration_s: f64) -> utoipa::openapi::OpenApi {
+    let mut doc = ApiDoc::openapi();
+    let missing = seasim_api::bounds::apply(&mut doc, max_duration_s);
+    if !missing.is_empty() {
+        tracing::warn!(?missing, "ranges without a field in the OpenAPI document");
+    }
+    doc
+}
+
 /// `GET /openapi.json`.
-pub async fn openapi() -> impl IntoResponse {
-    Json(ApiDoc::openapi())
+pub async fn openapi(State(state): State<AppState>) -> impl IntoResponse {
+    Json(document(state.limits.max_duration_s))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Every range has its field in the document, and every number of every section has a range.
+    #[test]
+    fn every_scenario_number_has_its_range_in_the_document() {
+        let mut doc = ApiDoc::openapi();
+        let missing = seasim_api::bounds::apply(&mut doc, 3600.0);
+        assert!(missing.is_empty(), "{missing:?}");
+        let v = serde_json::to_value(&doc).unwrap_or_default();
+        let schemas = &v["components"]["schemas"];
+        let mut checked = 0;
+        let mut objects: Vec<(String, serde_json::Value)> = Vec::new();
+        for section in seasim_api::bounds::SECTIONS {
+            let s = &schemas[section.schema];
+            match s["oneOf"].as_array() {
+                Some(vs) => {
+                    objects.extend(vs.iter().map(|o| (section.schema.to_string(), o.clone())))
+                }
+                None => objects.push((section.schema.to_string(), s.clone())),
+            }
+        }
+        for (name, o) in &objects {
+            for (field, p) in o["properties"].as_object().into_iter().flatten() {
+                let ty = &p["type"];
+                let number = ty == "number"
+                    || ty
+                        .as_array()
+                        .is_some_and(|a| a.iter().any(|x| x == "number"));
+                let items = &p["items"]["type"];
+                if number || items == "number" {
+                    let q = if number { p } else { &p["items"] };
+                    assert!(
+                        q.get("maximum").is_some()
+                            && (q.get("minimum").is_some() || q.get("exclusiveMinimum").is_some()),
+                        "{name}.{field} has a range: {p}"
+                    );
+                    checked += 1;
+                }
+            }
+        }
+        assert!(checked >= 50, "{checked} numbers checked");
+        let c = &schemas["GainsSpec"]["properties"]["c"];
+        assert_eq!(
+            (c["exclusiveMinimum"].as_f64(), c["maximum"].as_f64()),
+            (Some(0.0), Some(1e4))
+        );
+    }
 }

@@ -114,6 +114,15 @@ fn metric(m: &MetricsReport, key: &str) -> Option<f64> {
     serde_json::to_value(m).ok()?.get(key)?.as_f64()
 }
 
+/// `DELETE /v1/sweeps/{id}` parameters.
+#[derive(Debug, Deserialize, IntoParams)]
+#[into_params(parameter_in = Query)]
+pub struct PurgeQuery {
+    /// Must be `true`: deleting a sweep removes its points, jobs, traces and recordings.
+    #[param(required = true, schema_with = super::true_param)]
+    pub purge: Option<String>,
+}
+
 /// A sweep id from a path (an id that is not a UUID names no sweep).
 fn parse_sweep_id(id: &str) -> Result<Uuid, AppError> {
     Uuid::parse_str(id).map_err(|_| AppError::NotFound(format!("sweep {id}")))
@@ -278,16 +287,16 @@ pub async fn results_csv(
 }
 
 /// Remove an ended sweep now (`?purge=true`, required): its points, jobs, traces and recordings.
-#[utoipa::path(delete, path = "/v1/sweeps/{id}", params(("id" = Uuid, Path, description = "Sweep id"), crate::routes::jobs::DeleteQuery),
+#[utoipa::path(delete, path = "/v1/sweeps/{id}", params(("id" = Uuid, Path, description = "Sweep id"), PurgeQuery),
     responses((status = 200, body = SweepPurged), (status = 400, description = "`purge=true` missing"),
               (status = 404, description = "No such sweep"), (status = 409, description = "A job of it has not ended")), tag = "sweeps")]
 pub async fn remove(
     State(state): State<AppState>,
     Path(id): Path<String>,
-    ApiQuery(q): ApiQuery<crate::routes::jobs::DeleteQuery>,
+    ApiQuery(q): ApiQuery<PurgeQuery>,
 ) -> Result<Json<SweepPurged>, AppError> {
     let id = parse_sweep_id(&id)?;
-    if !crate::routes::jobs::purge_asked(&q)? {
+    if !crate::routes::jobs::purge_asked(q.purge.as_deref())? {
         return Err(AppError::BadQuery {
             field: "purge".into(),
             reason: "deleting a sweep removes its data: ask for it with ?purge=true".into(),
