@@ -257,3 +257,82 @@ async fn with_a_token_a_browser_signs_in_and_its_cookie_only_reads() {
     assert_eq!(r.status().as_u16(), 200);
     app.stop().await;
 }
+
+/// `list_sweeps` on both backends: newest first, points counted once each (identical points share
+/// a job), ended points counted by their job's status.
+async fn sweep_listing(store: std::sync::Arc<dyn seasim_server::store::Store>) {
+    use seasim_server::store::{NewJob, NewSweep, SweepPointRecord};
+    let job = |created_ms| NewJob {
+        id: uuid::Uuid::new_v4(),
+        name: None,
+        scenario: r#"{"duration_s": 0.1}"#.into(),
+        sweep_id: None,
+        created_ms,
+    };
+    let mut made = Vec::new();
+    for (n, created_ms) in [(1usize, 10i64), (2, 20)] {
+        let id = uuid::Uuid::new_v4();
+        let jobs: Vec<NewJob> = (0..2)
+            .map(|_| NewJob {
+                sweep_id: Some(id),
+                ..job(created_ms)
+            })
+            .collect();
+        // Three points over two jobs: points 1 and 2 are the same scenario.
+        let points: Vec<SweepPointRecord> = (0..3)
+            .map(|i| SweepPointRecord {
+                index: i,
+                values: vec![i as f64],
+                job_id: jobs[usize::from(i > 0)].id,
+            })
+            .collect();
+        let sweep = NewSweep {
+            id,
+            name: Some(format!("sweep {n}")),
+            spec: "{}".into(),
+            axes: vec!["gains.k2".into()],
+            created_ms,
+        };
+        store
+            .insert_sweep(&sweep, &points, &jobs)
+            .await
+            .expect("insert sweep");
+        made.push((id, jobs));
+    }
+    // The second sweep's shared job ends (cancelled while queued): two of its points are done.
+    assert!(
+        store
+            .cancel_queued(made[1].1[1].id, 30)
+            .await
+            .expect("cancel")
+    );
+    let list = store.list_sweeps(10).await.expect("list");
+    assert_eq!(list.len(), 2);
+    assert_eq!(list[0].id, made[1].0, "newest first");
+    assert_eq!((list[0].points, list[0].done), (3, 2));
+    assert_eq!((list[1].points, list[1].done), (3, 0));
+    assert_eq!(list[0].axes, vec!["gains.k2".to_string()]);
+    assert_eq!(list[0].name.as_deref(), Some("sweep 2"));
+    assert_eq!(store.list_sweeps(1).await.expect("list").len(), 1);
+}
+
+#[tokio::test]
+async fn sweeps_are_listed_newest_first_with_their_progress_on_sqlite() {
+    let dir = tempfile::tempdir().expect("dir");
+    let store = seasim_server::store::sqlite::SqliteStore::open(&dir.path().join("s.db"))
+        .await
+        .expect("store");
+    sweep_listing(std::sync::Arc::new(store)).await;
+}
+
+#[tokio::test]
+async fn sweeps_are_listed_newest_first_with_their_progress_on_postgres() {
+    let Some(db) = common::pg::TestDb::create("sweeps_listed_on_postgres").await else {
+        return;
+    };
+    let store = seasim_server::store::postgres::PgStore::connect(&db.url)
+        .await
+        .expect("store");
+    sweep_listing(std::sync::Arc::new(store)).await;
+    drop(db);
+}
