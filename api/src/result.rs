@@ -18,6 +18,23 @@ pub enum RunStatus {
     Failed,
 }
 
+impl MetricsReport {
+    /// Every metric by its name on the wire, in [`crate::METRIC_KEYS`] order (`None`: `null`,
+    /// e.g. a run that never settled).
+    pub fn values(&self) -> Vec<(&'static str, Option<f64>)> {
+        let v = serde_json::to_value(self).unwrap_or_default();
+        crate::METRIC_KEYS
+            .iter()
+            .map(|k| (*k, v.get(*k).and_then(serde_json::Value::as_f64)))
+            .collect()
+    }
+
+    /// One metric by its name on the wire (`None`: `null`, or no such metric).
+    pub fn get(&self, key: &str) -> Option<f64> {
+        serde_json::to_value(self).ok()?.get(key)?.as_f64()
+    }
+}
+
 impl RunStatus {
     /// The status word used on the wire.
     pub fn as_str(self) -> &'static str {

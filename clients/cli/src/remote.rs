@@ -9,7 +9,7 @@
 use crate::CliError;
 use comfy_table::{Table, presets::UTF8_FULL_CONDENSED};
 use indicatif::{ProgressBar, ProgressStyle};
-use seasim_api::{JobStatus, JobView, LiveMsg, METRIC_KEYS, MetricsReport, SweepView};
+use seasim_api::{JobStatus, JobView, LiveMsg, METRIC_KEYS, SweepView};
 use seasim_client::{Client, ClientError};
 use std::path::Path;
 use uuid::Uuid;
@@ -228,7 +228,7 @@ async fn dispatch(client: &Client, cmd: Remote<'_>, json: bool) -> Result<(), Cl
                         .chain(KEY_METRICS),
                 );
                 for j in &page.value.jobs {
-                    let m = metrics_of(j);
+                    let m = j.result.as_ref().map(|r| r.metrics);
                     let mut row = vec![
                         j.id.to_string(),
                         j.name.clone().unwrap_or_default(),
@@ -236,7 +236,11 @@ async fn dispatch(client: &Client, cmd: Remote<'_>, json: bool) -> Result<(), Cl
                         format!("{:.0} %", j.progress * 100.0),
                         created(j.created_ms),
                     ];
-                    row.extend(KEY_METRICS.iter().map(|k| metric_text(m.as_ref(), k)));
+                    row.extend(
+                        KEY_METRICS
+                            .iter()
+                            .map(|k| metric_text(m.and_then(|m| m.get(k)))),
+                    );
                     t.add_row(row);
                 }
                 println!("{t}");
@@ -346,19 +350,12 @@ fn table() -> Table {
     t
 }
 
-fn metrics_of(job: &JobView) -> Option<serde_json::Value> {
-    job.result
-        .as_ref()
-        .and_then(|r| serde_json::to_value(r.metrics).ok())
-}
-
-fn metric_text(metrics: Option<&serde_json::Value>, key: &str) -> String {
-    match metrics.and_then(|m| m.get(key)) {
-        Some(serde_json::Value::Number(n)) => match n.as_u64() {
-            Some(i) => i.to_string(),
-            None => n.as_f64().map_or(String::new(), |x| format!("{x:.6e}")),
-        },
-        _ => String::new(),
+/// A metric for a table: whole numbers (step counts) as they are, others to 7 significant digits.
+fn metric_text(value: Option<f64>) -> String {
+    match value {
+        Some(x) if x.fract() == 0.0 && x.abs() < 1e15 => format!("{x}"),
+        Some(x) => format!("{x:.6e}"),
+        None => String::new(),
     }
 }
 
@@ -392,9 +389,8 @@ fn print_job(job: &JobView, body: &str, json: bool) {
         if let Some(m) = &r.message {
             t.add_row(["message", m]);
         }
-        let m = serde_json::to_value(r.metrics).ok();
-        for k in METRIC_KEYS {
-            t.add_row([k, &metric_text(m.as_ref(), k)]);
+        for (k, v) in r.metrics.values() {
+            t.add_row([k, &metric_text(v)]);
         }
     }
     if let Some(e) = &job.error {
@@ -413,10 +409,7 @@ fn print_sweep(sweep: &SweepView, sort: &str, top: usize) {
     let mut t = table();
     t.set_header(columns);
     for r in sweep.rows.iter().take(top) {
-        let m = r
-            .metrics
-            .as_ref()
-            .and_then(|m: &MetricsReport| serde_json::to_value(m).ok());
+        let m = r.metrics.as_ref();
         let mut row = vec![r.index.to_string()];
         row.extend(sweep.axes.iter().map(|a| {
             r.values
@@ -425,7 +418,11 @@ fn print_sweep(sweep: &SweepView, sort: &str, top: usize) {
                 .map_or(String::new(), |v| v.to_string())
         }));
         row.push(r.status.to_string());
-        row.extend(metrics.iter().map(|k| metric_text(m.as_ref(), k)));
+        row.extend(
+            metrics
+                .iter()
+                .map(|k| metric_text(m.and_then(|m| m.get(k)))),
+        );
         t.add_row(row);
     }
     println!("{t}");

@@ -19,7 +19,7 @@ use axum::Form;
 use axum::extract::{Path, State};
 use axum::http::{HeaderMap, HeaderValue, StatusCode, header};
 use axum::response::{Html, IntoResponse, Response};
-use seasim_api::{JobView, METRIC_KEYS, MetricsReport, SweepView};
+use seasim_api::{JobView, METRIC_KEYS, SweepView};
 use serde::Deserialize;
 use uuid::Uuid;
 
@@ -125,11 +125,6 @@ fn number(v: Option<f64>) -> String {
     }
 }
 
-fn metric(m: Option<&MetricsReport>, key: &str) -> Option<f64> {
-    let v = serde_json::to_value(m?).ok()?;
-    v.get(key)?.as_f64()
-}
-
 fn percent(fraction: f64) -> u32 {
     (fraction.clamp(0.0, 1.0) * 100.0).round() as u32
 }
@@ -187,7 +182,10 @@ pub async fn index(State(state): State<AppState>) -> Result<Response, AppError> 
                 status: v.status.as_str(),
                 percent: percent(v.progress),
                 created: created(v.created_ms),
-                metrics: KEY_METRICS.iter().map(|k| number(metric(m, k))).collect(),
+                metrics: KEY_METRICS
+                    .iter()
+                    .map(|k| number(m.and_then(|m| m.get(k))))
+                    .collect(),
             }
         })
         .collect();
@@ -268,17 +266,12 @@ fn origin(headers: &HeaderMap) -> String {
     format!("http://{host}")
 }
 
-/// Query-string encoding of a URL (RFC 3986 unreserved characters kept).
-fn encode(s: &str) -> String {
-    s.bytes()
-        .map(|b| match b {
-            b'A'..=b'Z' | b'a'..=b'z' | b'0'..=b'9' | b'-' | b'.' | b'_' | b'~' => {
-                (b as char).to_string()
-            }
-            _ => format!("%{b:02X}"),
-        })
-        .collect()
-}
+/// What a URL inside a query string keeps unencoded: RFC 3986's unreserved characters.
+const QUERY_VALUE: &percent_encoding::AsciiSet = &percent_encoding::NON_ALPHANUMERIC
+    .remove(b'-')
+    .remove(b'.')
+    .remove(b'_')
+    .remove(b'~');
 
 fn job_id(id: &str) -> Result<Uuid, AppError> {
     Uuid::parse_str(id).map_err(|_| AppError::NotFound(format!("job {id}")))
@@ -313,13 +306,12 @@ pub async fn job(
         }
     };
     let m = v.result.as_ref().map(|r| &r.metrics);
-    let metrics = match m {
-        Some(_) => METRIC_KEYS
-            .iter()
-            .map(|k| (*k, number(metric(m, k))))
-            .collect(),
-        None => Vec::new(),
-    };
+    let metrics = m.map_or_else(Vec::new, |m| {
+        m.values()
+            .into_iter()
+            .map(|(k, v)| (k, number(v)))
+            .collect()
+    });
     let recording = format!("{}/v1/jobs/{id}/recording.rrd", origin(&headers));
     page(&JobPage {
         refresh: !ended,
@@ -337,7 +329,7 @@ pub async fn job(
         rerun_link: format!(
             "{}/?url={}",
             state.config.rerun_web_url.trim_end_matches('/'),
-            encode(&recording)
+            percent_encoding::utf8_percent_encode(&recording, QUERY_VALUE)
         ),
         plot,
         plot_note,
@@ -395,7 +387,7 @@ fn sweep_plot(v: &SweepView, key: &str) -> Result<String, String> {
             let pts: Vec<(f64, f64)> = v
                 .rows
                 .iter()
-                .filter_map(|r| Some((value(r, a)?, metric(r.metrics.as_ref(), key)?)))
+                .filter_map(|r| Some((value(r, a)?, r.metrics.as_ref()?.get(key)?)))
                 .collect();
             plots::axis_svg(a, key, &pts)
         }
@@ -422,7 +414,11 @@ fn sweep_plot(v: &SweepView, key: &str) -> Result<String, String> {
                 };
                 let i = xs.partition_point(|q| *q < x);
                 let j = ys.partition_point(|q| *q < y);
-                cells[i * ys.len() + j] = metric(r.metrics.as_ref(), key).filter(|m| m.is_finite());
+                cells[i * ys.len() + j] = r
+                    .metrics
+                    .as_ref()
+                    .and_then(|m| m.get(key))
+                    .filter(|m| m.is_finite());
             }
             plots::heatmap_svg((a, &xs), (b, &ys), key, |i, j| cells[i * ys.len() + j])
         }
@@ -472,10 +468,10 @@ pub async fn sweep(
                 .map(|a| number(r.values.get(a).and_then(|x| x.as_f64())))
                 .collect(),
             status: r.status.as_str(),
-            metrics: METRIC_KEYS
-                .iter()
-                .map(|k| number(metric(r.metrics.as_ref(), k)))
-                .collect(),
+            metrics: match &r.metrics {
+                Some(m) => m.values().into_iter().map(|(_, v)| number(v)).collect(),
+                None => vec![String::new(); METRIC_KEYS.len()],
+            },
         })
         .collect();
     let (plot, plot_note) = match sweep_plot(&v, &sort) {

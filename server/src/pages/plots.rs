@@ -96,36 +96,53 @@ pub fn job_svg(d: &Decimated) -> Result<String, String> {
         let root = SVGBackend::with_string(&mut out, (900, 560)).into_drawing_area();
         root.fill(&WHITE).map_err(svg_error)?;
         let (top, bottom) = root.split_vertically(300);
-        let t = d.points.iter().map(|p| p[0]);
-        let (t0, t1) = finite_range(t).ok_or("no samples")?;
-        let (a0, a1) =
-            finite_range(d.points.iter().flat_map(|p| [p[1], p[2]])).ok_or("no angles")?;
-        let mut c = ChartBuilder::on(&top)
-            .caption("hip angle: reference φd and response φ (rad)", (FONT, 18))
-            .margin(10)
-            .x_label_area_size(40)
-            .y_label_area_size(60)
-            .build_cartesian_2d(t0..t1, a0..a1)
-            .map_err(svg_error)?;
-        c.configure_mesh()
-            .x_desc("t (s)")
-            .label_style((FONT, 13))
-            .draw()
-            .map_err(svg_error)?;
+        let (t0, t1) = finite_range(d.points.iter().map(|p| p[0])).ok_or("no samples")?;
+        let angle = "hip angle: reference φd and response φ (rad)";
+        time_chart(&top, angle, t0..t1, d, &[(1, "φd", GREY), (2, "φ", BLUE)])?;
+        let error = "tracking error e = φd − φ (rad)";
+        time_chart(&bottom, error, t0..t1, d, &[(3, "", RED)])?;
+        root.present().map_err(svg_error)?;
+    }
+    Ok(out)
+}
+
+/// Columns of `d` (index into its points, legend label, colour) over time on one chart, the y
+/// axis fitted to them; a legend when there is more than one.
+fn time_chart(
+    area: &DrawingArea<SVGBackend<'_>, plotters::coord::Shift>,
+    caption: &str,
+    t: std::ops::Range<f64>,
+    d: &Decimated,
+    series: &[(usize, &str, RGBColor)],
+) -> Result<(), String> {
+    let values = d
+        .points
+        .iter()
+        .flat_map(|p| series.iter().map(move |(col, _, _)| p[*col]));
+    let (y0, y1) = finite_range(values).ok_or("no values")?;
+    let mut c = ChartBuilder::on(area)
+        .caption(caption, (FONT, 18))
+        .margin(10)
+        .x_label_area_size(40)
+        .y_label_area_size(60)
+        .build_cartesian_2d(t, y0..y1)
+        .map_err(svg_error)?;
+    c.configure_mesh()
+        .x_desc("t (s)")
+        .label_style((FONT, 13))
+        .draw()
+        .map_err(svg_error)?;
+    for (col, label, colour) in series {
+        let style = colour.stroke_width(2);
         c.draw_series(LineSeries::new(
-            d.points.iter().map(|p| (p[0], p[1])),
-            GREY.stroke_width(2),
+            d.points.iter().map(|p| (p[0], p[*col])),
+            style,
         ))
         .map_err(svg_error)?
-        .label("φd")
-        .legend(|(x, y)| PathElement::new([(x, y), (x + 20, y)], GREY.stroke_width(2)));
-        c.draw_series(LineSeries::new(
-            d.points.iter().map(|p| (p[0], p[2])),
-            BLUE.stroke_width(2),
-        ))
-        .map_err(svg_error)?
-        .label("φ")
-        .legend(|(x, y)| PathElement::new([(x, y), (x + 20, y)], BLUE.stroke_width(2)));
+        .label(*label)
+        .legend(move |(x, y)| PathElement::new([(x, y), (x + 20, y)], style));
+    }
+    if series.len() > 1 {
         c.configure_series_labels()
             .position(SeriesLabelPosition::UpperRight)
             .background_style(WHITE.mix(0.8))
@@ -133,28 +150,8 @@ pub fn job_svg(d: &Decimated) -> Result<String, String> {
             .label_font((FONT, 13))
             .draw()
             .map_err(svg_error)?;
-
-        let (e0, e1) = finite_range(d.points.iter().map(|p| p[3])).ok_or("no error")?;
-        let mut c = ChartBuilder::on(&bottom)
-            .caption("tracking error e = φd − φ (rad)", (FONT, 18))
-            .margin(10)
-            .x_label_area_size(40)
-            .y_label_area_size(60)
-            .build_cartesian_2d(t0..t1, e0..e1)
-            .map_err(svg_error)?;
-        c.configure_mesh()
-            .x_desc("t (s)")
-            .label_style((FONT, 13))
-            .draw()
-            .map_err(svg_error)?;
-        c.draw_series(LineSeries::new(
-            d.points.iter().map(|p| (p[0], p[3])),
-            RED.stroke_width(2),
-        ))
-        .map_err(svg_error)?;
-        root.present().map_err(svg_error)?;
     }
-    Ok(out)
+    Ok(())
 }
 
 /// A metric against a sweep's one axis (log scale for the metric when it is positive).

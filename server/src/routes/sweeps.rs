@@ -12,7 +12,7 @@ use axum::extract::{Path, State};
 use axum::http::{HeaderMap, StatusCode, header};
 use axum::response::{IntoResponse, Response};
 pub use seasim_api::{METRIC_KEYS, SweepAccepted, SweepLinks, SweepPurged, SweepRow, SweepView};
-use seasim_api::{MetricsReport, RunResult, SweepSpec};
+use seasim_api::{RunResult, SweepSpec};
 use serde::Deserialize;
 use std::collections::HashMap;
 use utoipa::IntoParams;
@@ -110,10 +110,6 @@ pub struct TableQuery {
     pub order: Option<String>,
 }
 
-fn metric(m: &MetricsReport, key: &str) -> Option<f64> {
-    serde_json::to_value(m).ok()?.get(key)?.as_f64()
-}
-
 /// `DELETE /v1/sweeps/{id}` parameters.
 #[derive(Debug, Deserialize, IntoParams)]
 #[into_params(parameter_in = Query)]
@@ -194,20 +190,22 @@ pub async fn build(state: &AppState, id: &str, q: &TableQuery) -> Result<SweepVi
                 });
             }
         };
-        // Rows without the metric (not run yet, null) go last either way.
-        rows.sort_by(|a, b| {
-            let va = a.metrics.as_ref().and_then(|m| metric(m, key));
-            let vb = b.metrics.as_ref().and_then(|m| metric(m, key));
-            match (va, vb) {
-                (Some(x), Some(y)) => {
-                    let o = x.total_cmp(&y);
-                    if desc { o.reverse() } else { o }
-                }
-                (Some(_), None) => std::cmp::Ordering::Less,
-                (None, Some(_)) => std::cmp::Ordering::Greater,
-                (None, None) => a.index.cmp(&b.index),
+        // Rows without the metric (not run yet, null) go last either way. Each row's value is
+        // read once, not at every comparison.
+        let mut keyed: Vec<(Option<f64>, SweepRow)> = rows
+            .into_iter()
+            .map(|r| (r.metrics.as_ref().and_then(|m| m.get(key)), r))
+            .collect();
+        keyed.sort_by(|(va, a), (vb, b)| match (va, vb) {
+            (Some(x), Some(y)) => {
+                let o = x.total_cmp(y);
+                if desc { o.reverse() } else { o }
             }
+            (Some(_), None) => std::cmp::Ordering::Less,
+            (None, Some(_)) => std::cmp::Ordering::Greater,
+            (None, None) => a.index.cmp(&b.index),
         });
+        rows = keyed.into_iter().map(|(_, r)| r).collect();
     }
     let points = sweep.points.len();
     Ok(SweepView {
@@ -277,7 +275,7 @@ pub async fn results_csv(
         out.push_str(r.status.as_str());
         for k in METRIC_KEYS {
             out.push(',');
-            if let Some(x) = r.metrics.as_ref().and_then(|m| metric(m, k)) {
+            if let Some(x) = r.metrics.as_ref().and_then(|m| m.get(k)) {
                 out.push_str(&x.to_string());
             }
         }
