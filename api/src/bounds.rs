@@ -2,12 +2,19 @@
 //! validation reads a field's range from here ([`Section::get`]) and the OpenAPI document is
 //! given the same ranges ([`apply`]), so the two cannot disagree.
 //!
+//! Integer fields ([`Integer`]) and arrays ([`Length`]) have tables of their own, and the
+//! `kind`-tagged variants, which refuse unknown fields, are closed in the document
+//! (`additionalProperties: false`).
+//!
 //! What a table cannot say stays in the validation: relations between fields (a pulse no longer
 //! than its period, a time inside the reference's period, the RK4 step under the closed loop's
 //! stability bound, a run's sample count under the server's limit, a geometry with a moment arm).
 
+use crate::FieldError;
+use crate::sweep::{MAX_SWEEP_AXES, MAX_SWEEP_POINTS};
+use sim_engine::reference::MAX_HARMONICS;
 use std::f64::consts::PI;
-use utoipa::openapi::schema::Schema;
+use utoipa::openapi::schema::{AdditionalProperties, Schema};
 use utoipa::openapi::{OpenApi, RefOr};
 
 /// A closed `[lo, hi]` or half-open `(lo, hi]` range.
@@ -301,17 +308,190 @@ pub const SECTIONS: [&Section; 19] = [
     &METRICS,
 ];
 
-/// The object schema of `section` in `doc`: the named schema, or for a tagged section the
-/// variant whose `kind` is the section's.
+/// Where a field is in the OpenAPI document: the schema's name and, for a `kind`-tagged schema,
+/// the variant's `kind`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Place {
+    /// Schema name.
+    pub schema: &'static str,
+    /// The `kind` of the variant, for tagged schemas.
+    pub kind: Option<&'static str>,
+    /// The field.
+    pub field: &'static str,
+}
+
+/// The range of an integer field, both ends included.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Integer {
+    /// The field.
+    pub place: Place,
+    /// Smallest value.
+    pub lo: u64,
+    /// Largest value.
+    pub hi: u64,
+}
+
+impl Integer {
+    /// `v`, reported as `name`, within the range.
+    pub fn check(&self, name: impl Into<String>, v: u64) -> Result<u64, FieldError> {
+        if (self.lo..=self.hi).contains(&v) {
+            Ok(v)
+        } else {
+            Err(FieldError::new(
+                name,
+                format!("must be between {} and {}, got {v}", self.lo, self.hi),
+            ))
+        }
+    }
+}
+
+const fn place(schema: &'static str, kind: Option<&'static str>, field: &'static str) -> Place {
+    Place {
+        schema,
+        kind,
+        field,
+    }
+}
+
+/// A scenario's seed: any `u64`.
+pub const SEED: Integer = Integer {
+    place: place("ScenarioSpec", None, "seed"),
+    lo: 0,
+    hi: u64::MAX,
+};
+/// A Fourier fit's number of harmonics.
+pub const HARMONICS: Integer = Integer {
+    place: place("ReferenceSpec", Some("fourier_fit"), "harmonics"),
+    lo: 1,
+    hi: MAX_HARMONICS as u64,
+};
+/// The number of sinusoids of a noise disturbance.
+pub const NOISE_COMPONENTS: Integer = Integer {
+    place: place("DisturbanceSpec", Some("noise"), "components"),
+    lo: 1,
+    hi: 1024,
+};
+/// The number of values of a sweep axis's range.
+pub const RANGE_NUM: Integer = Integer {
+    place: place("Range", None, "num"),
+    lo: 1,
+    hi: MAX_SWEEP_POINTS as u64,
+};
+/// The number of points of a random sweep.
+pub const RANDOM_SAMPLES: Integer = Integer {
+    place: place("RandomSample", None, "samples"),
+    lo: 1,
+    hi: MAX_SWEEP_POINTS as u64,
+};
+/// A random sweep's seed: any `u64`.
+pub const RANDOM_SEED: Integer = Integer {
+    place: place("RandomSample", None, "seed"),
+    lo: 0,
+    hi: u64::MAX,
+};
+
+/// Every integer field.
+pub const INTEGERS: [&Integer; 6] = [
+    &SEED,
+    &HARMONICS,
+    &NOISE_COMPONENTS,
+    &RANGE_NUM,
+    &RANDOM_SAMPLES,
+    &RANDOM_SEED,
+];
+
+/// How many items an array, or how many characters a string, may hold.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Length {
+    /// The field.
+    pub place: Place,
+    /// Fewest.
+    pub min: usize,
+    /// Most.
+    pub max: usize,
+}
+
+impl Length {
+    /// Whether `n` is within the range.
+    pub fn admits(&self, n: usize) -> bool {
+        (self.min..=self.max).contains(&n)
+    }
+}
+
+/// A scenario's name, in characters.
+pub const SCENARIO_NAME: Length = Length {
+    place: place("ScenarioSpec", None, "name"),
+    min: 0,
+    max: 200,
+};
+/// A sweep's name, in characters.
+pub const SWEEP_NAME: Length = Length {
+    place: place("SweepSpec", None, "name"),
+    min: 0,
+    max: 200,
+};
+/// A scenario's disturbance components (each is evaluated at every step).
+pub const DISTURBANCES: Length = Length {
+    place: place("ScenarioSpec", None, "disturbances"),
+    min: 0,
+    max: 100,
+};
+/// The samples of a Fourier fit (each time, if given, has its sample: the same count).
+pub const FIT_VALUES: Length = Length {
+    place: place("ReferenceSpec", Some("fourier_fit"), "values_rad"),
+    min: 0,
+    max: 100_000,
+};
+/// The times of a Fourier fit's samples.
+pub const FIT_TIMES: Length = Length {
+    place: place("ReferenceSpec", Some("fourier_fit"), "times_s"),
+    ..FIT_VALUES
+};
+/// A sweep's axes.
+pub const AXES: Length = Length {
+    place: place("SweepSpec", None, "axes"),
+    min: 1,
+    max: MAX_SWEEP_AXES,
+};
+/// The values of a sweep axis given as a list.
+pub const AXIS_VALUES: Length = Length {
+    place: place("Axis", None, "values"),
+    min: 1,
+    max: MAX_SWEEP_POINTS,
+};
+
+/// Every length.
+pub const LENGTHS: [&Length; 7] = [
+    &SCENARIO_NAME,
+    &DISTURBANCES,
+    &SWEEP_NAME,
+    &FIT_VALUES,
+    &FIT_TIMES,
+    &AXES,
+    &AXIS_VALUES,
+];
+
+/// The `kind`-tagged schemas (and the sweep's mode) whose variants refuse unknown fields.
+pub const CLOSED_VARIANTS: [&str; 5] = [
+    "SwitchingSpec",
+    "ReferenceSpec",
+    "DisturbanceSpec",
+    "SolverSpec",
+    "SweepMode",
+];
+
+/// The object schema named `schema` in `doc`, or for a tagged schema (`kind` given) the variant
+/// whose `kind` is that.
 fn object<'a>(
     doc: &'a mut OpenApi,
-    section: &Section,
+    schema: &str,
+    kind: Option<&str>,
 ) -> Option<&'a mut utoipa::openapi::schema::Object> {
-    let schema = doc.components.as_mut()?.schemas.get_mut(section.schema)?;
+    let schema = doc.components.as_mut()?.schemas.get_mut(schema)?;
     let RefOr::T(schema) = schema else {
         return None;
     };
-    match (schema, section.kind) {
+    match (schema, kind) {
         (Schema::Object(o), None) => Some(o),
         (Schema::OneOf(one), Some(kind)) => one.items.iter_mut().find_map(|item| match item {
             RefOr::T(Schema::Object(o)) if variant_kind(o) == Some(kind) => Some(o),
@@ -335,7 +515,7 @@ pub fn apply(doc: &mut OpenApi, max_duration_s: f64) -> Vec<String> {
     use utoipa::openapi::schema::ArrayItems;
     let mut missing = Vec::new();
     for section in SECTIONS {
-        let Some(o) = object(doc, section) else {
+        let Some(o) = object(doc, section.schema, section.kind) else {
             missing.push(section.schema.to_string());
             continue;
         };
@@ -358,9 +538,83 @@ pub fn apply(doc: &mut OpenApi, max_duration_s: f64) -> Vec<String> {
                 continue;
             };
             set(p, b);
+            // A server whose limit is below the default duration refuses a scenario that leaves
+            // the duration out: the document then gives no default rather than an invalid one.
+            if p.default
+                .as_ref()
+                .and_then(|d| d.as_f64())
+                .is_some_and(|d| d > b.hi)
+            {
+                p.default = None;
+            }
+        }
+    }
+    for i in INTEGERS {
+        match property(doc, i.place) {
+            Some(Schema::Object(p)) => set_integer(p, i),
+            _ => missing.push(i.place.to_string()),
+        }
+    }
+    for l in LENGTHS {
+        match property(doc, l.place) {
+            Some(Schema::Object(p)) => {
+                p.min_length = (l.min > 0).then_some(l.min);
+                p.max_length = Some(l.max);
+            }
+            Some(Schema::Array(a)) => {
+                a.min_items = (l.min > 0).then_some(l.min);
+                a.max_items = Some(l.max);
+            }
+            _ => missing.push(l.place.to_string()),
+        }
+    }
+    for name in CLOSED_VARIANTS {
+        let Some(RefOr::T(Schema::OneOf(one))) = doc
+            .components
+            .as_mut()
+            .and_then(|c| c.schemas.get_mut(name))
+        else {
+            missing.push(name.to_string());
+            continue;
+        };
+        for item in &mut one.items {
+            if let RefOr::T(Schema::Object(o)) = item {
+                o.additional_properties = Some(Box::new(AdditionalProperties::FreeForm(false)));
+            }
         }
     }
     missing
+}
+
+impl std::fmt::Display for Place {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self.kind {
+            Some(k) => write!(f, "{}[{k}].{}", self.schema, self.field),
+            None => write!(f, "{}.{}", self.schema, self.field),
+        }
+    }
+}
+
+/// The schema of the field at `place`.
+fn property(doc: &mut OpenApi, place: Place) -> Option<&mut Schema> {
+    match object(doc, place.schema, place.kind)?
+        .properties
+        .get_mut(place.field)?
+    {
+        RefOr::T(s) => Some(s),
+        RefOr::Ref(_) => None,
+    }
+}
+
+fn set_integer(p: &mut utoipa::openapi::schema::Object, i: &Integer) {
+    use utoipa::Number;
+    use utoipa::openapi::schema::{KnownFormat, SchemaFormat};
+    let n = |v: u64| Number::UInt(usize::try_from(v).unwrap_or(usize::MAX));
+    p.minimum = Some(n(i.lo));
+    p.exclusive_minimum = None;
+    p.maximum = Some(n(i.hi));
+    // Past `int64` the range says it exactly and no format does.
+    p.format = (i.hi <= i64::MAX as u64).then_some(SchemaFormat::KnownFormat(KnownFormat::Int64));
 }
 
 fn set(p: &mut utoipa::openapi::schema::Object, b: Bound) {

@@ -11,6 +11,7 @@
 
 pub mod bounds;
 mod error;
+mod integer;
 mod result;
 mod scenario;
 mod service;
@@ -27,5 +28,6 @@ pub use service::{
     METRIC_KEYS, SampleMsg, SweepAccepted, SweepLinks, SweepPurged, SweepRow, SweepView,
 };
 pub use sweep::{
-    Axis, MAX_SWEEP_AXES, MAX_SWEEP_POINTS, Range, SweepMode, SweepPoint, SweepSpec, parse_sweep,
+    Axis, MAX_SWEEP_AXES, MAX_SWEEP_POINTS, RandomSample, Range, SweepMode, SweepPoint, SweepSpec,
+    parse_sweep,
 };

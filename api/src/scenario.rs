@@ -3,7 +3,6 @@
 use crate::FieldError;
 use crate::bounds::{self, Bound, Section};
 use serde::{Deserialize, Serialize};
-use sim_engine::reference::MAX_HARMONICS;
 use sim_engine::{
     Disturbance, FourierFit, Gains, MetricsConfig, Noise, PlantParams, Profile, PulseShape,
     Reference, Scenario, SmoothStep, Solver, Switching, fit_fourier,
@@ -73,6 +72,7 @@ pub struct ScenarioSpec {
     /// Metric settings.
     pub metrics: MetricsSpec,
     /// Seed for the random parts (noise). The same scenario and seed give bit-identical results.
+    #[serde(deserialize_with = "crate::integer::u64")]
     pub seed: u64,
 }
 
@@ -190,6 +190,7 @@ pub enum ReferenceSpec {
         #[serde(default, skip_serializing_if = "Option::is_none")]
         times_s: Option<Vec<f64>>,
         /// Number of harmonics.
+        #[serde(deserialize_with = "crate::integer::usize")]
         harmonics: usize,
     },
 }
@@ -269,7 +270,10 @@ pub enum DisturbanceSpec {
         /// Highest frequency (Hz).
         cutoff_hz: f64,
         /// Number of sinusoids, default 32.
-        #[serde(default = "default_components")]
+        #[serde(
+            default = "default_components",
+            deserialize_with = "crate::integer::usize"
+        )]
         components: usize,
     },
 }
@@ -493,6 +497,23 @@ pub(crate) fn path_error(e: serde_path_to_error::Error<serde_json::Error>) -> Fi
     FieldError::new(segs.join("."), reason)
 }
 
+/// A name (`field`) of at most `length`'s characters, as JSON Schema's `maxLength` counts them.
+pub(crate) fn check_name(
+    field: &str,
+    name: Option<&str>,
+    length: &bounds::Length,
+) -> Result<(), FieldError> {
+    let n = name.map_or(0, |s| s.chars().count());
+    if length.admits(n) {
+        Ok(())
+    } else {
+        Err(FieldError::new(
+            field,
+            format!("must be at most {} characters, got {n}", length.max),
+        ))
+    }
+}
+
 /// A validated scenario, ready for the engine.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Compiled {
@@ -577,11 +598,7 @@ impl ScenarioSpec {
                 ),
             ));
         }
-        if let Some(name) = &self.name
-            && name.len() > 200
-        {
-            return Err(FieldError::new("name", "must be at most 200 bytes"));
-        }
+        check_name("name", self.name.as_deref(), &bounds::SCENARIO_NAME)?;
 
         let g = Check { path: "gains" };
         let gs = &self.gains;
@@ -603,6 +620,16 @@ impl ScenarioSpec {
             },
         };
 
+        if !bounds::DISTURBANCES.admits(self.disturbances.len()) {
+            return Err(FieldError::new(
+                "disturbances",
+                format!(
+                    "at most {} components, got {}",
+                    bounds::DISTURBANCES.max,
+                    self.disturbances.len()
+                ),
+            ));
+        }
         let (reference, fit) = self.reference.compile()?;
         let period = reference.period_s();
         let disturbance = Profile {
@@ -731,10 +758,14 @@ impl ReferenceSpec {
                 harmonics,
             } => {
                 let period = r.field(&bounds::REFERENCE_FIT, "period_s", *period_s)?;
-                if values_rad.len() > 100_000 {
+                if values_rad.len() > bounds::FIT_VALUES.max {
                     return Err(FieldError::new(
                         "reference.values_rad",
-                        format!("at most 100000 samples, got {}", values_rad.len()),
+                        format!(
+                            "at most {} samples, got {}",
+                            bounds::FIT_VALUES.max,
+                            values_rad.len()
+                        ),
                     ));
                 }
                 for (i, v) in values_rad.iter().enumerate() {
@@ -758,12 +789,7 @@ impl ReferenceSpec {
                     }
                     None => (0..n).map(|i| period * i as f64 / n as f64).collect(),
                 };
-                if *harmonics == 0 || *harmonics > MAX_HARMONICS {
-                    return Err(FieldError::new(
-                        "reference.harmonics",
-                        format!("must be between 1 and {MAX_HARMONICS}, got {harmonics}"),
-                    ));
-                }
+                bounds::HARMONICS.check("reference.harmonics", *harmonics as u64)?;
                 let fit = fit_fourier(period, &times, values_rad, *harmonics)?;
                 (Reference::Fourier(fit.series.clone()), Some(fit))
             }
@@ -856,12 +882,7 @@ impl DisturbanceSpec {
                 cutoff_hz,
                 components,
             } => {
-                if *components == 0 || *components > 1024 {
-                    return Err(FieldError::new(
-                        format!("{path}.components"),
-                        format!("must be between 1 and 1024, got {components}"),
-                    ));
-                }
+                bounds::NOISE_COMPONENTS.check(format!("{path}.components"), *components as u64)?;
                 // Each noise component gets its own stream, derived from the scenario seed.
                 let stream = seed ^ (i as u64 + 1).wrapping_mul(0x9E37_79B9_7F4A_7C15);
                 Disturbance::Noise(Noise::new(

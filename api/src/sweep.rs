@@ -5,7 +5,8 @@
 //! random sample of it. Every point is validated like a submitted scenario; points that come out
 //! identical share one run.
 
-use crate::scenario::path_error;
+use crate::bounds;
+use crate::scenario::{check_name, path_error};
 use crate::{FieldError, Limits, ScenarioSpec, parse_scenario};
 use rand_chacha::ChaCha8Rng;
 use rand_chacha::rand_core::{RngCore, SeedableRng};
@@ -63,7 +64,8 @@ pub struct Range {
     pub start: f64,
     /// Last value.
     pub stop: f64,
-    /// Number of values (>= 1).
+    /// Number of values.
+    #[serde(deserialize_with = "crate::integer::usize")]
     pub num: usize,
     /// Geometric spacing (start and stop > 0).
     #[serde(default)]
@@ -77,15 +79,21 @@ pub enum SweepMode {
     /// Every combination of the axes' values.
     #[default]
     Grid,
-    /// `samples` points, each axis drawn independently: a list uniformly among its values, a range
-    /// uniformly (log-uniformly with `log`) between its ends. Seeded: the same seed, the same points.
-    Random {
-        /// Number of points.
-        samples: usize,
-        /// Seed.
-        #[serde(default)]
-        seed: u64,
-    },
+    /// A seeded random sample of points.
+    Random(RandomSample),
+}
+
+/// `samples` points, each axis drawn independently: a list uniformly among its values, a range
+/// uniformly (log-uniformly with `log`) between its ends. Seeded: the same seed, the same points.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct RandomSample {
+    /// Number of points.
+    #[serde(deserialize_with = "crate::integer::usize")]
+    pub samples: usize,
+    /// Seed.
+    #[serde(default, deserialize_with = "crate::integer::u64")]
+    pub seed: u64,
 }
 
 /// One point of a sweep.
@@ -127,12 +135,7 @@ impl Axis {
                         "start and stop must be finite",
                     ));
                 }
-                if r.num == 0 || r.num > MAX_SWEEP_POINTS {
-                    return Err(FieldError::new(
-                        format!("{field}.range.num"),
-                        format!("must be between 1 and {MAX_SWEEP_POINTS}, got {}", r.num),
-                    ));
-                }
+                bounds::RANGE_NUM.check(format!("{field}.range.num"), r.num as u64)?;
                 if r.log && (r.start <= 0.0 || r.stop <= 0.0) {
                     return Err(FieldError::new(
                         format!("{field}.range"),
@@ -270,10 +273,11 @@ impl SweepSpec {
     /// The number of points, from the axes' sizes alone: nothing is expanded, so the cost is
     /// one step per axis whatever the request asks for. [`SweepSpec::expand`] checks this first.
     pub fn check_size(&self) -> Result<usize, FieldError> {
+        check_name("name", self.name.as_deref(), &bounds::SWEEP_NAME)?;
         if self.axes.is_empty() {
             return Err(FieldError::new("axes", "needs at least one axis"));
         }
-        if self.axes.len() > MAX_SWEEP_AXES {
+        if !bounds::AXES.admits(self.axes.len()) {
             return Err(FieldError::new(
                 "axes",
                 format!("at most {MAX_SWEEP_AXES} axes, got {}", self.axes.len()),
@@ -305,15 +309,9 @@ impl SweepSpec {
                         format!("the grid has more than {MAX_SWEEP_POINTS} points"),
                     )
                 }),
-            SweepMode::Random { samples, .. } => {
-                if samples == 0 || samples > MAX_SWEEP_POINTS {
-                    return Err(FieldError::new(
-                        "mode.random.samples",
-                        format!("must be between 1 and {MAX_SWEEP_POINTS}, got {samples}"),
-                    ));
-                }
-                Ok(samples)
-            }
+            SweepMode::Random(r) => bounds::RANDOM_SAMPLES
+                .check("mode.random.samples", r.samples as u64)
+                .map(|_| r.samples),
         }
     }
 
@@ -359,13 +357,7 @@ impl SweepSpec {
                     })
                     .collect()
             }
-            SweepMode::Random { samples, seed } => {
-                if samples == 0 || samples > MAX_SWEEP_POINTS {
-                    return Err(FieldError::new(
-                        "mode.random.samples",
-                        format!("must be between 1 and {MAX_SWEEP_POINTS}, got {samples}"),
-                    ));
-                }
+            SweepMode::Random(RandomSample { samples, seed }) => {
                 let mut rng = ChaCha8Rng::seed_from_u64(seed);
                 (0..samples)
                     .map(|_| axes.iter().map(|a| a.draw(&mut rng)).collect())
@@ -536,6 +528,41 @@ mod tests {
 }
 
 #[cfg(test)]
+mod parse_tests {
+    use super::*;
+
+    #[test]
+    fn integral_counts_parse_and_modes_refuse_unknown_keys() {
+        let s = parse_sweep(
+            r#"{"axes": [{"path": "gains.c", "range": {"start": 1, "stop": 2, "num": 3.0}}],
+                "mode": {"random": {"samples": 4.0, "seed": 1e3}}}"#,
+        )
+        .expect("integral numbers parse");
+        assert_eq!(s.axes[0].range.map(|r| r.num), Some(3));
+        assert_eq!(
+            s.mode,
+            SweepMode::Random(RandomSample {
+                samples: 4,
+                seed: 1000
+            })
+        );
+        for bad in [
+            r#"{"axes": [], "mode": {"random": {"samples": 4, "x": 1}}}"#,
+            r#"{"axes": [], "mode": {"random": {"samples": 4}, "grid": null}}"#,
+            r#"{"axes": [], "mode": {"random": {"samples": 4.5}}}"#,
+        ] {
+            assert!(parse_sweep(bad).is_err(), "{bad}");
+        }
+        let long = parse_sweep(&format!(
+            r#"{{"name": "{}", "axes": [{{"path": "gains.c", "values": [1]}}]}}"#,
+            "x".repeat(201)
+        ))
+        .expect("parses");
+        assert_eq!(long.check_size().expect_err("too long").field, "name");
+    }
+}
+
+#[cfg(test)]
 mod size_tests {
     use super::*;
 
@@ -584,10 +611,10 @@ mod size_tests {
         );
         let s = spec(
             vec![range_axis(10_000); 3],
-            SweepMode::Random {
+            SweepMode::Random(RandomSample {
                 samples: 7,
                 seed: 0,
-            },
+            }),
         );
         assert_eq!(s.check_size(), Ok(7));
         // `expand` refuses with the size check's error.

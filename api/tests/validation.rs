@@ -267,8 +267,26 @@ fn wrong_types_are_named() {
         "duration_s",
         "invalid type: null, expected f64",
     );
-    assert_parse_err(r#"{"seed": -1}"#, "seed", "expected u64");
-    assert_parse_err(r#"{"seed": 1.5}"#, "seed", "expected u64");
+    assert_parse_err(
+        r#"{"seed": -1}"#,
+        "seed",
+        "invalid value: integer `-1`, expected a non-negative integer",
+    );
+    assert_parse_err(
+        r#"{"seed": 1.5}"#,
+        "seed",
+        "invalid value: floating point `1.5`, expected a non-negative integer",
+    );
+    assert_parse_err(
+        r#"{"seed": 18446744073709551616}"#,
+        "seed",
+        "expected a non-negative integer",
+    );
+    assert_parse_err(
+        r#"{"disturbances": [{"kind": "noise", "rms_nm": 1, "cutoff_hz": 10, "components": 2.5}]}"#,
+        "disturbances[0]",
+        "invalid value: floating point `2.5`, expected a non-negative integer",
+    );
     assert_parse_err(r#"{"name": 7}"#, "name", "expected a string");
     assert_parse_err(r#"{"gains": 3}"#, "gains", "invalid type: integer `3`");
     assert_parse_err(
@@ -664,11 +682,41 @@ fn absurd_values_are_refused() {
     assert_compile_err(
         &format!(r#"{{"name": "{long}"}}"#),
         "name",
-        "at most 200 bytes",
+        "must be at most 200 characters, got 201",
     );
-    // 200 bytes is fine.
-    let ok = "y".repeat(200);
+    let many = vec![r#"{"kind": "constant", "torque_nm": 0}"#; 101].join(",");
+    assert_compile_err(
+        &format!(r#"{{"disturbances": [{many}]}}"#),
+        "disturbances",
+        "at most 100 components, got 101",
+    );
+    // 200 characters is fine, however many bytes they take (JSON Schema's `maxLength`).
+    let ok = "é".repeat(200);
     compile_json(&format!(r#"{{"name": "{ok}"}}"#));
+}
+
+/// JSON Schema's `integer` is any number without a fraction: `2.0` is the integer 2.
+#[test]
+fn integer_fields_take_integral_numbers_in_any_notation() {
+    let spec = parse_scenario(
+        r#"{"seed": 18446744073709551615,
+            "reference": {"kind": "fourier_fit", "period_s": 1, "values_rad": [0, 0.1, 0, -0.1, 0],
+                          "harmonics": 2.0},
+            "disturbances": [{"kind": "noise", "rms_nm": 1, "cutoff_hz": 10, "components": 1e1}]}"#,
+    )
+    .expect("integral numbers parse");
+    assert_eq!(spec.seed, u64::MAX);
+    assert!(matches!(
+        spec.reference,
+        seasim_api::ReferenceSpec::FourierFit { harmonics: 2, .. }
+    ));
+    assert!(matches!(
+        spec.disturbances[0],
+        seasim_api::DisturbanceSpec::Noise { components: 10, .. }
+    ));
+    spec.compile().expect("compiles");
+    let spec = parse_scenario(r#"{"seed": 5e2}"#).expect("5e2 is an integer");
+    assert_eq!(spec.seed, 500);
 }
 
 #[test]

@@ -130,8 +130,12 @@ impl Selection {
             to_s: to_s.unwrap_or(f64::INFINITY),
             every: every.unwrap_or(1),
         };
-        if sel.every == 0 {
-            return Err(("every", "must be at least 1".into()));
+        // `int64`, as the OpenAPI document states it.
+        if sel.every == 0 || sel.every > i64::MAX as u64 {
+            return Err((
+                "every",
+                format!("must be between 1 and {}, got {}", i64::MAX, sel.every),
+            ));
         }
         if sel.from_s > sel.to_s {
             return Err((

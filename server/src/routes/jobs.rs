@@ -112,7 +112,7 @@ fn parse_id(id: &str) -> Result<Uuid, AppError> {
 }
 
 /// Submit a scenario.
-#[utoipa::path(post, path = "/v1/jobs", request_body = seasim_api::ScenarioSpec,
+#[utoipa::path(post, path = "/v1/jobs", operation_id = "submit_job", request_body = seasim_api::ScenarioSpec,
     responses(
         (status = 202, description = "Accepted and queued", body = JobAccepted),
         (status = 400, description = "Malformed JSON, unknown field or wrong type"),
@@ -153,7 +153,7 @@ pub async fn submit(
 }
 
 /// One job: status, progress, timing and, when done, its result.
-#[utoipa::path(get, path = "/v1/jobs/{id}", params(("id" = Uuid, Path, description = "Job id")),
+#[utoipa::path(get, path = "/v1/jobs/{id}", operation_id = "get_job", params(("id" = Uuid, Path, description = "Job id")),
     responses((status = 200, body = JobView), (status = 404, description = "No such job")), tag = "jobs")]
 pub async fn get(
     State(state): State<AppState>,
@@ -180,7 +180,7 @@ pub struct ListQuery {
 }
 
 /// Jobs, newest first.
-#[utoipa::path(get, path = "/v1/jobs", params(ListQuery), responses((status = 200, body = JobPage),
+#[utoipa::path(get, path = "/v1/jobs", operation_id = "list_jobs", params(ListQuery), responses((status = 200, body = JobPage),
     (status = 400, description = "A bad `status`, `limit` or `offset`, named")), tag = "jobs")]
 pub async fn list(
     State(state): State<AppState>,
@@ -244,7 +244,7 @@ pub fn purge_asked(purge: Option<&str>) -> Result<bool, AppError> {
 }
 
 /// Cancel a job, or with `?purge=true` remove an ended job's data.
-#[utoipa::path(delete, path = "/v1/jobs/{id}", params(("id" = Uuid, Path, description = "Job id"), DeleteQuery),
+#[utoipa::path(delete, path = "/v1/jobs/{id}", operation_id = "cancel_job", params(("id" = Uuid, Path, description = "Job id"), DeleteQuery),
     responses((status = 200, body = CancelAnswer, description = "Cancelled while queued, or purged"),
               (status = 202, body = CancelAnswer, description = "Running; stopping"),
               (status = 400, description = "`purge` is not `true` or `false`"),
@@ -349,7 +349,7 @@ pub struct TraceQuery {
 }
 
 /// A job's telemetry, as columnar JSON or CSV, streamed (chunked) in bounded memory.
-#[utoipa::path(get, path = "/v1/jobs/{id}/trace", params(("id" = Uuid, Path, description = "Job id"), TraceQuery),
+#[utoipa::path(get, path = "/v1/jobs/{id}/trace", operation_id = "get_trace", params(("id" = Uuid, Path, description = "Job id"), TraceQuery),
     responses((status = 200, description = "JSON `{t: [...], phi_d: [...], ...}` or CSV"),
               (status = 400, description = "A bad query parameter, named"),
               (status = 404, description = "No such job or no trace"), (status = 409, description = "Not finished yet")), tag = "jobs")]
@@ -410,7 +410,7 @@ pub async fn trace(
 }
 
 /// A job's Rerun recording (`rerun FILE.rrd` opens it).
-#[utoipa::path(get, path = "/v1/jobs/{id}/recording.rrd", params(("id" = Uuid, Path, description = "Job id")),
+#[utoipa::path(get, path = "/v1/jobs/{id}/recording.rrd", operation_id = "get_recording", params(("id" = Uuid, Path, description = "Job id")),
     responses((status = 200, description = "The .rrd file", content_type = "application/octet-stream"),
               (status = 404, description = "No such job or no recording"), (status = 409, description = "Not finished yet")), tag = "jobs")]
 pub async fn recording(

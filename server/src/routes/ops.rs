@@ -161,49 +161,127 @@ pub async fn openapi(State(state): State<AppState>) -> impl IntoResponse {
 mod tests {
     use super::*;
 
-    /// Every range has its field in the document, and every number of every section has a range.
+    /// A client generator names a method after each operation: no two may share an id.
     #[test]
-    fn every_scenario_number_has_its_range_in_the_document() {
+    fn operation_ids_are_unique() {
+        let doc = document(3600.0);
+        let mut ids: Vec<String> = doc
+            .paths
+            .paths
+            .values()
+            .flat_map(|item| [&item.get, &item.post, &item.delete])
+            .flatten()
+            .filter_map(|op| op.operation_id.clone())
+            .collect();
+        let n = ids.len();
+        ids.sort();
+        ids.dedup();
+        assert_eq!((ids.len(), n), (13, 13), "{ids:?}");
+    }
+
+    /// The duration's default is stated where this server accepts it, and left out where the
+    /// server's limit is below it (a default the schema refuses would make the document invalid).
+    #[test]
+    fn the_duration_default_is_stated_only_where_it_is_allowed() {
+        let duration = |max: f64| {
+            let v = serde_json::to_value(document(max)).unwrap_or_default();
+            v["components"]["schemas"]["ScenarioSpec"]["properties"]["duration_s"].clone()
+        };
+        let d = duration(3600.0);
+        assert_eq!(
+            (d["default"].as_f64(), d["maximum"].as_f64()),
+            (Some(6.0), Some(3600.0))
+        );
+        let d = duration(2.0);
+        assert_eq!(
+            (d.get("default"), d["maximum"].as_f64()),
+            (None, Some(2.0)),
+            "{d}"
+        );
+    }
+
+    /// The schemas of what a client sends.
+    const REQUEST_SCHEMAS: [&str; 5] = ["Range", "RandomSample", "SweepSpec", "Axis", "SweepMode"];
+
+    /// Every range has its field in the document, every number and integer a client sends has a
+    /// range, every array a length, and no object of a request takes unknown fields.
+    #[test]
+    fn every_number_a_client_sends_has_its_range_in_the_document() {
         let mut doc = ApiDoc::openapi();
         let missing = seasim_api::bounds::apply(&mut doc, 3600.0);
         assert!(missing.is_empty(), "{missing:?}");
         let v = serde_json::to_value(&doc).unwrap_or_default();
         let schemas = &v["components"]["schemas"];
-        let mut checked = 0;
+        let names: std::collections::BTreeSet<&str> = seasim_api::bounds::SECTIONS
+            .iter()
+            .map(|s| s.schema)
+            .chain(REQUEST_SCHEMAS)
+            .collect();
         let mut objects: Vec<(String, serde_json::Value)> = Vec::new();
-        for section in seasim_api::bounds::SECTIONS {
-            let s = &schemas[section.schema];
+        for name in names {
+            let s = &schemas[name];
+            assert!(s.is_object(), "{name} is in the document");
             match s["oneOf"].as_array() {
-                Some(vs) => {
-                    objects.extend(vs.iter().map(|o| (section.schema.to_string(), o.clone())))
-                }
-                None => objects.push((section.schema.to_string(), s.clone())),
+                Some(vs) => objects.extend(vs.iter().map(|o| (name.to_string(), o.clone()))),
+                None => objects.push((name.to_string(), s.clone())),
             }
         }
+        let is = |p: &serde_json::Value, ty: &str| {
+            p["type"] == ty
+                || p["type"]
+                    .as_array()
+                    .is_some_and(|a| a.iter().any(|x| x == ty))
+        };
+        let (mut numbers, mut integers, mut arrays) = (0, 0, 0);
         for (name, o) in &objects {
+            if o["type"] == "object" {
+                assert_eq!(
+                    o["additionalProperties"],
+                    serde_json::Value::Bool(false),
+                    "{name} refuses unknown fields: {o}"
+                );
+            }
             for (field, p) in o["properties"].as_object().into_iter().flatten() {
-                let ty = &p["type"];
-                let number = ty == "number"
-                    || ty
-                        .as_array()
-                        .is_some_and(|a| a.iter().any(|x| x == "number"));
-                let items = &p["items"]["type"];
-                if number || items == "number" {
-                    let q = if number { p } else { &p["items"] };
-                    assert!(
-                        q.get("maximum").is_some()
-                            && (q.get("minimum").is_some() || q.get("exclusiveMinimum").is_some()),
-                        "{name}.{field} has a range: {p}"
-                    );
-                    checked += 1;
+                let item = &p["items"];
+                for q in [p, item] {
+                    // A sweep's numbers (`Range`, `Axis`) take the range of the field their
+                    // path names, checked point by point.
+                    if is(q, "number") && name != "Range" && name != "Axis" {
+                        assert!(
+                            q.get("maximum").is_some()
+                                && (q.get("minimum").is_some()
+                                    || q.get("exclusiveMinimum").is_some()),
+                            "{name}.{field} has a range: {p}"
+                        );
+                        numbers += 1;
+                    }
+                    if is(q, "integer") {
+                        assert!(
+                            q["minimum"].is_u64() && q["maximum"].is_u64(),
+                            "{name}.{field} has a range: {p}"
+                        );
+                        integers += 1;
+                    }
+                }
+                if is(p, "array") {
+                    assert!(p["maxItems"].is_u64(), "{name}.{field} has a length: {p}");
+                    arrays += 1;
                 }
             }
         }
-        assert!(checked >= 50, "{checked} numbers checked");
+        assert!(numbers >= 50, "{numbers} numbers checked");
+        assert_eq!(
+            integers, 6,
+            "seed, harmonics, components, num, samples, seed"
+        );
+        assert!(arrays >= 5, "{arrays} arrays checked");
         let c = &schemas["GainsSpec"]["properties"]["c"];
         assert_eq!(
             (c["exclusiveMinimum"].as_f64(), c["maximum"].as_f64()),
             (Some(0.0), Some(1e4))
         );
+        let seed = &schemas["ScenarioSpec"]["properties"]["seed"];
+        assert_eq!(seed["maximum"].as_u64(), Some(u64::MAX), "{seed}");
+        assert!(seed.get("format").is_none(), "no int64 format: {seed}");
     }
 }

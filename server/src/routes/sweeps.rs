@@ -19,7 +19,7 @@ use utoipa::IntoParams;
 use uuid::Uuid;
 
 /// Submit a sweep.
-#[utoipa::path(post, path = "/v1/sweeps", request_body = SweepSpec,
+#[utoipa::path(post, path = "/v1/sweeps", operation_id = "submit_sweep", request_body = SweepSpec,
     responses((status = 202, body = SweepAccepted), (status = 400, description = "Malformed"),
               (status = 413, description = "Body too large"), (status = 415, description = "The body is not declared application/json"),
               (status = 422, description = "An axis or a point is invalid"), (status = 429, description = "Queue full or `--submit-rate` reached; see Retry-After"),
@@ -110,13 +110,33 @@ pub struct TableQuery {
     pub order: Option<String>,
 }
 
-/// `DELETE /v1/sweeps/{id}` parameters.
-#[derive(Debug, Deserialize, IntoParams)]
-#[into_params(parameter_in = Query)]
+/// `DELETE /v1/sweeps/{id}` parameters: `purge`, which must be `true`. Kept as text so that a
+/// missing or wrong value is a 400 naming it.
+#[derive(Debug, Deserialize)]
 pub struct PurgeQuery {
-    /// Must be `true`: deleting a sweep removes its points, jobs, traces and recordings.
-    #[param(required = true, schema_with = super::true_param)]
+    /// The flag as given.
     pub purge: Option<String>,
+}
+
+/// Written by hand: the derive drops `required` and the description of a parameter whose schema
+/// comes from a function.
+impl IntoParams for PurgeQuery {
+    fn into_params(
+        _: impl Fn() -> Option<utoipa::openapi::path::ParameterIn>,
+    ) -> Vec<utoipa::openapi::path::Parameter> {
+        use utoipa::openapi::path::{ParameterBuilder, ParameterIn};
+        vec![
+            ParameterBuilder::new()
+                .name("purge")
+                .parameter_in(ParameterIn::Query)
+                .required(utoipa::openapi::Required::True)
+                .description(Some(
+                    "Must be `true`: deleting a sweep removes its points, jobs, traces and recordings.",
+                ))
+                .schema(Some(super::true_param()))
+                .build(),
+        ]
+    }
 }
 
 /// A sweep id from a path (an id that is not a UUID names no sweep).
@@ -226,7 +246,7 @@ pub async fn build(state: &AppState, id: &str, q: &TableQuery) -> Result<SweepVi
 }
 
 /// A sweep's progress and results table.
-#[utoipa::path(get, path = "/v1/sweeps/{id}", params(("id" = Uuid, Path, description = "Sweep id"), TableQuery),
+#[utoipa::path(get, path = "/v1/sweeps/{id}", operation_id = "get_sweep", params(("id" = Uuid, Path, description = "Sweep id"), TableQuery),
     responses((status = 200, body = SweepView), (status = 400, description = "A bad `sort` or `order`, named"),
               (status = 404, description = "No such sweep")), tag = "sweeps")]
 pub async fn get(
@@ -238,7 +258,7 @@ pub async fn get(
 }
 
 /// The results table as CSV: index, one column per axis, job, status, then every metric.
-#[utoipa::path(get, path = "/v1/sweeps/{id}/results.csv", params(("id" = Uuid, Path, description = "Sweep id"), TableQuery),
+#[utoipa::path(get, path = "/v1/sweeps/{id}/results.csv", operation_id = "get_sweep_csv", params(("id" = Uuid, Path, description = "Sweep id"), TableQuery),
     responses((status = 200, description = "CSV table", content_type = "text/csv"),
               (status = 400, description = "A bad `sort` or `order`, named"), (status = 404, description = "No such sweep")), tag = "sweeps")]
 pub async fn results_csv(
@@ -285,7 +305,7 @@ pub async fn results_csv(
 }
 
 /// Remove an ended sweep now (`?purge=true`, required): its points, jobs, traces and recordings.
-#[utoipa::path(delete, path = "/v1/sweeps/{id}", params(("id" = Uuid, Path, description = "Sweep id"), PurgeQuery),
+#[utoipa::path(delete, path = "/v1/sweeps/{id}", operation_id = "remove_sweep", params(("id" = Uuid, Path, description = "Sweep id"), PurgeQuery),
     responses((status = 200, body = SweepPurged), (status = 400, description = "`purge=true` missing"),
               (status = 404, description = "No such sweep"), (status = 409, description = "A job of it has not ended")), tag = "sweeps")]
 pub async fn remove(
