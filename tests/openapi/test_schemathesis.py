@@ -1,0 +1,70 @@
+"""The OpenAPI document against the server that serves it: the document validates as OpenAPI
+(openapi-spec-validator), and `schemathesis run` with every check finds nothing (no 5xx, no
+schema-valid request refused, no undocumented status, every answer as documented), configured
+by `schemathesis.toml` beside this file. Run by `.ci/run` from a venv with both pinned; the
+schemathesis command is `SEASIM_SCHEMATHESIS` or `schemathesis` on the PATH."""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import urllib.request
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE.parents[1] / "tests" / "support"))
+from seasim_process import ServerProcess  # noqa: E402
+
+
+def schemathesis() -> str:
+    found = os.environ.get("SEASIM_SCHEMATHESIS") or shutil.which("schemathesis")
+    if not found:
+        pytest.skip("schemathesis is not installed (.ci/run installs it)")
+    return found
+
+
+def test_the_document_is_valid_openapi(tmp_path: Path) -> None:
+    validator = pytest.importorskip("openapi_spec_validator")
+    server = ServerProcess(tmp_path / "data", "--workers", "1")
+    try:
+        with urllib.request.urlopen(f"{server.url}/openapi.json", timeout=10) as r:
+            doc = json.load(r)
+    finally:
+        server.stop()
+    assert doc["openapi"].startswith("3.1")
+    validator.validate(doc)
+
+
+def test_the_server_answers_as_its_openapi_document_says(tmp_path: Path) -> None:
+    st = schemathesis()
+    # Short runs and a deep queue: the fuzzer's accepted jobs and sweeps finish quickly and none
+    # is turned away for room, so every answer it sees is about the request itself.
+    server = ServerProcess(
+        tmp_path / "data",
+        "--workers", "1",
+        "--max-duration-s", "2",
+        "--max-wall-s", "10",
+        "--queue-size", "1000000",
+    )
+    try:
+        run = subprocess.run(
+            [
+                st, "--config-file", str(HERE / "schemathesis.toml"),
+                "run", f"{server.url}/openapi.json",
+                "--checks", "all",
+                "--workers", "1",
+                "--no-color",
+                "--report", "junit",
+                "--report-dir", str(tmp_path / "report"),
+            ],
+            cwd=tmp_path,
+            timeout=1800,
+        )
+    finally:
+        server.stop()
+    assert run.returncode == 0, "schemathesis found failures (above)"
