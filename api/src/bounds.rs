@@ -2,9 +2,9 @@
 //! validation reads a field's range from here ([`Section::get`]) and the OpenAPI document is
 //! given the same ranges ([`apply`]), so the two cannot disagree.
 //!
-//! Integer fields ([`Integer`]) and arrays ([`Length`]) have tables of their own, and the
-//! `kind`-tagged variants, which refuse unknown fields, are closed in the document
-//! (`additionalProperties: false`).
+//! Integer fields of a scenario and a sweep ([`Integer`]), and their arrays and names ([`Length`]),
+//! have tables of their own; the `kind`-tagged variants, which refuse unknown fields, are closed in
+//! the document (`additionalProperties: false`).
 //!
 //! What a table cannot say stays in the validation: relations between fields (a pulse no longer
 //! than its period, a time inside the reference's period, the RK4 step under the closed loop's
