@@ -273,7 +273,6 @@ impl SweepSpec {
     /// The number of points, from the axes' sizes alone: nothing is expanded, so the cost is
     /// one step per axis whatever the request asks for. [`SweepSpec::expand`] checks this first.
     pub fn check_size(&self) -> Result<usize, FieldError> {
-        check_name("name", self.name.as_deref(), &bounds::SWEEP_NAME)?;
         if self.axes.is_empty() {
             return Err(FieldError::new("axes", "needs at least one axis"));
         }
@@ -319,6 +318,7 @@ impl SweepSpec {
     /// field, and for a point that fails validation, which point.
     pub fn expand(&self, limits: &Limits) -> Result<Vec<SweepPoint>, FieldError> {
         self.check_size()?;
+        check_name("name", self.name.as_deref(), &bounds::SWEEP_NAME)?;
         if !self.base.is_object() {
             return Err(FieldError::new("base", "must be a scenario object"));
         }
@@ -558,7 +558,10 @@ mod parse_tests {
             "x".repeat(201)
         ))
         .expect("parses");
-        assert_eq!(long.check_size().expect_err("too long").field, "name");
+        assert_eq!(
+            long.expand(&Limits::default()).expect_err("too long").field,
+            "name"
+        );
     }
 }
 

@@ -9,9 +9,9 @@ from __future__ import annotations
 import json
 import os
 import shutil
-import urllib.request
 import subprocess
 import sys
+import urllib.request
 from pathlib import Path
 
 import pytest
