@@ -23,7 +23,9 @@ pub mod jet;
 mod memo;
 pub mod metrics;
 pub mod params;
+pub mod plant;
 pub mod reference;
+pub mod sampling;
 pub mod sim;
 pub mod stability;
 

@@ -8,15 +8,15 @@ use crate::controller::{ControlOutput, Controller, Gains, Switching, SwitchingLa
 use crate::disturbance::Profile;
 use crate::error::EngineError;
 use crate::integrator::{
-    State, System, dopri5_dense, dopri5_step, error_norm, hermite, next_step_size, rk4_step,
+    System, dopri5_dense, dopri5_step, error_norm, hermite, next_step_size, rk4_step,
 };
 use crate::metrics::{Metrics, MetricsAccumulator, MetricsConfig, Node};
 use crate::params::{Geometry, PlantParams};
+use crate::plant::Plant;
+pub use crate::plant::X;
 use crate::reference::Reference;
-use crate::stability::{Method, StabilityBound, stability_bound};
-
-/// The closed-loop state `x = (phi, dphi, Delta, dDelta)` (rad, rad/s, m, m/s).
-pub type X = State<4>;
+use crate::sampling::{Linearised, PeriodRange, Sampling, Sensor};
+use crate::stability::{Method, PHI_MARGIN_RAD, StabilityBound, max_stable_step, stability_bound};
 
 /// How to integrate.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -99,6 +99,9 @@ pub struct Scenario {
     pub max_steps: u64,
     /// Divergence detection.
     pub divergence: DivergenceLimits,
+    /// A digital controller: sampled, with sensor noise and a zero-order hold. `None`: the
+    /// controller acts continuously.
+    pub sampling: Option<Sampling>,
 }
 
 impl Default for Scenario {
@@ -117,6 +120,7 @@ impl Default for Scenario {
             metrics: MetricsConfig::default(),
             max_steps: 200_000_000,
             divergence: DivergenceLimits::default(),
+            sampling: None,
         }
     }
 }
@@ -141,7 +145,13 @@ impl Scenario {
 
     /// The RK4 step this scenario runs with: the given one, checked against the stability bound, or
     /// one picked safely under it (80 % of the bound, rounded down to divide the telemetry period).
+    ///
+    /// A sampled run integrates the plant alone between samples (its input is held), so its step
+    /// is bounded by the plant's own modes instead: see [`Scenario::sampled_step`].
     pub fn rk4_step(&self) -> Result<(f64, StabilityBound), EngineError> {
+        if let Some(sampling) = &self.sampling {
+            return self.sampled_step(sampling);
+        }
         let bound = self.stability_bound(Method::Rk4);
         if !(bound.dt_max_s > 0.0 && bound.g_max.is_finite()) {
             return Err(EngineError::field(
@@ -186,7 +196,107 @@ impl Scenario {
         }
         Ok((dt, bound))
     }
+
+    /// The angles a run is expected to span: the reference's range and the initial angle (rad).
+    fn phi_span(&self) -> (f64, f64) {
+        let (lo, hi) = self.reference.range(self.duration_s);
+        let phi0 = self.initial_state[0];
+        (lo.min(phi0), hi.max(phi0))
+    }
+
+    /// The plant's own explicit-step bound for `method` with its input held, over the angles the
+    /// run spans (widened by [`PHI_MARGIN_RAD`]), and the fastest of its modes `max |mu|` (rad/s).
+    pub fn plant_bound(&self, method: Method) -> (StabilityBound, f64) {
+        let (lo, hi) = self.phi_span();
+        let (lo, hi) = (lo - PHI_MARGIN_RAD, hi + PHI_MARGIN_RAD);
+        let plant = Plant::new(Geometry::new(self.plant));
+        let mut dt_max_s = f64::INFINITY;
+        let mut mu_max = 0.0_f64;
+        let n = 16;
+        for i in 0..=n {
+            let phi = lo + (hi - lo) * i as f64 / n as f64;
+            let a = plant.jacobian(&X::new(phi, 0.0, plant.static_deflection(phi), 0.0));
+            dt_max_s = dt_max_s.min(max_stable_step(method, &a));
+            let mu = a
+                .complex_eigenvalues()
+                .iter()
+                .map(|m| m.norm())
+                .fold(0.0, f64::max);
+            mu_max = mu_max.max(mu);
+        }
+        let g_max = self.stability_bound(method).g_max;
+        (
+            StabilityBound {
+                dt_max_s,
+                g_max,
+                phi_range_rad: (lo, hi),
+            },
+            mu_max,
+        )
+    }
+
+    /// The RK4 step of a sampled run: the given one or [`SAMPLED_STEP_ACCURACY`] over the plant's
+    /// fastest mode, shortened so that a whole number of steps spans the controller period, and
+    /// checked against the plant's own stability bound.
+    pub fn sampled_step(&self, sampling: &Sampling) -> Result<(f64, StabilityBound), EngineError> {
+        let (bound, mu_max) = self.plant_bound(Method::Rk4);
+        let wanted = match self.solver {
+            Solver::Rk4 { dt_s: Some(dt) } => {
+                if dt > bound.dt_max_s {
+                    return Err(EngineError::field(
+                        "solver.dt_s",
+                        format!(
+                            "{dt:e} s is above the RK4 stability bound of the plant alone, \
+                             {:.4e} s, which a sampled run integrates between samples; use a \
+                             step under it or leave dt_s out",
+                            bound.dt_max_s
+                        ),
+                    ));
+                }
+                dt
+            }
+            _ => (SAMPLED_STEP_ACCURACY / mu_max).min(0.8 * bound.dt_max_s),
+        };
+        if !(wanted > 0.0 && wanted.is_finite()) {
+            return Err(EngineError::field(
+                "plant",
+                "the plant's parameters give it no stable RK4 step; they are too extreme to \
+                 simulate",
+            ));
+        }
+        let period = sampling.period_s.min(self.duration_s);
+        let dt = period / (period / wanted).ceil().max(1.0);
+        let intervals = (self.duration_s / sampling.period_s).ceil();
+        let steps = intervals * (period / dt).round();
+        if steps > self.max_steps as f64 {
+            return Err(EngineError::field(
+                "duration_s",
+                format!(
+                    "needs {steps:.0} RK4 steps of {dt:.4e} s (sampling.period_s {:e} s), over \
+                     the limit of {}",
+                    sampling.period_s, self.max_steps
+                ),
+            ));
+        }
+        Ok((dt, bound))
+    }
+
+    /// The sampled loop of this scenario, linearised over the angles it spans: see
+    /// [`crate::sampling`].
+    pub fn linearised(&self) -> Linearised {
+        let (lo, hi) = self.phi_span();
+        Linearised::new(
+            &Plant::new(Geometry::new(self.plant)),
+            &self.controller(),
+            lo,
+            hi,
+        )
+    }
 }
+
+/// The fastest plant mode's phase advance per step, `|mu| h`, a sampled run's RK4 step aims at:
+/// RK4's local error is then about `(|mu| h)^5 / 120 ~ 3e-9` of the state.
+pub const SAMPLED_STEP_ACCURACY: f64 = 0.05;
 
 /// One telemetry sample: the CSV columns `t,phi_d,phi,e,dphi,delta,ddelta,u_eq,s,tau_d`.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
@@ -347,6 +457,22 @@ pub struct Outcome {
     pub stats: SolverStats,
     /// Simulated time reached (s).
     pub end_time_s: f64,
+    /// The digital controller's report, for a sampled run.
+    pub sampling: Option<SampledReport>,
+}
+
+/// What a sampled run reports about its controller.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SampledReport {
+    /// The controller period (s).
+    pub period_s: f64,
+    /// Controller updates (samples read).
+    pub updates: u64,
+    /// The first interval of periods where the sampled loop is stable (linearised): see
+    /// [`crate::sampling`].
+    pub range: PeriodRange,
+    /// Whether the linearised sampled loop is stable at `period_s` itself.
+    pub stable_at_period: bool,
 }
 
 /// What the right-hand side computed at its last evaluation besides the derivative.
@@ -357,12 +483,51 @@ struct Aux {
     u: ControlOutput,
 }
 
-/// The closed loop: the true reduced plant (eqs 7 and 25) under the controller.
+impl Aux {
+    fn sample(&self, t: f64, x: &X) -> Sample {
+        Sample {
+            t,
+            phi_d: self.phi_d,
+            phi: x[0],
+            e: self.u.e1,
+            dphi: x[1],
+            delta: x[2],
+            ddelta: x[3],
+            u_eq: self.u.u_eq,
+            s: self.u.s,
+            tau_d: self.tau_d,
+        }
+    }
+
+    fn node(&self, t: f64, x: &X) -> Node {
+        Node {
+            t,
+            e: self.u.e1,
+            phi_d: self.phi_d,
+            delta: x[2],
+            u_eq: self.u.u_eq,
+        }
+    }
+}
+
+/// A right-hand side the run loops drive: the closed loop, continuous or sampled.
+trait Loop: System<4> {
+    /// What the last evaluation computed besides the derivative.
+    fn aux(&self) -> &Aux;
+    /// The count of right-hand-side evaluations by the integrator.
+    fn evals_mut(&mut self) -> &mut u64;
+    /// Evaluate at `(t, x)` for telemetry: `aux` is updated, the count is not.
+    fn refresh(&mut self, t: f64, x: &X) {
+        let saved = *self.evals_mut();
+        self.rhs(t, x);
+        *self.evals_mut() = saved;
+    }
+}
+
+/// The continuous closed loop: the true reduced plant (eqs 7 and 25) under the controller,
+/// evaluated at every stage.
 struct ClosedLoop<'a> {
-    plant: Geometry,
-    /// `1 / J` and `1 / m_s` of the plant.
-    inv_j: f64,
-    inv_ms: f64,
+    plant: Plant,
     ctrl: Controller,
     /// `ctrl.switching.law()`, made once per run.
     law: SwitchingLaw,
@@ -376,53 +541,69 @@ impl System<4> for ClosedLoop<'_> {
     #[inline(always)]
     fn rhs(&mut self, t: f64, x: &X) -> X {
         self.evals += 1;
-        let (phi, dphi, delta, ddelta) = (x[0], x[1], x[2], x[3]);
-        let (sin_phi, cos_phi) = phi.sin_cos();
+        let (sin_phi, cos_phi) = x[0].sin_cos();
         let r = self.reference.eval(t);
         let tau_d = self.disturbance.eval(t);
         let u = self
             .ctrl
-            .control_with(self.law, [phi, dphi, delta, ddelta], sin_phi, cos_phi, &r);
-        let p = &self.plant;
-        let arm = p.arm_sc(sin_phi, cos_phi);
-        let gravity = p.mgd3 * sin_phi;
-        // eq. 7 with tau_SEA = -k Delta arm(phi) (eq. 26).
-        let ddphi = (-gravity - p.params.b * dphi + tau_d - p.params.k * delta * arm) * self.inv_j;
-        // eq. 25 with F_R = m g d3 sin(phi) / arm(phi) (eq. 5).
-        let dddelta = -p.omega2 * delta + u.u_eq - gravity / arm * self.inv_ms;
+            .control_with(self.law, [x[0], x[1], x[2], x[3]], sin_phi, cos_phi, &r);
         self.last = Aux {
             phi_d: r[0],
             tau_d,
             u,
         };
-        X::new(dphi, ddphi, ddelta, dddelta)
+        self.plant.derivative(x, sin_phi, cos_phi, tau_d, u.u_eq)
     }
 }
 
-impl ClosedLoop<'_> {
-    fn sample(&self, t: f64, x: &X) -> Sample {
-        Sample {
-            t,
-            phi_d: self.last.phi_d,
-            phi: x[0],
-            e: self.last.u.e1,
-            dphi: x[1],
-            delta: x[2],
-            ddelta: x[3],
-            u_eq: self.last.u.u_eq,
-            s: self.last.u.s,
-            tau_d: self.last.tau_d,
-        }
+impl Loop for ClosedLoop<'_> {
+    fn aux(&self) -> &Aux {
+        &self.last
     }
+    fn evals_mut(&mut self) -> &mut u64 {
+        &mut self.evals
+    }
+}
 
-    fn node(&self, t: f64, x: &X) -> Node {
-        Node {
-            t,
-            e: self.last.u.e1,
-            phi_d: self.last.phi_d,
-            delta: x[2],
-            u_eq: self.last.u.u_eq,
-        }
+/// The sampled closed loop between two samples: the plant under the held controller output.
+/// Telemetry and metrics see the true error and sliding variable, and the held `U_eq`.
+struct HeldLoop<'a> {
+    plant: Plant,
+    /// The controller's sliding-surface slope, for the true `s`.
+    c: f64,
+    reference: &'a Reference,
+    disturbance: &'a Profile,
+    /// The controller's output at the last sample instant.
+    held: ControlOutput,
+    evals: u64,
+    last: Aux,
+}
+
+impl System<4> for HeldLoop<'_> {
+    #[inline(always)]
+    fn rhs(&mut self, t: f64, x: &X) -> X {
+        self.evals += 1;
+        let (sin_phi, cos_phi) = x[0].sin_cos();
+        let r = self.reference.eval(t);
+        let tau_d = self.disturbance.eval(t);
+        let e1 = r[0] - x[0];
+        let s = r[1] - x[1] + self.c * e1;
+        self.last = Aux {
+            phi_d: r[0],
+            tau_d,
+            u: ControlOutput { e1, s, ..self.held },
+        };
+        self.plant
+            .derivative(x, sin_phi, cos_phi, tau_d, self.held.u_eq)
+    }
+}
+
+impl Loop for HeldLoop<'_> {
+    fn aux(&self) -> &Aux {
+        &self.last
+    }
+    fn evals_mut(&mut self) -> &mut u64 {
+        &mut self.evals
     }
 }
 
@@ -466,16 +647,28 @@ impl Telemetry {
     /// `interp(theta)`.
     fn emit(
         &mut self,
-        sys: &mut ClosedLoop<'_>,
+        sys: &mut impl Loop,
         obs: &mut dyn Observer,
         t0: f64,
         h: f64,
+        interp: impl FnMut(f64) -> X,
+    ) -> u64 {
+        self.emit_until(sys, obs, t0, h, t0 + h + 1e-9 * h, interp)
+    }
+
+    /// Emit every sample due up to `upto` in the step from `t0` of length `h`: a sampled run
+    /// stops short of a sample instant, so that a telemetry sample there shows the new output.
+    fn emit_until(
+        &mut self,
+        sys: &mut impl Loop,
+        obs: &mut dyn Observer,
+        t0: f64,
+        h: f64,
+        upto: f64,
         mut interp: impl FnMut(f64) -> X,
     ) -> u64 {
         let mut evals = 0;
-        let t1 = t0 + h;
-        let slack = 1e-9 * h;
-        while self.next <= self.last && self.t_next() <= t1 + slack {
+        while self.next <= self.last && self.t_next() <= upto {
             let ts = self.t_next();
             let theta = if h > 0.0 {
                 ((ts - t0) / h).clamp(0.0, 1.0)
@@ -483,11 +676,9 @@ impl Telemetry {
                 0.0
             };
             let x = interp(theta);
-            let saved = sys.evals;
-            sys.rhs(ts, &x);
-            sys.evals = saved;
+            sys.refresh(ts, &x);
             evals += 1;
-            obs.sample(&sys.sample(ts, &x));
+            obs.sample(&sys.aux().sample(ts, &x));
             self.next += 1;
         }
         evals
@@ -500,15 +691,44 @@ impl Telemetry {
 /// step count over the limit); everything that happens during a run, divergence included, is in the
 /// returned [`Outcome`].
 pub fn simulate(scenario: &Scenario, obs: &mut dyn Observer) -> Result<Outcome, EngineError> {
-    let plant = Geometry::new(scenario.plant);
+    let plant = Plant::new(Geometry::new(scenario.plant));
+    // Through `black_box`, so that the loop computes with the law's own `eps`, never with the
+    // bytes of `scenario.switching` it was made from (see `SwitchingLaw`).
+    let law = std::hint::black_box(scenario.switching.law());
+    if let Some(sampling) = &scenario.sampling {
+        let mut sys = HeldLoop {
+            plant,
+            c: scenario.gains.c,
+            reference: &scenario.reference,
+            disturbance: &scenario.disturbance,
+            held: ControlOutput::default(),
+            evals: 0,
+            last: Aux::default(),
+        };
+        let plan = match scenario.solver {
+            Solver::Rk4 { .. } => {
+                let (dt, bound) = scenario.sampled_step(sampling)?;
+                Between::Rk4 { dt, bound }
+            }
+            Solver::Dopri5 {
+                rtol,
+                atol,
+                max_dt_s,
+            } => Between::Dopri5 {
+                rtol,
+                atol,
+                max_dt: max_dt_s
+                    .unwrap_or(1.0 / scenario.telemetry_hz)
+                    .min(sampling.period_s),
+                bound: scenario.plant_bound(Method::Dopri5).0,
+            },
+        };
+        return Ok(run_sampled(scenario, sampling, &mut sys, law, obs, plan));
+    }
     let mut sys = ClosedLoop {
         plant,
-        inv_j: 1.0 / plant.j,
-        inv_ms: 1.0 / plant.params.m_s,
         ctrl: scenario.controller(),
-        // Through `black_box`, so that the loop computes with the law's own `eps`, never with
-        // the bytes of `scenario.switching` it was made from (see `SwitchingLaw`).
-        law: std::hint::black_box(scenario.switching.law()),
+        law,
         reference: &scenario.reference,
         disturbance: &scenario.disturbance,
         evals: 0,
@@ -566,7 +786,7 @@ impl<'s> Run<'s> {
     #[inline]
     fn accept(
         &mut self,
-        sys: &ClosedLoop<'_>,
+        aux: &Aux,
         obs: &mut dyn Observer,
         t1: f64,
         x1: &X,
@@ -575,10 +795,10 @@ impl<'s> Run<'s> {
         self.steps += 1;
         self.min_dt = self.min_dt.min(h);
         self.max_dt = self.max_dt.max(h);
-        if let Some(reason) = divergence(x1, sys.last.u.u_eq, &self.sc.divergence) {
+        if let Some(reason) = divergence(x1, aux.u.u_eq, &self.sc.divergence) {
             return Some(Status::Diverged { at_s: t1, reason });
         }
-        self.metrics.push(sys.node(t1, x1));
+        self.metrics.push(aux.node(t1, x1));
         if self.steps.is_multiple_of(CHECK_EVERY_STEPS) {
             obs.progress(&Progress {
                 t_s: t1,
@@ -599,6 +819,7 @@ impl<'s> Run<'s> {
         dt_s: f64,
         rejected_steps: u64,
         rhs_evals: u64,
+        sampling: Option<SampledReport>,
     ) -> Outcome {
         Outcome {
             status,
@@ -615,11 +836,23 @@ impl<'s> Run<'s> {
                 telemetry_evals: self.telemetry_evals,
             },
             end_time_s,
+            sampling,
         }
+    }
+
+    /// The first telemetry sample and metrics node at `t = 0`, unless the initial state is
+    /// already out of bounds.
+    fn begin(&mut self, sys: &mut impl Loop, obs: &mut dyn Observer, x: &X) -> Option<Status> {
+        if let Some(reason) = divergence(x, sys.aux().u.u_eq, &self.sc.divergence) {
+            return Some(Status::Diverged { at_s: 0.0, reason });
+        }
+        self.metrics.push(sys.aux().node(0.0, x));
+        self.telemetry_evals += self.telemetry.emit(sys, obs, 0.0, 0.0, |_| *x);
+        None
     }
 }
 
-fn start(sc: &Scenario, sys: &mut ClosedLoop<'_>) -> (X, X) {
+fn start(sc: &Scenario, sys: &mut impl Loop) -> (X, X) {
     let x = X::from(sc.initial_state);
     let k1 = sys.rhs(0.0, &x);
     (x, k1)
@@ -637,11 +870,9 @@ fn run_rk4(
     let n = (sc.duration_s / dt).ceil().max(1.0) as u64;
     let mut status = Status::Succeeded;
     let mut t = 0.0;
-    if let Some(reason) = divergence(&x, sys.last.u.u_eq, &sc.divergence) {
-        status = Status::Diverged { at_s: 0.0, reason };
+    if let Some(s) = run.begin(sys, obs, &x) {
+        status = s;
     } else {
-        run.metrics.push(sys.node(0.0, &x));
-        run.telemetry_evals += run.telemetry.emit(sys, obs, 0.0, 0.0, |_| x);
         for i in 0..n {
             // Times from the step index, not by accumulation: no drift over a million steps.
             let t1 = if i + 1 == n {
@@ -652,7 +883,7 @@ fn run_rk4(
             let h = t1 - t;
             let x1 = rk4_step(sys, t, &x, &k1, h);
             let k1_next = sys.rhs(t1, &x1);
-            if let Some(s) = run.accept(sys, obs, t1, &x1, h) {
+            if let Some(s) = run.accept(&sys.last, obs, t1, &x1, h) {
                 status = s;
                 t = t1;
                 break;
@@ -667,7 +898,7 @@ fn run_rk4(
         }
     }
     let evals = sys.evals;
-    run.finish(status, t, dt, 0, evals)
+    run.finish(status, t, dt, 0, evals, None)
 }
 
 fn run_dopri5(
@@ -686,11 +917,9 @@ fn run_dopri5(
     let mut rejected = 0u64;
     let mut just_rejected = false;
     let mut status = Status::Succeeded;
-    if let Some(reason) = divergence(&x, sys.last.u.u_eq, &sc.divergence) {
-        status = Status::Diverged { at_s: 0.0, reason };
+    if let Some(s) = run.begin(sys, obs, &x) {
+        status = s;
     } else {
-        run.metrics.push(sys.node(0.0, &x));
-        run.telemetry_evals += run.telemetry.emit(sys, obs, 0.0, 0.0, |_| x);
         while t < sc.duration_s {
             if run.steps + rejected >= sc.max_steps {
                 status = Status::StepLimit { at_s: t };
@@ -718,7 +947,7 @@ fn run_dopri5(
                 continue;
             }
             let t1 = if last { sc.duration_s } else { t + h_try };
-            if let Some(s) = run.accept(sys, obs, t1, &st.x1, h_try) {
+            if let Some(s) = run.accept(&sys.last, obs, t1, &st.x1, h_try) {
                 status = s;
                 t = t1;
                 break;
@@ -735,5 +964,164 @@ fn run_dopri5(
         }
     }
     let evals = sys.evals;
-    run.finish(status, t, h, rejected, evals)
+    run.finish(status, t, h, rejected, evals, None)
+}
+
+/// How a sampled run integrates the plant between two samples.
+enum Between {
+    /// Fixed RK4 steps of `dt`, a whole number of them per period.
+    Rk4 { dt: f64, bound: StabilityBound },
+    /// Adaptive Dormand-Prince steps, the last one of each period shortened to end on the sample
+    /// instant.
+    Dopri5 {
+        rtol: f64,
+        atol: f64,
+        max_dt: f64,
+        bound: StabilityBound,
+    },
+}
+
+/// The sampled run: at each `t_k = k T` the controller reads the sensors and its output is held
+/// until `t_{k+1}`; the plant is integrated in between with steps that end on `t_{k+1}`.
+fn run_sampled(
+    sc: &Scenario,
+    sampling: &Sampling,
+    sys: &mut HeldLoop<'_>,
+    law: SwitchingLaw,
+    obs: &mut dyn Observer,
+    plan: Between,
+) -> Outcome {
+    let (method, bound) = match &plan {
+        Between::Rk4 { bound, .. } => (Method::Rk4, *bound),
+        Between::Dopri5 { bound, .. } => (Method::Dopri5, *bound),
+    };
+    let ctrl = sc.controller();
+    let mut sensor = Sensor::new(sampling);
+    let mut run = Run::new(sc, method, bound);
+    let period = sampling.period_s;
+    let intervals = (sc.duration_s / period * (1.0 - 1e-12)).ceil().max(1.0) as u64;
+    let mut x = X::from(sc.initial_state);
+    let mut t = 0.0;
+    let mut status = Status::Succeeded;
+    let mut rejected = 0u64;
+    let mut updates = 0u64;
+    let mut h_adaptive = match plan {
+        Between::Rk4 { dt, .. } => dt,
+        Between::Dopri5 { max_dt, bound, .. } => (0.5 * bound.dt_max_s).min(max_dt),
+    };
+    'run: for k in 0..intervals {
+        // The sample instant, from its index: no drift over a million periods.
+        let t_k = k as f64 * period;
+        let t_end = if k + 1 == intervals {
+            sc.duration_s
+        } else {
+            (k + 1) as f64 * period
+        };
+        let y = sensor.read(&x);
+        let (sin_phi, cos_phi) = y[0].sin_cos();
+        sys.held = ctrl.control_with(law, y, sin_phi, cos_phi, &sc.reference.eval(t_k));
+        updates += 1;
+        // The held output changed: the derivative at the interval's start is a new one.
+        let mut f0 = sys.rhs(t, &x);
+        if k == 0
+            && let Some(s) = run.begin(sys, obs, &x)
+        {
+            status = s;
+            break;
+        }
+        // A telemetry sample at `t_end` itself belongs to the next interval (the new output),
+        // except at the end of the run.
+        let upto = |t1: f64, h: f64| {
+            if t1 == t_end && k + 1 < intervals {
+                t1 - 1e-9 * h
+            } else {
+                t1 + 1e-9 * h
+            }
+        };
+        match plan {
+            Between::Rk4 { dt, .. } => {
+                let m = ((t_end - t_k) / dt * (1.0 - 1e-9)).ceil().max(1.0) as u64;
+                for j in 0..m {
+                    let t1 = if j + 1 == m {
+                        t_end
+                    } else {
+                        t_k + (j + 1) as f64 * dt
+                    };
+                    let h = t1 - t;
+                    let x1 = rk4_step(sys, t, &x, &f0, h);
+                    let f1 = sys.rhs(t1, &x1);
+                    if let Some(s) = run.accept(&sys.last, obs, t1, &x1, h) {
+                        status = s;
+                        t = t1;
+                        break 'run;
+                    }
+                    let (x0, g0) = (x, f0);
+                    run.telemetry_evals +=
+                        run.telemetry.emit_until(sys, obs, t, h, upto(t1, h), |th| {
+                            hermite(&x0, &g0, &x1, &f1, h, th)
+                        });
+                    x = x1;
+                    f0 = f1;
+                    t = t1;
+                }
+            }
+            Between::Dopri5 {
+                rtol, atol, max_dt, ..
+            } => {
+                while t < t_end {
+                    if run.steps + rejected >= sc.max_steps {
+                        status = Status::StepLimit { at_s: t };
+                        break 'run;
+                    }
+                    let last = t + h_adaptive >= t_end - 1e-12 * period;
+                    let h = if last { t_end - t } else { h_adaptive };
+                    let st = dopri5_step(sys, t, &x, &f0, h);
+                    let err = error_norm(&st.err, &x, &st.x1, rtol, atol);
+                    if !err.is_finite() || err > 1.0 {
+                        rejected += 1;
+                        h_adaptive = if err.is_finite() {
+                            next_step_size(h, err, true)
+                        } else {
+                            0.2 * h
+                        };
+                        if h_adaptive < 1e-14 * sc.duration_s {
+                            status = Status::Diverged {
+                                at_s: t,
+                                reason: format!(
+                                    "step size fell to {h_adaptive:.3e} s: the solution is not smooth"
+                                ),
+                            };
+                            break 'run;
+                        }
+                        continue;
+                    }
+                    let t1 = if last { t_end } else { t + h };
+                    if let Some(s) = run.accept(&sys.last, obs, t1, &st.x1, h) {
+                        status = s;
+                        t = t1;
+                        break 'run;
+                    }
+                    let cont = st.cont;
+                    run.telemetry_evals +=
+                        run.telemetry
+                            .emit_until(sys, obs, t, h, upto(t1, h), |th| dopri5_dense(&cont, th));
+                    x = st.x1;
+                    f0 = st.k7;
+                    t = t1;
+                    if !last {
+                        h_adaptive = next_step_size(h, err, false).min(max_dt);
+                    }
+                }
+            }
+        }
+    }
+    let evals = sys.evals;
+    let linearised = sc.linearised();
+    let report = SampledReport {
+        period_s: period,
+        updates,
+        range: linearised.range(),
+        stable_at_period: linearised.stable_at(period),
+    };
+    run.finish(status, t, h_adaptive, rejected, evals, Some(report))
 }
