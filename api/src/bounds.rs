@@ -13,6 +13,7 @@
 use crate::FieldError;
 use crate::sweep::{MAX_SWEEP_AXES, MAX_SWEEP_POINTS};
 use sim_engine::reference::MAX_HARMONICS;
+use sim_engine::sampling::PERIOD_SCAN_MAX_S;
 use std::f64::consts::PI;
 use utoipa::openapi::schema::{AdditionalProperties, Schema};
 use utoipa::openapi::{OpenApi, RefOr};
@@ -286,7 +287,7 @@ section!(
 );
 
 /// Every section.
-pub const SECTIONS: [&Section; 19] = [
+pub const SECTIONS: [&Section; 21] = [
     &TOP,
     &GAINS,
     &SWITCHING_SAT,
@@ -306,7 +307,27 @@ pub const SECTIONS: [&Section; 19] = [
     &SOLVER_RK4,
     &SOLVER_DOPRI5,
     &METRICS,
+    &SAMPLING,
+    &SENSOR_NOISE,
 ];
+
+section!(
+    SAMPLING,
+    "SamplingSpec",
+    None,
+    [("period_s", Bound::open(0.0, PERIOD_SCAN_MAX_S))]
+);
+section!(
+    SENSOR_NOISE,
+    "SensorNoiseSpec",
+    None,
+    [
+        ("phi_rad", Bound::closed(0.0, 1.0)),
+        ("dphi_rad_s", Bound::closed(0.0, 100.0)),
+        ("delta_m", Bound::closed(0.0, 0.01)),
+        ("ddelta_m_s", Bound::closed(0.0, 10.0)),
+    ]
+);
 
 /// Where a field is in the OpenAPI document: the schema's name and, for a `kind`-tagged schema,
 /// the variant's `kind`.

@@ -18,10 +18,13 @@ mod service;
 mod sweep;
 
 pub use error::FieldError;
-pub use result::{FitReport, MetricsReport, RunResult, RunStatus, SolverReport, ViewerReport};
+pub use result::{
+    FitReport, MetricsReport, RunResult, RunStatus, SamplingReport, SolverReport, ViewerReport,
+};
 pub use scenario::{
-    Compiled, DisturbanceSpec, GainsSpec, InitialStateSpec, Limits, MetricsSpec, ParamsSpec,
-    ReferenceSpec, ScenarioSpec, ShapeSpec, SolverSpec, SwitchingSpec, parse_scenario,
+    Compiled, DisturbanceSpec, GainSet, GainsSpec, InitialStateSpec, Limits, MetricsSpec,
+    ParamsSpec, ReferenceSpec, SamplingSpec, ScenarioSpec, SensorNoiseSpec, ShapeSpec, SolverSpec,
+    SwitchingSpec, parse_scenario,
 };
 pub use service::{
     CancelAnswer, ErrorBody, JobAccepted, JobLinks, JobPage, JobStatus, JobView, LiveMsg,

@@ -153,6 +153,27 @@ pub struct RunResult {
     /// Live streaming to a viewer, when the server streams.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub viewer: Option<ViewerReport>,
+    /// The digital controller, for a sampled run.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub sampling: Option<SamplingReport>,
+}
+
+/// What a sampled run says about its controller period.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct SamplingReport {
+    /// The controller period (s).
+    pub period_s: f64,
+    /// Controller updates (sensor readings) the run made.
+    pub updates: u64,
+    /// The linearised sampled loop is stable at every period below this one, frozen at angles
+    /// across the reference's range (s); `0`: not even the continuous loop is; `null`: stable at
+    /// every period up to 1 s.
+    pub max_stable_period_s: Option<f64>,
+    /// Whether the linearised loop is stable at `period_s` itself. Above `max_stable_period_s`
+    /// it can be again, in bands where the plant's own modes alias.
+    pub stable_at_period: bool,
+    /// The angles the loop was linearised at span this range (rad).
+    pub phi_range_rad: [f64; 2],
 }
 
 impl RunResult {
@@ -224,6 +245,13 @@ impl RunResult {
                 harmonics: f.series.cos.len(),
             }),
             viewer: None,
+            sampling: out.sampling.map(|r| SamplingReport {
+                period_s: r.period_s,
+                updates: r.updates,
+                max_stable_period_s: r.range.max_stable_s,
+                stable_at_period: r.stable_at_period,
+                phi_range_rad: [r.range.phi_range_rad.0, r.range.phi_range_rad.1],
+            }),
         }
     }
 }

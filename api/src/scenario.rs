@@ -3,6 +3,7 @@
 use crate::FieldError;
 use crate::bounds::{self, Bound, Section};
 use serde::{Deserialize, Serialize};
+use sim_engine::sampling::{Sampling, SensorNoise};
 use sim_engine::{
     Disturbance, FourierFit, Gains, MetricsConfig, Noise, PlantParams, Profile, PulseShape,
     Reference, Scenario, SmoothStep, Solver, Switching, fit_fourier,
@@ -74,6 +75,37 @@ pub struct ScenarioSpec {
     /// Seed for the random parts (noise). The same scenario and seed give bit-identical results.
     #[serde(deserialize_with = "crate::integer::u64")]
     pub seed: u64,
+    /// A digital controller: it reads the state every `period_s` through sensors with white
+    /// noise and holds its output in between (zero-order hold). Left out: the controller acts
+    /// continuously.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub sampling: Option<SamplingSpec>,
+}
+
+/// A sampled controller (MODEL.md section 6).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct SamplingSpec {
+    /// Controller period (s), in `(0, 1]`: the controller reads the state at `t_k = k period_s`.
+    pub period_s: f64,
+    /// RMS of the white noise on each measured state; left out: perfect sensors. The noise is
+    /// drawn from the scenario's `seed`.
+    #[serde(default)]
+    pub sensor_noise: SensorNoiseSpec,
+}
+
+/// RMS of the white noise added to each measured state at every sample, each in `[0, max]`.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields, default)]
+pub struct SensorNoiseSpec {
+    /// On the joint angle (rad).
+    pub phi_rad: f64,
+    /// On the joint velocity (rad/s).
+    pub dphi_rad_s: f64,
+    /// On the spring deflection (m).
+    pub delta_m: f64,
+    /// On the deflection rate (m/s).
+    pub ddelta_m_s: f64,
 }
 
 impl Default for ScenarioSpec {
@@ -92,36 +124,103 @@ impl Default for ScenarioSpec {
             telemetry_hz: 1000.0,
             metrics: MetricsSpec::default(),
             seed: 0,
+            sampling: None,
         }
     }
 }
 
-/// Controller gains (eqs 30, 34, 41, 46); missing ones take the paper's Fig. 2 values.
+/// Controller gains (eqs 30, 34, 41, 46); missing ones take the values of the gain `set`.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, ToSchema)]
-#[serde(deny_unknown_fields, default)]
+#[serde(from = "GainsInput")]
 pub struct GainsSpec {
-    /// Sliding-surface slope (1/s), default 10.
+    /// The named gain set the fields left out take their values from: `paper` (the Fig. 2
+    /// gains: c 10, rho 3, k1 1, k2 5, lambda 1) or `digital` (c 100, rho 10, k1 30, k2 300,
+    /// lambda 3e-7: a set that works as a 1 kHz digital controller with sensor noise).
+    #[schema(default = "paper")]
+    pub set: GainSet,
+    /// Sliding-surface slope (1/s).
+    #[schema(required = false)]
     pub c: f64,
-    /// Switching gain (rad/s^2), default 3.
+    /// Switching gain (rad/s^2).
+    #[schema(required = false)]
     pub rho: f64,
-    /// First backstepping gain (1/s), default 1.
+    /// First backstepping gain (1/s).
+    #[schema(required = false)]
     pub k1: f64,
-    /// Second backstepping gain (1/s), default 5.
+    /// Second backstepping gain (1/s).
+    #[schema(required = false)]
     pub k2: f64,
-    /// Lyapunov weight, default 1 (the paper).
+    /// Lyapunov weight (1 = the paper).
+    #[schema(required = false)]
     pub lambda: f64,
+}
+
+/// A named gain set. (Read through a string, so that a number in its place gets serde's
+/// "invalid type" message rather than one about the enum's representation.)
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, ToSchema)]
+#[serde(rename_all = "snake_case", try_from = "String")]
+pub enum GainSet {
+    /// The paper's Fig. 2 gains.
+    #[default]
+    Paper,
+    /// A set that works as a digital controller at 1 kHz with sensor noise
+    /// (`sim_engine::Gains::digital`).
+    Digital,
+}
+
+impl TryFrom<String> for GainSet {
+    type Error = String;
+
+    fn try_from(name: String) -> Result<Self, String> {
+        match name.as_str() {
+            "paper" => Ok(GainSet::Paper),
+            "digital" => Ok(GainSet::Digital),
+            other => Err(format!(
+                "unknown variant `{other}`, expected `paper` or `digital`"
+            )),
+        }
+    }
+}
+
+impl GainSet {
+    /// The set's gains.
+    pub fn gains(self) -> Gains {
+        match self {
+            GainSet::Paper => Gains::default(),
+            GainSet::Digital => Gains::digital(),
+        }
+    }
+}
+
+/// [`GainsSpec`] as written: the set and the gains given.
+#[derive(Default, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+struct GainsInput {
+    set: GainSet,
+    c: Option<f64>,
+    rho: Option<f64>,
+    k1: Option<f64>,
+    k2: Option<f64>,
+    lambda: Option<f64>,
+}
+
+impl From<GainsInput> for GainsSpec {
+    fn from(i: GainsInput) -> Self {
+        let g = i.set.gains();
+        Self {
+            set: i.set,
+            c: i.c.unwrap_or(g.c),
+            rho: i.rho.unwrap_or(g.rho),
+            k1: i.k1.unwrap_or(g.k1),
+            k2: i.k2.unwrap_or(g.k2),
+            lambda: i.lambda.unwrap_or(g.lambda),
+        }
+    }
 }
 
 impl Default for GainsSpec {
     fn default() -> Self {
-        let g = Gains::default();
-        Self {
-            c: g.c,
-            rho: g.rho,
-            k1: g.k1,
-            k2: g.k2,
-            lambda: g.lambda,
-        }
+        GainsInput::default().into()
     }
 }
 
@@ -417,7 +516,7 @@ pub fn parse_scenario(json: &str) -> Result<ScenarioSpec, FieldError> {
 }
 
 /// The sections that are JSON objects.
-const OBJECT_SECTIONS: [&str; 8] = [
+const OBJECT_SECTIONS: [&str; 9] = [
     "gains",
     "switching",
     "reference",
@@ -426,6 +525,7 @@ const OBJECT_SECTIONS: [&str; 8] = [
     "initial_state",
     "solver",
     "metrics",
+    "sampling",
 ];
 
 fn json_kind(v: &serde_json::Value) -> &'static str {
@@ -689,6 +789,12 @@ impl ScenarioSpec {
             )?,
         };
 
+        let sampling = self
+            .sampling
+            .as_ref()
+            .map(|sp| sp.compile(self.seed))
+            .transpose()?;
+
         let scenario = Scenario {
             duration_s,
             plant,
@@ -702,12 +808,31 @@ impl ScenarioSpec {
             telemetry_hz,
             metrics,
             max_steps: limits.max_steps,
+            sampling,
             ..Scenario::default()
         };
-        if let Solver::Rk4 { .. } = scenario.solver {
-            scenario.rk4_step()?;
-        }
+        scenario.check()?;
         Ok(Compiled { scenario, fit })
+    }
+}
+
+impl SamplingSpec {
+    fn compile(&self, seed: u64) -> Result<Sampling, FieldError> {
+        let sa = Check { path: "sampling" };
+        let sn = Check {
+            path: "sampling.sensor_noise",
+        };
+        let n = &self.sensor_noise;
+        Ok(Sampling {
+            period_s: sa.field(&bounds::SAMPLING, "period_s", self.period_s)?,
+            sensor_noise: SensorNoise {
+                phi_rad: sn.field(&bounds::SENSOR_NOISE, "phi_rad", n.phi_rad)?,
+                dphi_rad_s: sn.field(&bounds::SENSOR_NOISE, "dphi_rad_s", n.dphi_rad_s)?,
+                delta_m: sn.field(&bounds::SENSOR_NOISE, "delta_m", n.delta_m)?,
+                ddelta_m_s: sn.field(&bounds::SENSOR_NOISE, "ddelta_m_s", n.ddelta_m_s)?,
+            },
+            seed,
+        })
     }
 }
 

@@ -8,8 +8,9 @@
 #![allow(clippy::unwrap_used)] // Tests: a failed unwrap is a failed test.
 
 use seasim_api::{
-    DisturbanceSpec, FieldError, GainsSpec, InitialStateSpec, Limits, MetricsSpec, ParamsSpec,
-    ReferenceSpec, ScenarioSpec, ShapeSpec, SolverSpec, SwitchingSpec, parse_scenario,
+    DisturbanceSpec, FieldError, GainSet, GainsSpec, InitialStateSpec, Limits, MetricsSpec,
+    ParamsSpec, ReferenceSpec, SamplingSpec, ScenarioSpec, SensorNoiseSpec, ShapeSpec, SolverSpec,
+    SwitchingSpec, parse_scenario,
 };
 use sim_engine::{Gains, Method, PlantParams, Reference, Scenario, Solver, Switching};
 
@@ -1273,6 +1274,7 @@ fn every_variant() -> Vec<ScenarioSpec> {
         name: Some("every variant \u{e9} \"quoted\"".into()),
         duration_s: 2.5,
         gains: GainsSpec {
+            set: GainSet::Paper,
             c: 12.0,
             rho: 2.5,
             k1: 1.5,
@@ -1305,11 +1307,21 @@ fn every_variant() -> Vec<ScenarioSpec> {
             rel_floor_rad: 0.1,
         },
         seed: u64::MAX,
+        sampling: Some(SamplingSpec {
+            period_s: 2e-3,
+            sensor_noise: SensorNoiseSpec {
+                phi_rad: 1e-4,
+                dphi_rad_s: 0.05,
+                delta_m: 1e-6,
+                ddelta_m_s: 1e-3,
+            },
+        }),
     };
     vec![
         first.clone(),
         ScenarioSpec {
             name: None,
+            sampling: None,
             switching: SwitchingSpec::Tanh { eps: 0.1 },
             reference: ReferenceSpec::Sinusoid {
                 offset_rad: 0.1,
@@ -1436,4 +1448,194 @@ fn an_overflowing_nominal_model_is_refused_at_once() {
         "g": 2.2250738585072014e-308, "m": 992.06, "d1": 2.75},
         "gains": {"rho": 996939.9, "k2": 387888.1, "c": 1.9, "lambda": 662210.1, "k1": 730268.6}}"#;
     assert_compile_err(json, "nominal", "no stable RK4 step");
+}
+
+// ---------------------------------------------------------------------------------------------
+// The sampled controller
+// ---------------------------------------------------------------------------------------------
+
+#[test]
+fn sampling_compiles_to_the_engine_sampling_with_the_scenario_seed() {
+    let spec = parse_scenario(
+        r#"{"seed": 9, "sampling": {"period_s": 0.001,
+            "sensor_noise": {"phi_rad": 1e-4, "ddelta_m_s": 2e-3}}}"#,
+    )
+    .unwrap();
+    let sc = spec.compile().unwrap().scenario;
+    let s = sc.sampling.unwrap();
+    assert_eq!(s.period_s, 0.001);
+    assert_eq!(s.seed, 9);
+    assert_eq!(s.sensor_noise.phi_rad, 1e-4);
+    assert_eq!(s.sensor_noise.dphi_rad_s, 0.0);
+    assert_eq!(s.sensor_noise.ddelta_m_s, 2e-3);
+    // Without noise the field may be left out; without `sampling` the controller is continuous.
+    let plain = parse_scenario(r#"{"sampling": {"period_s": 0.002}}"#).unwrap();
+    assert_eq!(
+        plain
+            .compile()
+            .unwrap()
+            .scenario
+            .sampling
+            .unwrap()
+            .sensor_noise,
+        Default::default()
+    );
+    assert!(
+        ScenarioSpec::default()
+            .compile()
+            .unwrap()
+            .scenario
+            .sampling
+            .is_none()
+    );
+    // It round-trips.
+    let back: ScenarioSpec = serde_json::from_str(&serde_json::to_string(&spec).unwrap()).unwrap();
+    assert_eq!(back, spec);
+}
+
+#[test]
+fn bad_sampling_input_is_refused_with_its_field() {
+    for (json, field, reason) in [
+        (
+            r#"{"sampling": {}}"#,
+            "sampling",
+            "missing field `period_s`",
+        ),
+        (
+            r#"{"sampling": {"period_s": 0}}"#,
+            "sampling.period_s",
+            "must be in (0, 1]",
+        ),
+        (
+            r#"{"sampling": {"period_s": -1e-3}}"#,
+            "sampling.period_s",
+            "must be in (0, 1]",
+        ),
+        (
+            r#"{"sampling": {"period_s": 2}}"#,
+            "sampling.period_s",
+            "must be in (0, 1]",
+        ),
+        (
+            r#"{"sampling": {"period_s": "1ms"}}"#,
+            "sampling.period_s",
+            "invalid type",
+        ),
+        (
+            r#"{"sampling": {"period_s": 1e-3, "hold": "foh"}}"#,
+            "sampling.hold",
+            "unknown field",
+        ),
+        (r#"{"sampling": []}"#, "sampling", "expected an object"),
+        (
+            r#"{"sampling": {"period_s": 1e-3, "sensor_noise": {"phi_rad": -1e-4}}}"#,
+            "sampling.sensor_noise.phi_rad",
+            "must be in [0, 1]",
+        ),
+        (
+            r#"{"sampling": {"period_s": 1e-3, "sensor_noise": {"dphi_rad_s": 1000}}}"#,
+            "sampling.sensor_noise.dphi_rad_s",
+            "must be in [0, 100]",
+        ),
+        (
+            r#"{"sampling": {"period_s": 1e-3, "sensor_noise": {"delta_m": 0.5}}}"#,
+            "sampling.sensor_noise.delta_m",
+            "must be in [0, 0.01]",
+        ),
+        (
+            r#"{"sampling": {"period_s": 1e-3, "sensor_noise": {"ddelta_m_s": -1}}}"#,
+            "sampling.sensor_noise.ddelta_m_s",
+            "must be in [0, 10]",
+        ),
+        (
+            r#"{"sampling": {"period_s": 1e-3, "sensor_noise": {"phi": 1}}}"#,
+            "sampling.sensor_noise.phi",
+            "unknown field",
+        ),
+    ] {
+        let e = match parse_scenario(json) {
+            Err(e) => e,
+            Ok(spec) => compile_err(&spec),
+        };
+        assert_field(&e, field, reason, json);
+    }
+}
+
+#[test]
+fn a_sampled_run_with_more_periods_than_steps_is_refused() {
+    let json = r#"{"duration_s": 100, "sampling": {"period_s": 1e-7}}"#;
+    let spec = parse_scenario(json).unwrap();
+    let limits = Limits {
+        max_steps: 1_000_000,
+        ..Limits::default()
+    };
+    let e = spec.compile_with(&limits).unwrap_err();
+    assert_field(&e, "sampling.period_s", "controller periods", json);
+    // The same with Dormand-Prince between samples.
+    let json =
+        r#"{"duration_s": 100, "sampling": {"period_s": 1e-7}, "solver": {"kind": "dopri5"}}"#;
+    let e = parse_scenario(json)
+        .unwrap()
+        .compile_with(&limits)
+        .unwrap_err();
+    assert_field(&e, "sampling.period_s", "controller periods", json);
+    // A sampled run's RK4 step is bounded by the plant alone, far above the closed loop's bound.
+    let ok = r#"{"sampling": {"period_s": 1e-3}, "solver": {"kind": "rk4", "dt_s": 1e-4}}"#;
+    parse_scenario(ok).unwrap().compile().unwrap();
+    // A stiffer spring (100 times Table I's) brings the plant's bound under the table's 0.01 s.
+    let stiff = r#"{"plant": {"k": 2e6}, "sampling": {"period_s": 1e-2},
+        "solver": {"kind": "rk4", "dt_s": 5e-3}}"#;
+    let e = compile_err_json(stiff);
+    assert_field(&e, "solver.dt_s", "plant alone", stiff);
+}
+
+#[test]
+fn the_digital_gain_set_fills_the_gains_left_out() {
+    let digital = compile_json(r#"{"gains": {"set": "digital"}}"#).gains;
+    assert_eq!(digital, Gains::digital());
+    let tuned = compile_json(r#"{"gains": {"set": "digital", "k1": 50}}"#).gains;
+    assert_eq!(
+        tuned,
+        Gains {
+            k1: 50.0,
+            ..Gains::digital()
+        }
+    );
+    let paper = compile_json(r#"{"gains": {"set": "paper", "rho": 4}}"#).gains;
+    assert_eq!(
+        paper,
+        Gains {
+            rho: 4.0,
+            ..Gains::default()
+        }
+    );
+    assert_eq!(compile_json(r#"{"gains": {}}"#).gains, Gains::default());
+    // The set is written back with the resolved gains, and reads back the same.
+    let spec = parse_scenario(r#"{"gains": {"set": "digital", "c": 80}}"#).unwrap();
+    let text = serde_json::to_string(&spec.gains).unwrap();
+    assert_eq!(
+        text,
+        r#"{"set":"digital","c":80.0,"rho":10.0,"k1":30.0,"k2":300.0,"lambda":3e-7}"#
+    );
+    assert_eq!(
+        serde_json::from_str::<GainsSpec>(&text).unwrap(),
+        spec.gains
+    );
+    assert_parse_err(
+        r#"{"gains": {"set": "fast"}}"#,
+        "gains.set",
+        "unknown variant `fast`",
+    );
+    assert_parse_err(r#"{"gains": {"set": 1}}"#, "gains.set", "invalid type");
+    assert_parse_err(
+        r#"{"gains": {"c": null, "kp": 1}}"#,
+        "gains.kp",
+        "unknown field",
+    );
+    // A gain given is checked whatever the set.
+    assert_compile_err(
+        r#"{"gains": {"set": "digital", "lambda": 0}}"#,
+        "gains.lambda",
+        "must be in (0,",
+    );
 }

@@ -37,6 +37,35 @@ impl Default for Gains {
     }
 }
 
+impl Gains {
+    /// A gain set that works as a digital controller at 1 kHz with sensor noise (the `digital`
+    /// gain set of a scenario): `c = 100`, `rho = 10`, `k1 = 30`, `k2 = 300`, `lambda = 3e-7`.
+    ///
+    /// The paper's loop owes its tracking to the term `lambda s g` of eq. 41, which couples the
+    /// sliding variable to the deflection error through the internal mode at
+    /// `sqrt(lambda) |g| ~ 2.9e5 rad/s`; a sampled controller keeps it stable only below a period
+    /// of about `k1 / (lambda g^2) ~ 2e-11 s` (see [`crate::sampling`]). `lambda = 3e-7` moves
+    /// that mode to about 160 rad/s, well under a 1 kHz controller's Nyquist rate of 3142 rad/s,
+    /// and the faster backstepping gains `k1`, `k2` restore the stiffness the smaller coupling
+    /// gives up: the deflection follows `u_x` within 1/30 s and its rate `u_1` within 1/300 s. A
+    /// steeper surface `c = 100` (errors on it decay in 10 ms) and a larger `rho = 10` keep the
+    /// error small against parameter mismatch and heel strikes. The set was chosen from a grid of
+    /// 162 sets (`lambda` in {3e-8, 1e-7, 3e-7}, `k1`, `k2` in {30, 100, 300}, `c` in
+    /// {10, 30, 100}, `rho` in {3, 10}), each run at 1 kHz with sensor noise nominal, with plant
+    /// `B` and `m` 20 % off and under heel-strike pulses, by the largest error after the
+    /// transient over the three runs. With Table I its sampled loop is stable below a period of
+    /// about 5.9 ms.
+    pub fn digital() -> Self {
+        Self {
+            c: 100.0,
+            rho: 10.0,
+            k1: 30.0,
+            k2: 300.0,
+            lambda: 3e-7,
+        }
+    }
+}
+
 /// The switching function `sw(s)` of eq. 34.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Switching {

@@ -197,6 +197,35 @@ impl Scenario {
         Ok((dt, bound))
     }
 
+    /// Refuse what [`simulate`] would refuse, without running: an RK4 step above its stability
+    /// bound, or more steps than `max_steps`.
+    pub fn check(&self) -> Result<(), EngineError> {
+        match (&self.solver, &self.sampling) {
+            (Solver::Rk4 { .. }, _) => self.rk4_step().map(|_| ()),
+            (Solver::Dopri5 { .. }, Some(sampling)) => self.sampled_intervals(sampling).map(|_| ()),
+            (Solver::Dopri5 { .. }, None) => Ok(()),
+        }
+    }
+
+    /// The number of controller periods a sampled run spans (the last one may be cut short by
+    /// the duration). Each takes one integrator step at least, so it must be within `max_steps`.
+    pub fn sampled_intervals(&self, sampling: &Sampling) -> Result<u64, EngineError> {
+        let intervals = (self.duration_s / sampling.period_s * (1.0 - 1e-12))
+            .ceil()
+            .max(1.0);
+        if intervals > self.max_steps as f64 {
+            return Err(EngineError::field(
+                "sampling.period_s",
+                format!(
+                    "{} s at a period of {:e} s is {intervals:.0} controller periods, each at \
+                     least one integrator step, over the limit of {} steps",
+                    self.duration_s, sampling.period_s, self.max_steps
+                ),
+            ));
+        }
+        Ok(intervals as u64)
+    }
+
     /// The angles a run is expected to span: the reference's range and the initial angle (rad).
     fn phi_span(&self) -> (f64, f64) {
         let (lo, hi) = self.reference.range(self.duration_s);
@@ -264,10 +293,10 @@ impl Scenario {
                  simulate",
             ));
         }
+        let intervals = self.sampled_intervals(sampling)?;
         let period = sampling.period_s.min(self.duration_s);
         let dt = period / (period / wanted).ceil().max(1.0);
-        let intervals = (self.duration_s / sampling.period_s).ceil();
-        let steps = intervals * (period / dt).round();
+        let steps = intervals as f64 * (period / dt).round();
         if steps > self.max_steps as f64 {
             return Err(EngineError::field(
                 "duration_s",
@@ -723,6 +752,7 @@ pub fn simulate(scenario: &Scenario, obs: &mut dyn Observer) -> Result<Outcome, 
                 bound: scenario.plant_bound(Method::Dopri5).0,
             },
         };
+        scenario.sampled_intervals(sampling)?;
         return Ok(run_sampled(scenario, sampling, &mut sys, law, obs, plan));
     }
     let mut sys = ClosedLoop {
@@ -999,6 +1029,7 @@ fn run_sampled(
     let mut sensor = Sensor::new(sampling);
     let mut run = Run::new(sc, method, bound);
     let period = sampling.period_s;
+    // `simulate` checked the count.
     let intervals = (sc.duration_s / period * (1.0 - 1e-12)).ceil().max(1.0) as u64;
     let mut x = X::from(sc.initial_state);
     let mut t = 0.0;

@@ -230,3 +230,46 @@ fn a_step_above_the_plants_bound_is_refused() {
     let err = simulate(&sc, &mut ()).expect_err("refused");
     assert!(err.to_string().contains("solver.dt_s"), "{err}");
 }
+
+/// The digital gain set at 1 kHz with sensor noise: inside its period range, and tracking to
+/// under a milliradian nominal, under 2.5 mrad with plant `B` and `m` 20 % off, and under 15 mrad
+/// through 1 N m heel strikes, where the paper's law at the same period diverges.
+#[test]
+fn the_digital_gain_set_works_at_one_kilohertz() {
+    let heel = Disturbance::Periodic {
+        shape: PulseShape::HalfSine,
+        torque_nm: 1.0,
+        period_s: 1.2,
+        start_s: 0.3,
+        width_s: 0.03,
+    };
+    let base = Scenario {
+        gains: Gains::digital(),
+        ..sampled(Scenario::default(), 1e-3, noise(), 1)
+    };
+    let mut mismatch = base.clone();
+    mismatch.plant.b *= 1.2;
+    mismatch.plant.m *= 1.2;
+    let mut heels = base.clone();
+    heels.disturbance.parts.push(heel);
+    for (sc, bound) in [(&base, 1e-3), (&mismatch, 2.5e-3), (&heels, 1.5e-2)] {
+        let (out, _) = record(sc);
+        assert_eq!(out.status, Status::Succeeded);
+        let report = out.sampling.expect("reported");
+        assert!(report.stable_at_period);
+        assert!(
+            report.range.max_stable_s.expect("finite") > 5e-3,
+            "{report:?}"
+        );
+        let e = out.metrics.max_abs_error_after_transient_rad;
+        assert!(e < bound, "{e:e} over {bound:e}");
+    }
+    let paper = sampled(Scenario::default(), 1e-3, noise(), 1);
+    let (out, _) = record(&paper);
+    assert!(
+        matches!(out.status, Status::Diverged { .. }),
+        "{:?}",
+        out.status
+    );
+    assert!(!out.sampling.expect("reported").stable_at_period);
+}
