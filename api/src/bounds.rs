@@ -287,7 +287,7 @@ section!(
 );
 
 /// Every section.
-pub const SECTIONS: [&Section; 21] = [
+pub const SECTIONS: [&Section; 22] = [
     &TOP,
     &GAINS,
     &SWITCHING_SAT,
@@ -309,8 +309,22 @@ pub const SECTIONS: [&Section; 21] = [
     &METRICS,
     &SAMPLING,
     &SENSOR_NOISE,
+    &CONTROLLER_PID,
 ];
 
+section!(
+    CONTROLLER_PID,
+    "ControllerSpec",
+    Some("pid"),
+    [
+        ("kp", Bound::closed(0.0, 1e4)),
+        ("ki", Bound::closed(0.0, 1e5)),
+        ("kd", Bound::closed(0.0, 1e3)),
+        ("kp_delta", Bound::closed(0.0, 1e9)),
+        ("kd_delta", Bound::closed(0.0, 1e6)),
+        ("integral_limit_nm", Bound::closed(0.0, 1e3)),
+    ]
+);
 section!(
     SAMPLING,
     "SamplingSpec",
@@ -493,7 +507,8 @@ pub const LENGTHS: [&Length; 7] = [
 ];
 
 /// The `kind`-tagged schemas (and the sweep's mode) whose variants refuse unknown fields.
-pub const CLOSED_VARIANTS: [&str; 5] = [
+pub const CLOSED_VARIANTS: [&str; 6] = [
+    "ControllerSpec",
     "SwitchingSpec",
     "ReferenceSpec",
     "DisturbanceSpec",

@@ -22,9 +22,9 @@ pub use result::{
     FitReport, MetricsReport, RunResult, RunStatus, SamplingReport, SolverReport, ViewerReport,
 };
 pub use scenario::{
-    Compiled, DisturbanceSpec, GainSet, GainsSpec, InitialStateSpec, Limits, MetricsSpec,
-    ParamsSpec, ReferenceSpec, SamplingSpec, ScenarioSpec, SensorNoiseSpec, ShapeSpec, SolverSpec,
-    SwitchingSpec, parse_scenario,
+    Compiled, ControllerSpec, DisturbanceSpec, GainSet, GainsSpec, InitialStateSpec, Limits,
+    MetricsSpec, ParamsSpec, ReferenceSpec, SamplingSpec, ScenarioSpec, SensorNoiseSpec, ShapeSpec,
+    SolverSpec, SwitchingSpec, parse_scenario,
 };
 pub use service::{
     CancelAnswer, ErrorBody, JobAccepted, JobLinks, JobPage, JobStatus, JobView, LiveMsg,

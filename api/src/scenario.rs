@@ -5,8 +5,8 @@ use crate::bounds::{self, Bound, Section};
 use serde::{Deserialize, Serialize};
 use sim_engine::sampling::{Sampling, SensorNoise};
 use sim_engine::{
-    Disturbance, FourierFit, Gains, MetricsConfig, Noise, PlantParams, Profile, PulseShape,
-    Reference, Scenario, SmoothStep, Solver, Switching, fit_fourier,
+    Disturbance, FourierFit, Gains, Law, MetricsConfig, Noise, PidGains, PlantParams, Profile,
+    PulseShape, Reference, Scenario, SmoothStep, Solver, Switching, fit_fourier,
 };
 use utoipa::ToSchema;
 
@@ -52,7 +52,10 @@ pub struct ScenarioSpec {
     pub name: Option<String>,
     /// Simulated time (s), in `(0, max]`: `max` is the server's `--max-duration-s` (3600 by default).
     pub duration_s: f64,
-    /// Controller gains.
+    /// Which controller runs: the paper's sliding-mode law (default) or the cascaded PID baseline.
+    #[serde(skip_serializing_if = "ControllerSpec::is_smc")]
+    pub controller: ControllerSpec,
+    /// Gains of the sliding-mode law.
     pub gains: GainsSpec,
     /// Switching function of the sliding-mode term.
     pub switching: SwitchingSpec,
@@ -113,6 +116,7 @@ impl Default for ScenarioSpec {
         Self {
             name: None,
             duration_s: 6.0,
+            controller: ControllerSpec::Smc {},
             gains: GainsSpec::default(),
             switching: SwitchingSpec::Sign {},
             reference: ReferenceSpec::Gait { period_s: 1.2 },
@@ -127,6 +131,57 @@ impl Default for ScenarioSpec {
             sampling: None,
         }
     }
+}
+
+/// The controller.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, ToSchema)]
+#[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
+pub enum ControllerSpec {
+    /// The paper's backstepping sliding-mode law (eqs 28-46) with the scenario's `gains` and
+    /// `switching`.
+    Smc {},
+    /// A cascaded PID: a joint-angle PID with gravity compensation gives the SEA force, an inner
+    /// PD loop the deflection (see the README). `gains` and `switching` do not apply. Missing gains
+    /// take the defaults: an outer loop near 30 rad/s, an inner one near 300 rad/s.
+    Pid {
+        /// Proportional gain (N m/rad), default 5.
+        #[serde(default = "pid::kp")]
+        kp: f64,
+        /// Integral gain (N m/(rad s)), default 15.
+        #[serde(default = "pid::ki")]
+        ki: f64,
+        /// Derivative gain (N m s/rad), default 0.33.
+        #[serde(default = "pid::kd")]
+        kd: f64,
+        /// Inner-loop stiffness on the deflection error (1/s^2), default 80000.
+        #[serde(default = "pid::kp_delta")]
+        kp_delta: f64,
+        /// Inner-loop damping on the deflection rate (1/s), default 420.
+        #[serde(default = "pid::kd_delta")]
+        kd_delta: f64,
+        /// Anti-windup: the largest torque the integral term may give (N m), default 1.
+        #[serde(default = "pid::integral_limit_nm")]
+        integral_limit_nm: f64,
+    },
+}
+
+impl ControllerSpec {
+    fn is_smc(&self) -> bool {
+        matches!(self, ControllerSpec::Smc {})
+    }
+}
+
+/// The PID's defaults, field by field, for serde.
+mod pid {
+    use sim_engine::PidGains;
+    macro_rules! defaults {
+        ($($f:ident),*) => {$(
+            pub(super) fn $f() -> f64 {
+                PidGains::default().$f
+            }
+        )*};
+    }
+    defaults!(kp, ki, kd, kp_delta, kd_delta, integral_limit_nm);
 }
 
 /// Controller gains (eqs 30, 34, 41, 46); missing ones take the values of the gain `set`.
@@ -516,7 +571,7 @@ pub fn parse_scenario(json: &str) -> Result<ScenarioSpec, FieldError> {
 }
 
 /// The sections that are JSON objects.
-const OBJECT_SECTIONS: [&str; 9] = [
+const OBJECT_SECTIONS: [&str; 10] = [
     "gains",
     "switching",
     "reference",
@@ -526,6 +581,7 @@ const OBJECT_SECTIONS: [&str; 9] = [
     "solver",
     "metrics",
     "sampling",
+    "controller",
 ];
 
 fn json_kind(v: &serde_json::Value) -> &'static str {
@@ -700,6 +756,29 @@ impl ScenarioSpec {
         }
         check_name("name", self.name.as_deref(), &bounds::SCENARIO_NAME)?;
 
+        let co = Check { path: "controller" };
+        let law = match self.controller {
+            ControllerSpec::Smc {} => Law::Smc,
+            ControllerSpec::Pid {
+                kp,
+                ki,
+                kd,
+                kp_delta,
+                kd_delta,
+                integral_limit_nm,
+            } => Law::Pid(PidGains {
+                kp: co.field(&bounds::CONTROLLER_PID, "kp", kp)?,
+                ki: co.field(&bounds::CONTROLLER_PID, "ki", ki)?,
+                kd: co.field(&bounds::CONTROLLER_PID, "kd", kd)?,
+                kp_delta: co.field(&bounds::CONTROLLER_PID, "kp_delta", kp_delta)?,
+                kd_delta: co.field(&bounds::CONTROLLER_PID, "kd_delta", kd_delta)?,
+                integral_limit_nm: co.field(
+                    &bounds::CONTROLLER_PID,
+                    "integral_limit_nm",
+                    integral_limit_nm,
+                )?,
+            }),
+        };
         let g = Check { path: "gains" };
         let gs = &self.gains;
         let gains = Gains {
@@ -809,6 +888,7 @@ impl ScenarioSpec {
             metrics,
             max_steps: limits.max_steps,
             sampling,
+            law,
             ..Scenario::default()
         };
         scenario.check()?;

@@ -8,11 +8,13 @@
 #![allow(clippy::unwrap_used)] // Tests: a failed unwrap is a failed test.
 
 use seasim_api::{
-    DisturbanceSpec, FieldError, GainSet, GainsSpec, InitialStateSpec, Limits, MetricsSpec,
-    ParamsSpec, ReferenceSpec, SamplingSpec, ScenarioSpec, SensorNoiseSpec, ShapeSpec, SolverSpec,
-    SwitchingSpec, parse_scenario,
+    ControllerSpec, DisturbanceSpec, FieldError, GainSet, GainsSpec, InitialStateSpec, Limits,
+    MetricsSpec, ParamsSpec, ReferenceSpec, SamplingSpec, ScenarioSpec, SensorNoiseSpec, ShapeSpec,
+    SolverSpec, SwitchingSpec, parse_scenario,
 };
-use sim_engine::{Gains, Method, PlantParams, Reference, Scenario, Solver, Switching};
+use sim_engine::{
+    Gains, Law, Method, PidGains, PlantParams, Reference, Scenario, Solver, Switching,
+};
 
 // ---------------------------------------------------------------------------------------------
 // Helpers
@@ -1273,6 +1275,7 @@ fn every_variant() -> Vec<ScenarioSpec> {
     let first = ScenarioSpec {
         name: Some("every variant \u{e9} \"quoted\"".into()),
         duration_s: 2.5,
+        controller: ControllerSpec::Smc {},
         gains: GainsSpec {
             set: GainSet::Paper,
             c: 12.0,
@@ -1322,6 +1325,14 @@ fn every_variant() -> Vec<ScenarioSpec> {
         ScenarioSpec {
             name: None,
             sampling: None,
+            controller: ControllerSpec::Pid {
+                kp: 6.0,
+                ki: 10.0,
+                kd: 0.3,
+                kp_delta: 7e4,
+                kd_delta: 400.0,
+                integral_limit_nm: 0.5,
+            },
             switching: SwitchingSpec::Tanh { eps: 0.1 },
             reference: ReferenceSpec::Sinusoid {
                 offset_rad: 0.1,
@@ -1638,4 +1649,113 @@ fn the_digital_gain_set_fills_the_gains_left_out() {
         "gains.lambda",
         "must be in (0,",
     );
+}
+
+#[test]
+fn the_pid_controller_compiles_with_its_defaults_and_overrides() {
+    assert_eq!(compile_json("{}").law, Law::Smc);
+    assert_eq!(
+        compile_json(r#"{"controller": {"kind": "smc"}}"#).law,
+        Law::Smc
+    );
+    assert_eq!(
+        compile_json(r#"{"controller": {"kind": "pid"}}"#).law,
+        Law::Pid(PidGains::default())
+    );
+    let tuned = compile_json(r#"{"controller": {"kind": "pid", "kp": 8, "integral_limit_nm": 0}}"#);
+    assert_eq!(
+        tuned.law,
+        Law::Pid(PidGains {
+            kp: 8.0,
+            integral_limit_nm: 0.0,
+            ..PidGains::default()
+        })
+    );
+    // Usable with sampling; written back with every gain, and read back the same.
+    let spec = parse_scenario(
+        r#"{"controller": {"kind": "pid", "kd": 0.5}, "sampling": {"period_s": 1e-3}}"#,
+    )
+    .unwrap();
+    assert!(spec.compile().unwrap().scenario.sampling.is_some());
+    let text = serde_json::to_string(&spec).unwrap();
+    assert!(
+        text.contains(r#""controller":{"kind":"pid","kp":5.0,"ki":15.0,"kd":0.5"#),
+        "{text}"
+    );
+    assert_eq!(parse_scenario(&text).unwrap(), spec);
+    // The default controller is left out when written.
+    assert!(
+        !serde_json::to_string(&ScenarioSpec::default())
+            .unwrap()
+            .contains("controller")
+    );
+}
+
+#[test]
+fn bad_controller_input_is_refused_with_its_field() {
+    for (json, field, reason) in [
+        (
+            r#"{"controller": {"kind": "lqr"}}"#,
+            "controller.kind",
+            "unknown variant `lqr`",
+        ),
+        (
+            r#"{"controller": {}}"#,
+            "controller",
+            "missing field `kind`",
+        ),
+        (
+            r#"{"controller": {"kind": "smc", "kp": 1}}"#,
+            "controller.kp",
+            "unknown field",
+        ),
+        (
+            r#"{"controller": {"kind": "pid", "rho": 3}}"#,
+            "controller.rho",
+            "unknown field",
+        ),
+        (r#"{"controller": []}"#, "controller", "expected an object"),
+        (
+            r#"{"controller": {"kind": "pid", "kp": -1}}"#,
+            "controller.kp",
+            "must be in [0, 10000]",
+        ),
+        (
+            r#"{"controller": {"kind": "pid", "ki": 1e6}}"#,
+            "controller.ki",
+            "must be in [0, 100000]",
+        ),
+        (
+            r#"{"controller": {"kind": "pid", "kd": -0.1}}"#,
+            "controller.kd",
+            "must be in [0, 1000]",
+        ),
+        (
+            r#"{"controller": {"kind": "pid", "kp_delta": 1e10}}"#,
+            "controller.kp_delta",
+            "must be in [0, 1000000000]",
+        ),
+        (
+            r#"{"controller": {"kind": "pid", "kd_delta": -5}}"#,
+            "controller.kd_delta",
+            "must be in [0, 1000000]",
+        ),
+        (
+            r#"{"controller": {"kind": "pid", "integral_limit_nm": -1}}"#,
+            "controller.integral_limit_nm",
+            "must be in [0, 1000]",
+        ),
+        // The known limitation of kind-tagged sections: a wrong type is named on the section.
+        (
+            r#"{"controller": {"kind": "pid", "kp": "5"}}"#,
+            "controller",
+            "invalid type: string \"5\"",
+        ),
+    ] {
+        let e = match parse_scenario(json) {
+            Err(e) => e,
+            Ok(spec) => compile_err(&spec),
+        };
+        assert_field(&e, field, reason, json);
+    }
 }

@@ -23,8 +23,10 @@ pub mod jet;
 mod memo;
 pub mod metrics;
 pub mod params;
+pub mod pid;
 pub mod plant;
 pub mod reference;
+mod run;
 pub mod sampling;
 pub mod sim;
 pub mod stability;
@@ -34,9 +36,10 @@ pub use disturbance::{Disturbance, Noise, Profile, PulseShape};
 pub use error::EngineError;
 pub use metrics::{Metrics, MetricsConfig};
 pub use params::{Geometry, Linkage, PlantParams};
+pub use pid::{Pid, PidGains};
 pub use reference::{FourierFit, FourierSeries, Reference, SmoothStep, fit_fourier};
 pub use sim::{
-    CHECK_EVERY_STEPS, DivergenceLimits, Observer, Outcome, Progress, Recorder, Sample, Scenario,
-    Solver, SolverStats, Status, simulate,
+    CHECK_EVERY_STEPS, DivergenceLimits, Law, Observer, Outcome, Progress, Recorder, Sample,
+    SampledReport, Scenario, Solver, SolverStats, Status, simulate,
 };
 pub use stability::{Method, StabilityBound};

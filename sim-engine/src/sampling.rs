@@ -31,7 +31,10 @@
 //! range ends near `k1 / (lambda g^2) ~ 1e-11 s`, far below any controller board's period.
 
 use crate::controller::{Controller, Switching};
+use crate::pid::Pid;
 use crate::plant::{Plant, STATE_STEPS, X};
+use crate::reference::RefDerivs;
+use crate::stability::{Method, max_stable_step};
 use nalgebra::{Complex, Matrix4, SMatrix, Vector4};
 use rand_chacha::ChaCha8Rng;
 use rand_chacha::rand_core::SeedableRng;
@@ -132,6 +135,34 @@ const FROZEN_POINTS: usize = 9;
 /// Grid points per decade of the period scan before bisection.
 const SCAN_PER_DECADE: usize = 8;
 
+/// The controller a loop is linearised with.
+#[derive(Debug, Clone, Copy)]
+pub enum Feedback<'a> {
+    /// The sliding-mode law.
+    Smc(&'a Controller),
+    /// The cascaded PID, its error integral at zero (its mode is slow next to the loops').
+    Pid(&'a Pid),
+}
+
+impl Feedback<'_> {
+    /// `U_eq` at the reading `y` and reference `r`, in the form that has a linear part:
+    /// `sign` switching has slope 0 away from `s = 0`, so its term is left out.
+    fn u_eq(&self, y: &X, r: &RefDerivs) -> f64 {
+        let y4 = [y[0], y[1], y[2], y[3]];
+        match self {
+            Feedback::Smc(ctrl) => {
+                let mut lin = **ctrl;
+                if lin.switching == Switching::Sign {
+                    lin.gains.rho = 0.0;
+                }
+                let (s, c) = y[0].sin_cos();
+                lin.control(y4, s, c, r).u_eq
+            }
+            Feedback::Pid(pid) => pid.output(y4, r, 0.0).u_eq,
+        }
+    }
+}
+
 /// The linearised loop at one frozen point.
 struct Frozen {
     a: Matrix4<f64>,
@@ -139,19 +170,11 @@ struct Frozen {
 }
 
 impl Frozen {
-    fn new(plant: &Plant, ctrl: &Controller, phi: f64) -> Self {
+    fn new(plant: &Plant, feedback: &Feedback<'_>, phi: f64) -> Self {
         let x = X::new(phi, 0.0, plant.static_deflection(phi), 0.0);
         let a = plant.jacobian(&x);
-        let mut lin = *ctrl;
-        if lin.switching == Switching::Sign {
-            // `sign` has slope 0 away from s = 0: its term has no linear part.
-            lin.gains.rho = 0.0;
-        }
         let r = [phi, 0.0, 0.0, 0.0, 0.0];
-        let u = |y: &X| {
-            let (s, c) = y[0].sin_cos();
-            lin.control([y[0], y[1], y[2], y[3]], s, c, &r).u_eq
-        };
+        let u = |y: &X| feedback.u_eq(y, &r);
         let mut k = Vector4::zeros();
         for j in 0..4 {
             let h = STATE_STEPS[j];
@@ -221,12 +244,12 @@ impl std::fmt::Debug for Linearised {
 }
 
 impl Linearised {
-    /// `plant` under `ctrl`, frozen at angles over `[phi_lo, phi_hi]` (rad).
-    pub fn new(plant: &Plant, ctrl: &Controller, phi_lo: f64, phi_hi: f64) -> Self {
+    /// `plant` under `feedback`, frozen at angles over `[phi_lo, phi_hi]` (rad).
+    pub fn new(plant: &Plant, feedback: &Feedback<'_>, phi_lo: f64, phi_hi: f64) -> Self {
         let points = (0..FROZEN_POINTS)
             .map(|i| {
                 let phi = phi_lo + (phi_hi - phi_lo) * i as f64 / (FROZEN_POINTS - 1) as f64;
-                Frozen::new(plant, ctrl, phi)
+                Frozen::new(plant, feedback, phi)
             })
             .collect();
         Self {
@@ -240,6 +263,22 @@ impl Linearised {
     /// periods where the discrete loop is stable once more.
     pub fn stable_at(&self, t: f64) -> bool {
         self.points.iter().all(|p| p.growth(t) < 0.0)
+    }
+
+    /// The continuous closed loop's explicit-step bound for `method` (the smallest over the
+    /// frozen points, s) and its fastest mode `max |mu|` (rad/s).
+    pub fn closed_loop_step(&self, method: Method) -> (f64, f64) {
+        self.points
+            .iter()
+            .fold((f64::INFINITY, 0.0), |(dt, mu), p| {
+                let m = p
+                    .a_cl
+                    .complex_eigenvalues()
+                    .iter()
+                    .map(|e| e.norm())
+                    .fold(0.0, f64::max);
+                (dt.min(max_stable_step(method, &p.a_cl)), mu.max(m))
+            })
     }
 
     /// The first interval of stable periods: see the module's documentation.
@@ -320,7 +359,7 @@ mod tests {
         for switching in [Switching::Sat { eps: 0.5 }, Switching::Tanh { eps: 2.0 }] {
             ctrl.switching = switching;
             for phi in [-0.2, 0.1, 0.45] {
-                let frozen = Frozen::new(&plant, &ctrl, phi);
+                let frozen = Frozen::new(&plant, &Feedback::Smc(&ctrl), phi);
                 let g = ctrl.nominal.g_of(phi);
                 let want = sorted_eigenvalues(&error_dynamics(&ctrl, g));
                 let got = sorted_eigenvalues(&frozen.a_cl);
@@ -412,7 +451,7 @@ mod tests {
     #[test]
     fn the_papers_loop_has_a_range_near_k1_over_lambda_g_squared() {
         let (plant, ctrl) = paper();
-        let range = Linearised::new(&plant, &ctrl, -0.19, 0.44).range();
+        let range = Linearised::new(&plant, &Feedback::Smc(&ctrl), -0.19, 0.44).range();
         let max = range.max_stable_s.expect("a finite range");
         let g_max = ctrl
             .nominal

@@ -1,21 +1,19 @@
-//! A scenario in, an outcome out: the closed loop of plant and controller, driven by an integrator,
-//! with telemetry going to an [`Observer`] the caller supplies.
-//!
-//! The run loop allocates nothing: the state lives on the stack, metrics accumulate in place and
-//! telemetry samples are handed to the observer by reference.
+//! A scenario in, an outcome out: the closed loop of plant and controller, driven by an integrator
+//! (the loops are in [`crate::run`]), with telemetry going to an [`Observer`] the caller supplies.
 
-use crate::controller::{ControlOutput, Controller, Gains, Switching, SwitchingLaw};
+use crate::controller::{ControlOutput, Controller, Gains, Switching};
 use crate::disturbance::Profile;
 use crate::error::EngineError;
-use crate::integrator::{
-    System, dopri5_dense, dopri5_step, error_norm, hermite, next_step_size, rk4_step,
-};
-use crate::metrics::{Metrics, MetricsAccumulator, MetricsConfig, Node};
+use crate::metrics::{Metrics, MetricsConfig};
 use crate::params::{Geometry, PlantParams};
+use crate::pid::{Pid, PidGains};
 use crate::plant::Plant;
 pub use crate::plant::X;
 use crate::reference::Reference;
-use crate::sampling::{Linearised, PeriodRange, Sampling, Sensor};
+use crate::run::{
+    Between, ClosedLoop, Digital, HeldLoop, Loop, PidLoop, run_dopri5, run_rk4, run_sampled,
+};
+use crate::sampling::{Feedback, Linearised, PeriodRange, Sampling};
 use crate::stability::{Method, PHI_MARGIN_RAD, StabilityBound, max_stable_step, stability_bound};
 
 /// How to integrate.
@@ -70,6 +68,16 @@ impl Default for DivergenceLimits {
     }
 }
 
+/// Which controller runs.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub enum Law {
+    /// The paper's backstepping sliding-mode law, with the scenario's `gains` and `switching`.
+    #[default]
+    Smc,
+    /// The cascaded PID baseline (see [`crate::pid`]).
+    Pid(PidGains),
+}
+
 /// Everything a run needs. `Scenario::default()` is the paper's Fig. 2 run.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Scenario {
@@ -79,7 +87,9 @@ pub struct Scenario {
     pub plant: PlantParams,
     /// The controller's nominal model.
     pub nominal: PlantParams,
-    /// Controller gains.
+    /// Which controller runs.
+    pub law: Law,
+    /// Controller gains of the sliding-mode law.
     pub gains: Gains,
     /// Switching function.
     pub switching: Switching,
@@ -110,6 +120,7 @@ impl Default for Scenario {
             duration_s: 6.0,
             plant: PlantParams::default(),
             nominal: PlantParams::default(),
+            law: Law::Smc,
             gains: Gains::default(),
             switching: Switching::Sign,
             reference: Reference::default_gait(),
@@ -126,7 +137,7 @@ impl Default for Scenario {
 }
 
 impl Scenario {
-    /// The controller this scenario runs.
+    /// The sliding-mode controller of this scenario (what runs when `law` is [`Law::Smc`]).
     pub fn controller(&self) -> Controller {
         Controller {
             nominal: Geometry::new(self.nominal),
@@ -151,6 +162,9 @@ impl Scenario {
     pub fn rk4_step(&self) -> Result<(f64, StabilityBound), EngineError> {
         if let Some(sampling) = &self.sampling {
             return self.sampled_step(sampling);
+        }
+        if let Law::Pid(gains) = self.law {
+            return self.pid_step(gains);
         }
         let bound = self.stability_bound(Method::Rk4);
         if !(bound.dt_max_s > 0.0 && bound.g_max.is_finite()) {
@@ -264,68 +278,120 @@ impl Scenario {
         )
     }
 
-    /// The RK4 step of a sampled run: the given one or [`SAMPLED_STEP_ACCURACY`] over the plant's
+    /// The cascaded PID of this scenario, with the nominal model.
+    pub fn pid(&self, gains: PidGains) -> Pid {
+        Pid {
+            nominal: Geometry::new(self.nominal),
+            gains,
+        }
+    }
+
+    /// The RK4 step of a sampled run: the given one or [`STEP_PHASE_ADVANCE`] over the plant's
     /// fastest mode, shortened so that a whole number of steps spans the controller period, and
     /// checked against the plant's own stability bound.
     pub fn sampled_step(&self, sampling: &Sampling) -> Result<(f64, StabilityBound), EngineError> {
         let (bound, mu_max) = self.plant_bound(Method::Rk4);
+        let intervals = self.sampled_intervals(sampling)?;
+        let period = sampling.period_s.min(self.duration_s);
+        let what = "the plant alone, which a sampled run integrates between samples";
+        let dt = self.fixed_step(&bound, mu_max, period, what)?;
+        let steps = intervals as f64 * (period / dt).round();
+        self.within_max_steps(steps, dt)?;
+        Ok((dt, bound))
+    }
+
+    /// The RK4 step of a continuous PID: as for a sampled run, with the closed loop's modes and
+    /// bound, the step dividing the telemetry period.
+    fn pid_step(&self, gains: PidGains) -> Result<(f64, StabilityBound), EngineError> {
+        let (bound, mu_max) = self.closed_loop_bound(Method::Rk4, gains);
+        let what = "the PID's closed loop";
+        let dt = self.fixed_step(&bound, mu_max, 1.0 / self.telemetry_hz, what)?;
+        self.within_max_steps((self.duration_s / dt).ceil(), dt)?;
+        Ok((dt, bound))
+    }
+
+    /// The given RK4 step, checked against `bound`, or [`STEP_PHASE_ADVANCE`] over the fastest
+    /// mode `mu_max` (rad/s) within 80 % of the bound, shortened to divide `divide` (s).
+    fn fixed_step(
+        &self,
+        bound: &StabilityBound,
+        mu_max: f64,
+        divide: f64,
+        what: &str,
+    ) -> Result<f64, EngineError> {
         let wanted = match self.solver {
             Solver::Rk4 { dt_s: Some(dt) } => {
                 if dt > bound.dt_max_s {
                     return Err(EngineError::field(
                         "solver.dt_s",
                         format!(
-                            "{dt:e} s is above the RK4 stability bound of the plant alone, \
-                             {:.4e} s, which a sampled run integrates between samples; use a \
-                             step under it or leave dt_s out",
+                            "{dt:e} s is above the RK4 stability bound of {what}, {:.4e} s; use \
+                             a step under it or leave dt_s out",
                             bound.dt_max_s
                         ),
                     ));
                 }
                 dt
             }
-            _ => (SAMPLED_STEP_ACCURACY / mu_max).min(0.8 * bound.dt_max_s),
+            _ => (STEP_PHASE_ADVANCE / mu_max).min(0.8 * bound.dt_max_s),
         };
         if !(wanted > 0.0 && wanted.is_finite()) {
             return Err(EngineError::field(
                 "plant",
-                "the plant's parameters give it no stable RK4 step; they are too extreme to \
-                 simulate",
+                format!(
+                    "{what} has no stable RK4 step; its parameters are too extreme to simulate"
+                ),
             ));
         }
-        let intervals = self.sampled_intervals(sampling)?;
-        let period = sampling.period_s.min(self.duration_s);
-        let dt = period / (period / wanted).ceil().max(1.0);
-        let steps = intervals as f64 * (period / dt).round();
+        Ok(divide / (divide / wanted).ceil().max(1.0))
+    }
+
+    fn within_max_steps(&self, steps: f64, dt: f64) -> Result<(), EngineError> {
         if steps > self.max_steps as f64 {
             return Err(EngineError::field(
                 "duration_s",
                 format!(
-                    "needs {steps:.0} RK4 steps of {dt:.4e} s (sampling.period_s {:e} s), over \
-                     the limit of {}",
-                    sampling.period_s, self.max_steps
+                    "needs {steps:.0} RK4 steps of {dt:.4e} s, over the limit of {}",
+                    self.max_steps
                 ),
             ));
         }
-        Ok((dt, bound))
+        Ok(())
+    }
+
+    /// The closed loop of a continuous PID, linearised: its explicit-step bound for `method` and
+    /// its fastest mode (rad/s). The error integral is left out: its mode is slow.
+    pub fn closed_loop_bound(&self, method: Method, gains: PidGains) -> (StabilityBound, f64) {
+        let (lo, hi) = self.phi_span();
+        let pid = self.pid(gains);
+        let plant = Plant::new(Geometry::new(self.plant));
+        let (dt_max_s, mu_max) =
+            Linearised::new(&plant, &Feedback::Pid(&pid), lo, hi).closed_loop_step(method);
+        (
+            StabilityBound {
+                dt_max_s,
+                g_max: self.stability_bound(method).g_max,
+                phi_range_rad: (lo, hi),
+            },
+            mu_max,
+        )
     }
 
     /// The sampled loop of this scenario, linearised over the angles it spans: see
     /// [`crate::sampling`].
     pub fn linearised(&self) -> Linearised {
         let (lo, hi) = self.phi_span();
-        Linearised::new(
-            &Plant::new(Geometry::new(self.plant)),
-            &self.controller(),
-            lo,
-            hi,
-        )
+        let plant = Plant::new(Geometry::new(self.plant));
+        match self.law {
+            Law::Smc => Linearised::new(&plant, &Feedback::Smc(&self.controller()), lo, hi),
+            Law::Pid(gains) => Linearised::new(&plant, &Feedback::Pid(&self.pid(gains)), lo, hi),
+        }
     }
 }
 
-/// The fastest plant mode's phase advance per step, `|mu| h`, a sampled run's RK4 step aims at:
-/// RK4's local error is then about `(|mu| h)^5 / 120 ~ 3e-9` of the state.
-pub const SAMPLED_STEP_ACCURACY: f64 = 0.05;
+/// The fastest mode's phase advance per step, `|mu| h`, that the RK4 step of a sampled run or a
+/// continuous PID aims at: RK4's local error is then about `(|mu| h)^5 / 120 ~ 3e-9` of the state.
+pub const STEP_PHASE_ADVANCE: f64 = 0.05;
 
 /// One telemetry sample: the CSV columns `t,phi_d,phi,e,dphi,delta,ddelta,u_eq,s,tau_d`.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
@@ -504,216 +570,6 @@ pub struct SampledReport {
     pub stable_at_period: bool,
 }
 
-/// What the right-hand side computed at its last evaluation besides the derivative.
-#[derive(Debug, Clone, Copy, Default)]
-struct Aux {
-    phi_d: f64,
-    tau_d: f64,
-    u: ControlOutput,
-}
-
-impl Aux {
-    fn sample(&self, t: f64, x: &X) -> Sample {
-        Sample {
-            t,
-            phi_d: self.phi_d,
-            phi: x[0],
-            e: self.u.e1,
-            dphi: x[1],
-            delta: x[2],
-            ddelta: x[3],
-            u_eq: self.u.u_eq,
-            s: self.u.s,
-            tau_d: self.tau_d,
-        }
-    }
-
-    fn node(&self, t: f64, x: &X) -> Node {
-        Node {
-            t,
-            e: self.u.e1,
-            phi_d: self.phi_d,
-            delta: x[2],
-            u_eq: self.u.u_eq,
-        }
-    }
-}
-
-/// A right-hand side the run loops drive: the closed loop, continuous or sampled.
-trait Loop: System<4> {
-    /// What the last evaluation computed besides the derivative.
-    fn aux(&self) -> &Aux;
-    /// The count of right-hand-side evaluations by the integrator.
-    fn evals_mut(&mut self) -> &mut u64;
-    /// Evaluate at `(t, x)` for telemetry: `aux` is updated, the count is not.
-    fn refresh(&mut self, t: f64, x: &X) {
-        let saved = *self.evals_mut();
-        self.rhs(t, x);
-        *self.evals_mut() = saved;
-    }
-}
-
-/// The continuous closed loop: the true reduced plant (eqs 7 and 25) under the controller,
-/// evaluated at every stage.
-struct ClosedLoop<'a> {
-    plant: Plant,
-    ctrl: Controller,
-    /// `ctrl.switching.law()`, made once per run.
-    law: SwitchingLaw,
-    reference: &'a Reference,
-    disturbance: &'a Profile,
-    evals: u64,
-    last: Aux,
-}
-
-impl System<4> for ClosedLoop<'_> {
-    #[inline(always)]
-    fn rhs(&mut self, t: f64, x: &X) -> X {
-        self.evals += 1;
-        let (sin_phi, cos_phi) = x[0].sin_cos();
-        let r = self.reference.eval(t);
-        let tau_d = self.disturbance.eval(t);
-        let u = self
-            .ctrl
-            .control_with(self.law, [x[0], x[1], x[2], x[3]], sin_phi, cos_phi, &r);
-        self.last = Aux {
-            phi_d: r[0],
-            tau_d,
-            u,
-        };
-        self.plant.derivative(x, sin_phi, cos_phi, tau_d, u.u_eq)
-    }
-}
-
-impl Loop for ClosedLoop<'_> {
-    fn aux(&self) -> &Aux {
-        &self.last
-    }
-    fn evals_mut(&mut self) -> &mut u64 {
-        &mut self.evals
-    }
-}
-
-/// The sampled closed loop between two samples: the plant under the held controller output.
-/// Telemetry and metrics see the true error and sliding variable, and the held `U_eq`.
-struct HeldLoop<'a> {
-    plant: Plant,
-    /// The controller's sliding-surface slope, for the true `s`.
-    c: f64,
-    reference: &'a Reference,
-    disturbance: &'a Profile,
-    /// The controller's output at the last sample instant.
-    held: ControlOutput,
-    evals: u64,
-    last: Aux,
-}
-
-impl System<4> for HeldLoop<'_> {
-    #[inline(always)]
-    fn rhs(&mut self, t: f64, x: &X) -> X {
-        self.evals += 1;
-        let (sin_phi, cos_phi) = x[0].sin_cos();
-        let r = self.reference.eval(t);
-        let tau_d = self.disturbance.eval(t);
-        let e1 = r[0] - x[0];
-        let s = r[1] - x[1] + self.c * e1;
-        self.last = Aux {
-            phi_d: r[0],
-            tau_d,
-            u: ControlOutput { e1, s, ..self.held },
-        };
-        self.plant
-            .derivative(x, sin_phi, cos_phi, tau_d, self.held.u_eq)
-    }
-}
-
-impl Loop for HeldLoop<'_> {
-    fn aux(&self) -> &Aux {
-        &self.last
-    }
-    fn evals_mut(&mut self) -> &mut u64 {
-        &mut self.evals
-    }
-}
-
-fn divergence(x: &X, u_eq: f64, lim: &DivergenceLimits) -> Option<String> {
-    if !(x.iter().all(|v| v.is_finite()) && u_eq.is_finite()) {
-        return Some("the state or the control input is no longer finite".into());
-    }
-    let checks = [
-        (x[0], lim.phi_rad, "|phi|", "rad"),
-        (x[1], lim.dphi_rad_s, "|dphi|", "rad/s"),
-        (x[2], lim.delta_m, "|Delta|", "m"),
-        (x[3], lim.ddelta_m_s, "|dDelta|", "m/s"),
-    ];
-    checks
-        .iter()
-        .find(|(v, l, ..)| v.abs() > *l)
-        .map(|(v, l, name, unit)| format!("{name} = {:.4e} {unit} exceeded {l:e} {unit}", v.abs()))
-}
-
-/// Telemetry at the fixed rate: sample `k` is at `k / hz`.
-struct Telemetry {
-    hz: f64,
-    next: u64,
-    last: u64,
-}
-
-impl Telemetry {
-    fn new(hz: f64, duration_s: f64) -> Self {
-        Self {
-            hz,
-            next: 0,
-            last: (duration_s * hz * (1.0 + 1e-12)).floor() as u64,
-        }
-    }
-
-    fn t_next(&self) -> f64 {
-        self.next as f64 / self.hz
-    }
-
-    /// Emit every sample due in `(t0, t1]` (and at `t0` for the very first), interpolating with
-    /// `interp(theta)`.
-    fn emit(
-        &mut self,
-        sys: &mut impl Loop,
-        obs: &mut dyn Observer,
-        t0: f64,
-        h: f64,
-        interp: impl FnMut(f64) -> X,
-    ) -> u64 {
-        self.emit_until(sys, obs, t0, h, t0 + h + 1e-9 * h, interp)
-    }
-
-    /// Emit every sample due up to `upto` in the step from `t0` of length `h`: a sampled run
-    /// stops short of a sample instant, so that a telemetry sample there shows the new output.
-    fn emit_until(
-        &mut self,
-        sys: &mut impl Loop,
-        obs: &mut dyn Observer,
-        t0: f64,
-        h: f64,
-        upto: f64,
-        mut interp: impl FnMut(f64) -> X,
-    ) -> u64 {
-        let mut evals = 0;
-        while self.next <= self.last && self.t_next() <= upto {
-            let ts = self.t_next();
-            let theta = if h > 0.0 {
-                ((ts - t0) / h).clamp(0.0, 1.0)
-            } else {
-                0.0
-            };
-            let x = interp(theta);
-            sys.refresh(ts, &x);
-            evals += 1;
-            obs.sample(&sys.aux().sample(ts, &x));
-            self.next += 1;
-        }
-        evals
-    }
-}
-
 /// Run `scenario`, reporting telemetry, progress and asking about cancellation through `obs`.
 ///
 /// Errors only for scenarios that cannot be run as given (a fixed step above the stability bound, a
@@ -725,14 +581,30 @@ pub fn simulate(scenario: &Scenario, obs: &mut dyn Observer) -> Result<Outcome, 
     // bytes of `scenario.switching` it was made from (see `SwitchingLaw`).
     let law = std::hint::black_box(scenario.switching.law());
     if let Some(sampling) = &scenario.sampling {
+        let (digital, c) = match scenario.law {
+            Law::Smc => (
+                Digital::Smc {
+                    ctrl: scenario.controller(),
+                    law,
+                },
+                scenario.gains.c,
+            ),
+            Law::Pid(gains) => (
+                Digital::Pid {
+                    pid: scenario.pid(gains),
+                    integral: 0.0,
+                },
+                0.0,
+            ),
+        };
         let mut sys = HeldLoop {
             plant,
-            c: scenario.gains.c,
+            c,
             reference: &scenario.reference,
             disturbance: &scenario.disturbance,
             held: ControlOutput::default(),
             evals: 0,
-            last: Aux::default(),
+            last: Default::default(),
         };
         let plan = match scenario.solver {
             Solver::Rk4 { .. } => {
@@ -743,416 +615,80 @@ pub fn simulate(scenario: &Scenario, obs: &mut dyn Observer) -> Result<Outcome, 
                 rtol,
                 atol,
                 max_dt_s,
-            } => Between::Dopri5 {
-                rtol,
-                atol,
-                max_dt: max_dt_s
-                    .unwrap_or(1.0 / scenario.telemetry_hz)
-                    .min(sampling.period_s),
-                bound: scenario.plant_bound(Method::Dopri5).0,
-            },
+            } => {
+                scenario.sampled_intervals(sampling)?;
+                Between::Dopri5 {
+                    rtol,
+                    atol,
+                    max_dt: max_dt_s
+                        .unwrap_or(1.0 / scenario.telemetry_hz)
+                        .min(sampling.period_s),
+                    bound: scenario.plant_bound(Method::Dopri5).0,
+                }
+            }
         };
-        scenario.sampled_intervals(sampling)?;
-        return Ok(run_sampled(scenario, sampling, &mut sys, law, obs, plan));
+        return Ok(run_sampled(
+            scenario, sampling, &mut sys, digital, obs, plan,
+        ));
     }
-    let mut sys = ClosedLoop {
-        plant,
-        ctrl: scenario.controller(),
-        law,
-        reference: &scenario.reference,
-        disturbance: &scenario.disturbance,
-        evals: 0,
-        last: Aux::default(),
-    };
+    match scenario.law {
+        Law::Smc => {
+            let mut sys = ClosedLoop {
+                plant,
+                ctrl: scenario.controller(),
+                law,
+                reference: &scenario.reference,
+                disturbance: &scenario.disturbance,
+                evals: 0,
+                last: Default::default(),
+            };
+            run_continuous(scenario, &mut sys, obs, || {
+                scenario.stability_bound(Method::Dopri5)
+            })
+        }
+        Law::Pid(gains) => {
+            let mut sys = PidLoop {
+                plant,
+                pid: scenario.pid(gains),
+                reference: &scenario.reference,
+                disturbance: &scenario.disturbance,
+                evals: 0,
+                last: Default::default(),
+            };
+            run_continuous(scenario, &mut sys, obs, || {
+                scenario.closed_loop_bound(Method::Dopri5, gains).0
+            })
+        }
+    }
+}
+
+/// A continuous run of `sys` with the scenario's solver; `dopri5_bound` gives the explicit-step
+/// bound the adaptive solver starts from.
+fn run_continuous<const N: usize, L: Loop<N>>(
+    scenario: &Scenario,
+    sys: &mut L,
+    obs: &mut dyn Observer,
+    dopri5_bound: impl FnOnce() -> StabilityBound,
+) -> Result<Outcome, EngineError> {
     match scenario.solver {
         Solver::Rk4 { .. } => {
             let (dt, bound) = scenario.rk4_step()?;
-            Ok(run_rk4(scenario, &mut sys, obs, dt, bound))
+            Ok(run_rk4(scenario, sys, obs, dt, bound))
         }
         Solver::Dopri5 {
             rtol,
             atol,
             max_dt_s,
         } => {
-            let bound = scenario.stability_bound(Method::Dopri5);
             let max_dt = max_dt_s.unwrap_or(1.0 / scenario.telemetry_hz);
             Ok(run_dopri5(
-                scenario, &mut sys, obs, rtol, atol, max_dt, bound,
+                scenario,
+                sys,
+                obs,
+                (rtol, atol),
+                max_dt,
+                dopri5_bound(),
             ))
         }
     }
-}
-
-/// Shared bookkeeping of both run loops.
-struct Run<'s> {
-    sc: &'s Scenario,
-    method: Method,
-    bound: StabilityBound,
-    metrics: MetricsAccumulator,
-    telemetry: Telemetry,
-    steps: u64,
-    telemetry_evals: u64,
-    min_dt: f64,
-    max_dt: f64,
-}
-
-impl<'s> Run<'s> {
-    fn new(sc: &'s Scenario, method: Method, bound: StabilityBound) -> Self {
-        Self {
-            sc,
-            method,
-            bound,
-            metrics: MetricsAccumulator::new(sc.metrics),
-            telemetry: Telemetry::new(sc.telemetry_hz, sc.duration_s),
-            steps: 0,
-            telemetry_evals: 0,
-            min_dt: f64::INFINITY,
-            max_dt: 0.0,
-        }
-    }
-
-    /// Record an accepted step ending at `(t1, x1)`, with `sys.last` holding `f(t1, x1)`'s extras.
-    /// Returns the status if the run must end here.
-    #[inline]
-    fn accept(
-        &mut self,
-        aux: &Aux,
-        obs: &mut dyn Observer,
-        t1: f64,
-        x1: &X,
-        h: f64,
-    ) -> Option<Status> {
-        self.steps += 1;
-        self.min_dt = self.min_dt.min(h);
-        self.max_dt = self.max_dt.max(h);
-        if let Some(reason) = divergence(x1, aux.u.u_eq, &self.sc.divergence) {
-            return Some(Status::Diverged { at_s: t1, reason });
-        }
-        self.metrics.push(aux.node(t1, x1));
-        if self.steps.is_multiple_of(CHECK_EVERY_STEPS) {
-            obs.progress(&Progress {
-                t_s: t1,
-                fraction: t1 / self.sc.duration_s,
-                steps: self.steps,
-            });
-            if obs.cancelled() {
-                return Some(Status::Cancelled { at_s: t1 });
-            }
-        }
-        None
-    }
-
-    fn finish(
-        self,
-        status: Status,
-        end_time_s: f64,
-        dt_s: f64,
-        rejected_steps: u64,
-        rhs_evals: u64,
-        sampling: Option<SampledReport>,
-    ) -> Outcome {
-        Outcome {
-            status,
-            metrics: self.metrics.finish(),
-            stats: SolverStats {
-                method: self.method,
-                dt_s,
-                min_dt_s: if self.steps > 0 { self.min_dt } else { 0.0 },
-                max_dt_s: self.max_dt,
-                stability_bound_s: self.bound.dt_max_s,
-                steps: self.steps,
-                rejected_steps,
-                rhs_evals,
-                telemetry_evals: self.telemetry_evals,
-            },
-            end_time_s,
-            sampling,
-        }
-    }
-
-    /// The first telemetry sample and metrics node at `t = 0`, unless the initial state is
-    /// already out of bounds.
-    fn begin(&mut self, sys: &mut impl Loop, obs: &mut dyn Observer, x: &X) -> Option<Status> {
-        if let Some(reason) = divergence(x, sys.aux().u.u_eq, &self.sc.divergence) {
-            return Some(Status::Diverged { at_s: 0.0, reason });
-        }
-        self.metrics.push(sys.aux().node(0.0, x));
-        self.telemetry_evals += self.telemetry.emit(sys, obs, 0.0, 0.0, |_| *x);
-        None
-    }
-}
-
-fn start(sc: &Scenario, sys: &mut impl Loop) -> (X, X) {
-    let x = X::from(sc.initial_state);
-    let k1 = sys.rhs(0.0, &x);
-    (x, k1)
-}
-
-fn run_rk4(
-    sc: &Scenario,
-    sys: &mut ClosedLoop<'_>,
-    obs: &mut dyn Observer,
-    dt: f64,
-    bound: StabilityBound,
-) -> Outcome {
-    let mut run = Run::new(sc, Method::Rk4, bound);
-    let (mut x, mut k1) = start(sc, sys);
-    let n = (sc.duration_s / dt).ceil().max(1.0) as u64;
-    let mut status = Status::Succeeded;
-    let mut t = 0.0;
-    if let Some(s) = run.begin(sys, obs, &x) {
-        status = s;
-    } else {
-        for i in 0..n {
-            // Times from the step index, not by accumulation: no drift over a million steps.
-            let t1 = if i + 1 == n {
-                sc.duration_s
-            } else {
-                (i + 1) as f64 * dt
-            };
-            let h = t1 - t;
-            let x1 = rk4_step(sys, t, &x, &k1, h);
-            let k1_next = sys.rhs(t1, &x1);
-            if let Some(s) = run.accept(&sys.last, obs, t1, &x1, h) {
-                status = s;
-                t = t1;
-                break;
-            }
-            let (x0, f0) = (x, k1);
-            run.telemetry_evals += run
-                .telemetry
-                .emit(sys, obs, t, h, |th| hermite(&x0, &f0, &x1, &k1_next, h, th));
-            x = x1;
-            k1 = k1_next;
-            t = t1;
-        }
-    }
-    let evals = sys.evals;
-    run.finish(status, t, dt, 0, evals, None)
-}
-
-fn run_dopri5(
-    sc: &Scenario,
-    sys: &mut ClosedLoop<'_>,
-    obs: &mut dyn Observer,
-    rtol: f64,
-    atol: f64,
-    max_dt: f64,
-    bound: StabilityBound,
-) -> Outcome {
-    let mut run = Run::new(sc, Method::Dopri5, bound);
-    let (mut x, mut k1) = start(sc, sys);
-    let mut t = 0.0;
-    let mut h = (0.5 * bound.dt_max_s).min(max_dt).min(sc.duration_s);
-    let mut rejected = 0u64;
-    let mut just_rejected = false;
-    let mut status = Status::Succeeded;
-    if let Some(s) = run.begin(sys, obs, &x) {
-        status = s;
-    } else {
-        while t < sc.duration_s {
-            if run.steps + rejected >= sc.max_steps {
-                status = Status::StepLimit { at_s: t };
-                break;
-            }
-            let last = t + h >= sc.duration_s * (1.0 - 1e-15);
-            let h_try = if last { sc.duration_s - t } else { h };
-            let st = dopri5_step(sys, t, &x, &k1, h_try);
-            let err = error_norm(&st.err, &x, &st.x1, rtol, atol);
-            if !err.is_finite() || err > 1.0 {
-                rejected += 1;
-                just_rejected = true;
-                h = if err.is_finite() {
-                    next_step_size(h_try, err, true)
-                } else {
-                    0.2 * h_try
-                };
-                if h < 1e-14 * sc.duration_s {
-                    status = Status::Diverged {
-                        at_s: t,
-                        reason: format!("step size fell to {h:.3e} s: the solution is not smooth"),
-                    };
-                    break;
-                }
-                continue;
-            }
-            let t1 = if last { sc.duration_s } else { t + h_try };
-            if let Some(s) = run.accept(&sys.last, obs, t1, &st.x1, h_try) {
-                status = s;
-                t = t1;
-                break;
-            }
-            let cont = st.cont;
-            run.telemetry_evals += run
-                .telemetry
-                .emit(sys, obs, t, h_try, |th| dopri5_dense(&cont, th));
-            x = st.x1;
-            k1 = st.k7;
-            t = t1;
-            h = next_step_size(h_try, err, just_rejected).min(max_dt);
-            just_rejected = false;
-        }
-    }
-    let evals = sys.evals;
-    run.finish(status, t, h, rejected, evals, None)
-}
-
-/// How a sampled run integrates the plant between two samples.
-enum Between {
-    /// Fixed RK4 steps of `dt`, a whole number of them per period.
-    Rk4 { dt: f64, bound: StabilityBound },
-    /// Adaptive Dormand-Prince steps, the last one of each period shortened to end on the sample
-    /// instant.
-    Dopri5 {
-        rtol: f64,
-        atol: f64,
-        max_dt: f64,
-        bound: StabilityBound,
-    },
-}
-
-/// The sampled run: at each `t_k = k T` the controller reads the sensors and its output is held
-/// until `t_{k+1}`; the plant is integrated in between with steps that end on `t_{k+1}`.
-fn run_sampled(
-    sc: &Scenario,
-    sampling: &Sampling,
-    sys: &mut HeldLoop<'_>,
-    law: SwitchingLaw,
-    obs: &mut dyn Observer,
-    plan: Between,
-) -> Outcome {
-    let (method, bound) = match &plan {
-        Between::Rk4 { bound, .. } => (Method::Rk4, *bound),
-        Between::Dopri5 { bound, .. } => (Method::Dopri5, *bound),
-    };
-    let ctrl = sc.controller();
-    let mut sensor = Sensor::new(sampling);
-    let mut run = Run::new(sc, method, bound);
-    let period = sampling.period_s;
-    // `simulate` checked the count.
-    let intervals = (sc.duration_s / period * (1.0 - 1e-12)).ceil().max(1.0) as u64;
-    let mut x = X::from(sc.initial_state);
-    let mut t = 0.0;
-    let mut status = Status::Succeeded;
-    let mut rejected = 0u64;
-    let mut updates = 0u64;
-    let mut h_adaptive = match plan {
-        Between::Rk4 { dt, .. } => dt,
-        Between::Dopri5 { max_dt, bound, .. } => (0.5 * bound.dt_max_s).min(max_dt),
-    };
-    'run: for k in 0..intervals {
-        // The sample instant, from its index: no drift over a million periods.
-        let t_k = k as f64 * period;
-        let t_end = if k + 1 == intervals {
-            sc.duration_s
-        } else {
-            (k + 1) as f64 * period
-        };
-        let y = sensor.read(&x);
-        let (sin_phi, cos_phi) = y[0].sin_cos();
-        sys.held = ctrl.control_with(law, y, sin_phi, cos_phi, &sc.reference.eval(t_k));
-        updates += 1;
-        // The held output changed: the derivative at the interval's start is a new one.
-        let mut f0 = sys.rhs(t, &x);
-        if k == 0
-            && let Some(s) = run.begin(sys, obs, &x)
-        {
-            status = s;
-            break;
-        }
-        // A telemetry sample at `t_end` itself belongs to the next interval (the new output),
-        // except at the end of the run.
-        let upto = |t1: f64, h: f64| {
-            if t1 == t_end && k + 1 < intervals {
-                t1 - 1e-9 * h
-            } else {
-                t1 + 1e-9 * h
-            }
-        };
-        match plan {
-            Between::Rk4 { dt, .. } => {
-                let m = ((t_end - t_k) / dt * (1.0 - 1e-9)).ceil().max(1.0) as u64;
-                for j in 0..m {
-                    let t1 = if j + 1 == m {
-                        t_end
-                    } else {
-                        t_k + (j + 1) as f64 * dt
-                    };
-                    let h = t1 - t;
-                    let x1 = rk4_step(sys, t, &x, &f0, h);
-                    let f1 = sys.rhs(t1, &x1);
-                    if let Some(s) = run.accept(&sys.last, obs, t1, &x1, h) {
-                        status = s;
-                        t = t1;
-                        break 'run;
-                    }
-                    let (x0, g0) = (x, f0);
-                    run.telemetry_evals +=
-                        run.telemetry.emit_until(sys, obs, t, h, upto(t1, h), |th| {
-                            hermite(&x0, &g0, &x1, &f1, h, th)
-                        });
-                    x = x1;
-                    f0 = f1;
-                    t = t1;
-                }
-            }
-            Between::Dopri5 {
-                rtol, atol, max_dt, ..
-            } => {
-                while t < t_end {
-                    if run.steps + rejected >= sc.max_steps {
-                        status = Status::StepLimit { at_s: t };
-                        break 'run;
-                    }
-                    let last = t + h_adaptive >= t_end - 1e-12 * period;
-                    let h = if last { t_end - t } else { h_adaptive };
-                    let st = dopri5_step(sys, t, &x, &f0, h);
-                    let err = error_norm(&st.err, &x, &st.x1, rtol, atol);
-                    if !err.is_finite() || err > 1.0 {
-                        rejected += 1;
-                        h_adaptive = if err.is_finite() {
-                            next_step_size(h, err, true)
-                        } else {
-                            0.2 * h
-                        };
-                        if h_adaptive < 1e-14 * sc.duration_s {
-                            status = Status::Diverged {
-                                at_s: t,
-                                reason: format!(
-                                    "step size fell to {h_adaptive:.3e} s: the solution is not smooth"
-                                ),
-                            };
-                            break 'run;
-                        }
-                        continue;
-                    }
-                    let t1 = if last { t_end } else { t + h };
-                    if let Some(s) = run.accept(&sys.last, obs, t1, &st.x1, h) {
-                        status = s;
-                        t = t1;
-                        break 'run;
-                    }
-                    let cont = st.cont;
-                    run.telemetry_evals +=
-                        run.telemetry
-                            .emit_until(sys, obs, t, h, upto(t1, h), |th| dopri5_dense(&cont, th));
-                    x = st.x1;
-                    f0 = st.k7;
-                    t = t1;
-                    if !last {
-                        h_adaptive = next_step_size(h, err, false).min(max_dt);
-                    }
-                }
-            }
-        }
-    }
-    let evals = sys.evals;
-    let linearised = sc.linearised();
-    let report = SampledReport {
-        period_s: period,
-        updates,
-        range: linearised.range(),
-        stable_at_period: linearised.stable_at(period),
-    };
-    run.finish(status, t, h_adaptive, rejected, evals, Some(report))
 }

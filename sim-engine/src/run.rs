@@ -1,0 +1,699 @@
+//! The run loops: a closed loop (the plant under a controller, continuous or sampled) driven by an
+//! integrator, with telemetry and metrics at every accepted step.
+//!
+//! The loops allocate nothing: the state lives on the stack, metrics accumulate in place and
+//! telemetry samples are handed to the observer by reference. They are generic over the state's
+//! dimension: the paper's closed loop is the plant's four states, a continuous PID adds its
+//! error integral as a fifth.
+
+use crate::controller::{ControlOutput, Controller, SwitchingLaw};
+use crate::disturbance::Profile;
+use crate::integrator::{
+    State, System, dopri5_dense, dopri5_step, error_norm, hermite, next_step_size, rk4_step,
+};
+use crate::metrics::{MetricsAccumulator, Node};
+use crate::pid::Pid;
+use crate::plant::{Plant, X};
+use crate::reference::Reference;
+use crate::sampling::{Sampling, Sensor};
+use crate::sim::{
+    CHECK_EVERY_STEPS, DivergenceLimits, Observer, Outcome, Progress, Sample, SampledReport,
+    Scenario, SolverStats, Status,
+};
+use crate::stability::{Method, StabilityBound};
+
+/// What the right-hand side computed at its last evaluation besides the derivative.
+#[derive(Debug, Clone, Copy, Default)]
+pub(crate) struct Aux {
+    phi_d: f64,
+    tau_d: f64,
+    u: ControlOutput,
+}
+
+impl Aux {
+    fn sample(&self, t: f64, x: &X) -> Sample {
+        Sample {
+            t,
+            phi_d: self.phi_d,
+            phi: x[0],
+            e: self.u.e1,
+            dphi: x[1],
+            delta: x[2],
+            ddelta: x[3],
+            u_eq: self.u.u_eq,
+            s: self.u.s,
+            tau_d: self.tau_d,
+        }
+    }
+
+    fn node(&self, t: f64, x: &X) -> Node {
+        Node {
+            t,
+            e: self.u.e1,
+            phi_d: self.phi_d,
+            delta: x[2],
+            u_eq: self.u.u_eq,
+        }
+    }
+}
+
+/// A right-hand side the run loops drive: a closed loop whose state has `N` components, the
+/// first four of them the plant's `(phi, dphi, Delta, dDelta)`.
+pub(crate) trait Loop<const N: usize>: System<N> {
+    /// What the last evaluation computed besides the derivative.
+    fn aux(&self) -> &Aux;
+    /// The count of right-hand-side evaluations by the integrator.
+    fn evals_mut(&mut self) -> &mut u64;
+    /// Evaluate at `(t, x)` for telemetry: `aux` is updated, the count is not.
+    fn refresh(&mut self, t: f64, x: &State<N>) {
+        let saved = *self.evals_mut();
+        self.rhs(t, x);
+        *self.evals_mut() = saved;
+    }
+    /// The initial state of a scenario.
+    fn initial(sc: &Scenario) -> State<N>;
+}
+
+/// The plant's part of a loop state.
+#[inline(always)]
+fn joint<const N: usize>(x: &State<N>) -> X {
+    X::new(x[0], x[1], x[2], x[3])
+}
+
+/// The continuous closed loop of the paper: the true reduced plant (eqs 7 and 25) under the
+/// sliding-mode controller, evaluated at every stage.
+pub(crate) struct ClosedLoop<'a> {
+    pub(crate) plant: Plant,
+    pub(crate) ctrl: Controller,
+    /// `ctrl.switching.law()`, made once per run.
+    pub(crate) law: SwitchingLaw,
+    pub(crate) reference: &'a Reference,
+    pub(crate) disturbance: &'a Profile,
+    pub(crate) evals: u64,
+    pub(crate) last: Aux,
+}
+
+impl System<4> for ClosedLoop<'_> {
+    #[inline(always)]
+    fn rhs(&mut self, t: f64, x: &X) -> X {
+        self.evals += 1;
+        let (sin_phi, cos_phi) = x[0].sin_cos();
+        let r = self.reference.eval(t);
+        let tau_d = self.disturbance.eval(t);
+        let u = self
+            .ctrl
+            .control_with(self.law, [x[0], x[1], x[2], x[3]], sin_phi, cos_phi, &r);
+        self.last = Aux {
+            phi_d: r[0],
+            tau_d,
+            u,
+        };
+        self.plant.derivative(x, sin_phi, cos_phi, tau_d, u.u_eq)
+    }
+}
+
+impl Loop<4> for ClosedLoop<'_> {
+    fn aux(&self) -> &Aux {
+        &self.last
+    }
+    fn evals_mut(&mut self) -> &mut u64 {
+        &mut self.evals
+    }
+    fn initial(sc: &Scenario) -> X {
+        X::from(sc.initial_state)
+    }
+}
+
+/// The continuous cascaded PID: the plant's four states and the error integral `I` (rad s).
+pub(crate) struct PidLoop<'a> {
+    pub(crate) plant: Plant,
+    pub(crate) pid: Pid,
+    pub(crate) reference: &'a Reference,
+    pub(crate) disturbance: &'a Profile,
+    pub(crate) evals: u64,
+    pub(crate) last: Aux,
+}
+
+impl System<5> for PidLoop<'_> {
+    #[inline(always)]
+    fn rhs(&mut self, t: f64, x: &State<5>) -> State<5> {
+        self.evals += 1;
+        let r = self.reference.eval(t);
+        let tau_d = self.disturbance.eval(t);
+        let u = self.pid.output([x[0], x[1], x[2], x[3]], &r, x[4]);
+        self.last = Aux {
+            phi_d: r[0],
+            tau_d,
+            u,
+        };
+        let j = joint(x);
+        let (sin_phi, cos_phi) = x[0].sin_cos();
+        let f = self.plant.derivative(&j, sin_phi, cos_phi, tau_d, u.u_eq);
+        State::<5>::new(f[0], f[1], f[2], f[3], self.pid.integral_rate(x[4], u.e1))
+    }
+}
+
+impl Loop<5> for PidLoop<'_> {
+    fn aux(&self) -> &Aux {
+        &self.last
+    }
+    fn evals_mut(&mut self) -> &mut u64 {
+        &mut self.evals
+    }
+    fn initial(sc: &Scenario) -> State<5> {
+        let [a, b, c, d] = sc.initial_state;
+        State::<5>::new(a, b, c, d, 0.0)
+    }
+}
+
+/// The sampled closed loop between two samples: the plant under the held controller output.
+/// Telemetry and metrics see the true error and the held `U_eq`; `s` is the sliding variable
+/// `e2 + c e1` for the sliding-mode law and the rate error `e2` for the PID, both true.
+pub(crate) struct HeldLoop<'a> {
+    pub(crate) plant: Plant,
+    /// The weight of `e1` in the `s` telemetry shows: the sliding-mode law's `c`, or 0.
+    pub(crate) c: f64,
+    pub(crate) reference: &'a Reference,
+    pub(crate) disturbance: &'a Profile,
+    /// The controller's output at the last sample instant.
+    pub(crate) held: ControlOutput,
+    pub(crate) evals: u64,
+    pub(crate) last: Aux,
+}
+
+impl System<4> for HeldLoop<'_> {
+    #[inline(always)]
+    fn rhs(&mut self, t: f64, x: &X) -> X {
+        self.evals += 1;
+        let (sin_phi, cos_phi) = x[0].sin_cos();
+        let r = self.reference.eval(t);
+        let tau_d = self.disturbance.eval(t);
+        let e1 = r[0] - x[0];
+        let s = r[1] - x[1] + self.c * e1;
+        self.last = Aux {
+            phi_d: r[0],
+            tau_d,
+            u: ControlOutput { e1, s, ..self.held },
+        };
+        self.plant
+            .derivative(x, sin_phi, cos_phi, tau_d, self.held.u_eq)
+    }
+}
+
+impl Loop<4> for HeldLoop<'_> {
+    fn aux(&self) -> &Aux {
+        &self.last
+    }
+    fn evals_mut(&mut self) -> &mut u64 {
+        &mut self.evals
+    }
+    fn initial(sc: &Scenario) -> X {
+        X::from(sc.initial_state)
+    }
+}
+
+/// The controller of a sampled run, as it runs on a board: its output from a reading, and its
+/// own state updated once per period.
+pub(crate) enum Digital {
+    /// The sliding-mode law (it has no state of its own).
+    Smc { ctrl: Controller, law: SwitchingLaw },
+    /// The cascaded PID with its error integral, advanced by `T e1` each period (forward Euler,
+    /// with the same conditional anti-windup as the continuous one).
+    Pid { pid: Pid, integral: f64 },
+}
+
+impl Digital {
+    fn update(&mut self, y: [f64; 4], r: &[f64; 5], period_s: f64) -> ControlOutput {
+        match self {
+            Digital::Smc { ctrl, law } => {
+                let (sin_phi, cos_phi) = y[0].sin_cos();
+                ctrl.control_with(*law, y, sin_phi, cos_phi, r)
+            }
+            Digital::Pid { pid, integral } => {
+                let out = pid.output(y, r, *integral);
+                *integral += period_s * pid.integral_rate(*integral, out.e1);
+                out
+            }
+        }
+    }
+}
+
+fn divergence(x: &X, u_eq: f64, lim: &DivergenceLimits) -> Option<String> {
+    if !(x.iter().all(|v| v.is_finite()) && u_eq.is_finite()) {
+        return Some("the state or the control input is no longer finite".into());
+    }
+    let checks = [
+        (x[0], lim.phi_rad, "|phi|", "rad"),
+        (x[1], lim.dphi_rad_s, "|dphi|", "rad/s"),
+        (x[2], lim.delta_m, "|Delta|", "m"),
+        (x[3], lim.ddelta_m_s, "|dDelta|", "m/s"),
+    ];
+    checks
+        .iter()
+        .find(|(v, l, ..)| v.abs() > *l)
+        .map(|(v, l, name, unit)| format!("{name} = {:.4e} {unit} exceeded {l:e} {unit}", v.abs()))
+}
+
+/// Telemetry at the fixed rate: sample `k` is at `k / hz`.
+struct Telemetry {
+    hz: f64,
+    next: u64,
+    last: u64,
+}
+
+impl Telemetry {
+    fn new(hz: f64, duration_s: f64) -> Self {
+        Self {
+            hz,
+            next: 0,
+            last: (duration_s * hz * (1.0 + 1e-12)).floor() as u64,
+        }
+    }
+
+    fn t_next(&self) -> f64 {
+        self.next as f64 / self.hz
+    }
+
+    /// Emit every sample due in `(t0, t1]` (and at `t0` for the very first), interpolating with
+    /// `interp(theta)`.
+    fn emit<const N: usize>(
+        &mut self,
+        sys: &mut impl Loop<N>,
+        obs: &mut dyn Observer,
+        t0: f64,
+        h: f64,
+        interp: impl FnMut(f64) -> State<N>,
+    ) -> u64 {
+        self.emit_until(sys, obs, t0, h, t0 + h + 1e-9 * h, interp)
+    }
+
+    /// Emit every sample due up to `upto` in the step from `t0` of length `h`: a sampled run
+    /// stops short of a sample instant, so that a telemetry sample there shows the new output.
+    fn emit_until<const N: usize>(
+        &mut self,
+        sys: &mut impl Loop<N>,
+        obs: &mut dyn Observer,
+        t0: f64,
+        h: f64,
+        upto: f64,
+        mut interp: impl FnMut(f64) -> State<N>,
+    ) -> u64 {
+        let mut evals = 0;
+        while self.next <= self.last && self.t_next() <= upto {
+            let ts = self.t_next();
+            let theta = if h > 0.0 {
+                ((ts - t0) / h).clamp(0.0, 1.0)
+            } else {
+                0.0
+            };
+            let x = interp(theta);
+            sys.refresh(ts, &x);
+            evals += 1;
+            obs.sample(&sys.aux().sample(ts, &joint(&x)));
+            self.next += 1;
+        }
+        evals
+    }
+}
+
+/// Shared bookkeeping of the run loops.
+struct Run<'s> {
+    sc: &'s Scenario,
+    method: Method,
+    bound: StabilityBound,
+    metrics: MetricsAccumulator,
+    telemetry: Telemetry,
+    steps: u64,
+    telemetry_evals: u64,
+    min_dt: f64,
+    max_dt: f64,
+}
+
+impl<'s> Run<'s> {
+    fn new(sc: &'s Scenario, method: Method, bound: StabilityBound) -> Self {
+        Self {
+            sc,
+            method,
+            bound,
+            metrics: MetricsAccumulator::new(sc.metrics),
+            telemetry: Telemetry::new(sc.telemetry_hz, sc.duration_s),
+            steps: 0,
+            telemetry_evals: 0,
+            min_dt: f64::INFINITY,
+            max_dt: 0.0,
+        }
+    }
+
+    /// Record an accepted step ending at `(t1, x1)`, with `aux` holding `f(t1, x1)`'s extras.
+    /// Returns the status if the run must end here.
+    #[inline]
+    fn accept<const N: usize>(
+        &mut self,
+        aux: &Aux,
+        obs: &mut dyn Observer,
+        t1: f64,
+        x1: &State<N>,
+        h: f64,
+    ) -> Option<Status> {
+        self.steps += 1;
+        self.min_dt = self.min_dt.min(h);
+        self.max_dt = self.max_dt.max(h);
+        let x1 = joint(x1);
+        if let Some(reason) = divergence(&x1, aux.u.u_eq, &self.sc.divergence) {
+            return Some(Status::Diverged { at_s: t1, reason });
+        }
+        self.metrics.push(aux.node(t1, &x1));
+        if self.steps.is_multiple_of(CHECK_EVERY_STEPS) {
+            obs.progress(&Progress {
+                t_s: t1,
+                fraction: t1 / self.sc.duration_s,
+                steps: self.steps,
+            });
+            if obs.cancelled() {
+                return Some(Status::Cancelled { at_s: t1 });
+            }
+        }
+        None
+    }
+
+    fn finish(
+        self,
+        status: Status,
+        end_time_s: f64,
+        dt_s: f64,
+        rejected_steps: u64,
+        rhs_evals: u64,
+        sampling: Option<SampledReport>,
+    ) -> Outcome {
+        Outcome {
+            status,
+            metrics: self.metrics.finish(),
+            stats: SolverStats {
+                method: self.method,
+                dt_s,
+                min_dt_s: if self.steps > 0 { self.min_dt } else { 0.0 },
+                max_dt_s: self.max_dt,
+                stability_bound_s: self.bound.dt_max_s,
+                steps: self.steps,
+                rejected_steps,
+                rhs_evals,
+                telemetry_evals: self.telemetry_evals,
+            },
+            end_time_s,
+            sampling,
+        }
+    }
+
+    /// The first telemetry sample and metrics node at `t = 0`, unless the initial state is
+    /// already out of bounds.
+    fn begin<const N: usize>(
+        &mut self,
+        sys: &mut impl Loop<N>,
+        obs: &mut dyn Observer,
+        x: &State<N>,
+    ) -> Option<Status> {
+        let j = joint(x);
+        if let Some(reason) = divergence(&j, sys.aux().u.u_eq, &self.sc.divergence) {
+            return Some(Status::Diverged { at_s: 0.0, reason });
+        }
+        self.metrics.push(sys.aux().node(0.0, &j));
+        self.telemetry_evals += self.telemetry.emit(sys, obs, 0.0, 0.0, |_| *x);
+        None
+    }
+}
+
+fn start<const N: usize, L: Loop<N>>(sc: &Scenario, sys: &mut L) -> (State<N>, State<N>) {
+    let x = L::initial(sc);
+    let k1 = sys.rhs(0.0, &x);
+    (x, k1)
+}
+
+/// Fixed-step RK4 over the whole run.
+pub(crate) fn run_rk4<const N: usize, L: Loop<N>>(
+    sc: &Scenario,
+    sys: &mut L,
+    obs: &mut dyn Observer,
+    dt: f64,
+    bound: StabilityBound,
+) -> Outcome {
+    let mut run = Run::new(sc, Method::Rk4, bound);
+    let (mut x, mut k1) = start(sc, sys);
+    let n = (sc.duration_s / dt).ceil().max(1.0) as u64;
+    let mut status = Status::Succeeded;
+    let mut t = 0.0;
+    if let Some(s) = run.begin(sys, obs, &x) {
+        status = s;
+    } else {
+        for i in 0..n {
+            // Times from the step index, not by accumulation: no drift over a million steps.
+            let t1 = if i + 1 == n {
+                sc.duration_s
+            } else {
+                (i + 1) as f64 * dt
+            };
+            let h = t1 - t;
+            let x1 = rk4_step(sys, t, &x, &k1, h);
+            let k1_next = sys.rhs(t1, &x1);
+            if let Some(s) = run.accept(sys.aux(), obs, t1, &x1, h) {
+                status = s;
+                t = t1;
+                break;
+            }
+            let (x0, f0) = (x, k1);
+            run.telemetry_evals += run
+                .telemetry
+                .emit(sys, obs, t, h, |th| hermite(&x0, &f0, &x1, &k1_next, h, th));
+            x = x1;
+            k1 = k1_next;
+            t = t1;
+        }
+    }
+    let evals = *sys.evals_mut();
+    run.finish(status, t, dt, 0, evals, None)
+}
+
+/// Adaptive Dormand-Prince 5(4) over the whole run.
+pub(crate) fn run_dopri5<const N: usize, L: Loop<N>>(
+    sc: &Scenario,
+    sys: &mut L,
+    obs: &mut dyn Observer,
+    tolerance: (f64, f64),
+    max_dt: f64,
+    bound: StabilityBound,
+) -> Outcome {
+    let (rtol, atol) = tolerance;
+    let mut run = Run::new(sc, Method::Dopri5, bound);
+    let (mut x, mut k1) = start(sc, sys);
+    let mut t = 0.0;
+    let mut h = (0.5 * bound.dt_max_s).min(max_dt).min(sc.duration_s);
+    let mut rejected = 0u64;
+    let mut just_rejected = false;
+    let mut status = Status::Succeeded;
+    if let Some(s) = run.begin(sys, obs, &x) {
+        status = s;
+    } else {
+        while t < sc.duration_s {
+            if run.steps + rejected >= sc.max_steps {
+                status = Status::StepLimit { at_s: t };
+                break;
+            }
+            let last = t + h >= sc.duration_s * (1.0 - 1e-15);
+            let h_try = if last { sc.duration_s - t } else { h };
+            let st = dopri5_step(sys, t, &x, &k1, h_try);
+            let err = error_norm(&st.err, &x, &st.x1, rtol, atol);
+            if !err.is_finite() || err > 1.0 {
+                rejected += 1;
+                just_rejected = true;
+                h = if err.is_finite() {
+                    next_step_size(h_try, err, true)
+                } else {
+                    0.2 * h_try
+                };
+                if h < 1e-14 * sc.duration_s {
+                    status = Status::Diverged {
+                        at_s: t,
+                        reason: format!("step size fell to {h:.3e} s: the solution is not smooth"),
+                    };
+                    break;
+                }
+                continue;
+            }
+            let t1 = if last { sc.duration_s } else { t + h_try };
+            if let Some(s) = run.accept(sys.aux(), obs, t1, &st.x1, h_try) {
+                status = s;
+                t = t1;
+                break;
+            }
+            let cont = st.cont;
+            run.telemetry_evals += run
+                .telemetry
+                .emit(sys, obs, t, h_try, |th| dopri5_dense(&cont, th));
+            x = st.x1;
+            k1 = st.k7;
+            t = t1;
+            h = next_step_size(h_try, err, just_rejected).min(max_dt);
+            just_rejected = false;
+        }
+    }
+    let evals = *sys.evals_mut();
+    run.finish(status, t, h, rejected, evals, None)
+}
+
+/// How a sampled run integrates the plant between two samples.
+pub(crate) enum Between {
+    /// Fixed RK4 steps of `dt`, a whole number of them per period.
+    Rk4 { dt: f64, bound: StabilityBound },
+    /// Adaptive Dormand-Prince steps, the last one of each period shortened to end on the sample
+    /// instant.
+    Dopri5 {
+        rtol: f64,
+        atol: f64,
+        max_dt: f64,
+        bound: StabilityBound,
+    },
+}
+
+/// The sampled run: at each `t_k = k T` the controller reads the sensors and its output is held
+/// until `t_{k+1}`; the plant is integrated in between with steps that end on `t_{k+1}`.
+pub(crate) fn run_sampled(
+    sc: &Scenario,
+    sampling: &Sampling,
+    sys: &mut HeldLoop<'_>,
+    mut digital: Digital,
+    obs: &mut dyn Observer,
+    plan: Between,
+) -> Outcome {
+    let (method, bound) = match &plan {
+        Between::Rk4 { bound, .. } => (Method::Rk4, *bound),
+        Between::Dopri5 { bound, .. } => (Method::Dopri5, *bound),
+    };
+    let mut sensor = Sensor::new(sampling);
+    let mut run = Run::new(sc, method, bound);
+    let period = sampling.period_s;
+    // `simulate` checked the count.
+    let intervals = (sc.duration_s / period * (1.0 - 1e-12)).ceil().max(1.0) as u64;
+    let mut x = X::from(sc.initial_state);
+    let mut t = 0.0;
+    let mut status = Status::Succeeded;
+    let mut rejected = 0u64;
+    let mut updates = 0u64;
+    let mut h_adaptive = match plan {
+        Between::Rk4 { dt, .. } => dt,
+        Between::Dopri5 { max_dt, bound, .. } => (0.5 * bound.dt_max_s).min(max_dt),
+    };
+    'run: for k in 0..intervals {
+        // The sample instant, from its index: no drift over a million periods.
+        let t_k = k as f64 * period;
+        let t_end = if k + 1 == intervals {
+            sc.duration_s
+        } else {
+            (k + 1) as f64 * period
+        };
+        let y = sensor.read(&x);
+        sys.held = digital.update(y, &sc.reference.eval(t_k), period);
+        updates += 1;
+        // The held output changed: the derivative at the interval's start is a new one.
+        let mut f0 = sys.rhs(t, &x);
+        if k == 0
+            && let Some(s) = run.begin(sys, obs, &x)
+        {
+            status = s;
+            break;
+        }
+        // A telemetry sample at `t_end` itself belongs to the next interval (the new output),
+        // except at the end of the run.
+        let upto = |t1: f64, h: f64| {
+            if t1 == t_end && k + 1 < intervals {
+                t1 - 1e-9 * h
+            } else {
+                t1 + 1e-9 * h
+            }
+        };
+        match plan {
+            Between::Rk4 { dt, .. } => {
+                let m = ((t_end - t_k) / dt * (1.0 - 1e-9)).ceil().max(1.0) as u64;
+                for j in 0..m {
+                    let t1 = if j + 1 == m {
+                        t_end
+                    } else {
+                        t_k + (j + 1) as f64 * dt
+                    };
+                    let h = t1 - t;
+                    let x1 = rk4_step(sys, t, &x, &f0, h);
+                    let f1 = sys.rhs(t1, &x1);
+                    if let Some(s) = run.accept(&sys.last, obs, t1, &x1, h) {
+                        status = s;
+                        t = t1;
+                        break 'run;
+                    }
+                    let (x0, g0) = (x, f0);
+                    run.telemetry_evals +=
+                        run.telemetry.emit_until(sys, obs, t, h, upto(t1, h), |th| {
+                            hermite(&x0, &g0, &x1, &f1, h, th)
+                        });
+                    x = x1;
+                    f0 = f1;
+                    t = t1;
+                }
+            }
+            Between::Dopri5 {
+                rtol, atol, max_dt, ..
+            } => {
+                while t < t_end {
+                    if run.steps + rejected >= sc.max_steps {
+                        status = Status::StepLimit { at_s: t };
+                        break 'run;
+                    }
+                    let last = t + h_adaptive >= t_end - 1e-12 * period;
+                    let h = if last { t_end - t } else { h_adaptive };
+                    let st = dopri5_step(sys, t, &x, &f0, h);
+                    let err = error_norm(&st.err, &x, &st.x1, rtol, atol);
+                    if !err.is_finite() || err > 1.0 {
+                        rejected += 1;
+                        h_adaptive = if err.is_finite() {
+                            next_step_size(h, err, true)
+                        } else {
+                            0.2 * h
+                        };
+                        if h_adaptive < 1e-14 * sc.duration_s {
+                            status = Status::Diverged {
+                                at_s: t,
+                                reason: format!(
+                                    "step size fell to {h_adaptive:.3e} s: the solution is not \
+                                     smooth"
+                                ),
+                            };
+                            break 'run;
+                        }
+                        continue;
+                    }
+                    let t1 = if last { t_end } else { t + h };
+                    if let Some(s) = run.accept(&sys.last, obs, t1, &st.x1, h) {
+                        status = s;
+                        t = t1;
+                        break 'run;
+                    }
+                    let cont = st.cont;
+                    run.telemetry_evals +=
+                        run.telemetry
+                            .emit_until(sys, obs, t, h, upto(t1, h), |th| dopri5_dense(&cont, th));
+                    x = st.x1;
+                    f0 = st.k7;
+                    t = t1;
+                    if !last {
+                        h_adaptive = next_step_size(h, err, false).min(max_dt);
+                    }
+                }
+            }
+        }
+    }
+    let evals = sys.evals;
+    let linearised = sc.linearised();
+    let report = SampledReport {
+        period_s: period,
+        updates,
+        range: linearised.range(),
+        stable_at_period: linearised.stable_at(period),
+    };
+    run.finish(status, t, h_adaptive, rejected, evals, Some(report))
+}
