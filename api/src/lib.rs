@@ -12,6 +12,7 @@
 pub mod bounds;
 mod error;
 mod integer;
+pub mod margin;
 mod result;
 mod scenario;
 mod service;

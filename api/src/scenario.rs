@@ -186,27 +186,23 @@ mod pid {
 
 /// Controller gains (eqs 30, 34, 41, 46); missing ones take the values of the gain `set`.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, ToSchema)]
-#[serde(from = "GainsInput")]
+// `deny_unknown_fields` and `default` describe `GainsInput`, which does the reading; here they
+// tell the OpenAPI document the same.
+#[serde(from = "GainsInput", deny_unknown_fields, default)]
 pub struct GainsSpec {
     /// The named gain set the fields left out take their values from: `paper` (the Fig. 2
     /// gains: c 10, rho 3, k1 1, k2 5, lambda 1) or `digital` (c 100, rho 10, k1 30, k2 300,
     /// lambda 3e-7: a set that works as a 1 kHz digital controller with sensor noise).
-    #[schema(default = "paper")]
     pub set: GainSet,
     /// Sliding-surface slope (1/s).
-    #[schema(required = false)]
     pub c: f64,
     /// Switching gain (rad/s^2).
-    #[schema(required = false)]
     pub rho: f64,
     /// First backstepping gain (1/s).
-    #[schema(required = false)]
     pub k1: f64,
     /// Second backstepping gain (1/s).
-    #[schema(required = false)]
     pub k2: f64,
     /// Lyapunov weight (1 = the paper).
-    #[schema(required = false)]
     pub lambda: f64,
 }
 

@@ -154,6 +154,11 @@ impl Noise {
         }
     }
 
+    /// Scale the noise's RMS by `k` (the same components).
+    pub(crate) fn scale(&mut self, k: f64) {
+        self.amplitude_nm *= k;
+    }
+
     /// Torque at `t_s` (N m).
     #[inline]
     pub fn eval(&self, t_s: f64) -> f64 {

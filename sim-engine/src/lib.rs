@@ -20,6 +20,7 @@ pub mod disturbance;
 pub mod error;
 pub mod integrator;
 pub mod jet;
+pub mod margin;
 mod memo;
 pub mod metrics;
 pub mod params;

@@ -12,6 +12,7 @@
 //! failed (5xx) or refused the token, 4 the server's job ended diverged, failed or cancelled.
 
 mod bench;
+mod margin;
 mod remote;
 mod reproduce;
 mod run;
@@ -60,6 +61,28 @@ enum Command {
         /// Timed repetitions (after one warm-up run); the report gives the median.
         #[arg(long, default_value_t = 5)]
         repeat: u32,
+    },
+    /// Find the largest scale of one disturbance's amplitude that a scenario takes: the run must
+    /// not diverge and its largest error after the transient must stay within the tolerance.
+    /// Prints `{margin, bracket, runs}` as JSON.
+    Margin {
+        /// Scenario JSON file (`-` for standard input).
+        scenario: PathBuf,
+        /// The disturbance to scale: its index in the scenario's `disturbances` (from 0).
+        #[arg(long)]
+        disturbance: usize,
+        /// Largest error after the transient a run may have (rad).
+        #[arg(long)]
+        tolerance_rad: f64,
+        /// Stop when the bracket's ends are within this ratio minus 1.
+        #[arg(long, default_value_t = 0.01)]
+        rel_tol: f64,
+        /// Largest scale tried.
+        #[arg(long, default_value_t = 1000.0)]
+        max_scale: f64,
+        /// Indent the JSON output.
+        #[arg(long)]
+        pretty: bool,
     },
     /// Rerun the paper's Fig. 2 and Fig. 3, write PNG and SVG plots and a Markdown report.
     Reproduce {
@@ -250,7 +273,10 @@ fn remote_command(server: &str, token: Option<String>, command: Command) -> Resu
             },
             *json,
         ),
-        Command::Run { .. } | Command::Bench { .. } | Command::Reproduce { .. } => {
+        Command::Run { .. }
+        | Command::Bench { .. }
+        | Command::Margin { .. }
+        | Command::Reproduce { .. } => {
             return Err(CliError::Other("not a server command".into()));
         }
     };
@@ -273,6 +299,23 @@ fn main() -> ExitCode {
         ),
         Command::Bench { scenario, repeat } => bench::bench(scenario.as_deref(), repeat),
         Command::Reproduce { out } => reproduce::reproduce(&out),
+        Command::Margin {
+            scenario,
+            disturbance,
+            tolerance_rad,
+            rel_tol,
+            max_scale,
+            pretty,
+        } => margin::margin(
+            &scenario,
+            seasim_api::margin::MarginSpec {
+                disturbance,
+                tolerance_rad,
+                rel_tol,
+                max_scale,
+            },
+            pretty,
+        ),
         command => remote_command(&cli.server, cli.token, command),
     };
     match res {

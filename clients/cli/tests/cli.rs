@@ -351,3 +351,91 @@ fn rrd_recording_is_written_next_to_an_unchanged_result() {
     let bad = seasim(&["run", &scenario, "--rrd", "/no/such/dir/run.rrd"]);
     assert_exit(&bad, 1);
 }
+
+/// A 1 kHz digital controller (the `digital` gain set) under heel strikes of 1 N m.
+const HEEL_STRIKES: &str = r#"{"gains": {"set": "digital"}, "duration_s": 3,
+    "sampling": {"period_s": 0.001},
+    "disturbances": [{"kind": "periodic", "shape": "half_sine", "torque_nm": 1.0,
+                      "start_s": 0.3, "width_s": 0.03}]}"#;
+
+#[test]
+fn margin_brackets_the_largest_scale_and_runs_confirm_it() {
+    let dir = tempfile::tempdir().unwrap();
+    let file = write_file(dir.path(), "heel.json", HEEL_STRIKES);
+    let v = json_out(&seasim(&[
+        "margin",
+        &file,
+        "--disturbance",
+        "0",
+        "--tolerance-rad",
+        "0.02",
+    ]));
+    let margin = v["margin"].as_f64().unwrap();
+    let lo = v["bracket"][0].as_f64().unwrap();
+    let hi = v["bracket"][1].as_f64().unwrap();
+    assert_eq!(margin, lo);
+    assert!(lo > 0.0 && hi > lo && hi <= lo * 1.01, "{v}");
+    let runs = v["runs"].as_array().unwrap();
+    assert_eq!(runs[0]["scale"], 0.0);
+    assert!(
+        runs.iter()
+            .all(|r| r["passed"].is_boolean() && r["status"].is_string())
+    );
+    // `seasim run` at both ends of the bracket agrees with it.
+    let at = |scale: f64| {
+        let mut sc: Value = serde_json::from_str(HEEL_STRIKES).unwrap();
+        sc["disturbances"][0]["torque_nm"] = scale.into();
+        let out = json_out(&seasim_stdin(&["run", "-"], &sc.to_string()));
+        out["status"] == "succeeded"
+            && out["metrics"]["max_abs_error_after_transient_rad"]
+                .as_f64()
+                .unwrap()
+                <= 0.02
+    };
+    assert!(at(lo));
+    assert!(!at(hi));
+}
+
+#[test]
+fn margin_refuses_bad_options_naming_them() {
+    let dir = tempfile::tempdir().unwrap();
+    let file = write_file(dir.path(), "heel.json", HEEL_STRIKES);
+    for (args, needle) in [
+        (
+            vec!["--disturbance", "2", "--tolerance-rad", "0.02"],
+            "--disturbance",
+        ),
+        (
+            vec!["--disturbance", "0", "--tolerance-rad=-1"],
+            "--tolerance-rad",
+        ),
+        (
+            vec![
+                "--disturbance",
+                "0",
+                "--tolerance-rad",
+                "0.02",
+                "--rel-tol",
+                "0",
+            ],
+            "--rel-tol",
+        ),
+        (
+            vec![
+                "--disturbance",
+                "0",
+                "--tolerance-rad",
+                "0.02",
+                "--max-scale",
+                "0.5",
+            ],
+            "--max-scale",
+        ),
+    ] {
+        let mut all = vec!["margin", file.as_str()];
+        all.extend(args);
+        let out = seasim(&all);
+        assert_exit(&out, 2);
+        assert!(text(&out.stderr).contains(needle), "{}", text(&out.stderr));
+    }
+}
