@@ -287,7 +287,7 @@ section!(
 );
 
 /// Every section.
-pub const SECTIONS: [&Section; 22] = [
+pub const SECTIONS: [&Section; 23] = [
     &TOP,
     &GAINS,
     &SWITCHING_SAT,
@@ -310,8 +310,25 @@ pub const SECTIONS: [&Section; 22] = [
     &SAMPLING,
     &SENSOR_NOISE,
     &CONTROLLER_PID,
+    &MOTOR,
 ];
 
+section!(
+    MOTOR,
+    "MotorSpec",
+    None,
+    [
+        ("r_ohm", Bound::open(0.0, 1e3)),
+        ("l_h", Bound::open(0.0, 1.0)),
+        ("k_t", Bound::open(0.0, 100.0)),
+        ("k_emf", Bound::open(0.0, 100.0)),
+        ("b_m", Bound::closed(0.0, 10.0)),
+        ("j_eq", Bound::open(0.0, 10.0)),
+        ("n_rad_m", Bound::open(0.0, 1e6)),
+        ("eta", Bound::open(0.0, 1.0)),
+        ("v_max", Bound::open(0.0, 1e4)),
+    ]
+);
 section!(
     CONTROLLER_PID,
     "ControllerSpec",

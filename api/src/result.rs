@@ -80,6 +80,18 @@ pub struct MetricsReport {
     pub total_variation_u_eq_m_s2: f64,
     /// Length of the window (s).
     pub window_s: f64,
+    /// Largest `|V_in|` over the run (V); on the electromechanical plant only.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub peak_abs_v_in_v: Option<f64>,
+    /// RMS of `V_in` over the window (V); on the electromechanical plant only.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub rms_v_in_v: Option<f64>,
+    /// Largest `|I|` over the run (A); on the electromechanical plant only.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub peak_abs_current_a: Option<f64>,
+    /// RMS of the current over the window (A); on the electromechanical plant only.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub rms_current_a: Option<f64>,
     /// Integrator steps taken (accepted).
     pub steps: u64,
     /// Right-hand-side evaluations by the integrator.
@@ -223,6 +235,10 @@ impl RunResult {
                 rms_u_eq_m_s2: m.rms_u_eq_m_s2,
                 total_variation_u_eq_m_s2: m.total_variation_u_eq_m_s2,
                 window_s: m.window_s,
+                peak_abs_v_in_v: m.motor.map(|x| x.peak_abs_v_in_v),
+                rms_v_in_v: m.motor.map(|x| x.rms_v_in_v),
+                peak_abs_current_a: m.motor.map(|x| x.peak_abs_current_a),
+                rms_current_a: m.motor.map(|x| x.rms_current_a),
                 steps: st.steps,
                 rhs_evals: st.rhs_evals,
             },

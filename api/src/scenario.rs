@@ -3,6 +3,7 @@
 use crate::FieldError;
 use crate::bounds::{self, Bound, Section};
 use serde::{Deserialize, Serialize};
+use sim_engine::plant::MotorParams;
 use sim_engine::sampling::{Sampling, SensorNoise};
 use sim_engine::{
     Disturbance, FourierFit, Gains, Law, MetricsConfig, Noise, PidGains, PlantParams, Profile,
@@ -243,16 +244,27 @@ impl GainSet {
     }
 }
 
-/// [`GainsSpec`] as written: the set and the gains given.
+/// [`GainsSpec`] as written: the set and the gains given (a gain given must be a number: `null`
+/// is refused, as the document's `number` says).
 #[derive(Default, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 struct GainsInput {
     set: GainSet,
+    #[serde(deserialize_with = "number")]
     c: Option<f64>,
+    #[serde(deserialize_with = "number")]
     rho: Option<f64>,
+    #[serde(deserialize_with = "number")]
     k1: Option<f64>,
+    #[serde(deserialize_with = "number")]
     k2: Option<f64>,
+    #[serde(deserialize_with = "number")]
     lambda: Option<f64>,
+}
+
+/// A field that, when present, holds a number.
+fn number<'de, D: serde::Deserializer<'de>>(d: D) -> Result<Option<f64>, D::Error> {
+    f64::deserialize(d).map(Some)
 }
 
 impl From<GainsInput> for GainsSpec {
@@ -463,6 +475,74 @@ pub struct ParamsSpec {
     pub d5: f64,
     /// Gravitational acceleration (m/s^2).
     pub g: f64,
+    /// `reduced` (eq. 25, the paper's; default) or `electromechanical` (MODEL.md 5: the DC motor,
+    /// ball screw and nut behind the spring, with `motor`). Only `plant` may be
+    /// electromechanical: the controller's nominal model is the reduced plant.
+    #[serde(skip_serializing_if = "PlantKind::is_reduced")]
+    pub kind: PlantKind,
+    /// The motor and drive of the electromechanical plant; missing fields take the paper's
+    /// identification.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub motor: Option<MotorSpec>,
+}
+
+/// Which plant model.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, ToSchema)]
+#[serde(rename_all = "snake_case")]
+pub enum PlantKind {
+    /// The paper's reduced plant (eqs 7 and 25).
+    #[default]
+    Reduced,
+    /// The link, spring, ball screw and DC motor (MODEL.md section 5).
+    Electromechanical,
+}
+
+impl PlantKind {
+    fn is_reduced(&self) -> bool {
+        *self == PlantKind::Reduced
+    }
+}
+
+/// The SEA's DC motor and drive (MODEL.md section 5); defaults: the paper's identification.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields, default)]
+pub struct MotorSpec {
+    /// Armature resistance (ohm), default 5.56.
+    pub r_ohm: f64,
+    /// Armature inductance (H), default 4.6e-3.
+    pub l_h: f64,
+    /// Torque constant (N m/A), default 0.202.
+    pub k_t: f64,
+    /// Back-EMF constant (V s/rad), default 0.202.
+    pub k_emf: f64,
+    /// Motor viscous friction (N m s/rad), default 16.5e-5.
+    pub b_m: f64,
+    /// Equivalent inertia at the motor (kg m^2), default 1.574e-4.
+    pub j_eq: f64,
+    /// Drive ratio `2 pi n / l` (motor rad per m of nut travel), default 1308.
+    pub n_rad_m: f64,
+    /// Gear and screw efficiency, default 1.
+    pub eta: f64,
+    /// Supply limit (V): the input voltage is clipped to `+-v_max`; left out: no limit.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub v_max: Option<f64>,
+}
+
+impl Default for MotorSpec {
+    fn default() -> Self {
+        let m = MotorParams::default();
+        Self {
+            r_ohm: m.r_ohm,
+            l_h: m.l_h,
+            k_t: m.k_t,
+            k_emf: m.k_emf,
+            b_m: m.b_m,
+            j_eq: m.j_eq,
+            n_rad_m: m.n_rad_m,
+            eta: m.eta,
+            v_max: m.v_max,
+        }
+    }
 }
 
 impl Default for ParamsSpec {
@@ -479,6 +559,8 @@ impl Default for ParamsSpec {
             d4: p.d4,
             d5: p.d5,
             g: p.g,
+            kind: PlantKind::Reduced,
+            motor: None,
         }
     }
 }
@@ -817,7 +899,9 @@ impl ScenarioSpec {
         };
 
         let plant = self.plant.compile("plant")?;
+        let motor = self.plant.compile_motor("plant")?;
         let nominal = self.nominal.compile("nominal")?;
+        self.nominal.compile_motor("nominal")?;
         let is = Check {
             path: "initial_state",
         };
@@ -885,6 +969,7 @@ impl ScenarioSpec {
             max_steps: limits.max_steps,
             sampling,
             law,
+            motor,
             ..Scenario::default()
         };
         scenario.check()?;
@@ -1122,5 +1207,38 @@ impl ParamsSpec {
             ));
         }
         Ok(p)
+    }
+
+    /// The motor of an electromechanical plant (`None` for the reduced one).
+    fn compile_motor(&self, path: &str) -> Result<Option<MotorParams>, FieldError> {
+        match (self.kind, &self.motor) {
+            (PlantKind::Reduced, None) => Ok(None),
+            (PlantKind::Reduced, Some(_)) => Err(FieldError::new(
+                format!("{path}.motor"),
+                "is only for a plant of kind `electromechanical`",
+            )),
+            (PlantKind::Electromechanical, _) if path == "nominal" => Err(FieldError::new(
+                "nominal.kind",
+                "the controller's nominal model is the reduced plant; only `plant` may be \
+                 electromechanical",
+            )),
+            (PlantKind::Electromechanical, motor) => {
+                let m = motor.unwrap_or_default();
+                let path = format!("{path}.motor");
+                let c = Check { path: &path };
+                let b = &bounds::MOTOR;
+                Ok(Some(MotorParams {
+                    r_ohm: c.field(b, "r_ohm", m.r_ohm)?,
+                    l_h: c.field(b, "l_h", m.l_h)?,
+                    k_t: c.field(b, "k_t", m.k_t)?,
+                    k_emf: c.field(b, "k_emf", m.k_emf)?,
+                    b_m: c.field(b, "b_m", m.b_m)?,
+                    j_eq: c.field(b, "j_eq", m.j_eq)?,
+                    n_rad_m: c.field(b, "n_rad_m", m.n_rad_m)?,
+                    eta: c.field(b, "eta", m.eta)?,
+                    v_max: m.v_max.map(|v| c.field(b, "v_max", v)).transpose()?,
+                }))
+            }
+        }
     }
 }

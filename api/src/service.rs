@@ -352,6 +352,12 @@ pub struct SampleMsg {
     pub s: f64,
     /// Disturbance (N m).
     pub tau_d: f64,
+    /// Motor input voltage (V), on the electromechanical plant.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub v_in_v: Option<f64>,
+    /// Armature current (A), on the electromechanical plant.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub current_a: Option<f64>,
 }
 
 impl From<&Sample> for SampleMsg {
@@ -367,6 +373,8 @@ impl From<&Sample> for SampleMsg {
             u_eq: s.u_eq,
             s: s.s,
             tau_d: s.tau_d,
+            v_in_v: s.motor.map(|m| m.v_in),
+            current_a: s.motor.map(|m| m.current_a),
         }
     }
 }

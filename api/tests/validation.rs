@@ -1638,10 +1638,11 @@ fn the_digital_gain_set_fills_the_gains_left_out() {
         "unknown variant `fast`",
     );
     assert_parse_err(r#"{"gains": {"set": 1}}"#, "gains.set", "invalid type");
+    assert_parse_err(r#"{"gains": {"kp": 1}}"#, "gains.kp", "unknown field");
     assert_parse_err(
-        r#"{"gains": {"c": null, "kp": 1}}"#,
-        "gains.kp",
-        "unknown field",
+        r#"{"gains": {"lambda": null}}"#,
+        "gains.lambda",
+        "invalid type: null",
     );
     // A gain given is checked whatever the set.
     assert_compile_err(
@@ -1750,6 +1751,91 @@ fn bad_controller_input_is_refused_with_its_field() {
             r#"{"controller": {"kind": "pid", "kp": "5"}}"#,
             "controller",
             "invalid type: string \"5\"",
+        ),
+    ] {
+        let e = match parse_scenario(json) {
+            Err(e) => e,
+            Ok(spec) => compile_err(&spec),
+        };
+        assert_field(&e, field, reason, json);
+    }
+}
+
+#[test]
+fn the_electromechanical_plant_compiles_with_its_motor() {
+    assert_eq!(compile_json("{}").motor, None);
+    let em = compile_json(r#"{"plant": {"kind": "electromechanical"}}"#);
+    assert_eq!(em.motor, Some(sim_engine::plant::MotorParams::default()));
+    let tuned = compile_json(
+        r#"{"plant": {"kind": "electromechanical", "m": 2.4, "motor": {"l_h": 1e-4, "v_max": 24}}}"#,
+    );
+    let m = tuned.motor.unwrap();
+    assert_eq!((m.l_h, m.v_max, m.r_ohm), (1e-4, Some(24.0), 5.56));
+    assert_eq!(tuned.plant.m, 2.4);
+    // Round trip; the reduced plant writes neither field.
+    let spec = parse_scenario(r#"{"plant": {"kind": "electromechanical", "motor": {"eta": 0.9}}}"#)
+        .unwrap();
+    let text = serde_json::to_string(&spec).unwrap();
+    assert_eq!(parse_scenario(&text).unwrap(), spec);
+    let plain = serde_json::to_string(&ScenarioSpec::default()).unwrap();
+    assert!(
+        !plain.contains("kind\":\"reduced") && !plain.contains("motor"),
+        "{plain}"
+    );
+}
+
+#[test]
+fn bad_electromechanical_input_is_refused_with_its_field() {
+    for (json, field, reason) in [
+        (
+            r#"{"plant": {"kind": "hydraulic"}}"#,
+            "plant.kind",
+            "unknown variant `hydraulic`",
+        ),
+        (
+            r#"{"plant": {"motor": {}}}"#,
+            "plant.motor",
+            "only for a plant of kind `electromechanical`",
+        ),
+        (
+            r#"{"nominal": {"kind": "electromechanical"}}"#,
+            "nominal.kind",
+            "nominal model is the reduced plant",
+        ),
+        (
+            r#"{"plant": {"kind": "electromechanical", "motor": {"r_ohm": 0}}}"#,
+            "plant.motor.r_ohm",
+            "must be in (0, 1000]",
+        ),
+        (
+            r#"{"plant": {"kind": "electromechanical", "motor": {"l_h": 2}}}"#,
+            "plant.motor.l_h",
+            "must be in (0, 1]",
+        ),
+        (
+            r#"{"plant": {"kind": "electromechanical", "motor": {"eta": 1.5}}}"#,
+            "plant.motor.eta",
+            "must be in (0, 1]",
+        ),
+        (
+            r#"{"plant": {"kind": "electromechanical", "motor": {"v_max": -12}}}"#,
+            "plant.motor.v_max",
+            "must be in (0, 10000]",
+        ),
+        (
+            r#"{"plant": {"kind": "electromechanical", "motor": {"b_m": -1}}}"#,
+            "plant.motor.b_m",
+            "must be in [0, 10]",
+        ),
+        (
+            r#"{"plant": {"kind": "electromechanical", "motor": {"R": 5}}}"#,
+            "plant.motor.R",
+            "unknown field",
+        ),
+        (
+            r#"{"plant": {"kind": "electromechanical"}, "controller": {"kind": "pid"}}"#,
+            "controller",
+            "digital controller only",
         ),
     ] {
         let e = match parse_scenario(json) {

@@ -233,6 +233,8 @@ mod tests {
             u_eq: -7e6,
             s: 0.5,
             tau_d: 0.0,
+            v_in_v: None,
+            current_a: None,
         })
     }
 

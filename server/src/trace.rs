@@ -65,6 +65,7 @@ pub fn samples(buf: &[u8]) -> Vec<Sample> {
             u_eq: r[7],
             s: r[8],
             tau_d: r[9],
+            motor: None,
         })
         .collect()
 }
@@ -338,6 +339,7 @@ mod tests {
             u_eq: 7e6,
             s: -0.5,
             tau_d: 1.25,
+            motor: None,
         };
         let mut buf = Vec::new();
         push(&mut buf, &s);

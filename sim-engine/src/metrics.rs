@@ -40,6 +40,30 @@ pub struct Node {
     pub delta: f64,
     /// Control input `U_eq` (m/s^2).
     pub u_eq: f64,
+    /// The motor's voltage and current, on the electromechanical plant.
+    pub motor: Option<MotorSample>,
+}
+
+/// The motor's input voltage and armature current at one instant.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct MotorSample {
+    /// `V_in` (V).
+    pub v_in: f64,
+    /// `I` (A).
+    pub current_a: f64,
+}
+
+/// Voltage and current metrics of a run on the electromechanical plant.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct MotorMetrics {
+    /// Largest `|V_in|` over the whole run (V).
+    pub peak_abs_v_in_v: f64,
+    /// RMS of `V_in` over the window (V).
+    pub rms_v_in_v: f64,
+    /// Largest `|I|` over the whole run (A).
+    pub peak_abs_current_a: f64,
+    /// RMS of `I` over the window (A).
+    pub rms_current_a: f64,
 }
 
 /// The metrics of a run. Units are in the names: `_rad`, `_s`, `_m`, `_m_s2` (m/s^2).
@@ -77,6 +101,8 @@ pub struct Metrics {
     pub total_variation_u_eq_m_s2: f64,
     /// Length of the evaluation window (s).
     pub window_s: f64,
+    /// Voltage and current, on the electromechanical plant.
+    pub motor: Option<MotorMetrics>,
 }
 
 /// Accumulates [`Metrics`] from successive nodes. Holds no buffers: constant memory, no allocation.
@@ -98,6 +124,8 @@ pub struct MetricsAccumulator {
     peak_delta: f64,
     peak_u: f64,
     window: f64,
+    /// Peaks of `|V_in|`, `|I|` and the window's integrals of their squares.
+    motor: Option<[f64; 4]>,
 }
 
 impl MetricsAccumulator {
@@ -120,6 +148,7 @@ impl MetricsAccumulator {
             peak_delta: 0.0,
             peak_u: 0.0,
             window: 0.0,
+            motor: None,
         }
     }
 
@@ -130,6 +159,11 @@ impl MetricsAccumulator {
         self.max_abs_e = self.max_abs_e.max(ae);
         self.peak_delta = self.peak_delta.max(n.delta.abs());
         self.peak_u = self.peak_u.max(n.u_eq.abs());
+        if let Some(m) = n.motor {
+            let acc = self.motor.get_or_insert([0.0; 4]);
+            acc[0] = acc[0].max(m.v_in.abs());
+            acc[1] = acc[1].max(m.current_a.abs());
+        }
         if ae > self.cfg.settle_band_rad {
             self.settle = None;
         } else if self.settle.is_none() {
@@ -157,6 +191,11 @@ impl MetricsAccumulator {
                     self.ise += 0.5 * h * (a.e * a.e + n.e * n.e);
                     self.itae += 0.5 * h * (t_abs(&a) + t_abs(&n));
                     self.int_u2 += 0.5 * h * (a.u_eq * a.u_eq + n.u_eq * n.u_eq);
+                    if let (Some(acc), Some(ma), Some(mn)) = (&mut self.motor, a.motor, n.motor) {
+                        acc[2] += 0.5 * h * (ma.v_in * ma.v_in + mn.v_in * mn.v_in);
+                        acc[3] +=
+                            0.5 * h * (ma.current_a * ma.current_a + mn.current_a * mn.current_a);
+                    }
                     self.window += h;
                     if p.t >= tw {
                         self.tv_u += (n.u_eq - p.u_eq).abs();
@@ -197,6 +236,12 @@ impl MetricsAccumulator {
             rms_u_eq_m_s2: rms(self.int_u2),
             total_variation_u_eq_m_s2: self.tv_u,
             window_s: self.window,
+            motor: self.motor.map(|acc| MotorMetrics {
+                peak_abs_v_in_v: acc[0],
+                rms_v_in_v: rms(acc[2]),
+                peak_abs_current_a: acc[1],
+                rms_current_a: rms(acc[3]),
+            }),
         }
     }
 }
@@ -210,6 +255,10 @@ fn lerp(a: &Node, b: &Node, t: f64) -> Node {
         phi_d: l(a.phi_d, b.phi_d),
         delta: l(a.delta, b.delta),
         u_eq: l(a.u_eq, b.u_eq),
+        motor: a.motor.zip(b.motor).map(|(ma, mb)| MotorSample {
+            v_in: l(ma.v_in, mb.v_in),
+            current_a: l(ma.current_a, mb.current_a),
+        }),
     }
 }
 
@@ -243,7 +292,18 @@ mod tests {
             phi_d: 1.0,
             delta: -0.001 * t,
             u_eq: 2.0 * t,
+            motor: Some(MotorSample {
+                v_in: 3.0 * t,
+                current_a: -2.0,
+            }),
         });
+        // The motor's peaks over the run, RMS over the window [1, 4]:
+        // sqrt(int_1^4 9 t^2 dt / 3) = sqrt(63).
+        let motor = m.motor.expect("motor metrics");
+        assert!(close(motor.peak_abs_v_in_v, 12.0, 1e-9));
+        assert!(close(motor.rms_v_in_v, 63f64.sqrt(), 1e-6));
+        assert!(close(motor.peak_abs_current_a, 2.0, 1e-12));
+        assert!(close(motor.rms_current_a, 2.0, 1e-9));
         let (a, b) = (1.0f64, 4.0f64);
         let iae = 0.5 * ((-a).exp() - (-b).exp());
         let ise = 0.125 * ((-2.0 * a).exp() - (-2.0 * b).exp());
@@ -291,7 +351,9 @@ mod tests {
             phi_d: if t < 0.5 { 0.01 } else { 2.0 },
             delta: 0.0,
             u_eq: (std::f64::consts::PI * t).sin(),
+            motor: None,
         });
+        assert!(m.motor.is_none());
         assert!(close(m.overshoot_rad.expect("defined"), 0.4, 1e-9));
         assert!(close(m.overshoot_ratio.expect("defined"), 1.0, 1e-9));
         // Only samples with |phi_d| = 2 count: max |e| there is 0.4 (at t = 1), so ratio 0.2.

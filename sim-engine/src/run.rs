@@ -11,9 +11,9 @@ use crate::disturbance::Profile;
 use crate::integrator::{
     State, System, dopri5_dense, dopri5_step, error_norm, hermite, next_step_size, rk4_step,
 };
-use crate::metrics::{MetricsAccumulator, Node};
+use crate::metrics::{MetricsAccumulator, MotorSample, Node};
 use crate::pid::Pid;
-use crate::plant::{Plant, X};
+use crate::plant::{Drive, Electromechanical, Plant, X, Xe};
 use crate::reference::Reference;
 use crate::sampling::{Sampling, Sensor};
 use crate::sim::{
@@ -28,6 +28,7 @@ pub(crate) struct Aux {
     phi_d: f64,
     tau_d: f64,
     u: ControlOutput,
+    motor: Option<MotorSample>,
 }
 
 impl Aux {
@@ -43,6 +44,7 @@ impl Aux {
             u_eq: self.u.u_eq,
             s: self.u.s,
             tau_d: self.tau_d,
+            motor: self.motor,
         }
     }
 
@@ -53,12 +55,13 @@ impl Aux {
             phi_d: self.phi_d,
             delta: x[2],
             u_eq: self.u.u_eq,
+            motor: self.motor,
         }
     }
 }
 
-/// A right-hand side the run loops drive: a closed loop whose state has `N` components, the
-/// first four of them the plant's `(phi, dphi, Delta, dDelta)`.
+/// A right-hand side the run loops drive: a closed loop whose state has `N` components, which
+/// [`Loop::view`] shows as the reduced plant's `(phi, dphi, Delta, dDelta)`.
 pub(crate) trait Loop<const N: usize>: System<N> {
     /// What the last evaluation computed besides the derivative.
     fn aux(&self) -> &Aux;
@@ -71,13 +74,18 @@ pub(crate) trait Loop<const N: usize>: System<N> {
         *self.evals_mut() = saved;
     }
     /// The initial state of a scenario.
-    fn initial(sc: &Scenario) -> State<N>;
+    fn initial(&self, sc: &Scenario) -> State<N>;
+    /// `(phi, dphi, Delta, dDelta)` of a state: what telemetry, metrics, divergence checks and
+    /// the sensors see.
+    fn view(&self, x: &State<N>) -> X {
+        X::new(x[0], x[1], x[2], x[3])
+    }
 }
 
-/// The plant's part of a loop state.
-#[inline(always)]
-fn joint<const N: usize>(x: &State<N>) -> X {
-    X::new(x[0], x[1], x[2], x[3])
+/// A sampled loop: the plant under an output held between samples.
+pub(crate) trait Held<const N: usize>: Loop<N> {
+    /// Hold the controller's output `out`, computed from the reading `y`.
+    fn hold(&mut self, out: ControlOutput, y: [f64; 4]);
 }
 
 /// The continuous closed loop of the paper: the true reduced plant (eqs 7 and 25) under the
@@ -107,6 +115,7 @@ impl System<4> for ClosedLoop<'_> {
             phi_d: r[0],
             tau_d,
             u,
+            motor: None,
         };
         self.plant.derivative(x, sin_phi, cos_phi, tau_d, u.u_eq)
     }
@@ -119,7 +128,7 @@ impl Loop<4> for ClosedLoop<'_> {
     fn evals_mut(&mut self) -> &mut u64 {
         &mut self.evals
     }
-    fn initial(sc: &Scenario) -> X {
+    fn initial(&self, sc: &Scenario) -> X {
         X::from(sc.initial_state)
     }
 }
@@ -145,8 +154,9 @@ impl System<5> for PidLoop<'_> {
             phi_d: r[0],
             tau_d,
             u,
+            motor: None,
         };
-        let j = joint(x);
+        let j = self.view(x);
         let (sin_phi, cos_phi) = x[0].sin_cos();
         let f = self.plant.derivative(&j, sin_phi, cos_phi, tau_d, u.u_eq);
         State::<5>::new(f[0], f[1], f[2], f[3], self.pid.integral_rate(x[4], u.e1))
@@ -160,7 +170,7 @@ impl Loop<5> for PidLoop<'_> {
     fn evals_mut(&mut self) -> &mut u64 {
         &mut self.evals
     }
-    fn initial(sc: &Scenario) -> State<5> {
+    fn initial(&self, sc: &Scenario) -> State<5> {
         let [a, b, c, d] = sc.initial_state;
         State::<5>::new(a, b, c, d, 0.0)
     }
@@ -194,9 +204,126 @@ impl System<4> for HeldLoop<'_> {
             phi_d: r[0],
             tau_d,
             u: ControlOutput { e1, s, ..self.held },
+            motor: None,
         };
         self.plant
             .derivative(x, sin_phi, cos_phi, tau_d, self.held.u_eq)
+    }
+}
+
+impl Held<4> for HeldLoop<'_> {
+    fn hold(&mut self, out: ControlOutput, _y: [f64; 4]) {
+        self.held = out;
+    }
+}
+
+/// The continuous sliding-mode law on the electromechanical plant: at every stage the
+/// controller reads `(phi, dphi, Delta, dDelta)` and its `U_eq` becomes a voltage.
+pub(crate) struct EmLoop<'a> {
+    pub(crate) plant: Electromechanical,
+    pub(crate) drive: Drive,
+    pub(crate) ctrl: Controller,
+    pub(crate) law: SwitchingLaw,
+    pub(crate) reference: &'a Reference,
+    pub(crate) disturbance: &'a Profile,
+    pub(crate) evals: u64,
+    pub(crate) last: Aux,
+}
+
+impl System<5> for EmLoop<'_> {
+    #[inline(always)]
+    fn rhs(&mut self, t: f64, x: &Xe) -> Xe {
+        self.evals += 1;
+        let j = self.plant.joint(x);
+        let y = [j[0], j[1], j[2], j[3]];
+        let (sin_phi, cos_phi) = j[0].sin_cos();
+        let r = self.reference.eval(t);
+        let tau_d = self.disturbance.eval(t);
+        let u = self.ctrl.control_with(self.law, y, sin_phi, cos_phi, &r);
+        let v_in = self.drive.voltage(y, u.u_eq);
+        self.last = Aux {
+            phi_d: r[0],
+            tau_d,
+            u,
+            motor: Some(MotorSample {
+                v_in,
+                current_a: x[4],
+            }),
+        };
+        self.plant.derivative(x, tau_d, v_in)
+    }
+}
+
+impl Loop<5> for EmLoop<'_> {
+    fn aux(&self) -> &Aux {
+        &self.last
+    }
+    fn evals_mut(&mut self) -> &mut u64 {
+        &mut self.evals
+    }
+    fn initial(&self, sc: &Scenario) -> Xe {
+        self.plant.initial(&X::from(sc.initial_state))
+    }
+    fn view(&self, x: &Xe) -> X {
+        self.plant.joint(x)
+    }
+}
+
+/// The sampled controller on the electromechanical plant: the voltage computed at each sample
+/// from the reading is held (the drive's PWM holds it) until the next.
+pub(crate) struct HeldEmLoop<'a> {
+    pub(crate) plant: Electromechanical,
+    pub(crate) drive: Drive,
+    /// As in [`HeldLoop`].
+    pub(crate) c: f64,
+    pub(crate) reference: &'a Reference,
+    pub(crate) disturbance: &'a Profile,
+    pub(crate) held: ControlOutput,
+    pub(crate) v_held: f64,
+    pub(crate) evals: u64,
+    pub(crate) last: Aux,
+}
+
+impl System<5> for HeldEmLoop<'_> {
+    #[inline(always)]
+    fn rhs(&mut self, t: f64, x: &Xe) -> Xe {
+        self.evals += 1;
+        let r = self.reference.eval(t);
+        let tau_d = self.disturbance.eval(t);
+        let e1 = r[0] - x[0];
+        let s = r[1] - x[1] + self.c * e1;
+        self.last = Aux {
+            phi_d: r[0],
+            tau_d,
+            u: ControlOutput { e1, s, ..self.held },
+            motor: Some(MotorSample {
+                v_in: self.v_held,
+                current_a: x[4],
+            }),
+        };
+        self.plant.derivative(x, tau_d, self.v_held)
+    }
+}
+
+impl Loop<5> for HeldEmLoop<'_> {
+    fn aux(&self) -> &Aux {
+        &self.last
+    }
+    fn evals_mut(&mut self) -> &mut u64 {
+        &mut self.evals
+    }
+    fn initial(&self, sc: &Scenario) -> Xe {
+        self.plant.initial(&X::from(sc.initial_state))
+    }
+    fn view(&self, x: &Xe) -> X {
+        self.plant.joint(x)
+    }
+}
+
+impl Held<5> for HeldEmLoop<'_> {
+    fn hold(&mut self, out: ControlOutput, y: [f64; 4]) {
+        self.held = out;
+        self.v_held = self.drive.voltage(y, out.u_eq);
     }
 }
 
@@ -207,7 +334,7 @@ impl Loop<4> for HeldLoop<'_> {
     fn evals_mut(&mut self) -> &mut u64 {
         &mut self.evals
     }
-    fn initial(sc: &Scenario) -> X {
+    fn initial(&self, sc: &Scenario) -> X {
         X::from(sc.initial_state)
     }
 }
@@ -309,7 +436,7 @@ impl Telemetry {
             let x = interp(theta);
             sys.refresh(ts, &x);
             evals += 1;
-            obs.sample(&sys.aux().sample(ts, &joint(&x)));
+            obs.sample(&sys.aux().sample(ts, &sys.view(&x)));
             self.next += 1;
         }
         evals
@@ -344,21 +471,20 @@ impl<'s> Run<'s> {
         }
     }
 
-    /// Record an accepted step ending at `(t1, x1)`, with `aux` holding `f(t1, x1)`'s extras.
-    /// Returns the status if the run must end here.
+    /// Record an accepted step ending at `(t1, x1)` (the state's view), with `aux` holding
+    /// `f(t1, x1)`'s extras. Returns the status if the run must end here.
     #[inline]
-    fn accept<const N: usize>(
+    fn accept(
         &mut self,
         aux: &Aux,
         obs: &mut dyn Observer,
         t1: f64,
-        x1: &State<N>,
+        x1: X,
         h: f64,
     ) -> Option<Status> {
         self.steps += 1;
         self.min_dt = self.min_dt.min(h);
         self.max_dt = self.max_dt.max(h);
-        let x1 = joint(x1);
         if let Some(reason) = divergence(&x1, aux.u.u_eq, &self.sc.divergence) {
             return Some(Status::Diverged { at_s: t1, reason });
         }
@@ -412,7 +538,7 @@ impl<'s> Run<'s> {
         obs: &mut dyn Observer,
         x: &State<N>,
     ) -> Option<Status> {
-        let j = joint(x);
+        let j = sys.view(x);
         if let Some(reason) = divergence(&j, sys.aux().u.u_eq, &self.sc.divergence) {
             return Some(Status::Diverged { at_s: 0.0, reason });
         }
@@ -423,7 +549,7 @@ impl<'s> Run<'s> {
 }
 
 fn start<const N: usize, L: Loop<N>>(sc: &Scenario, sys: &mut L) -> (State<N>, State<N>) {
-    let x = L::initial(sc);
+    let x = sys.initial(sc);
     let k1 = sys.rhs(0.0, &x);
     (x, k1)
 }
@@ -454,7 +580,7 @@ pub(crate) fn run_rk4<const N: usize, L: Loop<N>>(
             let h = t1 - t;
             let x1 = rk4_step(sys, t, &x, &k1, h);
             let k1_next = sys.rhs(t1, &x1);
-            if let Some(s) = run.accept(sys.aux(), obs, t1, &x1, h) {
+            if let Some(s) = run.accept(sys.aux(), obs, t1, sys.view(&x1), h) {
                 status = s;
                 t = t1;
                 break;
@@ -519,7 +645,7 @@ pub(crate) fn run_dopri5<const N: usize, L: Loop<N>>(
                 continue;
             }
             let t1 = if last { sc.duration_s } else { t + h_try };
-            if let Some(s) = run.accept(sys.aux(), obs, t1, &st.x1, h_try) {
+            if let Some(s) = run.accept(sys.aux(), obs, t1, sys.view(&st.x1), h_try) {
                 status = s;
                 t = t1;
                 break;
@@ -555,10 +681,10 @@ pub(crate) enum Between {
 
 /// The sampled run: at each `t_k = k T` the controller reads the sensors and its output is held
 /// until `t_{k+1}`; the plant is integrated in between with steps that end on `t_{k+1}`.
-pub(crate) fn run_sampled(
+pub(crate) fn run_sampled<const N: usize, L: Held<N>>(
     sc: &Scenario,
     sampling: &Sampling,
-    sys: &mut HeldLoop<'_>,
+    sys: &mut L,
     mut digital: Digital,
     obs: &mut dyn Observer,
     plan: Between,
@@ -572,7 +698,7 @@ pub(crate) fn run_sampled(
     let period = sampling.period_s;
     // `simulate` checked the count.
     let intervals = (sc.duration_s / period * (1.0 - 1e-12)).ceil().max(1.0) as u64;
-    let mut x = X::from(sc.initial_state);
+    let mut x = sys.initial(sc);
     let mut t = 0.0;
     let mut status = Status::Succeeded;
     let mut rejected = 0u64;
@@ -589,8 +715,9 @@ pub(crate) fn run_sampled(
         } else {
             (k + 1) as f64 * period
         };
-        let y = sensor.read(&x);
-        sys.held = digital.update(y, &sc.reference.eval(t_k), period);
+        let y = sensor.read(&sys.view(&x));
+        let out = digital.update(y, &sc.reference.eval(t_k), period);
+        sys.hold(out, y);
         updates += 1;
         // The held output changed: the derivative at the interval's start is a new one.
         let mut f0 = sys.rhs(t, &x);
@@ -621,7 +748,7 @@ pub(crate) fn run_sampled(
                     let h = t1 - t;
                     let x1 = rk4_step(sys, t, &x, &f0, h);
                     let f1 = sys.rhs(t1, &x1);
-                    if let Some(s) = run.accept(&sys.last, obs, t1, &x1, h) {
+                    if let Some(s) = run.accept(sys.aux(), obs, t1, sys.view(&x1), h) {
                         status = s;
                         t = t1;
                         break 'run;
@@ -668,7 +795,7 @@ pub(crate) fn run_sampled(
                         continue;
                     }
                     let t1 = if last { t_end } else { t + h };
-                    if let Some(s) = run.accept(&sys.last, obs, t1, &st.x1, h) {
+                    if let Some(s) = run.accept(sys.aux(), obs, t1, sys.view(&st.x1), h) {
                         status = s;
                         t = t1;
                         break 'run;
@@ -687,7 +814,7 @@ pub(crate) fn run_sampled(
             }
         }
     }
-    let evals = sys.evals;
+    let evals = *sys.evals_mut();
     let linearised = sc.linearised();
     let report = SampledReport {
         period_s: period,

@@ -34,7 +34,7 @@ use crate::controller::{Controller, Switching};
 use crate::pid::Pid;
 use crate::plant::{Plant, STATE_STEPS, X};
 use crate::reference::RefDerivs;
-use crate::stability::{Method, max_stable_step};
+use crate::stability::{Method, max_stable_step, spectral_radius};
 use nalgebra::{Complex, Matrix4, SMatrix, Vector4};
 use rand_chacha::ChaCha8Rng;
 use rand_chacha::rand_core::SeedableRng;
@@ -194,6 +194,11 @@ impl Frozen {
     /// when the sampled loop is stable at period `T`. `+inf` when the eigenvalues cannot be
     /// computed.
     fn growth(&self, t: f64) -> f64 {
+        // A matrix of infinities (an overflowing model) would send the exponential's scaling
+        // and squaring into an endless loop: such a loop is unstable.
+        if !(self.a.iter().chain(self.a_cl.iter()).all(|v| v.is_finite())) {
+            return f64::INFINITY;
+        }
         let n = phi_1(&self.a, t) * self.a_cl;
         if !n.iter().all(|v| v.is_finite()) {
             return f64::INFINITY;
@@ -271,12 +276,7 @@ impl Linearised {
         self.points
             .iter()
             .fold((f64::INFINITY, 0.0), |(dt, mu), p| {
-                let m = p
-                    .a_cl
-                    .complex_eigenvalues()
-                    .iter()
-                    .map(|e| e.norm())
-                    .fold(0.0, f64::max);
+                let m = spectral_radius(&p.a_cl);
                 (dt.min(max_stable_step(method, &p.a_cl)), mu.max(m))
             })
     }

@@ -1,20 +1,23 @@
 //! A scenario in, an outcome out: the closed loop of plant and controller, driven by an integrator
 //! (the loops are in [`crate::run`]), with telemetry going to an [`Observer`] the caller supplies.
 
-use crate::controller::{ControlOutput, Controller, Gains, Switching};
+use crate::controller::{ControlOutput, Controller, Gains, Switching, SwitchingLaw};
 use crate::disturbance::Profile;
 use crate::error::EngineError;
-use crate::metrics::{Metrics, MetricsConfig};
+use crate::metrics::{Metrics, MetricsConfig, MotorSample};
 use crate::params::{Geometry, PlantParams};
 use crate::pid::{Pid, PidGains};
-use crate::plant::Plant;
 pub use crate::plant::X;
+use crate::plant::{Drive, Electromechanical, MotorParams, Plant};
 use crate::reference::Reference;
 use crate::run::{
-    Between, ClosedLoop, Digital, HeldLoop, Loop, PidLoop, run_dopri5, run_rk4, run_sampled,
+    Between, ClosedLoop, Digital, EmLoop, HeldEmLoop, HeldLoop, Loop, PidLoop, run_dopri5, run_rk4,
+    run_sampled,
 };
 use crate::sampling::{Feedback, Linearised, PeriodRange, Sampling};
-use crate::stability::{Method, PHI_MARGIN_RAD, StabilityBound, max_stable_step, stability_bound};
+use crate::stability::{
+    Method, PHI_MARGIN_RAD, StabilityBound, max_stable_step, spectral_radius, stability_bound,
+};
 
 /// How to integrate.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -85,6 +88,9 @@ pub struct Scenario {
     pub duration_s: f64,
     /// The true plant.
     pub plant: PlantParams,
+    /// The motor and drive of the electromechanical plant (MODEL.md section 5); `None`: the
+    /// reduced plant of eq. 25. The controller believes the reduced plant either way.
+    pub motor: Option<MotorParams>,
     /// The controller's nominal model.
     pub nominal: PlantParams,
     /// Which controller runs.
@@ -119,6 +125,7 @@ impl Default for Scenario {
         Self {
             duration_s: 6.0,
             plant: PlantParams::default(),
+            motor: None,
             nominal: PlantParams::default(),
             law: Law::Smc,
             gains: Gains::default(),
@@ -166,7 +173,10 @@ impl Scenario {
         if let Law::Pid(gains) = self.law {
             return self.pid_step(gains);
         }
-        let bound = self.stability_bound(Method::Rk4);
+        let mut bound = self.stability_bound(Method::Rk4);
+        if let Some((dt_max, _)) = self.electrical_mode(Method::Rk4) {
+            bound.dt_max_s = bound.dt_max_s.min(dt_max);
+        }
         if !(bound.dt_max_s > 0.0 && bound.g_max.is_finite()) {
             return Err(EngineError::field(
                 "nominal",
@@ -214,6 +224,9 @@ impl Scenario {
     /// Refuse what [`simulate`] would refuse, without running: an RK4 step above its stability
     /// bound, or more steps than `max_steps`.
     pub fn check(&self) -> Result<(), EngineError> {
+        if self.motor.is_some() && self.sampling.is_none() && matches!(self.law, Law::Pid(_)) {
+            return Err(pid_on_motor_error());
+        }
         match (&self.solver, &self.sampling) {
             (Solver::Rk4 { .. }, _) => self.rk4_step().map(|_| ()),
             (Solver::Dopri5 { .. }, Some(sampling)) => self.sampled_intervals(sampling).map(|_| ()),
@@ -260,12 +273,11 @@ impl Scenario {
             let phi = lo + (hi - lo) * i as f64 / n as f64;
             let a = plant.jacobian(&X::new(phi, 0.0, plant.static_deflection(phi), 0.0));
             dt_max_s = dt_max_s.min(max_stable_step(method, &a));
-            let mu = a
-                .complex_eigenvalues()
-                .iter()
-                .map(|m| m.norm())
-                .fold(0.0, f64::max);
-            mu_max = mu_max.max(mu);
+            mu_max = mu_max.max(spectral_radius(&a));
+        }
+        if let Some((dt_max, rate)) = self.electrical_mode(method) {
+            dt_max_s = dt_max_s.min(dt_max);
+            mu_max = mu_max.max(rate);
         }
         let g_max = self.stability_bound(method).g_max;
         (
@@ -276,6 +288,17 @@ impl Scenario {
             },
             mu_max,
         )
+    }
+
+    /// On the electromechanical plant, the armature's electrical mode `-R / L_m`: the explicit
+    /// step it allows for `method` (s) and its rate (1/s). It is real and, for Table I's motor
+    /// (about 1200 1/s), far faster than the link's modes; with a small inductance it sets the step.
+    pub fn electrical_mode(&self, method: Method) -> Option<(f64, f64)> {
+        self.motor.map(|m| {
+            let rate = m.r_ohm / m.l_h;
+            let a = nalgebra::Matrix4::from_diagonal_element(-rate);
+            (max_stable_step(method, &a), rate)
+        })
     }
 
     /// The cascaded PID of this scenario, with the nominal model.
@@ -416,6 +439,8 @@ pub struct Sample {
     pub s: f64,
     /// Disturbance torque (N m).
     pub tau_d: f64,
+    /// The motor's voltage and current, on the electromechanical plant.
+    pub motor: Option<MotorSample>,
 }
 
 impl Sample {
@@ -580,23 +605,11 @@ pub fn simulate(scenario: &Scenario, obs: &mut dyn Observer) -> Result<Outcome, 
     // Through `black_box`, so that the loop computes with the law's own `eps`, never with the
     // bytes of `scenario.switching` it was made from (see `SwitchingLaw`).
     let law = std::hint::black_box(scenario.switching.law());
+    if let Some(motor) = scenario.motor {
+        return simulate_electromechanical(scenario, Electromechanical::new(plant, motor), obs);
+    }
     if let Some(sampling) = &scenario.sampling {
-        let (digital, c) = match scenario.law {
-            Law::Smc => (
-                Digital::Smc {
-                    ctrl: scenario.controller(),
-                    law,
-                },
-                scenario.gains.c,
-            ),
-            Law::Pid(gains) => (
-                Digital::Pid {
-                    pid: scenario.pid(gains),
-                    integral: 0.0,
-                },
-                0.0,
-            ),
-        };
+        let (digital, c) = digital(scenario, law);
         let mut sys = HeldLoop {
             plant,
             c,
@@ -606,27 +619,7 @@ pub fn simulate(scenario: &Scenario, obs: &mut dyn Observer) -> Result<Outcome, 
             evals: 0,
             last: Default::default(),
         };
-        let plan = match scenario.solver {
-            Solver::Rk4 { .. } => {
-                let (dt, bound) = scenario.sampled_step(sampling)?;
-                Between::Rk4 { dt, bound }
-            }
-            Solver::Dopri5 {
-                rtol,
-                atol,
-                max_dt_s,
-            } => {
-                scenario.sampled_intervals(sampling)?;
-                Between::Dopri5 {
-                    rtol,
-                    atol,
-                    max_dt: max_dt_s
-                        .unwrap_or(1.0 / scenario.telemetry_hz)
-                        .min(sampling.period_s),
-                    bound: scenario.plant_bound(Method::Dopri5).0,
-                }
-            }
-        };
+        let plan = sampled_plan(scenario, sampling)?;
         return Ok(run_sampled(
             scenario, sampling, &mut sys, digital, obs, plan,
         ));
@@ -691,4 +684,107 @@ fn run_continuous<const N: usize, L: Loop<N>>(
             ))
         }
     }
+}
+
+/// The digital controller of a sampled run, and the weight of `e1` in the `s` its telemetry shows.
+fn digital(scenario: &Scenario, law: SwitchingLaw) -> (Digital, f64) {
+    match scenario.law {
+        Law::Smc => (
+            Digital::Smc {
+                ctrl: scenario.controller(),
+                law,
+            },
+            scenario.gains.c,
+        ),
+        Law::Pid(gains) => (
+            Digital::Pid {
+                pid: scenario.pid(gains),
+                integral: 0.0,
+            },
+            0.0,
+        ),
+    }
+}
+
+/// How a sampled run integrates its plant between samples.
+fn sampled_plan(scenario: &Scenario, sampling: &Sampling) -> Result<Between, EngineError> {
+    Ok(match scenario.solver {
+        Solver::Rk4 { .. } => {
+            let (dt, bound) = scenario.sampled_step(sampling)?;
+            Between::Rk4 { dt, bound }
+        }
+        Solver::Dopri5 {
+            rtol,
+            atol,
+            max_dt_s,
+        } => {
+            scenario.sampled_intervals(sampling)?;
+            Between::Dopri5 {
+                rtol,
+                atol,
+                max_dt: max_dt_s
+                    .unwrap_or(1.0 / scenario.telemetry_hz)
+                    .min(sampling.period_s),
+                bound: scenario.plant_bound(Method::Dopri5).0,
+            }
+        }
+    })
+}
+
+/// A run on the electromechanical plant: the sliding-mode law continuous, or either law sampled.
+fn simulate_electromechanical(
+    scenario: &Scenario,
+    plant: Electromechanical,
+    obs: &mut dyn Observer,
+) -> Result<Outcome, EngineError> {
+    let drive = Drive::new(plant.motor, Geometry::new(scenario.nominal));
+    let law = std::hint::black_box(scenario.switching.law());
+    if let Some(sampling) = &scenario.sampling {
+        let (digital, c) = digital(scenario, law);
+        let mut sys = HeldEmLoop {
+            plant,
+            drive,
+            c,
+            reference: &scenario.reference,
+            disturbance: &scenario.disturbance,
+            held: ControlOutput::default(),
+            v_held: 0.0,
+            evals: 0,
+            last: Default::default(),
+        };
+        let plan = sampled_plan(scenario, sampling)?;
+        return Ok(run_sampled(
+            scenario, sampling, &mut sys, digital, obs, plan,
+        ));
+    }
+    if let Law::Pid(_) = scenario.law {
+        return Err(pid_on_motor_error());
+    }
+    let mut sys = EmLoop {
+        plant,
+        drive,
+        ctrl: scenario.controller(),
+        law,
+        reference: &scenario.reference,
+        disturbance: &scenario.disturbance,
+        evals: 0,
+        last: Default::default(),
+    };
+    run_continuous(scenario, &mut sys, obs, || {
+        let mut bound = scenario.stability_bound(Method::Dopri5);
+        if let Some((dt_max, _)) = scenario.electrical_mode(Method::Dopri5) {
+            bound.dt_max_s = bound.dt_max_s.min(dt_max);
+        }
+        bound
+    })
+}
+
+/// The continuous PID on the electromechanical plant is not simulated: its error integral and the
+/// motor's states would make a sixth state the run loops do not have.
+fn pid_on_motor_error() -> EngineError {
+    EngineError::field(
+        "controller",
+        "the PID runs on the electromechanical plant as a digital controller only: give \
+         `sampling`",
+    )
 }

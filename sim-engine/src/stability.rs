@@ -147,6 +147,23 @@ pub fn max_stable_step(method: Method, a: &Matrix4<f64>) -> f64 {
     h_best
 }
 
+/// The largest `|mu|` over the eigenvalues of `a` (1/s); `+inf` when `a` is not finite or its
+/// Schur iteration does not converge (the unbounded one behind `complex_eigenvalues` would never
+/// return on such a matrix).
+pub fn spectral_radius(a: &Matrix4<f64>) -> f64 {
+    if !a.iter().all(|x| x.is_finite()) {
+        return f64::INFINITY;
+    }
+    match nalgebra::Schur::try_new(*a, f64::EPSILON, SCHUR_MAX_ITERATIONS) {
+        Some(schur) => schur
+            .complex_eigenvalues()
+            .iter()
+            .map(|m| m.norm())
+            .fold(0.0, f64::max),
+        None => f64::INFINITY,
+    }
+}
+
 /// Iterations the Schur decomposition of a 4x4 matrix may take (it converges in a few dozen).
 const SCHUR_MAX_ITERATIONS: usize = 10_000;
 

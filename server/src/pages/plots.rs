@@ -328,6 +328,7 @@ mod tests {
             u_eq: 0.0,
             s: 0.0,
             tau_d: 0.0,
+            motor: None,
         }
     }
 
