@@ -447,6 +447,10 @@ impl Sample {
     /// The CSV header matching [`Sample::csv_row`].
     pub const CSV_HEADER: &'static str = "t,phi_d,phi,e,dphi,delta,ddelta,u_eq,s,tau_d";
 
+    /// The columns a run on the electromechanical plant adds after [`Sample::CSV_HEADER`]'s:
+    /// the motor's voltage (V) and current (A).
+    pub const MOTOR_CSV_HEADER: &'static str = "v_in_v,current_a";
+
     /// The sample's fields in CSV column order.
     pub fn fields(&self) -> [f64; 10] {
         [

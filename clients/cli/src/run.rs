@@ -48,8 +48,9 @@ impl<W: Write> Observer for Telemetry<W> {
             return;
         }
         let f = s.fields();
-        let mut line = String::with_capacity(200);
-        for (i, v) in f.iter().enumerate() {
+        let motor = s.motor.map(|m| [m.v_in, m.current_a]);
+        let mut line = String::with_capacity(240);
+        for (i, v) in f.iter().chain(motor.iter().flatten()).enumerate() {
             if i > 0 {
                 line.push(',');
             }
@@ -75,7 +76,12 @@ pub fn run(
         Some(tp) => {
             let file = std::fs::File::create(tp).map_err(|e| CliError::io(tp, e))?;
             let mut w = BufWriter::new(file);
-            writeln!(w, "{}", Sample::CSV_HEADER).map_err(|e| CliError::io(tp, e))?;
+            // A run on the electromechanical plant has the motor's two columns too.
+            let header = match compiled.scenario.motor {
+                Some(_) => format!("{},{}", Sample::CSV_HEADER, Sample::MOTOR_CSV_HEADER),
+                None => Sample::CSV_HEADER.to_string(),
+            };
+            writeln!(w, "{header}").map_err(|e| CliError::io(tp, e))?;
             Some(w)
         }
         None => None,

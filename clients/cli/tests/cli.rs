@@ -439,3 +439,31 @@ fn margin_refuses_bad_options_naming_them() {
         assert!(text(&out.stderr).contains(needle), "{}", text(&out.stderr));
     }
 }
+
+#[test]
+fn a_run_on_the_electromechanical_plant_traces_voltage_and_current() {
+    let dir = tempfile::tempdir().unwrap();
+    let trace = dir.path().join("t.csv");
+    let out = seasim_stdin(
+        &["run", "-", "--trace", trace.to_str().unwrap()],
+        r#"{"gains": {"set": "digital"}, "duration_s": 0.2,
+            "plant": {"kind": "electromechanical", "motor": {"v_max": 24}}}"#,
+    );
+    let v = json_out(&out);
+    assert_eq!(v["status"], "succeeded");
+    let peak = v["metrics"]["peak_abs_v_in_v"].as_f64().unwrap();
+    assert!(peak > 0.0 && peak <= 24.0, "{v}");
+    // RMS values are over the window after the transient (empty here); peaks over the run.
+    assert!(v["metrics"]["peak_abs_current_a"].as_f64().unwrap() > 0.0);
+    let csv = std::fs::read_to_string(&trace).unwrap();
+    let mut lines = csv.lines();
+    assert_eq!(
+        lines.next(),
+        Some("t,phi_d,phi,e,dphi,delta,ddelta,u_eq,s,tau_d,v_in_v,current_a")
+    );
+    let rows: Vec<Vec<f64>> = lines
+        .map(|l| l.split(',').map(|x| x.parse().unwrap()).collect())
+        .collect();
+    assert_eq!(rows.len(), 201);
+    assert!(rows.iter().all(|r| r.len() == 12 && r[10].abs() <= 24.0));
+}
