@@ -272,6 +272,52 @@ fn reproduce_writes_figures_report_and_runs() {
     let (runs, claims) = check_runs_json(&out);
     check_trend_verdicts(&runs, &claims);
     check_report(&out, &claims);
+    check_hardware(&out);
+}
+
+/// The before-hardware section: every configuration on both plants (the continuous PID is not
+/// run on the electromechanical one, the sampled one is), its figure, and verdicts that follow
+/// from the runs: the paper's law diverges when sampled, the digital gain set tracks at 1 kHz and
+/// at its largest tracking period, each margin is a scale the configuration takes.
+fn check_hardware(dir: &Path) {
+    let text = std::fs::read_to_string(dir.join("hardware.json")).expect("hardware.json written");
+    let rows: Vec<Value> = serde_json::from_str(&text).expect("hardware.json parses");
+    assert_eq!(rows.len(), 12, "six configurations on two plants");
+    let row = |controller: &str, plant: &str| {
+        rows.iter()
+            .find(|r| r["controller"] == controller && r["plant"] == plant)
+            .unwrap_or_else(|| panic!("no row {controller} on {plant}"))
+    };
+    for plant in ["reduced", "electromechanical"] {
+        for period in ["100 kHz", "10 kHz", "1 kHz"] {
+            let r = row(&format!("paper's law, {period}"), plant);
+            for case in ["nominal", "mismatch", "heel_strikes"] {
+                assert_eq!(r[case]["status"], "diverged", "{r}");
+            }
+            assert_eq!(r["heel_strike_margin"], 0.0);
+        }
+        let d = row("digital gain set, 1 kHz", plant);
+        for case in ["nominal", "mismatch", "heel_strikes"] {
+            let e = finite(&d[case]["error_after_transient_rad"], case);
+            assert!(e <= 0.02, "{plant} {case}: {e}");
+        }
+        let largest = finite(&d["largest_period_tracking_s"], "largest period");
+        assert!(largest >= 1e-3, "{plant}: {largest}");
+        assert!(finite(&d["heel_strike_margin"], "margin") >= 1.0);
+    }
+    let md = std::fs::read_to_string(dir.join("report.md")).expect("report.md");
+    assert!(md.contains("## Before hardware"));
+    assert_eq!(md.matches("| digital gain set, 1 kHz |").count(), 2);
+    let png = std::fs::read(dir.join("hardware.png")).expect("hardware.png written");
+    assert!(png.starts_with(PNG_SIGNATURE));
+    let svg = std::fs::read_to_string(dir.join("hardware.svg")).expect("hardware.svg written");
+    for label in [
+        "reduced plant",
+        "electromechanical plant",
+        "digital gain set, 1 kHz",
+    ] {
+        assert!(svg.contains(label), "hardware.svg lacks {label:?}");
+    }
 }
 
 #[test]

@@ -4,9 +4,12 @@
 //!   each is simulated;
 //! - [`claims`]: the claims of MODEL.md section 7 and the rules that judge them from the runs;
 //! - [`plots`]: `fig2.{png,svg}` and `fig3.{png,svg}`;
-//! - [`report`]: `report.md` and `runs.json`.
+//! - [`report`]: `report.md` and `runs.json`;
+//! - [`hardware`]: the "before hardware" section (`hardware.{png,svg}`, `hardware.json` and its
+//!   part of `report.md`).
 
 mod claims;
+mod hardware;
 mod plots;
 mod report;
 mod runs;
@@ -28,9 +31,16 @@ pub fn reproduce(out: &Path) -> Result<(), CliError> {
     plots::fig2(out, base)?;
     plots::fig3(out, &runs)?;
 
+    let rows = hardware::rows();
+    plots::hardware(out, &rows)?;
+
     let md_path = out.join("report.md");
-    std::fs::write(&md_path, report::markdown(&runs, &claims))
-        .map_err(|e| CliError::io(&md_path, e))?;
+    let md = report::markdown(&runs, &claims) + &hardware::markdown(&rows);
+    std::fs::write(&md_path, md).map_err(|e| CliError::io(&md_path, e))?;
+    let hw_path = out.join("hardware.json");
+    let hw = serde_json::to_string_pretty(&rows)
+        .map_err(|e| CliError::Other(format!("{}: {e}", hw_path.display())))?;
+    std::fs::write(&hw_path, hw).map_err(|e| CliError::io(&hw_path, e))?;
     let json_path = out.join("runs.json");
     let file = report::RunsFile {
         definitions: report::Definitions::current(),
@@ -51,7 +61,8 @@ pub fn reproduce(out: &Path) -> Result<(), CliError> {
         );
     }
     println!(
-        "wrote fig2.png, fig2.svg, fig3.png, fig3.svg, report.md, runs.json to {}",
+        "wrote fig2.png, fig2.svg, fig3.png, fig3.svg, hardware.png, hardware.svg, report.md, \
+         runs.json, hardware.json to {}",
         out.display()
     );
     Ok(())

@@ -438,3 +438,85 @@ fn draw_fig3<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, runs: &[RunRecor
     }
     Ok(())
 }
+
+const HARDWARE_SIZE: (u32, u32) = (1800, 1000);
+
+/// The before-hardware figure: `|e|` under heel strikes for every configuration that runs to the
+/// end, the reduced plant on the left, the electromechanical on the right.
+pub fn hardware(dir: &Path, rows: &[super::hardware::Row]) -> Result<(), CliError> {
+    render!(dir, "hardware", HARDWARE_SIZE, |root| draw_hardware(
+        root, rows
+    ));
+    Ok(())
+}
+
+fn draw_hardware<DB: DrawingBackend>(
+    root: &DrawingArea<DB, Shift>,
+    rows: &[super::hardware::Row],
+) -> Drawn<DB> {
+    root.fill(&WHITE)?;
+    let body = root.titled(
+        "Before hardware: |e| under heel strikes (1 N m, 30 ms, once per gait cycle)",
+        (FONT, 28),
+    )?;
+    let cells = body.split_evenly((1, 2));
+    for (cell, plant) in cells.iter().zip(["reduced", "electromechanical"]) {
+        let ran: Vec<&super::hardware::Row> = rows
+            .iter()
+            .filter(|r| r.plant == plant && r.heel_strikes.error_after_transient_rad.is_some())
+            .collect();
+        let lo = 1e-6;
+        let hi = ran
+            .iter()
+            .flat_map(|r| r.heel_samples.iter().map(|s| s.e.abs()))
+            .fold(lo * 10.0, f64::max)
+            * 1e2;
+        let t_end = ran
+            .iter()
+            .filter_map(|r| r.heel_samples.last().map(|s| s.t))
+            .fold(1e-3, f64::max);
+        let mut ch = ChartBuilder::on(cell)
+            .caption(format!("{plant} plant"), (FONT, 22))
+            .margin(15)
+            .x_label_area_size(45)
+            .y_label_area_size(70)
+            .build_cartesian_2d(0.0..t_end, (lo..hi).log_scale())?;
+        ch.configure_mesh()
+            .x_desc("t (s)")
+            .y_desc("|e| (rad)")
+            .y_label_formatter(&log_tick)
+            .label_style((FONT, 15))
+            .axis_desc_style((FONT, 17))
+            .draw()?;
+        // One colour per controller, the same in both panels.
+        let controllers: Vec<&str> = rows.iter().fold(Vec::new(), |mut v, r| {
+            if !v.contains(&r.controller) {
+                v.push(r.controller);
+            }
+            v
+        });
+        for r in &ran {
+            let i = controllers
+                .iter()
+                .position(|c| *c == r.controller)
+                .unwrap_or(0);
+            let RGBAColor(red, green, blue, _) = Palette99::pick(i).to_rgba();
+            let colour = RGBColor(red, green, blue);
+            let pts: Vec<(f64, f64)> = r
+                .heel_samples
+                .iter()
+                .map(|s| (s.t, s.e.abs().max(lo)))
+                .collect();
+            ch.draw_series(LineSeries::new(pts, colour.stroke_width(2)))?
+                .label(r.controller)
+                .legend(legend_line(colour, 3));
+        }
+        ch.configure_series_labels()
+            .position(SeriesLabelPosition::UpperRight)
+            .label_font((FONT, 16))
+            .background_style(WHITE.mix(0.9))
+            .border_style(BLACK)
+            .draw()?;
+    }
+    Ok(())
+}
