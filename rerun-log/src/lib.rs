@@ -18,5 +18,7 @@ pub mod live;
 mod recording;
 
 pub use live::{Hub, LiveJob, LiveReport, LiveStreamer, serve_hub};
-pub use recording::{APP_ID, JobMeta, SERIES, Series, log_samples, log_static, write_rrd};
+pub use recording::{
+    APP_ID, JobMeta, MOTOR_SERIES, SERIES, Series, log_samples, log_static, write_rrd,
+};
 pub use rerun;

@@ -79,6 +79,23 @@ pub const SERIES: [Series; 7] = [
     },
 ];
 
+/// The motor's series, logged for runs on the electromechanical plant (their samples carry the
+/// motor's voltage and current).
+pub const MOTOR_SERIES: [Series; 2] = [
+    Series {
+        path: "motor/v_in",
+        name: "V_in (V)",
+        color: [23, 190, 207],
+        get: |s| s.motor.map_or(f64::NAN, |m| m.v_in),
+    },
+    Series {
+        path: "motor/current",
+        name: "I (A)",
+        color: [188, 189, 34],
+        get: |s| s.motor.map_or(f64::NAN, |m| m.current_a),
+    },
+];
+
 /// What identifies a run in the viewer.
 #[derive(Debug, Clone)]
 pub struct JobMeta {
@@ -161,6 +178,17 @@ fn blueprint_msgs() -> Option<&'static (Vec<LogMsg>, BlueprintActivationCommand)
     .as_ref()
 }
 
+/// A series' name, colour and width, static.
+fn log_style(rec: &RecordingStream, s: &Series) -> RecordingStreamResult<()> {
+    rec.log_static(
+        s.path,
+        &SeriesLines::new()
+            .with_names([s.name])
+            .with_colors([s.color])
+            .with_widths([1.5]),
+    )
+}
+
 /// Log the parts that do not change: the scenario, the series' names and colours, the pelvis, and
 /// the blueprint.
 pub fn log_static(rec: &RecordingStream, meta: &JobMeta) -> RecordingStreamResult<()> {
@@ -170,13 +198,7 @@ pub fn log_static(rec: &RecordingStream, meta: &JobMeta) -> RecordingStreamResul
             .with_media_type(rerun::MediaType::markdown()),
     )?;
     for s in &SERIES {
-        rec.log_static(
-            s.path,
-            &SeriesLines::new()
-                .with_names([s.name])
-                .with_colors([s.color])
-                .with_widths([1.5]),
-        )?;
+        log_style(rec, s)?;
     }
     let lk = meta.geometry.linkage(0.0);
     // y up in the data; the 2-D view's y axis points down, so flip y for drawing.
@@ -205,7 +227,17 @@ pub fn log_samples(
         return Ok(());
     }
     let times = || TimeColumn::new_duration_secs(TIMELINE, samples.iter().map(|s| s.t));
-    for s in &SERIES {
+    // A run's samples all carry the motor or none do; its series' names go with the first batch
+    // that has them (static, so logging them again is harmless).
+    let motor: &[Series] = if samples[0].motor.is_some() {
+        &MOTOR_SERIES
+    } else {
+        &[]
+    };
+    for s in motor {
+        log_style(rec, s)?;
+    }
+    for s in SERIES.iter().chain(motor) {
         rec.send_columns(
             s.path,
             [times()],

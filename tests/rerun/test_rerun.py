@@ -3,6 +3,9 @@ missing or vanishing viewer never holds up a job."""
 
 from __future__ import annotations
 
+import csv
+import os
+import subprocess
 import time
 from pathlib import Path
 
@@ -31,8 +34,11 @@ def _seconds(col: pa.Array) -> np.ndarray:
     return np.asarray(col.to_numpy(zero_copy_only=False), dtype=float)
 
 
-def read_series(path: Path, recording_id: str | None = None) -> dict[str, tuple[np.ndarray, np.ndarray]]:
-    """Every scalar series of one recording in an .rrd file: entity -> (t, value), sorted by t."""
+def read_series(
+    path: Path, recording_id: str | None = None, series: dict[str, str] = SERIES
+) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """The scalar series named in `series` of one recording in an .rrd file: entity -> (t, value),
+    sorted by t."""
     reader = RrdReader(path)
     store = None
     if recording_id is not None:
@@ -42,7 +48,7 @@ def read_series(path: Path, recording_id: str | None = None) -> dict[str, tuple[
     parts: dict[str, list[tuple[np.ndarray, np.ndarray]]] = {}
     for chunk in reader.stream(store=store):
         ent = chunk.entity_path
-        if ent not in SERIES or chunk.is_static:
+        if ent not in series or chunk.is_static:
             continue
         rb = chunk.to_record_batch()
         names = rb.schema.names
@@ -164,3 +170,30 @@ def test_a_receiver_that_stops_mid_job_does_not_fail_it(tmp_path, procs):
     procs.append(alone)
     base = alone.wait(alone.submit({"duration_s": 40.0}))["wall_s"]
     assert v["wall_s"] < 2.0 * base + 3.0, f"{v['wall_s']} s vs {base} s without a viewer"
+
+
+MOTOR_SERIES = {"/motor/v_in": "v_in_v", "/motor/current": "current_a"}
+
+
+def test_a_run_on_the_electromechanical_plant_records_voltage_and_current(tmp_path):
+    """`seasim run --rrd --trace` on the electromechanical plant: the recording has the motor's
+    two series, equal to the trace's two extra columns; a reduced-plant run has neither."""
+    cli = Path(os.environ["SEASIM_SERVER_BIN"]).with_name("seasim")
+    scenario = tmp_path / "em.json"
+    scenario.write_text('{"gains": {"set": "digital"}, "duration_s": 0.3, '
+                        '"plant": {"kind": "electromechanical", "motor": {"v_max": 24}}}')
+    rrd, trace = tmp_path / "em.rrd", tmp_path / "em.csv"
+    subprocess.run([cli, "run", scenario, "--rrd", rrd, "--trace", trace], check=True,
+                   capture_output=True, timeout=120)
+    with trace.open() as f:
+        rows = list(csv.DictReader(f))
+    series = read_series(rrd, series=MOTOR_SERIES)
+    assert set(series) == set(MOTOR_SERIES), sorted(series)
+    for ent, col in MOTOR_SERIES.items():
+        t, v = series[ent]
+        np.testing.assert_allclose(t, [float(r["t"]) for r in rows], rtol=0, atol=1e-9)
+        np.testing.assert_array_equal(v, [float(r[col]) for r in rows], err_msg=ent)
+    assert np.max(np.abs(series["/motor/v_in"][1])) <= 24.0
+    reduced = tmp_path / "reduced.rrd"
+    subprocess.run([cli, "run", "--rrd", reduced], check=True, capture_output=True, timeout=120)
+    assert read_series(reduced, series=MOTOR_SERIES) == {}
