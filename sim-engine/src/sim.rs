@@ -162,7 +162,8 @@ impl Scenario {
     }
 
     /// The RK4 step this scenario runs with: the given one, checked against the stability bound, or
-    /// one picked safely under it (80 % of the bound, rounded down to divide the telemetry period).
+    /// one picked safely under it (80 % of the bound, rounded down to divide the telemetry period;
+    /// on the electromechanical plant also within [`STEP_PHASE_ADVANCE`] over the armature's rate).
     ///
     /// A sampled run integrates the plant alone between samples (its input is held), so its step
     /// is bounded by the plant's own modes instead: see [`Scenario::sampled_step`].
@@ -204,7 +205,14 @@ impl Scenario {
             }
             _ => {
                 let period = 1.0 / self.telemetry_hz;
-                let per_sample = (period / (0.8 * bound.dt_max_s)).ceil().max(1.0);
+                // On the electromechanical plant the armature's mode is real: a step near its
+                // bound is stable but misses the current's fast rises, so the step also keeps to
+                // `STEP_PHASE_ADVANCE` over its rate.
+                let wanted = match self.electrical_mode(Method::Rk4) {
+                    Some((_, rate)) => (0.8 * bound.dt_max_s).min(STEP_PHASE_ADVANCE / rate),
+                    None => 0.8 * bound.dt_max_s,
+                };
+                let per_sample = (period / wanted).ceil().max(1.0);
                 period / per_sample
             }
         };

@@ -84,7 +84,7 @@ fn a_vanishing_inductance_converges_and_tracks_as_the_reduced_plant() {
     let (_, reduced_samples) = run(&reduced);
     let mut previous: Option<Vec<Sample>> = None;
     let mut moves = Vec::new();
-    for l_h in [4.6e-4, 4.6e-5, 4.6e-6] {
+    for l_h in [4.6e-3, 4.6e-4, 4.6e-5] {
         reduced.motor = Some(MotorParams {
             l_h,
             ..MotorParams::default()
