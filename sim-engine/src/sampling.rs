@@ -221,11 +221,26 @@ impl Frozen {
     }
 }
 
-/// `phi_1(A T) = (1/T) int_0^T exp(A tau) dtau`, from the exponential of `[[A, I], [0, 0]] T`,
-/// whose upper right block is the integral.
+/// `phi_1(A T) = (1/T) int_0^T exp(A tau) dtau`. For `||A T||_1 <= 1/2` from its series
+/// `sum_k (A T)^k / (k + 1)!` to 14 terms (the remainder is under 1e-17 of the sum); above, from the
+/// exponential of `[[A, I], [0, 0]] T`, whose upper right block is the integral. The series is
+/// several times cheaper than the 8x8 exponential, and the period scan spends most of its periods
+/// below the plant's time scales.
 fn phi_1(a: &Matrix4<f64>, t: f64) -> Matrix4<f64> {
+    let at = a * t;
+    // The 1-norm (largest column sum); NaN compares false and takes the exponential's path.
+    let norm = at.column_iter().map(|c| c.lp_norm(1)).fold(0.0, f64::max);
+    if norm <= 0.5 {
+        let mut term = Matrix4::identity();
+        let mut sum = term;
+        for k in 1..14 {
+            term = term * at / (k + 1) as f64;
+            sum += term;
+        }
+        return sum;
+    }
     let mut big = SMatrix::<f64, 8, 8>::zeros();
-    big.fixed_view_mut::<4, 4>(0, 0).copy_from(&(a * t));
+    big.fixed_view_mut::<4, 4>(0, 0).copy_from(&at);
     for i in 0..4 {
         big[(i, 4 + i)] = t;
     }
@@ -379,7 +394,8 @@ mod tests {
     fn phi_1_is_the_averaged_exponential() {
         let (plant, _) = paper();
         let a = plant.jacobian(&X::new(0.2, 0.0, plant.static_deflection(0.2), 0.0));
-        for t in [1e-9, 1e-6, 1e-3, 0.1] {
+        // Both sides of the switch from the series to the exponential (||A|| is about 3e5 here).
+        for t in [1e-12, 1e-9, 1e-6, 1.6e-6, 1.8e-6, 1e-3, 0.1] {
             let lhs = (a * t).exp();
             let rhs = Matrix4::identity() + a * phi_1(&a, t) * t;
             assert!(
