@@ -1,7 +1,7 @@
 //! Explicit integrators: classic fixed-step RK4 and adaptive Dormand-Prince 5(4) with dense output.
 //!
-//! Both are written as single steps over a [`System`]; the run loop in [`crate::sim`] drives them. The
-//! state is a stack-allocated nalgebra vector, so a step allocates nothing.
+//! Both are written as single steps over a [`System`]; the run loops (the private `run` module)
+//! drive them. The state is a stack-allocated nalgebra vector, so a step allocates nothing.
 
 use nalgebra::SVector;
 

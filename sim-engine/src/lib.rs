@@ -1,8 +1,10 @@
 //! # sim-engine
 //!
 //! The simulation core of seasim: the UXA-90 hip joint driven by a series elastic actuator (the
-//! reduced plant of eqs 1-27) under the backstepping sliding-mode controller of eqs 28-46, exactly as
-//! the project's MODEL.md resolves the paper's geometry, signs and typos.
+//! reduced plant of eqs 1-27, or the electromechanical plant of MODEL.md section 5) under the
+//! backstepping sliding-mode controller of eqs 28-46, exactly as the project's MODEL.md resolves
+//! the paper's geometry, signs and typos, continuous or as a sampled digital controller; or under
+//! a cascaded PID baseline.
 //!
 //! The crate is pure: no I/O, no async, no threads (validation work that repeats, the stability
 //! bound and a reference's range, is memoised by its exact inputs: a hit is what computing gives). A caller builds a [`Scenario`], calls
@@ -11,9 +13,12 @@
 //! [`Metrics`] and the solver's statistics. The same scenario gives bit-identical results.
 //!
 //! Modules follow the concepts: [`params`] (Table I and the derived geometry), [`controller`]
-//! (eqs 28-46 with exact `du_x`, `du_1` via [`jet`]s), [`reference`], [`disturbance`],
+//! (eqs 28-46 with exact `du_x`, `du_1` via [`jet`]s), [`reference`](mod@reference), [`disturbance`],
 //! [`integrator`] (RK4 and Dormand-Prince 5(4)), [`stability`] (the explicit-step bound),
-//! [`metrics`] and [`sim`] (the run loop).
+//! [`plant`] (the reduced and the electromechanical plant, the voltage law), [`pid`] (the
+//! baseline), [`sampling`] (the digital controller and its period's stability range),
+//! [`margin`] (the robustness-margin search), [`metrics`], and [`sim`] (scenario, outcome and
+//! [`simulate`]; the run loops themselves are in the private `run` module).
 
 pub mod controller;
 pub mod disturbance;

@@ -1,5 +1,6 @@
 //! A scenario in, an outcome out: the closed loop of plant and controller, driven by an integrator
-//! (the loops are in [`crate::run`]), with telemetry going to an [`Observer`] the caller supplies.
+//! (the loops are in the private `run` module), with telemetry going to an [`Observer`] the caller
+//! supplies.
 
 use crate::controller::{ControlOutput, Controller, Gains, Switching, SwitchingLaw};
 use crate::disturbance::Profile;
@@ -156,9 +157,8 @@ impl Scenario {
     /// The explicit-step stability bound of this scenario for `method`, over the angles the reference
     /// and the initial state span.
     pub fn stability_bound(&self, method: Method) -> StabilityBound {
-        let (lo, hi) = self.reference.range(self.duration_s);
-        let phi0 = self.initial_state[0];
-        stability_bound(method, &self.controller(), lo.min(phi0), hi.max(phi0))
+        let (lo, hi) = self.phi_span();
+        stability_bound(method, &self.controller(), lo, hi)
     }
 
     /// The RK4 step this scenario runs with: the given one, checked against the stability bound, or
@@ -452,7 +452,7 @@ pub struct Sample {
 }
 
 impl Sample {
-    /// The CSV header matching [`Sample::csv_row`].
+    /// The CSV header matching [`Sample::fields`].
     pub const CSV_HEADER: &'static str = "t,phi_d,phi,e,dphi,delta,ddelta,u_eq,s,tau_d";
 
     /// The columns a run on the electromechanical plant adds after [`Sample::CSV_HEADER`]'s:

@@ -187,7 +187,7 @@ fn g_max_over(ctrl: &Controller, lo: f64, hi: f64) -> f64 {
 /// The stability bound for `ctrl` over joint angles in `[phi_lo, phi_hi]` (rad), widened by
 /// [`PHI_MARGIN_RAD`] on both sides. Computing it takes tens of microseconds (two thousand `g(phi)`
 /// evaluations and a scan of each eigenvalue's stability ray), most of what validating a scenario
-/// costs, so both parts are memoised by their exact inputs (see [`crate::memo`]).
+/// costs, so both parts are memoised by their exact inputs (see the private `memo` module).
 pub fn stability_bound(
     method: Method,
     ctrl: &Controller,
