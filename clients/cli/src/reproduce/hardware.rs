@@ -3,6 +3,7 @@
 //! electromechanical plant, nominal, with plant `B` and `m` 20 % off and under heel strikes; for
 //! each the largest controller period that still tracks and the margin to heel strikes.
 
+use crate::CliError;
 use serde::Serialize;
 use sim_engine::margin::{MarginCriterion, margin};
 use sim_engine::plant::MotorParams;
@@ -158,47 +159,54 @@ fn scenario(c: &Config, motor: Option<MotorParams>, period_s: Option<f64>) -> Sc
     }
 }
 
-fn run(sc: &Scenario) -> Outcome {
-    match simulate(sc, &mut ()) {
-        Ok(out) => out,
-        Err(e) => panic!("the before-hardware scenarios are valid: {e}"),
-    }
+/// A run of one of the section's scenarios; the engine refusing one is a fault of this module,
+/// reported as the command's error.
+fn run_with(sc: &Scenario, obs: &mut dyn sim_engine::Observer) -> Result<Outcome, CliError> {
+    simulate(sc, obs).map_err(|e| CliError::Other(format!("reproduce, before hardware: {e}")))
 }
 
-fn tracks(sc: &Scenario) -> bool {
-    let out = run(sc);
-    out.status == Status::Succeeded && out.metrics.max_abs_error_after_transient_rad <= TRACKS_RAD
+fn run(sc: &Scenario) -> Result<Outcome, CliError> {
+    run_with(sc, &mut ())
+}
+
+fn tracks(sc: &Scenario) -> Result<bool, CliError> {
+    let out = run(sc)?;
+    Ok(out.status == Status::Succeeded
+        && out.metrics.max_abs_error_after_transient_rad <= TRACKS_RAD)
 }
 
 /// The largest period (on the grid, then bisected) at which `c` sampled still tracks.
-fn largest_tracking_period(c: &Config, motor: Option<MotorParams>) -> Option<f64> {
+fn largest_tracking_period(
+    c: &Config,
+    motor: Option<MotorParams>,
+) -> Result<Option<f64>, CliError> {
     let at = |t: f64| tracks(&scenario(c, motor, Some(t)));
     let mut lo = None;
     let mut hi = None;
     for t in PERIOD_GRID_S {
-        if at(t) {
+        if at(t)? {
             lo = Some(t);
         } else {
             hi = Some(t);
             break;
         }
     }
-    let (mut lo, Some(mut hi)) = (lo?, hi) else {
-        return lo;
+    let (Some(mut lo), Some(mut hi)) = (lo, hi) else {
+        return Ok(lo);
     };
     for _ in 0..PERIOD_BISECTIONS {
         let mid = (lo * hi).sqrt();
-        if at(mid) {
+        if at(mid)? {
             lo = mid;
         } else {
             hi = mid;
         }
     }
-    Some(lo)
+    Ok(Some(lo))
 }
 
 /// Every row: each configuration on each plant.
-pub fn rows() -> Vec<Row> {
+pub fn rows() -> Result<Vec<Row>, CliError> {
     let mut rows = Vec::new();
     for c in configs() {
         for (plant, motor) in plants() {
@@ -212,10 +220,7 @@ pub fn rows() -> Vec<Row> {
             let mut heel = base.clone();
             heel.disturbance.parts.push(heel_strike());
             let mut rec = Recorder::default();
-            let heel_out = match simulate(&heel, &mut rec) {
-                Ok(out) => out,
-                Err(e) => panic!("the before-hardware scenarios are valid: {e}"),
-            };
+            let heel_out = run_with(&heel, &mut rec)?;
             let criterion = MarginCriterion {
                 disturbance: 0,
                 tolerance_rad: TRACKS_RAD,
@@ -223,23 +228,23 @@ pub fn rows() -> Vec<Row> {
                 max_scale: 1e3,
             };
             let heel_strike_margin = margin(&heel, criterion, |_| Box::new(()))
-                .map(|m| m.margin)
-                .unwrap_or(0.0);
+                .map_err(|e| CliError::Other(format!("reproduce, before hardware: {e}")))?
+                .margin;
             let sampled = scenario(&c, motor, Some(c.period_s.unwrap_or(1e-3)));
             rows.push(Row {
                 controller: c.name,
                 plant,
-                nominal: Verdict::of(&run(&base)),
-                mismatch: Verdict::of(&run(&mismatch)),
+                nominal: Verdict::of(&run(&base)?),
+                mismatch: Verdict::of(&run(&mismatch)?),
                 heel_strikes: Verdict::of(&heel_out),
-                largest_period_tracking_s: largest_tracking_period(&c, motor),
+                largest_period_tracking_s: largest_tracking_period(&c, motor)?,
                 stable_period_max_s: sampled.linearised().range().max_stable_s,
                 heel_strike_margin,
                 heel_samples: rec.samples,
             });
         }
     }
-    rows
+    Ok(rows)
 }
 
 /// The section of `report.md`.

@@ -31,7 +31,7 @@ pub fn reproduce(out: &Path) -> Result<(), CliError> {
     plots::fig2(out, base)?;
     plots::fig3(out, &runs)?;
 
-    let rows = hardware::rows();
+    let rows = hardware::rows()?;
     plots::hardware(out, &rows)?;
 
     let md_path = out.join("report.md");
