@@ -451,6 +451,26 @@ mod tests {
         assert_eq!(pts[4].spec.gains.rho, 3.0, "others keep the base");
     }
 
+    /// The before-hardware fields sweep as the others do: a controller period over a base that
+    /// has none becomes a sampled controller, and a gain over the digital set overrides that
+    /// set's value only.
+    #[test]
+    fn the_period_and_the_digital_set_sweep() {
+        let s = sweep(json!({
+            "base": {"gains": {"set": "digital"}, "duration_s": 1.0},
+            "axes": [{"path": "sampling.period_s", "values": [1e-3, 4e-3]},
+                     {"path": "gains.k1", "values": [30, 60]}]
+        }));
+        let pts = s.expand(&Limits::default()).expect("expands");
+        assert_eq!(pts.len(), 4);
+        let last = &pts[3].spec;
+        assert_eq!(last.sampling.map(|x| x.period_s), Some(4e-3));
+        assert_eq!((last.gains.k1, last.gains.k2), (60.0, 300.0));
+        let compiled = last.compile().expect("compiles");
+        assert_eq!(compiled.scenario.gains.lambda, 3e-7);
+        assert_eq!(compiled.scenario.sampling.map(|x| x.period_s), Some(4e-3));
+    }
+
     #[test]
     fn identical_points_share_a_key_and_log_ranges_are_geometric() {
         let s = sweep(json!({
