@@ -49,12 +49,8 @@ impl Gains {
     /// and the faster backstepping gains `k1`, `k2` restore the stiffness the smaller coupling
     /// gives up: the deflection follows `u_x` within 1/30 s and its rate `u_1` within 1/300 s. A
     /// steeper surface `c = 100` (errors on it decay in 10 ms) and a larger `rho = 10` keep the
-    /// error small against parameter mismatch and heel strikes. The set was chosen from a grid of
-    /// 162 sets (`lambda` in {3e-8, 1e-7, 3e-7}, `k1`, `k2` in {30, 100, 300}, `c` in
-    /// {10, 30, 100}, `rho` in {3, 10}), each run at 1 kHz with sensor noise nominal, with plant
-    /// `B` and `m` 20 % off and under heel-strike pulses, by the largest error after the
-    /// transient over the three runs. With Table I its sampled loop is stable below a period of
-    /// about 5.9 ms.
+    /// error small against parameter mismatch and heel strikes. With Table I its sampled loop is
+    /// stable below a period of about 5.9 ms.
     pub fn digital() -> Self {
         Self {
             c: 100.0,

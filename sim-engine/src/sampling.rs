@@ -164,6 +164,7 @@ impl Feedback<'_> {
 }
 
 /// The linearised loop at one frozen point.
+#[derive(Debug)]
 struct Frozen {
     a: Matrix4<f64>,
     a_cl: Matrix4<f64>,
@@ -249,18 +250,10 @@ fn phi_1(a: &Matrix4<f64>, t: f64) -> Matrix4<f64> {
 }
 
 /// The sampled loop linearised at angles evenly spread over the reference's range.
+#[derive(Debug)]
 pub struct Linearised {
     points: Vec<Frozen>,
     phi_range_rad: (f64, f64),
-}
-
-impl std::fmt::Debug for Linearised {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("Linearised")
-            .field("points", &self.points.len())
-            .field("phi_range_rad", &self.phi_range_rad)
-            .finish()
-    }
 }
 
 impl Linearised {

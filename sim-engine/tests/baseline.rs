@@ -1,7 +1,9 @@
 //! The cascaded PID baseline: it tracks, its integral removes a constant disturbance within its
 //! anti-windup limit, and it runs as a digital controller.
 
-use sim_engine::sampling::{Sampling, SensorNoise};
+mod common;
+
+use common::{max_abs_error, noise, record as run, sampled};
 use sim_engine::*;
 
 fn pid(sc: Scenario) -> Scenario {
@@ -19,28 +21,8 @@ fn slow_sine() -> Scenario {
     })
 }
 
-fn run(sc: &Scenario) -> (Outcome, Vec<Sample>) {
-    let mut rec = Recorder::default();
-    let out = simulate(sc, &mut rec).expect("runs");
-    (out, rec.samples)
-}
-
-fn noise() -> SensorNoise {
-    SensorNoise {
-        phi_rad: 1e-4,
-        dphi_rad_s: 0.05,
-        delta_m: 1e-6,
-        ddelta_m_s: 1e-3,
-    }
-}
-
-fn digital(mut sc: Scenario, period_s: f64) -> Scenario {
-    sc.sampling = Some(Sampling {
-        period_s,
-        sensor_noise: noise(),
-        seed: 1,
-    });
-    sc
+fn digital(sc: Scenario, period_s: f64) -> Scenario {
+    sampled(sc, period_s, noise(), 1)
 }
 
 /// A 0.2 Hz, 0.2 rad sine: after the first second the PID's error stays under 20 mrad (10 % of
@@ -99,14 +81,7 @@ fn the_pid_period_range_agrees_with_runs() {
         .expect("finite");
     let (out, samples) = run(&digital(base.clone(), 0.8 * edge));
     assert_eq!(out.status, Status::Succeeded);
-    let max_e = |from: f64, to: f64| {
-        samples
-            .iter()
-            .filter(|s| s.t >= from && s.t < to)
-            .map(|s| s.e.abs())
-            .fold(0.0, f64::max)
-    };
-    assert!(max_e(4.0, 6.0) <= 1.5 * max_e(2.0, 4.0));
+    assert!(max_abs_error(&samples, 4.0, 6.0) <= 1.5 * max_abs_error(&samples, 2.0, 4.0));
     let (out, _) = run(&digital(base, 1.1 * edge));
     assert!(
         matches!(out.status, Status::Diverged { .. }),

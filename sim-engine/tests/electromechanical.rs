@@ -2,15 +2,11 @@
 //! response converges as the inductance goes to zero and then tracks as the reduced plant does,
 //! and the voltage law and the supply limit act as documented.
 
-use sim_engine::plant::MotorParams;
-use sim_engine::sampling::{Sampling, SensorNoise};
-use sim_engine::*;
+mod common;
 
-fn run(sc: &Scenario) -> (Outcome, Vec<Sample>) {
-    let mut rec = Recorder::default();
-    let out = simulate(sc, &mut rec).expect("runs");
-    (out, rec.samples)
-}
+use common::{noise, record as run, sampled};
+use sim_engine::plant::MotorParams;
+use sim_engine::*;
 
 fn digital_on_motor(motor: MotorParams) -> Scenario {
     Scenario {
@@ -132,16 +128,7 @@ fn the_papers_law_needs_the_reduced_plant_and_the_digital_set_does_not() {
     assert_eq!(out.status, Status::Succeeded);
     assert!(out.metrics.max_abs_error_after_transient_rad < 5e-3);
     digital.telemetry_hz = 5000.0;
-    digital.sampling = Some(Sampling {
-        period_s: 1e-3,
-        sensor_noise: SensorNoise {
-            phi_rad: 1e-4,
-            dphi_rad_s: 0.05,
-            delta_m: 1e-6,
-            ddelta_m_s: 1e-3,
-        },
-        seed: 1,
-    });
+    let digital = sampled(digital, 1e-3, noise(), 1);
     let (out, samples) = run(&digital);
     assert_eq!(out.status, Status::Succeeded);
     assert!(out.metrics.max_abs_error_after_transient_rad < 5e-3);

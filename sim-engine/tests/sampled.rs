@@ -1,7 +1,10 @@
 //! The sampled (digital) controller: zero-order hold, sensor noise, and the period's stability
 //! range against runs.
 
-use sim_engine::sampling::{Sampling, SensorNoise};
+mod common;
+
+use common::{max_abs_error, noise, record, sampled};
+use sim_engine::sampling::SensorNoise;
 use sim_engine::*;
 
 /// A gain set whose sampled loop has a stability range of about 20 ms (lambda small enough that
@@ -16,30 +19,6 @@ fn digital() -> Scenario {
             lambda: 1e-7,
         },
         ..Scenario::default()
-    }
-}
-
-fn sampled(mut sc: Scenario, period_s: f64, noise: SensorNoise, seed: u64) -> Scenario {
-    sc.sampling = Some(Sampling {
-        period_s,
-        sensor_noise: noise,
-        seed,
-    });
-    sc
-}
-
-fn record(sc: &Scenario) -> (Outcome, Vec<Sample>) {
-    let mut rec = Recorder::default();
-    let out = simulate(sc, &mut rec).expect("runs");
-    (out, rec.samples)
-}
-
-fn noise() -> SensorNoise {
-    SensorNoise {
-        phi_rad: 1e-4,
-        dphi_rad_s: 0.05,
-        delta_m: 1e-6,
-        ddelta_m_s: 1e-3,
     }
 }
 
@@ -110,13 +89,7 @@ fn the_period_range_agrees_with_runs_on_both_sides_of_its_edge() {
             base.gains,
             0.8 * edge
         );
-        let max_e = |from: f64, to: f64| {
-            samples
-                .iter()
-                .filter(|s| s.t >= from && s.t < to)
-                .map(|s| s.e.abs())
-                .fold(0.0, f64::max)
-        };
+        let max_e = |from: f64, to: f64| max_abs_error(&samples, from, to);
         assert!(
             max_e(4.0, 6.0) <= 1.5 * max_e(2.0, 4.0),
             "{:?}: {} then {}",

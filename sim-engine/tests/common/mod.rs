@@ -1,0 +1,43 @@
+//! Helpers shared by the engine's integration tests.
+
+#![allow(dead_code)] // Each test file uses its own subset.
+
+use sim_engine::sampling::{Sampling, SensorNoise};
+use sim_engine::{Outcome, Recorder, Sample, Scenario, simulate};
+
+/// Run `sc`, keeping every telemetry sample.
+pub fn record(sc: &Scenario) -> (Outcome, Vec<Sample>) {
+    let mut rec = Recorder::default();
+    let out = simulate(sc, &mut rec).expect("runs");
+    (out, rec.samples)
+}
+
+/// The sensor noise of the before-hardware runs: a 14-bit joint encoder, the deflection read to a
+/// micrometre.
+pub fn noise() -> SensorNoise {
+    SensorNoise {
+        phi_rad: 1e-4,
+        dphi_rad_s: 0.05,
+        delta_m: 1e-6,
+        ddelta_m_s: 1e-3,
+    }
+}
+
+/// `sc` as a digital controller of `period_s` with `noise` drawn from `seed`.
+pub fn sampled(mut sc: Scenario, period_s: f64, noise: SensorNoise, seed: u64) -> Scenario {
+    sc.sampling = Some(Sampling {
+        period_s,
+        sensor_noise: noise,
+        seed,
+    });
+    sc
+}
+
+/// The largest `|e|` of the samples in `[from, to)` (s).
+pub fn max_abs_error(samples: &[Sample], from: f64, to: f64) -> f64 {
+    samples
+        .iter()
+        .filter(|s| s.t >= from && s.t < to)
+        .map(|s| s.e.abs())
+        .fold(0.0, f64::max)
+}
