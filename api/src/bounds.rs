@@ -287,7 +287,7 @@ section!(
 );
 
 /// Every section.
-pub const SECTIONS: [&Section; 23] = [
+pub const SECTIONS: [&Section; 24] = [
     &TOP,
     &GAINS,
     &SWITCHING_SAT,
@@ -311,7 +311,19 @@ pub const SECTIONS: [&Section; 23] = [
     &SENSOR_NOISE,
     &CONTROLLER_PID,
     &MOTOR,
+    &MARGIN,
 ];
+
+section!(
+    MARGIN,
+    "MarginSpec",
+    None,
+    [
+        ("tolerance_rad", Bound::open(0.0, 10.0)),
+        ("rel_tol", Bound::closed(1e-6, 1.0)),
+        ("max_scale", Bound::closed(1.0, 1e6)),
+    ]
+);
 
 section!(
     MOTOR,
@@ -442,14 +454,22 @@ pub const RANDOM_SEED: Integer = Integer {
     hi: u64::MAX,
 };
 
+/// The disturbance a margin search scales: an index into a scenario's disturbances.
+pub const MARGIN_DISTURBANCE: Integer = Integer {
+    place: place("MarginSpec", None, "disturbance"),
+    lo: 0,
+    hi: DISTURBANCES.max as u64 - 1,
+};
+
 /// Every integer field.
-pub const INTEGERS: [&Integer; 6] = [
+pub const INTEGERS: [&Integer; 7] = [
     &SEED,
     &HARMONICS,
     &NOISE_COMPONENTS,
     &RANGE_NUM,
     &RANDOM_SAMPLES,
     &RANDOM_SEED,
+    &MARGIN_DISTURBANCE,
 ];
 
 /// How many items an array, or how many characters a string, may hold.
@@ -479,6 +499,12 @@ pub const SCENARIO_NAME: Length = Length {
 /// A sweep's name, in characters.
 pub const SWEEP_NAME: Length = Length {
     place: place("SweepSpec", None, "name"),
+    min: 0,
+    max: 200,
+};
+/// A margin search's name, in characters.
+pub const MARGIN_NAME: Length = Length {
+    place: place("MarginRequest", None, "name"),
     min: 0,
     max: 200,
 };
@@ -513,8 +539,9 @@ pub const AXIS_VALUES: Length = Length {
 };
 
 /// Every length.
-pub const LENGTHS: [&Length; 7] = [
+pub const LENGTHS: [&Length; 8] = [
     &SCENARIO_NAME,
+    &MARGIN_NAME,
     &DISTURBANCES,
     &SWEEP_NAME,
     &FIT_VALUES,

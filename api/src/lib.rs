@@ -29,7 +29,8 @@ pub use scenario::{
 };
 pub use service::{
     CancelAnswer, ErrorBody, JobAccepted, JobLinks, JobPage, JobStatus, JobView, LiveMsg,
-    METRIC_KEYS, SampleMsg, SweepAccepted, SweepLinks, SweepPurged, SweepRow, SweepView,
+    METRIC_KEYS, MOTOR_METRIC_KEYS, SampleMsg, SweepAccepted, SweepLinks, SweepPurged, SweepRow,
+    SweepView,
 };
 pub use sweep::{
     Axis, MAX_SWEEP_AXES, MAX_SWEEP_POINTS, RandomSample, Range, SweepMode, SweepPoint, SweepSpec,

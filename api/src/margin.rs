@@ -1,17 +1,24 @@
 //! A robustness-margin search as a client asks for it and gets it back (see
-//! `sim_engine::margin`).
+//! `sim_engine::margin`): run locally by `seasim margin` ([`MarginSpec`] -> [`MarginReport`]),
+//! or on a server, whose `POST /v1/margins` takes a [`MarginRequest`], runs each step of the
+//! search as a job and answers `GET /v1/margins/{id}` with a [`MarginView`].
 
-use crate::FieldError;
-use crate::bounds::Bound;
+use crate::bounds::{self, Bound, MAX_TORQUE_NM};
+use crate::scenario::{Limits, check_name, path_error};
+use crate::sweep::prefix;
+use crate::{DisturbanceSpec, FieldError, JobStatus, ScenarioSpec, parse_scenario};
 use serde::{Deserialize, Serialize};
+use serde_json::Value;
 use sim_engine::margin::{Margin, MarginCriterion, MarginRun};
 use utoipa::ToSchema;
+use uuid::Uuid;
 
 /// Which disturbance to scale and what a run must achieve.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct MarginSpec {
     /// The disturbance of the scenario whose amplitude is scaled (its index in `disturbances`).
+    #[serde(deserialize_with = "crate::integer::usize")]
     pub disturbance: usize,
     /// Largest `max |e|` after the transient a run may have and pass (rad), in `(0, 10]`.
     pub tolerance_rad: f64,
@@ -31,16 +38,13 @@ fn default_max_scale() -> f64 {
     1e3
 }
 
-const TOLERANCE: Bound = Bound::open(0.0, 10.0);
-const REL_TOL: Bound = Bound::closed(1e-6, 1.0);
-const MAX_SCALE: Bound = Bound::closed(1.0, 1e6);
-
 impl MarginSpec {
     /// The engine's criterion, each number checked; `name` gives a field's name in errors (the
     /// CLI names its options, the server its JSON fields). The disturbance's index is checked
     /// against the scenario by the search itself.
     pub fn criterion(&self, name: impl Fn(&str) -> String) -> Result<MarginCriterion, FieldError> {
-        let check = |field: &str, v: f64, b: Bound| {
+        let check = |field: &str, v: f64| {
+            let b: Bound = bounds::MARGIN.get(field).unwrap_or(Bound::closed(0.0, 0.0));
             let below = if b.open_lo { v <= b.lo } else { v < b.lo };
             if !v.is_finite() || below || v > b.hi {
                 let l = if b.open_lo { "(" } else { "[" };
@@ -54,16 +58,30 @@ impl MarginSpec {
         };
         Ok(MarginCriterion {
             disturbance: self.disturbance,
-            tolerance_rad: check("tolerance_rad", self.tolerance_rad, TOLERANCE)?,
-            rel_tol: check("rel_tol", self.rel_tol, REL_TOL)?,
-            max_scale: check("max_scale", self.max_scale, MAX_SCALE)?,
+            tolerance_rad: check("tolerance_rad", self.tolerance_rad)?,
+            rel_tol: check("rel_tol", self.rel_tol)?,
+            max_scale: check("max_scale", self.max_scale)?,
         })
+    }
+}
+
+impl From<MarginCriterion> for MarginSpec {
+    fn from(c: MarginCriterion) -> Self {
+        Self {
+            disturbance: c.disturbance,
+            tolerance_rad: c.tolerance_rad,
+            rel_tol: c.rel_tol,
+            max_scale: c.max_scale,
+        }
     }
 }
 
 /// One run of the search.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
 pub struct MarginRunReport {
+    /// The job that ran it (searches run by a server).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub job_id: Option<Uuid>,
     /// The disturbance's scale.
     pub scale: f64,
     /// Whether the run passed (ran to the end within the tolerance).
@@ -90,6 +108,7 @@ pub struct MarginReport {
 impl From<&Margin> for MarginReport {
     fn from(m: &Margin) -> Self {
         let run = |r: &MarginRun| MarginRunReport {
+            job_id: None,
             scale: r.scale,
             passed: r.passed,
             status: r.status.to_string(),
@@ -101,4 +120,273 @@ impl From<&Margin> for MarginReport {
             runs: m.runs.iter().map(run).collect(),
         }
     }
+}
+
+/// `POST /v1/margins`: a scenario and the margin search to make on it.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct MarginRequest {
+    /// A label.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub name: Option<String>,
+    /// The scenario (the same JSON as a job); default the paper's, which has no disturbance.
+    #[serde(default = "empty_object")]
+    #[schema(value_type = Object)]
+    pub scenario: Value,
+    /// The disturbance to scale and what a run must achieve.
+    pub criterion: MarginSpec,
+}
+
+fn empty_object() -> Value {
+    Value::Object(Default::default())
+}
+
+/// Parse a margin request from JSON text, its scenario included; errors name the JSON path of
+/// the field at fault (the scenario's under `scenario`). What can be refused only for its values
+/// is left to [`ParsedMargin::plan`].
+pub fn parse_margin(json: &str) -> Result<ParsedMargin, FieldError> {
+    let de = &mut serde_json::Deserializer::from_str(json);
+    let req: MarginRequest = serde_path_to_error::deserialize(&mut *de).map_err(path_error)?;
+    de.end().map_err(|e| FieldError::new("", e.to_string()))?;
+    let scenario = parse_scenario(&req.scenario.to_string()).map_err(|e| prefix("scenario", e))?;
+    Ok(ParsedMargin {
+        name: req.name,
+        scenario,
+        criterion: req.criterion,
+    })
+}
+
+/// A margin request whose shape is right: its scenario parsed, nothing checked yet.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ParsedMargin {
+    /// Label.
+    pub name: Option<String>,
+    /// The scenario.
+    pub scenario: ScenarioSpec,
+    /// The criterion as given.
+    pub criterion: MarginSpec,
+}
+
+/// A margin search ready to run: its scenario parsed and its criterion checked, against the
+/// scenario too. Each run's scenario comes from [`MarginPlan::scenario_at`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct MarginPlan {
+    /// Label.
+    pub name: Option<String>,
+    /// The scenario at scale 1.
+    pub scenario: ScenarioSpec,
+    /// The criterion. Its `max_scale` is at most the scale that takes the disturbance's
+    /// amplitude to the largest a scenario may have ([`MAX_TORQUE_NM`]), so that every run's
+    /// scenario is one a job accepts.
+    pub criterion: MarginCriterion,
+}
+
+impl ParsedMargin {
+    /// Validate the request for a server with `limits`: the name, the scenario as a job of it
+    /// would be (errors under `scenario`), the criterion (errors under `criterion`) and the
+    /// disturbance it names.
+    pub fn plan(self, limits: &Limits) -> Result<MarginPlan, FieldError> {
+        self.scenario
+            .compile_with(limits)
+            .map_err(|e| prefix("scenario", e))?;
+        self.checked()
+    }
+
+    /// The plan of a request that [`ParsedMargin::plan`] accepted before (a stored one): its
+    /// name and criterion checked again, its scenario not compiled, since each run's job
+    /// compiles its own.
+    pub fn checked(self) -> Result<MarginPlan, FieldError> {
+        check_name("name", self.name.as_deref(), &bounds::MARGIN_NAME)?;
+        let mut criterion = self.criterion.criterion(|f| format!("criterion.{f}"))?;
+        let n = self.scenario.disturbances.len();
+        let d = self
+            .scenario
+            .disturbances
+            .get(criterion.disturbance)
+            .ok_or_else(|| {
+                FieldError::new(
+                    "criterion.disturbance",
+                    format!(
+                        "the scenario has {n} disturbances (numbered from 0), so there is no number {}",
+                        criterion.disturbance
+                    ),
+                )
+            })?;
+        let amplitude = d.amplitude().abs();
+        if amplitude == 0.0 {
+            return Err(FieldError::new(
+                "criterion.disturbance",
+                format!(
+                    "scenario.disturbances[{}] has an amplitude of 0: scaling it changes nothing",
+                    criterion.disturbance
+                ),
+            ));
+        }
+        criterion.max_scale = criterion.max_scale.min(MAX_TORQUE_NM / amplitude);
+        Ok(MarginPlan {
+            name: self.name,
+            scenario: self.scenario,
+            criterion,
+        })
+    }
+}
+
+impl MarginPlan {
+    /// The scenario of the run at `scale`: the disturbance's amplitude times `scale`.
+    pub fn scenario_at(&self, scale: f64) -> ScenarioSpec {
+        let mut sc = self.scenario.clone();
+        let d = &mut sc.disturbances[self.criterion.disturbance];
+        *d = d.scaled(scale);
+        sc
+    }
+
+    /// The request this plan is, in canonical form (the scenario as parsed, `max_scale` the one
+    /// the search uses): what a server stores.
+    pub fn request(&self) -> MarginRequest {
+        MarginRequest {
+            name: self.name.clone(),
+            scenario: serde_json::to_value(&self.scenario).unwrap_or_else(|_| empty_object()),
+            criterion: self.criterion.into(),
+        }
+    }
+}
+
+impl DisturbanceSpec {
+    /// The amplitude a margin search scales: the torque, or the RMS for noise (N m); the same
+    /// field that `sim_engine::Disturbance::scaled` scales.
+    pub fn amplitude(&self) -> f64 {
+        match self {
+            DisturbanceSpec::Constant { torque_nm }
+            | DisturbanceSpec::Step { torque_nm, .. }
+            | DisturbanceSpec::Pulse { torque_nm, .. }
+            | DisturbanceSpec::Periodic { torque_nm, .. } => *torque_nm,
+            DisturbanceSpec::Sinusoid { amplitude_nm, .. } => *amplitude_nm,
+            DisturbanceSpec::Noise { rms_nm, .. } => *rms_nm,
+        }
+    }
+
+    /// The same disturbance with its amplitude times `k`.
+    pub fn scaled(&self, k: f64) -> Self {
+        let mut d = self.clone();
+        match &mut d {
+            DisturbanceSpec::Constant { torque_nm }
+            | DisturbanceSpec::Step { torque_nm, .. }
+            | DisturbanceSpec::Pulse { torque_nm, .. }
+            | DisturbanceSpec::Periodic { torque_nm, .. } => *torque_nm *= k,
+            DisturbanceSpec::Sinusoid { amplitude_nm, .. } => *amplitude_nm *= k,
+            DisturbanceSpec::Noise { rms_nm, .. } => *rms_nm *= k,
+        }
+        d
+    }
+}
+
+/// How a server's margin search stands.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, ToSchema)]
+#[serde(rename_all = "snake_case")]
+pub enum MarginStatus {
+    /// Its runs are being made.
+    Running,
+    /// The search ended with its answer.
+    Succeeded,
+    /// A run could not be made (its job failed); `error` says why.
+    Failed,
+    /// Cancelled by a user, or one of its jobs was.
+    Cancelled,
+}
+
+impl MarginStatus {
+    /// All statuses.
+    pub const ALL: [MarginStatus; 4] = [
+        MarginStatus::Running,
+        MarginStatus::Succeeded,
+        MarginStatus::Failed,
+        MarginStatus::Cancelled,
+    ];
+
+    /// The status word stored and sent on the wire.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            MarginStatus::Running => "running",
+            MarginStatus::Succeeded => "succeeded",
+            MarginStatus::Failed => "failed",
+            MarginStatus::Cancelled => "cancelled",
+        }
+    }
+
+    /// Parse a status word.
+    pub fn parse(s: &str) -> Option<Self> {
+        Self::ALL.into_iter().find(|x| x.as_str() == s)
+    }
+}
+
+/// The run a server's search waits for.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct MarginPending {
+    /// The disturbance's scale.
+    pub scale: f64,
+    /// The job that runs it.
+    pub job_id: Uuid,
+    /// The job's status.
+    pub status: JobStatus,
+}
+
+/// Links of a margin search.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct MarginLinks {
+    /// The search.
+    #[serde(rename = "self")]
+    pub self_: String,
+}
+
+impl MarginLinks {
+    /// The links of search `id`.
+    pub fn new(id: Uuid) -> Self {
+        Self {
+            self_: format!("/v1/margins/{id}"),
+        }
+    }
+}
+
+/// The answer to `POST /v1/margins`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct MarginAccepted {
+    /// The search's id.
+    pub id: Uuid,
+    /// `running`.
+    pub status: MarginStatus,
+    /// Where to follow it.
+    pub links: MarginLinks,
+}
+
+/// A server's margin search: how it stands and its answer so far ([`MarginReport`]'s fields).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct MarginView {
+    /// Id.
+    pub id: Uuid,
+    /// Label.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub name: Option<String>,
+    /// Status.
+    pub status: MarginStatus,
+    /// The criterion as the search uses it (see [`MarginPlan::criterion`] for `max_scale`).
+    pub criterion: MarginSpec,
+    /// The largest scale that passed so far (the answer once `status` is `succeeded`).
+    pub margin: f64,
+    /// `[largest passing, smallest failing]` scale so far.
+    pub bracket: [Option<f64>; 2],
+    /// The runs that have ended, in order.
+    pub runs: Vec<MarginRunReport>,
+    /// The run not ended yet, while the search runs.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub pending: Option<MarginPending>,
+    /// Why it failed.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub error: Option<String>,
+    /// Creation time (ms since the Unix epoch).
+    pub created_ms: i64,
+    /// When it ended.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub ended_ms: Option<i64>,
+    /// Links.
+    pub links: MarginLinks,
 }

@@ -243,8 +243,17 @@ pub struct SweepView {
     pub rows: Vec<SweepRow>,
 }
 
+/// The metrics of [`METRIC_KEYS`] that only a run on the electromechanical plant reports (its
+/// voltage and current); a reduced-plant run leaves them out.
+pub const MOTOR_METRIC_KEYS: [&str; 4] = [
+    "peak_abs_v_in_v",
+    "rms_v_in_v",
+    "peak_abs_current_a",
+    "rms_current_a",
+];
+
 /// The metric names a table can be sorted by, in column order.
-pub const METRIC_KEYS: [&str; 17] = [
+pub const METRIC_KEYS: [&str; 21] = [
     "max_abs_error_rad",
     "max_abs_error_after_transient_rad",
     "rms_error_rad",
@@ -260,6 +269,10 @@ pub const METRIC_KEYS: [&str; 17] = [
     "rms_u_eq_m_s2",
     "total_variation_u_eq_m_s2",
     "window_s",
+    "peak_abs_v_in_v",
+    "rms_v_in_v",
+    "peak_abs_current_a",
+    "rms_current_a",
     "steps",
     "rhs_evals",
 ];

@@ -406,7 +406,8 @@ impl SweepSpec {
     }
 }
 
-fn prefix(p: &str, e: FieldError) -> FieldError {
+/// `e` with its field under `p`.
+pub(crate) fn prefix(p: &str, e: FieldError) -> FieldError {
     let field = if e.field.is_empty() {
         p.to_string()
     } else {

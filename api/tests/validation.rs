@@ -1785,6 +1785,37 @@ fn the_electromechanical_plant_compiles_with_its_motor() {
 }
 
 #[test]
+fn the_metric_keys_are_the_metrics_a_run_reports() {
+    // A run on the electromechanical plant reports every metric a table can be sorted by; one
+    // on the reduced plant every one but the motor's four.
+    let run = |json: &str| {
+        let c = parse_scenario(json).unwrap().compile().unwrap();
+        let out = sim_engine::simulate(&c.scenario, &mut ()).unwrap();
+        let r = seasim_api::RunResult::from_outcome(&out, c.fit.as_ref());
+        let v = serde_json::to_value(r.metrics).unwrap();
+        let mut keys: Vec<String> = v.as_object().unwrap().keys().cloned().collect();
+        keys.sort();
+        keys
+    };
+    let mut all: Vec<String> = seasim_api::METRIC_KEYS
+        .iter()
+        .map(|k| k.to_string())
+        .collect();
+    all.sort();
+    let em = r#"{"duration_s": 0.05, "plant": {"kind": "electromechanical"},
+        "controller": {"kind": "pid"}, "sampling": {"period_s": 1e-3}}"#;
+    assert_eq!(run(em), all);
+    let motor = [
+        "peak_abs_v_in_v",
+        "rms_v_in_v",
+        "peak_abs_current_a",
+        "rms_current_a",
+    ];
+    all.retain(|k| !motor.contains(&k.as_str()));
+    assert_eq!(run(r#"{"duration_s": 0.05}"#), all);
+}
+
+#[test]
 fn bad_electromechanical_input_is_refused_with_its_field() {
     for (json, field, reason) in [
         (

@@ -260,7 +260,7 @@ struct ServerLikeObserver {
 
 impl Observer for ServerLikeObserver {
     fn sample(&mut self, s: &Sample) {
-        seasim_server::trace::push(&mut self.trace, s);
+        seasim_server::trace::push(&mut self.trace, Default::default(), s);
         self.live.sample(s);
         self.viz.sample(s);
     }

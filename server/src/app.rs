@@ -4,7 +4,7 @@ use crate::config::Config;
 use crate::error::AppError;
 use crate::live::{Hub, StopReason};
 use crate::relay::{self, Relay};
-use crate::routes::{jobs, ops, sweeps};
+use crate::routes::{jobs, margins, ops, sweeps};
 use crate::state::{AppState, Inner, Queue, Runner};
 use crate::stats::Stats;
 use crate::store::postgres::PgStore;
@@ -44,6 +44,7 @@ pub fn router(state: AppState) -> Router {
     let submissions = Router::new()
         .route("/jobs", get(jobs::list).post(jobs::submit))
         .route("/sweeps", axum::routing::post(sweeps::submit))
+        .route("/margins", axum::routing::post(margins::submit))
         .route_layer(middleware::from_fn_with_state(
             state.clone(),
             limit_submissions,
@@ -54,6 +55,7 @@ pub fn router(state: AppState) -> Router {
         .route("/jobs/{id}/recording.rrd", get(jobs::recording))
         .route("/sweeps/{id}", get(sweeps::get).delete(sweeps::remove))
         .route("/sweeps/{id}/results.csv", get(sweeps::results_csv))
+        .route("/margins/{id}", get(margins::get).delete(margins::remove))
         .layer(CompressionLayer::new())
         .layer(TimeoutLayer::with_status_code(
             StatusCode::REQUEST_TIMEOUT,
@@ -307,6 +309,7 @@ async fn build_state_with(
         ),
         shutting_down: AtomicBool::new(false),
         shutdown_tx,
+        margin_wake: tokio::sync::Notify::new(),
     })))
 }
 
@@ -372,7 +375,10 @@ async fn start_with(
         .map_err(|e| format!("bind {}: {e}", state.config.addr))?;
     let addr = listener.local_addr().map_err(|e| e.to_string())?;
     let workers = worker::spawn_workers(&state, workers_n)?;
-    let mut background = vec![tokio::spawn(reap(state.clone()))];
+    let mut background = vec![
+        tokio::spawn(reap(state.clone())),
+        tokio::spawn(crate::margins::drive(state.clone())),
+    ];
     if role.serves_api() {
         background.push(tokio::spawn(crate::retention::run(state.clone())));
     }

@@ -2,7 +2,8 @@
 //!
 //! The networked service around `sim-engine`: scenario jobs over HTTP (`/v1/jobs`), live states over
 //! WebSocket, a worker pool that runs simulations off the async runtime, a durable store (SQLite by
-//! default) that is also the queue, and gain sweeps (`/v1/sweeps`).
+//! default) that is also the queue, gain sweeps (`/v1/sweeps`) and robustness-margin searches
+//! (`/v1/margins`).
 //!
 //! With a PostgreSQL store the service runs as several processes on several machines: API
 //! processes (`--role api`) and worker processes (`--role worker`) coordinate through the
@@ -15,6 +16,7 @@ pub mod app;
 pub mod config;
 pub mod error;
 pub mod live;
+pub mod margins;
 pub mod pages;
 pub mod relay;
 pub mod retention;

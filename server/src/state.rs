@@ -60,6 +60,12 @@ impl Queue {
         Ok(())
     }
 
+    /// Count `n` jobs the server queued itself to continue accepted work (the next run of a
+    /// margin search): never refused, so that accepted work is not lost to a full queue.
+    pub fn admit(&self, n: usize) {
+        *self.lock() += n;
+    }
+
     /// `n` jobs left the queue (claimed, cancelled, or a failed insert).
     pub fn release(&self, n: usize) {
         let mut q = self.lock();
@@ -114,6 +120,8 @@ pub struct Inner {
     pub shutting_down: AtomicBool,
     /// Tells idle workers to exit.
     pub shutdown_tx: watch::Sender<bool>,
+    /// Wakes [`crate::margins::drive`] when a job ends here: the job may be a margin search's run.
+    pub margin_wake: Notify,
 }
 
 impl std::fmt::Debug for Inner {

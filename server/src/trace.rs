@@ -1,47 +1,111 @@
-//! Telemetry traces: stored as little-endian `f64` rows of the ten CSV columns, served as CSV or
-//! columnar JSON. Both keep every value exactly (shortest round-trip formatting).
+//! Telemetry traces: stored as little-endian `f64` rows of the ten CSV columns (twelve on the
+//! electromechanical plant: the motor's voltage and current follow; see [`Layout`]), served as
+//! CSV or columnar JSON. Both keep every value exactly (shortest round-trip formatting).
 //!
 //! A trace is served as a stream ([`body`]): the store is read [`CHUNK_ROWS`] rows at a time and
 //! each piece is encoded and sent before the next is read, so a request holds a few hundred
 //! kilobytes whatever the trace's length. Columnar JSON (`{"t": [...], "phi_d": [...]}`) is
 //! column-major while the store is row-major, so JSON reads the trace once per column; CSV once.
 
-use crate::store::{Store, StoreResult};
+use crate::store::{Store, StoreResult, TraceShape};
 use axum::body::{Body, Bytes};
 use futures_util::stream;
-use sim_engine::Sample;
+use sim_engine::metrics::MotorSample;
+use sim_engine::{Sample, Scenario};
 use std::io::Write as _;
 use std::sync::Arc;
 use tokio::sync::mpsc;
 use uuid::Uuid;
 
-/// Columns per sample.
+/// Columns of every sample.
 pub const COLUMNS: [&str; 10] = [
     "t", "phi_d", "phi", "e", "dphi", "delta", "ddelta", "u_eq", "s", "tau_d",
 ];
 
+/// The columns a sample on the electromechanical plant adds ([`Sample::MOTOR_CSV_HEADER`]).
+pub const MOTOR_COLUMNS: [&str; 2] = ["v_in_v", "current_a"];
+
 /// Bytes per encoded sample: ten `f64`.
 pub const ROW_BYTES: usize = 80;
 
+/// Most columns a row has.
+const MAX_COLUMNS: usize = COLUMNS.len() + MOTOR_COLUMNS.len();
+
+/// The columns of a trace's rows: the ten of every sample, and the motor's two when the run was
+/// on the electromechanical plant. Every row of a trace has the same layout.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct Layout {
+    /// Rows end with the motor's voltage and current.
+    pub motor: bool,
+}
+
+impl Layout {
+    /// The layout of a run of `scenario`: with the motor's columns on the electromechanical
+    /// plant.
+    pub fn of(scenario: &Scenario) -> Self {
+        Self {
+            motor: scenario.motor.is_some(),
+        }
+    }
+
+    /// Bytes per row.
+    pub fn row_bytes(self) -> usize {
+        8 * self.width()
+    }
+
+    /// The layout whose rows have `n` bytes, if there is one.
+    pub fn from_row_bytes(n: usize) -> Option<Self> {
+        [Self { motor: false }, Self { motor: true }]
+            .into_iter()
+            .find(|l| l.row_bytes() == n)
+    }
+
+    /// Columns per row.
+    pub fn width(self) -> usize {
+        COLUMNS.len() + if self.motor { MOTOR_COLUMNS.len() } else { 0 }
+    }
+
+    /// The column names, in order.
+    pub fn columns(self) -> impl Iterator<Item = &'static str> {
+        let motor: &[&str] = if self.motor { &MOTOR_COLUMNS } else { &[] };
+        COLUMNS.iter().chain(motor).copied()
+    }
+
+    /// The CSV header line (without its newline).
+    pub fn csv_header(self) -> String {
+        match self.motor {
+            true => format!("{},{}", Sample::CSV_HEADER, Sample::MOTOR_CSV_HEADER),
+            false => Sample::CSV_HEADER.to_string(),
+        }
+    }
+}
+
 /// Samples per read of the store while a trace is served, and per stored piece in the SQLite
 /// store (which cannot read part of a value, so it keeps a trace as rows of this many samples:
-/// 640 KiB each).
+/// 640 KiB each, 768 KiB with the motor's columns).
 pub const CHUNK_ROWS: u64 = 8192;
 
 /// Samples encoded per piece of the response body.
 const PIECE_ROWS: usize = 1024;
 
-/// Append one sample to an encoded trace.
-pub fn push(buf: &mut Vec<u8>, s: &Sample) {
+/// Append one sample to an encoded trace of `layout` (a sample without the motor's values has
+/// NaN in their columns).
+pub fn push(buf: &mut Vec<u8>, layout: Layout, s: &Sample) {
     for v in s.fields() {
         buf.extend_from_slice(&v.to_le_bytes());
     }
+    if layout.motor {
+        let m = s.motor.map_or([f64::NAN; 2], |m| [m.v_in, m.current_a]);
+        for v in m {
+            buf.extend_from_slice(&v.to_le_bytes());
+        }
+    }
 }
 
-/// Decode rows.
-pub fn rows(buf: &[u8]) -> impl Iterator<Item = [f64; 10]> + '_ {
-    buf.chunks_exact(ROW_BYTES).map(|row| {
-        let mut out = [0.0; 10];
+/// Decode rows of `layout`: each row's first [`Layout::width`] values (the rest are NaN).
+pub fn rows(buf: &[u8], layout: Layout) -> impl Iterator<Item = [f64; MAX_COLUMNS]> + '_ {
+    buf.chunks_exact(layout.row_bytes()).map(|row| {
+        let mut out = [f64::NAN; MAX_COLUMNS];
         for (o, b) in out.iter_mut().zip(row.chunks_exact(8)) {
             let mut a = [0u8; 8];
             a.copy_from_slice(b);
@@ -52,8 +116,8 @@ pub fn rows(buf: &[u8]) -> impl Iterator<Item = [f64; 10]> + '_ {
 }
 
 /// Decode into samples.
-pub fn samples(buf: &[u8]) -> Vec<Sample> {
-    rows(buf)
+pub fn samples(buf: &[u8], layout: Layout) -> Vec<Sample> {
+    rows(buf, layout)
         .map(|r| Sample {
             t: r[0],
             phi_d: r[1],
@@ -65,7 +129,10 @@ pub fn samples(buf: &[u8]) -> Vec<Sample> {
             u_eq: r[7],
             s: r[8],
             tau_d: r[9],
-            motor: None,
+            motor: layout.motor.then_some(MotorSample {
+                v_in: r[10],
+                current_a: r[11],
+            }),
         })
         .collect()
 }
@@ -203,18 +270,24 @@ enum StreamError {
 /// Sends the pieces of a response body; a full channel makes the producer wait for the client.
 type Pieces = mpsc::Sender<Result<Bytes, std::io::Error>>;
 
-/// The body that serves `rows` samples of job `id`'s trace as `format`, restricted to `sel`.
+/// The body that serves job `id`'s trace, of `shape`, as `format`, restricted to `sel`.
 ///
 /// A task reads the store and encodes; the body is a channel of two pieces from it, so a slow
 /// client slows the task rather than filling memory, and a client that goes away stops it. A
 /// store error after the headers have gone out ends the body early (the client sees a truncated
 /// chunked response) and is logged.
-pub fn body(store: Arc<dyn Store>, id: Uuid, rows: u64, sel: Selection, format: Format) -> Body {
+pub fn body(
+    store: Arc<dyn Store>,
+    id: Uuid,
+    shape: TraceShape,
+    sel: Selection,
+    format: Format,
+) -> Body {
     let (tx, rx) = mpsc::channel(2);
     tokio::spawn(async move {
         let served = match format {
-            Format::Csv => csv(&*store, id, rows, sel, &tx).await,
-            Format::Json => json(&*store, id, rows, sel, &tx).await,
+            Format::Csv => csv(&*store, id, shape, sel, &tx).await,
+            Format::Json => json(&*store, id, shape, sel, &tx).await,
         };
         match served {
             Ok(()) | Err(StreamError::Closed) => {}
@@ -240,17 +313,18 @@ async fn send(tx: &Pieces, piece: &mut Vec<u8>) -> Result<(), StreamError> {
 async fn each_piece(
     store: &dyn Store,
     id: Uuid,
-    rows: u64,
+    shape: TraceShape,
     pass: &mut Pass,
     tx: &Pieces,
     mut encode: impl FnMut(&mut Pass, &[u8], &mut Vec<u8>),
 ) -> Result<(), StreamError> {
+    let rows = shape.rows;
     let mut from = 0;
     while from < rows && !pass.done {
         let n = CHUNK_ROWS.min(rows - from);
         let chunk: StoreResult<Option<Vec<u8>>> = store.trace_rows(id, from, n).await;
         let chunk = chunk?.ok_or(StreamError::Gone(id))?;
-        for part in chunk.chunks(PIECE_ROWS * ROW_BYTES) {
+        for part in chunk.chunks(PIECE_ROWS * shape.layout.row_bytes()) {
             let mut piece = Vec::with_capacity(part.len() * 3);
             encode(pass, part, &mut piece);
             if !piece.is_empty() {
@@ -268,19 +342,20 @@ async fn each_piece(
 async fn csv(
     store: &dyn Store,
     id: Uuid,
-    rows: u64,
+    shape: TraceShape,
     sel: Selection,
     tx: &Pieces,
 ) -> Result<(), StreamError> {
-    let mut head = format!("{}\n", Sample::CSV_HEADER).into_bytes();
+    let layout = shape.layout;
+    let mut head = format!("{}\n", layout.csv_header()).into_bytes();
     send(tx, &mut head).await?;
     let mut pass = Pass::new(sel);
-    each_piece(store, id, rows, &mut pass, tx, |pass, part, out| {
-        for r in self::rows(part) {
+    each_piece(store, id, shape, &mut pass, tx, |pass, part, out| {
+        for r in self::rows(part, layout) {
             if !pass.keep(r[0]) {
                 continue;
             }
-            for (i, v) in r.iter().enumerate() {
+            for (i, v) in r[..layout.width()].iter().enumerate() {
                 if i > 0 {
                     out.push(b',');
                 }
@@ -296,17 +371,18 @@ async fn csv(
 async fn json(
     store: &dyn Store,
     id: Uuid,
-    rows: u64,
+    shape: TraceShape,
     sel: Selection,
     tx: &Pieces,
 ) -> Result<(), StreamError> {
-    for (c, name) in COLUMNS.iter().enumerate() {
+    let layout = shape.layout;
+    for (c, name) in layout.columns().enumerate() {
         let mut head = format!("{}\"{name}\":[", if c == 0 { "{" } else { "]," }).into_bytes();
         send(tx, &mut head).await?;
         let mut pass = Pass::new(sel);
         let mut first = true;
-        each_piece(store, id, rows, &mut pass, tx, |pass, part, out| {
-            for r in self::rows(part) {
+        each_piece(store, id, shape, &mut pass, tx, |pass, part, out| {
+            for r in self::rows(part, layout) {
                 if !pass.keep(r[0]) {
                     continue;
                 }
@@ -342,11 +418,37 @@ mod tests {
             motor: None,
         };
         let mut buf = Vec::new();
-        push(&mut buf, &s);
-        push(&mut buf, &s);
-        let r: Vec<[f64; 10]> = rows(&buf).collect();
+        let layout = Layout::default();
+        push(&mut buf, layout, &s);
+        push(&mut buf, layout, &s);
+        assert_eq!(buf.len(), 2 * ROW_BYTES);
+        assert_eq!(layout.row_bytes(), ROW_BYTES);
+        let r: Vec<[f64; 10]> = rows(&buf, layout)
+            .map(|r| r[..10].try_into().expect("ten"))
+            .collect();
         assert_eq!(r, vec![s.fields(), s.fields()]);
-        assert_eq!(samples(&buf), vec![s, s]);
+        assert_eq!(samples(&buf, layout), vec![s, s]);
+
+        // With the motor's columns: twelve to a row, read back the same.
+        let m = Sample {
+            motor: Some(MotorSample {
+                v_in: -23.999999999999996,
+                current_a: 1e-310,
+            }),
+            ..s
+        };
+        let mut buf = Vec::new();
+        let layout = Layout { motor: true };
+        push(&mut buf, layout, &m);
+        push(&mut buf, layout, &m);
+        assert_eq!(buf.len(), 2 * layout.row_bytes());
+        assert_eq!(Layout::from_row_bytes(96), Some(layout));
+        assert_eq!(Layout::from_row_bytes(ROW_BYTES), Some(Layout::default()));
+        assert_eq!(samples(&buf, layout), vec![m, m]);
+        assert_eq!(
+            layout.columns().collect::<Vec<_>>().join(","),
+            layout.csv_header()
+        );
     }
 
     #[test]

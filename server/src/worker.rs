@@ -136,6 +136,7 @@ struct JobObserver {
     viz: crate::viz::JobViz,
     relay: Option<RelayTap>,
     trace: Vec<u8>,
+    layout: trace::Layout,
     started: Instant,
     max_wall: Duration,
     lease_lost: Arc<AtomicBool>,
@@ -144,7 +145,7 @@ struct JobObserver {
 
 impl Observer for JobObserver {
     fn sample(&mut self, s: &Sample) {
-        trace::push(&mut self.trace, s);
+        trace::push(&mut self.trace, self.layout, s);
         self.live.sample(s);
         self.viz.sample(s);
         if let Some(tap) = &mut self.relay
@@ -195,6 +196,7 @@ struct Ending {
     result: Option<RunResult>,
     error: Option<String>,
     trace: Option<Vec<u8>>,
+    layout: trace::Layout,
 }
 
 /// How an attempt came out.
@@ -315,6 +317,7 @@ async fn store_end(state: AppState, ran: Ran) {
         result: result_json.as_deref(),
         error: ending.error.as_deref(),
         trace: ending.trace.as_deref(),
+        layout: ending.layout,
         finished_ms: now_ms(),
     };
     let (status, result, error) = match complete_retrying(&state, &lease, &completion).await {
@@ -338,6 +341,7 @@ async fn store_end(state: AppState, ran: Ran) {
                 result: None,
                 error: Some(&msg),
                 trace: None,
+                layout: ending.layout,
                 finished_ms: now_ms(),
             };
             match complete_retrying(&state, &lease, &failed).await {
@@ -368,6 +372,7 @@ async fn store_end(state: AppState, ran: Ran) {
         error,
     });
     state.hub.close(job.id);
+    state.margin_wake.notify_one();
 }
 
 /// Pauses between tries of storing a job's end.
@@ -420,6 +425,7 @@ async fn attempt(
             result: None,
             error: Some(error),
             trace: None,
+            layout: trace::Layout::default(),
         }))
     };
     let compiled = match parse_scenario(&job.scenario).and_then(|s| s.compile_with(&state.limits)) {
@@ -427,6 +433,7 @@ async fn attempt(
         Err(e) => return failed(format!("invalid scenario: {e}")),
     };
     let samples = (compiled.scenario.duration_s * compiled.scenario.telemetry_hz) as usize + 2;
+    let layout = trace::Layout::of(&compiled.scenario);
     let runner = state.runner.clone();
     let max_wall = Duration::from_secs_f64(state.config.max_wall_s);
     let name = job
@@ -452,7 +459,8 @@ async fn attempt(
             live,
             viz,
             relay,
-            trace: Vec::with_capacity(samples * 80),
+            trace: Vec::with_capacity(samples * layout.row_bytes()),
+            layout,
             started,
             max_wall,
             lease_lost,
@@ -506,6 +514,7 @@ async fn attempt(
                 result: Some(result),
                 error: Some(msg),
                 trace: Some(trace),
+                layout,
             }));
         }
         _ => match result.status {
@@ -522,5 +531,6 @@ async fn attempt(
             .flatten(),
         result: Some(result),
         trace: Some(trace),
+        layout,
     }))
 }

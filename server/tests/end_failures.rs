@@ -75,8 +75,8 @@ impl Store for RefusesTraces {
     async fn attempts(&self, id: Uuid) -> StoreResult<Vec<AttemptRecord>> {
         self.inner.attempts(id).await
     }
-    async fn trace_len(&self, id: Uuid) -> StoreResult<Option<u64>> {
-        self.inner.trace_len(id).await
+    async fn trace_shape(&self, id: Uuid) -> StoreResult<Option<TraceShape>> {
+        self.inner.trace_shape(id).await
     }
     async fn trace_rows(&self, id: Uuid, from: u64, n: u64) -> StoreResult<Option<Vec<u8>>> {
         self.inner.trace_rows(id, from, n).await
@@ -101,6 +101,35 @@ impl Store for RefusesTraces {
     }
     async fn remove_sweep(&self, id: Uuid) -> StoreResult<Option<Vec<Uuid>>> {
         self.inner.remove_sweep(id).await
+    }
+    async fn insert_margin(
+        &self,
+        m: &NewMargin,
+        r: &MarginRunRecord,
+        j: &NewJob,
+    ) -> StoreResult<()> {
+        self.inner.insert_margin(m, r, j).await
+    }
+    async fn add_margin_run(&self, m: Uuid, r: &MarginRunRecord, j: &NewJob) -> StoreResult<bool> {
+        self.inner.add_margin_run(m, r, j).await
+    }
+    async fn end_margin(
+        &self,
+        id: Uuid,
+        s: MarginStatus,
+        e: Option<&str>,
+        at: i64,
+    ) -> StoreResult<bool> {
+        self.inner.end_margin(id, s, e, at).await
+    }
+    async fn get_margin(&self, id: Uuid) -> StoreResult<Option<MarginRecord>> {
+        self.inner.get_margin(id).await
+    }
+    async fn running_margins(&self, limit: i64) -> StoreResult<Vec<Uuid>> {
+        self.inner.running_margins(limit).await
+    }
+    async fn remove_margin(&self, id: Uuid) -> StoreResult<Option<Vec<Uuid>>> {
+        self.inner.remove_margin(id).await
     }
     async fn disk_bytes(&self) -> StoreResult<u64> {
         self.inner.disk_bytes().await

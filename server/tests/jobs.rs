@@ -77,6 +77,72 @@ async fn trace_as_json_and_csv() {
 }
 
 #[tokio::test]
+async fn an_electromechanical_trace_has_the_motors_columns_bit_for_bit() {
+    let app = spawn_app().await;
+    let scenario = r#"{"duration_s": 0.05, "plant": {"kind": "electromechanical"},
+        "controller": {"kind": "pid"}, "sampling": {"period_s": 1e-3}}"#;
+    let id = app.submit(scenario).await;
+    assert_eq!(app.wait(&id).await["status"], "succeeded");
+    // The same run locally, with the motor's samples.
+    let spec = seasim_api::parse_scenario(scenario).expect("parses");
+    let compiled = spec.compile().expect("compiles");
+    let mut rec = sim_engine::Recorder::default();
+    sim_engine::simulate(&compiled.scenario, &mut rec).expect("runs");
+    let want: Vec<Vec<f64>> = rec
+        .samples
+        .iter()
+        .map(|s| {
+            let m = s.motor.expect("motor sample");
+            let mut r = s.fields().to_vec();
+            r.extend([m.v_in, m.current_a]);
+            r
+        })
+        .collect();
+    assert!(want.len() > 40);
+
+    let (code, csv) = app
+        .get_bytes(&format!("/v1/jobs/{id}/trace?format=csv"))
+        .await;
+    assert_eq!(code, 200);
+    let csv = String::from_utf8(csv).expect("utf-8");
+    let mut lines = csv.lines();
+    assert_eq!(
+        lines.next(),
+        Some("t,phi_d,phi,e,dphi,delta,ddelta,u_eq,s,tau_d,v_in_v,current_a")
+    );
+    let got: Vec<Vec<f64>> = lines
+        .map(|l| l.split(',').map(|x| x.parse().expect("f64")).collect())
+        .collect();
+    let bits = |rows: &[Vec<f64>]| -> Vec<Vec<u64>> {
+        rows.iter()
+            .map(|r| r.iter().map(|x| x.to_bits()).collect())
+            .collect()
+    };
+    assert_eq!(bits(&got), bits(&want));
+
+    let (code, tr) = app
+        .get_json(&format!("/v1/jobs/{id}/trace?format=json"))
+        .await;
+    assert_eq!(code, 200);
+    for (c, name) in ["v_in_v", "current_a"].iter().enumerate() {
+        let col: Vec<f64> = tr[name]
+            .as_array()
+            .expect("column")
+            .iter()
+            .map(|x| x.as_f64().expect("number"))
+            .collect();
+        let exp: Vec<f64> = want.iter().map(|r| r[10 + c]).collect();
+        assert_eq!(col, exp, "{name}");
+    }
+    // The reduced plant's trace keeps its ten columns.
+    let id = app.submit(SHORT).await;
+    app.wait(&id).await;
+    let (_, tr) = app.get_json(&format!("/v1/jobs/{id}/trace")).await;
+    assert_eq!(tr.as_object().expect("columns").len(), 10);
+    app.stop().await;
+}
+
+#[tokio::test]
 async fn listing_is_newest_first_with_paging_and_status_filter() {
     let app = spawn_app().await;
     let a = app.submit(SHORT).await;

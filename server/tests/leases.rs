@@ -28,6 +28,7 @@ fn end<'a>(result: &'a str, trace: &'a [u8]) -> Completion<'a> {
         result: Some(result),
         error: None,
         trace: Some(trace),
+        layout: Default::default(),
         finished_ms: 2,
     }
 }
@@ -95,7 +96,10 @@ async fn contract(store: Arc<dyn Store>) {
         (rec.status, rec.result.as_deref()),
         (JobStatus::Running, None)
     );
-    assert_eq!(store.get_trace(j.id).await.expect("trace"), None);
+    assert_eq!(
+        store.get_trace(j.id).await.expect("trace").map(|(_, t)| t),
+        None
+    );
     let beat = store.heartbeat(&b.lease, 60_000, 0.25).await.expect("beat");
     assert!(beat.held && !beat.cancel_requested);
     assert_eq!(
@@ -126,7 +130,7 @@ async fn contract(store: Arc<dyn Store>) {
     assert_eq!(rec.result.as_deref(), Some("from b"));
     assert_eq!((rec.attempts, rec.worker, rec.progress), (2, None, 1.0));
     assert_eq!(
-        store.get_trace(j.id).await.expect("trace"),
+        store.get_trace(j.id).await.expect("trace").map(|(_, t)| t),
         Some(vec![2; 80])
     );
     let att = store.attempts(j.id).await.expect("attempts");

@@ -5,7 +5,7 @@
 mod common;
 
 use common::pg::{Proc, TestDb};
-use common::spawn_app;
+use common::{spawn_app, until};
 use futures_util::StreamExt;
 use serde_json::{Value, json};
 use sqlx::Row;
@@ -58,27 +58,6 @@ async fn post(http: &reqwest::Client, url: &str, body: &Value) -> (u16, Value) {
         .await
         .expect("request");
     (r.status().as_u16(), r.json().await.expect("json"))
-}
-
-/// Poll until `done(value)`, or panic after `secs`.
-async fn until(
-    http: &reqwest::Client,
-    url: &str,
-    secs: u64,
-    done: impl Fn(&Value) -> bool,
-) -> Value {
-    let t = Instant::now();
-    loop {
-        let v = get(http, url).await;
-        if done(&v) {
-            return v;
-        }
-        assert!(
-            t.elapsed().as_secs() < secs,
-            "{url}: not done in {secs} s: {v}"
-        );
-        tokio::time::sleep(Duration::from_millis(50)).await;
-    }
 }
 
 /// The id and attempt of a job running on `w`, once there is one.

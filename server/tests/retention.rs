@@ -9,7 +9,8 @@ use common::{ended_job, spawn_app, spawn_app_with};
 use seasim_server::store::postgres::PgStore;
 use seasim_server::store::sqlite::SqliteStore;
 use seasim_server::store::{
-    Completion, Expired, JobStatus, NewJob, NewSweep, Store, SweepPointRecord,
+    Completion, Expired, JobStatus, MarginRunRecord, MarginStatus, NewJob, NewMargin, NewSweep,
+    Store, SweepPointRecord,
 };
 use seasim_server::{Config, engine_runner, start_with_store};
 use serde_json::Value;
@@ -39,6 +40,7 @@ async fn end_next(store: &dyn Store, finished_ms: i64) -> Uuid {
         result: Some("{}"),
         error: None,
         trace: Some(&[0; 80]),
+        layout: Default::default(),
         finished_ms,
     };
     assert!(store.complete(&c.lease, &end).await.expect("complete"));
@@ -101,6 +103,7 @@ async fn removal(store: Arc<dyn Store>) {
         Expired {
             jobs: vec![old],
             sweeps: vec![done_sweep],
+            margins: vec![],
         }
     );
     // Removal takes ended jobs of no sweep only, whatever their age (purge asks for one now).
@@ -114,13 +117,22 @@ async fn removal(store: Arc<dyn Store>) {
     assert_eq!(removed, want);
     for id in [old, fresh] {
         assert_eq!(s.get_job(id).await.expect("get"), None);
-        assert_eq!(s.trace_len(id).await.expect("trace"), None);
+        assert_eq!(
+            s.trace_shape(id).await.expect("trace").map(|s| s.rows),
+            None
+        );
         assert_eq!(s.attempts(id).await.expect("attempts"), vec![]);
     }
     for id in [queued.id, running.job.id, open_jobs[0]] {
         assert!(s.get_job(id).await.expect("get").is_some(), "{id} kept");
     }
-    assert_eq!(s.trace_len(open_jobs[0]).await.expect("trace"), Some(1));
+    assert_eq!(
+        s.trace_shape(open_jobs[0])
+            .await
+            .expect("trace")
+            .map(|s| s.rows),
+        Some(1)
+    );
 
     assert_eq!(s.remove_sweep(open_sweep).await.expect("remove"), None);
     assert_eq!(s.remove_sweep(Uuid::new_v4()).await.expect("remove"), None);
@@ -136,7 +148,10 @@ async fn removal(store: Arc<dyn Store>) {
     assert_eq!(s.get_sweep(done_sweep).await.expect("get"), None);
     for id in done_jobs {
         assert_eq!(s.get_job(id).await.expect("get"), None);
-        assert_eq!(s.trace_len(id).await.expect("trace"), None);
+        assert_eq!(
+            s.trace_shape(id).await.expect("trace").map(|s| s.rows),
+            None
+        );
         assert_eq!(s.attempts(id).await.expect("attempts"), vec![]);
     }
     for id in [recent_sweep, open_sweep] {
@@ -153,6 +168,122 @@ async fn removal(store: Arc<dyn Store>) {
         Expired::default()
     );
     assert!(s.disk_bytes().await.expect("disk") > 0);
+}
+
+/// A margin search's jobs go with the search, once it has ended; its runs are added once, and
+/// never to an ended search.
+async fn margin_removal(store: Arc<dyn Store>) {
+    let s = &*store;
+    let search = |j: &NewJob| {
+        let m = NewMargin {
+            id: Uuid::new_v4(),
+            name: None,
+            spec: "{}".into(),
+            created_ms: 500,
+        };
+        let run = MarginRunRecord {
+            index: 0,
+            scale: 0.0,
+            job_id: j.id,
+        };
+        (m, run)
+    };
+    let (j1, j2) = (new_job(None), new_job(None));
+    let (done, r1) = search(&j1);
+    s.insert_margin(&done, &r1, &j1).await.expect("insert");
+    assert_eq!(end_next(s, OLD).await, j1.id);
+    let (open, r2) = search(&j2);
+    s.insert_margin(&open, &r2, &j2).await.expect("insert");
+    assert_eq!(end_next(s, OLD).await, j2.id);
+
+    let j3 = new_job(None);
+    let r3 = MarginRunRecord {
+        index: 1,
+        scale: 1.0,
+        job_id: j3.id,
+    };
+    assert!(s.add_margin_run(open.id, &r3, &j3).await.expect("add"));
+    // The same place again: refused, and its job is not stored.
+    let twin = new_job(None);
+    let r3b = MarginRunRecord {
+        job_id: twin.id,
+        ..r3.clone()
+    };
+    assert!(!s.add_margin_run(open.id, &r3b, &twin).await.expect("add"));
+    assert_eq!(s.get_job(twin.id).await.expect("get"), None);
+    assert_eq!(end_next(s, OLD).await, j3.id);
+
+    assert!(
+        s.end_margin(done.id, MarginStatus::Succeeded, None, OLD)
+            .await
+            .expect("end")
+    );
+    assert!(
+        !s.end_margin(done.id, MarginStatus::Failed, Some("late"), OLD)
+            .await
+            .expect("end"),
+        "an ended search stays as it ended"
+    );
+    let late = new_job(None);
+    let r = MarginRunRecord {
+        index: 1,
+        scale: 1.0,
+        job_id: late.id,
+    };
+    assert!(!s.add_margin_run(done.id, &r, &late).await.expect("add"));
+    assert_eq!(s.get_job(late.id).await.expect("get"), None);
+    assert_eq!(s.running_margins(10).await.expect("running"), vec![open.id]);
+
+    assert_eq!(
+        s.expired(CUTOFF, 100).await.expect("expired"),
+        Expired {
+            margins: vec![done.id],
+            ..Expired::default()
+        }
+    );
+    assert_eq!(
+        s.remove_jobs(&[j1.id, j2.id, j3.id]).await.expect("remove"),
+        Vec::<Uuid>::new(),
+        "a search's jobs are not removed on their own"
+    );
+    assert_eq!(s.remove_margin(open.id).await.expect("remove"), None);
+    assert_eq!(
+        s.remove_margin(done.id).await.expect("remove"),
+        Some(vec![j1.id])
+    );
+    assert_eq!(s.get_margin(done.id).await.expect("get"), None);
+    assert_eq!(s.get_job(j1.id).await.expect("get"), None);
+    assert_eq!(s.attempts(j1.id).await.expect("attempts"), vec![]);
+    assert_eq!(
+        s.trace_shape(j1.id).await.expect("trace").map(|s| s.rows),
+        None
+    );
+    let kept = s.get_margin(open.id).await.expect("get").expect("kept");
+    assert_eq!(kept.status, MarginStatus::Running);
+    assert_eq!(
+        kept.runs.iter().map(|r| r.job_id).collect::<Vec<_>>(),
+        vec![j2.id, j3.id]
+    );
+    assert_eq!(kept.runs[1], r3);
+}
+
+#[tokio::test]
+async fn margin_removal_on_sqlite() {
+    let dir = tempfile::tempdir().expect("dir");
+    let store = SqliteStore::open(&dir.path().join("s.db"))
+        .await
+        .expect("store");
+    margin_removal(Arc::new(store)).await;
+}
+
+#[tokio::test]
+async fn margin_removal_on_postgres() {
+    let Some(db) = TestDb::create("margin_removal_on_postgres").await else {
+        return;
+    };
+    let store = PgStore::connect(&db.url).await.expect("store");
+    margin_removal(Arc::new(store)).await;
+    drop(db);
 }
 
 #[tokio::test]

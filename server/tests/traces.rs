@@ -5,23 +5,24 @@
 
 mod common;
 
-use common::ended_job;
 use common::pg::TestDb;
+use common::{ended_job, ended_job_with};
 use seasim_server::store::postgres::PgStore;
 use seasim_server::store::sqlite::SqliteStore;
-use seasim_server::store::{Completion, JobStatus, NewJob, Store};
-use seasim_server::trace::{CHUNK_ROWS, ROW_BYTES, rows};
+use seasim_server::store::{Completion, JobStatus, NewJob, Store, TraceShape};
+use seasim_server::trace::{CHUNK_ROWS, Layout, ROW_BYTES, rows};
 use seasim_server::{Config, engine_runner, start_with_store};
 use serde_json::Value;
 use std::sync::Arc;
 use uuid::Uuid;
 
-/// An encoded trace of `n` samples: sample `i` at `t = i / 1000` s, its other values distinct.
-fn synthetic(n: u64) -> Vec<u8> {
-    let mut buf = Vec::with_capacity(n as usize * ROW_BYTES);
+/// An encoded trace of `n` samples of `layout`: sample `i` at `t = i / 1000` s, its other
+/// values distinct.
+fn synthetic_with(n: u64, layout: Layout) -> Vec<u8> {
+    let mut buf = Vec::with_capacity(n as usize * layout.row_bytes());
     for i in 0..n {
         let x = i as f64;
-        for v in [
+        let values = [
             x / 1000.0,
             x.sin(),
             -x,
@@ -32,42 +33,66 @@ fn synthetic(n: u64) -> Vec<u8> {
             x,
             2.5,
             x.cos(),
-        ] {
-            buf.extend_from_slice(&f64::to_le_bytes(v));
+            -24.0 + x * 1e-3,
+            x.sqrt(),
+        ];
+        for v in &values[..layout.width()] {
+            buf.extend_from_slice(&f64::to_le_bytes(*v));
         }
     }
     buf
 }
 
+/// [`synthetic_with`] the ten columns of every sample.
+fn synthetic(n: u64) -> Vec<u8> {
+    synthetic_with(n, Layout::default())
+}
+
 async fn ranges(store: Arc<dyn Store>) {
-    let n = 2 * CHUNK_ROWS + 100;
-    let trace = synthetic(n);
-    let id = ended_job(&*store, &trace, 2).await;
-    assert_eq!(store.trace_len(id).await.expect("len"), Some(n));
-    let at = |r: u64| r as usize * ROW_BYTES;
-    for (from, len) in [
-        (0, n),
-        (0, 1),
-        (CHUNK_ROWS - 1, 2),
-        (CHUNK_ROWS, CHUNK_ROWS),
-        (5, 2 * CHUNK_ROWS),
-        (n - 3, 10),
-        (n, 5),
-    ] {
-        let got = store.trace_rows(id, from, len).await.expect("rows");
-        let want = &trace[at(from.min(n))..at((from + len).min(n))];
-        assert_eq!(got.as_deref(), Some(want), "samples {from}..+{len}");
+    for layout in [Layout::default(), Layout { motor: true }] {
+        let n = 2 * CHUNK_ROWS + 100;
+        let trace = synthetic_with(n, layout);
+        let id = ended_job_with(&*store, &trace, layout, 2).await;
+        let shape = store.trace_shape(id).await.expect("len");
+        assert_eq!(shape, Some(TraceShape { rows: n, layout }));
+        let at = |r: u64| r as usize * layout.row_bytes();
+        for (from, len) in [
+            (0, n),
+            (0, 1),
+            (CHUNK_ROWS - 1, 2),
+            (CHUNK_ROWS, CHUNK_ROWS),
+            (5, 2 * CHUNK_ROWS),
+            (n - 3, 10),
+            (n, 5),
+        ] {
+            let got = store.trace_rows(id, from, len).await.expect("rows");
+            let want = &trace[at(from.min(n))..at((from + len).min(n))];
+            assert_eq!(
+                got.as_deref(),
+                Some(want),
+                "{layout:?}: samples {from}..+{len}"
+            );
+        }
+        assert_eq!(
+            store.get_trace(id).await.expect("trace"),
+            Some((TraceShape { rows: n, layout }, trace))
+        );
     }
-    assert_eq!(store.get_trace(id).await.expect("trace"), Some(trace));
 
     let empty = ended_job(&*store, &[], 2).await;
-    assert_eq!(store.trace_len(empty).await.expect("len"), Some(0));
+    assert_eq!(
+        store.trace_shape(empty).await.expect("len").map(|s| s.rows),
+        Some(0)
+    );
     assert_eq!(
         store.trace_rows(empty, 0, CHUNK_ROWS).await.expect("rows"),
         Some(vec![])
     );
     let none = Uuid::new_v4();
-    assert_eq!(store.trace_len(none).await.expect("len"), None);
+    assert_eq!(
+        store.trace_shape(none).await.expect("len").map(|s| s.rows),
+        None
+    );
     assert_eq!(store.trace_rows(none, 0, 1).await.expect("rows"), None);
 }
 
@@ -113,6 +138,7 @@ async fn a_new_end_replaces_a_longer_trace_whole() {
         result: Some("{}"),
         error: None,
         trace: Some(trace),
+        layout: Default::default(),
         finished_ms: 2,
     };
     let long = synthetic(3 * CHUNK_ROWS);
@@ -135,7 +161,10 @@ async fn a_new_end_replaces_a_longer_trace_whole() {
             .await
             .expect("end")
     );
-    assert_eq!(store.trace_len(id).await.expect("len"), None);
+    assert_eq!(
+        store.trace_shape(id).await.expect("len").map(|s| s.rows),
+        None
+    );
     {
         use sqlx::{ConnectOptions, Connection};
         let mut conn = sqlx::sqlite::SqliteConnectOptions::new()
@@ -155,7 +184,7 @@ async fn a_new_end_replaces_a_longer_trace_whole() {
         conn.close().await.expect("close");
     }
     assert_eq!(
-        store.trace_len(id).await.expect("len"),
+        store.trace_shape(id).await.expect("len").map(|s| s.rows),
         Some(3 * CHUNK_ROWS)
     );
     assert!(
@@ -164,7 +193,10 @@ async fn a_new_end_replaces_a_longer_trace_whole() {
             .await
             .expect("end")
     );
-    assert_eq!(store.get_trace(id).await.expect("trace"), Some(short));
+    assert_eq!(
+        store.get_trace(id).await.expect("trace").map(|(_, t)| t),
+        Some(short)
+    );
 }
 
 #[tokio::test]
@@ -212,8 +244,14 @@ async fn a_database_from_before_pieces_keeps_its_traces() {
     let store = SqliteStore::open(&path).await.expect("migrated");
     let a = Uuid::from_u128(b'a'.into());
     let b = Uuid::from_u128(b'b'.into());
-    assert_eq!(store.get_trace(a).await.expect("trace"), Some(long));
-    assert_eq!(store.trace_len(b).await.expect("len"), Some(0));
+    assert_eq!(
+        store.get_trace(a).await.expect("trace").map(|(_, t)| t),
+        Some(long)
+    );
+    assert_eq!(
+        store.trace_shape(b).await.expect("len").map(|s| s.rows),
+        Some(0)
+    );
 }
 
 #[tokio::test]
@@ -243,7 +281,9 @@ async fn trace_query_selects_samples_and_names_bad_parameters() {
             (status, r.text().await.expect("body"))
         }
     };
-    let all: Vec<[f64; 10]> = rows(&trace).collect();
+    let all: Vec<[f64; 10]> = rows(&trace, Layout::default())
+        .map(|r| r[..10].try_into().expect("ten"))
+        .collect();
 
     // 2.0 s .. 8.5 s (samples 2000 ..= 8500), every 7th: across a piece boundary (8192).
     let (code, body) = get("?from_s=2&to_s=8.5&every=7".into()).await;

@@ -31,8 +31,16 @@ impl MarginCriterion {
     /// Whether a run passed: it ran to the end and its error after the transient is within the
     /// tolerance.
     pub fn passed(&self, out: &Outcome) -> bool {
-        out.status == Status::Succeeded
-            && out.metrics.max_abs_error_after_transient_rad <= self.tolerance_rad
+        self.passes(
+            out.status.as_str(),
+            out.metrics.max_abs_error_after_transient_rad,
+        )
+    }
+
+    /// [`MarginCriterion::passed`] from a run's status word and its error after the transient.
+    pub fn passes(&self, status: &str, max_abs_error_after_transient_rad: f64) -> bool {
+        status == Status::Succeeded.as_str()
+            && max_abs_error_after_transient_rad <= self.tolerance_rad
     }
 }
 
@@ -120,7 +128,25 @@ impl MarginSearch {
 
     /// Record the run at `scale`.
     pub fn record(&mut self, scale: f64, out: &Outcome) {
-        let passed = self.criterion.passed(out);
+        self.record_end(
+            scale,
+            out.status.as_str(),
+            out.metrics.max_abs_error_after_transient_rad,
+        );
+    }
+
+    /// Record the run at `scale` from how it ended (`status`, as [`Status::as_str`] words it)
+    /// and its largest error after the transient: for a caller that has the run's report, not
+    /// its [`Outcome`] (a server reading back a job's result).
+    pub fn record_end(
+        &mut self,
+        scale: f64,
+        status: &'static str,
+        max_abs_error_after_transient_rad: f64,
+    ) {
+        let passed = self
+            .criterion
+            .passes(status, max_abs_error_after_transient_rad);
         if passed {
             self.lo = Some(self.lo.map_or(scale, |lo| lo.max(scale)));
         } else {
@@ -129,8 +155,8 @@ impl MarginSearch {
         self.runs.push(MarginRun {
             scale,
             passed,
-            status: out.status.as_str(),
-            max_abs_error_after_transient_rad: out.metrics.max_abs_error_after_transient_rad,
+            status,
+            max_abs_error_after_transient_rad,
         });
     }
 

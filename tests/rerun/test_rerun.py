@@ -197,3 +197,25 @@ def test_a_run_on_the_electromechanical_plant_records_voltage_and_current(tmp_pa
     reduced = tmp_path / "reduced.rrd"
     subprocess.run([cli, "run", "--rrd", reduced], check=True, capture_output=True, timeout=120)
     assert read_series(reduced, series=MOTOR_SERIES) == {}
+
+
+def test_a_servers_recording_of_an_electromechanical_job_has_voltage_and_current(tmp_path, procs):
+    """The recording a server renders from its stored trace: the motor's two series equal the
+    trace's `v_in_v` and `current_a` columns."""
+    server = Server(tmp_path / "data", "--workers", "1")
+    procs.append(server)
+    job = server.submit({"gains": {"set": "digital"}, "duration_s": 0.3,
+                         "plant": {"kind": "electromechanical", "motor": {"v_max": 24}}})
+    assert server.wait(job)["status"] == "succeeded"
+    _, trace = server.json("GET", f"/v1/jobs/{job}/trace")
+    code, raw = server.request("GET", f"/v1/jobs/{job}/recording.rrd")
+    assert code == 200
+    path = tmp_path / "job.rrd"
+    path.write_bytes(raw)
+    series = read_series(path, series=MOTOR_SERIES)
+    assert set(series) == set(MOTOR_SERIES), sorted(series)
+    for ent, col in MOTOR_SERIES.items():
+        t, v = series[ent]
+        np.testing.assert_allclose(t, trace["t"], rtol=0, atol=1e-9)
+        np.testing.assert_array_equal(v, trace[col], err_msg=ent)
+    assert np.max(np.abs(series["/motor/v_in"][1])) <= 24.0

@@ -11,7 +11,7 @@ mod common;
 
 use common::{BIN, assert_exit, text};
 
-use seasim_api::METRIC_KEYS;
+use seasim_api::{METRIC_KEYS, MOTOR_METRIC_KEYS};
 
 fn seasim(args: &[&str]) -> Output {
     Command::new(BIN)
@@ -79,10 +79,16 @@ fn run_without_file_is_the_empty_scenario() {
     assert!(v.get("diverged_at_s").is_none(), "{v}");
     assert_eq!(v["end_time_s"], 6.0);
     let m = v["metrics"].as_object().expect("metrics object");
+    // Every metric but the motor's, which the reduced plant does not have.
     for key in METRIC_KEYS {
-        assert!(m.contains_key(key), "metrics.{key} missing: {v}");
+        let motor = MOTOR_METRIC_KEYS.contains(&key);
+        assert_eq!(m.contains_key(key), !motor, "metrics.{key}: {v}");
     }
-    assert_eq!(m.len(), METRIC_KEYS.len(), "no other metric keys: {v}");
+    assert_eq!(
+        m.len(),
+        METRIC_KEYS.len() - MOTOR_METRIC_KEYS.len(),
+        "no other metric keys: {v}"
+    );
     // The paper scenario tracks: small error after the transient, a finite step count.
     let after = m["max_abs_error_after_transient_rad"].as_f64().unwrap();
     assert!(after > 0.0 && after < 0.05, "{after}");
@@ -287,7 +293,10 @@ fn diverging_run_exits_0_with_status_diverged() {
         message.contains(&format!("{at:.6} s")),
         "{message} names {at}"
     );
-    for key in METRIC_KEYS {
+    for key in METRIC_KEYS
+        .iter()
+        .filter(|k| !MOTOR_METRIC_KEYS.contains(k))
+    {
         assert!(
             v["metrics"].get(key).is_some(),
             "metrics.{key} missing: {v}"

@@ -164,7 +164,33 @@ def test_sweep_table(server):
         served = {r["index"]: r["metrics"]["rms_error_rad"] for r in end["rows"]}
         assert {int(i): v for i, v in zip(table["index"], table["rms_error_rad"])} == served
         # The metric keys this client knows are the server's.
-        assert set(end["rows"][0]["metrics"]) == set(seasim.METRIC_KEYS)
+        # (A reduced-plant run has every metric but the motor's.)
+        assert set(end["rows"][0]["metrics"]) == set(seasim.METRIC_KEYS) - seasim.MOTOR_METRIC_KEYS
+
+
+def test_margin_search(server):
+    scenario = {
+        "duration_s": 1.0,
+        "metrics": {"transient_s": 0.2},
+        "disturbances": [{"kind": "step", "torque_nm": 1.0, "start_s": 0.5}],
+    }
+    with seasim.Client(server.url) as client:
+        margin = client.margin(scenario, 0, 0.01, rel_tol=0.1, name="step")
+        end = margin.wait(timeout=300)
+        assert end["status"] == "succeeded", end
+        lo, hi = end["bracket"]
+        assert end["margin"] == lo and lo > 0 and (hi is None or lo < hi <= lo * 1.1)
+        runs = end["runs"]
+        assert runs[0]["scale"] == 0 and runs[0]["passed"]
+        # Each verdict is its job's: ran to the end within the tolerance.
+        for r in runs:
+            job = client.job(r["job_id"]).info()
+            err = job["result"]["metrics"]["max_abs_error_after_transient_rad"]
+            assert err == r["max_abs_error_after_transient_rad"]
+            assert r["passed"] == (job["status"] == "succeeded" and err <= 0.01)
+        with pytest.raises(seasim.Refused) as e:
+            client.margin(scenario, 3, 0.01)
+        assert e.value.field == "criterion.disturbance"
 
 
 @pytest.mark.parametrize("script", ["paper.py", "heatmap.py"])

@@ -237,9 +237,10 @@ struct JobPage {
 
 /// The job's trace thinned for its plots, read a chunk at a time.
 async fn decimated(state: &AppState, id: Uuid) -> Result<Option<plots::Decimated>, AppError> {
-    let Some(n) = state.store.trace_len(id).await? else {
+    let Some(shape) = state.store.trace_shape(id).await? else {
         return Ok(None);
     };
+    let n = shape.rows;
     let per_bucket = n.div_ceil(plots::BUCKETS as u64).max(1);
     let mut d = plots::Decimated::default();
     let mut from = 0;
@@ -247,7 +248,7 @@ async fn decimated(state: &AppState, id: Uuid) -> Result<Option<plots::Decimated
         let Some(chunk) = state.store.trace_rows(id, from, CHUNK_ROWS).await? else {
             return Ok(None);
         };
-        let samples = trace::samples(&chunk);
+        let samples = trace::samples(&chunk, shape.layout);
         if samples.is_empty() {
             break;
         }

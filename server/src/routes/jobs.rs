@@ -127,10 +127,7 @@ pub async fn submit(
     headers: HeaderMap,
     body: Result<Bytes, BytesRejection>,
 ) -> Result<Response, AppError> {
-    if state.is_shutting_down() {
-        return Err(AppError::Unavailable("the server is shutting down".into()));
-    }
-    let text = super::body(&headers, body, state.config.body_limit)?;
+    let text = super::submission(&state, &headers, body)?;
     let job = {
         let st = state.clone();
         super::off_runtime(&state, move || new_job(&st, &text, None)).await??
@@ -249,7 +246,7 @@ pub fn purge_asked(purge: Option<&str>) -> Result<bool, AppError> {
               (status = 202, body = CancelAnswer, description = "Running; stopping"),
               (status = 400, description = "`purge` is not `true` or `false`"),
               (status = 404, description = "No such job"),
-              (status = 409, description = "Already ended (cancel); not ended, or part of a sweep (purge)")), tag = "jobs")]
+              (status = 409, description = "Already ended (cancel); not ended, or part of a sweep or a margin search (purge)")), tag = "jobs")]
 pub async fn cancel(
     State(state): State<AppState>,
     Path(id): Path<String>,
@@ -267,6 +264,40 @@ pub async fn cancel(
             rec.status.as_str()
         )));
     }
+    match stop(&state, id).await? {
+        Stopped::Cancelled => Ok((
+            StatusCode::OK,
+            Json(CancelAnswer {
+                id,
+                status: "cancelled".into(),
+            }),
+        )
+            .into_response()),
+        Stopped::Cancelling => Ok((
+            StatusCode::ACCEPTED,
+            Json(CancelAnswer {
+                id,
+                status: "cancelling".into(),
+            }),
+        )
+            .into_response()),
+        Stopped::Ended => Err(AppError::Conflict(format!("job {id} has already ended"))),
+    }
+}
+
+/// What [`stop`] did.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Stopped {
+    /// The job was queued and is now cancelled.
+    Cancelled,
+    /// It runs; its attempt has been asked to stop.
+    Cancelling,
+    /// It had already ended.
+    Ended,
+}
+
+/// Cancel job `id` if it is queued, or ask its attempt to stop if it runs.
+pub async fn stop(state: &AppState, id: Uuid) -> Result<Stopped, AppError> {
     if state.store.cancel_queued(id, now_ms()).await? {
         state.queue.release(1);
         let live = state.hub.open(id);
@@ -276,14 +307,7 @@ pub async fn cancel(
             error: None,
         });
         state.hub.close(id);
-        return Ok((
-            StatusCode::OK,
-            Json(CancelAnswer {
-                id,
-                status: "cancelled".into(),
-            }),
-        )
-            .into_response());
+        return Ok(Stopped::Cancelled);
     }
     // Not queued any more: it is running (or just ended). The request reaches the attempt through
     // the store (its heartbeat reads it, whichever process runs it), and at once if it runs here.
@@ -292,20 +316,13 @@ pub async fn cancel(
     if let Some(live) = &here {
         live.request_stop(StopReason::Cancelled);
     }
-    match running || here.is_some() {
-        true => Ok((
-            StatusCode::ACCEPTED,
-            Json(CancelAnswer {
-                id,
-                status: "cancelling".into(),
-            }),
-        )
-            .into_response()),
-        false => Err(AppError::Conflict(format!("job {id} has already ended"))),
-    }
+    Ok(match running || here.is_some() {
+        true => Stopped::Cancelling,
+        false => Stopped::Ended,
+    })
 }
 
-/// Remove an ended job that belongs to no sweep, with its trace, attempts and recording.
+/// Remove an ended job that belongs to no sweep and no margin search, with its trace, attempts and recording.
 async fn purge_job(state: &AppState, rec: &JobRecord) -> Result<Response, AppError> {
     let id = rec.id;
     if !rec.status.is_final() {
@@ -320,6 +337,12 @@ async fn purge_job(state: &AppState, rec: &JobRecord) -> Result<Response, AppErr
         )));
     }
     if state.store.remove_jobs(&[id]).await?.is_empty() {
+        // Ended, of no sweep, and still there: it is a run of a margin search.
+        if state.store.get_job(id).await?.is_some() {
+            return Err(AppError::Conflict(format!(
+                "job {id} is a run of a margin search and goes with it: DELETE /v1/margins/{{id}}?purge=true"
+            )));
+        }
         return Err(AppError::NotFound(format!("job {id}")));
     }
     crate::retention::remove_recordings(state, &[id]).await;
@@ -396,7 +419,7 @@ pub async fn trace(
             rec.status.as_str()
         )));
     }
-    let Some(rows) = state.store.trace_len(id).await? else {
+    let Some(shape) = state.store.trace_shape(id).await? else {
         return Err(AppError::NotFound(format!(
             "trace of job {id} (it ended {} without one)",
             rec.status.as_str()
@@ -404,7 +427,7 @@ pub async fn trace(
     };
     Ok((
         [(header::CONTENT_TYPE, format.content_type())],
-        trace::body(state.store.clone(), id, rows, sel, format),
+        trace::body(state.store.clone(), id, shape, sel, format),
     )
         .into_response())
 }
@@ -469,7 +492,7 @@ async fn render_recording(
     path: &std::path::Path,
 ) -> Result<(), AppError> {
     let id = rec.id;
-    let buf =
+    let (shape, buf) =
         state.store.get_trace(id).await?.ok_or_else(|| {
             AppError::NotFound(format!("recording of job {id}: it has no telemetry"))
         })?;
@@ -488,7 +511,7 @@ async fn render_recording(
             &scenario_json,
             sim_engine::Geometry::new(compiled.scenario.plant),
             compiled.scenario.telemetry_hz,
-            trace::samples(&buf),
+            trace::samples(&buf, shape.layout),
             &path,
         )
     })

@@ -1,6 +1,7 @@
 //! HTTP handlers, by resource.
 
 pub mod jobs;
+pub mod margins;
 pub mod ops;
 pub mod sweeps;
 
@@ -104,6 +105,18 @@ pub async fn off_runtime<T: Send + 'static>(
     tokio::task::spawn_blocking(f)
         .await
         .map_err(|e| AppError::Internal(format!("validation failed: {e}")))
+}
+
+/// A submission's body as text, unless the server is shutting down (503): see [`body`].
+pub fn submission(
+    state: &crate::state::AppState,
+    headers: &HeaderMap,
+    b: Result<Bytes, BytesRejection>,
+) -> Result<String, AppError> {
+    if state.is_shutting_down() {
+        return Err(AppError::Unavailable("the server is shutting down".into()));
+    }
+    body(headers, b, state.config.body_limit)
 }
 
 /// Whether a `Content-Type` value is JSON (`application/json`, with any parameters).

@@ -81,6 +81,9 @@ pub async fn metrics(State(state): State<AppState>) -> Result<impl IntoResponse,
         crate::routes::sweeps::get,
         crate::routes::sweeps::results_csv,
         crate::routes::sweeps::remove,
+        crate::routes::margins::submit,
+        crate::routes::margins::get,
+        crate::routes::margins::remove,
         healthz, readyz, metrics,
     ),
     components(schemas(
@@ -89,8 +92,10 @@ pub async fn metrics(State(state): State<AppState>) -> Result<impl IntoResponse,
         crate::routes::jobs::JobView, crate::routes::jobs::JobAccepted, crate::routes::jobs::JobPage,
         crate::routes::sweeps::SweepView, crate::routes::sweeps::SweepAccepted,
         crate::routes::jobs::CancelAnswer, crate::routes::sweeps::SweepPurged,
+        seasim_api::margin::MarginRequest, seasim_api::margin::MarginView,
+        seasim_api::margin::MarginAccepted,
     )),
-    tags((name = "jobs"), (name = "sweeps"), (name = "ops")),
+    tags((name = "jobs"), (name = "sweeps"), (name = "margins"), (name = "ops")),
     modifiers(&ErrorResponses)
 )]
 pub struct ApiDoc;
@@ -176,7 +181,7 @@ mod tests {
         let n = ids.len();
         ids.sort();
         ids.dedup();
-        assert_eq!((ids.len(), n), (13, 13), "{ids:?}");
+        assert_eq!((ids.len(), n), (16, 16), "{ids:?}");
     }
 
     /// The duration's default is stated where this server accepts it, and left out where the
@@ -271,8 +276,8 @@ mod tests {
         }
         assert!(numbers >= 50, "{numbers} numbers checked");
         assert_eq!(
-            integers, 6,
-            "seed, harmonics, components, num, samples, seed"
+            integers, 7,
+            "seed, harmonics, components, num, samples, seed, disturbance"
         );
         assert!(arrays >= 5, "{arrays} arrays checked");
         let c = &schemas["GainsSpec"]["properties"]["c"];

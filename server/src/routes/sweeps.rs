@@ -29,10 +29,7 @@ pub async fn submit(
     headers: HeaderMap,
     body: Result<Bytes, BytesRejection>,
 ) -> Result<Response, AppError> {
-    if state.is_shutting_down() {
-        return Err(AppError::Unavailable("the server is shutting down".into()));
-    }
-    let text = super::body(&headers, body, state.config.body_limit)?;
+    let text = super::submission(&state, &headers, body)?;
     let spec: SweepSpec = seasim_api::parse_sweep(&text).map_err(AppError::Malformed)?;
     // The size first, from the axes alone: an oversized request is refused before anything is
     // expanded. Expanding and validating every point is then done off the runtime's threads.
@@ -155,13 +152,7 @@ pub async fn build(state: &AppState, id: &str, q: &TableQuery) -> Result<SweepVi
     let mut ids: Vec<Uuid> = sweep.points.iter().map(|p| p.job_id).collect();
     ids.sort();
     ids.dedup();
-    let jobs: HashMap<Uuid, _> = state
-        .store
-        .get_jobs(&ids)
-        .await?
-        .into_iter()
-        .map(|j| (j.id, j))
-        .collect();
+    let jobs = state.store.jobs_by_id(&ids).await?;
     let mut by_status: HashMap<String, usize> = HashMap::new();
     let mut done = 0;
     let mut rows = Vec::with_capacity(sweep.points.len());

@@ -18,7 +18,27 @@ pub mod postgres;
 pub mod sqlite;
 
 use async_trait::async_trait;
+use std::collections::HashMap;
 use uuid::Uuid;
+
+pub use crate::trace::Layout;
+
+/// A stored trace's size and columns.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct TraceShape {
+    /// Samples.
+    pub rows: u64,
+    /// Their columns.
+    pub layout: Layout,
+}
+
+/// A trace's layout from the row width a store read back.
+pub fn stored_layout(row_bytes: i64) -> StoreResult<Layout> {
+    usize::try_from(row_bytes)
+        .ok()
+        .and_then(Layout::from_row_bytes)
+        .ok_or_else(|| StoreError(format!("bad trace row width {row_bytes}")))
+}
 
 /// A storage failure (the database is unreachable, a row is malformed).
 #[derive(Debug, thiserror::Error)]
@@ -41,10 +61,16 @@ impl From<sqlx::migrate::MigrateError> for StoreError {
 pub type StoreResult<T> = Result<T, StoreError>;
 
 pub use seasim_api::JobStatus;
+pub use seasim_api::margin::MarginStatus;
 
 /// Parse a status word read back from a store.
 pub fn stored_status(s: &str) -> StoreResult<JobStatus> {
     JobStatus::parse(s).ok_or_else(|| StoreError(format!("bad status {s}")))
+}
+
+/// Parse a margin search's status word read back from a store.
+pub fn stored_margin_status(s: &str) -> StoreResult<MarginStatus> {
+    MarginStatus::parse(s).ok_or_else(|| StoreError(format!("bad margin status {s}")))
 }
 
 /// The ended statuses as an SQL list, for `status IN` (checked against [`JobStatus::is_final`]
@@ -63,13 +89,19 @@ pub fn list_sweeps_sql(limit: &str) -> String {
     )
 }
 
+/// The jobs that belong to no sweep and no margin search, as an SQL condition on `jobs`: only
+/// those are removed on their own; the others go with their sweep or search.
+pub const OWN_JOB_SQL: &str = "sweep_id IS NULL AND id NOT IN (SELECT job_id FROM margin_runs)";
+
 /// What retention may remove (see [`Store::expired`]).
 #[derive(Debug, Clone, Default, PartialEq, Eq)]
 pub struct Expired {
-    /// Ended jobs of no sweep.
+    /// Ended jobs of no sweep and no margin search.
     pub jobs: Vec<Uuid>,
     /// Sweeps whose jobs have all ended.
     pub sweeps: Vec<Uuid>,
+    /// Margin searches that have ended, with all their jobs.
+    pub margins: Vec<Uuid>,
 }
 
 /// The `(status, count)` rows of a `GROUP BY status` as job counts.
@@ -210,8 +242,10 @@ pub struct Completion<'a> {
     pub result: Option<&'a str>,
     /// Failure reason.
     pub error: Option<&'a str>,
-    /// Encoded telemetry (see [`crate::trace`]).
+    /// Encoded telemetry (see [`crate::trace`]), of `layout`.
     pub trace: Option<&'a [u8]>,
+    /// The columns of the trace's rows.
+    pub layout: Layout,
     /// End time (ms).
     pub finished_ms: i64,
 }
@@ -285,6 +319,52 @@ pub struct SweepSummary {
     pub done: i64,
 }
 
+/// A margin search to insert.
+#[derive(Debug, Clone)]
+pub struct NewMargin {
+    /// Id.
+    pub id: Uuid,
+    /// Label.
+    pub name: Option<String>,
+    /// The search as validated: `seasim_api::margin::MarginRequest` JSON, its scenario in
+    /// canonical form and its `max_scale` the one the search uses.
+    pub spec: String,
+    /// Creation time (ms).
+    pub created_ms: i64,
+}
+
+/// One run of a margin search: the disturbance's scale and the job that runs it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct MarginRunRecord {
+    /// Position in the search (0, 1, ...).
+    pub index: i64,
+    /// The disturbance's scale.
+    pub scale: f64,
+    /// The job.
+    pub job_id: Uuid,
+}
+
+/// A stored margin search.
+#[derive(Debug, Clone, PartialEq)]
+pub struct MarginRecord {
+    /// Id.
+    pub id: Uuid,
+    /// Label.
+    pub name: Option<String>,
+    /// [`NewMargin::spec`].
+    pub spec: String,
+    /// Creation time (ms).
+    pub created_ms: i64,
+    /// Status.
+    pub status: MarginStatus,
+    /// When it ended (ms).
+    pub ended_ms: Option<i64>,
+    /// Why it failed.
+    pub error: Option<String>,
+    /// Its runs, in order.
+    pub runs: Vec<MarginRunRecord>,
+}
+
 /// The storage interface. Implementations must be safe to call from many tasks (and, for a shared
 /// store, many processes) at once, and [`Store::claim_next`] must hand each queued job to one
 /// caller only.
@@ -306,6 +386,11 @@ pub trait Store: Send + Sync + 'static {
     async fn get_job(&self, id: Uuid) -> StoreResult<Option<JobRecord>>;
     /// Several jobs by id (any order).
     async fn get_jobs(&self, ids: &[Uuid]) -> StoreResult<Vec<JobRecord>>;
+    /// Several jobs, keyed by id.
+    async fn jobs_by_id(&self, ids: &[Uuid]) -> StoreResult<HashMap<Uuid, JobRecord>> {
+        let jobs = self.get_jobs(ids).await?;
+        Ok(jobs.into_iter().map(|j| (j.id, j)).collect())
+    }
     /// Jobs newest first, with the total count matching the filter.
     async fn list_jobs(&self, filter: &ListFilter) -> StoreResult<(Vec<JobRecord>, i64)>;
     /// Atomically mark the oldest queued job running under a new attempt by `worker`, leased for
@@ -332,17 +417,20 @@ pub trait Store: Send + Sync + 'static {
     async fn request_cancel(&self, id: Uuid) -> StoreResult<bool>;
     /// A job's attempts, in order.
     async fn attempts(&self, id: Uuid) -> StoreResult<Vec<AttemptRecord>>;
-    /// The length, in samples, of a job's stored trace; `None` when it has none.
-    async fn trace_len(&self, id: Uuid) -> StoreResult<Option<u64>>;
+    /// The length, in samples, and the layout of a job's stored trace; `None` when it has none.
+    async fn trace_shape(&self, id: Uuid) -> StoreResult<Option<TraceShape>>;
     /// Samples `from .. from + n` of a job's trace, encoded (fewer at its end); `None` when it
     /// has no trace. Reads only what it returns, so a trace is served in bounded memory.
     async fn trace_rows(&self, id: Uuid, from: u64, n: u64) -> StoreResult<Option<Vec<u8>>>;
-    /// A job's whole encoded trace.
-    async fn get_trace(&self, id: Uuid) -> StoreResult<Option<Vec<u8>>> {
-        match self.trace_len(id).await? {
-            Some(n) => self.trace_rows(id, 0, n).await,
-            None => Ok(None),
-        }
+    /// A job's whole encoded trace, with its shape.
+    async fn get_trace(&self, id: Uuid) -> StoreResult<Option<(TraceShape, Vec<u8>)>> {
+        let Some(shape) = self.trace_shape(id).await? else {
+            return Ok(None);
+        };
+        Ok(self
+            .trace_rows(id, 0, shape.rows)
+            .await?
+            .map(|t| (shape, t)))
     }
     /// Job counts by status.
     async fn count_by_status(&self) -> StoreResult<Vec<(JobStatus, i64)>>;
@@ -350,13 +438,46 @@ pub trait Store: Send + Sync + 'static {
     async fn get_sweep(&self, id: Uuid) -> StoreResult<Option<SweepRecord>>;
     /// The newest `limit` sweeps, newest first, with their progress.
     async fn list_sweeps(&self, limit: i64) -> StoreResult<Vec<SweepSummary>>;
+    /// Insert a margin search (`running`) with its first run and that run's job, atomically.
+    async fn insert_margin(
+        &self,
+        margin: &NewMargin,
+        run: &MarginRunRecord,
+        job: &NewJob,
+    ) -> StoreResult<()>;
+    /// Add the next run of a margin search and its job, atomically, if the search is still
+    /// running and has no run at `run.index` yet; returns whether it did. Several processes may
+    /// try to add the same run: one succeeds.
+    async fn add_margin_run(
+        &self,
+        margin: Uuid,
+        run: &MarginRunRecord,
+        job: &NewJob,
+    ) -> StoreResult<bool>;
+    /// End a running margin search with `status` (and `error`); returns whether it was running.
+    async fn end_margin(
+        &self,
+        id: Uuid,
+        status: MarginStatus,
+        error: Option<&str>,
+        ended_ms: i64,
+    ) -> StoreResult<bool>;
+    /// One margin search with its runs.
+    async fn get_margin(&self, id: Uuid) -> StoreResult<Option<MarginRecord>>;
+    /// Up to `limit` running margin searches, oldest first.
+    async fn running_margins(&self, limit: i64) -> StoreResult<Vec<Uuid>>;
+    /// Remove a margin search that has ended and whose jobs have all ended, with its runs, jobs,
+    /// traces and attempts; returns its jobs' ids, or `None` when there is no such search or it or
+    /// one of its jobs has not ended.
+    async fn remove_margin(&self, id: Uuid) -> StoreResult<Option<Vec<Uuid>>>;
     /// Whether the store answers.
     async fn ping(&self) -> StoreResult<()>;
-    /// Up to `limit` jobs of no sweep that ended before `cutoff_ms`, and up to `limit` sweeps
-    /// made before it whose jobs have all ended before it.
+    /// Up to `limit` jobs of no sweep and no margin search that ended before `cutoff_ms`, up to
+    /// `limit` sweeps made before it whose jobs have all ended before it, and up to `limit`
+    /// margin searches that ended before it.
     async fn expired(&self, cutoff_ms: i64, limit: i64) -> StoreResult<Expired>;
-    /// Remove the jobs among `ids` that have ended and belong to no sweep (a sweep's jobs go with
-    /// the sweep), with their traces and attempts; returns those removed.
+    /// Remove the jobs among `ids` that have ended and belong to no sweep and no margin search
+    /// (theirs go with them), with their traces and attempts; returns those removed.
     async fn remove_jobs(&self, ids: &[Uuid]) -> StoreResult<Vec<Uuid>>;
     /// Remove a sweep whose jobs have all ended, with its points, jobs, traces and attempts;
     /// returns its jobs' ids, or `None` when there is no such sweep or one of its jobs has not

@@ -22,11 +22,11 @@
 
 use super::{
     ATTEMPT_COLS, AttemptRecord, Beat, Claimed, Completion, ENDED_SQL, Expired, JobRecord,
-    JobStatus, Lease, ListFilter, NewJob, NewSweep, Reaped, Store, StoreError, StoreResult,
-    SweepPointRecord, SweepRecord, SweepSummary, status_counts,
+    JobStatus, Lease, ListFilter, MarginRecord, MarginRunRecord, MarginStatus, NewJob, NewMargin,
+    NewSweep, OWN_JOB_SQL, Reaped, Store, StoreError, StoreResult, SweepPointRecord, SweepRecord,
+    SweepSummary, TraceShape, status_counts, stored_layout,
 };
 use crate::live::LiveMsg;
-use crate::trace::ROW_BYTES;
 use async_trait::async_trait;
 use serde::{Deserialize, Serialize};
 use sqlx::postgres::{PgConnectOptions, PgPoolOptions, PgRow};
@@ -337,8 +337,10 @@ impl Store for PgStore {
                UPDATE job_attempts SET ended_ms = $6, outcome = 'ended' \
                WHERE job_id = $1 AND attempt = $2 AND EXISTS (SELECT 1 FROM done) \
              ), put AS ( \
-               INSERT INTO traces (job_id, samples) SELECT id, $7 FROM done WHERE $7 IS NOT NULL \
-               ON CONFLICT (job_id) DO UPDATE SET samples = EXCLUDED.samples \
+               INSERT INTO traces (job_id, samples, row_bytes) SELECT id, $7, $11 FROM done \
+               WHERE $7 IS NOT NULL \
+               ON CONFLICT (job_id) DO UPDATE SET samples = EXCLUDED.samples, \
+                 row_bytes = EXCLUDED.row_bytes \
              ), gone AS ( \
                DELETE FROM traces WHERE job_id IN (SELECT id FROM done) AND $7 IS NULL \
              ), note AS ( \
@@ -356,6 +358,7 @@ impl Store for PgStore {
         .bind(LIVE_CHANNEL)
         .bind(self.ended_note(lease.job_id)?)
         .bind(&lease.worker)
+        .bind(c.layout.row_bytes() as i32)
         .fetch_one(&self.attempts_pool)
         .await?;
         Ok(row.try_get::<i64, _>("n")? == 1)
@@ -461,29 +464,41 @@ impl Store for PgStore {
         .await?)
     }
 
-    async fn trace_len(&self, id: Uuid) -> StoreResult<Option<u64>> {
+    async fn trace_shape(&self, id: Uuid) -> StoreResult<Option<TraceShape>> {
         // The length of an out-of-line value is read from its pointer, without fetching it.
-        let row = sqlx::query("SELECT octet_length(samples) AS n FROM traces WHERE job_id = $1")
-            .bind(id)
-            .fetch_optional(&self.pool)
-            .await?;
-        let bytes = row.map(|r| r.try_get::<i32, _>("n")).transpose()?;
-        Ok(bytes.map(|b| b as u64 / ROW_BYTES as u64))
+        let row = sqlx::query(
+            "SELECT octet_length(samples) AS n, row_bytes FROM traces WHERE job_id = $1",
+        )
+        .bind(id)
+        .fetch_optional(&self.pool)
+        .await?;
+        let Some(row) = row else {
+            return Ok(None);
+        };
+        let layout = stored_layout(row.try_get::<i32, _>("row_bytes")?.into())?;
+        let bytes = row.try_get::<i32, _>("n")?;
+        Ok(Some(TraceShape {
+            rows: bytes as u64 / layout.row_bytes() as u64,
+            layout,
+        }))
     }
 
     async fn trace_rows(&self, id: Uuid, from: u64, n: u64) -> StoreResult<Option<Vec<u8>>> {
         // `STORAGE EXTERNAL` (uncompressed, migration 0003): a substring fetches only the TOAST
-        // chunks it covers. A bytea is at most 1 GiB, so the offsets fit an int4.
-        let offset = |rows: u64| {
-            i32::try_from(rows * ROW_BYTES as u64)
-                .map_err(|_| StoreError(format!("trace offset of {rows} samples is out of range")))
+        // chunks it covers. A bytea is at most 1 GiB, so the offsets fit an int4; rows past the
+        // end are clamped to it.
+        let rows = |r: u64| {
+            i32::try_from(r)
+                .map_err(|_| StoreError(format!("trace offset of {r} samples is out of range")))
         };
         let row = sqlx::query(
-            "SELECT substring(samples FROM $2 FOR $3) AS part FROM traces WHERE job_id = $1",
+            "SELECT substring(samples FROM (LEAST($2::bigint * row_bytes, 2147483646) + 1)::int \
+             FOR LEAST($3::bigint * row_bytes, 2147483647)::int) AS part \
+             FROM traces WHERE job_id = $1",
         )
         .bind(id)
-        .bind(offset(from)? + 1)
-        .bind(offset(n)?)
+        .bind(rows(from)?)
+        .bind(rows(n)?)
         .fetch_optional(&self.pool)
         .await?;
         Ok(row.map(|r| r.try_get("part")).transpose()?)
@@ -555,7 +570,7 @@ impl Store for PgStore {
 
     async fn expired(&self, cutoff_ms: i64, limit: i64) -> StoreResult<Expired> {
         let jobs: Vec<(Uuid,)> = sqlx::query_as(&format!(
-            "SELECT id FROM jobs WHERE sweep_id IS NULL AND finished_ms < $1 \
+            "SELECT id FROM jobs WHERE {OWN_JOB_SQL} AND finished_ms < $1 \
              AND status IN {ENDED_SQL} ORDER BY finished_ms LIMIT $2"
         ))
         .bind(cutoff_ms)
@@ -571,9 +586,20 @@ impl Store for PgStore {
         .bind(limit)
         .fetch_all(&self.pool)
         .await?;
+        let margins: Vec<(Uuid,)> = sqlx::query_as(&format!(
+            "SELECT id FROM margins m WHERE status <> 'running' AND ended_ms < $1 \
+             AND NOT EXISTS (SELECT 1 FROM margin_runs r JOIN jobs j ON j.id = r.job_id \
+             WHERE r.margin_id = m.id AND (j.status NOT IN {ENDED_SQL} OR j.finished_ms >= $1)) \
+             ORDER BY ended_ms LIMIT $2"
+        ))
+        .bind(cutoff_ms)
+        .bind(limit)
+        .fetch_all(&self.pool)
+        .await?;
         Ok(Expired {
             jobs: jobs.into_iter().map(|(id,)| id).collect(),
             sweeps: sweeps.into_iter().map(|(id,)| id).collect(),
+            margins: margins.into_iter().map(|(id,)| id).collect(),
         })
     }
 
@@ -582,7 +608,7 @@ impl Store for PgStore {
         // the jobs picked at the start are still removable at the end.
         let mut tx = self.pool.begin().await?;
         let gone: Vec<(Uuid,)> = sqlx::query_as(&format!(
-            "SELECT id FROM jobs WHERE id = ANY($1) AND sweep_id IS NULL \
+            "SELECT id FROM jobs WHERE id = ANY($1) AND {OWN_JOB_SQL} \
              AND status IN {ENDED_SQL} FOR UPDATE"
         ))
         .bind(ids)
@@ -639,6 +665,178 @@ impl Store for PgStore {
         }
         tx.commit().await?;
         Ok(removed.then_some(jobs))
+    }
+
+    async fn insert_margin(
+        &self,
+        margin: &NewMargin,
+        run: &MarginRunRecord,
+        job: &NewJob,
+    ) -> StoreResult<()> {
+        let mut tx = self.pool.begin().await?;
+        sqlx::query(
+            "INSERT INTO margins (id, name, spec, created_ms, status) VALUES ($1, $2, $3, $4, $5)",
+        )
+        .bind(margin.id)
+        .bind(&margin.name)
+        .bind(&margin.spec)
+        .bind(margin.created_ms)
+        .bind(MarginStatus::Running.as_str())
+        .execute(&mut *tx)
+        .await?;
+        insert_job_rows(&mut tx, std::slice::from_ref(job)).await?;
+        sqlx::query(
+            "INSERT INTO margin_runs (margin_id, idx, scale, job_id) VALUES ($1, $2, $3, $4)",
+        )
+        .bind(margin.id)
+        .bind(run.index)
+        .bind(run.scale)
+        .bind(run.job_id)
+        .execute(&mut *tx)
+        .await?;
+        tx.commit().await?;
+        Ok(())
+    }
+
+    async fn add_margin_run(
+        &self,
+        margin: Uuid,
+        run: &MarginRunRecord,
+        job: &NewJob,
+    ) -> StoreResult<bool> {
+        // The job first (the run refers to it), then the run: a second process adding the same
+        // run waits on the first's key, then finds it taken, and its job goes with its rollback.
+        let mut tx = self.pool.begin().await?;
+        insert_job_rows(&mut tx, std::slice::from_ref(job)).await?;
+        let added = sqlx::query(
+            "INSERT INTO margin_runs (margin_id, idx, scale, job_id) SELECT $1, $2, $3, $4 \
+             WHERE EXISTS (SELECT 1 FROM margins WHERE id = $1 AND status = 'running') \
+             ON CONFLICT (margin_id, idx) DO NOTHING",
+        )
+        .bind(margin)
+        .bind(run.index)
+        .bind(run.scale)
+        .bind(run.job_id)
+        .execute(&mut *tx)
+        .await?
+        .rows_affected()
+            == 1;
+        if added {
+            tx.commit().await?;
+        } else {
+            tx.rollback().await?;
+        }
+        Ok(added)
+    }
+
+    async fn end_margin(
+        &self,
+        id: Uuid,
+        status: MarginStatus,
+        error: Option<&str>,
+        ended_ms: i64,
+    ) -> StoreResult<bool> {
+        let r = sqlx::query(
+            "UPDATE margins SET status = $1, error = $2, ended_ms = $3 \
+             WHERE id = $4 AND status = 'running'",
+        )
+        .bind(status.as_str())
+        .bind(error)
+        .bind(ended_ms)
+        .bind(id)
+        .execute(&self.pool)
+        .await?;
+        Ok(r.rows_affected() == 1)
+    }
+
+    async fn get_margin(&self, id: Uuid) -> StoreResult<Option<MarginRecord>> {
+        let Some(row) = sqlx::query(
+            "SELECT name, spec, created_ms, status, ended_ms, error FROM margins WHERE id = $1",
+        )
+        .bind(id)
+        .fetch_optional(&self.pool)
+        .await?
+        else {
+            return Ok(None);
+        };
+        let runs = sqlx::query(
+            "SELECT idx, scale, job_id FROM margin_runs WHERE margin_id = $1 ORDER BY idx",
+        )
+        .bind(id)
+        .fetch_all(&self.pool)
+        .await?
+        .iter()
+        .map(|r| {
+            Ok(MarginRunRecord {
+                index: r.try_get("idx")?,
+                scale: r.try_get("scale")?,
+                job_id: r.try_get("job_id")?,
+            })
+        })
+        .collect::<StoreResult<Vec<_>>>()?;
+        Ok(Some(MarginRecord {
+            id,
+            name: row.try_get("name")?,
+            spec: row.try_get("spec")?,
+            created_ms: row.try_get("created_ms")?,
+            status: super::stored_margin_status(row.try_get::<&str, _>("status")?)?,
+            ended_ms: row.try_get("ended_ms")?,
+            error: row.try_get("error")?,
+            runs,
+        }))
+    }
+
+    async fn running_margins(&self, limit: i64) -> StoreResult<Vec<Uuid>> {
+        let rows: Vec<(Uuid,)> = sqlx::query_as(
+            "SELECT id FROM margins WHERE status = 'running' ORDER BY created_ms LIMIT $1",
+        )
+        .bind(limit)
+        .fetch_all(&self.pool)
+        .await?;
+        Ok(rows.into_iter().map(|(id,)| id).collect())
+    }
+
+    async fn remove_margin(&self, id: Uuid) -> StoreResult<Option<Vec<Uuid>>> {
+        let mut tx = self.pool.begin().await?;
+        // The search's row is locked first, so a concurrent removal waits, then finds it gone.
+        let ended: Option<(String,)> =
+            sqlx::query_as("SELECT status FROM margins WHERE id = $1 FOR UPDATE")
+                .bind(id)
+                .fetch_optional(&mut *tx)
+                .await?;
+        if ended.is_none_or(|(s,)| s == MarginStatus::Running.as_str()) {
+            return Ok(None);
+        }
+        let jobs: Vec<(Uuid, String)> = sqlx::query_as(
+            "SELECT j.id, j.status FROM margin_runs r JOIN jobs j ON j.id = r.job_id \
+             WHERE r.margin_id = $1",
+        )
+        .bind(id)
+        .fetch_all(&mut *tx)
+        .await?;
+        for (_, s) in &jobs {
+            if !super::stored_status(s)?.is_final() {
+                return Ok(None);
+            }
+        }
+        let jobs: Vec<Uuid> = jobs.into_iter().map(|(j, _)| j).collect();
+        // The rows that refer to others go first (foreign keys).
+        for (sql, by_job) in [
+            ("DELETE FROM traces WHERE job_id = ANY($1)", true),
+            ("DELETE FROM job_attempts WHERE job_id = ANY($1)", true),
+            ("DELETE FROM margin_runs WHERE margin_id = $1", false),
+            ("DELETE FROM jobs WHERE id = ANY($1)", true),
+            ("DELETE FROM margins WHERE id = $1", false),
+        ] {
+            let q = sqlx::query(sql);
+            let q = match by_job {
+                true => q.bind(jobs.as_slice()),
+                false => q.bind(id),
+            };
+            q.execute(&mut *tx).await?;
+        }
+        tx.commit().await?;
+        Ok(Some(jobs))
     }
 
     async fn disk_bytes(&self) -> StoreResult<u64> {

@@ -2,11 +2,12 @@
 
 use super::{
     ATTEMPT_COLS, AttemptRecord, Beat, Claimed, Completion, ENDED_SQL, Expired, JobRecord,
-    JobStatus, Lease, ListFilter, NewJob, NewSweep, Reaped, Store, StoreError, StoreResult,
-    SweepPointRecord, SweepRecord, SweepSummary, status_counts,
+    JobStatus, Lease, ListFilter, MarginRecord, MarginRunRecord, MarginStatus, NewJob, NewMargin,
+    NewSweep, OWN_JOB_SQL, Reaped, Store, StoreError, StoreResult, SweepPointRecord, SweepRecord,
+    SweepSummary, TraceShape, status_counts, stored_layout,
 };
 use crate::state::now_ms;
-use crate::trace::{CHUNK_ROWS, ROW_BYTES};
+use crate::trace::CHUNK_ROWS;
 use async_trait::async_trait;
 use sqlx::sqlite::{SqliteConnectOptions, SqliteJournalMode, SqlitePoolOptions, SqliteSynchronous};
 use sqlx::{QueryBuilder, Row, Sqlite, SqliteConnection, SqlitePool};
@@ -149,9 +150,6 @@ fn job_row(r: &sqlx::sqlite::SqliteRow) -> StoreResult<JobRecord> {
         progress: r.try_get("progress")?,
     })
 }
-
-/// Bytes per stored piece of a trace (see migration 0003).
-const CHUNK_BYTES: usize = CHUNK_ROWS as usize * ROW_BYTES;
 
 /// Rows per multi-row `INSERT`: with at most 5 parameters a row, a statement stays far under
 /// SQLite's limit of 32 766 parameters.
@@ -389,17 +387,23 @@ impl Store for SqliteStore {
         if let Some(t) = c.trace {
             // Pieces of CHUNK_ROWS samples (an empty trace is one empty piece), ROWS_PER_INSERT
             // to a statement, each statement fenced.
+            let row_bytes = c.layout.row_bytes();
             let pieces: Vec<(i64, &[u8])> = match t.is_empty() {
                 true => vec![(0, t)],
-                false => (0..).zip(t.chunks(CHUNK_BYTES)).collect(),
+                false => (0..)
+                    .zip(t.chunks(CHUNK_ROWS as usize * row_bytes))
+                    .collect(),
             };
             for group in pieces.chunks(ROWS_PER_INSERT) {
                 let mut q = QueryBuilder::<Sqlite>::new(
-                    "INSERT INTO trace_chunks (job_id, idx, samples) \
-                     SELECT column1, column2, column3 FROM (",
+                    "INSERT INTO trace_chunks (job_id, idx, samples, row_bytes) \
+                     SELECT column1, column2, column3, column4 FROM (",
                 );
                 q.push_values(group, |mut row, (idx, piece)| {
-                    row.push_bind(&id).push_bind(*idx).push_bind(*piece);
+                    row.push_bind(&id)
+                        .push_bind(*idx)
+                        .push_bind(*piece)
+                        .push_bind(row_bytes as i64);
                 });
                 q.push(") WHERE EXISTS (SELECT 1 FROM jobs WHERE id = ")
                     .push_bind(&id)
@@ -521,37 +525,46 @@ impl Store for SqliteStore {
         .await?)
     }
 
-    async fn trace_len(&self, id: Uuid) -> StoreResult<Option<u64>> {
+    async fn trace_shape(&self, id: Uuid) -> StoreResult<Option<TraceShape>> {
         // `length` of a blob reads its size, not its content.
-        let (pieces, bytes): (i64, i64) = sqlx::query_as(
-            "SELECT COUNT(*), COALESCE(SUM(length(samples)), 0) FROM trace_chunks WHERE job_id = ?",
+        let (pieces, bytes, row_bytes): (i64, i64, i64) = sqlx::query_as(
+            "SELECT COUNT(*), COALESCE(SUM(length(samples)), 0), COALESCE(MAX(row_bytes), 0) \
+             FROM trace_chunks WHERE job_id = ?",
         )
         .bind(id.to_string())
         .fetch_one(&self.read)
         .await?;
-        Ok((pieces > 0).then_some(bytes as u64 / ROW_BYTES as u64))
+        if pieces == 0 {
+            return Ok(None);
+        }
+        let layout = stored_layout(row_bytes)?;
+        Ok(Some(TraceShape {
+            rows: bytes as u64 / layout.row_bytes() as u64,
+            layout,
+        }))
     }
 
     async fn trace_rows(&self, id: Uuid, from: u64, n: u64) -> StoreResult<Option<Vec<u8>>> {
         let first = from / CHUNK_ROWS;
         let last = (from + n.max(1) - 1) / CHUNK_ROWS;
-        let pieces: Vec<(i64, Vec<u8>)> = sqlx::query_as(
-            "SELECT idx, samples FROM trace_chunks WHERE job_id = ? AND idx BETWEEN ? AND ? \
-             ORDER BY idx",
+        let pieces: Vec<(i64, Vec<u8>, i64)> = sqlx::query_as(
+            "SELECT idx, samples, row_bytes FROM trace_chunks \
+             WHERE job_id = ? AND idx BETWEEN ? AND ? ORDER BY idx",
         )
         .bind(id.to_string())
         .bind(first as i64)
         .bind(last as i64)
         .fetch_all(&self.read)
         .await?;
-        if pieces.is_empty() {
+        let Some((_, _, row_bytes)) = pieces.first() else {
             // No trace at all, or a range past its end.
-            return Ok(self.trace_len(id).await?.map(|_| Vec::new()));
-        }
-        let mut skip = (from - first * CHUNK_ROWS) as usize * ROW_BYTES;
-        let want = n as usize * ROW_BYTES;
-        let mut out = Vec::with_capacity(want.min(pieces.len() * CHUNK_BYTES));
-        for (_, piece) in &pieces {
+            return Ok(self.trace_shape(id).await?.map(|_| Vec::new()));
+        };
+        let row_bytes = stored_layout(*row_bytes)?.row_bytes();
+        let mut skip = (from - first * CHUNK_ROWS) as usize * row_bytes;
+        let want = n as usize * row_bytes;
+        let mut out = Vec::with_capacity(want.min(pieces.len() * CHUNK_ROWS as usize * row_bytes));
+        for (_, piece, _) in &pieces {
             let part = piece.get(skip..).unwrap_or_default();
             skip = skip.saturating_sub(piece.len());
             out.extend_from_slice(&part[..part.len().min(want - out.len())]);
@@ -628,7 +641,7 @@ impl Store for SqliteStore {
 
     async fn expired(&self, cutoff_ms: i64, limit: i64) -> StoreResult<Expired> {
         let jobs: Vec<(String,)> = sqlx::query_as(&format!(
-            "SELECT id FROM jobs WHERE sweep_id IS NULL AND finished_ms < ? \
+            "SELECT id FROM jobs WHERE {OWN_JOB_SQL} AND finished_ms < ? \
              AND status IN {ENDED_SQL} ORDER BY finished_ms LIMIT ?"
         ))
         .bind(cutoff_ms)
@@ -645,15 +658,24 @@ impl Store for SqliteStore {
         .bind(limit)
         .fetch_all(&self.read)
         .await?;
+        let margins: Vec<(String,)> = sqlx::query_as(&format!(
+            "SELECT id FROM margins m WHERE status <> 'running' AND ended_ms < ? \
+             AND NOT EXISTS (SELECT 1 FROM margin_runs r JOIN jobs j ON j.id = r.job_id \
+             WHERE r.margin_id = m.id AND (j.status NOT IN {ENDED_SQL} OR j.finished_ms >= ?)) \
+             ORDER BY ended_ms LIMIT ?"
+        ))
+        .bind(cutoff_ms)
+        .bind(cutoff_ms)
+        .bind(limit)
+        .fetch_all(&self.read)
+        .await?;
+        let ids = |rows: &[(String,)]| -> StoreResult<Vec<Uuid>> {
+            rows.iter().map(|(id,)| uuid(id)).collect()
+        };
         Ok(Expired {
-            jobs: jobs
-                .iter()
-                .map(|(id,)| uuid(id))
-                .collect::<StoreResult<_>>()?,
-            sweeps: sweeps
-                .iter()
-                .map(|(id,)| uuid(id))
-                .collect::<StoreResult<_>>()?,
+            jobs: ids(&jobs)?,
+            sweeps: ids(&sweeps)?,
+            margins: ids(&margins)?,
         })
     }
 
@@ -667,7 +689,7 @@ impl Store for SqliteStore {
                 list.push_bind(id.to_string());
             }
             q.push(format!(
-                ") AND sweep_id IS NULL AND status IN {ENDED_SQL} RETURNING id"
+                ") AND {OWN_JOB_SQL} AND status IN {ENDED_SQL} RETURNING id"
             ));
             let gone: Vec<(String,)> = q.build_query_as().fetch_all(&mut *tx).await?;
             for table in ["trace_chunks", "job_attempts"] {
@@ -723,6 +745,176 @@ impl Store for SqliteStore {
                 .await?;
         sqlx::query("DELETE FROM sweeps WHERE id = ?")
             .bind(&sid)
+            .execute(&mut *tx)
+            .await?;
+        tx.commit().await?;
+        Ok(Some(
+            jobs.iter()
+                .map(|(j,)| uuid(j))
+                .collect::<StoreResult<_>>()?,
+        ))
+    }
+
+    async fn insert_margin(
+        &self,
+        margin: &NewMargin,
+        run: &MarginRunRecord,
+        job: &NewJob,
+    ) -> StoreResult<()> {
+        let mut tx = self.write.begin().await?;
+        sqlx::query(
+            "INSERT INTO margins (id, name, spec, created_ms, status) VALUES (?, ?, ?, ?, ?)",
+        )
+        .bind(margin.id.to_string())
+        .bind(&margin.name)
+        .bind(&margin.spec)
+        .bind(margin.created_ms)
+        .bind(MarginStatus::Running.as_str())
+        .execute(&mut *tx)
+        .await?;
+        insert_job_rows(&mut tx, &[job]).await?;
+        sqlx::query("INSERT INTO margin_runs (margin_id, idx, scale, job_id) VALUES (?, ?, ?, ?)")
+            .bind(margin.id.to_string())
+            .bind(run.index)
+            .bind(run.scale)
+            .bind(run.job_id.to_string())
+            .execute(&mut *tx)
+            .await?;
+        tx.commit().await?;
+        Ok(())
+    }
+
+    async fn add_margin_run(
+        &self,
+        margin: Uuid,
+        run: &MarginRunRecord,
+        job: &NewJob,
+    ) -> StoreResult<bool> {
+        let id = margin.to_string();
+        let mut tx = self.write.begin().await?;
+        let added = sqlx::query(
+            "INSERT INTO margin_runs (margin_id, idx, scale, job_id) SELECT ?1, ?2, ?3, ?4 \
+             WHERE EXISTS (SELECT 1 FROM margins WHERE id = ?1 AND status = 'running') \
+             AND NOT EXISTS (SELECT 1 FROM margin_runs WHERE margin_id = ?1 AND idx = ?2)",
+        )
+        .bind(&id)
+        .bind(run.index)
+        .bind(run.scale)
+        .bind(run.job_id.to_string())
+        .execute(&mut *tx)
+        .await?
+        .rows_affected()
+            == 1;
+        if added {
+            insert_job_rows(&mut tx, &[job]).await?;
+            tx.commit().await?;
+        }
+        Ok(added)
+    }
+
+    async fn end_margin(
+        &self,
+        id: Uuid,
+        status: MarginStatus,
+        error: Option<&str>,
+        ended_ms: i64,
+    ) -> StoreResult<bool> {
+        let r = sqlx::query(
+            "UPDATE margins SET status = ?, error = ?, ended_ms = ? \
+             WHERE id = ? AND status = 'running'",
+        )
+        .bind(status.as_str())
+        .bind(error)
+        .bind(ended_ms)
+        .bind(id.to_string())
+        .execute(&self.write)
+        .await?;
+        Ok(r.rows_affected() == 1)
+    }
+
+    async fn get_margin(&self, id: Uuid) -> StoreResult<Option<MarginRecord>> {
+        let Some(row) = sqlx::query(
+            "SELECT name, spec, created_ms, status, ended_ms, error FROM margins WHERE id = ?",
+        )
+        .bind(id.to_string())
+        .fetch_optional(&self.read)
+        .await?
+        else {
+            return Ok(None);
+        };
+        let runs = sqlx::query(
+            "SELECT idx, scale, job_id FROM margin_runs WHERE margin_id = ? ORDER BY idx",
+        )
+        .bind(id.to_string())
+        .fetch_all(&self.read)
+        .await?
+        .iter()
+        .map(|r| {
+            Ok(MarginRunRecord {
+                index: r.try_get("idx")?,
+                scale: r.try_get("scale")?,
+                job_id: uuid(r.try_get::<&str, _>("job_id")?)?,
+            })
+        })
+        .collect::<StoreResult<Vec<_>>>()?;
+        Ok(Some(MarginRecord {
+            id,
+            name: row.try_get("name")?,
+            spec: row.try_get("spec")?,
+            created_ms: row.try_get("created_ms")?,
+            status: super::stored_margin_status(row.try_get::<&str, _>("status")?)?,
+            ended_ms: row.try_get("ended_ms")?,
+            error: row.try_get("error")?,
+            runs,
+        }))
+    }
+
+    async fn running_margins(&self, limit: i64) -> StoreResult<Vec<Uuid>> {
+        let rows: Vec<(String,)> = sqlx::query_as(
+            "SELECT id FROM margins WHERE status = 'running' ORDER BY created_ms LIMIT ?",
+        )
+        .bind(limit)
+        .fetch_all(&self.read)
+        .await?;
+        rows.iter().map(|(id,)| uuid(id)).collect()
+    }
+
+    async fn remove_margin(&self, id: Uuid) -> StoreResult<Option<Vec<Uuid>>> {
+        let mid = id.to_string();
+        let mut tx = self.write.begin().await?;
+        let (ended, open): (i64, i64) = sqlx::query_as(&format!(
+            "SELECT (SELECT COUNT(*) FROM margins WHERE id = ?1 AND status <> 'running'), \
+             (SELECT COUNT(*) FROM margin_runs r JOIN jobs j ON j.id = r.job_id \
+              WHERE r.margin_id = ?1 AND j.status NOT IN {ENDED_SQL})"
+        ))
+        .bind(&mid)
+        .fetch_one(&mut *tx)
+        .await?;
+        if ended == 0 || open > 0 {
+            return Ok(None);
+        }
+        for table in ["trace_chunks", "job_attempts"] {
+            sqlx::query(&format!(
+                "DELETE FROM {table} WHERE job_id IN \
+                 (SELECT job_id FROM margin_runs WHERE margin_id = ?)"
+            ))
+            .bind(&mid)
+            .execute(&mut *tx)
+            .await?;
+        }
+        let jobs: Vec<(String,)> = sqlx::query_as(
+            "DELETE FROM jobs WHERE id IN (SELECT job_id FROM margin_runs WHERE margin_id = ?) \
+             RETURNING id",
+        )
+        .bind(&mid)
+        .fetch_all(&mut *tx)
+        .await?;
+        sqlx::query("DELETE FROM margin_runs WHERE margin_id = ?")
+            .bind(&mid)
+            .execute(&mut *tx)
+            .await?;
+        sqlx::query("DELETE FROM margins WHERE id = ?")
+            .bind(&mid)
             .execute(&mut *tx)
             .await?;
         tx.commit().await?;

@@ -104,6 +104,34 @@ impl TestApp {
     }
 }
 
+/// GET `url` until its JSON answer satisfies `done`, or panic after `secs`.
+pub async fn until(
+    http: &reqwest::Client,
+    url: &str,
+    secs: u64,
+    done: impl Fn(&Value) -> bool,
+) -> Value {
+    let t = std::time::Instant::now();
+    loop {
+        let v: Value = http
+            .get(url)
+            .send()
+            .await
+            .expect("request")
+            .json()
+            .await
+            .expect("json");
+        if done(&v) {
+            return v;
+        }
+        assert!(
+            t.elapsed().as_secs() < secs,
+            "{url}: not done in {secs} s: {v}"
+        );
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+}
+
 /// The result `seasim run` gives for a scenario, as JSON.
 pub fn local_result(scenario: &str) -> Value {
     let spec = seasim_api::parse_scenario(scenario).expect("parses");
@@ -115,6 +143,16 @@ pub fn local_result(scenario: &str) -> Value {
 /// Insert a job and end it `succeeded` at `finished_ms` with `trace`, through the store's own
 /// claim and end (the store must have no other job queued); returns its id.
 pub async fn ended_job(store: &dyn Store, trace: &[u8], finished_ms: i64) -> uuid::Uuid {
+    ended_job_with(store, trace, Default::default(), finished_ms).await
+}
+
+/// [`ended_job`] with a trace of `layout`.
+pub async fn ended_job_with(
+    store: &dyn Store,
+    trace: &[u8],
+    layout: seasim_server::trace::Layout,
+    finished_ms: i64,
+) -> uuid::Uuid {
     let id = uuid::Uuid::new_v4();
     let job = NewJob {
         id,
@@ -135,6 +173,7 @@ pub async fn ended_job(store: &dyn Store, trace: &[u8], finished_ms: i64) -> uui
         result: Some("{}"),
         error: None,
         trace: Some(trace),
+        layout,
         finished_ms,
     };
     assert!(

@@ -1,15 +1,17 @@
 """Python client of the seasim service.
 
-``Client`` talks to one server (``SEASIM_URL`` and ``SEASIM_TOKEN`` by default); ``Job`` and
-``Sweep`` are handles on work submitted to it. Answers are the server's JSON as dicts; a trace and
+``Client`` talks to one server (``SEASIM_URL`` and ``SEASIM_TOKEN`` by default); ``Job``,
+``Sweep`` and ``Margin`` are handles on work submitted to it. Answers are the server's JSON as dicts; a trace and
 a sweep's table are pandas DataFrames when pandas is installed.
 """
 
 from ._client import (
     DEFAULT_URL,
     METRIC_KEYS,
+    MOTOR_METRIC_KEYS,
     Client,
     Job,
+    Margin,
     Refused,
     SeasimError,
     ServerError,
@@ -21,8 +23,10 @@ from ._client import (
 __all__ = [
     "DEFAULT_URL",
     "METRIC_KEYS",
+    "MOTOR_METRIC_KEYS",
     "Client",
     "Job",
+    "Margin",
     "Refused",
     "SeasimError",
     "ServerError",

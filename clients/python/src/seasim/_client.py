@@ -31,8 +31,17 @@ METRIC_KEYS: tuple[str, ...] = (
     "rms_u_eq_m_s2",
     "total_variation_u_eq_m_s2",
     "window_s",
+    "peak_abs_v_in_v",
+    "rms_v_in_v",
+    "peak_abs_current_a",
+    "rms_current_a",
     "steps",
     "rhs_evals",
+)
+
+#: The metrics only a run on the electromechanical plant has (its voltage and current).
+MOTOR_METRIC_KEYS: frozenset[str] = frozenset(
+    {"peak_abs_v_in_v", "rms_v_in_v", "peak_abs_current_a", "rms_current_a"}
 )
 
 _ENDED = frozenset({"succeeded", "diverged", "failed", "cancelled"})
@@ -157,6 +166,29 @@ class Client:
         answer = self.json("POST", "/v1/sweeps", json=spec)
         return Sweep(self, answer["id"], answer["points"], answer["unique_points"])
 
+    def margin(
+        self,
+        scenario: dict[str, Any],
+        disturbance: int,
+        tolerance_rad: float,
+        rel_tol: float | None = None,
+        max_scale: float | None = None,
+        name: str | None = None,
+    ) -> Margin:
+        """Start a robustness-margin search: the largest scale of ``scenario``'s disturbance
+        number ``disturbance`` that still tracks within ``tolerance_rad`` after the transient.
+        The server runs each step of the bisection as a job."""
+        criterion: dict[str, Any] = {"disturbance": disturbance, "tolerance_rad": tolerance_rad}
+        if rel_tol is not None:
+            criterion["rel_tol"] = rel_tol
+        if max_scale is not None:
+            criterion["max_scale"] = max_scale
+        body: dict[str, Any] = {"scenario": scenario, "criterion": criterion}
+        if name is not None:
+            body["name"] = name
+        answer = self.json("POST", "/v1/margins", json=body)
+        return Margin(self, answer["id"])
+
 
 def _wait(
     poll: Callable[[], dict[str, Any]],
@@ -269,3 +301,28 @@ class Sweep:
         except ImportError:
             return rows
         return pd.DataFrame(rows)
+
+
+class Margin:
+    """A robustness-margin search on a server."""
+
+    def __init__(self, client: Client, margin_id: str) -> None:
+        self.client = client
+        self.id = margin_id
+
+    def __repr__(self) -> str:
+        return f"Margin({self.id!r})"
+
+    def info(self) -> dict[str, Any]:
+        """The search as ``GET /v1/margins/{id}`` returns it now: ``status``, ``margin``,
+        ``bracket``, ``runs`` and the ``pending`` run."""
+        return self.client.json("GET", f"/v1/margins/{self.id}")
+
+    def wait(self, timeout: float | None = None) -> dict[str, Any]:
+        """Wait until the search has ended; its JSON then (``margin`` is the answer when
+        ``status`` is ``succeeded``)."""
+        return _wait(self.info, lambda v: v["status"] != "running", timeout, f"margin search {self.id}")
+
+    def cancel(self) -> dict[str, Any]:
+        """Cancel it, and its pending run's job; the search's JSON after."""
+        return self.client.json("DELETE", f"/v1/margins/{self.id}")
