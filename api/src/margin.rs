@@ -141,30 +141,13 @@ fn empty_object() -> Value {
     Value::Object(Default::default())
 }
 
-/// Parse a margin request from JSON text, its scenario included; errors name the JSON path of
-/// the field at fault (the scenario's under `scenario`). What can be refused only for its values
-/// is left to [`ParsedMargin::plan`].
-pub fn parse_margin(json: &str) -> Result<ParsedMargin, FieldError> {
+/// Parse a margin request from JSON text; errors name the JSON path of the field at fault. Its
+/// scenario, like a sweep's base, is parsed by [`MarginRequest::plan`], with the values.
+pub fn parse_margin(json: &str) -> Result<MarginRequest, FieldError> {
     let de = &mut serde_json::Deserializer::from_str(json);
     let req: MarginRequest = serde_path_to_error::deserialize(&mut *de).map_err(path_error)?;
     de.end().map_err(|e| FieldError::new("", e.to_string()))?;
-    let scenario = parse_scenario(&req.scenario.to_string()).map_err(|e| prefix("scenario", e))?;
-    Ok(ParsedMargin {
-        name: req.name,
-        scenario,
-        criterion: req.criterion,
-    })
-}
-
-/// A margin request whose shape is right: its scenario parsed, nothing checked yet.
-#[derive(Debug, Clone, PartialEq)]
-pub struct ParsedMargin {
-    /// Label.
-    pub name: Option<String>,
-    /// The scenario.
-    pub scenario: ScenarioSpec,
-    /// The criterion as given.
-    pub criterion: MarginSpec,
+    Ok(req)
 }
 
 /// A margin search ready to run: its scenario parsed and its criterion checked, against the
@@ -181,37 +164,35 @@ pub struct MarginPlan {
     pub criterion: MarginCriterion,
 }
 
-impl ParsedMargin {
+impl MarginRequest {
     /// Validate the request for a server with `limits`: the name, the scenario as a job of it
     /// would be (errors under `scenario`), the criterion (errors under `criterion`) and the
     /// disturbance it names.
-    pub fn plan(self, limits: &Limits) -> Result<MarginPlan, FieldError> {
-        self.scenario
+    pub fn plan(&self, limits: &Limits) -> Result<MarginPlan, FieldError> {
+        let plan = self.checked()?;
+        plan.scenario
             .compile_with(limits)
             .map_err(|e| prefix("scenario", e))?;
-        self.checked()
+        Ok(plan)
     }
 
-    /// The plan of a request that [`ParsedMargin::plan`] accepted before (a stored one): its
-    /// name and criterion checked again, its scenario not compiled, since each run's job
-    /// compiles its own.
-    pub fn checked(self) -> Result<MarginPlan, FieldError> {
+    /// The plan of a request that [`MarginRequest::plan`] accepted before (a stored one): parsed
+    /// and checked again, its scenario not compiled, since each run's job compiles its own.
+    pub fn checked(&self) -> Result<MarginPlan, FieldError> {
         check_name("name", self.name.as_deref(), &bounds::MARGIN_NAME)?;
+        let scenario =
+            parse_scenario(&self.scenario.to_string()).map_err(|e| prefix("scenario", e))?;
         let mut criterion = self.criterion.criterion(|f| format!("criterion.{f}"))?;
-        let n = self.scenario.disturbances.len();
-        let d = self
-            .scenario
-            .disturbances
-            .get(criterion.disturbance)
-            .ok_or_else(|| {
-                FieldError::new(
-                    "criterion.disturbance",
-                    format!(
-                        "the scenario has {n} disturbances (numbered from 0), so there is no number {}",
-                        criterion.disturbance
-                    ),
-                )
-            })?;
+        let n = scenario.disturbances.len();
+        let d = scenario.disturbances.get(criterion.disturbance).ok_or_else(|| {
+            FieldError::new(
+                "criterion.disturbance",
+                format!(
+                    "the scenario has {n} disturbances (numbered from 0), so there is no number {}",
+                    criterion.disturbance
+                ),
+            )
+        })?;
         let amplitude = d.amplitude().abs();
         if amplitude == 0.0 {
             return Err(FieldError::new(
@@ -224,8 +205,8 @@ impl ParsedMargin {
         }
         criterion.max_scale = criterion.max_scale.min(MAX_TORQUE_NM / amplitude);
         Ok(MarginPlan {
-            name: self.name,
-            scenario: self.scenario,
+            name: self.name.clone(),
+            scenario,
             criterion,
         })
     }

@@ -124,6 +124,8 @@ fn bad_criteria_are_refused_naming_the_field() {
     let e = parse_margin(
         r#"{"criterion": {"disturbance": 0, "tolerance_rad": 1}, "scenario": {"gains": {"q": 1}}}"#,
     )
+    .expect("the request's own shape is right")
+    .plan(&Limits::default())
     .expect_err("refused");
     assert_eq!(e.field, "scenario.gains.q");
 }

@@ -199,10 +199,10 @@ async fn bad_requests_are_refused_naming_the_field() {
         ),
         (
             with(&|r| r["scenario"]["gainz"] = json!({})),
-            400,
+            422,
             "scenario.gainz",
         ),
-        (with(&|r| r["scenario"] = json!([1])), 400, "scenario"),
+        (with(&|r| r["scenario"] = json!([1])), 422, "scenario"),
         (with(&|r| r["name"] = json!("x".repeat(201))), 422, "name"),
         (
             with(&|r| {

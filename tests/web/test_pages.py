@@ -62,7 +62,9 @@ def test_list_job_and_sweep_pages_render(server, browser, shots):
     assert rendered_width(browser, "#plot svg") > 600
     lines = browser.find_elements(By.CSS_SELECTOR, "#plot svg polyline")
     assert len(lines) >= 3, "phi_d, phi and e are drawn"
-    assert len(browser.find_elements(By.CSS_SELECTOR, "#metrics tr")) == len(seasim.METRIC_KEYS)
+    # Every metric but the motor's four, which a run on the reduced plant does not have.
+    shown = len(seasim.METRIC_KEYS) - len(seasim.MOTOR_METRIC_KEYS)
+    assert len(browser.find_elements(By.CSS_SELECTOR, "#metrics tr")) == shown
     rms = end["result"]["metrics"]["rms_error_rad"]
     table = dict(line.rsplit(" ", 1) for line in browser.find_element(By.ID, "metrics").text.splitlines())
     assert float(table["rms_error_rad"]) == float(f"{rms:.4e}")

@@ -169,13 +169,15 @@ def test_sweep_table(server):
 
 
 def test_margin_search(server):
+    # The digital gain set at 1 kHz, with a torque step after the transient.
     scenario = {
-        "duration_s": 1.0,
-        "metrics": {"transient_s": 0.2},
-        "disturbances": [{"kind": "step", "torque_nm": 1.0, "start_s": 0.5}],
+        "duration_s": 2.0,
+        "gains": {"set": "digital"},
+        "sampling": {"period_s": 1e-3},
+        "disturbances": [{"kind": "step", "torque_nm": 1.0, "start_s": 1.2}],
     }
     with seasim.Client(server.url) as client:
-        margin = client.margin(scenario, 0, 0.01, rel_tol=0.1, name="step")
+        margin = client.margin(scenario, 0, 0.02, rel_tol=0.1, name="step")
         end = margin.wait(timeout=300)
         assert end["status"] == "succeeded", end
         lo, hi = end["bracket"]
@@ -187,9 +189,9 @@ def test_margin_search(server):
             job = client.job(r["job_id"]).info()
             err = job["result"]["metrics"]["max_abs_error_after_transient_rad"]
             assert err == r["max_abs_error_after_transient_rad"]
-            assert r["passed"] == (job["status"] == "succeeded" and err <= 0.01)
+            assert r["passed"] == (job["status"] == "succeeded" and err <= 0.02)
         with pytest.raises(seasim.Refused) as e:
-            client.margin(scenario, 3, 0.01)
+            client.margin(scenario, 3, 0.02)
         assert e.value.field == "criterion.disturbance"
 
 

@@ -19,7 +19,7 @@ use axum::Form;
 use axum::extract::{Path, State};
 use axum::http::{HeaderMap, HeaderValue, StatusCode, header};
 use axum::response::{Html, IntoResponse, Response};
-use seasim_api::{JobView, METRIC_KEYS, SweepView};
+use seasim_api::{JobView, METRIC_KEYS, MOTOR_METRIC_KEYS, SweepView};
 use serde::Deserialize;
 use uuid::Uuid;
 
@@ -308,8 +308,10 @@ pub async fn job(
     };
     let m = v.result.as_ref().map(|r| &r.metrics);
     let metrics = m.map_or_else(Vec::new, |m| {
+        // The motor's metrics only where the run has them (on the electromechanical plant).
         m.values()
             .into_iter()
+            .filter(|(k, v)| v.is_some() || !MOTOR_METRIC_KEYS.contains(k))
             .map(|(k, v)| (k, number(v)))
             .collect()
     });

@@ -30,10 +30,10 @@ pub async fn submit(
     body: Result<Bytes, BytesRejection>,
 ) -> Result<Response, AppError> {
     let text = super::submission(&state, &headers, body)?;
-    let parsed = parse_margin(&text).map_err(AppError::Malformed)?;
+    let req: MarginRequest = parse_margin(&text).map_err(AppError::Malformed)?;
     let plan = {
         let limits = state.limits;
-        super::off_runtime(&state, move || parsed.plan(&limits))
+        super::off_runtime(&state, move || req.plan(&limits))
             .await?
             .map_err(AppError::Invalid)?
     };
