@@ -214,15 +214,24 @@ pub async fn advance(state: &AppState, id: Uuid) -> StoreResult<()> {
         scale,
         job_id: job.id,
     };
+    // Its live channel opens before the insert, as a submitted job's does.
     state.hub.open(job.id);
-    if state.store.add_margin_run(id, &run, &job).await? {
-        // The next run continues accepted work: counted, never refused for a full queue.
-        state.queue.admit(1);
-        state.queue.notify.notify_one();
-    } else {
-        state.hub.close(job.id);
+    match state.store.add_margin_run(id, &run, &job).await {
+        Ok(true) => {
+            // The next run continues accepted work: counted, never refused for a full queue.
+            state.queue.admit(1);
+            state.queue.notify.notify_one();
+            Ok(())
+        }
+        Ok(false) => {
+            state.hub.close(job.id);
+            Ok(())
+        }
+        Err(e) => {
+            state.hub.close(job.id);
+            Err(e)
+        }
     }
-    Ok(())
 }
 
 /// The view of search `m` as its stored runs have it.

@@ -113,8 +113,6 @@ pub async fn remove(
         crate::retention::remove_recordings(&state, &jobs).await;
         return Ok(Json(view));
     }
-    // The run it waits for, read while it still runs: once ended, a search has none.
-    let pending = margins::view(&state, &m).await?.pending;
     if !state
         .store
         .end_margin(
@@ -131,9 +129,14 @@ pub async fn remove(
             m.status.as_str()
         )));
     }
-    if let Some(p) = &pending {
-        stop(&state, p.job_id).await?;
-    }
+    // No run is added to an ended search, so its last run is the one to stop, if it has not
+    // ended.
     let m = stored(&state, &id).await?;
+    if let Some(last) = m.runs.last()
+        && let Some(job) = state.store.get_job(last.job_id).await?
+        && !job.status.is_final()
+    {
+        stop(&state, job.id).await?;
+    }
     Ok(Json(margins::view(&state, &m).await?))
 }
