@@ -145,6 +145,12 @@ async fn a_search_on_the_server_equals_the_local_search_run_for_run() {
     let job = view["runs"][0]["job_id"].as_str().expect("job");
     let (code, e) = app.delete(&format!("/v1/jobs/{job}?purge=true")).await;
     assert_eq!(code, 409, "{e}");
+    assert!(
+        e["message"]
+            .as_str()
+            .is_some_and(|m| m.contains("margin search")),
+        "{e}"
+    );
     app.stop().await;
 }
 

@@ -340,7 +340,7 @@ async fn purge_job(state: &AppState, rec: &JobRecord) -> Result<Response, AppErr
         // Ended, of no sweep, and still there: it is a run of a margin search.
         if state.store.get_job(id).await?.is_some() {
             return Err(AppError::Conflict(format!(
-                "job {id} is a run of a margin search and goes with it: DELETE /v1/margins/{{id}}?purge=true"
+                "job {id} is a run of a margin search and goes with it: purge the search (DELETE /v1/margins/<search id>?purge=true)"
             )));
         }
         return Err(AppError::NotFound(format!("job {id}")));
