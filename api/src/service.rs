@@ -198,6 +198,8 @@ pub struct SweepLinks {
     pub self_: String,
     /// The table as CSV.
     pub results_csv: String,
+    /// The sweep in Rerun: a recording comparing the points, and one per point.
+    pub recording: String,
 }
 
 /// One row of a sweep's table.

@@ -6,7 +6,7 @@
 //! `SEASIM_BENCH_REPEAT` runs (default 5).
 
 use seasim_rerun::{JobMeta, LiveStreamer, serve_hub};
-use sim_engine::{Geometry, Observer, Sample, Scenario, simulate};
+use sim_engine::{Observer, Sample, Scenario, simulate};
 use std::time::{Duration, Instant};
 
 /// What a server job's observer does besides streaming: keep the trace.
@@ -26,13 +26,7 @@ impl Observer for Stream {
 }
 
 fn meta(i: usize, sc: &Scenario) -> JobMeta {
-    JobMeta {
-        recording_id: format!("bench-{i}"),
-        name: format!("bench {i}"),
-        scenario_json: "{}".into(),
-        geometry: Geometry::new(sc.plant),
-        telemetry_hz: sc.telemetry_hz,
-    }
+    JobMeta::new(format!("bench-{i}"), Some(&format!("bench {i}")), "{}", sc)
 }
 
 fn median(mut v: Vec<f64>) -> f64 {
@@ -74,7 +68,7 @@ fn main() {
             let t = Instant::now();
             simulate(&sc, &mut obs).expect("runs");
             rates.push(steps / t.elapsed().as_secs_f64());
-            dropped += obs.1.finish(Duration::from_secs(3)).samples_dropped;
+            dropped += obs.1.finish(None, Duration::from_secs(3)).samples_dropped;
         }
         (median(rates), dropped)
     };

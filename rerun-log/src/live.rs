@@ -7,9 +7,10 @@
 //! simulation goes on at full speed. When a job ends its stream is flushed and dropped on a thread
 //! of its own, so a dead viewer cannot hold up the streamer either.
 
-use crate::recording::{JobMeta, log_samples, log_static};
+use crate::recording::{JobMeta, log_end, log_samples, log_static};
 use rerun::sink::{GrpcSink, GrpcSinkConnectionState, LogSink, SinkFlushError};
 use rerun::{MemoryLimit, RecordingStream, RecordingStreamBuilder, ServerOptions};
+use seasim_api::RunResult;
 use sim_engine::Sample;
 use std::collections::HashMap;
 use std::sync::atomic::{AtomicU64, Ordering};
@@ -27,7 +28,7 @@ pub const FLUSH_TIMEOUT: Duration = Duration::from_millis(1500);
 enum Cmd {
     Start(Box<JobMeta>, Arc<Counters>),
     Batch(String, Vec<Sample>),
-    End(String),
+    End(String, Option<Box<RunResult>>),
 }
 
 #[derive(Debug, Default)]
@@ -179,10 +180,12 @@ impl LiveJob {
         }
     }
 
-    /// End the job's stream and wait (at most `wait`) for the viewer to confirm the flush.
-    pub fn finish(mut self, wait: Duration) -> LiveReport {
+    /// End the job's stream with its result (`None`: the run could not start), and wait (at most
+    /// `wait`) for the viewer to confirm the flush.
+    pub fn finish(mut self, end: Option<&RunResult>, wait: Duration) -> LiveReport {
         self.ship();
-        let ended = self.started && self.tx.try_send(Cmd::End(self.id.clone())).is_ok();
+        let end = end.map(|r| Box::new(r.clone()));
+        let ended = self.started && self.tx.try_send(Cmd::End(self.id.clone(), end)).is_ok();
         let delivered = if ended {
             let guard = self
                 .counters
@@ -304,8 +307,12 @@ fn streamer(rx: Receiver<Cmd>, url: String) {
                     }
                 }
             }
-            Cmd::End(id) => {
+            Cmd::End(id, end) => {
                 if let Some(mut live) = streams.remove(&id) {
+                    live.check();
+                    if let (false, Some(end)) = (live.lost, end) {
+                        let _ = log_end(&live.rec, &live.meta, &end);
+                    }
                     // Flush and drop on a thread of its own: a dead viewer must not stall the others.
                     let _ = std::thread::Builder::new()
                         .name("rerun-flush".into())

@@ -1,18 +1,16 @@
-//! The content of a recording: static parts, telemetry columns, the linkage.
+//! The content of a recording: its name and properties, the scenario's summary, telemetry
+//! columns, the leg, and the blueprint of what it holds.
 
-use rerun::blueprint::{
-    Blueprint, BlueprintActivation, Horizontal, Spatial2DView, TextDocumentView, TimeSeriesView,
-    Vertical,
-};
-use rerun::external::re_log_types::BlueprintActivationCommand;
-use rerun::log::LogMsg;
+use crate::blueprint::{self, Class, Layout, Legend, View};
+use crate::leg;
+use crate::summary::{About, send_result};
 use rerun::{
-    LineStrips2D, Points2D, RecordingStream, RecordingStreamBuilder, RecordingStreamResult,
-    Scalars, SeriesLines, TextDocument, TimeColumn,
+    RecordingStream, RecordingStreamBuilder, RecordingStreamResult, Scalars, SeriesLines,
+    TextDocument, TimeColumn,
 };
-use sim_engine::{Geometry, Sample};
+use seasim_api::RunResult;
+use sim_engine::{Geometry, Sample, Scenario};
 use std::path::Path;
-use std::sync::OnceLock;
 
 /// Application id of every seasim recording.
 pub const APP_ID: &str = "seasim";
@@ -54,10 +52,10 @@ pub const SERIES: [Series; 7] = [
         get: |s| s.e,
     },
     Series {
-        path: "actuator/delta",
-        name: "Delta (m)",
+        path: "actuator/delta_mm",
+        name: "Delta (mm)",
         color: [44, 160, 44],
-        get: |s| s.delta,
+        get: |s| s.delta * 1e3,
     },
     Series {
         path: "control/u_eq",
@@ -96,86 +94,153 @@ pub const MOTOR_SERIES: [Series; 2] = [
     },
 ];
 
-/// What identifies a run in the viewer.
+/// What identifies a run in the viewer and what its recording shows.
 #[derive(Debug, Clone)]
 pub struct JobMeta {
+    /// Application id: [`APP_ID`], or a sweep's (its points are listed together).
+    pub application_id: String,
     /// Recording id: the job's UUID (or any string for local runs).
     pub recording_id: String,
     /// Recording name.
     pub name: String,
-    /// The scenario JSON, shown as a document.
+    /// The scenario JSON, shown below the summary.
     pub scenario_json: String,
-    /// The plant geometry, for drawing the linkage.
+    /// The scenario in words and numbers.
+    pub about: About,
+    /// The plant geometry, for drawing the leg.
     pub geometry: Geometry,
-    /// Telemetry rate (Hz), to decimate the linkage.
-    pub telemetry_hz: f64,
+    /// Named values the recording is one point of (a sweep point's axis values), sent as the
+    /// `sweep` property.
+    pub point: Vec<(String, f64)>,
 }
 
 impl JobMeta {
+    /// A run of `scenario` named `name` (default: `seasim run` with its gains).
+    pub fn new(
+        recording_id: impl Into<String>,
+        name: Option<&str>,
+        scenario_json: impl Into<String>,
+        scenario: &Scenario,
+    ) -> Self {
+        let about = About::of(scenario);
+        Self {
+            application_id: APP_ID.to_string(),
+            recording_id: recording_id.into(),
+            name: about.recording_name(name),
+            scenario_json: scenario_json.into(),
+            about,
+            geometry: Geometry::new(scenario.plant),
+            point: Vec::new(),
+        }
+    }
+
     /// A recording stream builder with this run's ids.
     pub fn builder(&self) -> RecordingStreamBuilder {
-        RecordingStreamBuilder::new(APP_ID)
+        RecordingStreamBuilder::new(app_id(&self.application_id))
             .recording_id(self.recording_id.clone())
             .recording_name(self.name.clone())
     }
-}
 
-fn blueprint() -> Blueprint {
-    let series = |name: &str, paths: &[&str]| {
-        TimeSeriesView::new(name).with_contents(paths.iter().map(|p| format!("/{p}")))
-    };
-    Blueprint::new(Horizontal::new([
-        Vertical::new([
-            series("Joint angle", &["joint/phi", "joint/phi_d"]).into(),
-            series("Tracking error", &["joint/error"]).into(),
-            series("Spring deflection", &["actuator/delta"]).into(),
-        ])
-        .into(),
-        Vertical::new([
-            series("Control", &["control/u_eq"]).into(),
-            series("Sliding variable", &["control/s"]).into(),
-            series("Disturbance", &["disturbance/tau_d"]).into(),
-        ])
-        .into(),
-        Vertical::new([
-            Spatial2DView::new("Linkage").with_origin("/linkage").into(),
-            TextDocumentView::new("Scenario")
-                .with_origin("/scenario")
-                .into(),
-        ])
-        .into(),
-    ]))
-}
-
-/// The blueprint's messages, made once. `Blueprint::send` builds them through a temporary memory
-/// stream whose two threads the SDK 0.36 never ends (measured: two more threads after every call), so
-/// the messages are built once per process and re-sent to each recording.
-fn blueprint_msgs() -> Option<&'static (Vec<LogMsg>, BlueprintActivationCommand)> {
-    static BP: OnceLock<Option<(Vec<LogMsg>, BlueprintActivationCommand)>> = OnceLock::new();
-    BP.get_or_init(|| {
-        let (rec, storage) = RecordingStreamBuilder::new(APP_ID).memory().ok()?;
-        blueprint()
-            .send(
-                &rec,
-                BlueprintActivation {
-                    make_active: true,
-                    make_default: true,
-                },
+    /// The layout of this run's views: only views of what the run has. With the run's samples
+    /// (a recording of a whole run), each time series view whose data the viewer would label
+    /// poorly gets a range that it labels well ([`blueprint::labelled_range`]).
+    pub fn layout(&self, samples: &[Sample]) -> Layout {
+        let a = &self.about;
+        let one = |name: String, path: &str| View::series(name, &[path], Legend::Hidden);
+        let control = match a.sampled_period_s {
+            Some(t) => format!("Control U_eq, held {} ms (m/s^2)", t * 1e3),
+            None => "Control U_eq (m/s^2)".to_string(),
+        };
+        let mut left = vec![
+            View::series(
+                "Joint angle phi, phi_d (rad)",
+                &["/joint/phi", "/joint/phi_d"],
+                Legend::TopRight,
+            ),
+            one("Tracking error e (rad)".into(), "/joint/error"),
+            one("Spring deflection Delta (mm)".into(), "/actuator/delta_mm"),
+        ];
+        let mut middle = vec![
+            one(control, "/control/u_eq"),
+            View {
+                from: Some((TIMELINE, (a.transient_s * 1e9).round() as i64)),
+                ..one(
+                    format!("U_eq after the transient, t >= {} s (m/s^2)", a.transient_s),
+                    "/control/u_eq",
+                )
+            },
+            one("Sliding variable s (rad/s)".into(), "/control/s"),
+        ];
+        if !a.disturbances.is_empty() {
+            middle.push(one("Disturbance tau_D (N m)".into(), "/disturbance/tau_d"));
+        }
+        if a.motor {
+            left.push(one("Motor voltage V_in (V)".into(), "/motor/v_in"));
+            middle.push(one("Motor current I (A)".into(), "/motor/current"));
+        }
+        let column = |views: Vec<View>| {
+            let rows = views.len();
+            Layout::Vertical(
+                views
+                    .into_iter()
+                    .map(|v| Layout::View(with_range(v, samples, rows)))
+                    .collect(),
+                vec![],
             )
-            .ok()?;
-        rec.flush_blocking().ok()?;
-        let mut msgs = Vec::new();
-        let mut cmd = None;
-        for m in storage.take() {
-            match m {
-                LogMsg::BlueprintActivationCommand(c) => cmd = Some(c),
-                m if !m.store_id().is_recording() => msgs.push(m),
-                _ => {}
+        };
+        Layout::Horizontal(
+            vec![
+                column(left),
+                column(middle),
+                Layout::Vertical(
+                    vec![
+                        Layout::View(View {
+                            bounds: Some(leg::bounds(&self.geometry)),
+                            ..View::new(Class::Spatial2D, "Leg (ghost: phi_d)", &["/leg"])
+                        }),
+                        Layout::View(View::new(Class::TextDocument, "Scenario", &["/scenario"])),
+                    ],
+                    vec![1.2, 1.0],
+                ),
+            ],
+            vec![1.0, 1.0, 1.0],
+        )
+    }
+}
+
+/// `v`, one of `rows` views in its column, with the scalar range its data over its visible time
+/// needs, if any.
+fn with_range(v: View, samples: &[Sample], rows: usize) -> View {
+    let from_s = v.from.map_or(f64::NEG_INFINITY, |(_, ns)| ns as f64 * 1e-9);
+    let series: Vec<&Series> = SERIES
+        .iter()
+        .chain(&MOTOR_SERIES)
+        .filter(|s| {
+            v.contents
+                .iter()
+                .any(|c| c.trim_start_matches('/') == s.path)
+        })
+        .collect();
+    let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
+    for smp in samples.iter().filter(|smp| smp.t >= from_s) {
+        for s in &series {
+            let x = (s.get)(smp);
+            if x.is_finite() {
+                lo = lo.min(x);
+                hi = hi.max(x);
             }
         }
-        Some((msgs, cmd?))
-    })
-    .as_ref()
+    }
+    View {
+        range: blueprint::labelled_range(lo, hi, rows),
+        ..v
+    }
+}
+
+/// The SDK's application id for `id` (which it normalises: dots and characters it does not take
+/// become `-`); [`APP_ID`] for an empty one.
+pub(crate) fn app_id(id: &str) -> rerun::ApplicationId {
+    rerun::ApplicationId::try_new(id).unwrap_or_else(|_| APP_ID.into())
 }
 
 /// A series' name, colour and width, static.
@@ -189,35 +254,69 @@ fn log_style(rec: &RecordingStream, s: &Series) -> RecordingStreamResult<()> {
     )
 }
 
-/// Log the parts that do not change: the scenario, the series' names and colours, the pelvis, and
-/// the blueprint.
-pub fn log_static(rec: &RecordingStream, meta: &JobMeta) -> RecordingStreamResult<()> {
+/// The summary document, with the result when there is one.
+fn log_summary(
+    rec: &RecordingStream,
+    meta: &JobMeta,
+    end: Option<&RunResult>,
+) -> RecordingStreamResult<()> {
     rec.log_static(
         "scenario",
-        &TextDocument::new(format!("```json\n{}\n```", meta.scenario_json))
+        &TextDocument::new(meta.about.markdown(&meta.name, &meta.scenario_json, end))
             .with_media_type(rerun::MediaType::markdown()),
-    )?;
-    for s in &SERIES {
+    )
+}
+
+/// Log the parts that do not change: name and properties, the summary, the series' names and
+/// colours, the pelvis, and the blueprint (for a live stream: no samples yet).
+pub fn log_static(rec: &RecordingStream, meta: &JobMeta) -> RecordingStreamResult<()> {
+    log_parts(rec, meta, &[], None)
+}
+
+/// [`log_static`] for a run whose samples and end are known: the blueprint fits the data and the
+/// summary has the result.
+fn log_parts(
+    rec: &RecordingStream,
+    meta: &JobMeta,
+    samples: &[Sample],
+    end: Option<&RunResult>,
+) -> RecordingStreamResult<()> {
+    meta.about.send_properties(rec, &meta.name)?;
+    if !meta.point.is_empty() {
+        let point = meta
+            .point
+            .iter()
+            .filter_map(|(k, v)| Some((rerun::ComponentIdentifier::try_new(k.as_str()).ok()?, *v)))
+            .fold(rerun::AnyValues::default(), |a, (k, v)| {
+                a.with_component::<rerun::components::Scalar>(k, [v])
+            });
+        rec.send_property("sweep", &point)?;
+    }
+    if let Some(end) = end {
+        send_result(rec, end)?;
+    }
+    log_summary(rec, meta, end)?;
+    let motor: &[Series] = if meta.about.motor { &MOTOR_SERIES } else { &[] };
+    for s in SERIES.iter().chain(motor) {
         log_style(rec, s)?;
     }
-    let lk = meta.geometry.linkage(0.0);
-    // y up in the data; the 2-D view's y axis points down, so flip y for drawing.
-    let p = |q: [f64; 2]| [q[0] as f32, -q[1] as f32];
-    rec.log_static(
-        "linkage/pelvis",
-        &Points2D::new([p(lk.a), p(lk.b), p(lk.e)])
-            .with_labels(["A", "B", "E"])
-            .with_radii([0.003])
-            .with_colors([[90, 90, 90]]),
-    )?;
-    if let Some((msgs, cmd)) = blueprint_msgs() {
-        rec.send_blueprint(msgs.clone(), cmd.clone());
-    }
+    leg::log_static(rec, &meta.geometry)?;
+    blueprint::send(rec, &meta.application_id, &meta.layout(samples), TIMELINE)?;
     Ok(())
 }
 
-/// Log a batch of samples: every series as one column chunk on `sim_time`, and the linkage at up to
-/// 50 Hz.
+/// Log what is known once the run has ended: the result's properties and the summary with it.
+pub fn log_end(
+    rec: &RecordingStream,
+    meta: &JobMeta,
+    end: &RunResult,
+) -> RecordingStreamResult<()> {
+    send_result(rec, end)?;
+    log_summary(rec, meta, Some(end))
+}
+
+/// Log a batch of samples: every series as one column chunk on `sim_time`, and the leg at up to
+/// [`leg::FRAME_HZ`].
 pub fn log_samples(
     rec: &RecordingStream,
     meta: &JobMeta,
@@ -227,16 +326,7 @@ pub fn log_samples(
         return Ok(());
     }
     let times = || TimeColumn::new_duration_secs(TIMELINE, samples.iter().map(|s| s.t));
-    // A run's samples all carry the motor or none do; its series' names go with the first batch
-    // that has them (static, so logging them again is harmless).
-    let motor: &[Series] = if samples[0].motor.is_some() {
-        &MOTOR_SERIES
-    } else {
-        &[]
-    };
-    for s in motor {
-        log_style(rec, s)?;
-    }
+    let motor: &[Series] = if meta.about.motor { &MOTOR_SERIES } else { &[] };
     for s in SERIES.iter().chain(motor) {
         rec.send_columns(
             s.path,
@@ -246,50 +336,32 @@ pub fn log_samples(
                 .columns_of_unit_batches()?,
         )?;
     }
-    let every = (meta.telemetry_hz / 50.0).round().max(1.0) as usize;
-    let p = |q: [f64; 2]| [q[0] as f32, -q[1] as f32];
-    let frames: Vec<&Sample> = samples
-        .iter()
-        .filter(|s| ((s.t * meta.telemetry_hz).round() as usize).is_multiple_of(every))
-        .collect();
-    if frames.is_empty() {
-        return Ok(());
-    }
-    let ftimes = || TimeColumn::new_duration_secs(TIMELINE, frames.iter().map(|s| s.t));
-    let mut strips: Vec<Vec<[f32; 2]>> = Vec::with_capacity(frames.len() * 2);
-    let mut points: Vec<[f32; 2]> = Vec::with_capacity(frames.len() * 3);
-    for s in &frames {
-        let lk = meta.geometry.linkage(s.phi);
-        strips.push(vec![p(lk.e), p(lk.d), p(lk.c)]);
-        strips.push(vec![p(lk.b), p(lk.c)]);
-        points.extend([p(lk.f), p(lk.d), p(lk.c)]);
-    }
-    rec.send_columns(
-        "linkage/leg",
-        [ftimes()],
-        LineStrips2D::update_fields()
-            .with_strips(strips)
-            .with_colors([[31, 119, 180], [214, 39, 40]].repeat(frames.len()))
-            .columns(std::iter::repeat_n(2usize, frames.len()))?,
-    )?;
-    rec.send_columns(
-        "linkage/points",
-        [ftimes()],
-        Points2D::update_fields()
-            .with_positions(points)
-            .columns(std::iter::repeat_n(3usize, frames.len()))?,
-    )?;
-    Ok(())
+    leg::log_frames(rec, &meta.geometry, meta.about.telemetry_hz, samples)
+}
+
+/// Log a whole run into `rec`: static parts, samples and, when given, its result.
+pub fn log_run(
+    rec: &RecordingStream,
+    meta: &JobMeta,
+    samples: &[Sample],
+    end: Option<&RunResult>,
+) -> RecordingStreamResult<()> {
+    log_parts(rec, meta, samples, end)?;
+    log_samples(rec, meta, samples)
 }
 
 /// Write a complete recording of a run to `path` (overwriting it).
-pub fn write_rrd(path: &Path, meta: &JobMeta, samples: &[Sample]) -> Result<(), String> {
+pub fn write_rrd(
+    path: &Path,
+    meta: &JobMeta,
+    samples: &[Sample],
+    end: Option<&RunResult>,
+) -> Result<(), String> {
     let rec = meta
         .builder()
         .save(path)
         .map_err(|e| format!("{}: {e}", path.display()))?;
-    log_static(&rec, meta).map_err(|e| e.to_string())?;
-    log_samples(&rec, meta, samples).map_err(|e| e.to_string())?;
+    log_run(&rec, meta, samples, end).map_err(|e| e.to_string())?;
     rec.flush_blocking()
         .map_err(|e| format!("{}: {e}", path.display()))?;
     Ok(())

@@ -2,7 +2,7 @@
 //! nothing listens.
 
 use seasim_rerun::{JobMeta, LiveStreamer, serve_hub, write_rrd};
-use sim_engine::{Geometry, PlantParams, Recorder, Scenario, simulate};
+use sim_engine::{Recorder, Scenario, simulate};
 use std::time::{Duration, Instant};
 
 fn free_port() -> u16 {
@@ -19,13 +19,7 @@ fn run() -> (JobMeta, Vec<sim_engine::Sample>) {
     };
     let mut rec = Recorder::default();
     simulate(&sc, &mut rec).expect("runs");
-    let meta = JobMeta {
-        recording_id: "test-job".into(),
-        name: "test".into(),
-        scenario_json: "{}".into(),
-        geometry: Geometry::new(PlantParams::default()),
-        telemetry_hz: sc.telemetry_hz,
-    };
+    let meta = JobMeta::new("test-job", Some("test"), "{}", &sc);
     (meta, rec.samples)
 }
 
@@ -34,10 +28,10 @@ fn a_recording_file_is_written() {
     let (meta, samples) = run();
     let dir = tempfile::tempdir().expect("dir");
     let path = dir.path().join("x.rrd");
-    write_rrd(&path, &meta, &samples).expect("written");
+    write_rrd(&path, &meta, &samples, None).expect("written");
     let len = std::fs::metadata(&path).expect("file").len();
     assert!(len > 20_000, "{len} bytes for {} samples", samples.len());
-    let bad = write_rrd(&dir.path().join("no/such/dir/x.rrd"), &meta, &samples);
+    let bad = write_rrd(&dir.path().join("no/such/dir/x.rrd"), &meta, &samples, None);
     assert!(bad.is_err());
 }
 
@@ -50,7 +44,7 @@ fn streaming_to_an_in_process_hub_is_delivered() {
     for s in &samples {
         job.push(s);
     }
-    let r = job.finish(Duration::from_secs(5));
+    let r = job.finish(None, Duration::from_secs(5));
     assert!(r.delivered, "{r:?}");
     assert_eq!(r.samples_sent, samples.len() as u64);
     assert_eq!(r.samples_dropped, 0);
@@ -68,7 +62,7 @@ fn streaming_to_nobody_never_blocks_and_counts_what_is_lost() {
         job.push(s);
     }
     let pushed = t.elapsed();
-    let r = job.finish(Duration::from_secs(3));
+    let r = job.finish(None, Duration::from_secs(3));
     assert!(
         pushed < Duration::from_millis(200),
         "pushing took {pushed:?}"

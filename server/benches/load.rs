@@ -285,18 +285,12 @@ fn simulate_one(
     let samples = (sc.duration_s * sc.telemetry_hz) as usize + 2;
     let mut obs = ServerLikeObserver {
         live: w.hub.open(id),
-        viz: w.viz.job(
-            &id.to_string(),
-            "load",
-            "{}",
-            sim_engine::Geometry::new(sc.plant),
-            sc.telemetry_hz,
-        ),
+        viz: w.viz.job(&id.to_string(), Some("load"), "{}", sc),
         trace: Vec::with_capacity(samples * 80),
     };
     let out = sim_engine::simulate(sc, &mut obs);
     let ServerLikeObserver { viz, trace, .. } = obs;
-    let _ = viz.finish();
+    let _ = viz.finish(None);
     drop(trace);
     w.hub.close(id);
     out

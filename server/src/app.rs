@@ -55,6 +55,7 @@ pub fn router(state: AppState) -> Router {
         .route("/jobs/{id}/recording.rrd", get(jobs::recording))
         .route("/sweeps/{id}", get(sweeps::get).delete(sweeps::remove))
         .route("/sweeps/{id}/results.csv", get(sweeps::results_csv))
+        .route("/sweeps/{id}/recording.rrd", get(sweeps::recording))
         .route("/margins/{id}", get(margins::get).delete(margins::remove))
         .layer(CompressionLayer::new())
         .layer(TimeoutLayer::with_status_code(

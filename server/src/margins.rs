@@ -14,7 +14,6 @@
 use crate::error::AppError;
 use crate::state::{AppState, now_ms};
 use crate::store::{JobStatus, MarginRecord, MarginRunRecord, MarginStatus, NewJob, StoreResult};
-use seasim_api::RunResult;
 use seasim_api::margin::{
     MarginLinks, MarginPending, MarginPlan, MarginReport, MarginView, parse_margin,
 };
@@ -76,10 +75,7 @@ async fn replay(state: &AppState, m: &MarginRecord) -> StoreResult<Result<Replay
                 m.id, run.job_id
             )));
         };
-        let result: Option<RunResult> = job
-            .result
-            .as_deref()
-            .and_then(|s| serde_json::from_str(s).ok());
+        let result = job.run_result();
         let stopped = match (job.status, result) {
             (JobStatus::Queued | JobStatus::Running, _) => {
                 return Ok(Ok(Replayed {

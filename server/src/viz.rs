@@ -8,8 +8,8 @@
 //! viewer, does not spend CPU time on recordings while its simulations wait for cores.
 
 use crate::config::Config;
-use seasim_api::ViewerReport;
-use sim_engine::{Geometry, Sample};
+use seasim_api::{RunResult, ViewerReport};
+use sim_engine::{Sample, Scenario};
 use std::path::Path;
 
 #[cfg(feature = "rerun")]
@@ -87,14 +87,13 @@ impl Viz {
     pub fn job(
         &self,
         id: &str,
-        name: &str,
+        name: Option<&str>,
         scenario_json: &str,
-        plant: Geometry,
-        telemetry_hz: f64,
+        scenario: &Scenario,
     ) -> JobViz {
         #[cfg(feature = "rerun")]
         {
-            let meta = job_meta(id, name, scenario_json, plant, telemetry_hz);
+            let meta = JobMeta::new(id, name, scenario_json, scenario);
             JobViz {
                 live: self.live.as_ref().map(|l| l.job(meta)),
                 url: self.live.as_ref().map(|l| l.url().to_string()),
@@ -116,14 +115,16 @@ impl JobViz {
         }
     }
 
-    /// End the live stream, waiting briefly for the viewer to confirm. Blocking: call it off the
-    /// async runtime.
-    pub fn finish(self) -> Option<ViewerReport> {
+    /// End the live stream with the run's result (`None`: it could not run), waiting briefly for
+    /// the viewer to confirm. Blocking: call it off the async runtime.
+    #[allow(unused_variables)]
+    pub fn finish(self, end: Option<&RunResult>) -> Option<ViewerReport> {
         #[cfg(feature = "rerun")]
         {
             let url = self.url;
             self.live.map(|l| {
                 let r = l.finish(
+                    end,
                     seasim_rerun::live::FLUSH_TIMEOUT + std::time::Duration::from_millis(500),
                 );
                 ViewerReport {
@@ -139,51 +140,102 @@ impl JobViz {
     }
 }
 
-/// What a job's recording is labelled with: id, name, scenario and linkage.
-#[cfg(feature = "rerun")]
-fn job_meta(
-    id: &str,
-    name: &str,
-    scenario_json: &str,
-    plant: Geometry,
-    telemetry_hz: f64,
-) -> JobMeta {
-    JobMeta {
-        recording_id: id.to_string(),
-        name: name.to_string(),
-        scenario_json: scenario_json.to_string(),
-        geometry: plant,
-        telemetry_hz,
-    }
-}
-
-/// Write the recording of a finished job to `path`: its scenario as a document, the linkage and
-/// every sample of `samples` (its stored trace). The file appears whole or not at all (written
-/// beside `path`, then renamed), so concurrent requests for the same recording are safe. Blocking:
-/// it runs the SDK's file stream on a plain thread of its own, which must not see an async
-/// runtime.
+/// Write the recording of a finished job to `path`: its summary and properties, the leg and every
+/// sample of `samples` (its stored trace), and its result. The file appears whole or not at all
+/// (written beside `path`, then renamed), so concurrent requests for the same recording are safe.
+/// Blocking: it runs the SDK's file stream on a plain thread of its own, which must not see an
+/// async runtime.
 #[allow(unused_variables)]
 pub fn render_recording(
     id: &str,
-    name: &str,
+    name: Option<&str>,
     scenario_json: &str,
-    plant: Geometry,
-    telemetry_hz: f64,
+    scenario: &Scenario,
     samples: Vec<Sample>,
+    result: Option<RunResult>,
     path: &Path,
 ) -> Result<(), String> {
     #[cfg(feature = "rerun")]
     {
-        let meta = job_meta(id, name, scenario_json, plant, telemetry_hz);
+        let meta = JobMeta::new(id, name, scenario_json, scenario);
         let tmp = path.with_extension(format!("rrd.{}.tmp", uuid::Uuid::new_v4()));
         let out = tmp.clone();
-        std::thread::spawn(move || seasim_rerun::write_rrd(&out, &meta, &samples))
+        std::thread::spawn(move || seasim_rerun::write_rrd(&out, &meta, &samples, result.as_ref()))
             .join()
             .unwrap_or_else(|_| Err("the recording writer panicked".into()))
             .and_then(|()| std::fs::rename(&tmp, path).map_err(|e| e.to_string()))
             .inspect_err(|_| {
                 let _ = std::fs::remove_file(&tmp);
             })
+    }
+    #[cfg(not(feature = "rerun"))]
+    Err("this build has no Rerun support (cargo feature `rerun`)".into())
+}
+
+/// A sweep point's run, for the sweep's recording.
+#[derive(Debug)]
+pub struct SweepPoint {
+    /// Its index in the sweep.
+    pub index: i64,
+    /// The job that ran it.
+    pub job_id: uuid::Uuid,
+    /// The job's scenario JSON.
+    pub scenario_json: String,
+    /// The job's scenario.
+    pub scenario: Scenario,
+    /// Its stored trace.
+    pub samples: Vec<Sample>,
+    /// Its result.
+    pub result: Option<RunResult>,
+}
+
+/// A sweep's recording (see [`seasim_rerun::sweep`]) as bytes, written through `tmp` (removed
+/// after). Blocking, as [`render_recording`].
+#[allow(unused_variables)]
+pub fn render_sweep_recording(
+    view: &seasim_api::SweepView,
+    points: Vec<SweepPoint>,
+    tmp: &Path,
+) -> Result<Vec<u8>, String> {
+    #[cfg(feature = "rerun")]
+    {
+        use seasim_rerun::sweep::{PointRun, Row, Table};
+        let row = |r: &seasim_api::SweepRow| Row {
+            index: r.index,
+            values: view
+                .axes
+                .iter()
+                .map(|a| r.values.get(a).and_then(|v| v.as_f64()).unwrap_or(f64::NAN))
+                .collect(),
+            status: r.status.as_str().to_string(),
+            metrics: r.metrics.as_ref().map(|m| m.values()),
+        };
+        let table = Table {
+            id: view.id.to_string(),
+            name: view.name.clone(),
+            axes: view.axes.clone(),
+            rows: view.rows.iter().map(row).collect(),
+        };
+        let runs: Vec<PointRun> = points
+            .into_iter()
+            .filter_map(|p| {
+                let r = table.rows.iter().find(|r| r.index == p.index)?;
+                let meta = JobMeta::new(p.job_id.to_string(), None, p.scenario_json, &p.scenario);
+                Some(PointRun {
+                    meta: table.point_meta(r, meta),
+                    samples: p.samples,
+                    result: p.result,
+                })
+            })
+            .collect();
+        let out = tmp.to_path_buf();
+        let written =
+            std::thread::spawn(move || seasim_rerun::sweep::write_sweep_rrd(&out, &table, &runs))
+                .join()
+                .unwrap_or_else(|_| Err("the recording writer panicked".into()))
+                .and_then(|()| std::fs::read(tmp).map_err(|e| format!("{}: {e}", tmp.display())));
+        let _ = std::fs::remove_file(tmp);
+        written
     }
     #[cfg(not(feature = "rerun"))]
     Err("this build has no Rerun support (cargo feature `rerun`)".into())

@@ -436,16 +436,11 @@ async fn attempt(
     let layout = trace::Layout::of(&compiled.scenario);
     let runner = state.runner.clone();
     let max_wall = Duration::from_secs_f64(state.config.max_wall_s);
-    let name = job
-        .name
-        .clone()
-        .unwrap_or_else(|| format!("job {}", job.id));
     let viz = state.viz.job(
         &job.id.to_string(),
-        &name,
+        job.name.as_deref(),
         &job.scenario,
-        sim_engine::Geometry::new(compiled.scenario.plant),
-        compiled.scenario.telemetry_hz,
+        &compiled.scenario,
     );
     let relay = state.relay.clone().map(|relay| RelayTap {
         relay,
@@ -466,17 +461,21 @@ async fn attempt(
             lease_lost,
             interrupt: None,
         };
-        let out = runner(&compiled.scenario, &mut obs);
+        // The result is made here so that the live recording ends with it.
+        let out = runner(&compiled.scenario, &mut obs).map(|o| {
+            let r = RunResult::from_outcome(&o, compiled.fit.as_ref());
+            (o, r)
+        });
         let JobObserver {
             viz,
             trace,
             interrupt,
             ..
         } = obs;
-        let viewer = viz.finish();
-        (out, trace, interrupt, compiled.fit, viewer)
+        let viewer = viz.finish(out.as_ref().ok().map(|(_, r)| r));
+        (out, trace, interrupt, viewer)
     });
-    let (out, trace, interrupt, fit, viewer) = match ran.await {
+    let (out, trace, interrupt, viewer) = match ran.await {
         Ok(v) => v,
         Err(SimError::Panicked(msg)) => {
             tracing::error!(job = %job.id, panic = %msg, "a simulation panicked");
@@ -484,14 +483,13 @@ async fn attempt(
         }
         Err(e) => return failed(format!("internal error: {e}")),
     };
-    let outcome = match out {
-        Ok(o) => o,
+    let (outcome, mut result) = match out {
+        Ok(v) => v,
         Err(e) => return failed(format!("invalid scenario: {e}")),
     };
     state
         .stats
         .observe_run(outcome.stats.steps, started.elapsed().as_nanos() as u64);
-    let mut result = RunResult::from_outcome(&outcome, fit.as_ref());
     if let Some(v) = &viewer {
         state
             .stats

@@ -189,7 +189,7 @@ async fn the_openapi_document_lists_every_error_answer_with_its_body() {
             }
         }
     }
-    assert_eq!(operations, 16);
+    assert_eq!(operations, 17);
     let params = |path: &str| doc["paths"][path]["get"]["parameters"].clone();
     let find = |ps: &Value, name: &str| {
         ps.as_array()
@@ -207,6 +207,8 @@ async fn the_openapi_document_lists_every_error_answer_with_its_body() {
         find(&list, "status")["schema"]["$ref"],
         "#/components/schemas/JobStatus"
     );
+    let recording = params("/v1/sweeps/{id}/recording.rrd");
+    assert_eq!(find(&recording, "points")["schema"]["type"], "string");
     let table = params("/v1/sweeps/{id}");
     let sorts = find(&table, "sort")["schema"]["enum"].clone();
     assert_eq!(sorts, serde_json::json!(seasim_api::METRIC_KEYS));

@@ -19,7 +19,7 @@ SERIES = {
     "/joint/phi": "phi",
     "/joint/phi_d": "phi_d",
     "/joint/error": "e",
-    "/actuator/delta": "delta",
+    "/actuator/delta_mm": "delta",
     "/control/u_eq": "u_eq",
     "/control/s": "s",
     "/disturbance/tau_d": "tau_d",
@@ -66,6 +66,10 @@ def read_series(
     return out
 
 
+# The recording shows these in other units than the trace: factor from the trace's.
+SCALE = {"/actuator/delta_mm": 1e3}
+
+
 def assert_series_equal_trace(series: dict, trace: dict) -> None:
     assert set(series) == set(SERIES), f"series in the recording: {sorted(series)}"
     t_ref = np.asarray(trace["t"], dtype=float)
@@ -74,7 +78,10 @@ def assert_series_equal_trace(series: dict, trace: dict) -> None:
         assert len(t) == len(t_ref), f"{ent}: {len(t)} samples, the trace has {len(t_ref)}"
         # sim_time is stored in nanoseconds.
         np.testing.assert_allclose(t, t_ref, rtol=0, atol=1e-9, err_msg=ent)
-        np.testing.assert_array_equal(v, np.asarray(trace[col], dtype=float), err_msg=ent)
+        expected = np.asarray(trace[col], dtype=float)
+        if ent in SCALE:
+            expected = expected * SCALE[ent]
+        np.testing.assert_array_equal(v, expected, err_msg=ent)
 
 
 def test_recording_equals_the_json_trace(tmp_path, procs):
@@ -97,7 +104,8 @@ def test_recording_equals_the_json_trace(tmp_path, procs):
     assert entry.application_id == "seasim"
     assert reader.blueprints(), "a blueprint lays out the views"
     entities = {c.entity_path for c in reader.stream()}
-    assert {"/linkage/leg", "/linkage/points", "/linkage/pelvis", "/scenario"} <= entities
+    assert {"/leg/pelvis", "/leg/pelvis/points", "/leg/thigh", "/leg/joints", "/leg/actuator",
+            "/leg/target", "/scenario"} <= entities
 
 
 def test_three_jobs_at_once_reach_a_headless_receiver(tmp_path, procs):

@@ -98,10 +98,10 @@ pub fn run(
         }
         w.flush().map_err(|e| CliError::io(tp, e))?;
     }
-    if let (Some(rp), Some(samples)) = (rrd, obs.keep.as_ref()) {
-        write_recording(rp, &spec, &compiled, samples)?;
-    }
     let result = RunResult::from_outcome(&outcome, compiled.fit.as_ref());
+    if let (Some(rp), Some(samples)) = (rrd, obs.keep.as_ref()) {
+        write_recording(rp, &spec, &compiled, samples, &result)?;
+    }
     let text = if pretty {
         serde_json::to_string_pretty(&result)
     } else {
@@ -118,16 +118,15 @@ fn write_recording(
     spec: &ScenarioSpec,
     compiled: &Compiled,
     samples: &[Sample],
+    result: &RunResult,
 ) -> Result<(), CliError> {
-    let meta = seasim_rerun::JobMeta {
-        recording_id: format!("local-{}", std::process::id()),
-        name: spec.name.clone().unwrap_or_else(|| "seasim run".into()),
-        scenario_json: serde_json::to_string_pretty(spec)
-            .map_err(|e| CliError::Other(e.to_string()))?,
-        geometry: sim_engine::Geometry::new(compiled.scenario.plant),
-        telemetry_hz: compiled.scenario.telemetry_hz,
-    };
-    seasim_rerun::write_rrd(path, &meta, samples).map_err(CliError::Other)
+    let meta = seasim_rerun::JobMeta::new(
+        format!("local-{}", uuid::Uuid::new_v4()),
+        spec.name.as_deref(),
+        serde_json::to_string_pretty(spec).map_err(|e| CliError::Other(e.to_string()))?,
+        &compiled.scenario,
+    );
+    seasim_rerun::write_rrd(path, &meta, samples, Some(result)).map_err(CliError::Other)
 }
 
 #[cfg(not(feature = "rerun"))]
@@ -136,6 +135,7 @@ fn write_recording(
     _spec: &ScenarioSpec,
     _compiled: &Compiled,
     _samples: &[Sample],
+    _result: &RunResult,
 ) -> Result<(), CliError> {
     Err(CliError::Other(
         "--rrd needs a build with the `rerun` feature".into(),

@@ -145,7 +145,7 @@ def test_token_and_environment_defaults(token_server, monkeypatch):
         list(client.job(job.id).stream())
 
 
-def test_sweep_table(server):
+def test_sweep_table(server, tmp_path):
     with seasim.Client(server.url) as client:
         spec = {
             "base": {"duration_s": 0.3, "metrics": {"transient_s": 0.1}},
@@ -166,6 +166,16 @@ def test_sweep_table(server):
         # The metric keys this client knows are the server's.
         # (A reduced-plant run has every metric but the motor's.)
         assert set(end["rows"][0]["metrics"]) == set(seasim.METRIC_KEYS) - seasim.MOTOR_METRIC_KEYS
+        # Its Rerun recording (read back in tests/rerun): an .rrd file, smaller without the points.
+        every = sweep.recording(tmp_path / "sweep.rrd")
+        none = sweep.recording(tmp_path / "sweep-only.rrd", points=[])
+        assert every.read_bytes()[:4] == none.read_bytes()[:4] == b"RRF2"
+        assert every.stat().st_size > none.stat().st_size
+        with pytest.raises(seasim.Refused) as bad:
+            sweep.recording(tmp_path / "x.rrd", points=[4])
+        assert bad.value.field == "points"
+        job = client.job(end["rows"][0]["job_id"])
+        assert job.recording(tmp_path / "job.rrd").read_bytes()[:4] == b"RRF2"
 
 
 def test_margin_search(server):

@@ -33,6 +33,7 @@ pub fn view(state: &AppState, r: JobRecord) -> JobView {
         (Some(a), Some(b)) => Some((b - a) as f64 / 1000.0),
         _ => None,
     };
+    let result = r.run_result();
     JobView {
         id: r.id,
         name: r.name,
@@ -45,10 +46,7 @@ pub fn view(state: &AppState, r: JobRecord) -> JobView {
         attempts: r.attempts,
         worker: r.worker,
         sweep_id: r.sweep_id,
-        result: r
-            .result
-            .as_deref()
-            .and_then(|s| serde_json::from_str(s).ok()),
+        result,
         error: r.error,
         links: JobLinks::new(r.id),
     }
@@ -496,22 +494,19 @@ async fn render_recording(
         state.store.get_trace(id).await?.ok_or_else(|| {
             AppError::NotFound(format!("recording of job {id}: it has no telemetry"))
         })?;
-    // The scenario was validated when it was submitted; the limits of today's configuration do not
-    // apply to a recording of a run that already happened.
-    let compiled = parse_scenario(&rec.scenario)
-        .and_then(|s| s.compile_with(&seasim_api::Limits::unlimited()))
-        .map_err(|e| AppError::Internal(format!("stored scenario of job {id}: {e}")))?;
-    let name = rec.name.clone().unwrap_or_else(|| format!("job {id}"));
+    let compiled = rec.compiled_scenario().map_err(AppError::Internal)?;
+    let name = rec.name.clone();
     let scenario_json = rec.scenario.clone();
+    let result = rec.run_result();
     let path = path.to_path_buf();
     tokio::task::spawn_blocking(move || {
         crate::viz::render_recording(
             &id.to_string(),
-            &name,
+            name.as_deref(),
             &scenario_json,
-            sim_engine::Geometry::new(compiled.scenario.plant),
-            compiled.scenario.telemetry_hz,
+            &compiled.scenario,
             trace::samples(&buf, shape.layout),
+            result,
             &path,
         )
     })

@@ -80,6 +80,7 @@ pub async fn metrics(State(state): State<AppState>) -> Result<impl IntoResponse,
         crate::routes::sweeps::submit,
         crate::routes::sweeps::get,
         crate::routes::sweeps::results_csv,
+        crate::routes::sweeps::recording,
         crate::routes::sweeps::remove,
         crate::routes::margins::submit,
         crate::routes::margins::get,
@@ -181,7 +182,7 @@ mod tests {
         let n = ids.len();
         ids.sort();
         ids.dedup();
-        assert_eq!((ids.len(), n), (16, 16), "{ids:?}");
+        assert_eq!((ids.len(), n), (17, 17), "{ids:?}");
     }
 
     /// The duration's default is stated where this server accepts it, and left out where the

@@ -11,8 +11,8 @@ use axum::extract::rejection::BytesRejection;
 use axum::extract::{Path, State};
 use axum::http::{HeaderMap, StatusCode, header};
 use axum::response::{IntoResponse, Response};
+use seasim_api::SweepSpec;
 pub use seasim_api::{METRIC_KEYS, SweepAccepted, SweepLinks, SweepPurged, SweepRow, SweepView};
-use seasim_api::{RunResult, SweepSpec};
 use serde::Deserialize;
 use std::collections::HashMap;
 use utoipa::IntoParams;
@@ -89,6 +89,7 @@ pub async fn submit(
             links: SweepLinks {
                 self_: format!("/v1/sweeps/{sweep_id}"),
                 results_csv: format!("/v1/sweeps/{sweep_id}/results.csv"),
+                recording: format!("/v1/sweeps/{sweep_id}/recording.rrd"),
             },
         }),
     )
@@ -160,10 +161,7 @@ pub async fn build(state: &AppState, id: &str, q: &TableQuery) -> Result<SweepVi
         let job = jobs
             .get(&p.job_id)
             .ok_or_else(|| AppError::Internal(format!("sweep {id} lost job {}", p.job_id)))?;
-        let result: Option<RunResult> = job
-            .result
-            .as_deref()
-            .and_then(|s| serde_json::from_str(s).ok());
+        let result = job.run_result();
         *by_status
             .entry(job.status.as_str().to_string())
             .or_default() += 1;
@@ -332,4 +330,129 @@ pub async fn remove(
         id,
         jobs: jobs.len(),
     }))
+}
+
+/// Most single-point recordings one sweep recording holds.
+pub const MAX_RECORDED_POINTS: usize = 100;
+
+/// `GET /v1/sweeps/{id}/recording.rrd` parameters.
+#[derive(Debug, Deserialize, IntoParams)]
+#[into_params(parameter_in = Query)]
+pub struct RecordingQuery {
+    /// The points to include a recording of, as comma-separated indices (at most 100). Default:
+    /// every point of a sweep of at most 100 points, none of a larger one (the `sweep` recording
+    /// always covers every point).
+    pub points: Option<String>,
+}
+
+/// The indices `q` names, checked against a sweep of `n` points.
+fn chosen_points(q: &RecordingQuery, n: usize) -> Result<Vec<usize>, AppError> {
+    let bad = |reason: String| AppError::BadQuery {
+        field: "points".into(),
+        reason,
+    };
+    let Some(list) = q.points.as_deref() else {
+        return Ok(if n <= MAX_RECORDED_POINTS {
+            (0..n).collect()
+        } else {
+            Vec::new()
+        });
+    };
+    let mut out = Vec::new();
+    for part in list.split(',').map(str::trim).filter(|p| !p.is_empty()) {
+        let i: usize = part
+            .parse()
+            .map_err(|_| bad(format!("`{part}` is not a point index")))?;
+        if i >= n {
+            return Err(bad(format!(
+                "point {i} does not exist: the sweep has {n} points (0 to {})",
+                n.saturating_sub(1)
+            )));
+        }
+        if !out.contains(&i) {
+            out.push(i);
+        }
+    }
+    if out.len() > MAX_RECORDED_POINTS {
+        return Err(bad(format!(
+            "{} points named; a recording holds at most {MAX_RECORDED_POINTS}",
+            out.len()
+        )));
+    }
+    Ok(out)
+}
+
+/// The sweep in Rerun: a `sweep` recording plotting every metric against each axis (and, for a
+/// full grid of two axes, heat maps), and one recording per chosen point, all under the sweep's
+/// application id with the point's axis values as its name and properties.
+#[utoipa::path(get, path = "/v1/sweeps/{id}/recording.rrd", operation_id = "get_sweep_recording", params(("id" = Uuid, Path, description = "Sweep id"), RecordingQuery),
+    responses((status = 200, description = "The .rrd file", content_type = "application/octet-stream"),
+              (status = 400, description = "A bad `points`, named"), (status = 404, description = "No such sweep")), tag = "sweeps")]
+pub async fn recording(
+    State(state): State<AppState>,
+    Path(id): Path<String>,
+    ApiQuery(q): ApiQuery<RecordingQuery>,
+) -> Result<Response, AppError> {
+    let view = build(
+        &state,
+        &id,
+        &TableQuery {
+            sort: None,
+            order: None,
+        },
+    )
+    .await?;
+    let chosen = chosen_points(&q, view.rows.len())?;
+    let mut points = Vec::with_capacity(chosen.len());
+    let jobs = state
+        .store
+        .jobs_by_id(
+            &chosen
+                .iter()
+                .map(|&i| view.rows[i].job_id)
+                .collect::<Vec<_>>(),
+        )
+        .await?;
+    for &i in &chosen {
+        let row = &view.rows[i];
+        let Some(job) = jobs.get(&row.job_id) else {
+            continue;
+        };
+        let samples = match state.store.get_trace(job.id).await? {
+            Some((shape, buf)) => crate::trace::samples(&buf, shape.layout),
+            None => Vec::new(),
+        };
+        let compiled = job.compiled_scenario().map_err(AppError::Internal)?;
+        let result = job.run_result();
+        points.push(crate::viz::SweepPoint {
+            index: row.index,
+            job_id: job.id,
+            scenario_json: job.scenario.clone(),
+            scenario: compiled.scenario,
+            samples,
+            result,
+        });
+    }
+    let sweep_id = view.id;
+    let tmp = state
+        .config
+        .data_dir
+        .join(format!("sweep-{sweep_id}.{}.rrd.tmp", Uuid::new_v4()));
+    let bytes = tokio::task::spawn_blocking(move || {
+        crate::viz::render_sweep_recording(&view, points, &tmp)
+    })
+    .await
+    .map_err(|e| AppError::Internal(format!("recording of sweep {sweep_id}: {e}")))?
+    .map_err(|e| AppError::Internal(format!("recording of sweep {sweep_id}: {e}")))?;
+    Ok((
+        [
+            (header::CONTENT_TYPE, "application/octet-stream".to_string()),
+            (
+                header::CONTENT_DISPOSITION,
+                format!("attachment; filename=\"sweep-{sweep_id}.rrd\""),
+            ),
+        ],
+        bytes,
+    )
+        .into_response())
 }

@@ -162,6 +162,23 @@ pub struct JobRecord {
     pub progress: f64,
 }
 
+impl JobRecord {
+    /// The stored result, when the job ran (`None` also for JSON the API can no longer read).
+    pub fn run_result(&self) -> Option<seasim_api::RunResult> {
+        self.result
+            .as_deref()
+            .and_then(|s| serde_json::from_str(s).ok())
+    }
+
+    /// The stored scenario, compiled. It was validated when it was submitted; the limits of
+    /// today's configuration do not apply to a run that already happened.
+    pub fn compiled_scenario(&self) -> Result<seasim_api::Compiled, String> {
+        seasim_api::parse_scenario(&self.scenario)
+            .and_then(|s| s.compile_with(&seasim_api::Limits::unlimited()))
+            .map_err(|e| format!("stored scenario of job {}: {e}", self.id))
+    }
+}
+
 /// An attempt's hold on a running job. The attempt number fences the attempt's writes: they take
 /// effect only while the job is running under this attempt.
 #[derive(Debug, Clone, PartialEq, Eq)]

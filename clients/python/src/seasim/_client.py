@@ -6,6 +6,7 @@ import json
 import os
 import time
 from collections.abc import Callable, Iterator
+from pathlib import Path
 from typing import Any
 
 import httpx
@@ -240,6 +241,13 @@ class Job:
             return columns
         return pd.DataFrame(columns)
 
+    def recording(self, path: str | Path) -> Path:
+        """Write the ended job's Rerun recording to ``path`` (``rerun PATH`` opens it)."""
+        r = self.client.request("GET", f"/v1/jobs/{self.id}/recording.rrd")
+        out = Path(path)
+        out.write_bytes(r.content)
+        return out
+
     def stream(self, rate_hz: float = 50.0) -> Iterator[dict[str, Any]]:
         """The job's live stream: each WebSocket message as a dict (``type`` is ``state``,
         ``sample``, ``progress``, ``status``, ``lagged`` or ``final``), ending after ``final``."""
@@ -281,6 +289,16 @@ class Sweep:
     def wait(self, timeout: float | None = None) -> dict[str, Any]:
         """Wait until every point has ended; the sweep JSON then."""
         return _wait(self.info, lambda v: v["done"] == v["points"], timeout, f"sweep {self.id}")
+
+    def recording(self, path: str | Path, points: list[int] | None = None) -> Path:
+        """Write the sweep's Rerun recording to ``path`` (``rerun PATH`` opens it): a recording
+        comparing every point, and one per point of ``points`` (default: every point of a sweep
+        of at most 100; ``[]``: none). Returns the path."""
+        params = None if points is None else {"points": ",".join(str(i) for i in points)}
+        r = self.client.request("GET", f"/v1/sweeps/{self.id}/recording.rrd", params=params)
+        out = Path(path)
+        out.write_bytes(r.content)
+        return out
 
     def table(self, sort: str | None = None, order: str = "asc") -> Any:
         """One row per point: ``index``, one column per axis, ``status``, ``job_id``, then every
