@@ -366,3 +366,73 @@ pub fn write_rrd(
         .map_err(|e| format!("{}: {e}", path.display()))?;
     Ok(())
 }
+
+#[cfg(test)]
+mod tests {
+    use super::{JobMeta, Layout};
+    use crate::blueprint::Class;
+    use sim_engine::plant::MotorParams;
+    use sim_engine::sampling::{Sampling, SensorNoise};
+    use sim_engine::{Disturbance, Scenario};
+
+    /// The time series views' names, in layout order.
+    fn series_views(l: &Layout) -> Vec<String> {
+        match l {
+            Layout::View(v) if v.class == Class::TimeSeries => vec![v.name.clone()],
+            Layout::View(_) => vec![],
+            Layout::Horizontal(c, _) | Layout::Vertical(c, _) => {
+                c.iter().flat_map(series_views).collect()
+            }
+        }
+    }
+
+    #[test]
+    fn a_recording_has_views_of_what_its_run_has_and_no_others() {
+        let paper = series_views(&JobMeta::new("p", None, "{}", &Scenario::default()).layout(&[]));
+        assert_eq!(
+            paper,
+            [
+                "Joint angle phi, phi_d (rad)",
+                "Tracking error e (rad)",
+                "Spring deflection Delta (mm)",
+                "Control U_eq (m/s^2)",
+                "U_eq after the transient, t >= 1 s (m/s^2)",
+                "Sliding variable s (rad/s)",
+            ]
+        );
+        let mut sc = Scenario::default();
+        sc.disturbance
+            .parts
+            .push(Disturbance::Constant { torque_nm: 0.1 });
+        sc.motor = Some(MotorParams::default());
+        sc.sampling = Some(Sampling {
+            period_s: 1e-3,
+            sensor_noise: SensorNoise::default(),
+            seed: 0,
+        });
+        let all = series_views(&JobMeta::new("a", None, "{}", &sc).layout(&[]));
+        for name in [
+            "Disturbance tau_D (N m)",
+            "Motor voltage V_in (V)",
+            "Motor current I (A)",
+            "Control U_eq, held 1 ms (m/s^2)",
+        ] {
+            assert!(all.iter().any(|v| v == name), "{name} in {all:?}");
+        }
+        assert!(!all.iter().any(|v| v == "Control U_eq (m/s^2)"));
+    }
+
+    #[test]
+    fn a_run_without_a_name_is_named_by_its_gains() {
+        let sc = Scenario::default();
+        assert_eq!(
+            JobMeta::new("p", None, "{}", &sc).name,
+            "seasim run (c 10, rho 3, k1 1, k2 5, lambda 1)"
+        );
+        assert_eq!(
+            JobMeta::new("p", Some("  "), "{}", &sc).name,
+            JobMeta::new("p", None, "{}", &sc).name
+        );
+        assert_eq!(JobMeta::new("p", Some("gait A"), "{}", &sc).name, "gait A");
+    }
+}

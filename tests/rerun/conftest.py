@@ -13,6 +13,7 @@ import urllib.request
 from pathlib import Path
 
 import pytest
+from rerun.experimental import RrdReader
 
 ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT / "tests" / "support"))
@@ -47,6 +48,23 @@ def wait_port(port: int, timeout: float = 30.0) -> None:
                 return
         time.sleep(0.05)
     raise TimeoutError(f"nothing listens on 127.0.0.1:{port}")
+
+
+def static_values(path: Path, entity: str, store=None) -> dict:
+    """Every component of `entity`'s static chunks in one store of `path`: name -> value."""
+    out = {}
+    for chunk in RrdReader(path).stream(store=store):
+        if chunk.entity_path != entity or not chunk.is_static:
+            continue
+        rb = chunk.to_record_batch()
+        for name in rb.schema.names:
+            if not name.startswith("rerun."):
+                out[name] = rb.column(name).to_pylist()[-1][0]
+    return out
+
+
+def recording_name(path: Path, store=None) -> str:
+    return static_values(path, "/__properties", store)["RecordingInfo:name"]
 
 
 class Server(ServerProcess):

@@ -13,7 +13,7 @@ import numpy as np
 import pyarrow as pa
 from rerun.experimental import RrdReader
 
-from conftest import Receiver, Server, free_port
+from conftest import Receiver, Server, free_port, recording_name, static_values
 
 SERIES = {
     "/joint/phi": "phi",
@@ -125,10 +125,16 @@ def test_three_jobs_at_once_reach_a_headless_receiver(tmp_path, procs):
     assert recv.proc.returncode is not None
     reader = RrdReader(recv.save)
     ids = {r.recording_id for r in reader.recordings()}
-    for j in jobs:
+    stores = {r.recording_id: r for r in reader.recordings()}
+    for i, (j, v) in enumerate(zip(jobs, views)):
         assert j in ids, f"recording {j} missing from {ids}"
         _, trace = server.json("GET", f"/v1/jobs/{j}/trace")
         assert_series_equal_trace(read_series(recv.save, j), trace)
+        # The live recording ends with the job's result.
+        assert recording_name(recv.save, stores[j]) == f"live {i}"
+        result = static_values(recv.save, "/__properties/result", stores[j])
+        assert result["status"] == "succeeded"
+        assert result["rms_error_rad"] == v["result"]["metrics"]["rms_error_rad"]
 
 
 def _baseline_wall(server: Server) -> float:

@@ -14,7 +14,7 @@ from pathlib import Path
 import pytest
 from rerun.experimental import RrdReader
 
-from conftest import Server
+from conftest import Server, recording_name, static_values
 from viewer import WebViewer, chromium, shoot
 
 # The series' colours (seasim_rerun::SERIES) and the sweep plots' line colours at both ends of
@@ -56,19 +56,6 @@ def in_the_web_viewer(rrd: Path, out: Path, colors: dict[str, tuple[int, int, in
     return counts
 
 
-def static_values(path: Path, entity: str, store=None) -> dict:
-    """Every component of `entity`'s static chunks in one store of `path`: name -> value."""
-    out = {}
-    for chunk in RrdReader(path).stream(store=store):
-        if chunk.entity_path != entity or not chunk.is_static:
-            continue
-        rb = chunk.to_record_batch()
-        for name in rb.schema.names:
-            if not name.startswith("rerun."):
-                out[name] = rb.column(name).to_pylist()[-1][0]
-    return out
-
-
 def blueprint_views(path: Path, store_index: int = 0) -> dict[str, dict]:
     """The blueprint's views by display name: their properties' components."""
     reader = RrdReader(path)
@@ -84,10 +71,6 @@ def blueprint_views(path: Path, store_index: int = 0) -> dict[str, dict]:
             elif not name.startswith("rerun.") and ent.startswith("/view/"):
                 props.setdefault(ent.rsplit("/", 1)[0], {})[name] = rb.column(name).to_pylist()[-1]
     return {label: props.get(ent, {}) for ent, label in views.items()}
-
-
-def recording_name(path: Path, store=None) -> str:
-    return static_values(path, "/__properties", store)["RecordingInfo:name"]
 
 
 def test_the_paper_run_reads_at_a_glance(tmp_path):

@@ -335,13 +335,17 @@ pub async fn remove(
 /// Most single-point recordings one sweep recording holds.
 pub const MAX_RECORDED_POINTS: usize = 100;
 
+/// Most telemetry samples the single-point recordings of one sweep recording hold together (the
+/// file is made in memory: about 200 MB of samples at this bound).
+pub const MAX_RECORDED_SAMPLES: u64 = 2_000_000;
+
 /// `GET /v1/sweeps/{id}/recording.rrd` parameters.
 #[derive(Debug, Deserialize, IntoParams)]
 #[into_params(parameter_in = Query)]
 pub struct RecordingQuery {
-    /// The points to include a recording of, as comma-separated indices (at most 100). Default:
-    /// every point of a sweep of at most 100 points, none of a larger one (the `sweep` recording
-    /// always covers every point).
+    /// The points to include a recording of, as comma-separated indices (at most 100, holding at
+    /// most 2 000 000 samples together). Default: every point of a sweep of at most 100 points,
+    /// none of a larger one (the `sweep` recording always covers every point).
     pub points: Option<String>,
 }
 
@@ -387,7 +391,7 @@ fn chosen_points(q: &RecordingQuery, n: usize) -> Result<Vec<usize>, AppError> {
 /// application id with the point's axis values as its name and properties.
 #[utoipa::path(get, path = "/v1/sweeps/{id}/recording.rrd", operation_id = "get_sweep_recording", params(("id" = Uuid, Path, description = "Sweep id"), RecordingQuery),
     responses((status = 200, description = "The .rrd file", content_type = "application/octet-stream"),
-              (status = 400, description = "A bad `points`, named"), (status = 404, description = "No such sweep")), tag = "sweeps")]
+              (status = 400, description = "A bad `points`, named, or too many samples chosen"), (status = 404, description = "No such sweep")), tag = "sweeps")]
 pub async fn recording(
     State(state): State<AppState>,
     Path(id): Path<String>,
@@ -413,6 +417,22 @@ pub async fn recording(
                 .collect::<Vec<_>>(),
         )
         .await?;
+    let mut samples_total = 0;
+    for &i in &chosen {
+        if let Some(shape) = state.store.trace_shape(view.rows[i].job_id).await? {
+            samples_total += shape.rows;
+        }
+    }
+    if samples_total > MAX_RECORDED_SAMPLES {
+        return Err(AppError::BadQuery {
+            field: "points".into(),
+            reason: format!(
+                "the {} points chosen hold {samples_total} samples; a sweep recording holds at \
+                 most {MAX_RECORDED_SAMPLES}: choose fewer with ?points=",
+                chosen.len()
+            ),
+        });
+    }
     for &i in &chosen {
         let row = &view.rows[i];
         let Some(job) = jobs.get(&row.job_id) else {
@@ -455,4 +475,45 @@ pub async fn recording(
         bytes,
     )
         .into_response())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::{MAX_RECORDED_POINTS, RecordingQuery, chosen_points};
+    use crate::error::AppError;
+
+    fn chosen(points: Option<&str>, n: usize) -> Result<Vec<usize>, String> {
+        chosen_points(
+            &RecordingQuery {
+                points: points.map(str::to_string),
+            },
+            n,
+        )
+        .map_err(|e| match e {
+            AppError::BadQuery { field, reason } => format!("{field}: {reason}"),
+            e => format!("{e:?}"),
+        })
+    }
+
+    #[test]
+    fn a_sweep_recordings_points_are_checked_indices_and_at_most_a_hundred() {
+        assert_eq!(chosen(None, 3), Ok(vec![0, 1, 2]));
+        assert_eq!(chosen(None, MAX_RECORDED_POINTS), Ok((0..100).collect()));
+        assert_eq!(chosen(None, MAX_RECORDED_POINTS + 1), Ok(vec![]));
+        assert_eq!(chosen(Some(""), 3), Ok(vec![]));
+        assert_eq!(chosen(Some("2, 0,2"), 3), Ok(vec![2, 0]));
+        assert_eq!(
+            chosen(Some("1,x"), 3),
+            Err("points: `x` is not a point index".into())
+        );
+        assert_eq!(
+            chosen(Some("3"), 3),
+            Err("points: point 3 does not exist: the sweep has 3 points (0 to 2)".into())
+        );
+        let many: Vec<String> = (0..=100).map(|i| i.to_string()).collect();
+        assert_eq!(
+            chosen(Some(&many.join(",")), 500),
+            Err("points: 101 points named; a recording holds at most 100".into())
+        );
+    }
 }
