@@ -173,6 +173,15 @@ impl About {
             .join(", ")
     }
 
+    /// The disturbances in words, `none` without any.
+    pub fn disturbances_text(&self) -> String {
+        if self.disturbances.is_empty() {
+            "none".to_string()
+        } else {
+            self.disturbances.join("; ")
+        }
+    }
+
     /// The recording's name: the scenario's, or `seasim run` with the gains.
     pub fn recording_name(&self, name: Option<&str>) -> String {
         match name {
@@ -183,11 +192,7 @@ impl About {
 
     /// The Markdown summary: a table of the scenario, the result when there is one, then the JSON.
     pub fn markdown(&self, name: &str, scenario_json: &str, end: Option<&RunResult>) -> String {
-        let disturbances = if self.disturbances.is_empty() {
-            "none".to_string()
-        } else {
-            self.disturbances.join("; ")
-        };
+        let disturbances = self.disturbances_text();
         let mut md = format!(
             "# {name}\n\n\
              | | |\n|---|---|\n\
@@ -241,15 +246,7 @@ impl About {
         let scenario = AnyValues::default();
         let scenario = text(scenario, "controller", &self.controller);
         let scenario = text(scenario, "reference", &self.reference);
-        let scenario = text(
-            scenario,
-            "disturbances",
-            &if self.disturbances.is_empty() {
-                "none".to_string()
-            } else {
-                self.disturbances.join("; ")
-            },
-        );
+        let scenario = text(scenario, "disturbances", &self.disturbances_text());
         let scenario = text(scenario, "plant", &self.plant)
             .with_component::<Scalar>("duration_s", [self.duration_s]);
         rec.send_property("scenario", &scenario)

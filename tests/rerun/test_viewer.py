@@ -9,6 +9,7 @@ import json
 import os
 import shutil
 import subprocess
+import time
 from pathlib import Path
 
 import pytest
@@ -155,7 +156,7 @@ def test_a_sweep_in_rerun(tmp_path, procs):
         _, table = server.json("GET", f"/v1/sweeps/{sid}")
         if table["done"] == table["points"]:
             break
-        __import__("time").sleep(0.1)
+        time.sleep(0.1)
     assert table["by_status"] == {"succeeded": 12}, table["by_status"]
     code, raw = server.request("GET", sweep["links"]["recording"])
     assert code == 200
