@@ -276,6 +276,16 @@ section!(
     ]
 );
 section!(
+    SOLVER_RODAS5P,
+    "SolverSpec",
+    Some("rodas5p"),
+    [
+        ("rtol", Bound::closed(1e-13, 1.0)),
+        ("atol", Bound::open(0.0, 1.0)),
+        ("max_dt_s", Bound::open(0.0, 1.0)),
+    ]
+);
+section!(
     METRICS,
     "MetricsSpec",
     None,
@@ -287,7 +297,7 @@ section!(
 );
 
 /// Every section.
-pub const SECTIONS: [&Section; 24] = [
+pub const SECTIONS: [&Section; 25] = [
     &TOP,
     &GAINS,
     &SWITCHING_SAT,
@@ -306,6 +316,7 @@ pub const SECTIONS: [&Section; 24] = [
     &INITIAL_STATE,
     &SOLVER_RK4,
     &SOLVER_DOPRI5,
+    &SOLVER_RODAS5P,
     &METRICS,
     &SAMPLING,
     &SENSOR_NOISE,

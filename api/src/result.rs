@@ -1,7 +1,7 @@
 //! What a run returns: status, tracking metrics and the solver's statistics, as JSON.
 
 use serde::{Deserialize, Serialize};
-use sim_engine::{FourierFit, Method, Outcome, Status};
+use sim_engine::{FourierFit, Outcome, Status};
 use utoipa::ToSchema;
 
 /// How a run ended.
@@ -101,7 +101,7 @@ pub struct MetricsReport {
 /// What the integrator did.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
 pub struct SolverReport {
-    /// `rk4` or `dopri5`.
+    /// `rk4`, `dopri5` or `rodas5p`.
     pub kind: String,
     /// The RK4 step, or the last adaptive step (s).
     pub dt_s: f64,
@@ -115,6 +115,13 @@ pub struct SolverReport {
     pub rejected_steps: u64,
     /// Extra evaluations for telemetry at interpolated states.
     pub telemetry_evals: u64,
+    /// Jacobians evaluated (`rodas5p`; 0 for the explicit methods).
+    #[serde(default)]
+    pub jacobians: u64,
+    /// `rodas5p`: when it found the closed loop's fast mode growing and from then on followed
+    /// it instead of stepping over it (s); absent when it never did.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub fast_modes_followed_from_s: Option<f64>,
 }
 
 /// The quality of a `fourier_fit` reference.
@@ -243,17 +250,15 @@ impl RunResult {
                 rhs_evals: st.rhs_evals,
             },
             solver: SolverReport {
-                kind: match st.method {
-                    Method::Rk4 => "rk4",
-                    Method::Dopri5 => "dopri5",
-                }
-                .to_string(),
+                kind: st.method.as_str().to_string(),
                 dt_s: st.dt_s,
                 min_dt_s: st.min_dt_s,
                 max_dt_s: st.max_dt_s,
                 stability_bound_s: st.stability_bound_s,
                 rejected_steps: st.rejected_steps,
                 telemetry_evals: st.telemetry_evals,
+                jacobians: st.jacobians,
+                fast_modes_followed_from_s: st.fast_modes_followed_from_s,
             },
             reference_fit: fit.map(|f| FitReport {
                 residual_rms_rad: f.residual_rms_rad,

@@ -602,6 +602,20 @@ pub enum SolverSpec {
         #[serde(default, skip_serializing_if = "Option::is_none")]
         max_dt_s: Option<f64>,
     },
+    /// Adaptive Rodas5P, linearly implicit with the exact Jacobian: its step follows the
+    /// tolerances, not the closed loop's fast mode, which it damps. The continuous sliding-mode
+    /// law on the reduced plant only.
+    Rodas5p {
+        /// Relative tolerance, default 1e-6.
+        #[serde(default = "default_rtol")]
+        rtol: f64,
+        /// Absolute tolerance, default 1e-9.
+        #[serde(default = "default_atol")]
+        atol: f64,
+        /// Largest step (s); default none.
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        max_dt_s: Option<f64>,
+    },
 }
 
 fn default_rtol() -> f64 {
@@ -804,6 +818,23 @@ impl Check<'_> {
     fn field(&self, section: &Section, field: &str, v: f64) -> Result<f64, FieldError> {
         self.at(section, field, field, v)
     }
+
+    /// An adaptive solver's `rtol`, `atol` and `max_dt_s`, within `section`'s ranges.
+    fn tolerances(
+        &self,
+        section: &Section,
+        rtol: f64,
+        atol: f64,
+        max_dt_s: Option<f64>,
+    ) -> Result<(f64, f64, Option<f64>), FieldError> {
+        Ok((
+            self.field(section, "rtol", rtol)?,
+            self.field(section, "atol", atol)?,
+            max_dt_s
+                .map(|h| self.field(section, "max_dt_s", h))
+                .transpose()?,
+        ))
+    }
 }
 
 impl ScenarioSpec {
@@ -924,13 +955,28 @@ impl ScenarioSpec {
                 rtol,
                 atol,
                 max_dt_s,
-            } => Solver::Dopri5 {
-                rtol: so.field(&bounds::SOLVER_DOPRI5, "rtol", rtol)?,
-                atol: so.field(&bounds::SOLVER_DOPRI5, "atol", atol)?,
-                max_dt_s: max_dt_s
-                    .map(|h| so.field(&bounds::SOLVER_DOPRI5, "max_dt_s", h))
-                    .transpose()?,
-            },
+            } => {
+                let (rtol, atol, max_dt_s) =
+                    so.tolerances(&bounds::SOLVER_DOPRI5, rtol, atol, max_dt_s)?;
+                Solver::Dopri5 {
+                    rtol,
+                    atol,
+                    max_dt_s,
+                }
+            }
+            SolverSpec::Rodas5p {
+                rtol,
+                atol,
+                max_dt_s,
+            } => {
+                let (rtol, atol, max_dt_s) =
+                    so.tolerances(&bounds::SOLVER_RODAS5P, rtol, atol, max_dt_s)?;
+                Solver::Rodas5p {
+                    rtol,
+                    atol,
+                    max_dt_s,
+                }
+            }
         };
 
         let mc = Check { path: "metrics" };

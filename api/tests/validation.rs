@@ -344,7 +344,7 @@ fn unknown_kind_tags_are_named() {
     assert_parse_err(
         r#"{"solver": {"kind": "euler"}}"#,
         "solver.kind",
-        "unknown variant `euler`, expected `rk4` or `dopri5`",
+        "unknown variant `euler`, expected one of `rk4`, `dopri5`, `rodas5p`",
     );
     assert_parse_err(
         r#"{"disturbances": [{"kind": "pulse", "shape": "square", "torque_nm": 1, "start_s": 0, "width_s": 1}]}"#,

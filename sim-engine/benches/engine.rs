@@ -1,5 +1,5 @@
-//! Engine throughput: the paper's 6 s scenario at the default solver (RK4, automatic step), a
-//! 1 s slice of it, and one controller evaluation.
+//! Engine throughput: the paper's 6 s scenario at the default solver (RK4, automatic step) and
+//! by Rodas5P, a 1 s slice of it, and one controller evaluation.
 //!
 //! `cargo bench -p sim-engine` (criterion); `seasim bench` gives the same figure as JSON.
 
@@ -21,6 +21,20 @@ fn paper_runs(c: &mut Criterion) {
     g.throughput(Throughput::Elements(steps));
     g.bench_function("rk4_auto_step", |b| {
         b.iter(|| simulate(black_box(&paper), &mut ()).expect("runs"))
+    });
+    // The same run by the linearly implicit solver at its default tolerances.
+    let rodas = Scenario {
+        solver: Solver::Rodas5p {
+            rtol: 1e-6,
+            atol: 1e-9,
+            max_dt_s: None,
+        },
+        ..Scenario::default()
+    };
+    let steps = simulate(&rodas, &mut ()).expect("runs").stats.steps;
+    g.throughput(Throughput::Elements(steps));
+    g.bench_function("rodas5p", |b| {
+        b.iter(|| simulate(black_box(&rodas), &mut ()).expect("runs"))
     });
     g.finish();
 

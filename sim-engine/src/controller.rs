@@ -5,6 +5,7 @@
 //! second-order [`Jet`]s along the nominal flow
 //! `(t, phi, dphi, Delta) -> (1, dphi, g(phi) Delta + f(phi, dphi), dDelta)`.
 
+use crate::dual::Real;
 use crate::jet::Jet;
 use crate::params::Geometry;
 use crate::reference::RefDerivs;
@@ -135,13 +136,13 @@ pub struct SwitchingLaw {
 impl SwitchingLaw {
     /// `sw(s)` as a jet (value and its two time derivatives through `s(t)`).
     #[inline(always)]
-    fn jet(self, s: Jet) -> Jet {
+    fn jet<T: Real>(self, s: Jet<T>) -> Jet<T> {
         let eps = self.eps;
         match self.kind {
             SwitchingKind::Sign => {
-                let v = if s.v > 0.0 {
+                let v = if s.v.value() > 0.0 {
                     1.0
-                } else if s.v < 0.0 {
+                } else if s.v.value() < 0.0 {
                     -1.0
                 } else {
                     0.0
@@ -149,7 +150,7 @@ impl SwitchingLaw {
                 Jet::constant(v)
             }
             SwitchingKind::Sat => {
-                let x = s.v / eps;
+                let x = s.v.value() / eps;
                 if x.abs() < 1.0 {
                     s * (1.0 / eps)
                 } else {
@@ -159,33 +160,34 @@ impl SwitchingLaw {
             SwitchingKind::Tanh => {
                 let inv = 1.0 / eps;
                 let y = (s.v * inv).tanh();
-                let dy = (1.0 - y * y) * inv;
-                let ddy = -2.0 * y * dy * inv;
+                let dy = (T::cst(1.0) - y * y) * inv;
+                let ddy = y * -2.0 * dy * inv;
                 s.compose(y, dy, ddy)
             }
         }
     }
 }
 
-/// Everything the controller computes at one instant.
+/// Everything the controller computes at one instant (over `f64`, or over a [`Real`] that
+/// carries derivatives with respect to the state).
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
-pub struct ControlOutput {
+pub struct ControlOutput<T = f64> {
     /// Control input `U_eq` (m/s^2), eq. 46.
-    pub u_eq: f64,
+    pub u_eq: T,
     /// Sliding variable `s = e2 + c e1` (rad/s), eq. 30.
-    pub s: f64,
+    pub s: T,
     /// Tracking error `e1 = phi_d - phi` (rad).
-    pub e1: f64,
+    pub e1: T,
     /// Virtual control `u_x` (m), eq. 34.
-    pub u_x: f64,
+    pub u_x: T,
     /// Its exact time derivative along the nominal flow (m/s).
-    pub du_x: f64,
+    pub du_x: T,
     /// Virtual control `u_1` (m/s), eq. 41.
-    pub u_1: f64,
+    pub u_1: T,
     /// Its exact time derivative along the nominal flow (m/s^2).
-    pub du_1: f64,
+    pub du_1: T,
     /// Control effectiveness `g(phi)` of the nominal model (rad/s^2 per m).
-    pub g: f64,
+    pub g: T,
 }
 
 /// The controller: gains, switching function and the nominal model it believes.
@@ -209,15 +211,19 @@ impl Controller {
 
     /// [`Controller::control`] with the switching function given as `law`, which must be
     /// `self.switching.law()`: a run loop converts once and passes its copy.
+    ///
+    /// Generic over the scalar: with `f64` it is the controller; with a [`Dual`](crate::dual::Dual)
+    /// state (and a reference whose values carry their time derivatives) the same arithmetic gives
+    /// `U_eq`'s exact gradient. `sign`'s derivative is 0 there as everywhere (MODEL.md section 3).
     #[inline(always)]
-    pub fn control_with(
+    pub fn control_with<T: Real>(
         &self,
         law: SwitchingLaw,
-        x: [f64; 4],
-        sin_phi: f64,
-        cos_phi: f64,
-        r: &RefDerivs,
-    ) -> ControlOutput {
+        x: [T; 4],
+        sin_phi: T,
+        cos_phi: T,
+        r: &[T; 5],
+    ) -> ControlOutput<T> {
         let [phi, dphi, delta, ddelta] = x;
         let nom = &self.nominal;
         let p = &nom.params;
@@ -232,8 +238,8 @@ impl Controller {
 
         // Values first: the nominal acceleration acc = g Delta + f seeds the jets (eq. 28).
         let arm0 = nom.arm_sc(sin_phi, cos_phi);
-        let g0 = -p.k * arm0 * inv_j;
-        let f0 = -(p.b * dphi + nom.mgd3 * sin_phi) * inv_j;
+        let g0 = arm0 * -p.k * inv_j;
+        let f0 = -(dphi * p.b + sin_phi * nom.mgd3) * inv_j;
         let acc = g0 * delta + f0;
 
         // Jets of sin(phi), cos(phi) along phi(t) = (phi, dphi, acc).
@@ -243,9 +249,9 @@ impl Controller {
         let arm = nom.arm_jet(sin_j, cos_j);
         let g = arm * (-p.k * inv_j);
         // f = -(B dphi + m g d3 sin phi) / J; its derivative brings in jerk = d(acc)/dt.
-        let df = -(p.b * acc + nom.mgd3 * sin_j.d) * inv_j;
+        let df = -(acc * p.b + sin_j.d * nom.mgd3) * inv_j;
         let jerk = g.d * delta + g.v * ddelta + df;
-        let ddf = -(p.b * jerk + nom.mgd3 * sin_j.dd) * inv_j;
+        let ddf = -(jerk * p.b + sin_j.dd * nom.mgd3) * inv_j;
         let f = Jet::new(f0, df, ddf);
 
         // Errors (eqs 29-30) as jets.
@@ -259,12 +265,12 @@ impl Controller {
 
         // eq. 41 (lambda-weighted): u_1 = k1 (u_x - Delta) + du_x + lambda s g,
         // and its derivative du_1 = k1 (du_x - dDelta) + d2u_x + lambda (ds g + s dg).
-        let u_1 = k1 * (u_x.v - delta) + u_x.d + lambda * s.v * g.v;
-        let du_1 = k1 * (u_x.d - ddelta) + u_x.dd + lambda * (s.d * g.v + s.v * g.d);
+        let u_1 = (u_x.v - delta) * k1 + u_x.d + s.v * lambda * g.v;
+        let du_1 = (u_x.d - ddelta) * k1 + u_x.dd + (s.d * g.v + s.v * g.d) * lambda;
 
         // eq. 46 with g2 = 1: U_eq = omega^2 Delta + F_R / m_s + k2 (u_1 - dDelta) + du_1 + (u_x - Delta).
-        let f_r = nom.mgd3 * sin_phi / arm.v;
-        let u_eq = nom.omega2 * delta + f_r / p.m_s + k2 * (u_1 - ddelta) + du_1 + (u_x.v - delta);
+        let f_r = sin_phi * nom.mgd3 / arm.v;
+        let u_eq = delta * nom.omega2 + f_r / p.m_s + (u_1 - ddelta) * k2 + du_1 + (u_x.v - delta);
 
         ControlOutput {
             u_eq,

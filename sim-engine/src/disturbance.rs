@@ -28,6 +28,19 @@ impl PulseShape {
             PulseShape::HalfSine => (PI * x).sin(),
         }
     }
+
+    /// `d unit / dx` at `x`, zero outside `[0, 1)` (and for `Rect` everywhere but its edges,
+    /// which are breakpoints).
+    #[inline]
+    fn unit_rate(self, x: f64) -> f64 {
+        if !(0.0..1.0).contains(&x) {
+            return 0.0;
+        }
+        match self {
+            PulseShape::Rect => 0.0,
+            PulseShape::HalfSine => PI * (PI * x).cos(),
+        }
+    }
 }
 
 /// One component of the disturbance profile. Torques in N m, times in s.
@@ -107,14 +120,10 @@ impl Disturbance {
                 period_s,
                 start_s,
                 width_s,
-            } => {
-                let since = t_s - start_s;
-                if since < 0.0 {
-                    return 0.0;
-                }
-                let within = since - (since / period_s).floor() * period_s;
-                torque_nm * shape.unit(within / width_s)
-            }
+            } => match within_period(t_s, *start_s, *period_s) {
+                Some(within) => torque_nm * shape.unit(within / width_s),
+                None => 0.0,
+            },
             Disturbance::Sinusoid {
                 amplitude_nm,
                 frequency_hz,
@@ -123,6 +132,84 @@ impl Disturbance {
             Disturbance::Noise(n) => n.eval(t_s),
         }
     }
+
+    /// `d tau / dt` at `t_s` (N m/s), where the torque is smooth; at a breakpoint, the rate on
+    /// its right.
+    pub fn rate(&self, t_s: f64) -> f64 {
+        match self {
+            Disturbance::Constant { .. } | Disturbance::Step { .. } => 0.0,
+            Disturbance::Pulse {
+                shape,
+                torque_nm,
+                start_s,
+                width_s,
+            } => torque_nm * shape.unit_rate((t_s - start_s) / width_s) / width_s,
+            Disturbance::Periodic {
+                shape,
+                torque_nm,
+                period_s,
+                start_s,
+                width_s,
+            } => match within_period(t_s, *start_s, *period_s) {
+                Some(within) => torque_nm * shape.unit_rate(within / width_s) / width_s,
+                None => 0.0,
+            },
+            Disturbance::Sinusoid {
+                amplitude_nm,
+                frequency_hz,
+                phase_rad,
+            } => amplitude_nm * TAU * frequency_hz * (TAU * frequency_hz * t_s + phase_rad).cos(),
+            Disturbance::Noise(n) => n.rate(t_s),
+        }
+    }
+
+    /// The first time after `t_s` where the torque or its rate jumps (a step's time, a pulse's
+    /// start and end); `None` if there is none. A solver that assumes smoothness ends a step on
+    /// each. A periodic train too dense for `t_s`'s precision has none.
+    pub fn next_breakpoint(&self, t_s: f64) -> Option<f64> {
+        let first = |candidates: &[f64]| {
+            candidates
+                .iter()
+                .copied()
+                .filter(|&b| b > t_s)
+                .min_by(f64::total_cmp)
+        };
+        match self {
+            Disturbance::Step { start_s, .. } => first(&[*start_s]),
+            Disturbance::Pulse {
+                start_s, width_s, ..
+            } => first(&[*start_s, start_s + width_s]),
+            Disturbance::Periodic {
+                period_s,
+                start_s,
+                width_s,
+                ..
+            } => {
+                if t_s < *start_s {
+                    return Some(*start_s);
+                }
+                let k = ((t_s - start_s) / period_s).floor();
+                let edge = |j: f64| start_s + (k + j) * period_s;
+                first(&[
+                    edge(0.0) + width_s,
+                    edge(1.0),
+                    edge(1.0) + width_s,
+                    edge(2.0),
+                ])
+            }
+            Disturbance::Constant { .. } | Disturbance::Sinusoid { .. } | Disturbance::Noise(_) => {
+                None
+            }
+        }
+    }
+}
+
+/// The time since the start of the current period of a train that starts at `start_s`
+/// (s); `None` before it starts.
+#[inline]
+fn within_period(t_s: f64, start_s: f64, period_s: f64) -> Option<f64> {
+    let since = t_s - start_s;
+    (since >= 0.0).then(|| since - (since / period_s).floor() * period_s)
 }
 
 /// Band-limited noise as a random-phase multisine: `sum_i a sin(2 pi f_i t + p_i)` with `f_i` drawn
@@ -169,6 +256,16 @@ impl Noise {
                 .map(|&(w, p)| (w * t_s + p).sin())
                 .sum::<f64>()
     }
+
+    /// Its rate at `t_s` (N m/s).
+    pub fn rate(&self, t_s: f64) -> f64 {
+        self.amplitude_nm
+            * self
+                .components
+                .iter()
+                .map(|&(w, p)| w * (w * t_s + p).cos())
+                .sum::<f64>()
+    }
 }
 
 /// The sum of all disturbance components.
@@ -187,6 +284,19 @@ impl Profile {
             return 0.0;
         }
         self.parts.iter().map(|d| d.eval(t_s)).sum()
+    }
+
+    /// Total rate `d tau / dt` at `t_s` (N m/s): see [`Disturbance::rate`].
+    pub fn rate(&self, t_s: f64) -> f64 {
+        self.parts.iter().map(|d| d.rate(t_s)).sum()
+    }
+
+    /// The first breakpoint of any component after `t_s`: see [`Disturbance::next_breakpoint`].
+    pub fn next_breakpoint(&self, t_s: f64) -> Option<f64> {
+        self.parts
+            .iter()
+            .filter_map(|d| d.next_breakpoint(t_s))
+            .min_by(f64::total_cmp)
     }
 
     /// Whether there is no disturbance at all.

@@ -6,35 +6,41 @@
 //! engine gets the *exact* virtual-control derivatives that MODEL.md section 3 demands, at roughly a
 //! quarter of the cost of nested dual numbers (which re-evaluate `u_x` for every derivative order).
 
+use crate::dual::Real;
 use std::ops::{Add, Div, Mul, Neg, Sub};
 
-/// A value with its first and second time derivatives.
+/// A value with its first and second time derivatives, over a [`Real`] scalar: `f64` in the run
+/// loops, a [`Dual`](crate::dual::Dual) where the state's Jacobian is wanted as well.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
-pub struct Jet {
+pub struct Jet<T = f64> {
     /// The value.
-    pub v: f64,
+    pub v: T,
     /// First time derivative.
-    pub d: f64,
+    pub d: T,
     /// Second time derivative.
-    pub dd: f64,
+    pub dd: T,
 }
 
-impl Jet {
+impl<T: Real> Jet<T> {
     /// A jet from its three coefficients.
     #[inline(always)]
-    pub const fn new(v: f64, d: f64, dd: f64) -> Self {
+    pub const fn new(v: T, d: T, dd: T) -> Self {
         Self { v, d, dd }
     }
 
     /// A constant: both derivatives zero.
     #[inline(always)]
-    pub const fn constant(v: f64) -> Self {
-        Self { v, d: 0.0, dd: 0.0 }
+    pub fn constant(v: f64) -> Self {
+        Self {
+            v: T::cst(v),
+            d: T::cst(0.0),
+            dd: T::cst(0.0),
+        }
     }
 
     /// `h(x)` given `h(x.v)`, `h'(x.v)` and `h''(x.v)` (Faa di Bruno to second order).
     #[inline(always)]
-    pub fn compose(self, h: f64, dh: f64, ddh: f64) -> Self {
+    pub fn compose(self, h: T, dh: T, ddh: T) -> Self {
         Self {
             v: h,
             d: dh * self.d,
@@ -46,12 +52,12 @@ impl Jet {
     #[inline(always)]
     pub fn sqrt(self) -> Self {
         let r = self.v.sqrt();
-        let d = self.d / (2.0 * r);
+        let d = self.d / (r * 2.0);
         // (r^2)'' = 2 r r'' + 2 r'^2
         Self {
             v: r,
             d,
-            dd: (self.dd - 2.0 * d * d) / (2.0 * r),
+            dd: (self.dd - d * 2.0 * d) / (r * 2.0),
         }
     }
 
@@ -63,68 +69,68 @@ impl Jet {
     }
 }
 
-impl Add for Jet {
-    type Output = Jet;
+impl<T: Real> Add for Jet<T> {
+    type Output = Jet<T>;
     #[inline(always)]
-    fn add(self, o: Jet) -> Jet {
+    fn add(self, o: Jet<T>) -> Jet<T> {
         Jet::new(self.v + o.v, self.d + o.d, self.dd + o.dd)
     }
 }
 
-impl Sub for Jet {
-    type Output = Jet;
+impl<T: Real> Sub for Jet<T> {
+    type Output = Jet<T>;
     #[inline(always)]
-    fn sub(self, o: Jet) -> Jet {
+    fn sub(self, o: Jet<T>) -> Jet<T> {
         Jet::new(self.v - o.v, self.d - o.d, self.dd - o.dd)
     }
 }
 
-impl Neg for Jet {
-    type Output = Jet;
+impl<T: Real> Neg for Jet<T> {
+    type Output = Jet<T>;
     #[inline(always)]
-    fn neg(self) -> Jet {
+    fn neg(self) -> Jet<T> {
         Jet::new(-self.v, -self.d, -self.dd)
     }
 }
 
-impl Mul for Jet {
-    type Output = Jet;
+impl<T: Real> Mul for Jet<T> {
+    type Output = Jet<T>;
     /// Leibniz: `(ab)'' = a''b + 2a'b' + ab''`.
     #[inline(always)]
-    fn mul(self, o: Jet) -> Jet {
+    fn mul(self, o: Jet<T>) -> Jet<T> {
         Jet::new(
             self.v * o.v,
             self.d * o.v + self.v * o.d,
-            self.dd * o.v + 2.0 * self.d * o.d + self.v * o.dd,
+            self.dd * o.v + self.d * 2.0 * o.d + self.v * o.dd,
         )
     }
 }
 
-impl Mul<f64> for Jet {
-    type Output = Jet;
+impl<T: Real> Mul<f64> for Jet<T> {
+    type Output = Jet<T>;
     #[inline(always)]
-    fn mul(self, k: f64) -> Jet {
+    fn mul(self, k: f64) -> Jet<T> {
         Jet::new(self.v * k, self.d * k, self.dd * k)
     }
 }
 
-impl Mul<Jet> for f64 {
-    type Output = Jet;
+impl<T: Real> Mul<Jet<T>> for f64 {
+    type Output = Jet<T>;
     #[inline(always)]
-    fn mul(self, j: Jet) -> Jet {
+    fn mul(self, j: Jet<T>) -> Jet<T> {
         j * self
     }
 }
 
-impl Div for Jet {
-    type Output = Jet;
+impl<T: Real> Div for Jet<T> {
+    type Output = Jet<T>;
     /// `q = a / b` from `a = q b`: `q' = (a' - q b') / b`, `q'' = (a'' - 2 q' b' - q b'') / b`.
     #[inline(always)]
-    fn div(self, b: Jet) -> Jet {
-        let inv = 1.0 / b.v;
+    fn div(self, b: Jet<T>) -> Jet<T> {
+        let inv = b.v.recip();
         let q = self.v * inv;
         let dq = (self.d - q * b.d) * inv;
-        let ddq = (self.dd - 2.0 * dq * b.d - q * b.dd) * inv;
+        let ddq = (self.dd - dq * 2.0 * b.d - q * b.dd) * inv;
         Jet::new(q, dq, ddq)
     }
 }
@@ -138,7 +144,7 @@ mod tests {
     #[test]
     fn chain_rule_matches_closed_form() {
         let t: f64 = 0.7;
-        let x = Jet::new(t * t + 1.0, 2.0 * t, 2.0);
+        let x: Jet = Jet::new(t * t + 1.0, 2.0 * t, 2.0);
         // y = sin(x) * sqrt(x) / x = sin(x) / sqrt(x)
         let (s, _) = x.sin_cos();
         let y = s * x.sqrt() / x;

@@ -14,7 +14,8 @@
 //!
 //! Modules follow the concepts: [`params`] (Table I and the derived geometry), [`controller`]
 //! (eqs 28-46 with exact `du_x`, `du_1` via [`jet`]s), [`reference`](mod@reference), [`disturbance`],
-//! [`integrator`] (RK4 and Dormand-Prince 5(4)), [`stability`] (the explicit-step bound),
+//! [`integrator`] (RK4 and Dormand-Prince 5(4)), [`rosenbrock`] (Rodas5P, with the exact
+//! Jacobian from [`dual`] numbers), [`stability`] (the explicit-step bound),
 //! [`plant`] (the reduced and the electromechanical plant, the voltage law), [`pid`] (the
 //! baseline), [`sampling`] (the digital controller and its period's stability range),
 //! [`margin`] (the robustness-margin search), [`metrics`], and [`sim`] (scenario, outcome and
@@ -22,6 +23,7 @@
 
 pub mod controller;
 pub mod disturbance;
+pub mod dual;
 pub mod error;
 pub mod integrator;
 pub mod jet;
@@ -32,6 +34,7 @@ pub mod params;
 pub mod pid;
 pub mod plant;
 pub mod reference;
+pub mod rosenbrock;
 mod run;
 pub mod sampling;
 pub mod sim;
@@ -46,6 +49,6 @@ pub use pid::{Pid, PidGains};
 pub use reference::{FourierFit, FourierSeries, Reference, SmoothStep, fit_fourier};
 pub use sim::{
     CHECK_EVERY_STEPS, DivergenceLimits, Law, Observer, Outcome, Progress, Recorder, Sample,
-    SampledReport, Scenario, Solver, SolverStats, Status, simulate,
+    SampledReport, Scenario, Solver, SolverKind, SolverStats, Status, simulate,
 };
 pub use stability::{Method, StabilityBound};

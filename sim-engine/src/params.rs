@@ -3,6 +3,7 @@
 //! The plant and the controller each hold their own [`PlantParams`]: the controller's copy is the
 //! *nominal* model, so that parameter uncertainty is studied by making the two differ.
 
+use crate::dual::Real;
 use crate::jet::Jet;
 
 /// Physical and geometric parameters of the hip joint and its SEA. Defaults are Table I.
@@ -124,19 +125,19 @@ impl Geometry {
 
     /// `L^2` from `sin phi`, `cos phi` (m^2).
     #[inline(always)]
-    pub fn length_sq(&self, sin_phi: f64, cos_phi: f64) -> f64 {
-        self.l0 + self.p * sin_phi + self.q * cos_phi
+    pub fn length_sq<T: Real>(&self, sin_phi: T, cos_phi: T) -> T {
+        sin_phi * self.p + self.l0 + cos_phi * self.q
     }
 
     /// Moment-arm numerator `d6 d7 cos(theta + sigma_g)` from `sin phi`, `cos phi` (m^2).
     #[inline(always)]
-    pub fn arm_numerator(&self, sin_phi: f64, cos_phi: f64) -> f64 {
-        0.5 * (self.p * cos_phi - self.q * sin_phi)
+    pub fn arm_numerator<T: Real>(&self, sin_phi: T, cos_phi: T) -> T {
+        (cos_phi * self.p - sin_phi * self.q) * 0.5
     }
 
     /// Moment arm `arm(phi) = d6 d7 cos(theta + sigma_g) / L(theta)` from `sin phi`, `cos phi` (m).
     #[inline(always)]
-    pub fn arm_sc(&self, sin_phi: f64, cos_phi: f64) -> f64 {
+    pub fn arm_sc<T: Real>(&self, sin_phi: T, cos_phi: T) -> T {
         self.arm_numerator(sin_phi, cos_phi) / self.length_sq(sin_phi, cos_phi).sqrt()
     }
 
@@ -148,7 +149,7 @@ impl Geometry {
 
     /// The arm as a time jet, from jets of `sin phi` and `cos phi`.
     #[inline(always)]
-    pub fn arm_jet(&self, sin_phi: Jet, cos_phi: Jet) -> Jet {
+    pub fn arm_jet<T: Real>(&self, sin_phi: Jet<T>, cos_phi: Jet<T>) -> Jet<T> {
         let l2 = Jet::constant(self.l0) + self.p * sin_phi + self.q * cos_phi;
         let num = 0.5 * (self.p * cos_phi - self.q * sin_phi);
         num / l2.sqrt()

@@ -4,6 +4,7 @@
 //! One definition serves every run loop: the continuous closed loop evaluates the controller at each
 //! stage and hands its `U_eq` here, the sampled one hands the value its zero-order hold keeps.
 
+use crate::dual::Real;
 use crate::integrator::State;
 use crate::params::Geometry;
 use nalgebra::Matrix4;
@@ -36,30 +37,30 @@ impl Plant {
     /// `(sin_phi, cos_phi) = x[0].sin_cos()` is shared with the caller.
     #[inline(always)]
     pub fn derivative(&self, x: &X, sin_phi: f64, cos_phi: f64, tau_d: f64, u_eq: f64) -> X {
-        let (dphi, delta, ddelta) = (x[1], x[2], x[3]);
+        X::from(self.rate([x[0], x[1], x[2], x[3]], sin_phi, cos_phi, tau_d, u_eq))
+    }
+
+    /// [`Plant::derivative`] over any [`Real`]: with [`Dual`](crate::dual::Dual)s it carries the
+    /// derivatives of the rates with respect to whatever the inputs were seeded with.
+    #[inline(always)]
+    pub fn rate<T: Real>(&self, x: [T; 4], sin_phi: T, cos_phi: T, tau_d: T, u_eq: T) -> [T; 4] {
+        let [_, dphi, delta, ddelta] = x;
         let p = &self.geometry;
         let arm = p.arm_sc(sin_phi, cos_phi);
-        let gravity = p.mgd3 * sin_phi;
+        let gravity = sin_phi * p.mgd3;
         let ddphi = self.link_acceleration(dphi, delta, arm, gravity, tau_d);
         // eq. 25 with F_R = m g d3 sin(phi) / arm(phi) (eq. 5).
-        let dddelta = -p.omega2 * delta + u_eq - gravity / arm * self.inv_ms;
-        X::new(dphi, ddphi, ddelta, dddelta)
+        let dddelta = delta * -p.omega2 + u_eq - gravity / arm * self.inv_ms;
+        [dphi, ddphi, ddelta, dddelta]
     }
 
     /// The link's `ddphi` (eq. 7 with `tau_SEA = -k Delta arm(phi)`, eq. 26) at rate `dphi`,
     /// deflection `delta`, moment arm `arm`, gravity torque `gravity = m g d3 sin(phi)` and
     /// disturbance `tau_d`.
     #[inline(always)]
-    pub fn link_acceleration(
-        &self,
-        dphi: f64,
-        delta: f64,
-        arm: f64,
-        gravity: f64,
-        tau_d: f64,
-    ) -> f64 {
+    pub fn link_acceleration<T: Real>(&self, dphi: T, delta: T, arm: T, gravity: T, tau_d: T) -> T {
         let p = &self.geometry.params;
-        (-gravity - p.b * dphi + tau_d - p.k * delta * arm) * self.inv_j
+        (-gravity - dphi * p.b + tau_d - delta * p.k * arm) * self.inv_j
     }
 
     /// The deflection that holds the link still at `phi` against gravity: `-F_R(phi) / k` (m).

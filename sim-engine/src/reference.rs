@@ -62,6 +62,27 @@ impl Reference {
         }
     }
 
+    /// The reference's 5th derivative at `t_s` (rad/s^5): the time derivative of what
+    /// [`Reference::eval`] gives last, which a linearly implicit solver's `df/dt` needs. A smooth
+    /// step's jumps at its two ends (it is C4, not C5) are breakpoints.
+    pub fn fifth_derivative(&self, t_s: f64) -> f64 {
+        match self {
+            Reference::Fourier(f) => f.fifth_derivative(t_s),
+            Reference::SmoothStep(s) => s.fifth_derivative(t_s),
+        }
+    }
+
+    /// The first time after `t_s` where the reference's 5th derivative jumps (a smooth step's
+    /// start and end); `None` if there is none.
+    pub fn next_breakpoint(&self, t_s: f64) -> Option<f64> {
+        match self {
+            Reference::Fourier(_) => None,
+            Reference::SmoothStep(s) => [s.start_s, s.start_s + s.rise_s]
+                .into_iter()
+                .find(|&b| b > t_s),
+        }
+    }
+
     /// The period for periodic references (s).
     pub fn period_s(&self) -> Option<f64> {
         match self {
@@ -157,6 +178,24 @@ impl FourierSeries {
         }
         r
     }
+
+    /// The 5th derivative at `t_s`: `sum_k om_k^5 (b_k cos - a_k sin)` (rad/s^5).
+    pub fn fifth_derivative(&self, t_s: f64) -> f64 {
+        let w = TAU / self.period_s;
+        let phase = (t_s / self.period_s).fract() * TAU;
+        let (s1, c1) = phase.sin_cos();
+        let (mut sk, mut ck) = (s1, c1);
+        let mut r5 = 0.0;
+        for (k, (&a, &b)) in self.cos.iter().zip(&self.sin).enumerate() {
+            let om = w * (k + 1) as f64;
+            let om2 = om * om;
+            r5 += om2 * om2 * om * (b * ck - a * sk);
+            let (sn, cn) = (sk * c1 + ck * s1, ck * c1 - sk * s1);
+            sk = sn;
+            ck = cn;
+        }
+        r5
+    }
 }
 
 /// A C4-smooth step: `initial + (final - initial) p((t - start) / rise)` with the degree-9 smoothstep
@@ -201,6 +240,18 @@ impl SmoothStep {
             h * p3 * r * r * r,
             h * p4 * r * r * r * r,
         ]
+    }
+}
+
+impl SmoothStep {
+    /// The 5th derivative at `t_s` (rad/s^5); zero outside the rise.
+    pub fn fifth_derivative(&self, t_s: f64) -> f64 {
+        let x = (t_s - self.start_s) / self.rise_s;
+        if !(0.0..1.0).contains(&x) {
+            return 0.0;
+        }
+        let p5 = 15120.0 + x * (-302400.0 + x * (1360800.0 + x * (-2116800.0 + x * 1058400.0)));
+        (self.final_rad - self.initial_rad) * p5 / self.rise_s.powi(5)
     }
 }
 

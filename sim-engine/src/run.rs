@@ -8,6 +8,7 @@
 
 use crate::controller::{ControlOutput, Controller, SwitchingLaw};
 use crate::disturbance::Profile;
+use crate::dual::Dual;
 use crate::integrator::{
     State, System, dopri5_dense, dopri5_step, error_norm, hermite, next_step_size, rk4_step,
 };
@@ -15,12 +16,14 @@ use crate::metrics::{MetricsAccumulator, MotorSample, Node};
 use crate::pid::Pid;
 use crate::plant::{Drive, Electromechanical, Plant, X, Xe};
 use crate::reference::Reference;
+use crate::rosenbrock::{FastModes, Linearised, UNRESOLVED, rodas_dense, rodas5p_step};
 use crate::sampling::{Sampling, Sensor};
 use crate::sim::{
     CHECK_EVERY_STEPS, DivergenceLimits, Observer, Outcome, Progress, Sample, SampledReport,
-    Scenario, SolverStats, Status,
+    Scenario, SolverKind, SolverStats, Status,
 };
-use crate::stability::{Method, StabilityBound};
+use crate::stability::StabilityBound;
+use nalgebra::Matrix4;
 
 /// What the right-hand side computed at its last evaluation besides the derivative.
 #[derive(Debug, Clone, Copy, Default)]
@@ -118,6 +121,49 @@ impl System<4> for ClosedLoop<'_> {
             motor: None,
         };
         self.plant.derivative(x, sin_phi, cos_phi, tau_d, u.u_eq)
+    }
+}
+
+impl Linearised<4> for ClosedLoop<'_> {
+    /// One evaluation of the same controller and plant over [`Dual`]s: the state's four
+    /// components and time are the five directions (the reference's values carry their next
+    /// derivative, the disturbance its rate). It leaves `aux` at `(t, x)`, as `rhs` does.
+    fn linearise(&mut self, t: f64, x: &X) -> (X, Matrix4<f64>, X) {
+        type D = Dual<5>;
+        let r = self.reference.eval(t);
+        let next = [r[1], r[2], r[3], r[4], self.reference.fifth_derivative(t)];
+        let with_rate = |v: f64, rate: f64| {
+            let mut g = [0.0; 5];
+            g[4] = rate;
+            D { v, g }
+        };
+        let rd: [D; 5] = std::array::from_fn(|i| with_rate(r[i], next[i]));
+        let tau_d = self.disturbance.eval(t);
+        let tau = with_rate(tau_d, self.disturbance.rate(t));
+        let xd: [D; 4] = std::array::from_fn(|i| D::var(x[i], i));
+        let (sin_phi, cos_phi) = crate::dual::Real::sin_cos(xd[0]);
+        let u = self.ctrl.control_with(self.law, xd, sin_phi, cos_phi, &rd);
+        let f = self.plant.rate(xd, sin_phi, cos_phi, tau, u.u_eq);
+        self.last = Aux {
+            phi_d: r[0],
+            tau_d,
+            u: ControlOutput {
+                u_eq: u.u_eq.v,
+                s: u.s.v,
+                e1: u.e1.v,
+                u_x: u.u_x.v,
+                du_x: u.du_x.v,
+                u_1: u.u_1.v,
+                du_1: u.du_1.v,
+                g: u.g.v,
+            },
+            motor: None,
+        };
+        (
+            X::from_fn(|i, _| f[i].v),
+            Matrix4::from_fn(|i, j| f[i].g[j]),
+            X::from_fn(|i, _| f[i].g[4]),
+        )
     }
 }
 
@@ -411,11 +457,12 @@ impl Telemetry {
         h: f64,
         interp: impl FnMut(f64) -> State<N>,
     ) -> u64 {
-        self.emit_until(sys, obs, t0, h, t0 + h + 1e-9 * h, interp)
+        self.emit_until(sys, obs, t0, h, t0 + h + 1e-9 * h, None, interp)
     }
 
     /// Emit every sample due up to `upto` in the step from `t0` of length `h`: a sampled run
     /// stops short of a sample instant, so that a telemetry sample there shows the new output.
+    #[allow(clippy::too_many_arguments)]
     fn emit_until<const N: usize>(
         &mut self,
         sys: &mut impl Loop<N>,
@@ -423,6 +470,7 @@ impl Telemetry {
         t0: f64,
         h: f64,
         upto: f64,
+        mut metrics: Option<&mut MetricsAccumulator>,
         mut interp: impl FnMut(f64) -> State<N>,
     ) -> u64 {
         let mut evals = 0;
@@ -436,7 +484,11 @@ impl Telemetry {
             let x = interp(theta);
             sys.refresh(ts, &x);
             evals += 1;
-            obs.sample(&sys.aux().sample(ts, &sys.view(&x)));
+            let view = sys.view(&x);
+            if let Some(m) = metrics.as_deref_mut() {
+                m.push(sys.aux().node(ts, &view));
+            }
+            obs.sample(&sys.aux().sample(ts, &view));
             self.next += 1;
         }
         evals
@@ -446,18 +498,20 @@ impl Telemetry {
 /// Shared bookkeeping of the run loops.
 struct Run<'s> {
     sc: &'s Scenario,
-    method: Method,
+    method: SolverKind,
     bound: StabilityBound,
     metrics: MetricsAccumulator,
     telemetry: Telemetry,
     steps: u64,
     telemetry_evals: u64,
+    jacobians: u64,
+    followed_from: Option<f64>,
     min_dt: f64,
     max_dt: f64,
 }
 
 impl<'s> Run<'s> {
-    fn new(sc: &'s Scenario, method: Method, bound: StabilityBound) -> Self {
+    fn new(sc: &'s Scenario, method: SolverKind, bound: StabilityBound) -> Self {
         Self {
             sc,
             method,
@@ -466,6 +520,8 @@ impl<'s> Run<'s> {
             telemetry: Telemetry::new(sc.telemetry_hz, sc.duration_s),
             steps: 0,
             telemetry_evals: 0,
+            jacobians: 0,
+            followed_from: None,
             min_dt: f64::INFINITY,
             max_dt: 0.0,
         }
@@ -482,13 +538,29 @@ impl<'s> Run<'s> {
         x1: X,
         h: f64,
     ) -> Option<Status> {
+        let status = self.check(aux, obs, t1, x1, h);
+        if status.is_none() {
+            self.metrics.push(aux.node(t1, &x1));
+        }
+        status
+    }
+
+    /// [`Run::accept`] without the metrics node: for a loop that adds nodes between steps too.
+    #[inline]
+    fn check(
+        &mut self,
+        aux: &Aux,
+        obs: &mut dyn Observer,
+        t1: f64,
+        x1: X,
+        h: f64,
+    ) -> Option<Status> {
         self.steps += 1;
         self.min_dt = self.min_dt.min(h);
         self.max_dt = self.max_dt.max(h);
         if let Some(reason) = divergence(&x1, aux.u.u_eq, &self.sc.divergence) {
             return Some(Status::Diverged { at_s: t1, reason });
         }
-        self.metrics.push(aux.node(t1, &x1));
         if self.steps.is_multiple_of(CHECK_EVERY_STEPS) {
             obs.progress(&Progress {
                 t_s: t1,
@@ -524,6 +596,8 @@ impl<'s> Run<'s> {
                 rejected_steps,
                 rhs_evals,
                 telemetry_evals: self.telemetry_evals,
+                jacobians: self.jacobians,
+                fast_modes_followed_from_s: self.followed_from,
             },
             end_time_s,
             sampling,
@@ -562,7 +636,7 @@ pub(crate) fn run_rk4<const N: usize, L: Loop<N>>(
     dt: f64,
     bound: StabilityBound,
 ) -> Outcome {
-    let mut run = Run::new(sc, Method::Rk4, bound);
+    let mut run = Run::new(sc, SolverKind::Rk4, bound);
     let (mut x, mut k1) = start(sc, sys);
     let n = (sc.duration_s / dt).ceil().max(1.0) as u64;
     let mut status = Status::Succeeded;
@@ -608,7 +682,7 @@ pub(crate) fn run_dopri5<const N: usize, L: Loop<N>>(
     bound: StabilityBound,
 ) -> Outcome {
     let (rtol, atol) = tolerance;
-    let mut run = Run::new(sc, Method::Dopri5, bound);
+    let mut run = Run::new(sc, SolverKind::Dopri5, bound);
     let (mut x, mut k1) = start(sc, sys);
     let mut t = 0.0;
     let mut h = (0.5 * bound.dt_max_s).min(max_dt).min(sc.duration_s);
@@ -630,17 +704,12 @@ pub(crate) fn run_dopri5<const N: usize, L: Loop<N>>(
             if !err.is_finite() || err > 1.0 {
                 rejected += 1;
                 just_rejected = true;
-                h = if err.is_finite() {
-                    next_step_size(h_try, err, true)
-                } else {
-                    0.2 * h_try
-                };
-                if h < 1e-14 * sc.duration_s {
-                    status = Status::Diverged {
-                        at_s: t,
-                        reason: format!("step size fell to {h:.3e} s: the solution is not smooth"),
-                    };
-                    break;
+                match after_rejection(h_try, err, t, sc.duration_s) {
+                    Ok(shorter) => h = shorter,
+                    Err(s) => {
+                        status = s;
+                        break;
+                    }
                 }
                 continue;
             }
@@ -663,6 +732,141 @@ pub(crate) fn run_dopri5<const N: usize, L: Loop<N>>(
     }
     let evals = *sys.evals_mut();
     run.finish(status, t, h, rejected, evals, None)
+}
+
+/// Adaptive Rodas5P over the whole run (see [`crate::rosenbrock`]). Steps end on every
+/// breakpoint of the reference and the disturbance (a step's edge, a pulse's ends), whose last
+/// stages see the torque on the breakpoint's left; the next step starts from its right. The
+/// Jacobian is evaluated once per accepted step, at its start, and serves a rejected retry too.
+/// `bound` is the RK4 stability bound, reported for comparison.
+pub(crate) fn run_rodas5p<L: Loop<4> + Linearised<4>>(
+    sc: &Scenario,
+    sys: &mut L,
+    obs: &mut dyn Observer,
+    tolerance: (f64, f64),
+    max_dt: f64,
+    bound: StabilityBound,
+) -> Outcome {
+    let (rtol, atol) = tolerance;
+    let mut run = Run::new(sc, SolverKind::Rodas5p, bound);
+    // The next breakpoint (or the end), found as the run reaches it: no list to build.
+    let next_break = |t: f64| {
+        [
+            sc.reference.next_breakpoint(t),
+            sc.disturbance.next_breakpoint(t),
+        ]
+        .into_iter()
+        .flatten()
+        .fold(sc.duration_s, f64::min)
+    };
+    let mut x = sys.initial(sc);
+    let (mut f0, mut jac, mut f_t) = sys.linearise(0.0, &x);
+    run.jacobians += 1;
+    let fast_rad_s = UNRESOLVED * sc.telemetry_hz;
+    let mut fast = FastModes::of(&jac, fast_rad_s, true);
+    let mut resolving = false;
+    let mut t = 0.0;
+    // A first step well inside the slow dynamics; the controller takes it from there.
+    let mut h = (1e-5_f64).min(max_dt).min(sc.duration_s);
+    let mut rejected = 0u64;
+    let mut just_rejected = false;
+    let mut status = Status::Succeeded;
+    if let Some(s) = run.begin(sys, obs, &x) {
+        status = s;
+    } else {
+        while t < sc.duration_s {
+            if run.steps + rejected >= sc.max_steps {
+                status = Status::StepLimit { at_s: t };
+                break;
+            }
+            let t_break = next_break(t);
+            // Once a fast mode grows, the run follows the fast modes (see `FastModes`).
+            if fast.growing && !resolving {
+                resolving = true;
+                run.followed_from = Some(t);
+            }
+            if resolving && fast.fastest_rad_s > 0.0 {
+                h = h.min(1.0 / fast.fastest_rad_s);
+            }
+            let to_break = t + h >= t_break - 1e-12 * h;
+            let h_try = if to_break { t_break - t } else { h };
+            // The last stages of a step that ends on a breakpoint see its left side.
+            let t_last = if to_break {
+                t_break.next_down()
+            } else {
+                t + h_try
+            };
+            let step = rodas5p_step(sys, t, &x, &f0, &jac, &f_t, h_try, t_last);
+            let err = step.as_ref().map_or(f64::INFINITY, |st| {
+                let e = if resolving {
+                    st.err
+                } else {
+                    fast.controlled(&st.err)
+                };
+                error_norm(&e, &x, &st.x1, rtol, atol)
+            });
+            let Some(st) = step.filter(|_| err <= 1.0) else {
+                rejected += 1;
+                just_rejected = true;
+                match after_rejection(h_try, err, t, sc.duration_s) {
+                    Ok(shorter) => h = shorter,
+                    Err(s) => {
+                        status = s;
+                        break;
+                    }
+                }
+                continue;
+            };
+            let t1 = if to_break { t_break } else { t + h_try };
+            (f0, jac, f_t) = sys.linearise(t1, &st.x1);
+            run.jacobians += 1;
+            fast = FastModes::of(&jac, fast_rad_s, !resolving);
+            let view = sys.view(&st.x1);
+            if let Some(s) = run.check(sys.aux(), obs, t1, view, h_try) {
+                status = s;
+                t = t1;
+                break;
+            }
+            // Steps are long: the metrics also take the telemetry's samples inside them, from the
+            // dense output, then the step's end.
+            let end = sys.aux().node(t1, &view);
+            let (x0, x1, dense) = (x, st.x1, st.dense);
+            run.telemetry_evals += run.telemetry.emit_until(
+                sys,
+                obs,
+                t,
+                h_try,
+                t1 + 1e-9 * h_try,
+                Some(&mut run.metrics),
+                |th| rodas_dense(&x0, &x1, &dense, th),
+            );
+            run.metrics.push(end);
+            x = st.x1;
+            t = t1;
+            h = next_step_size(h_try, err, just_rejected).min(max_dt);
+            just_rejected = false;
+        }
+    }
+    let evals = *sys.evals_mut();
+    run.finish(status, t, h, rejected, evals, None)
+}
+
+/// The step to retry with after a rejected one of `h_try` whose error norm was `err` (a fifth of
+/// it when the norm is not finite), or the status that ends the run at `t` when it falls under
+/// `1e-14` of the duration.
+fn after_rejection(h_try: f64, err: f64, t: f64, duration_s: f64) -> Result<f64, Status> {
+    let h = if err.is_finite() {
+        next_step_size(h_try, err, true)
+    } else {
+        0.2 * h_try
+    };
+    if h < 1e-14 * duration_s {
+        return Err(Status::Diverged {
+            at_s: t,
+            reason: format!("step size fell to {h:.3e} s: the solution is not smooth"),
+        });
+    }
+    Ok(h)
 }
 
 /// How a sampled run integrates the plant between two samples.
@@ -690,8 +894,8 @@ pub(crate) fn run_sampled<const N: usize, L: Held<N>>(
     plan: Between,
 ) -> Outcome {
     let (method, bound) = match &plan {
-        Between::Rk4 { bound, .. } => (Method::Rk4, *bound),
-        Between::Dopri5 { bound, .. } => (Method::Dopri5, *bound),
+        Between::Rk4 { bound, .. } => (SolverKind::Rk4, *bound),
+        Between::Dopri5 { bound, .. } => (SolverKind::Dopri5, *bound),
     };
     let mut sensor = Sensor::new(sampling);
     let mut run = Run::new(sc, method, bound);
@@ -755,9 +959,10 @@ pub(crate) fn run_sampled<const N: usize, L: Held<N>>(
                     }
                     let (x0, g0) = (x, f0);
                     run.telemetry_evals +=
-                        run.telemetry.emit_until(sys, obs, t, h, upto(t1, h), |th| {
-                            hermite(&x0, &g0, &x1, &f1, h, th)
-                        });
+                        run.telemetry
+                            .emit_until(sys, obs, t, h, upto(t1, h), None, |th| {
+                                hermite(&x0, &g0, &x1, &f1, h, th)
+                            });
                     x = x1;
                     f0 = f1;
                     t = t1;
@@ -777,20 +982,12 @@ pub(crate) fn run_sampled<const N: usize, L: Held<N>>(
                     let err = error_norm(&st.err, &x, &st.x1, rtol, atol);
                     if !err.is_finite() || err > 1.0 {
                         rejected += 1;
-                        h_adaptive = if err.is_finite() {
-                            next_step_size(h, err, true)
-                        } else {
-                            0.2 * h
-                        };
-                        if h_adaptive < 1e-14 * sc.duration_s {
-                            status = Status::Diverged {
-                                at_s: t,
-                                reason: format!(
-                                    "step size fell to {h_adaptive:.3e} s: the solution is not \
-                                     smooth"
-                                ),
-                            };
-                            break 'run;
+                        match after_rejection(h, err, t, sc.duration_s) {
+                            Ok(shorter) => h_adaptive = shorter,
+                            Err(s) => {
+                                status = s;
+                                break 'run;
+                            }
                         }
                         continue;
                     }
@@ -803,7 +1000,9 @@ pub(crate) fn run_sampled<const N: usize, L: Held<N>>(
                     let cont = st.cont;
                     run.telemetry_evals +=
                         run.telemetry
-                            .emit_until(sys, obs, t, h, upto(t1, h), |th| dopri5_dense(&cont, th));
+                            .emit_until(sys, obs, t, h, upto(t1, h), None, |th| {
+                                dopri5_dense(&cont, th)
+                            });
                     x = st.x1;
                     f0 = st.k7;
                     t = t1;
@@ -823,4 +1022,85 @@ pub(crate) fn run_sampled<const N: usize, L: Held<N>>(
         stable_at_period: linearised.stable_at(period),
     };
     run.finish(status, t, h_adaptive, rejected, evals, Some(report))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::controller::Switching;
+    use crate::disturbance::{Disturbance, PulseShape};
+    use crate::params::Geometry;
+
+    /// The Jacobian and time derivative from the dual evaluation against central differences of
+    /// the plain right-hand side, on both sides of `s = 0` and inside the boundary layers.
+    #[test]
+    fn the_linearised_closed_loop_matches_central_differences() {
+        let mut sc = Scenario::default();
+        sc.disturbance.parts = vec![
+            Disturbance::Pulse {
+                shape: PulseShape::HalfSine,
+                torque_nm: 3.0,
+                start_s: 0.0,
+                width_s: 1.0,
+            },
+            Disturbance::Sinusoid {
+                amplitude_nm: 0.5,
+                frequency_hz: 2.0,
+                phase_rad: 0.3,
+            },
+        ];
+        for switching in [
+            Switching::Sign,
+            Switching::Sat { eps: 1.0 },
+            Switching::Tanh { eps: 0.5 },
+        ] {
+            let mut sys = ClosedLoop {
+                plant: Plant::new(Geometry::new(sc.plant)),
+                ctrl: Controller {
+                    switching,
+                    ..sc.controller()
+                },
+                law: switching.law(),
+                reference: &sc.reference,
+                disturbance: &sc.disturbance,
+                evals: 0,
+                last: Aux::default(),
+            };
+            for (t, x) in [
+                (0.3, X::new(0.2, -0.1, 1e-4, 2e-3)),
+                (0.71, X::new(0.05, 0.4, -2e-4, -1e-3)),
+            ] {
+                let (f, j, ft) = sys.linearise(t, &x);
+                assert_eq!(f, sys.rhs(t, &x), "{switching:?}: f");
+                let scale = [1e-5, 1e-4, 1e-7, 1e-5];
+                for k in 0..4 {
+                    let mut xp = x;
+                    let mut xm = x;
+                    xp[k] += scale[k];
+                    xm[k] -= scale[k];
+                    let col = (sys.rhs(t, &xp) - sys.rhs(t, &xm)) / (2.0 * scale[k]);
+                    for i in 0..4 {
+                        let tol = 1e-6 * (col[i].abs() + j[(i, k)].abs()) + 1e-9;
+                        assert!(
+                            (col[i] - j[(i, k)]).abs() < tol,
+                            "{switching:?} t {t}: J[{i}][{k}] = {:e}, differences {:e}",
+                            j[(i, k)],
+                            col[i]
+                        );
+                    }
+                }
+                let dt = 1e-6;
+                let col = (sys.rhs(t + dt, &x) - sys.rhs(t - dt, &x)) / (2.0 * dt);
+                for i in 0..4 {
+                    let tol = 1e-6 * (col[i].abs() + ft[i].abs()) + 1e-9;
+                    assert!(
+                        (col[i] - ft[i]).abs() < tol,
+                        "{switching:?} t {t}: df/dt[{i}] = {:e}, differences {:e}",
+                        ft[i],
+                        col[i]
+                    );
+                }
+            }
+        }
+    }
 }

@@ -13,7 +13,7 @@ use crate::plant::{Drive, Electromechanical, MotorParams, Plant};
 use crate::reference::Reference;
 use crate::run::{
     Between, ClosedLoop, Digital, EmLoop, HeldEmLoop, HeldLoop, Loop, PidLoop, run_dopri5, run_rk4,
-    run_sampled,
+    run_rodas5p, run_sampled,
 };
 use crate::sampling::{Feedback, Linearised, PeriodRange, Sampling};
 use crate::stability::{
@@ -38,6 +38,39 @@ pub enum Solver {
         /// Largest step allowed (s); `None`: the telemetry period.
         max_dt_s: Option<f64>,
     },
+    /// Adaptive Rodas5P, linearly implicit with the exact Jacobian (see [`crate::rosenbrock`]):
+    /// its step is set by the tolerances, not by the closed loop's fast mode. The continuous
+    /// sliding-mode law on the reduced plant only; other scenarios are refused.
+    Rodas5p {
+        /// Relative tolerance.
+        rtol: f64,
+        /// Absolute tolerance (in each state component's unit).
+        atol: f64,
+        /// Largest step allowed (s); `None`: no limit but the run's breakpoints.
+        max_dt_s: Option<f64>,
+    },
+}
+
+/// Which integrator ran.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum SolverKind {
+    /// Fixed-step RK4.
+    Rk4,
+    /// Adaptive Dormand-Prince 5(4).
+    Dopri5,
+    /// Adaptive Rodas5P.
+    Rodas5p,
+}
+
+impl SolverKind {
+    /// The name a scenario's `solver.kind` gives it.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            SolverKind::Rk4 => "rk4",
+            SolverKind::Dopri5 => "dopri5",
+            SolverKind::Rodas5p => "rodas5p",
+        }
+    }
 }
 
 impl Default for Solver {
@@ -239,6 +272,28 @@ impl Scenario {
             (Solver::Rk4 { .. }, _) => self.rk4_step().map(|_| ()),
             (Solver::Dopri5 { .. }, Some(sampling)) => self.sampled_intervals(sampling).map(|_| ()),
             (Solver::Dopri5 { .. }, None) => Ok(()),
+            (Solver::Rodas5p { .. }, _) => self.rodas5p_supported(),
+        }
+    }
+
+    /// Rodas5P runs the continuous sliding-mode law on the reduced plant, whose Jacobian the
+    /// engine has exactly; anything else is refused, naming what to change.
+    pub fn rodas5p_supported(&self) -> Result<(), EngineError> {
+        let what = if self.sampling.is_some() {
+            Some("a sampled controller (its held output makes each period a separate problem)")
+        } else if self.motor.is_some() {
+            Some("the electromechanical plant")
+        } else if matches!(self.law, Law::Pid(_)) {
+            Some("the PID controller")
+        } else {
+            None
+        };
+        match what {
+            None => Ok(()),
+            Some(what) => Err(EngineError::field(
+                "solver.kind",
+                format!("rodas5p does not run {what} yet; use rk4 or dopri5 for this scenario"),
+            )),
         }
     }
 
@@ -559,7 +614,7 @@ impl Status {
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct SolverStats {
     /// Which method ran.
-    pub method: Method,
+    pub method: SolverKind,
     /// The fixed RK4 step, or the last adaptive step (s).
     pub dt_s: f64,
     /// Smallest accepted step (s).
@@ -576,6 +631,13 @@ pub struct SolverStats {
     pub rhs_evals: u64,
     /// Right-hand-side evaluations for telemetry at interpolated states.
     pub telemetry_evals: u64,
+    /// Jacobians evaluated (the linearly implicit solver only; each is one evaluation over
+    /// [`Dual`](crate::dual::Dual)s, which also gives `f` and `df/dt`).
+    pub jacobians: u64,
+    /// Rodas5P: when it found a fast mode growing and from then on followed the fast modes
+    /// instead of stepping over them (see [`crate::rosenbrock::FastModes`]); `None` when it
+    /// never did.
+    pub fast_modes_followed_from_s: Option<f64>,
 }
 
 /// The result of a run.
@@ -613,6 +675,9 @@ pub struct SampledReport {
 /// step count over the limit); everything that happens during a run, divergence included, is in the
 /// returned [`Outcome`].
 pub fn simulate(scenario: &Scenario, obs: &mut dyn Observer) -> Result<Outcome, EngineError> {
+    if let Solver::Rodas5p { .. } = scenario.solver {
+        scenario.rodas5p_supported()?;
+    }
     let plant = Plant::new(Geometry::new(scenario.plant));
     // Through `black_box`, so that the loop computes with the law's own `eps`, never with the
     // bytes of `scenario.switching` it was made from (see `SwitchingLaw`).
@@ -647,6 +712,21 @@ pub fn simulate(scenario: &Scenario, obs: &mut dyn Observer) -> Result<Outcome, 
                 evals: 0,
                 last: Default::default(),
             };
+            if let Solver::Rodas5p {
+                rtol,
+                atol,
+                max_dt_s,
+            } = scenario.solver
+            {
+                return Ok(run_rodas5p(
+                    scenario,
+                    &mut sys,
+                    obs,
+                    (rtol, atol),
+                    max_dt_s.unwrap_or(f64::INFINITY),
+                    scenario.stability_bound(Method::Rk4),
+                ));
+            }
             run_continuous(scenario, &mut sys, obs, || {
                 scenario.stability_bound(Method::Dopri5)
             })
@@ -695,7 +775,19 @@ fn run_continuous<const N: usize, L: Loop<N>>(
                 dopri5_bound(),
             ))
         }
+        Solver::Rodas5p { .. } => Err(rodas5p_refusal(scenario)),
     }
+}
+
+/// The error for a Rodas5P run of a loop it does not run (`simulate` checks first; this is what
+/// a path that did not would say).
+fn rodas5p_refusal(scenario: &Scenario) -> EngineError {
+    scenario.rodas5p_supported().err().unwrap_or_else(|| {
+        EngineError::field(
+            "solver.kind",
+            "rodas5p runs the continuous sliding-mode law on the reduced plant only",
+        )
+    })
 }
 
 /// The digital controller of a sampled run, and the weight of `e1` in the `s` its telemetry shows.
@@ -740,6 +832,7 @@ fn sampled_plan(scenario: &Scenario, sampling: &Sampling) -> Result<Between, Eng
                 bound: scenario.plant_bound(Method::Dopri5).0,
             }
         }
+        Solver::Rodas5p { .. } => return Err(rodas5p_refusal(scenario)),
     })
 }
 

@@ -165,7 +165,7 @@ pub fn spectral_radius(a: &Matrix4<f64>) -> f64 {
 }
 
 /// Iterations the Schur decomposition of a 4x4 matrix may take (it converges in a few dozen).
-const SCHUR_MAX_ITERATIONS: usize = 10_000;
+pub(crate) const SCHUR_MAX_ITERATIONS: usize = 10_000;
 
 /// `max |g|` over an angle range, by nominal parameters and range.
 static G_MAX_MEMO: Memo<[u64; 12], f64> = Memo::new();

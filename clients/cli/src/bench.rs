@@ -23,9 +23,34 @@ struct BenchReport {
     realtime_factor: f64,
 }
 
-/// `seasim bench`.
-pub fn bench(path: Option<&Path>, repeat: u32) -> Result<(), CliError> {
-    let (spec, compiled) = crate::run::load(path)?;
+/// A solver `seasim bench --solver` runs the scenario with, at its defaults.
+#[derive(Debug, Clone, Copy, clap::ValueEnum)]
+pub enum SolverChoice {
+    /// Fixed-step RK4 at the engine's automatic step.
+    Rk4,
+    /// Adaptive Dormand-Prince 5(4), default tolerances.
+    Dopri5,
+    /// Adaptive Rodas5P, default tolerances.
+    Rodas5p,
+}
+
+/// `seasim bench`: the scenario's own solver, or `solver` at its defaults.
+pub fn bench(
+    path: Option<&Path>,
+    repeat: u32,
+    solver: Option<SolverChoice>,
+) -> Result<(), CliError> {
+    let (mut spec, _) = crate::run::load(path)?;
+    if let Some(choice) = solver {
+        let kind = match choice {
+            SolverChoice::Rk4 => "rk4",
+            SolverChoice::Dopri5 => "dopri5",
+            SolverChoice::Rodas5p => "rodas5p",
+        };
+        spec.solver = serde_json::from_value(serde_json::json!({ "kind": kind }))
+            .map_err(|e| CliError::Other(e.to_string()))?;
+    }
+    let compiled = spec.compile()?;
     let sc = &compiled.scenario;
     let once = || -> Result<(f64, sim_engine::Outcome), CliError> {
         let t = Instant::now();
@@ -45,7 +70,7 @@ pub fn bench(path: Option<&Path>, repeat: u32) -> Result<(), CliError> {
             .name
             .clone()
             .unwrap_or_else(|| path.map_or("paper (default)".into(), |p| p.display().to_string())),
-        solver: format!("{:?}", st.method).to_lowercase(),
+        solver: st.method.as_str().to_string(),
         repeat: repeat.max(1),
         steps: st.steps,
         rhs_evals: st.rhs_evals,

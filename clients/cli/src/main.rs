@@ -61,6 +61,9 @@ enum Command {
         /// Timed repetitions (after one warm-up run); the report gives the median.
         #[arg(long, default_value_t = 5)]
         repeat: u32,
+        /// Run with this solver at its defaults instead of the scenario's own.
+        #[arg(long, value_enum)]
+        solver: Option<bench::SolverChoice>,
     },
     /// Find the largest scale of one disturbance's amplitude that a scenario takes: the run must
     /// not diverge and its largest error after the transient must stay within the tolerance.
@@ -297,7 +300,11 @@ fn main() -> ExitCode {
             rrd.as_deref(),
             pretty,
         ),
-        Command::Bench { scenario, repeat } => bench::bench(scenario.as_deref(), repeat),
+        Command::Bench {
+            scenario,
+            repeat,
+            solver,
+        } => bench::bench(scenario.as_deref(), repeat, solver),
         Command::Reproduce { out } => reproduce::reproduce(&out),
         Command::Margin {
             scenario,

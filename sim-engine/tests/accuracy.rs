@@ -1,0 +1,266 @@
+//! The accuracy suite of Rodas5P: a grid of scenarios (reference x switching x lambda x
+//! disturbance x plant/nominal mismatch), each run by Rodas5P at its default tolerances and by
+//! RK4 at 1e-6 s; the largest difference in `phi` over every telemetry sample must stay within
+//! 1e-6 rad, and every metric is compared. Where the two disagree on whether the run diverges,
+//! RK4 at 2.5e-7 s is the reference, and a run that diverges must do so under both within 1 ms.
+//!
+//! `cargo test --release -p sim-engine --test accuracy -- --nocapture` prints the README's tables.
+
+use sim_engine::{
+    Disturbance, Gains, Metrics, PlantParams, PulseShape, Recorder, Reference, Sample, Scenario,
+    SmoothStep, Solver, Status, Switching, simulate,
+};
+
+/// The grid's run length (s): the transient and half a second of the window.
+const DURATION_S: f64 = 1.5;
+
+struct Case {
+    name: String,
+    scenario: Scenario,
+}
+
+/// The grid's scenarios for the references whose names `only` lists.
+fn grid(only: &str) -> Vec<Case> {
+    let references = [
+        ("gait", Reference::default_gait()),
+        ("sinusoid", Reference::sinusoid(0.1, 0.25, 1.5, 0.4)),
+        (
+            "smooth step",
+            Reference::SmoothStep(SmoothStep {
+                initial_rad: 0.0,
+                final_rad: 0.3,
+                start_s: 0.2,
+                rise_s: 0.5,
+            }),
+        ),
+    ];
+    let switchings = [
+        ("sign", Switching::Sign),
+        ("sat 0.05", Switching::Sat { eps: 0.05 }),
+        ("tanh 0.05", Switching::Tanh { eps: 0.05 }),
+    ];
+    let lambdas = [1.0, 0.1];
+    let disturbances = [
+        ("none", vec![]),
+        (
+            "sine + heel strikes",
+            vec![
+                Disturbance::Sinusoid {
+                    amplitude_nm: 0.2,
+                    frequency_hz: 2.0,
+                    phase_rad: 0.0,
+                },
+                Disturbance::Periodic {
+                    shape: PulseShape::HalfSine,
+                    torque_nm: -0.5,
+                    period_s: 1.2,
+                    start_s: 0.3,
+                    width_s: 0.05,
+                },
+            ],
+        ),
+    ];
+    let mismatched = PlantParams {
+        m: 2.2,
+        k: 19_000.0,
+        b: 0.6,
+        ..PlantParams::default()
+    };
+    let plants = [
+        ("nominal", PlantParams::default()),
+        ("mismatch", mismatched),
+    ];
+    let mut cases = Vec::new();
+    for (rn, reference) in references.iter().filter(|(rn, _)| *rn == only) {
+        for (sn, switching) in switchings {
+            for lambda in lambdas {
+                for (dn, parts) in &disturbances {
+                    for (pn, plant) in plants {
+                        let mut scenario = Scenario {
+                            duration_s: DURATION_S,
+                            reference: reference.clone(),
+                            switching,
+                            gains: Gains {
+                                lambda,
+                                ..Gains::default()
+                            },
+                            plant,
+                            ..Scenario::default()
+                        };
+                        scenario.disturbance.parts = parts.clone();
+                        cases.push(Case {
+                            name: format!("{rn} | {sn} | {lambda} | {dn} | {pn}"),
+                            scenario,
+                        });
+                    }
+                }
+            }
+        }
+    }
+    cases
+}
+
+fn run(sc: &Scenario, solver: Solver) -> (sim_engine::Outcome, Vec<Sample>) {
+    let mut rec = Recorder::default();
+    let sc = Scenario {
+        solver,
+        ..sc.clone()
+    };
+    let out = simulate(&sc, &mut rec).expect("runs");
+    (out, rec.samples)
+}
+
+/// The metrics compared, by name.
+fn metrics(m: &Metrics) -> Vec<(&'static str, f64)> {
+    vec![
+        ("max_abs_error_rad", m.max_abs_error_rad),
+        (
+            "max_abs_error_after_transient_rad",
+            m.max_abs_error_after_transient_rad,
+        ),
+        ("rms_error_rad", m.rms_error_rad),
+        ("iae_rad_s", m.iae_rad_s),
+        ("ise_rad2_s", m.ise_rad2_s),
+        ("itae_rad_s2", m.itae_rad_s2),
+        ("settling_time_s", m.settling_time_s.unwrap_or(f64::NAN)),
+        (
+            "max_rel_error_after_transient",
+            m.max_rel_error_after_transient.unwrap_or(f64::NAN),
+        ),
+        ("peak_abs_delta_m", m.peak_abs_delta_m),
+        ("peak_abs_u_eq_m_s2", m.peak_abs_u_eq_m_s2),
+        ("rms_u_eq_m_s2", m.rms_u_eq_m_s2),
+        ("total_variation_u_eq_m_s2", m.total_variation_u_eq_m_s2),
+    ]
+}
+
+/// `|a - b| / max(|a|, |b|)`, 0 where both are under `1e-9` (an error of a run that starts on
+/// its reference, say) or equal.
+fn relative(a: f64, b: f64) -> f64 {
+    let m = a.abs().max(b.abs());
+    if a == b || m < 1e-9 {
+        0.0
+    } else {
+        (a - b).abs() / m
+    }
+}
+
+#[test]
+fn rodas5p_matches_rk4_on_the_gait() {
+    check_grid("gait");
+}
+
+#[test]
+fn rodas5p_matches_rk4_on_a_sinusoid() {
+    check_grid("sinusoid");
+}
+
+#[test]
+fn rodas5p_matches_rk4_on_a_smooth_step() {
+    check_grid("smooth step");
+}
+
+/// Run the grid's scenarios of one reference, print their rows of the README's tables, and
+/// fail on any `phi` difference over 1e-6 rad or any disagreement on diverging.
+fn check_grid(reference_name: &str) {
+    let rodas = Solver::Rodas5p {
+        rtol: 1e-6,
+        atol: 1e-9,
+        max_dt_s: None,
+    };
+    let reference = Solver::Rk4 { dt_s: Some(1e-6) };
+    let cases = grid(reference_name);
+    assert_eq!(cases.len(), 24);
+    // Per metric: the largest relative difference and where, the largest absolute difference.
+    let mut worst_metric: Vec<(&'static str, f64, String, f64)> = Vec::new();
+    let mut rows = Vec::new();
+    let mut failures = Vec::new();
+    for case in &cases {
+        let (r, rs) = run(&case.scenario, reference);
+        let (o, os) = run(&case.scenario, rodas);
+        let diverged = |st: &Status| match st {
+            Status::Diverged { at_s, .. } => Some(*at_s),
+            _ => None,
+        };
+        // RK4 at 1e-6 s damps a fast mode by about (|mu| h)^6 / 144 per step (4 /s at 3e5
+        // rad/s), which can hide a slowly growing one or tip a run near the divergence limits
+        // over it: where the two disagree on diverging, RK4 at 2.5e-7 s (1e3 times less
+        // damping) is the reference.
+        let (r, rs, by) = if diverged(&r.status).is_some() != diverged(&o.status).is_some() {
+            let (f, fs) = run(&case.scenario, Solver::Rk4 { dt_s: Some(2.5e-7) });
+            (f, fs, "RK4 at 2.5e-7 s")
+        } else {
+            (r, rs, "RK4 at 1e-6 s")
+        };
+        let (at_ref, at) = (diverged(&r.status), diverged(&o.status));
+        if at_ref.is_some() || at.is_some() {
+            let agree = match (at_ref, at) {
+                (Some(a), Some(b)) => (a - b).abs() < 1e-3,
+                _ => false,
+            };
+            if !agree {
+                failures.push(format!(
+                    "{}: {by} diverged at {at_ref:?} s, Rodas5P at {at:?} s",
+                    case.name
+                ));
+            }
+            rows.push((
+                format!(
+                    "{} (diverges: at {:.4} s, {by} at {:.4} s)",
+                    case.name,
+                    at.unwrap_or(f64::NAN),
+                    at_ref.unwrap_or(f64::NAN)
+                ),
+                f64::NAN,
+                o.stats.steps,
+                o.stats.rejected_steps,
+            ));
+            continue;
+        }
+        if by != "RK4 at 1e-6 s" {
+            rows.push((format!("{} (reference: {by})", case.name), f64::NAN, 0, 0));
+        }
+        assert_eq!(o.status, Status::Succeeded, "{}: Rodas5P", case.name);
+        assert_eq!(rs.len(), os.len(), "{}", case.name);
+        let d = rs
+            .iter()
+            .zip(&os)
+            .map(|(a, b)| (a.phi - b.phi).abs())
+            .fold(0.0, f64::max);
+        if d > 1e-6 {
+            failures.push(format!("{}: max |phi - phi_rk4| = {d:e} rad", case.name));
+        }
+        for (i, ((name, a), (_, b))) in metrics(&o.metrics)
+            .into_iter()
+            .zip(metrics(&r.metrics))
+            .enumerate()
+        {
+            let rel = relative(a, b);
+            let abs = if a == b { 0.0 } else { (a - b).abs() };
+            if worst_metric.len() <= i {
+                worst_metric.push((name, rel, case.name.clone(), abs));
+            } else {
+                if rel > worst_metric[i].1 {
+                    worst_metric[i].1 = rel;
+                    worst_metric[i].2 = case.name.clone();
+                }
+                worst_metric[i].3 = worst_metric[i].3.max(abs);
+            }
+        }
+        rows.push((case.name.clone(), d, o.stats.steps, o.stats.rejected_steps));
+    }
+    println!(
+        "| reference | switching | lambda | disturbance | plant | max abs phi diff (rad) | Rodas5P steps (rejected) |"
+    );
+    println!("|---|---|---|---|---|---|---|");
+    for (name, d, steps, rejected) in &rows {
+        println!("| {name} | {d:.1e} | {steps} ({rejected}) |");
+    }
+    println!();
+    println!("| metric | largest relative difference | where | largest absolute difference |");
+    println!("|---|---|---|---|");
+    for (name, rel, at, abs) in &worst_metric {
+        println!("| `{name}` | {rel:.1e} | {at} | {abs:.1e} |");
+    }
+    assert!(failures.is_empty(), "{}", failures.join("\n"));
+}

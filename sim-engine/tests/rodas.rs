@@ -1,0 +1,216 @@
+//! Rodas5P on the closed loop against fixed-step RK4 at 1e-6 s, the reference solution.
+
+use sim_engine::{
+    Disturbance, Law, PidGains, PulseShape, Recorder, Sample, Scenario, Solver, SolverKind, Status,
+    Switching, simulate,
+};
+
+fn run(sc: &Scenario) -> (sim_engine::Outcome, Vec<Sample>) {
+    let mut rec = Recorder::default();
+    let out = simulate(sc, &mut rec).expect("runs");
+    (out, rec.samples)
+}
+
+fn rodas() -> Solver {
+    Solver::Rodas5p {
+        rtol: 1e-6,
+        atol: 1e-9,
+        max_dt_s: None,
+    }
+}
+
+fn max_phi_difference(a: &[Sample], b: &[Sample]) -> f64 {
+    assert_eq!(a.len(), b.len());
+    a.iter()
+        .zip(b)
+        .map(|(x, y)| {
+            assert_eq!(x.t, y.t);
+            (x.phi - y.phi).abs()
+        })
+        .fold(0.0, f64::max)
+}
+
+/// The paper's 6 s scenario: phi within 1e-6 rad of RK4 at 1e-6 s at every telemetry sample,
+/// in a small fraction of RK4's steps, and the tracking metrics alike.
+#[test]
+fn the_papers_scenario_matches_rk4_at_a_microsecond() {
+    let reference = Scenario {
+        solver: Solver::Rk4 { dt_s: Some(1e-6) },
+        ..Scenario::default()
+    };
+    let (r, rs) = run(&reference);
+    let sc = Scenario {
+        solver: rodas(),
+        ..Scenario::default()
+    };
+    let (o, os) = run(&sc);
+    assert_eq!(o.status, Status::Succeeded);
+    assert_eq!(o.stats.method, SolverKind::Rodas5p);
+    let d = max_phi_difference(&rs, &os);
+    assert!(d < 1e-6, "max |phi - phi_rk4| = {d:e} rad");
+    assert!(
+        o.stats.steps * 100 < r.stats.steps,
+        "{} steps against RK4's {}",
+        o.stats.steps,
+        r.stats.steps
+    );
+    assert_eq!(o.stats.jacobians, o.stats.steps + 1);
+    let (m, mr) = (o.metrics, r.metrics);
+    let close = |a: f64, b: f64, rel: f64, what: &str| {
+        assert!(
+            (a - b).abs() <= rel * b.abs(),
+            "{what}: {a:e} against RK4's {b:e}"
+        );
+    };
+    close(m.max_abs_error_rad, mr.max_abs_error_rad, 1e-5, "max |e|");
+    close(
+        m.max_abs_error_after_transient_rad,
+        mr.max_abs_error_after_transient_rad,
+        1e-5,
+        "max |e| after the transient",
+    );
+    close(m.rms_error_rad, mr.rms_error_rad, 1e-4, "RMS e");
+    close(m.iae_rad_s, mr.iae_rad_s, 1e-4, "IAE");
+    close(
+        m.peak_abs_delta_m,
+        mr.peak_abs_delta_m,
+        1e-4,
+        "peak |Delta|",
+    );
+    close(
+        m.peak_abs_u_eq_m_s2,
+        mr.peak_abs_u_eq_m_s2,
+        1e-12,
+        "peak |U_eq|",
+    );
+    let settle = m.settling_time_s.expect("settles");
+    let settle_rk4 = mr.settling_time_s.expect("settles");
+    assert!(
+        (settle - settle_rk4).abs() <= 1e-3,
+        "{settle} against {settle_rk4}"
+    );
+}
+
+/// A pulse's ends are breakpoints: a heel-strike train of half-sine pulses over a sinusoid, with
+/// `sign` and with a boundary layer, stays within 1e-6 rad of RK4.
+#[test]
+fn disturbances_and_switching_functions_match_rk4() {
+    let parts = vec![
+        Disturbance::Sinusoid {
+            amplitude_nm: 0.2,
+            frequency_hz: 2.0,
+            phase_rad: 0.0,
+        },
+        Disturbance::Periodic {
+            shape: PulseShape::HalfSine,
+            torque_nm: -0.5,
+            period_s: 1.2,
+            start_s: 0.3,
+            width_s: 0.05,
+        },
+    ];
+    for switching in [Switching::Sign, Switching::Tanh { eps: 0.05 }] {
+        let mut sc = Scenario {
+            duration_s: 2.5,
+            switching,
+            ..Scenario::default()
+        };
+        sc.disturbance.parts = parts.clone();
+        let reference = Scenario {
+            solver: Solver::Rk4 { dt_s: Some(1e-6) },
+            ..sc.clone()
+        };
+        let (ro, rs) = run(&reference);
+        assert_eq!(ro.status, Status::Succeeded, "{switching:?}: RK4");
+        let (o, os) = run(&Scenario {
+            solver: rodas(),
+            ..sc
+        });
+        assert_eq!(o.status, Status::Succeeded);
+        let d = max_phi_difference(&rs, &os);
+        assert!(d < 1e-6, "{switching:?}: max |phi - phi_rk4| = {d:e} rad");
+    }
+}
+
+/// The same scenario twice gives the same bits.
+#[test]
+fn two_runs_are_bit_identical() {
+    let sc = Scenario {
+        duration_s: 2.0,
+        solver: rodas(),
+        ..Scenario::default()
+    };
+    let (a, sa) = run(&sc);
+    let (b, sb) = run(&sc);
+    assert_eq!(a, b);
+    assert_eq!(sa, sb);
+}
+
+/// What Rodas5P does not run yet is refused, naming the field.
+#[test]
+fn unsupported_scenarios_are_refused_clearly() {
+    let pid = Scenario {
+        law: Law::Pid(PidGains::default()),
+        solver: rodas(),
+        ..Scenario::default()
+    };
+    let motor = Scenario {
+        motor: Some(sim_engine::plant::MotorParams::default()),
+        solver: rodas(),
+        ..Scenario::default()
+    };
+    for sc in [pid, motor] {
+        let err = simulate(&sc, &mut ()).expect_err("refused");
+        let text = err.to_string();
+        assert!(text.contains("solver.kind"), "{text}");
+        assert!(text.contains("rodas5p"), "{text}");
+        assert!(sc.check().is_err());
+    }
+}
+
+/// A plant/nominal mismatch that makes the internal mode grow: Rodas5P sees it at the first
+/// step and follows the mode instead of damping it, so the divergence shows, as it does under
+/// RK4 at 2.5e-7 s (RK4 at its automatic step damps the mode and hides it).
+#[test]
+fn a_growing_fast_mode_is_followed_not_damped() {
+    let nominal = Scenario {
+        duration_s: 1.0,
+        solver: rodas(),
+        ..Scenario::default()
+    };
+    let (o, _) = run(&nominal);
+    assert_eq!(o.stats.fast_modes_followed_from_s, None);
+    let mismatch = Scenario {
+        duration_s: 1.0,
+        plant: sim_engine::PlantParams {
+            m: 2.2,
+            k: 19_000.0,
+            b: 0.6,
+            ..sim_engine::PlantParams::default()
+        },
+        solver: rodas(),
+        ..Scenario::default()
+    };
+    let (o, _) = run(&mismatch);
+    assert_eq!(o.stats.fast_modes_followed_from_s, Some(0.0));
+    let Status::Diverged { at_s, .. } = o.status else {
+        panic!("{:?}", o.status);
+    };
+    let (fine, _) = run(&Scenario {
+        solver: Solver::Rk4 { dt_s: Some(2.5e-7) },
+        ..mismatch.clone()
+    });
+    let Status::Diverged { at_s: at_fine, .. } = fine.status else {
+        panic!("{:?}", fine.status);
+    };
+    assert!((at_s - at_fine).abs() < 1e-3, "{at_s} against {at_fine}");
+    let (auto, _) = run(&Scenario {
+        solver: Solver::Rk4 { dt_s: None },
+        ..mismatch
+    });
+    assert_eq!(
+        auto.status,
+        Status::Succeeded,
+        "RK4's automatic step hides it"
+    );
+}
