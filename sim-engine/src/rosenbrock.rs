@@ -329,10 +329,11 @@ pub struct FastModes {
 }
 
 /// The real part (1/s) above which a fast mode counts as growing. The frozen Jacobian's real
-/// part is not the mode's true rate: along the paper's run its fast pair's ranges from -0.9 to
-/// +0.7 /s about the -0.5 /s of the exact error dynamics (the coordinates the backstepping makes
-/// linear turn with the state). A plant 10 % heavier, 5 % softer and with 20 % more friction
-/// than the nominal model puts it at +4.4 to +5.7 /s, and that loop diverges within a second.
+/// part is not the mode's true rate: over the paper's first second (read every 0.1 s) its fast
+/// pair's lies between -0.86 and +0.69 /s, about the -0.5 /s of the exact error dynamics (the
+/// coordinates the backstepping makes linear turn with the state). A plant 10 % heavier, 5 %
+/// softer and with 20 % more friction than the nominal model puts it at +4.4 to +5.7 /s, and that
+/// loop diverges within a second.
 pub const GROWING_RAD_S: f64 = 2.0;
 
 impl FastModes {
@@ -415,9 +416,16 @@ impl FastModes {
     }
 }
 
-/// A mode counts as unresolved from `|mu| >= UNRESOLVED * telemetry_hz` (rad/s): for the
-/// default 1 kHz telemetry, from 2e4 rad/s (3.2 kHz, six times the telemetry's Nyquist rate).
+/// A mode counts as unresolved from `|mu| >= UNRESOLVED * telemetry_hz` (rad/s), and never
+/// below [`UNRESOLVED_FLOOR_RAD_S`]: for the default 1 kHz telemetry, from 2e4 rad/s (3.2 kHz,
+/// six times the telemetry's Nyquist rate).
 pub const UNRESOLVED: f64 = 20.0;
+
+/// The slowest mode that counts as unresolved whatever the telemetry rate (rad/s): a run
+/// sampled at a few hertz still resolves the loop's own dynamics (hundreds of rad/s with the
+/// digital gain set), and only the internal mode (about 3e5 rad/s at `lambda = 1`, 1e4 at
+/// `lambda = 1e-3`) lies above it.
+pub const UNRESOLVED_FLOOR_RAD_S: f64 = 2e4;
 
 #[cfg(test)]
 mod tests {

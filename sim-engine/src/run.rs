@@ -16,7 +16,9 @@ use crate::metrics::{MetricsAccumulator, MotorSample, Node};
 use crate::pid::Pid;
 use crate::plant::{Drive, Electromechanical, Plant, X, Xe};
 use crate::reference::Reference;
-use crate::rosenbrock::{FastModes, Linearised, UNRESOLVED, rodas_dense, rodas5p_step};
+use crate::rosenbrock::{
+    FastModes, Linearised, UNRESOLVED, UNRESOLVED_FLOOR_RAD_S, rodas_dense, rodas5p_step,
+};
 use crate::sampling::{Sampling, Sensor};
 use crate::sim::{
     CHECK_EVERY_STEPS, DivergenceLimits, Observer, Outcome, Progress, Sample, SampledReport,
@@ -762,7 +764,7 @@ pub(crate) fn run_rodas5p<L: Loop<4> + Linearised<4>>(
     let mut x = sys.initial(sc);
     let (mut f0, mut jac, mut f_t) = sys.linearise(0.0, &x);
     run.jacobians += 1;
-    let fast_rad_s = UNRESOLVED * sc.telemetry_hz;
+    let fast_rad_s = (UNRESOLVED * sc.telemetry_hz).max(UNRESOLVED_FLOOR_RAD_S);
     let mut fast = FastModes::of(&jac, fast_rad_s, true);
     let mut resolving = false;
     let mut t = 0.0;

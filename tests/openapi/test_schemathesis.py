@@ -51,12 +51,15 @@ def test_the_server_answers_as_its_openapi_document_says(tmp_path: Path) -> None
         "--max-wall-s", "10",
         "--queue-size", "1000000",
     )
+    # Every check is on by default. `--checks all` is not passed: with it on the command line the
+    # stateful phase ran `use_after_free` on a job's GET after its cancel, which
+    # `schemathesis.toml` switches off for those operations (the cancelled job stays, as the API
+    # says); without it those settings hold.
     try:
         run = subprocess.run(
             [
                 st, "--config-file", str(HERE / "schemathesis.toml"),
                 "run", f"{server.url}/openapi.json",
-                "--checks", "all",
                 "--workers", "1",
                 "--no-color",
                 "--report", "junit",
