@@ -47,6 +47,10 @@ fn the_papers_scenario_matches_rk4_at_a_microsecond() {
     assert_eq!(o.status, Status::Succeeded);
     assert_eq!(o.stats.method, SolverKind::Rodas5p);
     let d = max_phi_difference(&rs, &os);
+    println!(
+        "paper's 6 s: max |phi - phi_rk4| = {d:.2e} rad; {} steps ({} rejected) against {}",
+        o.stats.steps, o.stats.rejected_steps, r.stats.steps
+    );
     assert!(d < 1e-6, "max |phi - phi_rk4| = {d:e} rad");
     assert!(
         o.stats.steps * 100 < r.stats.steps,
