@@ -6,9 +6,10 @@
 //!
 //! `cargo test --release -p sim-engine --test accuracy -- --nocapture` prints the README's tables.
 
+mod common;
+
 use sim_engine::{
-    Disturbance, Gains, Metrics, PlantParams, PulseShape, Recorder, Reference, Sample, Scenario,
-    SmoothStep, Solver, Status, Switching, simulate,
+    Gains, Metrics, PlantParams, Reference, Sample, Scenario, SmoothStep, Solver, Status, Switching,
 };
 
 /// The grid's run length (s): the transient and half a second of the window.
@@ -44,20 +45,7 @@ fn grid(only: &str) -> Vec<Case> {
         ("none", vec![]),
         (
             "sine + heel strikes",
-            vec![
-                Disturbance::Sinusoid {
-                    amplitude_nm: 0.2,
-                    frequency_hz: 2.0,
-                    phase_rad: 0.0,
-                },
-                Disturbance::Periodic {
-                    shape: PulseShape::HalfSine,
-                    torque_nm: -0.5,
-                    period_s: 1.2,
-                    start_s: 0.3,
-                    width_s: 0.05,
-                },
-            ],
+            common::heel_strikes_over_a_sinusoid(),
         ),
     ];
     let mismatched = PlantParams {
@@ -101,13 +89,10 @@ fn grid(only: &str) -> Vec<Case> {
 }
 
 fn run(sc: &Scenario, solver: Solver) -> (sim_engine::Outcome, Vec<Sample>) {
-    let mut rec = Recorder::default();
-    let sc = Scenario {
+    common::record(&Scenario {
         solver,
         ..sc.clone()
-    };
-    let out = simulate(&sc, &mut rec).expect("runs");
-    (out, rec.samples)
+    })
 }
 
 /// The metrics compared, by name.

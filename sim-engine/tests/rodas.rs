@@ -1,15 +1,11 @@
 //! Rodas5P on the closed loop against fixed-step RK4 at 1e-6 s, the reference solution.
 
-use sim_engine::{
-    Disturbance, Law, PidGains, PulseShape, Recorder, Sample, Scenario, Solver, SolverKind, Status,
-    Switching, simulate,
-};
+mod common;
 
-fn run(sc: &Scenario) -> (sim_engine::Outcome, Vec<Sample>) {
-    let mut rec = Recorder::default();
-    let out = simulate(sc, &mut rec).expect("runs");
-    (out, rec.samples)
-}
+use common::record;
+use sim_engine::{
+    Law, PidGains, Sample, Scenario, Solver, SolverKind, Status, Switching, simulate,
+};
 
 fn rodas() -> Solver {
     Solver::Rodas5p {
@@ -38,12 +34,12 @@ fn the_papers_scenario_matches_rk4_at_a_microsecond() {
         solver: Solver::Rk4 { dt_s: Some(1e-6) },
         ..Scenario::default()
     };
-    let (r, rs) = run(&reference);
+    let (r, rs) = record(&reference);
     let sc = Scenario {
         solver: rodas(),
         ..Scenario::default()
     };
-    let (o, os) = run(&sc);
+    let (o, os) = record(&sc);
     assert_eq!(o.status, Status::Succeeded);
     assert_eq!(o.stats.method, SolverKind::Rodas5p);
     let d = max_phi_difference(&rs, &os);
@@ -99,20 +95,7 @@ fn the_papers_scenario_matches_rk4_at_a_microsecond() {
 /// `sign` and with a boundary layer, stays within 1e-6 rad of RK4.
 #[test]
 fn disturbances_and_switching_functions_match_rk4() {
-    let parts = vec![
-        Disturbance::Sinusoid {
-            amplitude_nm: 0.2,
-            frequency_hz: 2.0,
-            phase_rad: 0.0,
-        },
-        Disturbance::Periodic {
-            shape: PulseShape::HalfSine,
-            torque_nm: -0.5,
-            period_s: 1.2,
-            start_s: 0.3,
-            width_s: 0.05,
-        },
-    ];
+    let parts = common::heel_strikes_over_a_sinusoid();
     for switching in [Switching::Sign, Switching::Tanh { eps: 0.05 }] {
         let mut sc = Scenario {
             duration_s: 2.5,
@@ -124,9 +107,9 @@ fn disturbances_and_switching_functions_match_rk4() {
             solver: Solver::Rk4 { dt_s: Some(1e-6) },
             ..sc.clone()
         };
-        let (ro, rs) = run(&reference);
+        let (ro, rs) = record(&reference);
         assert_eq!(ro.status, Status::Succeeded, "{switching:?}: RK4");
-        let (o, os) = run(&Scenario {
+        let (o, os) = record(&Scenario {
             solver: rodas(),
             ..sc
         });
@@ -144,8 +127,8 @@ fn two_runs_are_bit_identical() {
         solver: rodas(),
         ..Scenario::default()
     };
-    let (a, sa) = run(&sc);
-    let (b, sb) = run(&sc);
+    let (a, sa) = record(&sc);
+    let (b, sb) = record(&sc);
     assert_eq!(a, b);
     assert_eq!(sa, sb);
 }
@@ -182,7 +165,7 @@ fn a_growing_fast_mode_is_followed_not_damped() {
         solver: rodas(),
         ..Scenario::default()
     };
-    let (o, _) = run(&nominal);
+    let (o, _) = record(&nominal);
     assert_eq!(o.stats.fast_modes_followed_from_s, None);
     let mismatch = Scenario {
         duration_s: 1.0,
@@ -195,12 +178,12 @@ fn a_growing_fast_mode_is_followed_not_damped() {
         solver: rodas(),
         ..Scenario::default()
     };
-    let (o, _) = run(&mismatch);
+    let (o, _) = record(&mismatch);
     assert_eq!(o.stats.fast_modes_followed_from_s, Some(0.0));
     let Status::Diverged { at_s, .. } = o.status else {
         panic!("{:?}", o.status);
     };
-    let (fine, _) = run(&Scenario {
+    let (fine, _) = record(&Scenario {
         solver: Solver::Rk4 { dt_s: Some(2.5e-7) },
         ..mismatch.clone()
     });
@@ -208,7 +191,7 @@ fn a_growing_fast_mode_is_followed_not_damped() {
         panic!("{:?}", fine.status);
     };
     assert!((at_s - at_fine).abs() < 1e-3, "{at_s} against {at_fine}");
-    let (auto, _) = run(&Scenario {
+    let (auto, _) = record(&Scenario {
         solver: Solver::Rk4 { dt_s: None },
         ..mismatch
     });

@@ -3,7 +3,7 @@
 #![allow(dead_code)] // Each test file uses its own subset.
 
 use sim_engine::sampling::{Sampling, SensorNoise};
-use sim_engine::{Outcome, Recorder, Sample, Scenario, simulate};
+use sim_engine::{Disturbance, Outcome, PulseShape, Recorder, Sample, Scenario, simulate};
 
 /// Run `sc`, keeping every telemetry sample.
 pub fn record(sc: &Scenario) -> (Outcome, Vec<Sample>) {
@@ -40,4 +40,24 @@ pub fn max_abs_error(samples: &[Sample], from: f64, to: f64) -> f64 {
         .filter(|s| s.t >= from && s.t < to)
         .map(|s| s.e.abs())
         .fold(0.0, f64::max)
+}
+
+/// Heel strikes (half-sine pulses of -0.5 N m, 50 ms, once per 1.2 s gait cycle from 0.3 s) over a
+/// 0.2 N m, 2 Hz sinusoid: smooth enough for the paper's loop, with breakpoints at every pulse's
+/// ends.
+pub fn heel_strikes_over_a_sinusoid() -> Vec<Disturbance> {
+    vec![
+        Disturbance::Sinusoid {
+            amplitude_nm: 0.2,
+            frequency_hz: 2.0,
+            phase_rad: 0.0,
+        },
+        Disturbance::Periodic {
+            shape: PulseShape::HalfSine,
+            torque_nm: -0.5,
+            period_s: 1.2,
+            start_s: 0.3,
+            width_s: 0.05,
+        },
+    ]
 }
