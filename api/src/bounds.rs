@@ -276,6 +276,15 @@ section!(
     ]
 );
 section!(
+    SOLVER_AUTO,
+    "SolverSpec",
+    Some("auto"),
+    [
+        ("rtol", Bound::closed(1e-13, 1.0)),
+        ("atol", Bound::open(0.0, 1.0)),
+    ]
+);
+section!(
     SOLVER_RODAS5P,
     "SolverSpec",
     Some("rodas5p"),
@@ -297,7 +306,7 @@ section!(
 );
 
 /// Every section.
-pub const SECTIONS: [&Section; 25] = [
+pub const SECTIONS: [&Section; 26] = [
     &TOP,
     &GAINS,
     &SWITCHING_SAT,
@@ -315,6 +324,7 @@ pub const SECTIONS: [&Section; 25] = [
     &PARAMS,
     &INITIAL_STATE,
     &SOLVER_RK4,
+    &SOLVER_AUTO,
     &SOLVER_DOPRI5,
     &SOLVER_RODAS5P,
     &METRICS,

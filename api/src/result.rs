@@ -101,7 +101,7 @@ pub struct MetricsReport {
 /// What the integrator did.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
 pub struct SolverReport {
-    /// `rk4`, `dopri5` or `rodas5p`.
+    /// The solver that ran: `rk4`, `dopri5` or `rodas5p` (under `auto`, the one it chose).
     pub kind: String,
     /// The RK4 step, or the last adaptive step (s).
     pub dt_s: f64,

@@ -125,7 +125,10 @@ impl Default for ScenarioSpec {
             plant: ParamsSpec::default(),
             nominal: ParamsSpec::default(),
             initial_state: InitialStateSpec::default(),
-            solver: SolverSpec::Rk4 { dt_s: None },
+            solver: SolverSpec::Auto {
+                rtol: default_rtol(),
+                atol: default_atol(),
+            },
             telemetry_hz: 1000.0,
             metrics: MetricsSpec::default(),
             seed: 0,
@@ -583,6 +586,17 @@ pub struct InitialStateSpec {
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, ToSchema)]
 #[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
 pub enum SolverSpec {
+    /// The default: the fastest solver that keeps its error within `rtol` and `atol` for this
+    /// scenario. Rodas5P for the continuous sliding-mode law on the reduced plant, Dormand-Prince
+    /// for everything else. The result's `solver.kind` names the one that ran.
+    Auto {
+        /// Relative tolerance, default 1e-6.
+        #[serde(default = "default_rtol")]
+        rtol: f64,
+        /// Absolute tolerance, default 1e-9.
+        #[serde(default = "default_atol")]
+        atol: f64,
+    },
     /// Fixed-step RK4. Without `dt_s` the engine picks a step under the stability bound; a `dt_s`
     /// above the bound is refused.
     Rk4 {
@@ -619,10 +633,10 @@ pub enum SolverSpec {
 }
 
 fn default_rtol() -> f64 {
-    1e-6
+    sim_engine::DEFAULT_RTOL
 }
 fn default_atol() -> f64 {
-    1e-9
+    sim_engine::DEFAULT_ATOL
 }
 
 /// Metric settings.
@@ -844,7 +858,8 @@ impl ScenarioSpec {
     }
 
     /// Validate every field against `limits` and build the engine scenario. Physics-level checks
-    /// (the RK4 stability bound, the step count) happen here too, so a scenario that compiles runs.
+    /// (RK4's stability bound and step count, a scenario the named solver does not run) happen
+    /// here too, so a scenario that compiles runs.
     pub fn compile_with(&self, limits: &Limits) -> Result<Compiled, FieldError> {
         let top = Check { path: "" };
         let duration_s = top.num(
@@ -946,6 +961,10 @@ impl ScenarioSpec {
 
         let so = Check { path: "solver" };
         let solver = match self.solver {
+            SolverSpec::Auto { rtol, atol } => {
+                let (rtol, atol, _) = so.tolerances(&bounds::SOLVER_AUTO, rtol, atol, None)?;
+                Solver::Auto { rtol, atol }
+            }
             SolverSpec::Rk4 { dt_s } => Solver::Rk4 {
                 dt_s: dt_s
                     .map(|dt| so.field(&bounds::SOLVER_RK4, "dt_s", dt))

@@ -344,7 +344,7 @@ fn unknown_kind_tags_are_named() {
     assert_parse_err(
         r#"{"solver": {"kind": "euler"}}"#,
         "solver.kind",
-        "unknown variant `euler`, expected one of `rk4`, `dopri5`, `rodas5p`",
+        "unknown variant `euler`, expected one of `auto`, `rk4`, `dopri5`, `rodas5p`",
     );
     assert_parse_err(
         r#"{"disturbances": [{"kind": "pulse", "shape": "square", "torque_nm": 1, "start_s": 0, "width_s": 1}]}"#,
@@ -759,11 +759,23 @@ fn too_many_steps_are_refused_on_duration() {
         "duration_s",
         "needs 3600000000000 RK4 steps of 1.0000e-9 s, over the limit of 200000000",
     );
-    // The longest duration allowed at the auto step of the paper scenario is also over the limit.
+    // The longest duration allowed at RK4's automatic step on the paper scenario is also over
+    // the limit.
     assert_compile_err(
-        r#"{"duration_s": 3600}"#,
+        r#"{"duration_s": 3600, "solver": {"kind": "rk4"}}"#,
         "duration_s",
         "over the limit of 200000000",
+    );
+    // The default solver's step count is not known before the run (a run that needs more than
+    // `max_steps` ends as `failed`): the same hour compiles under it.
+    let sc = compile_json(r#"{"duration_s": 3600}"#);
+    assert_eq!(
+        sc.chosen_solver(),
+        Solver::Rodas5p {
+            rtol: 1e-6,
+            atol: 1e-9,
+            max_dt_s: None
+        }
     );
 }
 
@@ -803,16 +815,33 @@ fn tightened_limits_apply() {
     };
     assert!(spec.compile_with(&six).is_ok());
 
-    // The paper scenario takes 882000 steps at the auto step.
+    // The paper scenario takes 882000 steps at RK4's automatic step.
+    let rk4 = ScenarioSpec {
+        solver: SolverSpec::Rk4 { dt_s: None },
+        ..ScenarioSpec::default()
+    };
     let few_steps = Limits {
         max_steps: 1000,
         ..d
     };
     assert_field(
-        &spec.compile_with(&few_steps).unwrap_err(),
+        &rk4.compile_with(&few_steps).unwrap_err(),
         "duration_s",
         "over the limit of 1000",
         "max_steps 1000",
+    );
+    // Under the default solver the limit applies as the run goes: the paper's run takes 384
+    // steps (accepted and rejected) under it.
+    let hundred = Limits {
+        max_steps: 100,
+        ..d
+    };
+    let c = spec.compile_with(&hundred).unwrap();
+    let out = sim_engine::simulate(&c.scenario, &mut ()).unwrap();
+    assert!(
+        matches!(out.status, sim_engine::Status::StepLimit { .. }),
+        "{:?}",
+        out.status
     );
     let enough = Limits {
         max_steps: 1_000_000,
@@ -1414,7 +1443,10 @@ fn serialized_form_uses_the_wire_names() {
     assert_eq!(v["plant"]["B"], 0.5);
     assert!(v["plant"].get("b").is_none());
     assert_eq!(v["switching"], serde_json::json!({"kind": "sign"}));
-    assert_eq!(v["solver"], serde_json::json!({"kind": "rk4"}));
+    assert_eq!(
+        v["solver"],
+        serde_json::json!({"kind": "auto", "rtol": 1e-6, "atol": 1e-9})
+    );
     assert_eq!(
         v["reference"],
         serde_json::json!({"kind": "gait", "period_s": 1.2})
@@ -1457,8 +1489,19 @@ fn an_overflowing_nominal_model_is_refused_at_once() {
     let json = r#"{"duration_s": 1409.8, "nominal": {"k": 446932039.6, "d2": 2.107,
         "d4": 7.295e-68, "m_s": 1.175494351e-38, "B": 9486.2, "d3": 3.204e-298, "d5": 5.959,
         "g": 2.2250738585072014e-308, "m": 992.06, "d1": 2.75},
-        "gains": {"rho": 996939.9, "k2": 387888.1, "c": 1.9, "lambda": 662210.1, "k1": 730268.6}}"#;
+        "gains": {"rho": 996939.9, "k2": 387888.1, "c": 1.9, "lambda": 662210.1, "k1": 730268.6},
+        "solver": {"kind": "rk4"}}"#;
     assert_compile_err(json, "nominal", "no stable RK4 step");
+    // The default solver needs no step bound before the run: the run itself ends at once.
+    let auto = json.replace(r#""solver": {"kind": "rk4"}"#, r#""seed": 0"#);
+    let sc = compile_json(&auto);
+    let out = sim_engine::simulate(&sc, &mut ()).unwrap();
+    assert!(
+        matches!(out.status, sim_engine::Status::Diverged { at_s, .. } if at_s < 1e-3),
+        "{:?} after {} steps",
+        out.status,
+        out.stats.steps
+    );
 }
 
 // ---------------------------------------------------------------------------------------------

@@ -2,6 +2,8 @@
 //!
 //! `cargo bench -p seasim-server --bench load`
 //!
+//! Every job is the paper's scenario by RK4 at its automatic step, `SEASIM_LOAD_DURATION_S` long.
+//!
 //! 1. Engine alone (before): the same N compiled scenarios run with `sim_engine::simulate(.., &mut ())`
 //!    on as many threads as the server has workers, each thread taking the next job.
 //! 2. Server: an in-process server on 127.0.0.1 port 0 (temporary data directory, workers = cores,
@@ -719,7 +721,9 @@ fn run() -> BenchResult<bool> {
     if jobs == 0 {
         return Err("SEASIM_LOAD_JOBS must be at least 1".into());
     }
-    let body = json!({ "duration_s": duration_s }).to_string();
+    // RK4 jobs: a known, fixed cost per job, so the service compares with the engine alone on
+    // the workload its figures were first measured on.
+    let body = json!({ "duration_s": duration_s, "solver": {"kind": "rk4"} }).to_string();
 
     let dir = tempfile::tempdir().map_err(|e| format!("temp dir: {e}"))?;
     let mut cfg = Config::local(dir.path().to_path_buf());

@@ -4,7 +4,8 @@
 //!
 //! The server binary runs as its own process (embedded store, temporary data directory, 2
 //! workers, `--retain 10m`), so that its resident size, threads and open files are its own. Client
-//! tasks on this process, all at once for `SEASIM_SOAK_S` seconds (default 1800):
+//! tasks on this process, all at once for `SEASIM_SOAK_S` seconds (default 1800), every job by
+//! RK4 at its automatic step (jobs that run long enough to be watched and cancelled):
 //! - submitters: short jobs (0.2 to 2 s simulated), about 4 a second in all;
 //! - a sweep of 8 points every 10 s;
 //! - trace readers: a random ended job's trace, as JSON, CSV or a selection, read to the end,
@@ -117,7 +118,8 @@ async fn submitter(url: String, t: Shared, until: Instant, seed: u64) {
     while Instant::now() < until {
         let duration = 0.2 + rng.below(19) as f64 / 10.0;
         let k1 = 0.5 + rng.below(20) as f64 / 4.0;
-        let body = json!({"duration_s": duration, "gains": {"k1": k1}}).to_string();
+        let body = json!({"duration_s": duration, "solver": {"kind": "rk4"}, "gains": {"k1": k1}})
+            .to_string();
         submit(&http, &url, &t, body).await;
         tokio::time::sleep(Duration::from_millis(500)).await;
     }
@@ -130,7 +132,7 @@ async fn sweeper(url: String, t: Shared, until: Instant) {
         n += 1;
         let spec = json!({
             "name": format!("soak {n}"),
-            "base": {"duration_s": 0.5},
+            "base": {"duration_s": 0.5, "solver": {"kind": "rk4"}},
             "axes": [{"path": "gains.k2", "values": (1..=8).map(|i| (i as f64) * 3.0 + (n % 7) as f64).collect::<Vec<_>>()}]
         });
         match http
@@ -248,7 +250,7 @@ async fn ws_client(url: String, t: Shared, until: Instant, seed: u64) {
     let mut rng = Rng(seed);
     let ws_base = url.replacen("http", "ws", 1);
     while Instant::now() < until {
-        let body = json!({"duration_s": 5.0}).to_string();
+        let body = json!({"duration_s": 5.0, "solver": {"kind": "rk4"}}).to_string();
         let Some(id) = submit(&http, &url, &t, body).await else {
             tokio::time::sleep(Duration::from_secs(1)).await;
             continue;
@@ -277,7 +279,7 @@ async fn ws_client(url: String, t: Shared, until: Instant, seed: u64) {
 async fn canceller(url: String, t: Shared, until: Instant) {
     let http = reqwest::Client::new();
     while Instant::now() < until {
-        let body = json!({"duration_s": 60.0}).to_string();
+        let body = json!({"duration_s": 60.0, "solver": {"kind": "rk4"}}).to_string();
         if let Some(id) = submit(&http, &url, &t, body).await {
             tokio::time::sleep(Duration::from_millis(300)).await;
             match http.delete(format!("{url}/v1/jobs/{id}")).send().await {

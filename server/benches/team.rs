@@ -2,7 +2,7 @@
 //!
 //! `cargo bench -p seasim-server --bench team`
 //!
-//! Runs one sweep of N points through real `seasim-server` processes on loopback, three ways:
+//! Runs one sweep of N points (RK4 at its automatic step, a known cost per point) through real `seasim-server` processes on loopback, three ways:
 //! 1. embedded: one `--role all --workers 1` process on its SQLite file;
 //! 2. PostgreSQL, one worker: an `--role api` process and one `--role worker --workers 1`;
 //! 3. PostgreSQL, two workers: the same with two worker processes.
@@ -34,7 +34,7 @@ const SPEEDUP_TARGET: f64 = 1.8;
 
 fn sweep_spec(jobs: usize, duration_s: f64) -> Value {
     json!({
-        "base": {"duration_s": duration_s},
+        "base": {"duration_s": duration_s, "solver": {"kind": "rk4"}},
         "axes": [{"path": "gains.k2", "range": {"start": 1, "stop": 30, "num": jobs}}]
     })
 }
@@ -144,7 +144,9 @@ fn engine_alone(jobs: usize, duration_s: f64, threads: usize) -> BenchResult<f64
     let scenarios = (0..jobs)
         .map(|k| {
             let k2 = 1.0 + 29.0 * k as f64 / (jobs.max(2) - 1) as f64;
-            let text = json!({"duration_s": duration_s, "gains": {"k2": k2}}).to_string();
+            let text =
+                json!({"duration_s": duration_s, "solver": {"kind": "rk4"}, "gains": {"k2": k2}})
+                    .to_string();
             seasim_api::parse_scenario(&text)
                 .map_err(|e| e.to_string())?
                 .compile()

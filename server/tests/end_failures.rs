@@ -155,7 +155,7 @@ async fn a_job_whose_end_cannot_be_stored_ends_failed_and_its_stream_gets_final(
     let accepted: Value = http
         .post(format!("{url}/v1/jobs"))
         .header("content-type", "application/json")
-        .body(r#"{"duration_s": 2}"#)
+        .body(r#"{"duration_s": 2, "solver": {"kind": "rk4"}}"#)
         .send()
         .await
         .expect("submit")

@@ -242,7 +242,7 @@ async fn bad_input_gets_json_errors_naming_the_field() {
 #[tokio::test]
 async fn cancel_running_and_queued_jobs() {
     let app = spawn_app_with(|c| c.workers = Some(1), engine_runner()).await;
-    let long = r#"{"duration_s": 600}"#;
+    let long = r#"{"duration_s": 600, "solver": {"kind": "rk4"}}"#;
     let running = app.submit(long).await;
     let queued = app.submit(long).await;
     // Wait until the first is running.
@@ -298,7 +298,9 @@ async fn cancel_running_and_queued_jobs() {
 #[tokio::test]
 async fn websocket_stream_order_and_final_message() {
     let app = spawn_app().await;
-    let id = app.submit(r#"{"duration_s": 2.0}"#).await;
+    let id = app
+        .submit(r#"{"duration_s": 2.0, "solver": {"kind": "rk4"}}"#)
+        .await;
     let ws_url = format!(
         "{}/v1/jobs/{id}/stream?rate_hz=20",
         app.url.replace("http", "ws")
@@ -357,7 +359,7 @@ async fn queue_full_gets_429_with_retry_after_and_stores_nothing() {
         engine_runner(),
     )
     .await;
-    let long = r#"{"duration_s": 600}"#;
+    let long = r#"{"duration_s": 600, "solver": {"kind": "rk4"}}"#;
     let first = app.submit(long).await;
     // Let the worker claim the first, then fill the queue.
     for _ in 0..500 {
@@ -416,7 +418,9 @@ async fn a_panicking_job_fails_alone() {
 #[tokio::test]
 async fn wall_time_limit_fails_the_job_with_the_reason() {
     let app = spawn_app_with(|c| c.max_wall_s = 0.2, engine_runner()).await;
-    let id = app.submit(r#"{"duration_s": 600}"#).await;
+    let id = app
+        .submit(r#"{"duration_s": 600, "solver": {"kind": "rk4"}}"#)
+        .await;
     let v = app.wait(&id).await;
     assert_eq!(v["status"], "failed");
     assert!(
@@ -526,7 +530,7 @@ async fn graceful_shutdown_requeues_running_jobs_and_a_restart_finishes_them() {
     let v: Value = http
         .post(format!("{}/v1/jobs", server.url()))
         .header("content-type", "application/json")
-        .body(r#"{"duration_s": 20}"#)
+        .body(r#"{"duration_s": 20, "solver": {"kind": "rk4"}}"#)
         .send()
         .await
         .expect("post")

@@ -67,7 +67,9 @@ async fn the_pages_show_jobs_sweeps_plots_and_metrics() {
     );
 
     // A long job: its page refreshes itself and has no plot yet.
-    let long = app.submit(r#"{"duration_s": 600}"#).await;
+    let long = app
+        .submit(r#"{"duration_s": 600, "solver": {"kind": "rk4"}}"#)
+        .await;
     let (_, html) = page(&app, &format!("/jobs/{long}")).await;
     assert!(html.contains("http-equiv=\"refresh\""));
     assert!(html.contains("The plots appear when the job ends"));

@@ -228,7 +228,7 @@ async fn a_paused_worker_cannot_overwrite_the_attempt_that_replaced_it() {
     let (code, acc) = post(
         &http,
         &format!("{}/v1/jobs", api_proc.url),
-        &json!({"duration_s": 25}),
+        &json!({"duration_s": 25, "solver": {"kind": "rk4"}}),
     )
     .await;
     assert_eq!(code, 202);
@@ -316,7 +316,7 @@ async fn cancel_through_the_api_stops_a_job_in_a_worker_process() {
     let (_, acc) = post(
         &http,
         &format!("{}/v1/jobs", api_proc.url),
-        &json!({"duration_s": 600}),
+        &json!({"duration_s": 600, "solver": {"kind": "rk4"}}),
     )
     .await;
     let id = acc["id"].as_str().expect("id").to_string();
@@ -366,7 +366,7 @@ async fn a_websocket_on_the_api_streams_a_job_running_in_a_worker_process() {
     let (_, acc) = post(
         &http,
         &format!("{}/v1/jobs", api_proc.url),
-        &json!({"duration_s": 20}),
+        &json!({"duration_s": 20, "solver": {"kind": "rk4"}}),
     )
     .await;
     let id = acc["id"].as_str().expect("id").to_string();

@@ -46,7 +46,12 @@ async fn sigkill_mid_run_then_restart_finishes_every_job() {
     let (child, url) = start_server(dir.path());
     let mut server = Killer(child);
     let scenarios: Vec<String> = (0..6)
-        .map(|i| format!(r#"{{"duration_s": 8, "gains": {{"c": {}}}}}"#, 8 + i))
+        .map(|i| {
+            format!(
+                r#"{{"duration_s": 8, "solver": {{"kind": "rk4"}}, "gains": {{"c": {}}}}}"#,
+                8 + i
+            )
+        })
         .collect();
     let mut ids = Vec::new();
     for s in &scenarios {

@@ -457,7 +457,9 @@ async fn purge_removes_one_ended_job_or_sweep_now() {
 async fn a_job_not_ended_is_not_purged() {
     let app = spawn_app_with(|c| c.workers = Some(1), engine_runner()).await;
     // Long enough to be running when it is asked for.
-    let id = app.submit(r#"{"duration_s": 1000}"#).await;
+    let id = app
+        .submit(r#"{"duration_s": 1000, "solver": {"kind": "rk4"}}"#)
+        .await;
     let (code, v) = app.delete(&format!("/v1/jobs/{id}?purge=true")).await;
     assert_eq!(code, 409, "{v}");
     assert!(

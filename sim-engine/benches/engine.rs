@@ -1,7 +1,9 @@
-//! Engine throughput: the paper's 6 s scenario at the default solver (RK4, automatic step) and
-//! by Rodas5P, a 1 s slice of it, and one controller evaluation.
+//! Engine throughput: the paper's 6 s scenario at the default solver (`auto`, which runs Rodas5P
+//! there) and by RK4 at its automatic step, in the same run; a 1 s slice of it by Dormand-Prince;
+//! one controller evaluation.
 //!
-//! `cargo bench -p sim-engine` (criterion); `seasim bench` gives the same figure as JSON.
+//! `cargo bench -p sim-engine` (criterion); `seasim bench --solver KIND` gives the same figures as
+//! JSON.
 
 use criterion::{Criterion, SamplingMode, Throughput, criterion_group, criterion_main};
 use sim_engine::{Reference, Scenario, Solver, Switching, simulate};
@@ -9,33 +11,21 @@ use std::hint::black_box;
 use std::time::Duration;
 
 fn paper_runs(c: &mut Criterion) {
-    let paper = Scenario::default();
-    let steps = simulate(&paper, &mut ())
-        .expect("paper scenario runs")
-        .stats
-        .steps;
     let mut g = c.benchmark_group("paper_6s");
     g.sample_size(10)
         .sampling_mode(SamplingMode::Flat)
         .measurement_time(Duration::from_secs(15));
-    g.throughput(Throughput::Elements(steps));
-    g.bench_function("rk4_auto_step", |b| {
-        b.iter(|| simulate(black_box(&paper), &mut ()).expect("runs"))
-    });
-    // The same run by the linearly implicit solver at its default tolerances.
-    let rodas = Scenario {
-        solver: Solver::Rodas5p {
-            rtol: 1e-6,
-            atol: 1e-9,
-            max_dt_s: None,
-        },
+    let rk4 = Scenario {
+        solver: Solver::Rk4 { dt_s: None },
         ..Scenario::default()
     };
-    let steps = simulate(&rodas, &mut ()).expect("runs").stats.steps;
-    g.throughput(Throughput::Elements(steps));
-    g.bench_function("rodas5p", |b| {
-        b.iter(|| simulate(black_box(&rodas), &mut ()).expect("runs"))
-    });
+    for (name, sc) in [("default", Scenario::default()), ("rk4_auto_step", rk4)] {
+        let steps = simulate(&sc, &mut ()).expect("runs").stats.steps;
+        g.throughput(Throughput::Elements(steps));
+        g.bench_function(name, |b| {
+            b.iter(|| simulate(black_box(&sc), &mut ()).expect("runs"))
+        });
+    }
     g.finish();
 
     let smooth = Scenario {

@@ -48,7 +48,8 @@ pub use params::{Geometry, Linkage, PlantParams};
 pub use pid::{Pid, PidGains};
 pub use reference::{FourierFit, FourierSeries, Reference, SmoothStep, fit_fourier};
 pub use sim::{
-    CHECK_EVERY_STEPS, DivergenceLimits, Law, Observer, Outcome, Progress, Recorder, Sample,
-    SampledReport, Scenario, Solver, SolverKind, SolverStats, Status, simulate,
+    CHECK_EVERY_FRACTION, CHECK_EVERY_STEPS, DEFAULT_ATOL, DEFAULT_RTOL, DivergenceLimits, Law,
+    Observer, Outcome, Progress, Recorder, Sample, SampledReport, Scenario, Solver, SolverKind,
+    SolverStats, Status, simulate,
 };
 pub use stability::{Method, StabilityBound};

@@ -21,8 +21,8 @@ use crate::rosenbrock::{
 };
 use crate::sampling::{Sampling, Sensor};
 use crate::sim::{
-    CHECK_EVERY_STEPS, DivergenceLimits, Observer, Outcome, Progress, Sample, SampledReport,
-    Scenario, SolverKind, SolverStats, Status,
+    CHECK_EVERY_FRACTION, CHECK_EVERY_STEPS, DivergenceLimits, Observer, Outcome, Progress, Sample,
+    SampledReport, Scenario, SolverKind, SolverStats, Status,
 };
 use crate::stability::StabilityBound;
 use nalgebra::Matrix4;
@@ -510,6 +510,8 @@ struct Run<'s> {
     followed_from: Option<f64>,
     min_dt: f64,
     max_dt: f64,
+    /// The next simulated time at which to report progress whatever the step count.
+    next_check_s: f64,
 }
 
 impl<'s> Run<'s> {
@@ -526,6 +528,7 @@ impl<'s> Run<'s> {
             followed_from: None,
             min_dt: f64::INFINITY,
             max_dt: 0.0,
+            next_check_s: CHECK_EVERY_FRACTION * sc.duration_s,
         }
     }
 
@@ -563,7 +566,11 @@ impl<'s> Run<'s> {
         if let Some(reason) = divergence(&x1, aux.u.u_eq, &self.sc.divergence) {
             return Some(Status::Diverged { at_s: t1, reason });
         }
-        if self.steps.is_multiple_of(CHECK_EVERY_STEPS) {
+        if self.steps.is_multiple_of(CHECK_EVERY_STEPS) || t1 >= self.next_check_s {
+            if t1 >= self.next_check_s {
+                let part = CHECK_EVERY_FRACTION * self.sc.duration_s;
+                self.next_check_s = ((t1 / part).floor() + 1.0) * part;
+            }
             obs.progress(&Progress {
                 t_s: t1,
                 fraction: t1 / self.sc.duration_s,

@@ -20,9 +20,24 @@ use crate::stability::{
     Method, PHI_MARGIN_RAD, StabilityBound, max_stable_step, spectral_radius, stability_bound,
 };
 
+/// The tolerances [`Solver::Auto`] (the default) and the adaptive solvers take when none are given:
+/// on the paper's scenario they keep `phi` within 1e-6 rad of RK4 at 1e-6 s.
+pub const DEFAULT_RTOL: f64 = 1e-6;
+/// See [`DEFAULT_RTOL`] (in each state component's unit).
+pub const DEFAULT_ATOL: f64 = 1e-9;
+
 /// How to integrate.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Solver {
+    /// The fastest solver that controls its error to `rtol` and `atol` for this scenario
+    /// ([`Scenario::chosen_solver`]): Rodas5P where it runs (the continuous sliding-mode law on the
+    /// reduced plant), Dormand-Prince elsewhere.
+    Auto {
+        /// Relative tolerance.
+        rtol: f64,
+        /// Absolute tolerance (in each state component's unit).
+        atol: f64,
+    },
     /// Classic RK4 with a fixed step. `None`: the engine picks a step safely under the stability
     /// bound that divides the telemetry period evenly.
     Rk4 {
@@ -74,8 +89,12 @@ impl SolverKind {
 }
 
 impl Default for Solver {
+    /// [`Solver::Auto`] at [`DEFAULT_RTOL`] and [`DEFAULT_ATOL`].
     fn default() -> Self {
-        Solver::Rk4 { dt_s: None }
+        Solver::Auto {
+            rtol: DEFAULT_RTOL,
+            atol: DEFAULT_ATOL,
+        }
     }
 }
 
@@ -263,16 +282,41 @@ impl Scenario {
     }
 
     /// Refuse what [`simulate`] would refuse, without running: an RK4 step above its stability
-    /// bound, or more steps than `max_steps`.
+    /// bound, more RK4 steps or controller periods than `max_steps`, or a scenario Rodas5P does
+    /// not run. (The adaptive solvers' step counts are not known before the run: a run that needs
+    /// more than `max_steps` ends as [`Status::StepLimit`].)
     pub fn check(&self) -> Result<(), EngineError> {
         if self.motor.is_some() && self.sampling.is_none() && matches!(self.law, Law::Pid(_)) {
             return Err(pid_on_motor_error());
         }
-        match (&self.solver, &self.sampling) {
+        match (self.chosen_solver(), &self.sampling) {
             (Solver::Rk4 { .. }, _) => self.rk4_step().map(|_| ()),
-            (Solver::Dopri5 { .. }, Some(sampling)) => self.sampled_intervals(sampling).map(|_| ()),
-            (Solver::Dopri5 { .. }, None) => Ok(()),
             (Solver::Rodas5p { .. }, _) => self.rodas5p_supported(),
+            // Dormand-Prince.
+            (_, Some(sampling)) => self.sampled_intervals(sampling).map(|_| ()),
+            (_, None) => Ok(()),
+        }
+    }
+
+    /// The solver that runs: the scenario's own, or for [`Solver::Auto`] the fastest one that
+    /// controls its error to the tolerances here. That is Rodas5P wherever it runs: on the
+    /// continuous sliding-mode loop its step follows the tolerances, where the explicit methods'
+    /// steps are pinned under the fast mode's stability bound (the paper's run takes 320 steps
+    /// against RK4's 882 000). Everywhere else (a sampled controller, the electromechanical
+    /// plant, the PID) it is Dormand-Prince, the other solver with error control.
+    pub fn chosen_solver(&self) -> Solver {
+        match self.solver {
+            Solver::Auto { rtol, atol } if self.rodas5p_supported().is_ok() => Solver::Rodas5p {
+                rtol,
+                atol,
+                max_dt_s: None,
+            },
+            Solver::Auto { rtol, atol } => Solver::Dopri5 {
+                rtol,
+                atol,
+                max_dt_s: None,
+            },
+            solver => solver,
         }
     }
 
@@ -531,7 +575,8 @@ impl Sample {
     }
 }
 
-/// Where a run stands, reported every [`CHECK_EVERY_STEPS`] steps.
+/// Where a run stands, reported every [`CHECK_EVERY_STEPS`] steps and at every
+/// [`CHECK_EVERY_FRACTION`] of the simulated time.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Progress {
     /// Simulated time reached (s).
@@ -543,15 +588,21 @@ pub struct Progress {
 }
 
 /// How often (in integrator steps) the run reports progress and asks whether to stop: about 1 ms of
-/// wall time at the paper's step.
+/// wall time at RK4's step on the paper's loop.
 pub const CHECK_EVERY_STEPS: u64 = 1024;
+
+/// The run also reports progress and asks whether to stop at the first step end past each such
+/// fraction of the duration: Rodas5P takes the paper's 6 s in 320 steps, so a step count alone
+/// would say nothing until the end.
+pub const CHECK_EVERY_FRACTION: f64 = 0.01;
 
 /// The caller's side of a run: telemetry, progress, cancellation. Every method has a do-nothing
 /// default, and `()` observes nothing.
 pub trait Observer {
     /// A telemetry sample, at the scenario's fixed rate.
     fn sample(&mut self, _sample: &Sample) {}
-    /// Progress, every [`CHECK_EVERY_STEPS`] steps.
+    /// Progress, every [`CHECK_EVERY_STEPS`] steps and every [`CHECK_EVERY_FRACTION`] of the
+    /// duration.
     fn progress(&mut self, _progress: &Progress) {}
     /// Whether the run should stop now (checked with progress).
     fn cancelled(&mut self) -> bool {
@@ -675,7 +726,8 @@ pub struct SampledReport {
 /// step count over the limit); everything that happens during a run, divergence included, is in the
 /// returned [`Outcome`].
 pub fn simulate(scenario: &Scenario, obs: &mut dyn Observer) -> Result<Outcome, EngineError> {
-    if let Solver::Rodas5p { .. } = scenario.solver {
+    let solver = scenario.chosen_solver();
+    if let Solver::Rodas5p { .. } = solver {
         scenario.rodas5p_supported()?;
     }
     let plant = Plant::new(Geometry::new(scenario.plant));
@@ -683,7 +735,12 @@ pub fn simulate(scenario: &Scenario, obs: &mut dyn Observer) -> Result<Outcome, 
     // bytes of `scenario.switching` it was made from (see `SwitchingLaw`).
     let law = std::hint::black_box(scenario.switching.law());
     if let Some(motor) = scenario.motor {
-        return simulate_electromechanical(scenario, Electromechanical::new(plant, motor), obs);
+        return simulate_electromechanical(
+            scenario,
+            solver,
+            Electromechanical::new(plant, motor),
+            obs,
+        );
     }
     if let Some(sampling) = &scenario.sampling {
         let (digital, c) = digital(scenario, law);
@@ -696,7 +753,7 @@ pub fn simulate(scenario: &Scenario, obs: &mut dyn Observer) -> Result<Outcome, 
             evals: 0,
             last: Default::default(),
         };
-        let plan = sampled_plan(scenario, sampling)?;
+        let plan = sampled_plan(scenario, solver, sampling)?;
         return Ok(run_sampled(
             scenario, sampling, &mut sys, digital, obs, plan,
         ));
@@ -716,7 +773,7 @@ pub fn simulate(scenario: &Scenario, obs: &mut dyn Observer) -> Result<Outcome, 
                 rtol,
                 atol,
                 max_dt_s,
-            } = scenario.solver
+            } = solver
             {
                 return Ok(run_rodas5p(
                     scenario,
@@ -727,7 +784,7 @@ pub fn simulate(scenario: &Scenario, obs: &mut dyn Observer) -> Result<Outcome, 
                     scenario.stability_bound(Method::Rk4),
                 ));
             }
-            run_continuous(scenario, &mut sys, obs, || {
+            run_continuous(scenario, solver, &mut sys, obs, || {
                 scenario.stability_bound(Method::Dopri5)
             })
         }
@@ -740,22 +797,23 @@ pub fn simulate(scenario: &Scenario, obs: &mut dyn Observer) -> Result<Outcome, 
                 evals: 0,
                 last: Default::default(),
             };
-            run_continuous(scenario, &mut sys, obs, || {
+            run_continuous(scenario, solver, &mut sys, obs, || {
                 scenario.closed_loop_bound(Method::Dopri5, gains).0
             })
         }
     }
 }
 
-/// A continuous run of `sys` with the scenario's solver; `dopri5_bound` gives the explicit-step
-/// bound the adaptive solver starts from.
+/// A continuous run of `sys` with `solver` (the scenario's chosen one); `dopri5_bound` gives the
+/// explicit-step bound the adaptive solver starts from.
 fn run_continuous<const N: usize, L: Loop<N>>(
     scenario: &Scenario,
+    solver: Solver,
     sys: &mut L,
     obs: &mut dyn Observer,
     dopri5_bound: impl FnOnce() -> StabilityBound,
 ) -> Result<Outcome, EngineError> {
-    match scenario.solver {
+    match solver {
         Solver::Rk4 { .. } => {
             let (dt, bound) = scenario.rk4_step()?;
             Ok(run_rk4(scenario, sys, obs, dt, bound))
@@ -776,6 +834,7 @@ fn run_continuous<const N: usize, L: Loop<N>>(
             ))
         }
         Solver::Rodas5p { .. } => Err(rodas5p_refusal(scenario)),
+        Solver::Auto { .. } => unreachable!("simulate runs the chosen solver, never auto"),
     }
 }
 
@@ -810,9 +869,14 @@ fn digital(scenario: &Scenario, law: SwitchingLaw) -> (Digital, f64) {
     }
 }
 
-/// How a sampled run integrates its plant between samples.
-fn sampled_plan(scenario: &Scenario, sampling: &Sampling) -> Result<Between, EngineError> {
-    Ok(match scenario.solver {
+/// How a sampled run integrates its plant between samples, with `solver` (the scenario's chosen
+/// one).
+fn sampled_plan(
+    scenario: &Scenario,
+    solver: Solver,
+    sampling: &Sampling,
+) -> Result<Between, EngineError> {
+    Ok(match solver {
         Solver::Rk4 { .. } => {
             let (dt, bound) = scenario.sampled_step(sampling)?;
             Between::Rk4 { dt, bound }
@@ -833,12 +897,14 @@ fn sampled_plan(scenario: &Scenario, sampling: &Sampling) -> Result<Between, Eng
             }
         }
         Solver::Rodas5p { .. } => return Err(rodas5p_refusal(scenario)),
+        Solver::Auto { .. } => unreachable!("simulate runs the chosen solver, never auto"),
     })
 }
 
 /// A run on the electromechanical plant: the sliding-mode law continuous, or either law sampled.
 fn simulate_electromechanical(
     scenario: &Scenario,
+    solver: Solver,
     plant: Electromechanical,
     obs: &mut dyn Observer,
 ) -> Result<Outcome, EngineError> {
@@ -857,7 +923,7 @@ fn simulate_electromechanical(
             evals: 0,
             last: Default::default(),
         };
-        let plan = sampled_plan(scenario, sampling)?;
+        let plan = sampled_plan(scenario, solver, sampling)?;
         return Ok(run_sampled(
             scenario, sampling, &mut sys, digital, obs, plan,
         ));
@@ -875,7 +941,7 @@ fn simulate_electromechanical(
         evals: 0,
         last: Default::default(),
     };
-    run_continuous(scenario, &mut sys, obs, || {
+    run_continuous(scenario, solver, &mut sys, obs, || {
         let mut bound = scenario.stability_bound(Method::Dopri5);
         if let Some((dt_max, _)) = scenario.electrical_mode(Method::Dopri5) {
             bound.dt_max_s = bound.dt_max_s.min(dt_max);

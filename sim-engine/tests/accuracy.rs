@@ -3,6 +3,8 @@
 //! RK4 at 1e-6 s; the largest difference in `phi` over every telemetry sample must stay within
 //! 1e-6 rad, and every metric is compared. Where the two disagree on whether the run diverges,
 //! RK4 at 2.5e-7 s is the reference, and a run that diverges must do so under both within 1 ms.
+//! The default solver is also checked where it runs Dormand-Prince (a sampled controller, the
+//! PID, the electromechanical plant).
 //!
 //! `cargo test --release -p sim-engine --test accuracy -- --nocapture` prints the README's tables.
 
@@ -248,4 +250,70 @@ fn check_grid(reference_name: &str) {
         println!("| `{name}` | {rel:.1e} | {at} | {abs:.1e} |");
     }
     assert!(failures.is_empty(), "{}", failures.join("\n"));
+}
+
+/// The default solver on the scenarios Rodas5P does not run (Dormand-Prince at the default
+/// tolerances there): `phi` within 1e-6 rad of RK4 at 1e-6 s at every telemetry sample.
+#[test]
+fn the_default_solver_matches_rk4_where_it_runs_dopri5() {
+    let sampled = Some(sim_engine::sampling::Sampling {
+        period_s: 1e-3,
+        sensor_noise: Default::default(),
+        seed: 0,
+    });
+    let base = Scenario {
+        duration_s: DURATION_S,
+        gains: Gains::digital(),
+        ..Scenario::default()
+    };
+    let motor = Some(sim_engine::plant::MotorParams::default());
+    let cases = [
+        (
+            "sampled at 1 kHz",
+            Scenario {
+                sampling: sampled,
+                ..base.clone()
+            },
+        ),
+        (
+            "PID, continuous",
+            Scenario {
+                law: sim_engine::Law::Pid(sim_engine::PidGains::default()),
+                gains: Gains::default(),
+                ..base.clone()
+            },
+        ),
+        (
+            "electromechanical, continuous",
+            Scenario {
+                motor,
+                ..base.clone()
+            },
+        ),
+        (
+            "electromechanical, sampled at 1 kHz",
+            Scenario {
+                motor,
+                sampling: sampled,
+                ..base.clone()
+            },
+        ),
+    ];
+    for (name, sc) in cases {
+        let (o, os) = run(&sc, Solver::default());
+        let (r, rs) = run(&sc, Solver::Rk4 { dt_s: Some(1e-6) });
+        assert_eq!(o.stats.method, sim_engine::SolverKind::Dopri5, "{name}");
+        assert_eq!(o.status, Status::Succeeded, "{name}");
+        assert_eq!(r.status, Status::Succeeded, "{name}");
+        let d = os
+            .iter()
+            .zip(&rs)
+            .map(|(a, b)| (a.phi - b.phi).abs())
+            .fold(0.0, f64::max);
+        println!(
+            "{name}: max |phi - phi_rk4| = {d:.2e} rad; {} steps ({} rejected) against {}",
+            o.stats.steps, o.stats.rejected_steps, r.stats.steps
+        );
+        assert!(d < 1e-6, "{name}: max |phi - phi_rk4| = {d:e} rad");
+    }
 }

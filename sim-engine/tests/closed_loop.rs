@@ -121,7 +121,10 @@ fn lyapunov(ctrl: &Controller, reference: &Reference, smp: &sim_engine::Sample) 
 #[test]
 fn lyapunov_function_never_increases_with_sat_switching() {
     for lambda in [1.0, 1e-4] {
+        // RK4: at lambda 1 most of V is the internal mode's ringing in `u_1 - dDelta` (V starts
+        // near 6e11), which RK4 resolves and Rodas5P, the default here, damps (README, Numerics).
         let mut sc = Scenario {
+            solver: Solver::Rk4 { dt_s: None },
             switching: Switching::Sat { eps: 0.05 },
             duration_s: 3.0,
             telemetry_hz: 2000.0,
@@ -183,7 +186,10 @@ fn stability_bound_refuses_1e5_and_accepts_5e6() {
 
 #[test]
 fn paper_scenario_tracks_under_a_milliradian_after_two_seconds() {
-    let mut sc = Scenario::default();
+    let mut sc = Scenario {
+        solver: Solver::Rk4 { dt_s: None },
+        ..Scenario::default()
+    };
     sc.metrics.transient_s = 2.0;
     let out = simulate(&sc, &mut ()).expect("runs");
     assert_eq!(out.status, Status::Succeeded);
@@ -342,8 +348,33 @@ impl Observer for CancelAfter {
     }
 }
 
+/// RK4's steps are short: it asks every `CHECK_EVERY_STEPS` steps, long before a hundredth of the
+/// duration (8 820 steps on the paper's run).
 #[test]
 fn cancellation_stops_within_a_few_thousand_steps() {
+    let mut obs = CancelAfter {
+        calls: 0,
+        last: None,
+    };
+    let sc = Scenario {
+        solver: Solver::Rk4 { dt_s: None },
+        ..Scenario::default()
+    };
+    let out = simulate(&sc, &mut obs).expect("runs");
+    let at = match out.status {
+        Status::Cancelled { at_s } => at_s,
+        s => panic!("expected cancellation, got {s:?}"),
+    };
+    assert_eq!(out.stats.steps, 3 * sim_engine::CHECK_EVERY_STEPS);
+    let p = obs.last.expect("progress reported");
+    assert_eq!(p.t_s, at);
+    assert!((p.fraction - at / 6.0).abs() < 1e-15);
+}
+
+/// The default solver takes the paper's 6 s in a few hundred steps: it asks at the first step end
+/// past each hundredth of the duration, so the third question comes at 3 % of the run.
+#[test]
+fn cancellation_stops_within_a_few_hundredths_of_the_duration() {
     let mut obs = CancelAfter {
         calls: 0,
         last: None,
@@ -353,10 +384,16 @@ fn cancellation_stops_within_a_few_thousand_steps() {
         Status::Cancelled { at_s } => at_s,
         s => panic!("expected cancellation, got {s:?}"),
     };
-    assert_eq!(out.stats.steps, 3 * sim_engine::CHECK_EVERY_STEPS);
+    assert_eq!(out.stats.method, sim_engine::SolverKind::Rodas5p);
+    let part = sim_engine::CHECK_EVERY_FRACTION * 6.0;
+    // The step that crosses 3 % ends within one step (at most 32 ms here) past it.
+    assert!(
+        at >= 3.0 * part && at < 3.0 * part + 0.04,
+        "cancelled at {at} s"
+    );
+    assert!(out.stats.steps < sim_engine::CHECK_EVERY_STEPS);
     let p = obs.last.expect("progress reported");
     assert_eq!(p.t_s, at);
-    assert!((p.fraction - at / 6.0).abs() < 1e-15);
 }
 
 #[test]

@@ -201,3 +201,67 @@ fn a_growing_fast_mode_is_followed_not_damped() {
         "RK4's automatic step hides it"
     );
 }
+
+/// The default solver, `auto`, runs Rodas5P at the default tolerances wherever Rodas5P runs (the
+/// same outcome to the bit as naming it), and Dormand-Prince at the same tolerances where it
+/// does not.
+#[test]
+fn auto_runs_rodas5p_where_it_can_and_dopri5_elsewhere() {
+    assert_eq!(
+        Solver::default(),
+        Solver::Auto {
+            rtol: 1e-6,
+            atol: 1e-9
+        }
+    );
+    let short = Scenario {
+        duration_s: 0.5,
+        ..Scenario::default()
+    };
+    let (auto, auto_samples) = record(&short);
+    let named = Scenario {
+        solver: rodas(),
+        ..short.clone()
+    };
+    assert_eq!(short.chosen_solver(), rodas());
+    let (rodas5p, rodas5p_samples) = record(&named);
+    assert_eq!(auto.stats.method, SolverKind::Rodas5p);
+    assert_eq!(auto, rodas5p);
+    assert_eq!(auto_samples, rodas5p_samples);
+
+    let dopri5 = Solver::Dopri5 {
+        rtol: 1e-6,
+        atol: 1e-9,
+        max_dt_s: None,
+    };
+    let pid = Scenario {
+        law: Law::Pid(PidGains::default()),
+        ..short.clone()
+    };
+    let motor = Scenario {
+        motor: Some(sim_engine::plant::MotorParams::default()),
+        gains: sim_engine::Gains::digital(),
+        ..short.clone()
+    };
+    let sampled = Scenario {
+        sampling: Some(sim_engine::sampling::Sampling {
+            period_s: 1e-3,
+            sensor_noise: Default::default(),
+            seed: 1,
+        }),
+        gains: sim_engine::Gains::digital(),
+        ..short.clone()
+    };
+    for sc in [pid, motor, sampled] {
+        assert_eq!(sc.chosen_solver(), dopri5);
+        sc.check().expect("auto accepts it");
+        let (o, _) = record(&sc);
+        assert_eq!(o.stats.method, SolverKind::Dopri5);
+        assert_eq!(o.status, Status::Succeeded);
+        let (named, _) = record(&Scenario {
+            solver: dopri5,
+            ..sc.clone()
+        });
+        assert_eq!(o, named);
+    }
+}

@@ -165,7 +165,7 @@ def test_a_receiver_that_stops_mid_job_does_not_fail_it(tmp_path, procs):
     procs.append(recv)
     server = Server(tmp_path / "data", "--workers", "1", "--rerun-url", recv.url)
     procs.append(server)
-    job = server.submit({"duration_s": 40.0})
+    job = server.submit({"duration_s": 40.0, "solver": {"kind": "rk4"}})
     deadline = time.time() + 30
     while time.time() < deadline:
         _, v = server.json("GET", f"/v1/jobs/{job}")
@@ -182,7 +182,7 @@ def test_a_receiver_that_stops_mid_job_does_not_fail_it(tmp_path, procs):
     # Normal time: the same job without a viewer takes about as long (generous bound for CI noise).
     alone = Server(tmp_path / "data2", "--workers", "1")
     procs.append(alone)
-    base = alone.wait(alone.submit({"duration_s": 40.0}))["wall_s"]
+    base = alone.wait(alone.submit({"duration_s": 40.0, "solver": {"kind": "rk4"}}))["wall_s"]
     assert v["wall_s"] < 2.0 * base + 3.0, f"{v['wall_s']} s vs {base} s without a viewer"
 
 

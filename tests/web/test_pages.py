@@ -105,7 +105,7 @@ def test_list_job_and_sweep_pages_render(server, browser, shots):
 
 def test_a_running_job_page_refreshes_itself(server, browser):
     with seasim.Client(server.url) as client:
-        job = client.submit({"duration_s": 600})
+        job = client.submit({"duration_s": 600, "solver": {"kind": "rk4"}})
         browser.get(f"{server.url}/jobs/{job.id}")
         assert browser.find_elements(By.CSS_SELECTOR, 'meta[http-equiv="refresh"]')
         first = browser.find_element(By.TAG_NAME, "html")

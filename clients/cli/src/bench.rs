@@ -26,6 +26,8 @@ struct BenchReport {
 /// A solver `seasim bench --solver` runs the scenario with, at its defaults.
 #[derive(Debug, Clone, Copy, clap::ValueEnum)]
 pub enum SolverChoice {
+    /// The default: the fastest solver with error control for the scenario, default tolerances.
+    Auto,
     /// Fixed-step RK4 at the engine's automatic step.
     Rk4,
     /// Adaptive Dormand-Prince 5(4), default tolerances.
@@ -43,6 +45,7 @@ pub fn bench(
     let (mut spec, _) = crate::run::load(path)?;
     if let Some(choice) = solver {
         let kind = match choice {
+            SolverChoice::Auto => "auto",
             SolverChoice::Rk4 => "rk4",
             SolverChoice::Dopri5 => "dopri5",
             SolverChoice::Rodas5p => "rodas5p",

@@ -95,11 +95,17 @@ fn run_without_file_is_the_empty_scenario() {
     let steps = m["steps"].as_u64().unwrap();
     assert!(steps > 0);
     assert!(m["rhs_evals"].as_u64().unwrap() >= 4 * steps);
-    assert_eq!(v["solver"]["kind"], "rk4");
-    let dt = v["solver"]["dt_s"].as_f64().unwrap();
+    // The default solver, `auto`, runs Rodas5P here: a few hundred steps, each with a Jacobian
+    // (and one at the start), far longer than the explicit stability bound.
+    assert_eq!(v["solver"]["kind"], "rodas5p");
+    assert!(steps < 1000, "{steps} steps");
+    assert_eq!(v["solver"]["jacobians"].as_u64().unwrap(), steps + 1);
+    let max_dt = v["solver"]["max_dt_s"].as_f64().unwrap();
     let bound = v["solver"]["stability_bound_s"].as_f64().unwrap();
-    assert!(dt > 0.0 && dt < bound, "dt {dt} under the bound {bound}");
-    assert_eq!(steps, (6.0 / dt).round() as u64);
+    assert!(
+        max_dt > 1000.0 * bound,
+        "largest step {max_dt}, bound {bound}"
+    );
     assert!(v.get("reference_fit").is_none());
 }
 
@@ -330,7 +336,13 @@ fn bench_reports_the_run_steps() {
     assert_eq!(steps, run["metrics"]["steps"].as_u64().unwrap());
     assert_eq!(bench["rhs_evals"], run["metrics"]["rhs_evals"]);
     assert_eq!(bench["repeat"], 1);
-    assert_eq!(bench["solver"], "rk4");
+    assert_eq!(bench["solver"], "rodas5p");
+    // `--solver` runs another one at its defaults.
+    let rk4 = json_out(&seasim(&[
+        "bench", &file, "--repeat", "1", "--solver", "rk4",
+    ]));
+    assert_eq!(rk4["solver"], "rk4");
+    assert!(rk4["steps"].as_u64().unwrap() > 100 * steps, "{rk4}");
     let wall = bench["wall_s"].as_f64().expect("wall_s");
     assert!(wall > 0.0, "{bench}");
     let rate = bench["steps_per_s"].as_f64().expect("steps_per_s");

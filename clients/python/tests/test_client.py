@@ -58,7 +58,9 @@ def test_trace_without_pandas_is_a_dict_of_lists(server, monkeypatch):
 
 def test_stream_ends_with_final(server):
     with seasim.Client(server.url) as client:
-        job = client.submit({"duration_s": 1.0})
+        # RK4: a job that is still running when the stream opens (the default solver ends a 1 s
+        # run in milliseconds, before the first sample could be streamed).
+        job = client.submit({"duration_s": 1.0, "solver": {"kind": "rk4"}})
         msgs = list(job.stream(rate_hz=20))
         assert msgs[0]["type"] == "state"
         assert msgs[-1]["type"] == "final" and msgs[-1]["status"] == "succeeded"
@@ -73,7 +75,7 @@ def test_stream_ends_with_final(server):
 
 def test_cancel(server):
     with seasim.Client(server.url) as client:
-        job = client.submit({"duration_s": 600})
+        job = client.submit({"duration_s": 600, "solver": {"kind": "rk4"}})
         assert job.cancel()["status"] in ("cancelled", "cancelling")
         assert job.wait(timeout=60)["status"] == "cancelled"
         with pytest.raises(seasim.Refused) as e:
@@ -83,7 +85,7 @@ def test_cancel(server):
 
 def test_wait_times_out(server):
     with seasim.Client(server.url) as client:
-        job = client.submit({"duration_s": 600})
+        job = client.submit({"duration_s": 600, "solver": {"kind": "rk4"}})
         with pytest.raises(TimeoutError):
             job.wait(timeout=0.3)
         job.cancel()

@@ -9,8 +9,8 @@ use sim_engine::margin::{MarginCriterion, margin};
 use sim_engine::plant::MotorParams;
 use sim_engine::sampling::{Sampling, SensorNoise};
 use sim_engine::{
-    Disturbance, Gains, Law, Outcome, PidGains, PulseShape, Recorder, Sample, Scenario, Status,
-    simulate,
+    Disturbance, Gains, Law, Outcome, PidGains, PulseShape, Recorder, Sample, Scenario, Solver,
+    Status, simulate,
 };
 
 /// A run tracks when it ends succeeded with its error after the transient within this (rad).
@@ -145,8 +145,10 @@ pub struct Row {
     pub heel_samples: Vec<Sample>,
 }
 
+/// One of the section's scenarios, by RK4 at its automatic step like the rest of the report.
 fn scenario(c: &Config, motor: Option<MotorParams>, period_s: Option<f64>) -> Scenario {
     Scenario {
+        solver: Solver::Rk4 { dt_s: None },
         law: c.law,
         gains: c.gains,
         motor,

@@ -1,7 +1,7 @@
 //! The runs behind Figs 2 and 3: which gain sets, how each is simulated and what is kept of it.
 
 use serde::Serialize;
-use sim_engine::{Gains, Metrics, Recorder, Sample, Scenario, Status, simulate};
+use sim_engine::{Gains, Metrics, Recorder, Sample, Scenario, Solver, Status, simulate};
 
 /// Start of the window the Fig. 2 claims look at (s): the engine's default, since MODEL.md expects
 /// the transient to be over within a second.
@@ -187,10 +187,13 @@ impl RunRecord {
     }
 }
 
-/// The Fig. 2 scenario with `gains`, metrics windowed from `window_s`.
+/// The Fig. 2 scenario with `gains`, metrics windowed from `window_s`, by RK4 at its automatic
+/// step: the figures show `U_eq` and `Delta` with the internal mode's ringing, which RK4 resolves
+/// and the default solver (Rodas5P here) damps.
 pub fn scenario(gains: Gains, window_s: f64) -> Scenario {
     let mut sc = Scenario {
         gains,
+        solver: Solver::Rk4 { dt_s: None },
         ..Scenario::default()
     };
     sc.metrics.transient_s = window_s;
