@@ -2,7 +2,9 @@
 //!
 //! `cargo bench -p seasim-server --bench load`
 //!
-//! Every job is the paper's scenario by RK4 at its automatic step, `SEASIM_LOAD_DURATION_S` long.
+//! Every job is the paper's scenario, `SEASIM_LOAD_DURATION_S` long, by the solver
+//! `SEASIM_LOAD_SOLVER` names (default `rk4`, at its automatic step: the workload the README's
+//! figures were first measured on; `auto` is the service's default).
 //!
 //! 1. Engine alone (before): the same N compiled scenarios run with `sim_engine::simulate(.., &mut ())`
 //!    on as many threads as the server has workers, each thread taking the next job.
@@ -721,9 +723,8 @@ fn run() -> BenchResult<bool> {
     if jobs == 0 {
         return Err("SEASIM_LOAD_JOBS must be at least 1".into());
     }
-    // RK4 jobs: a known, fixed cost per job, so the service compares with the engine alone on
-    // the workload its figures were first measured on.
-    let body = json!({ "duration_s": duration_s, "solver": {"kind": "rk4"} }).to_string();
+    let solver: String = env_or("SEASIM_LOAD_SOLVER", "rk4".to_string())?;
+    let body = json!({ "duration_s": duration_s, "solver": {"kind": solver} }).to_string();
 
     let dir = tempfile::tempdir().map_err(|e| format!("temp dir: {e}"))?;
     let mut cfg = Config::local(dir.path().to_path_buf());
@@ -815,6 +816,7 @@ fn run() -> BenchResult<bool> {
         "clients": clients,
         "workers": workers,
         "duration_s": duration_s,
+        "solver": solver,
         "rerun_feature": cfg!(feature = "rerun"),
         "engine_order": "before and after the server phase; mean used",
         "submit_latency_ms": {

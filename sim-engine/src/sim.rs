@@ -336,7 +336,10 @@ impl Scenario {
             None => Ok(()),
             Some(what) => Err(EngineError::field(
                 "solver.kind",
-                format!("rodas5p does not run {what} yet; use rk4 or dopri5 for this scenario"),
+                format!(
+                    "rodas5p does not run {what} yet; use auto (which runs dopri5 here), rk4 or \
+                     dopri5 for this scenario"
+                ),
             )),
         }
     }
