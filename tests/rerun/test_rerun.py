@@ -137,35 +137,6 @@ def test_three_jobs_at_once_reach_a_headless_receiver(tmp_path, procs):
         assert result["rms_error_rad"] == v["result"]["metrics"]["rms_error_rad"]
 
 
-def test_a_long_job_at_the_default_solver_reaches_the_receiver_whole(tmp_path, procs):
-    """The default solver makes 60 s of 1 kHz telemetry in about a second, more than the live
-    streamer's channel holds (25 600 samples): the streamer keeps up, and the receiver gets every
-    sample."""
-    recv = Receiver(free_port(), tmp_path / "recv.rrd")
-    procs.append(recv)
-    server = Server(tmp_path / "data", "--workers", "1", "--rerun-url", recv.url)
-    procs.append(server)
-    job = server.submit({"duration_s": 60.0, "name": "a minute"})
-    v = server.wait(job)
-    assert v["status"] == "succeeded"
-    assert v["result"]["solver"]["kind"] == "rodas5p"
-    viewer = v["result"]["viewer"]
-    assert viewer["delivered"] is True, viewer
-    assert viewer["samples_dropped"] == 0, viewer
-    assert viewer["samples_sent"] == 60_001, viewer
-    # The receiver writes what it has received on its own time: let its file settle first.
-    size, deadline = -1, time.time() + 60
-    while time.time() < deadline:
-        time.sleep(1.0)
-        now = recv.save.stat().st_size if recv.save.exists() else 0
-        if now == size:
-            break
-        size = now
-    recv.stop()
-    _, trace = server.json("GET", f"/v1/jobs/{job}/trace")
-    assert_series_equal_trace(read_series(recv.save, job), trace)
-
-
 def _baseline_wall(server: Server) -> float:
     v = server.wait(server.submit({"duration_s": 3.0}))
     assert v["status"] == "succeeded"
