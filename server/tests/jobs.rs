@@ -245,14 +245,7 @@ async fn cancel_running_and_queued_jobs() {
     let long = r#"{"duration_s": 600, "solver": {"kind": "rk4"}}"#;
     let running = app.submit(long).await;
     let queued = app.submit(long).await;
-    // Wait until the first is running.
-    for _ in 0..500 {
-        let (_, v) = app.get_json(&format!("/v1/jobs/{running}")).await;
-        if v["status"] == "running" {
-            break;
-        }
-        tokio::time::sleep(Duration::from_millis(5)).await;
-    }
+    app.wait_running(&running).await;
     // No trace is served before a job ends.
     for id in [&running, &queued] {
         let (code, v) = app.get_json(&format!("/v1/jobs/{id}/trace")).await;
@@ -362,13 +355,7 @@ async fn queue_full_gets_429_with_retry_after_and_stores_nothing() {
     let long = r#"{"duration_s": 600, "solver": {"kind": "rk4"}}"#;
     let first = app.submit(long).await;
     // Let the worker claim the first, then fill the queue.
-    for _ in 0..500 {
-        let (_, v) = app.get_json(&format!("/v1/jobs/{first}")).await;
-        if v["status"] == "running" {
-            break;
-        }
-        tokio::time::sleep(Duration::from_millis(5)).await;
-    }
+    app.wait_running(&first).await;
     app.submit(long).await;
     app.submit(long).await;
     let r = app.post("/v1/jobs", long).await;
@@ -538,7 +525,11 @@ async fn graceful_shutdown_requeues_running_jobs_and_a_restart_finishes_them() {
         .await
         .expect("json");
     let id = v["id"].as_str().expect("id").to_string();
-    tokio::time::sleep(Duration::from_millis(300)).await;
+    // About a second of simulation: still running when the shutdown comes right after.
+    common::until(&http, &format!("{}/v1/jobs/{id}", server.url()), 60, |v| {
+        v["status"] == "running"
+    })
+    .await;
     server.shutdown().await;
     let server = seasim_server::start(cfg, engine_runner())
         .await

@@ -4,7 +4,7 @@
 
 mod common;
 
-use common::pg::{Proc, TestDb};
+use common::pg::{Proc, TestDb, sqlite_reader};
 use common::{spawn_app, until};
 use serde_json::{Value, json};
 use std::time::Duration;
@@ -246,12 +246,14 @@ async fn bad_requests_are_refused_naming_the_field() {
 #[tokio::test]
 async fn a_search_can_be_cancelled_then_purged_with_its_jobs() {
     let app = spawn_app().await;
-    // The first run is long (the paper's continuous law, 60 s): the cancel finds it running.
+    // The first run is long (the paper's continuous law, 60 s at RK4's step, some seconds of
+    // simulation): the cancel finds it running.
     let mut req = request();
     let sc = req["scenario"].as_object_mut().expect("scenario");
     sc.remove("sampling");
     sc.remove("gains");
     sc.insert("duration_s".into(), json!(60.0));
+    sc.insert("solver".into(), json!({"kind": "rk4"}));
     let id = submit(&app.http, &app.url, &req).await;
     let (code, v) = app.delete(&format!("/v1/margins/{id}")).await;
     assert_eq!(code, 200, "{v}");
@@ -293,12 +295,23 @@ async fn a_search_survives_a_server_killed_in_the_middle_of_it() {
         v["runs"].as_array().is_some_and(|r| r.len() >= 3)
     })
     .await;
+    assert_eq!(before["status"], "running", "{before}");
+    // Killed while the search runs one of its jobs, as the database says.
+    let db = sqlite_reader(&dir.path().join("seasim.db")).await;
+    let mid_run = || async {
+        sqlx::query_scalar::<_, i64>(
+            "SELECT count(*) FROM margins m JOIN margin_runs r ON r.margin_id = m.id \
+             JOIN jobs j ON j.id = r.job_id WHERE m.status = 'running' AND j.status = 'running'",
+        )
+        .fetch_one(&db)
+        .await
+        .ok()
+        .filter(|&n| n == 1)
+    };
+    first.stop_when(mid_run).await;
+    db.close().await;
     first.signal("KILL");
     first.wait();
-    assert_eq!(
-        before["status"], "running",
-        "killed in the middle: {before}"
-    );
 
     let second = Proc::start(&args);
     let url = format!("{}/v1/margins/{id}", second.url);
@@ -329,11 +342,24 @@ async fn a_search_survives_a_killed_worker_process_on_postgresql() {
         v["runs"].as_array().is_some_and(|r| r.len() >= 2)
     })
     .await;
+    assert_eq!(before["status"], "running", "{before}");
+    // Killed while it runs one of the search's jobs, as the database says.
+    let pool = db.pool().await;
+    let prefix = doomed.worker_prefix();
+    let mid_run = || async {
+        sqlx::query_scalar::<_, i64>(
+            "SELECT count(*) FROM margins m JOIN margin_runs r ON r.margin_id = m.id \
+             JOIN jobs j ON j.id = r.job_id WHERE m.status = 'running' AND j.status = 'running' \
+             AND j.lease_worker LIKE $1 || '%'",
+        )
+        .bind(&prefix)
+        .fetch_one(&pool)
+        .await
+        .ok()
+        .filter(|&n| n == 1)
+    };
+    doomed.stop_when(mid_run).await;
     doomed.signal("KILL");
-    assert_eq!(
-        before["status"], "running",
-        "killed in the middle: {before}"
-    );
     let _spare = worker("2");
     let view = until(&http, &url, 300, ended).await;
     assert_matches_local(&view, LONG_S);

@@ -60,23 +60,35 @@ async fn post(http: &reqwest::Client, url: &str, body: &Value) -> (u16, Value) {
     (r.status().as_u16(), r.json().await.expect("json"))
 }
 
-/// The id and attempt of a job running on `w`, once there is one.
+/// The id and attempt of a job running on `w`, if the store says there is one.
+async fn held_by(pool: &sqlx::PgPool, w: &Proc) -> Option<(uuid::Uuid, i64)> {
+    sqlx::query(
+        "SELECT id, attempts FROM jobs WHERE status = 'running' AND lease_worker LIKE $1 || '%' LIMIT 1",
+    )
+    .bind(w.worker_prefix())
+    .fetch_optional(pool)
+    .await
+    .expect("query")
+    .map(|r| (r.get("id"), r.get("attempts")))
+}
+
+/// Wait until `w` runs a job.
 async fn running_on(pool: &sqlx::PgPool, w: &Proc) -> (uuid::Uuid, i64) {
     let t = Instant::now();
     loop {
-        let row = sqlx::query(
-            "SELECT id, attempts FROM jobs WHERE status = 'running' AND lease_worker LIKE $1 || '%' LIMIT 1",
-        )
-        .bind(w.worker_prefix())
-        .fetch_optional(pool)
-        .await
-        .expect("query");
-        if let Some(r) = row {
-            return (r.get("id"), r.get("attempts"));
+        if let Some(job) = held_by(pool, w).await {
+            return job;
         }
         assert!(t.elapsed().as_secs() < 60, "no job ran on the worker");
         tokio::time::sleep(Duration::from_millis(5)).await;
     }
+}
+
+/// Wait until `w` runs a job, then stop it (`SIGSTOP`) in the middle of one; returns the job its
+/// lease holds and the attempt, which cannot end while `w` is stopped.
+async fn stopped_mid_job(pool: &sqlx::PgPool, w: &Proc) -> (uuid::Uuid, i64) {
+    running_on(pool, w).await;
+    w.stop_when(|| held_by(pool, w)).await
 }
 
 fn is_ended(v: &Value) -> bool {
@@ -108,7 +120,7 @@ async fn a_300_point_sweep_survives_a_killed_worker_and_an_api_restart() {
     let sweep = acc["id"].as_str().expect("id").to_string();
 
     // SIGKILL the first worker in the middle of a job.
-    let (killed_job, killed_attempt) = running_on(&pool, &workers[0]).await;
+    let (killed_job, killed_attempt) = stopped_mid_job(&pool, &workers[0]).await;
     workers[0].signal("KILL");
     let killed_prefix = workers[0].worker_prefix();
 
@@ -233,9 +245,8 @@ async fn a_paused_worker_cannot_overwrite_the_attempt_that_replaced_it() {
     .await;
     assert_eq!(code, 202);
     let id = acc["id"].as_str().expect("id").to_string();
-    let (job, attempt) = running_on(&pool, &first).await;
+    let (job, attempt) = stopped_mid_job(&pool, &first).await;
     assert_eq!((job.to_string(), attempt), (id.clone(), 1));
-    first.signal("STOP");
     let second = worker(&db);
     let url = format!("{}/v1/jobs/{id}", api_proc.url);
     let done = until(&http, &url, 120, is_ended).await;
@@ -320,6 +331,7 @@ async fn cancel_through_the_api_stops_a_job_in_a_worker_process() {
     )
     .await;
     let id = acc["id"].as_str().expect("id").to_string();
+    // Ten minutes of RK4: the job is still running when the cancel arrives.
     running_on(&pool, &w).await;
     let asked = Instant::now();
     let r = http

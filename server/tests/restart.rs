@@ -3,48 +3,21 @@
 
 mod common;
 
+use common::pg::{Proc, sqlite_reader};
 use serde_json::Value;
-use std::io::{BufRead, BufReader};
-use std::process::{Child, Command, Stdio};
 use std::time::Duration;
 
-/// Start the real binary; returns the child and its base URL (read from its first stdout line).
-fn start_server(data: &std::path::Path) -> (Child, String) {
-    let mut child = Command::new(env!("CARGO_BIN_EXE_seasim-server"))
-        .args(["--addr", "127.0.0.1:0", "--workers", "2", "--data-dir"])
-        .arg(data)
-        .env("RUST_LOG", "warn")
-        .stdout(Stdio::piped())
-        .stderr(Stdio::null())
-        .spawn()
-        .expect("server starts");
-    let stdout = child.stdout.take().expect("stdout");
-    let mut line = String::new();
-    BufReader::new(stdout)
-        .read_line(&mut line)
-        .expect("address line");
-    let url = line
-        .trim()
-        .strip_prefix("seasim-server listening on ")
-        .expect("address line format")
-        .to_string();
-    (child, url)
-}
-
-struct Killer(Child);
-impl Drop for Killer {
-    fn drop(&mut self) {
-        let _ = self.0.kill();
-        let _ = self.0.wait();
-    }
+fn start_server(data: &str) -> Proc {
+    Proc::start(&["--workers", "2", "--data-dir", data])
 }
 
 #[tokio::test]
 async fn sigkill_mid_run_then_restart_finishes_every_job() {
     let dir = tempfile::tempdir().expect("dir");
+    let data = dir.path().to_str().expect("utf-8 path");
     let http = reqwest::Client::new();
-    let (child, url) = start_server(dir.path());
-    let mut server = Killer(child);
+    let server = start_server(data);
+    let url = server.url.clone();
     let scenarios: Vec<String> = (0..6)
         .map(|i| {
             format!(
@@ -67,26 +40,23 @@ async fn sigkill_mid_run_then_restart_finishes_every_job() {
             .expect("json");
         ids.push(v["id"].as_str().expect("id").to_string());
     }
-    // Wait until two jobs are running, then kill the process without warning.
-    for _ in 0..1000 {
-        let v: Value = http
-            .get(format!("{url}/v1/jobs?status=running"))
-            .send()
+    // Stop the process while two jobs run (as its database says), then kill it without warning:
+    // both jobs provably die in the middle of their run.
+    let db = sqlite_reader(&dir.path().join("seasim.db")).await;
+    let two_running = || async {
+        sqlx::query_scalar::<_, i64>("SELECT count(*) FROM jobs WHERE status = 'running'")
+            .fetch_one(&db)
             .await
-            .expect("list")
-            .json()
-            .await
-            .expect("json");
-        if v["total"] == 2 {
-            break;
-        }
-        tokio::time::sleep(Duration::from_millis(5)).await;
-    }
-    server.0.kill().expect("SIGKILL");
-    server.0.wait().expect("reaped");
+            .ok()
+            .filter(|&n| n == 2)
+    };
+    server.stop_when(two_running).await;
+    db.close().await;
+    server.signal("KILL");
+    server.wait();
 
-    let (child, url) = start_server(dir.path());
-    let _server = Killer(child);
+    let server = start_server(data);
+    let url = server.url.clone();
     let mut reruns = 0;
     for (id, scenario) in ids.iter().zip(&scenarios) {
         let mut job = Value::Null;

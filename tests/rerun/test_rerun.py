@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import csv
 import os
+import signal
+import sqlite3
 import subprocess
 import time
 from pathlib import Path
@@ -167,13 +169,30 @@ def test_a_receiver_that_stops_mid_job_does_not_fail_it(tmp_path, procs):
     procs.append(server)
     job = server.submit({"duration_s": 40.0, "solver": {"kind": "rk4"}})
     deadline = time.time() + 30
-    while time.time() < deadline:
+    while True:
         _, v = server.json("GET", f"/v1/jobs/{job}")
         if v["status"] == "running" and v["progress"] > 0.1:
             break
+        assert v["status"] in ("queued", "running") and time.time() < deadline, v
         time.sleep(0.01)
+    # The receiver dies in the middle of the job: the server is stopped (SIGSTOP) while its
+    # database says the job runs, so the job cannot end before the receiver is gone.
+    db = sqlite3.connect(f"file:{tmp_path / 'data' / 'seasim.db'}?mode=ro", uri=True, timeout=1)
+    while True:
+        os.kill(server.proc.pid, signal.SIGSTOP)
+        time.sleep(0.05)
+        try:
+            (status,) = db.execute("SELECT status FROM jobs WHERE id = ?", (job,)).fetchone()
+        except sqlite3.OperationalError:
+            status = None
+        if status == "running":
+            break
+        assert status in (None, "queued"), status
+        os.kill(server.proc.pid, signal.SIGCONT)
+    db.close()
     recv.proc.kill()
     recv.proc.wait()
+    os.kill(server.proc.pid, signal.SIGCONT)
     v = server.wait(job)
     assert v["status"] == "succeeded"
     viewer = v["result"]["viewer"]

@@ -220,7 +220,10 @@ async fn a_job_that_diverges_or_is_cancelled_exits_4() {
     assert!(text(&out.stdout).contains("diverged"));
 
     // A long job, cancelled while it runs (or still queued).
-    let long = app.file("long.json", r#"{"duration_s": 600}"#);
+    let long = app.file(
+        "long.json",
+        r#"{"duration_s": 600, "solver": {"kind": "rk4"}}"#,
+    );
     let id = id_of(&app.seasim(&["submit", &long]).await);
     let out = app.seasim(&["cancel", &id, "--json"]).await;
     assert_exit(&out, 0);

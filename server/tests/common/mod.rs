@@ -90,6 +90,20 @@ impl TestApp {
         v["id"].as_str().expect("id").to_string()
     }
 
+    /// Poll a job until it runs (panics after 60 s): for tests that act on a running job, whose
+    /// scenario must then be long enough not to end in between.
+    pub async fn wait_running(&self, id: &str) {
+        for _ in 0..6000 {
+            let (_, v) = self.get_json(&format!("/v1/jobs/{id}")).await;
+            match v["status"].as_str() {
+                Some("running") => return,
+                Some("queued") => tokio::time::sleep(Duration::from_millis(10)).await,
+                _ => panic!("job {id} ended before it was seen running: {v}"),
+            }
+        }
+        panic!("job {id} did not start in 60 s");
+    }
+
     /// Poll a job until it ends; returns its view.
     pub async fn wait(&self, id: &str) -> Value {
         for _ in 0..6000 {

@@ -2,7 +2,13 @@
 //! `SEASIM_TEST_DATABASE_URL` (`.ci/run` sets it) and dropped when the test ends.
 
 use sqlx::Connection;
+use std::future::Future;
 use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+/// How long a stopped process's last statements are given to land in the store before the store is
+/// read: a commit it sent just before `SIGSTOP` is applied by the database server, not by it.
+const SETTLE: Duration = Duration::from_millis(250);
 
 /// A database made for one test; dropped with it.
 pub struct TestDb {
@@ -79,6 +85,19 @@ impl Drop for TestDb {
     }
 }
 
+/// A read-only pool on the embedded store's database file of a running (or stopped) server, for
+/// tests that check its state from outside. Reads give up after a second, so that a file a
+/// stopped process left locked answers "not now" instead of hanging.
+pub async fn sqlite_reader(db: &std::path::Path) -> sqlx::SqlitePool {
+    let opts = sqlx::sqlite::SqliteConnectOptions::new()
+        .filename(db)
+        .read_only(true)
+        .busy_timeout(Duration::from_secs(1));
+    sqlx::SqlitePool::connect_with(opts)
+        .await
+        .expect("open the database read-only")
+}
+
 /// A `seasim-server` process, killed when dropped.
 pub struct Proc {
     pub child: Child,
@@ -121,6 +140,33 @@ impl Proc {
             .expect("kill runs")
             .success();
         assert!(ok, "kill -{sig}");
+    }
+
+    /// Stop the process (`SIGSTOP`) at a moment when `held`, reading the store from outside,
+    /// finds the state the test needs, and return what `held` found; the process stays stopped.
+    ///
+    /// A stopped process writes nothing, so what the test does next (typically `SIGKILL`) hits
+    /// exactly the state `held` read: a job it holds is provably unfinished. Reading first and
+    /// signalling after would race the process, which may end the job in between. Where `held`
+    /// finds nothing, the process runs on (`SIGCONT`) for a moment and is stopped again.
+    pub async fn stop_when<T, Fut>(&self, mut held: impl FnMut() -> Fut) -> T
+    where
+        Fut: Future<Output = Option<T>>,
+    {
+        let t = Instant::now();
+        loop {
+            self.signal("STOP");
+            tokio::time::sleep(SETTLE).await;
+            if let Some(found) = held().await {
+                return found;
+            }
+            self.signal("CONT");
+            assert!(
+                t.elapsed() < Duration::from_secs(120),
+                "the process never stopped in the state the test needs"
+            );
+            tokio::time::sleep(Duration::from_millis(20)).await;
+        }
     }
 
     /// Its worker ids' prefix: `host/pid/`.
