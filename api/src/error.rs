@@ -8,14 +8,17 @@ use utoipa::ToSchema;
 #[derive(Debug, Clone, PartialEq, Eq, Error, Serialize, Deserialize, ToSchema)]
 #[error("{field}: {reason}")]
 pub struct FieldError {
-    /// JSON path of the field, e.g. `gains.c` or `disturbances[1].width_s`; empty for the document
-    /// as a whole (malformed JSON).
+    /// JSON path of the field, e.g. `gains.c` or `disturbances[1].width_s`; `$` for the document
+    /// as a whole (malformed JSON, whose reason gives the line and column).
     pub field: String,
     /// What is wrong with it.
     pub reason: String,
 }
 
 impl FieldError {
+    /// The field of an error in the document as a whole.
+    pub const ROOT: &'static str = "$";
+
     /// A field error.
     pub fn new(field: impl Into<String>, reason: impl Into<String>) -> Self {
         Self {

@@ -88,8 +88,9 @@ pub struct MarginRunReport {
     pub passed: bool,
     /// How it ended.
     pub status: String,
-    /// Its largest error after the transient (rad).
-    pub max_abs_error_after_transient_rad: f64,
+    /// Its largest error after the transient (rad); null where its window was empty (a run that
+    /// diverged before the transient ended).
+    pub max_abs_error_after_transient_rad: Option<f64>,
 }
 
 /// The answer of a search.
@@ -146,7 +147,8 @@ fn empty_object() -> Value {
 pub fn parse_margin(json: &str) -> Result<MarginRequest, FieldError> {
     let de = &mut serde_json::Deserializer::from_str(json);
     let req: MarginRequest = serde_path_to_error::deserialize(&mut *de).map_err(path_error)?;
-    de.end().map_err(|e| FieldError::new("", e.to_string()))?;
+    de.end()
+        .map_err(|e| FieldError::new(FieldError::ROOT, e.to_string()))?;
     Ok(req)
 }
 
@@ -357,8 +359,8 @@ pub struct MarginView {
     pub bracket: [Option<f64>; 2],
     /// The runs that have ended, in order.
     pub runs: Vec<MarginRunReport>,
-    /// The run not ended yet, while the search runs.
-    #[serde(default, skip_serializing_if = "Option::is_none")]
+    /// The run not ended yet, while the search runs; null when none is.
+    #[serde(default)]
     pub pending: Option<MarginPending>,
     /// Why it failed.
     #[serde(default, skip_serializing_if = "Option::is_none")]

@@ -47,49 +47,55 @@ impl RunStatus {
     }
 }
 
-/// Tracking metrics (units in the names; windowed ones cover `[metrics.transient_s, end]`).
+/// Tracking metrics (units in the names; windowed ones cover `[metrics.transient_s, end]`, where
+/// the end is where the run stopped: a run that did not succeed has the metrics of the time it
+/// ran, over the `window_s` it reached, and `end_time_s` says where it stopped). A window metric of
+/// an empty window (the run ended at or before `metrics.transient_s`) is null: nothing measured.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, ToSchema)]
 pub struct MetricsReport {
     /// Largest |e| over the whole run (rad).
     pub max_abs_error_rad: f64,
-    /// Largest |e| after the transient (rad).
-    pub max_abs_error_after_transient_rad: f64,
-    /// RMS error over the window (rad).
-    pub rms_error_rad: f64,
-    /// Integral of |e| over the window (rad s).
-    pub iae_rad_s: f64,
-    /// Integral of e^2 over the window (rad^2 s).
-    pub ise_rad2_s: f64,
-    /// Integral of t |e| over the window (rad s^2).
-    pub itae_rad_s2: f64,
+    /// Largest |e| after the transient (rad); null when the window is empty.
+    pub max_abs_error_after_transient_rad: Option<f64>,
+    /// RMS error over the window (rad); null when the window is empty.
+    pub rms_error_rad: Option<f64>,
+    /// Integral of |e| over the window (rad s); null when the window is empty.
+    pub iae_rad_s: Option<f64>,
+    /// Integral of e^2 over the window (rad^2 s); null when the window is empty.
+    pub ise_rad2_s: Option<f64>,
+    /// Integral of t |e| over the window (rad s^2); null when the window is empty.
+    pub itae_rad_s2: Option<f64>,
     /// First time after which |e| stays in the settling band (s); null if it ends outside.
     pub settling_time_s: Option<f64>,
     /// Swing of e past zero, opposite to its initial sign (rad); null if e(0) = 0.
     pub overshoot_rad: Option<f64>,
     /// `overshoot_rad / |e(0)|`.
     pub overshoot_ratio: Option<f64>,
-    /// Largest |e| / |phi_d| after the transient where |phi_d| >= `metrics.rel_floor_rad`.
+    /// Largest |e| / |phi_d| after the transient where |phi_d| >= `metrics.rel_floor_rad`; null
+    /// when no such instant is in the window.
     pub max_rel_error_after_transient: Option<f64>,
     /// Largest |Delta| (m).
     pub peak_abs_delta_m: f64,
     /// Largest |U_eq| (m/s^2).
     pub peak_abs_u_eq_m_s2: f64,
-    /// RMS U_eq over the window (m/s^2).
-    pub rms_u_eq_m_s2: f64,
-    /// Total variation of U_eq over the window (m/s^2): chattering.
-    pub total_variation_u_eq_m_s2: f64,
+    /// RMS U_eq over the window (m/s^2); null when the window is empty.
+    pub rms_u_eq_m_s2: Option<f64>,
+    /// Total variation of U_eq over the window (m/s^2): chattering; null when the window is empty.
+    pub total_variation_u_eq_m_s2: Option<f64>,
     /// Length of the window (s).
     pub window_s: f64,
     /// Largest `|V_in|` over the run (V); on the electromechanical plant only.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub peak_abs_v_in_v: Option<f64>,
-    /// RMS of `V_in` over the window (V); on the electromechanical plant only.
+    /// RMS of `V_in` over the window (V); on the electromechanical plant only, and absent when
+    /// the window is empty.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub rms_v_in_v: Option<f64>,
     /// Largest `|I|` over the run (A); on the electromechanical plant only.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub peak_abs_current_a: Option<f64>,
-    /// RMS of the current over the window (A); on the electromechanical plant only.
+    /// RMS of the current over the window (A); on the electromechanical plant only, and absent
+    /// when the window is empty.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub rms_current_a: Option<f64>,
     /// Integrator steps taken (accepted).
@@ -175,7 +181,15 @@ pub struct RunResult {
     /// The digital controller, for a sampled run.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub sampling: Option<SamplingReport>,
+    /// What the result does not say, in words: e.g. that its metrics window was empty.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub warnings: Vec<String>,
 }
+
+/// The warning of a run that reached its end with an empty metrics window.
+pub const EMPTY_WINDOW_WARNING: &str = "the metrics window is empty: duration_s does not exceed \
+    metrics.transient_s, so the metrics after the transient are null; lengthen duration_s or \
+    shorten metrics.transient_s";
 
 /// What a sampled run says about its controller period.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, ToSchema)]
@@ -221,6 +235,10 @@ impl RunResult {
         };
         let m = &out.metrics;
         let st = &out.stats;
+        let mut warnings = Vec::new();
+        if status == RunStatus::Succeeded && m.window_s == 0.0 {
+            warnings.push(EMPTY_WINDOW_WARNING.to_string());
+        }
         RunResult {
             status,
             message,
@@ -243,9 +261,9 @@ impl RunResult {
                 total_variation_u_eq_m_s2: m.total_variation_u_eq_m_s2,
                 window_s: m.window_s,
                 peak_abs_v_in_v: m.motor.map(|x| x.peak_abs_v_in_v),
-                rms_v_in_v: m.motor.map(|x| x.rms_v_in_v),
+                rms_v_in_v: m.motor.and_then(|x| x.rms_v_in_v),
                 peak_abs_current_a: m.motor.map(|x| x.peak_abs_current_a),
-                rms_current_a: m.motor.map(|x| x.rms_current_a),
+                rms_current_a: m.motor.and_then(|x| x.rms_current_a),
                 steps: st.steps,
                 rhs_evals: st.rhs_evals,
             },
@@ -273,6 +291,7 @@ impl RunResult {
                 stable_at_period: r.stable_at_period,
                 phi_range_rad: [r.range.phi_range_rad.0, r.range.phi_range_rad.1],
             }),
+            warnings,
         }
     }
 }

@@ -672,7 +672,8 @@ pub fn parse_scenario(json: &str) -> Result<ScenarioSpec, FieldError> {
     }
     let de = &mut serde_json::Deserializer::from_str(json);
     let spec: ScenarioSpec = serde_path_to_error::deserialize(&mut *de).map_err(path_error)?;
-    de.end().map_err(|e| FieldError::new("", e.to_string()))?;
+    de.end()
+        .map_err(|e| FieldError::new(FieldError::ROOT, e.to_string()))?;
     Ok(spec)
 }
 
@@ -755,6 +756,9 @@ pub(crate) fn path_error(e: serde_path_to_error::Error<serde_json::Error>) -> Fi
         && !segs.is_empty()
     {
         segs.push(key);
+    }
+    if segs.is_empty() {
+        return FieldError::new(FieldError::ROOT, reason);
     }
     FieldError::new(segs.join("."), reason)
 }

@@ -161,10 +161,14 @@ impl AxisValues {
     fn grid(&self) -> Vec<f64> {
         match self {
             AxisValues::List(v) => v.clone(),
+            // The ends are `start` and `stop` exactly, not as the spacing's arithmetic rounds.
             AxisValues::Range(r) => (0..r.num)
                 .map(|k| {
-                    if r.num == 1 {
+                    if k == 0 {
                         return r.start;
+                    }
+                    if k == r.num - 1 {
+                        return r.stop;
                     }
                     let w = k as f64 / (r.num - 1) as f64;
                     if r.log {
@@ -265,7 +269,8 @@ fn number(v: f64) -> Value {
 pub fn parse_sweep(json: &str) -> Result<SweepSpec, FieldError> {
     let de = &mut serde_json::Deserializer::from_str(json);
     let spec: SweepSpec = serde_path_to_error::deserialize(&mut *de).map_err(path_error)?;
-    de.end().map_err(|e| FieldError::new("", e.to_string()))?;
+    de.end()
+        .map_err(|e| FieldError::new(FieldError::ROOT, e.to_string()))?;
     Ok(spec)
 }
 
@@ -408,7 +413,7 @@ impl SweepSpec {
 
 /// `e` with its field under `p`.
 pub(crate) fn prefix(p: &str, e: FieldError) -> FieldError {
-    let field = if e.field.is_empty() {
+    let field = if e.field.is_empty() || e.field == FieldError::ROOT {
         p.to_string()
     } else {
         format!("{p}.{}", e.field)
@@ -470,6 +475,24 @@ mod tests {
         let compiled = last.compile().expect("compiles");
         assert_eq!(compiled.scenario.gains.lambda, 3e-7);
         assert_eq!(compiled.scenario.sampling.map(|x| x.period_s), Some(4e-3));
+    }
+
+    #[test]
+    fn ranges_end_exactly_on_stop() {
+        for (start, stop, num, log) in [
+            (1.0, 50.0, 7, true),
+            (1e-4, 3e-2, 13, true),
+            (0.1, 0.7, 9, false),
+        ] {
+            let r = AxisValues::Range(Range {
+                start,
+                stop,
+                num,
+                log,
+            });
+            let g = r.grid();
+            assert_eq!((g[0], g[g.len() - 1], g.len()), (start, stop, num));
+        }
     }
 
     #[test]

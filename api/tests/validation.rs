@@ -107,22 +107,30 @@ fn field_error_displays_as_field_colon_reason() {
 // Parse errors
 // ---------------------------------------------------------------------------------------------
 
+/// Malformed JSON is an error of the document as a whole: its field is `$` and its reason says
+/// where the JSON broke.
 #[test]
-fn malformed_json_has_an_empty_field() {
-    assert_parse_err("", "", "EOF while parsing");
-    assert_parse_err("not json", "", "expected ident");
-    assert_parse_err("   ", "", "EOF while parsing");
+fn malformed_json_names_the_document_and_where_it_broke() {
+    assert_parse_err("", "$", "EOF while parsing a value at line 1 column 0");
+    assert_parse_err("not json", "$", "expected ident at line 1 column 2");
+    assert_parse_err("   ", "$", "EOF while parsing");
+    assert_parse_err(
+        "{\"duration_s\" 1}",
+        "$",
+        "expected `:` at line 1 column 15",
+    );
+    assert_parse_err("{1: 2}", "$", "key must be a string at line 1 column 2");
     // A document that is not an object at all.
-    assert_parse_err("null", "", "invalid type: null");
-    assert_parse_err("6", "", "invalid type: integer `6`");
-    assert_parse_err("\"paper\"", "", "invalid type: string");
+    assert_parse_err("null", "$", "invalid type: null");
+    assert_parse_err("6", "$", "invalid type: integer `6`");
+    assert_parse_err("\"paper\"", "$", "invalid type: string");
 }
 
 /// A truncated document is malformed JSON as a whole: the error should not point at a made-up path.
 #[test]
-fn truncated_json_has_an_empty_field() {
-    assert_parse_err("{", "", "EOF while parsing");
-    assert_parse_err("{\"duration_s\": 6,", "", "EOF while parsing");
+fn truncated_json_names_the_document() {
+    assert_parse_err("{", "$", "EOF while parsing");
+    assert_parse_err("{\"duration_s\": 6,", "$", "EOF while parsing");
 }
 
 /// Whatever the field of a malformed document is, it is never a path with a `?` in it.
@@ -141,11 +149,11 @@ fn malformed_json_never_names_a_question_mark_path() {
 
 #[test]
 fn trailing_characters_are_refused() {
-    assert_parse_err("{} x", "", "trailing characters");
-    assert_parse_err("{}{}", "", "trailing characters");
+    assert_parse_err("{} x", "$", "trailing characters");
+    assert_parse_err("{}{}", "$", "trailing characters");
     assert_parse_err(
         "{\"duration_s\": 1} {\"duration_s\": 2}",
-        "",
+        "$",
         "trailing characters",
     );
 }
@@ -1846,7 +1854,8 @@ fn the_metric_keys_are_the_metrics_a_run_reports() {
         .collect();
     all.sort();
     let em = r#"{"duration_s": 0.05, "plant": {"kind": "electromechanical"},
-        "controller": {"kind": "pid"}, "sampling": {"period_s": 1e-3}}"#;
+        "controller": {"kind": "pid"}, "sampling": {"period_s": 1e-3},
+        "metrics": {"transient_s": 0.01}}"#;
     assert_eq!(run(em), all);
     let motor = [
         "peak_abs_v_in_v",
@@ -1855,7 +1864,10 @@ fn the_metric_keys_are_the_metrics_a_run_reports() {
         "rms_current_a",
     ];
     all.retain(|k| !motor.contains(&k.as_str()));
-    assert_eq!(run(r#"{"duration_s": 0.05}"#), all);
+    assert_eq!(
+        run(r#"{"duration_s": 0.05, "metrics": {"transient_s": 0.01}}"#),
+        all
+    );
 }
 
 #[test]

@@ -161,6 +161,13 @@ fn metric(r: &Row, key: &str) -> Option<f64> {
         .and_then(|(_, v)| *v)
 }
 
+/// A point's figure for `key` where it ranks: only a run that succeeded has one. A run that
+/// diverged, failed or was cancelled has partial metrics, listed in the table but never plotted
+/// or called the best.
+fn figure(r: &Row, key: &str) -> Option<f64> {
+    metric(r, key).filter(|_| r.status == "succeeded")
+}
+
 /// The summary: axes, progress, the best point, and the table.
 fn markdown(t: &Table, points: &[PointRun]) -> String {
     let ran = t.rows.iter().filter(|r| r.metrics.is_some()).count();
@@ -177,7 +184,7 @@ fn markdown(t: &Table, points: &[PointRun]) -> String {
     if let Some(best) = t
         .rows
         .iter()
-        .filter_map(|r| Some((metric(r, key)?, r)))
+        .filter_map(|r| Some((figure(r, key)?, r)))
         .min_by(|a, b| a.0.total_cmp(&b.0))
     {
         md.push_str(&format!(
@@ -299,7 +306,7 @@ pub fn log_sweep(
         let at: Vec<&Row> = ran
             .iter()
             .copied()
-            .filter(|r| metric(r, key).is_some())
+            .filter(|r| figure(r, key).is_some())
             .collect();
         if at.is_empty() {
             continue;
@@ -373,7 +380,7 @@ pub fn log_sweep(
             for r in &t.rows {
                 let i = a.partition_point(|x| x.total_cmp(&r.values[0]).is_lt());
                 let j = b.partition_point(|x| x.total_cmp(&r.values[1]).is_lt());
-                cells[j * a.len() + i] = metric(r, key).unwrap_or(f64::NAN);
+                cells[j * a.len() + i] = figure(r, key).unwrap_or(f64::NAN);
             }
             let data = rerun::datatypes::TensorData::new(
                 vec![b.len() as u64, a.len() as u64],

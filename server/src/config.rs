@@ -107,8 +107,8 @@ pub struct Config {
     /// opens `/v1`. Read at start, so tokens stay off the command line and the environment.
     #[arg(long, env = "SEASIM_TOKEN_FILE")]
     pub token_file: Option<PathBuf>,
-    /// Submissions (`POST /v1/jobs`, `POST /v1/sweeps`) each client address may make per minute;
-    /// past it, 429 with `Retry-After`. Unset: no limit.
+    /// Submissions (`POST /v1/jobs`, `POST /v1/sweeps`, `POST /v1/margins`) each client address
+    /// may make per minute; past it, 429 with `Retry-After`. Unset: no limit.
     #[arg(long, env = "SEASIM_SUBMIT_RATE")]
     pub submit_rate: Option<u32>,
     /// Submissions a client may make at once before `--submit-rate` paces it.

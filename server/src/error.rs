@@ -121,28 +121,34 @@ impl AppError {
     }
 }
 
-impl IntoResponse for AppError {
-    fn into_response(self) -> Response {
-        if let AppError::Internal(m) = &self {
+impl AppError {
+    /// What the client is told: the error's code, field and message (logged when internal).
+    pub fn body(&self) -> ErrorBody {
+        if let AppError::Internal(m) = self {
             tracing::error!(error = %m, "internal error");
         }
-        let field = match &self {
+        let field = match self {
             AppError::Malformed(f) | AppError::Invalid(f) => Some(f.field.clone()),
             AppError::BadQuery { field, .. } => Some(field.clone()),
-            AppError::TooLarge { .. } => Some(String::new()),
+            AppError::TooLarge { .. } => Some(seasim_api::FieldError::ROOT.to_string()),
             _ => None,
         };
-        let message = match &self {
+        let message = match self {
             AppError::Malformed(f) | AppError::Invalid(f) => f.reason.clone(),
             AppError::BadQuery { reason, .. } => reason.clone(),
             other => other.to_string(),
         };
-        let body = ErrorBody {
+        ErrorBody {
             error: self.code().to_string(),
             field,
             message,
-        };
-        let mut resp = (self.status(), Json(body)).into_response();
+        }
+    }
+}
+
+impl IntoResponse for AppError {
+    fn into_response(self) -> Response {
+        let mut resp = (self.status(), Json(self.body())).into_response();
         match &self {
             AppError::QueueFull { retry_after_s, .. }
             | AppError::RateLimited { retry_after_s, .. } => {

@@ -3,7 +3,8 @@
 //! `seasim-server` serves until SIGTERM or Ctrl-C; `seasim-server demo` starts the server, runs the
 //! paper's scenario through its HTTP API end to end, prints the metrics and stops.
 
-use clap::{Parser, Subcommand};
+use clap::parser::ValueSource;
+use clap::{CommandFactory, FromArgMatches, Parser, Subcommand};
 use seasim_client::Client;
 use seasim_server::{Config, engine_runner, start};
 use std::process::ExitCode;
@@ -25,6 +26,7 @@ struct Cli {
 #[derive(Debug, Subcommand)]
 enum Command {
     /// Start the server, submit the paper's scenario over HTTP, wait, print its result, stop.
+    /// It talks only to itself: it listens on a free loopback port unless `--addr` is given.
     Demo,
     /// Ask the server at `--addr` (0.0.0.0 read as 127.0.0.1) whether it is alive: exit 0 if
     /// `/healthz` answers 200, 1 otherwise. For container health checks.
@@ -103,9 +105,18 @@ async fn main() -> ExitCode {
         )
         .with_writer(std::io::stderr)
         .init();
-    let cli = Cli::parse();
+    let matches = Cli::command().get_matches();
+    let mut cli = match Cli::from_arg_matches(&matches) {
+        Ok(cli) => cli,
+        Err(e) => e.exit(),
+    };
     if let Some(Command::Healthcheck) = cli.command {
         return healthcheck(cli.config.addr).await;
+    }
+    if matches!(cli.command, Some(Command::Demo))
+        && matches.value_source("addr") == Some(ValueSource::DefaultValue)
+    {
+        cli.config.addr = std::net::SocketAddr::from(([127, 0, 0, 1], 0));
     }
     let server = match start(cli.config, engine_runner()).await {
         Ok(s) => s,

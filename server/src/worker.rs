@@ -193,6 +193,9 @@ impl Observer for JobObserver {
 /// What became of one attempt.
 struct Ending {
     status: JobStatus,
+    /// The fraction of the duration simulated: 1 for a run that succeeded, where it stopped for
+    /// one that diverged, failed or was cancelled.
+    progress: f64,
     result: Option<RunResult>,
     error: Option<String>,
     trace: Option<Vec<u8>>,
@@ -314,6 +317,7 @@ async fn store_end(state: AppState, ran: Ran) {
         .and_then(|r| serde_json::to_string(r).ok());
     let completion = Completion {
         status: ending.status,
+        progress: ending.progress,
         result: result_json.as_deref(),
         error: ending.error.as_deref(),
         trace: ending.trace.as_deref(),
@@ -338,6 +342,7 @@ async fn store_end(state: AppState, ran: Ran) {
             let msg = format!("internal error: storing the job's end failed: {e}");
             let failed = Completion {
                 status: JobStatus::Failed,
+                progress: ending.progress,
                 result: None,
                 error: Some(&msg),
                 trace: None,
@@ -422,6 +427,7 @@ async fn attempt(
     let failed = |error: String| {
         Fate::Ended(Box::new(Ending {
             status: JobStatus::Failed,
+            progress: 0.0,
             result: None,
             error: Some(error),
             trace: None,
@@ -432,7 +438,8 @@ async fn attempt(
         Ok(c) => c,
         Err(e) => return failed(format!("invalid scenario: {e}")),
     };
-    let samples = (compiled.scenario.duration_s * compiled.scenario.telemetry_hz) as usize + 2;
+    let duration_s = compiled.scenario.duration_s;
+    let samples = (duration_s * compiled.scenario.telemetry_hz) as usize + 2;
     let layout = trace::Layout::of(&compiled.scenario);
     let runner = state.runner.clone();
     let max_wall = Duration::from_secs_f64(state.config.max_wall_s);
@@ -497,6 +504,11 @@ async fn attempt(
             .fetch_add(v.samples_dropped, Ordering::Relaxed);
     }
     result.viewer = viewer;
+    let progress = if result.status == RunStatus::Succeeded {
+        1.0
+    } else {
+        (outcome.end_time_s / duration_s).clamp(0.0, 1.0)
+    };
     let status = match interrupt {
         Some(Interrupt::Stop(StopReason::Shutdown)) => return Fate::Shutdown,
         Some(Interrupt::LeaseLost) => return Fate::LeaseLost,
@@ -509,6 +521,7 @@ async fn attempt(
             result.message = Some(msg.clone());
             return Fate::Ended(Box::new(Ending {
                 status: JobStatus::Failed,
+                progress,
                 result: Some(result),
                 error: Some(msg),
                 trace: Some(trace),
@@ -524,6 +537,7 @@ async fn attempt(
     };
     Fate::Ended(Box::new(Ending {
         status,
+        progress,
         error: (status == JobStatus::Failed)
             .then(|| result.message.clone())
             .flatten(),

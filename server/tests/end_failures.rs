@@ -125,6 +125,9 @@ impl Store for RefusesTraces {
     async fn get_margin(&self, id: Uuid) -> StoreResult<Option<MarginRecord>> {
         self.inner.get_margin(id).await
     }
+    async fn margin_of_job(&self, job: Uuid) -> StoreResult<Option<Uuid>> {
+        self.inner.margin_of_job(job).await
+    }
     async fn running_margins(&self, limit: i64) -> StoreResult<Vec<Uuid>> {
         self.inner.running_margins(limit).await
     }

@@ -275,9 +275,12 @@ async fn cancel_running_and_queued_jobs() {
     assert!(stopped_in < Duration::from_secs(2), "{stopped_in:?}");
     let end = v["result"]["end_time_s"].as_f64().expect("end");
     assert!(end > 0.0 && end < 600.0);
+    // Its progress is the fraction it simulated, not 100 %.
+    assert_eq!(v["progress"].as_f64(), Some(end / 600.0), "{v}");
     let (_, q) = app.get_json(&format!("/v1/jobs/{queued}")).await;
     assert_eq!(q["status"], "cancelled");
     assert_eq!(q["attempts"], 0, "a job cancelled while queued never ran");
+    assert_eq!(q["progress"], 0.0, "nor made any progress");
     let r = app
         .http
         .delete(format!("{}/v1/jobs/{queued}", app.url))
@@ -285,6 +288,13 @@ async fn cancel_running_and_queued_jobs() {
         .await
         .expect("delete");
     assert_eq!(r.status().as_u16(), 409);
+    let v: Value = r.json().await.expect("json");
+    assert!(
+        v["message"]
+            .as_str()
+            .is_some_and(|m| m.contains(&format!("GET /v1/jobs/{queued}"))),
+        "a 409 says what to do with the id: {v}"
+    );
     app.stop().await;
 }
 

@@ -25,6 +25,7 @@ fn job() -> NewJob {
 fn end<'a>(result: &'a str, trace: &'a [u8]) -> Completion<'a> {
     Completion {
         status: JobStatus::Succeeded,
+        progress: 1.0,
         result: Some(result),
         error: None,
         trace: Some(trace),

@@ -76,7 +76,7 @@ fn assert_matches_local(view: &Value, duration_s: f64) {
         view["bracket"][1].as_f64().expect("a failing scale"),
     );
     assert!(lo > 0.0 && hi > lo && hi <= lo * 1.05, "{view}");
-    assert!(view.get("pending").is_none(), "{view}");
+    assert_eq!(view.get("pending"), Some(&Value::Null), "{view}");
 }
 
 async fn get(http: &reqwest::Client, url: &str) -> (u16, Value) {
@@ -148,7 +148,7 @@ async fn a_search_on_the_server_equals_the_local_search_run_for_run() {
     assert!(
         e["message"]
             .as_str()
-            .is_some_and(|m| m.contains("margin search")),
+            .is_some_and(|m| m.contains(&format!("DELETE /v1/margins/{id}?purge=true"))),
         "{e}"
     );
     app.stop().await;
@@ -264,7 +264,7 @@ async fn a_search_can_be_cancelled_then_purged_with_its_jobs() {
     // Its one run's job stops; no further run is added.
     let url = format!("{}/v1/margins/{id}", app.url);
     let (_, v) = get(&app.http, &url).await;
-    assert!(v.get("pending").is_none(), "{v}");
+    assert_eq!(v.get("pending"), Some(&Value::Null), "{v}");
     let (_, jobs) = app.get_json("/v1/jobs").await;
     assert_eq!(jobs["total"], 1, "{jobs}");
     let job = jobs["jobs"][0]["id"].as_str().expect("job").to_string();

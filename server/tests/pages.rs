@@ -129,7 +129,8 @@ async fn the_pages_show_jobs_sweeps_plots_and_metrics() {
     let r = app
         .post(
             "/v1/sweeps",
-            r#"{"base": {"duration_s": 0.2}, "axes": [{"path": "gains.k2", "values": [1, 5, 20]}]}"#,
+            r#"{"base": {"duration_s": 0.2, "metrics": {"transient_s": 0.1}},
+               "axes": [{"path": "gains.k2", "values": [1, 5, 20]}]}"#,
         )
         .await;
     let one: Value = r.json().await.expect("json");
@@ -163,6 +164,11 @@ async fn unknown_pages_and_bad_sorts_are_refused() {
     ] {
         let (code, body) = page(&app, &path).await;
         assert_eq!(code, 404, "{path}: {body}");
+        // A browser asked: an HTML page, not the API's JSON.
+        assert!(
+            body.starts_with("<!doctype html>") && body.contains("404 Not Found"),
+            "{path}: {body}"
+        );
     }
     let r = app
         .post(
@@ -174,7 +180,10 @@ async fn unknown_pages_and_bad_sorts_are_refused() {
     let id = v["id"].as_str().expect("id");
     let (code, body) = page(&app, &format!("/sweeps/{id}?sort=speed")).await;
     assert_eq!(code, 400, "{body}");
-    assert!(body.contains("\"field\":\"sort\""), "{body}");
+    assert!(
+        body.starts_with("<!doctype html>") && body.contains("<code>sort</code>: unknown metric"),
+        "{body}"
+    );
     app.stop().await;
 }
 

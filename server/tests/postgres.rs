@@ -235,7 +235,7 @@ async fn a_paused_worker_cannot_overwrite_the_attempt_that_replaced_it() {
     let http = reqwest::Client::new();
     let pool = db.pool().await;
     let api_proc = api(&db);
-    let first = worker(&db);
+    let mut first = worker(&db);
     // About a second of simulation.
     let (code, acc) = post(
         &http,
@@ -272,18 +272,17 @@ async fn a_paused_worker_cannot_overwrite_the_attempt_that_replaced_it() {
     let before = stored(&pool).await;
 
     // Resumed, the first worker finds its attempt superseded and discards its end.
+    first.assert_running();
     first.signal("CONT");
     let metrics = format!("{}/metrics", first.url);
     let t = Instant::now();
     loop {
-        let text = http
-            .get(&metrics)
-            .send()
-            .await
-            .expect("metrics")
-            .text()
-            .await
-            .expect("text");
+        let answer = http.get(&metrics).send().await;
+        if answer.is_err() {
+            // Say how the worker ended, if it did.
+            first.assert_running();
+        }
+        let text = answer.expect("metrics").text().await.expect("text");
         if text
             .lines()
             .any(|l| l == "seasim_attempts_superseded_total 1")

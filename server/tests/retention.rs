@@ -37,6 +37,7 @@ async fn end_next(store: &dyn Store, finished_ms: i64) -> Uuid {
         .expect("job");
     let end = Completion {
         status: JobStatus::Succeeded,
+        progress: 1.0,
         result: Some("{}"),
         error: None,
         trace: Some(&[0; 80]),
@@ -466,7 +467,7 @@ async fn a_job_not_ended_is_not_purged() {
         v["message"]
             .as_str()
             .expect("message")
-            .contains("cancel it"),
+            .contains(&format!("cancel it (DELETE /v1/jobs/{id})")),
         "{v}"
     );
     let (code, v) = app.delete(&format!("/v1/jobs/{id}")).await;

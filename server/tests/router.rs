@@ -241,3 +241,33 @@ async fn malformed_queries_answer_json_400s_naming_the_parameter() {
         assert_eq!(v["field"], field, "{uri}: {v}");
     }
 }
+
+/// A body that is not JSON is refused as a whole (`field: "$"`), with where it broke.
+#[tokio::test]
+async fn a_malformed_body_names_the_document_and_where_it_broke() {
+    let (app, _dir) = app().await;
+    for (path, body, at) in [
+        ("/v1/jobs", "{\"duration_s\" 6}", "line 1 column 15"),
+        (
+            "/v1/sweeps",
+            "{\n  \"base\": {},\n  axes: []}",
+            "line 3 column 3",
+        ),
+        ("/v1/margins", "not json", "line 1 column 2"),
+    ] {
+        let (code, v) = call(
+            &app,
+            Request::post(path)
+                .header("content-type", "application/json")
+                .body(Body::from(body))
+                .expect("req"),
+        )
+        .await;
+        assert_eq!(code, StatusCode::BAD_REQUEST, "{path}: {v}");
+        assert_eq!(v["field"], "$", "{path}: {v}");
+        assert!(
+            v["message"].as_str().is_some_and(|m| m.contains(at)),
+            "{path}: {v}"
+        );
+    }
+}

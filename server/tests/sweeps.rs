@@ -24,7 +24,7 @@ async fn a_50_point_sweep_table_matches_50_single_jobs() {
     let app = spawn_app().await;
     let sweep = r#"{
         "name": "k1 x k2",
-        "base": {"duration_s": 1.0},
+        "base": {"duration_s": 1.0, "metrics": {"transient_s": 0.5}},
         "axes": [
             {"path": "gains.k1", "values": [0.5, 1, 2, 5, 10]},
             {"path": "gains.k2", "range": {"start": 1, "stop": 50, "num": 10, "log": true}}
@@ -46,7 +46,8 @@ async fn a_50_point_sweep_table_matches_50_single_jobs() {
     for row in rows {
         let k1 = row["values"]["gains.k1"].as_f64().expect("k1");
         let k2 = row["values"]["gains.k2"].as_f64().expect("k2");
-        let scenario = serde_json::json!({"duration_s": 1.0, "gains": {"k1": k1, "k2": k2}});
+        let scenario = serde_json::json!({"duration_s": 1.0, "metrics": {"transient_s": 0.5},
+            "gains": {"k1": k1, "k2": k2}});
         singles.push((row.clone(), app.submit(&scenario.to_string()).await));
     }
     for (row, job) in singles {
@@ -202,5 +203,191 @@ async fn an_oversized_sweep_is_refused_by_the_size_check() {
     assert_eq!(v["message"], "the grid has more than 10000 points");
     let (_, page) = app.get_json("/v1/jobs").await;
     assert_eq!(page["total"], 0);
+    app.stop().await;
+}
+
+/// The metrics after the transient, which an empty window leaves unmeasured.
+const WINDOW_METRICS: [&str; 7] = [
+    "max_abs_error_after_transient_rad",
+    "rms_error_rad",
+    "iae_rad_s",
+    "ise_rad2_s",
+    "itae_rad_s2",
+    "rms_u_eq_m_s2",
+    "total_variation_u_eq_m_s2",
+];
+
+/// A sweep over the controller period whose long periods diverge within milliseconds: sorted by
+/// an error metric either way, through the API and the page, the diverged points come last and
+/// carry no error figure (null, never a 0 that reads as perfect tracking).
+#[tokio::test]
+async fn diverged_points_come_last_and_show_no_error_figure() {
+    let app = spawn_app().await;
+    let r = app
+        .post(
+            "/v1/sweeps",
+            r#"{"base": {"duration_s": 2, "gains": {"set": "digital"}},
+                "axes": [{"path": "sampling.period_s", "values": [0.02, 0.001, 0.05, 0.003]}]}"#,
+        )
+        .await;
+    assert_eq!(r.status().as_u16(), 202);
+    let id = r.json::<Value>().await.expect("json")["id"]
+        .as_str()
+        .expect("id")
+        .to_string();
+    wait_sweep(&app, &id).await;
+    for key in ["max_abs_error_after_transient_rad", "rms_error_rad"] {
+        for order in ["asc", "desc"] {
+            let (code, v) = app
+                .get_json(&format!("/v1/sweeps/{id}?sort={key}&order={order}"))
+                .await;
+            assert_eq!(code, 200, "{v}");
+            let rows = v["rows"].as_array().expect("rows");
+            let statuses: Vec<&str> = rows
+                .iter()
+                .map(|r| r["status"].as_str().expect("s"))
+                .collect();
+            assert_eq!(
+                statuses,
+                ["succeeded", "succeeded", "diverged", "diverged"],
+                "{key} {order}"
+            );
+            let figures: Vec<f64> = rows[..2]
+                .iter()
+                .map(|r| r["metrics"][key].as_f64().expect("a figure"))
+                .collect();
+            let sorted = if order == "asc" {
+                figures[0] <= figures[1]
+            } else {
+                figures[0] >= figures[1]
+            };
+            assert!(sorted, "{key} {order}: {figures:?}");
+            for r in &rows[2..] {
+                for k in WINDOW_METRICS {
+                    assert!(r["metrics"][k].is_null(), "{k} of {r}");
+                }
+                assert_eq!(r["metrics"]["window_s"], 0.0);
+            }
+
+            // The page lists the rows in the same order.
+            let html = String::from_utf8(
+                app.get_bytes(&format!("/sweeps/{id}?sort={key}&order={order}"))
+                    .await
+                    .1,
+            )
+            .expect("utf-8");
+            let at = |s: &str| html.match_indices(s).map(|(i, _)| i).collect::<Vec<_>>();
+            let (ok, bad) = (
+                at(r#"<td class="succeeded">"#),
+                at(r#"<td class="diverged">"#),
+            );
+            assert_eq!((ok.len(), bad.len()), (2, 2));
+            assert!(
+                ok[1] < bad[0],
+                "{key} {order}: diverged rows before succeeded ones"
+            );
+        }
+    }
+    // The diverged job's own result: partial metrics up to where it stopped, no 0.0 error figure.
+    let (_, v) = app.get_json(&format!("/v1/sweeps/{id}")).await;
+    let diverged = v["rows"]
+        .as_array()
+        .expect("rows")
+        .iter()
+        .find(|r| r["status"] == "diverged")
+        .expect("a diverged point");
+    let (_, job) = app
+        .get_json(&format!(
+            "/v1/jobs/{}",
+            diverged["job_id"].as_str().expect("job")
+        ))
+        .await;
+    let result = &job["result"];
+    assert!(
+        result["message"]
+            .as_str()
+            .expect("message")
+            .starts_with("diverged at t = ")
+    );
+    let end = result["end_time_s"].as_f64().expect("end");
+    assert!(end > 0.0 && end < 0.1, "{result}");
+    for k in WINDOW_METRICS {
+        assert!(result["metrics"][k].is_null(), "{k}: {result}");
+    }
+    assert!(
+        result["metrics"]["max_abs_error_rad"]
+            .as_f64()
+            .expect("whole-run max")
+            > 0.0
+    );
+    // Its progress is where it stopped, not 100 %.
+    let progress = job["progress"].as_f64().expect("progress");
+    assert!(
+        (progress - end / 2.0).abs() < 1e-12,
+        "{progress} for {end} s of 2 s"
+    );
+    app.stop().await;
+}
+
+/// A run no longer than the transient measured nothing after it: those metrics are null, and
+/// its result says why, naming the two fields to change.
+#[tokio::test]
+async fn an_empty_metrics_window_is_null_with_a_warning() {
+    let app = spawn_app().await;
+    let id = app.submit(r#"{"duration_s": 1.0}"#).await;
+    let v = app.wait(&id).await;
+    assert_eq!(v["status"], "succeeded");
+    let r = &v["result"];
+    for k in WINDOW_METRICS {
+        assert!(r["metrics"][k].is_null(), "{k}: {r}");
+    }
+    let warnings = r["warnings"].as_array().expect("warnings");
+    assert_eq!(warnings.len(), 1, "{r}");
+    let w = warnings[0].as_str().expect("text");
+    assert!(
+        w.contains("duration_s") && w.contains("metrics.transient_s"),
+        "{w}"
+    );
+    // A run with a window has figures and no warning.
+    let v = app.wait(&app.submit(r#"{"duration_s": 1.5}"#).await).await;
+    assert!(
+        v["result"]["metrics"]["rms_error_rad"]
+            .as_f64()
+            .expect("rms")
+            > 0.0
+    );
+    assert!(v["result"].get("warnings").is_none(), "{v}");
+    app.stop().await;
+}
+
+/// On a two-axis grid's heat map the points that did not succeed have a colour of their own,
+/// named in a legend; a grid where every point succeeded has no such entry.
+#[tokio::test]
+async fn the_heat_map_shows_points_that_did_not_succeed_in_their_own_colour() {
+    let app = spawn_app().await;
+    let mut pages = Vec::new();
+    for periods in ["[0.001, 0.02]", "[0.001, 0.003]"] {
+        let body = format!(
+            r#"{{"base": {{"duration_s": 1.5, "gains": {{"set": "digital"}}}},
+                "axes": [{{"path": "sampling.period_s", "values": {periods}}},
+                         {{"path": "gains.k2", "values": [40, 60]}}]}}"#
+        );
+        let r = app.post("/v1/sweeps", &body).await;
+        assert_eq!(r.status().as_u16(), 202);
+        let id = r.json::<Value>().await.expect("json")["id"]
+            .as_str()
+            .expect("id")
+            .to_string();
+        wait_sweep(&app, &id).await;
+        let (code, html) = app.get_bytes(&format!("/sweeps/{id}")).await;
+        assert_eq!(code, 200);
+        pages.push(String::from_utf8(html).expect("utf-8"));
+    }
+    assert!(pages[0].contains("did not succeed"), "{}", pages[0]);
+    assert!(
+        pages[0].contains(r##"fill="#D62728""##),
+        "the cells' colour"
+    );
+    assert!(!pages[1].contains("did not succeed"));
     app.stop().await;
 }

@@ -135,6 +135,7 @@ async fn a_new_end_replaces_a_longer_trace_whole() {
         .expect("insert");
     let end = |trace| Completion {
         status: JobStatus::Succeeded,
+        progress: 1.0,
         result: Some("{}"),
         error: None,
         trace: Some(trace),

@@ -37,10 +37,11 @@ impl MarginCriterion {
         )
     }
 
-    /// [`MarginCriterion::passed`] from a run's status word and its error after the transient.
-    pub fn passes(&self, status: &str, max_abs_error_after_transient_rad: f64) -> bool {
+    /// [`MarginCriterion::passed`] from a run's status word and its error after the transient
+    /// (`None`: not measured, an empty window, which passes nothing).
+    pub fn passes(&self, status: &str, max_abs_error_after_transient_rad: Option<f64>) -> bool {
         status == Status::Succeeded.as_str()
-            && max_abs_error_after_transient_rad <= self.tolerance_rad
+            && max_abs_error_after_transient_rad.is_some_and(|e| e <= self.tolerance_rad)
     }
 }
 
@@ -53,8 +54,8 @@ pub struct MarginRun {
     pub passed: bool,
     /// How it ended (`succeeded`, `diverged`, ...).
     pub status: &'static str,
-    /// Its largest error after the transient (rad).
-    pub max_abs_error_after_transient_rad: f64,
+    /// Its largest error after the transient (rad); `None` where its window was empty.
+    pub max_abs_error_after_transient_rad: Option<f64>,
 }
 
 /// The answer.
@@ -142,7 +143,7 @@ impl MarginSearch {
         &mut self,
         scale: f64,
         status: &'static str,
-        max_abs_error_after_transient_rad: f64,
+        max_abs_error_after_transient_rad: Option<f64>,
     ) {
         let passed = self
             .criterion

@@ -58,29 +58,34 @@ pub struct MotorSample {
 pub struct MotorMetrics {
     /// Largest `|V_in|` over the whole run (V).
     pub peak_abs_v_in_v: f64,
-    /// RMS of `V_in` over the window (V).
-    pub rms_v_in_v: f64,
+    /// RMS of `V_in` over the window (V); `None` when the window is empty.
+    pub rms_v_in_v: Option<f64>,
     /// Largest `|I|` over the whole run (A).
     pub peak_abs_current_a: f64,
-    /// RMS of `I` over the window (A).
-    pub rms_current_a: f64,
+    /// RMS of `I` over the window (A); `None` when the window is empty.
+    pub rms_current_a: Option<f64>,
 }
 
 /// The metrics of a run. Units are in the names: `_rad`, `_s`, `_m`, `_m_s2` (m/s^2).
+///
+/// The window metrics cover `[transient_s, end]`, where the end is where the run stopped: a run
+/// that diverged or was cancelled has the metrics of the time it ran, over the `window_s` it
+/// reached. A window that is empty (the run ended at or before `transient_s`) measured nothing:
+/// its metrics are `None`, never a zero that would read as perfect tracking.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct Metrics {
     /// Largest `|e|` over the whole run (rad).
     pub max_abs_error_rad: f64,
     /// Largest `|e|` in the evaluation window (rad).
-    pub max_abs_error_after_transient_rad: f64,
+    pub max_abs_error_after_transient_rad: Option<f64>,
     /// RMS of `e` over the window (rad).
-    pub rms_error_rad: f64,
+    pub rms_error_rad: Option<f64>,
     /// `int |e| dt` over the window (rad s).
-    pub iae_rad_s: f64,
+    pub iae_rad_s: Option<f64>,
     /// `int e^2 dt` over the window (rad^2 s).
-    pub ise_rad2_s: f64,
+    pub ise_rad2_s: Option<f64>,
     /// `int t |e| dt` over the window, `t` from the start of the run (rad s^2).
-    pub itae_rad_s2: f64,
+    pub itae_rad_s2: Option<f64>,
     /// First time after which `|e|` stays within the settling band to the end (s); `None` if the run
     /// ends outside it.
     pub settling_time_s: Option<f64>,
@@ -96,9 +101,9 @@ pub struct Metrics {
     /// Largest `|U_eq|` over the whole run (m/s^2).
     pub peak_abs_u_eq_m_s2: f64,
     /// RMS of `U_eq` over the window (m/s^2).
-    pub rms_u_eq_m_s2: f64,
+    pub rms_u_eq_m_s2: Option<f64>,
     /// Total variation `sum |U_eq(n+1) - U_eq(n)|` over the window's nodes (m/s^2): chattering.
-    pub total_variation_u_eq_m_s2: f64,
+    pub total_variation_u_eq_m_s2: Option<f64>,
     /// Length of the evaluation window (s).
     pub window_s: f64,
     /// Voltage and current, on the electromechanical plant.
@@ -208,13 +213,9 @@ impl MetricsAccumulator {
 
     /// The metrics of the nodes so far.
     pub fn finish(&self) -> Metrics {
-        let rms = |int: f64| {
-            if self.window > 0.0 {
-                (int / self.window).sqrt()
-            } else {
-                0.0
-            }
-        };
+        let measured = self.window > 0.0;
+        let win = |x: f64| measured.then_some(x);
+        let rms = |int: f64| win((int / self.window).sqrt());
         let (overshoot_rad, overshoot_ratio) = if self.e0 != 0.0 {
             (Some(self.overshoot), Some(self.overshoot / self.e0.abs()))
         } else {
@@ -222,19 +223,19 @@ impl MetricsAccumulator {
         };
         Metrics {
             max_abs_error_rad: self.max_abs_e,
-            max_abs_error_after_transient_rad: self.max_abs_e_win,
+            max_abs_error_after_transient_rad: win(self.max_abs_e_win),
             rms_error_rad: rms(self.ise),
-            iae_rad_s: self.iae,
-            ise_rad2_s: self.ise,
-            itae_rad_s2: self.itae,
+            iae_rad_s: win(self.iae),
+            ise_rad2_s: win(self.ise),
+            itae_rad_s2: win(self.itae),
             settling_time_s: self.settle,
             overshoot_rad,
             overshoot_ratio,
-            max_rel_error_after_transient: self.max_rel,
+            max_rel_error_after_transient: self.max_rel.filter(|_| measured),
             peak_abs_delta_m: self.peak_delta,
             peak_abs_u_eq_m_s2: self.peak_u,
             rms_u_eq_m_s2: rms(self.int_u2),
-            total_variation_u_eq_m_s2: self.tv_u,
+            total_variation_u_eq_m_s2: win(self.tv_u),
             window_s: self.window,
             motor: self.motor.map(|acc| MotorMetrics {
                 peak_abs_v_in_v: acc[0],
@@ -301,24 +302,30 @@ mod tests {
         // sqrt(int_1^4 9 t^2 dt / 3) = sqrt(63).
         let motor = m.motor.expect("motor metrics");
         assert!(close(motor.peak_abs_v_in_v, 12.0, 1e-9));
-        assert!(close(motor.rms_v_in_v, 63f64.sqrt(), 1e-6));
+        assert!(close(motor.rms_v_in_v.expect("window"), 63f64.sqrt(), 1e-6));
         assert!(close(motor.peak_abs_current_a, 2.0, 1e-12));
-        assert!(close(motor.rms_current_a, 2.0, 1e-9));
+        assert!(close(motor.rms_current_a.expect("window"), 2.0, 1e-9));
         let (a, b) = (1.0f64, 4.0f64);
         let iae = 0.5 * ((-a).exp() - (-b).exp());
         let ise = 0.125 * ((-2.0 * a).exp() - (-2.0 * b).exp());
         // int t e^{-t} = -(t + 1) e^{-t}
         let itae = 0.5 * ((a + 1.0) * (-a).exp() - (b + 1.0) * (-b).exp());
         assert!(close(m.max_abs_error_rad, 0.5, 1e-12));
+        let w = |x: Option<f64>| x.expect("a window of 3 s");
         assert!(close(
-            m.max_abs_error_after_transient_rad,
+            w(m.max_abs_error_after_transient_rad),
             0.5 * (-1.0f64).exp(),
             1e-9
         ));
-        assert!(close(m.iae_rad_s, iae, 1e-9), "{} {}", m.iae_rad_s, iae);
-        assert!(close(m.ise_rad2_s, ise, 1e-9));
-        assert!(close(m.itae_rad_s2, itae, 1e-9));
-        assert!(close(m.rms_error_rad, (ise / 3.0).sqrt(), 1e-9));
+        assert!(
+            close(w(m.iae_rad_s), iae, 1e-9),
+            "{:?} {}",
+            m.iae_rad_s,
+            iae
+        );
+        assert!(close(w(m.ise_rad2_s), ise, 1e-9));
+        assert!(close(w(m.itae_rad_s2), itae, 1e-9));
+        assert!(close(w(m.rms_error_rad), (ise / 3.0).sqrt(), 1e-9));
         assert!(close(m.window_s, 3.0, 1e-12));
         // |e| = 0.02 at t = ln 25.
         let ts = m.settling_time_s.expect("settles");
@@ -332,8 +339,50 @@ mod tests {
         assert!(close(m.peak_abs_delta_m, 0.004, 1e-12));
         assert!(close(m.peak_abs_u_eq_m_s2, 8.0, 1e-12));
         // U = 2t: int_1^4 4 t^2 = 4/3 (64 - 1) = 84; RMS = sqrt(84 / 3); TV = 2 (4 - 1) = 6.
-        assert!(close(m.rms_u_eq_m_s2, 28f64.sqrt(), 1e-9));
-        assert!(close(m.total_variation_u_eq_m_s2, 6.0, 1e-6));
+        assert!(close(w(m.rms_u_eq_m_s2), 28f64.sqrt(), 1e-9));
+        assert!(close(w(m.total_variation_u_eq_m_s2), 6.0, 1e-6));
+    }
+
+    /// A run that ends at the transient's end (or diverges before it) measured nothing in its
+    /// window: every window metric is `None`, the whole-run ones are still there.
+    #[test]
+    fn an_empty_window_measures_nothing() {
+        let cfg = MetricsConfig::default();
+        for t_end in [0.5, 1.0] {
+            let m = run(cfg, 100, t_end, |t| Node {
+                t,
+                e: 0.1,
+                phi_d: 1.0,
+                u_eq: t,
+                motor: Some(MotorSample {
+                    v_in: 1.0,
+                    current_a: 1.0,
+                }),
+                ..Node::default()
+            });
+            assert_eq!(m.window_s, 0.0);
+            for (name, v) in [
+                (
+                    "max_abs_error_after_transient_rad",
+                    m.max_abs_error_after_transient_rad,
+                ),
+                ("rms_error_rad", m.rms_error_rad),
+                ("iae_rad_s", m.iae_rad_s),
+                ("ise_rad2_s", m.ise_rad2_s),
+                ("itae_rad_s2", m.itae_rad_s2),
+                (
+                    "max_rel_error_after_transient",
+                    m.max_rel_error_after_transient,
+                ),
+                ("rms_u_eq_m_s2", m.rms_u_eq_m_s2),
+                ("total_variation_u_eq_m_s2", m.total_variation_u_eq_m_s2),
+            ] {
+                assert_eq!(v, None, "{name} of an empty window ending at {t_end} s");
+            }
+            let motor = m.motor.expect("motor");
+            assert_eq!((motor.rms_v_in_v, motor.rms_current_a), (None, None));
+            assert_eq!((m.max_abs_error_rad, motor.peak_abs_v_in_v), (0.1, 1.0));
+        }
     }
 
     /// A damped oscillation: overshoot, relative error floor and an unsettled end.
@@ -367,7 +416,11 @@ mod tests {
         let expect = 1.5 - 0.05f64.asin() / std::f64::consts::PI;
         assert!(ts >= expect && ts - expect < 2e-4, "{ts} vs {expect}");
         // Total variation of sin(pi t) on [0, 1.5]: up 1, down 2 = 3.
-        assert!(close(m.total_variation_u_eq_m_s2, 3.0, 1e-6));
+        assert!(close(
+            m.total_variation_u_eq_m_s2.expect("window"),
+            3.0,
+            1e-6
+        ));
         // A run that ends outside the band has no settling time; zero initial error, no overshoot.
         let m = run(cfg, 100, 1.0, |t| Node {
             t,

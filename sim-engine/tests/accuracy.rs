@@ -103,12 +103,12 @@ fn metrics(m: &Metrics) -> Vec<(&'static str, f64)> {
         ("max_abs_error_rad", m.max_abs_error_rad),
         (
             "max_abs_error_after_transient_rad",
-            m.max_abs_error_after_transient_rad,
+            m.max_abs_error_after_transient_rad.unwrap_or(f64::NAN),
         ),
-        ("rms_error_rad", m.rms_error_rad),
-        ("iae_rad_s", m.iae_rad_s),
-        ("ise_rad2_s", m.ise_rad2_s),
-        ("itae_rad_s2", m.itae_rad_s2),
+        ("rms_error_rad", m.rms_error_rad.unwrap_or(f64::NAN)),
+        ("iae_rad_s", m.iae_rad_s.unwrap_or(f64::NAN)),
+        ("ise_rad2_s", m.ise_rad2_s.unwrap_or(f64::NAN)),
+        ("itae_rad_s2", m.itae_rad_s2.unwrap_or(f64::NAN)),
         ("settling_time_s", m.settling_time_s.unwrap_or(f64::NAN)),
         (
             "max_rel_error_after_transient",
@@ -116,8 +116,11 @@ fn metrics(m: &Metrics) -> Vec<(&'static str, f64)> {
         ),
         ("peak_abs_delta_m", m.peak_abs_delta_m),
         ("peak_abs_u_eq_m_s2", m.peak_abs_u_eq_m_s2),
-        ("rms_u_eq_m_s2", m.rms_u_eq_m_s2),
-        ("total_variation_u_eq_m_s2", m.total_variation_u_eq_m_s2),
+        ("rms_u_eq_m_s2", m.rms_u_eq_m_s2.unwrap_or(f64::NAN)),
+        (
+            "total_variation_u_eq_m_s2",
+            m.total_variation_u_eq_m_s2.unwrap_or(f64::NAN),
+        ),
     ]
 }
 

@@ -32,7 +32,10 @@ fn the_pid_tracks_a_slow_sine() {
     for sc in [slow_sine(), digital(slow_sine(), 1e-3)] {
         let (out, samples) = run(&sc);
         assert_eq!(out.status, Status::Succeeded);
-        let e = out.metrics.max_abs_error_after_transient_rad;
+        let e = out
+            .metrics
+            .max_abs_error_after_transient_rad
+            .expect("a window");
         assert!(e < 0.02, "{e}");
         // It does track: the angle follows the sine's swing.
         let swing = samples.iter().map(|s| s.phi).fold(f64::MIN, f64::max)

@@ -194,11 +194,8 @@ fn paper_scenario_tracks_under_a_milliradian_after_two_seconds() {
     let out = simulate(&sc, &mut ()).expect("runs");
     assert_eq!(out.status, Status::Succeeded);
     let m = out.metrics;
-    assert!(
-        m.max_abs_error_after_transient_rad < 1e-3,
-        "max |e| after 2 s = {}",
-        m.max_abs_error_after_transient_rad
-    );
+    let e = m.max_abs_error_after_transient_rad.expect("a window");
+    assert!(e < 1e-3, "max |e| after 2 s = {e}");
     // The initial error is the reference's starting value, 0.15 + 0.30 - 0.04.
     assert!(
         (m.max_abs_error_rad - 0.41).abs() < 0.01,
@@ -270,7 +267,7 @@ fn disturbances_reach_the_plant_and_degrade_tracking() {
         ..disturbed()
     };
     let dirty = simulate(&sc, &mut rec).expect("runs").metrics;
-    assert!(dirty.rms_error_rad > clean.rms_error_rad);
+    assert!(dirty.rms_error_rad.expect("a window") > clean.rms_error_rad.expect("a window"));
     let tau: Vec<f64> = rec.samples.iter().map(|s| s.tau_d).collect();
     assert!(
         tau.iter().any(|t| t.abs() > 0.1),

@@ -126,14 +126,28 @@ fn the_papers_law_needs_the_reduced_plant_and_the_digital_set_does_not() {
     let mut digital = digital_on_motor(MotorParams::default());
     let (out, _) = run(&digital);
     assert_eq!(out.status, Status::Succeeded);
-    assert!(out.metrics.max_abs_error_after_transient_rad < 5e-3);
+    assert!(
+        out.metrics
+            .max_abs_error_after_transient_rad
+            .expect("a window")
+            < 5e-3
+    );
     digital.telemetry_hz = 5000.0;
     let digital = sampled(digital, 1e-3, noise(), 1);
     let (out, samples) = run(&digital);
     assert_eq!(out.status, Status::Succeeded);
-    assert!(out.metrics.max_abs_error_after_transient_rad < 5e-3);
+    assert!(
+        out.metrics
+            .max_abs_error_after_transient_rad
+            .expect("a window")
+            < 5e-3
+    );
     let motor = out.metrics.motor.expect("motor metrics");
-    assert!(motor.rms_v_in_v > 0.0 && motor.peak_abs_current_a >= motor.rms_current_a);
+    let (rms_v, rms_i) = (
+        motor.rms_v_in_v.expect("a window"),
+        motor.rms_current_a.expect("a window"),
+    );
+    assert!(rms_v > 0.0 && motor.peak_abs_current_a >= rms_i);
     // The voltage is held between samples.
     assert!(
         samples[1..5]

@@ -63,14 +63,15 @@ fn the_papers_scenario_matches_rk4_at_a_microsecond() {
         );
     };
     close(m.max_abs_error_rad, mr.max_abs_error_rad, 1e-5, "max |e|");
+    let w = |x: Option<f64>| x.expect("a window");
     close(
-        m.max_abs_error_after_transient_rad,
-        mr.max_abs_error_after_transient_rad,
+        w(m.max_abs_error_after_transient_rad),
+        w(mr.max_abs_error_after_transient_rad),
         1e-5,
         "max |e| after the transient",
     );
-    close(m.rms_error_rad, mr.rms_error_rad, 1e-4, "RMS e");
-    close(m.iae_rad_s, mr.iae_rad_s, 1e-4, "IAE");
+    close(w(m.rms_error_rad), w(mr.rms_error_rad), 1e-4, "RMS e");
+    close(w(m.iae_rad_s), w(mr.iae_rad_s), 1e-4, "IAE");
     close(
         m.peak_abs_delta_m,
         mr.peak_abs_delta_m,

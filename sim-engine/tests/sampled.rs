@@ -234,7 +234,10 @@ fn the_digital_gain_set_works_at_one_kilohertz() {
             report.range.max_stable_s.expect("finite") > 5e-3,
             "{report:?}"
         );
-        let e = out.metrics.max_abs_error_after_transient_rad;
+        let e = out
+            .metrics
+            .max_abs_error_after_transient_rad
+            .expect("a window");
         assert!(e < bound, "{e:e} over {bound:e}");
     }
     let paper = sampled(Scenario::default(), 1e-3, noise(), 1);

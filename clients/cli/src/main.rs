@@ -28,14 +28,20 @@ use std::process::ExitCode;
     about = "Simulate an SEA-driven humanoid hip joint under backstepping sliding-mode control"
 )]
 struct Cli {
-    /// The server the server commands talk to.
-    #[arg(long, global = true, env = "SEASIM_URL", default_value = seasim_client::DEFAULT_URL)]
-    server: String,
-    /// Bearer token for a server started with `--token` or `--token-file`.
-    #[arg(long, global = true, env = "SEASIM_TOKEN", hide_env_values = true)]
-    token: Option<String>,
     #[command(subcommand)]
     command: Command,
+}
+
+/// Where a server command goes: the options of the commands that talk to a server, and only of
+/// those (a local command's help does not list them).
+#[derive(Debug, clap::Args)]
+struct ServerArgs {
+    /// The server to talk to.
+    #[arg(long, env = "SEASIM_URL", default_value = seasim_client::DEFAULT_URL)]
+    server: String,
+    /// Bearer token for a server started with `--token` or `--token-file`.
+    #[arg(long, env = "SEASIM_TOKEN", hide_env_values = true)]
+    token: Option<String>,
 }
 
 #[derive(Debug, Subcommand)]
@@ -95,6 +101,8 @@ enum Command {
     },
     /// Submit a scenario to the server; print the job's id (or, with --wait, the job at its end).
     Submit {
+        #[command(flatten)]
+        at: ServerArgs,
         /// Scenario JSON file (`-` for standard input). Missing: the paper's scenario.
         scenario: Option<PathBuf>,
         /// Wait for the job to end; exit 4 unless it succeeded.
@@ -106,6 +114,8 @@ enum Command {
     },
     /// Show a job: status, progress and, once it ran, its metrics.
     Status {
+        #[command(flatten)]
+        at: ServerArgs,
         /// The job's id.
         id: String,
         /// Print the server's JSON.
@@ -114,6 +124,8 @@ enum Command {
     },
     /// Follow a job live (simulated time and |e|) to its end, then show its metrics.
     Watch {
+        #[command(flatten)]
+        at: ServerArgs,
         /// The job's id.
         id: String,
         /// Print the server's JSON of the ended job.
@@ -122,6 +134,8 @@ enum Command {
     },
     /// Cancel a queued or running job.
     Cancel {
+        #[command(flatten)]
+        at: ServerArgs,
         /// The job's id.
         id: String,
         /// Print the server's JSON.
@@ -130,6 +144,8 @@ enum Command {
     },
     /// Save a job's telemetry as CSV.
     Trace {
+        #[command(flatten)]
+        at: ServerArgs,
         /// The job's id.
         id: String,
         /// The CSV file to write.
@@ -138,6 +154,8 @@ enum Command {
     },
     /// Submit a sweep; with --wait, follow its points and show its best rows.
     Sweep {
+        #[command(flatten)]
+        at: ServerArgs,
         /// Sweep JSON file (`-` for standard input).
         file: PathBuf,
         /// Wait for every point to end.
@@ -158,6 +176,8 @@ enum Command {
     },
     /// List the newest jobs.
     Jobs {
+        #[command(flatten)]
+        at: ServerArgs,
         /// Only jobs with this status (queued, running, succeeded, diverged, failed, cancelled).
         #[arg(long)]
         status: Option<String>,
@@ -228,27 +248,28 @@ impl CliError {
 }
 
 /// Run a server command.
-fn remote_command(server: &str, token: Option<String>, command: Command) -> Result<(), CliError> {
+fn remote_command(command: Command) -> Result<(), CliError> {
     use remote::Remote;
-    let client = seasim_client::Client::new(server, token)
-        .map_err(|e| CliError::Usage(format!("--server: {e}")))?;
-    let (cmd, json) = match &command {
+    let (at, cmd, json) = match &command {
         Command::Submit {
+            at,
             scenario,
             wait,
             json,
         } => (
+            at,
             Remote::Submit {
                 file: scenario.as_deref(),
                 wait: *wait,
             },
             *json,
         ),
-        Command::Status { id, json } => (Remote::Status(id), *json),
-        Command::Watch { id, json } => (Remote::Watch(id), *json),
-        Command::Cancel { id, json } => (Remote::Cancel(id), *json),
-        Command::Trace { id, out } => (Remote::Trace { id, out }, false),
+        Command::Status { at, id, json } => (at, Remote::Status(id), *json),
+        Command::Watch { at, id, json } => (at, Remote::Watch(id), *json),
+        Command::Cancel { at, id, json } => (at, Remote::Cancel(id), *json),
+        Command::Trace { at, id, out } => (at, Remote::Trace { id, out }, false),
         Command::Sweep {
+            at,
             file,
             wait,
             sort,
@@ -256,6 +277,7 @@ fn remote_command(server: &str, token: Option<String>, command: Command) -> Resu
             top,
             json,
         } => (
+            at,
             Remote::Sweep {
                 file,
                 wait: *wait,
@@ -266,10 +288,12 @@ fn remote_command(server: &str, token: Option<String>, command: Command) -> Resu
             *json,
         ),
         Command::Jobs {
+            at,
             status,
             limit,
             json,
         } => (
+            at,
             Remote::Jobs {
                 status: status.as_deref(),
                 limit: *limit,
@@ -283,10 +307,15 @@ fn remote_command(server: &str, token: Option<String>, command: Command) -> Resu
             return Err(CliError::Other("not a server command".into()));
         }
     };
+    let client = seasim_client::Client::new(&at.server, at.token.clone())
+        .map_err(|e| CliError::Usage(format!("--server: {e}")))?;
     remote::run(&client, cmd, json)
 }
 
 fn main() -> ExitCode {
+    // Output piped into a reader that stops early (`| head`) ends the command quietly, as it does
+    // any Unix tool, instead of a panic on the failed write.
+    sigpipe::reset();
     let cli = Cli::parse();
     let res = match cli.command {
         Command::Run {
@@ -323,7 +352,7 @@ fn main() -> ExitCode {
             },
             pretty,
         ),
-        command => remote_command(&cli.server, cli.token, command),
+        command => remote_command(command),
     };
     match res {
         Ok(()) => ExitCode::SUCCESS,

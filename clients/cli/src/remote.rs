@@ -9,7 +9,7 @@
 use crate::CliError;
 use comfy_table::{Table, presets::UTF8_FULL_CONDENSED};
 use indicatif::{ProgressBar, ProgressStyle};
-use seasim_api::{JobStatus, JobView, LiveMsg, METRIC_KEYS, SweepView};
+use seasim_api::{JobStatus, JobView, LiveMsg, METRIC_KEYS, MOTOR_METRIC_KEYS, SweepView};
 use seasim_client::{Client, ClientError};
 use std::path::Path;
 use uuid::Uuid;
@@ -389,8 +389,15 @@ fn print_job(job: &JobView, body: &str, json: bool) {
         if let Some(m) = &r.message {
             t.add_row(["message", m]);
         }
+        for w in &r.warnings {
+            t.add_row(["warning", w]);
+        }
+        // A reduced-plant run has no motor: no rows for its voltage and current.
+        let motor = r.metrics.peak_abs_v_in_v.is_some();
         for (k, v) in r.metrics.values() {
-            t.add_row([k, &metric_text(v)]);
+            if motor || !MOTOR_METRIC_KEYS.contains(&k) {
+                t.add_row([k, &metric_text(v)]);
+            }
         }
     }
     if let Some(e) = &job.error {

@@ -163,7 +163,7 @@ fn bad_input_exits_2_and_names_the_field() {
         (
             "malformed.json",
             "not json",
-            "seasim: invalid scenario: : expected ident",
+            "seasim: invalid scenario: $: expected ident at line 1 column 2",
         ),
         (
             "step.json",
@@ -487,4 +487,61 @@ fn a_run_on_the_electromechanical_plant_traces_voltage_and_current() {
         .collect();
     assert_eq!(rows.len(), 201);
     assert!(rows.iter().all(|r| r.len() == 12 && r[10].abs() <= 24.0));
+}
+
+/// The server options belong to the server commands: a local command's help does not list them,
+/// a server command's does.
+#[test]
+fn only_server_commands_take_server_options() {
+    for local in ["run", "bench", "margin", "reproduce"] {
+        let out = seasim(&[local, "--help"]);
+        assert_exit(&out, 0);
+        let help = text(&out.stdout);
+        assert!(
+            !help.contains("--server") && !help.contains("--token"),
+            "seasim {local} --help:\n{help}"
+        );
+    }
+    for remote in [
+        "submit", "status", "watch", "cancel", "trace", "sweep", "jobs",
+    ] {
+        let out = seasim(&[remote, "--help"]);
+        assert_exit(&out, 0);
+        let help = text(&out.stdout);
+        assert!(
+            help.contains("--server") && help.contains("--token"),
+            "seasim {remote} --help:\n{help}"
+        );
+    }
+    // A server command missing its required option names that option, not the server.
+    let out = seasim(&["trace", "00000000-0000-0000-0000-000000000000"]);
+    assert_exit(&out, 2);
+    let err = text(&out.stderr);
+    assert!(
+        err.contains("--out <OUT>") && !err.contains("--server"),
+        "{err}"
+    );
+}
+
+/// Output piped into a reader that stops early ends the command quietly: no panic, no backtrace.
+#[test]
+fn a_closed_pipe_ends_quietly() {
+    let mut child = Command::new(BIN)
+        .args(["run", "--pretty"])
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("spawn seasim");
+    // Close the reading end before the result is written, as `| head -c 0` would.
+    drop(child.stdout.take());
+    let out = child.wait_with_output().expect("wait for seasim");
+    let err = text(&out.stderr);
+    assert!(
+        !err.contains("panicked") && !err.contains("Broken pipe"),
+        "{err}"
+    );
+    // Ended by SIGPIPE, as any Unix tool writing to a closed pipe is.
+    use std::os::unix::process::ExitStatusExt;
+    assert_eq!(out.status.signal(), Some(13), "{:?}", out.status);
 }

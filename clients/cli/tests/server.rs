@@ -38,16 +38,24 @@ async fn spawn_app(token: Option<&str>) -> App {
     }
 }
 
+/// `COMMAND --server URL ARGS...`: a server command's arguments with the server named.
+fn at_server(url: &str, args: &[&str]) -> Vec<String> {
+    let (command, rest) = args.split_first().expect("a command");
+    [*command, "--server", url]
+        .into_iter()
+        .chain(rest.iter().copied())
+        .map(str::to_string)
+        .collect()
+}
+
 impl App {
-    /// `seasim --server URL ARGS...` with no token in the environment.
+    /// `seasim COMMAND --server URL ARGS...` with no token in the environment.
     async fn seasim(&self, args: &[&str]) -> Output {
         self.seasim_env(args, &[]).await
     }
 
     async fn seasim_env(&self, args: &[&str], env: &[(&str, &str)]) -> Output {
-        let mut all = vec!["--server".to_string(), self.url.clone()];
-        all.extend(args.iter().map(|a| a.to_string()));
-        run(all, env).await
+        run(at_server(&self.url, args), env).await
     }
 
     fn file(&self, name: &str, text: &str) -> String {
@@ -132,8 +140,7 @@ async fn submit_wait_json_prints_the_job_as_the_server_returns_it() {
 
 async fn run_stdin(app: &App, args: &[&str], input: &str) -> Output {
     use std::io::Write;
-    let mut all = vec!["--server".to_string(), app.url.clone()];
-    all.extend(args.iter().map(|a| a.to_string()));
+    let all = at_server(&app.url, args);
     let input = input.to_string();
     tokio::task::spawn_blocking(move || {
         let mut child = Command::new(BIN)
@@ -188,6 +195,11 @@ async fn status_watch_and_trace_of_a_job() {
     // The table shows the metric as the server gave it, to 7 significant digits.
     let rms = v["result"]["metrics"]["rms_error_rad"].as_f64().unwrap();
     assert!(shown.contains(&format!("{rms:.6e}")), "{rms} in {shown}");
+    // A reduced-plant run has no motor: no rows for it.
+    assert!(
+        !shown.contains("v_in_v") && !shown.contains("current_a"),
+        "{shown}"
+    );
 
     // `trace` writes the server's CSV byte for byte.
     let csv = app.dir.path().join("trace.csv");
@@ -237,6 +249,16 @@ async fn a_job_that_diverges_or_is_cancelled_exits_4() {
     assert!(text(&out.stderr).contains("ended cancelled"));
     let out = app.seasim(&["status", &id]).await;
     assert_exit(&out, 4);
+    // The progress row shows the fraction it simulated before the cancel, not 100 %.
+    let job: Value = serde_json::from_str(&app.get(&format!("/v1/jobs/{id}"), None).await).unwrap();
+    let progress = job["progress"].as_f64().expect("progress");
+    assert!(progress < 1.0, "{job}");
+    let shown = format!(" {:.1} %", progress * 100.0);
+    let table = text(&out.stdout);
+    assert!(
+        table.contains(&shown) && !table.contains("100.0 %"),
+        "{shown:?} in\n{table}"
+    );
     // Cancelling an ended job is refused by the server: exit 2 with its reason.
     let out = app.seasim(&["cancel", &id]).await;
     assert_exit(&out, 2);
@@ -315,9 +337,7 @@ async fn a_server_that_is_down_exits_3() {
         vec!["watch", id.as_str()],
         vec!["jobs"],
     ] {
-        let mut all = vec!["--server".to_string(), url.clone()];
-        all.extend(args.iter().map(|a| a.to_string()));
-        let out = run(all, &[]).await;
+        let out = run(at_server(&url, &args), &[]).await;
         assert_exit(&out, 3);
         assert!(
             text(&out.stderr).contains("cannot reach"),
@@ -338,16 +358,16 @@ async fn a_missing_or_wrong_token_exits_3_and_the_right_one_is_admitted() {
     let out = app.seasim(&["submit", &f]).await;
     assert_exit(&out, 3);
     assert!(text(&out.stderr).contains("token"), "{}", text(&out.stderr));
-    let out = app.seasim(&["--token", "wrong", "jobs"]).await;
+    let out = app.seasim(&["jobs", "--token", "wrong"]).await;
     assert_exit(&out, 3);
     let out = app
         .seasim_env(&["submit", &f], &[("SEASIM_TOKEN", "s3cret-token")])
         .await;
     let id = id_of(&out);
-    let out = app.seasim(&["--token", "wrong", "watch", &id]).await;
+    let out = app.seasim(&["watch", "--token", "wrong", &id]).await;
     assert_exit(&out, 3);
     let out = app
-        .seasim(&["--token", "s3cret-token", "watch", &id, "--json"])
+        .seasim(&["watch", "--token", "s3cret-token", &id, "--json"])
         .await;
     assert_exit(&out, 0);
     assert_eq!(json(&out)["status"], "succeeded");
@@ -452,5 +472,51 @@ async fn sweep_wait_shows_the_best_rows_and_jobs_lists_them() {
     let shown = text(&out.stdout);
     assert!(shown.contains("k1 x k2 #"), "{shown}");
     assert!(shown.contains("of "), "{shown}");
+    app.stop().await;
+}
+
+/// `seasim sweep --wait --sort`: the points that diverged come last in either order, with no
+/// error figure.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_sweep_table_lists_diverged_points_last() {
+    let app = spawn_app(None).await;
+    let f = app.file(
+        "periods.json",
+        r#"{"base": {"duration_s": 2, "gains": {"set": "digital"}},
+            "axes": [{"path": "sampling.period_s", "values": [0.02, 0.001, 0.05, 0.003]}]}"#,
+    );
+    for order in [&[][..], &["--desc"][..]] {
+        let mut args = vec!["sweep", f.as_str(), "--wait", "--sort", "rms_error_rad"];
+        args.extend_from_slice(order);
+        let out = app.seasim(&args).await;
+        assert_exit(&out, 0);
+        let table = text(&out.stdout);
+        let rows: Vec<&str> = table
+            .lines()
+            .filter(|l| l.contains("succeeded") || l.contains("diverged"))
+            .filter(|l| !l.starts_with("sweep "))
+            .collect();
+        let statuses: Vec<&str> = rows
+            .iter()
+            .map(|l| {
+                if l.contains("succeeded") {
+                    "succeeded"
+                } else {
+                    "diverged"
+                }
+            })
+            .collect();
+        assert_eq!(
+            statuses,
+            ["succeeded", "succeeded", "diverged", "diverged"],
+            "{order:?}\n{table}"
+        );
+        for r in &rows[2..] {
+            assert!(
+                !r.contains("e-") && !r.contains("0.000000e0"),
+                "a figure in {r}"
+            );
+        }
+    }
     app.stop().await;
 }

@@ -224,3 +224,21 @@ def test_examples_write_their_png(server, tmp_path, script):
         Path(keep).mkdir(parents=True, exist_ok=True)
         (Path(keep) / out.name).write_bytes(out.read_bytes())
         print(f"wrote {Path(keep) / out.name}")
+
+
+def test_a_sweep_table_lists_points_that_did_not_succeed_last(server):
+    """The controller periods of 20 and 50 ms diverge within milliseconds: whatever the order,
+    their rows come last and carry no error figure."""
+    with seasim.Client(server.url) as client:
+        sweep = client.sweep({"base": {"duration_s": 2, "gains": {"set": "digital"}},
+                              "axes": [{"path": "sampling.period_s", "values": [0.02, 0.001, 0.05, 0.003]}]})
+        sweep.wait(timeout=120)
+        for sort in ("max_abs_error_after_transient_rad", "rms_error_rad"):
+            for order in ("asc", "desc"):
+                table = sweep.table(sort=sort, order=order)
+                rows = table.to_dict("records") if hasattr(table, "to_dict") else table
+                assert [r["status"] for r in rows] == ["succeeded"] * 2 + ["diverged"] * 2, rows
+                figures = [r[sort] for r in rows[:2]]
+                assert figures == sorted(figures, reverse=order == "desc"), figures
+                for r in rows[2:]:
+                    assert r[sort] is None or r[sort] != r[sort], r  # None, or NaN in a DataFrame

@@ -19,7 +19,8 @@ use axum::Form;
 use axum::extract::{Path, State};
 use axum::http::{HeaderMap, HeaderValue, StatusCode, header};
 use axum::response::{Html, IntoResponse, Response};
-use seasim_api::{JobView, METRIC_KEYS, MOTOR_METRIC_KEYS, SweepView};
+use plots::Cell;
+use seasim_api::{JobStatus, JobView, METRIC_KEYS, MOTOR_METRIC_KEYS, SweepView};
 use serde::Deserialize;
 use uuid::Uuid;
 
@@ -105,6 +106,42 @@ pub async fn login(
     }
 }
 
+/// An error on a page: the same status, code and message as the API's JSON error, as an HTML page
+/// for the browser that asked.
+#[derive(Debug)]
+pub struct PageError(AppError);
+
+impl<E: Into<AppError>> From<E> for PageError {
+    fn from(e: E) -> Self {
+        Self(e.into())
+    }
+}
+
+#[derive(Template)]
+#[template(path = "error.html")]
+struct ErrorPage {
+    refresh: bool,
+    status: u16,
+    reason: &'static str,
+    body: seasim_api::ErrorBody,
+}
+
+impl IntoResponse for PageError {
+    fn into_response(self) -> Response {
+        let status = self.0.status();
+        let page = ErrorPage {
+            refresh: false,
+            status: status.as_u16(),
+            reason: status.canonical_reason().unwrap_or("error"),
+            body: self.0.body(),
+        };
+        match page.render() {
+            Ok(html) => (status, Html(html)).into_response(),
+            Err(_) => self.0.into_response(),
+        }
+    }
+}
+
 fn page(t: &impl Template) -> Result<Response, AppError> {
     let html = t
         .render()
@@ -161,7 +198,7 @@ struct IndexPage {
 }
 
 /// `GET /`: the newest jobs and sweeps.
-pub async fn index(State(state): State<AppState>) -> Result<Response, AppError> {
+pub async fn index(State(state): State<AppState>) -> Result<Response, PageError> {
     let (rows, total_jobs) = state
         .store
         .list_jobs(&ListFilter {
@@ -209,13 +246,13 @@ pub async fn index(State(state): State<AppState>) -> Result<Response, AppError> 
         .iter()
         .any(|j| matches!(j.status, "queued" | "running"))
         || sweeps.iter().any(|s| s.done < s.points);
-    page(&IndexPage {
+    Ok(page(&IndexPage {
         refresh,
         jobs,
         total_jobs,
         sweeps,
         key_metrics: KEY_METRICS,
-    })
+    })?)
 }
 
 #[derive(Template)]
@@ -283,7 +320,7 @@ pub async fn job(
     State(state): State<AppState>,
     Path(id): Path<String>,
     headers: HeaderMap,
-) -> Result<Response, AppError> {
+) -> Result<Response, PageError> {
     let id = job_id(&id)?;
     let rec = state
         .store
@@ -316,7 +353,7 @@ pub async fn job(
             .collect()
     });
     let recording = format!("{}/v1/jobs/{id}/recording.rrd", origin(&headers));
-    page(&JobPage {
+    Ok(page(&JobPage {
         refresh: !ended,
         id,
         name: v.name,
@@ -337,7 +374,7 @@ pub async fn job(
         plot,
         plot_note,
         metrics,
-    })
+    })?)
 }
 
 /// Table options of a sweep page.
@@ -381,6 +418,15 @@ struct SweepPage {
     plot_note: Option<String>,
 }
 
+/// What a sweep's point shows in its plot: only a succeeded run's figure counts.
+fn cell(r: &seasim_api::SweepRow, key: &str) -> Cell {
+    match (r.status, r.metrics.as_ref().and_then(|m| m.get(key))) {
+        (JobStatus::Succeeded, Some(m)) if m.is_finite() => Cell::Value(m),
+        (JobStatus::Diverged | JobStatus::Failed | JobStatus::Cancelled, _) => Cell::NotSucceeded,
+        _ => Cell::NoFigure,
+    }
+}
+
 /// The plot of a sweep: a heat map of a complete two-axis grid, the metric against the axis for
 /// one axis.
 fn sweep_plot(v: &SweepView, key: &str) -> Result<String, String> {
@@ -390,7 +436,10 @@ fn sweep_plot(v: &SweepView, key: &str) -> Result<String, String> {
             let pts: Vec<(f64, f64)> = v
                 .rows
                 .iter()
-                .filter_map(|r| Some((value(r, a)?, r.metrics.as_ref()?.get(key)?)))
+                .filter_map(|r| match cell(r, key) {
+                    Cell::Value(m) => Some((value(r, a)?, m)),
+                    Cell::NotSucceeded | Cell::NoFigure => None,
+                })
                 .collect();
             plots::axis_svg(a, key, &pts)
         }
@@ -410,18 +459,14 @@ fn sweep_plot(v: &SweepView, key: &str) -> Result<String, String> {
                     ys.len()
                 ));
             }
-            let mut cells = vec![None; xs.len() * ys.len()];
+            let mut cells = vec![Cell::NoFigure; xs.len() * ys.len()];
             for r in &v.rows {
                 let (Some(x), Some(y)) = (value(r, a), value(r, b)) else {
                     continue;
                 };
                 let i = xs.partition_point(|q| *q < x);
                 let j = ys.partition_point(|q| *q < y);
-                cells[i * ys.len() + j] = r
-                    .metrics
-                    .as_ref()
-                    .and_then(|m| m.get(key))
-                    .filter(|m| m.is_finite());
+                cells[i * ys.len() + j] = cell(r, key);
             }
             plots::heatmap_svg((a, &xs), (b, &ys), key, |i, j| cells[i * ys.len() + j])
         }
@@ -437,7 +482,7 @@ pub async fn sweep(
     State(state): State<AppState>,
     Path(id): Path<String>,
     ApiQuery(q): ApiQuery<SweepQuery>,
-) -> Result<Response, AppError> {
+) -> Result<Response, PageError> {
     let sort = q
         .sort
         .unwrap_or_else(|| "max_abs_error_after_transient_rad".into());
@@ -481,7 +526,7 @@ pub async fn sweep(
         Ok(svg) => (Some(svg), None),
         Err(e) => (None, Some(format!("No plot: {e}."))),
     };
-    page(&SweepPage {
+    Ok(page(&SweepPage {
         refresh: v.done < v.points,
         id: v.id,
         name: v.name.clone(),
@@ -495,5 +540,5 @@ pub async fn sweep(
         rows,
         plot,
         plot_note,
-    })
+    })?)
 }

@@ -221,11 +221,15 @@ pub fn heatmap_svg(
     (x_axis, xs): (&str, &[f64]),
     (y_axis, ys): (&str, &[f64]),
     metric: &str,
-    cell: impl Fn(usize, usize) -> Option<f64>,
+    cell: impl Fn(usize, usize) -> Cell,
 ) -> Result<String, String> {
-    let values: Vec<f64> = (0..xs.len())
-        .flat_map(|i| (0..ys.len()).map(move |j| (i, j)))
-        .filter_map(|(i, j)| cell(i, j))
+    let cell = &cell;
+    let all = || (0..xs.len()).flat_map(move |i| (0..ys.len()).map(move |j| cell(i, j)));
+    let values: Vec<f64> = all()
+        .filter_map(|c| match c {
+            Cell::Value(v) => Some(v),
+            Cell::NotSucceeded | Cell::NoFigure => None,
+        })
         .collect();
     let log = values.iter().all(|v| *v > 0.0);
     let scale = |v: f64| if log { v.log10() } else { v };
@@ -268,8 +272,9 @@ pub fn heatmap_svg(
         for i in 0..xs.len() {
             for j in 0..ys.len() {
                 let colour = match cell(i, j) {
-                    Some(v) => ViridisRGB::get_color_normalized(scale(v), lo, hi),
-                    None => RGBColor(220, 220, 220),
+                    Cell::Value(v) => ViridisRGB::get_color_normalized(scale(v), lo, hi),
+                    Cell::NotSucceeded => NOT_SUCCEEDED,
+                    Cell::NoFigure => NO_FIGURE,
                 };
                 cells.push(Rectangle::new(
                     [
@@ -306,10 +311,40 @@ pub fn heatmap_svg(
             )
         }))
         .map_err(svg_error)?;
+        // A legend entry under the bar for each kind of cell without a figure that the map has.
+        let mut y = 556;
+        for (kind, colour, text) in [
+            (Cell::NotSucceeded, NOT_SUCCEEDED, "did not succeed"),
+            (Cell::NoFigure, NO_FIGURE, "no figure"),
+        ] {
+            if all().any(|c| c == kind) {
+                root.draw(&Rectangle::new([(784, y), (796, y + 12)], colour.filled()))
+                    .map_err(svg_error)?;
+                root.draw(&Text::new(text, (800, y), (FONT, 12).into_font()))
+                    .map_err(svg_error)?;
+                y += 20;
+            }
+        }
         root.present().map_err(svg_error)?;
     }
     Ok(out)
 }
+
+/// What a heat map's cell shows.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Cell {
+    /// The metric of a point that succeeded.
+    Value(f64),
+    /// A point that diverged, failed or was cancelled: its own colour, whatever its metrics.
+    NotSucceeded,
+    /// A point not run yet, or whose metric is null.
+    NoFigure,
+}
+
+/// The colour of a cell whose run did not succeed.
+const NOT_SUCCEEDED: RGBColor = RED;
+/// The colour of a cell with no figure.
+const NO_FIGURE: RGBColor = RGBColor(220, 220, 220);
 
 #[cfg(test)]
 mod tests {

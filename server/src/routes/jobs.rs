@@ -21,8 +21,13 @@ use uuid::Uuid;
 /// The view of a stored job, with live progress when it runs (from this process's hub, or from
 /// the running attempt's last heartbeat when it runs in another process).
 pub fn view(state: &AppState, r: JobRecord) -> JobView {
-    let progress = if r.status.is_final() {
+    // An ended job's progress is where its run stopped (stored with its end): 1 for one that
+    // succeeded, the fraction reached for one that diverged or was cancelled, 0 for one cancelled
+    // while queued.
+    let progress = if r.status == JobStatus::Succeeded {
         1.0
+    } else if r.status.is_final() {
+        r.progress
     } else {
         state
             .hub
@@ -258,7 +263,7 @@ pub async fn cancel(
     }
     if rec.status.is_final() {
         return Err(AppError::Conflict(format!(
-            "job {id} has already ended ({})",
+            "job {id} has already ended ({}): nothing to cancel; its result is at GET /v1/jobs/{id}",
             rec.status.as_str()
         )));
     }
@@ -279,7 +284,9 @@ pub async fn cancel(
             }),
         )
             .into_response()),
-        Stopped::Ended => Err(AppError::Conflict(format!("job {id} has already ended"))),
+        Stopped::Ended => Err(AppError::Conflict(format!(
+            "job {id} has already ended: nothing to cancel; its result is at GET /v1/jobs/{id}"
+        ))),
     }
 }
 
@@ -325,7 +332,8 @@ async fn purge_job(state: &AppState, rec: &JobRecord) -> Result<Response, AppErr
     let id = rec.id;
     if !rec.status.is_final() {
         return Err(AppError::Conflict(format!(
-            "job {id} is {}; cancel it, then purge it once it has ended",
+            "job {id} is {}; cancel it (DELETE /v1/jobs/{id}), then purge it once it has ended \
+             (DELETE /v1/jobs/{id}?purge=true)",
             rec.status.as_str()
         )));
     }
@@ -336,9 +344,10 @@ async fn purge_job(state: &AppState, rec: &JobRecord) -> Result<Response, AppErr
     }
     if state.store.remove_jobs(&[id]).await?.is_empty() {
         // Ended, of no sweep, and still there: it is a run of a margin search.
-        if state.store.get_job(id).await?.is_some() {
+        if let Some(margin) = state.store.margin_of_job(id).await? {
             return Err(AppError::Conflict(format!(
-                "job {id} is a run of a margin search and goes with it: purge the search (DELETE /v1/margins/<search id>?purge=true)"
+                "job {id} is a run of margin search {margin} and goes with it: \
+                 DELETE /v1/margins/{margin}?purge=true"
             )));
         }
         return Err(AppError::NotFound(format!("job {id}")));
@@ -413,7 +422,8 @@ pub async fn trace(
     // trace of its interrupted attempt until its new end replaces it.
     if !rec.status.is_final() {
         return Err(AppError::Conflict(format!(
-            "job {id} is {}; its trace is stored when it ends",
+            "job {id} is {}; its trace is stored when it ends: wait for it (GET /v1/jobs/{id}) \
+             or cancel it (DELETE /v1/jobs/{id})",
             rec.status.as_str()
         )));
     }
@@ -442,7 +452,8 @@ pub async fn recording(
     let rec = stored_job(&state, id).await?;
     if !rec.status.is_final() {
         return Err(AppError::Conflict(format!(
-            "job {id} is {}; its recording is written when it ends",
+            "job {id} is {}; its recording is written when it ends: wait for it \
+             (GET /v1/jobs/{id}) or cancel it (DELETE /v1/jobs/{id})",
             rec.status.as_str()
         )));
     }

@@ -106,8 +106,9 @@ pub async fn remove(
         let view = margins::view(&state, &m).await?;
         let Some(jobs) = state.store.remove_margin(m.id).await? else {
             return Err(AppError::Conflict(format!(
-                "margin search {} has not ended, or a job of it is still running; cancel it or wait, then purge it",
-                m.id
+                "margin search {id} has not ended, or a job of it is still running; cancel it \
+                 (DELETE /v1/margins/{id}) or wait, then purge it (DELETE /v1/margins/{id}?purge=true)",
+                id = m.id
             )));
         };
         crate::retention::remove_recordings(&state, &jobs).await;
@@ -124,9 +125,10 @@ pub async fn remove(
         .await?
     {
         return Err(AppError::Conflict(format!(
-            "margin search {} has already ended ({})",
-            m.id,
-            m.status.as_str()
+            "margin search {id} has already ended ({}): nothing to cancel; purge it with \
+             DELETE /v1/margins/{id}?purge=true",
+            m.status.as_str(),
+            id = m.id
         )));
     }
     // No run is added to an ended search, so its last run is the one to stop, if it has not

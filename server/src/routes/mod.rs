@@ -147,12 +147,15 @@ pub fn body(
         if r.status() == StatusCode::PAYLOAD_TOO_LARGE {
             AppError::TooLarge { limit }
         } else {
-            AppError::Malformed(seasim_api::FieldError::new("", r.body_text()))
+            AppError::Malformed(seasim_api::FieldError::new(
+                seasim_api::FieldError::ROOT,
+                r.body_text(),
+            ))
         }
     })?;
     String::from_utf8(bytes.to_vec()).map_err(|e| {
         AppError::Malformed(seasim_api::FieldError::new(
-            "",
+            seasim_api::FieldError::ROOT,
             format!("body is not UTF-8: {e}"),
         ))
     })

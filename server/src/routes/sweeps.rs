@@ -199,11 +199,16 @@ pub async fn build(state: &AppState, id: &str, q: &TableQuery) -> Result<SweepVi
                 });
             }
         };
-        // Rows without the metric (not run yet, null) go last either way. Each row's value is
-        // read once, not at every comparison.
+        // Only a succeeded run's figure ranks it: rows that did not succeed (diverged, failed,
+        // cancelled: their metrics are partial) or have no figure (not run yet, null) go last
+        // either way, in index order. Each row's value is read once, not at every comparison.
         let mut keyed: Vec<(Option<f64>, SweepRow)> = rows
             .into_iter()
-            .map(|r| (r.metrics.as_ref().and_then(|m| m.get(key)), r))
+            .map(|r| {
+                let ranked = r.status == seasim_api::JobStatus::Succeeded;
+                let v = r.metrics.as_ref().and_then(|m| m.get(key));
+                (v.filter(|_| ranked), r)
+            })
             .collect();
         keyed.sort_by(|(va, a), (vb, b)| match (va, vb) {
             (Some(x), Some(y)) => {
@@ -322,7 +327,8 @@ pub async fn remove(
             .filter(|j| !j.status.is_final())
             .count();
         return Err(AppError::Conflict(format!(
-            "sweep {id} has {open} jobs not ended; cancel them or wait, then purge it"
+            "sweep {id} has {open} jobs not ended; cancel them (DELETE /v1/jobs/<job id>, the \
+             ids are in GET /v1/sweeps/{id}) or wait, then purge it (DELETE /v1/sweeps/{id}?purge=true)"
         )));
     };
     crate::retention::remove_recordings(&state, &jobs).await;

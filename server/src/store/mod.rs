@@ -255,6 +255,8 @@ pub struct AttemptRecord {
 pub struct Completion<'a> {
     /// Final status.
     pub status: JobStatus,
+    /// The fraction of the duration the run reached (1 for a run that succeeded).
+    pub progress: f64,
     /// `RunResult` JSON.
     pub result: Option<&'a str>,
     /// Failure reason.
@@ -481,6 +483,8 @@ pub trait Store: Send + Sync + 'static {
     ) -> StoreResult<bool>;
     /// One margin search with its runs.
     async fn get_margin(&self, id: Uuid) -> StoreResult<Option<MarginRecord>>;
+    /// The margin search a job is a run of, if it is one.
+    async fn margin_of_job(&self, job: Uuid) -> StoreResult<Option<Uuid>>;
     /// Up to `limit` running margin searches, oldest first.
     async fn running_margins(&self, limit: i64) -> StoreResult<Vec<Uuid>>;
     /// Remove a margin search that has ended and whose jobs have all ended, with its runs, jobs,

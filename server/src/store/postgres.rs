@@ -330,7 +330,7 @@ impl Store for PgStore {
         let row = sqlx::query(
             "WITH done AS ( \
                UPDATE jobs SET status = $3, result = $4, error = $5, finished_ms = $6, \
-                 lease_worker = NULL, lease_expires_ms = NULL, progress = 1 \
+                 lease_worker = NULL, lease_expires_ms = NULL, progress = $12 \
                WHERE id = $1 AND attempts = $2 AND lease_worker = $10 AND status = 'running' \
                RETURNING id \
              ), attempt AS ( \
@@ -359,6 +359,7 @@ impl Store for PgStore {
         .bind(self.ended_note(lease.job_id)?)
         .bind(&lease.worker)
         .bind(c.layout.row_bytes() as i32)
+        .bind(c.progress)
         .fetch_one(&self.attempts_pool)
         .await?;
         Ok(row.try_get::<i64, _>("n")? == 1)
@@ -784,6 +785,15 @@ impl Store for PgStore {
             error: row.try_get("error")?,
             runs,
         }))
+    }
+
+    async fn margin_of_job(&self, job: Uuid) -> StoreResult<Option<Uuid>> {
+        let row: Option<(Uuid,)> =
+            sqlx::query_as("SELECT margin_id FROM margin_runs WHERE job_id = $1")
+                .bind(job)
+                .fetch_optional(&self.pool)
+                .await?;
+        Ok(row.map(|(id,)| id))
     }
 
     async fn running_margins(&self, limit: i64) -> StoreResult<Vec<Uuid>> {

@@ -418,13 +418,14 @@ impl Store for SqliteStore {
         // The trigger `job_attempt_ended` closes the attempt's row in the same statement.
         let r = sqlx::query(
             "UPDATE jobs SET status = ?, result = ?, error = ?, finished_ms = ?, \
-             lease_worker = NULL, lease_expires_ms = NULL, progress = 1 \
+             lease_worker = NULL, lease_expires_ms = NULL, progress = ? \
              WHERE id = ? AND attempts = ? AND lease_worker = ? AND status = 'running'",
         )
         .bind(c.status.as_str())
         .bind(c.result)
         .bind(c.error)
         .bind(c.finished_ms)
+        .bind(c.progress)
         .bind(&id)
         .bind(lease.attempt)
         .bind(&lease.worker)
@@ -867,6 +868,15 @@ impl Store for SqliteStore {
             error: row.try_get("error")?,
             runs,
         }))
+    }
+
+    async fn margin_of_job(&self, job: Uuid) -> StoreResult<Option<Uuid>> {
+        let row: Option<(String,)> =
+            sqlx::query_as("SELECT margin_id FROM margin_runs WHERE job_id = ?")
+                .bind(job.to_string())
+                .fetch_optional(&self.read)
+                .await?;
+        row.map(|(id,)| uuid(&id)).transpose()
     }
 
     async fn running_margins(&self, limit: i64) -> StoreResult<Vec<Uuid>> {

@@ -184,6 +184,7 @@ pub async fn ended_job_with(
     assert_eq!(claimed.job.id, id, "no other job queued");
     let end = Completion {
         status: JobStatus::Succeeded,
+        progress: 1.0,
         result: Some("{}"),
         error: None,
         trace: Some(trace),

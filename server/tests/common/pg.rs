@@ -169,6 +169,13 @@ impl Proc {
         }
     }
 
+    /// Panic, saying how it ended, if the process is no longer running.
+    pub fn assert_running(&mut self) {
+        if let Ok(Some(status)) = self.child.try_wait() {
+            panic!("the process {} has ended: {status}", self.child.id());
+        }
+    }
+
     /// Its worker ids' prefix: `host/pid/`.
     pub fn worker_prefix(&self) -> String {
         let host = std::fs::read_to_string("/proc/sys/kernel/hostname")

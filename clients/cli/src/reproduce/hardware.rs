@@ -102,8 +102,10 @@ impl Verdict {
     fn of(out: &Outcome) -> Self {
         Self {
             status: out.status.as_str(),
-            error_after_transient_rad: (out.status == Status::Succeeded)
-                .then_some(out.metrics.max_abs_error_after_transient_rad),
+            error_after_transient_rad: out
+                .metrics
+                .max_abs_error_after_transient_rad
+                .filter(|_| out.status == Status::Succeeded),
             diverged_at_s: match out.status {
                 Status::Diverged { at_s, .. } => Some(at_s),
                 _ => None,
@@ -174,7 +176,10 @@ fn run(sc: &Scenario) -> Result<Outcome, CliError> {
 fn tracks(sc: &Scenario) -> Result<bool, CliError> {
     let out = run(sc)?;
     Ok(out.status == Status::Succeeded
-        && out.metrics.max_abs_error_after_transient_rad <= TRACKS_RAD)
+        && out
+            .metrics
+            .max_abs_error_after_transient_rad
+            .is_some_and(|e| e <= TRACKS_RAD))
 }
 
 /// The largest period (on the grid, then bisected) at which `c` sampled still tracks.

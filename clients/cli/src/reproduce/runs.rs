@@ -88,14 +88,17 @@ pub struct WindowMetrics {
 }
 
 impl WindowMetrics {
+    /// The window metrics of a run; NaN (printed as such) where its window was empty, which the
+    /// report's runs, all longer than their windows' starts, do not meet.
     fn new(from_s: f64, m: &Metrics) -> Self {
+        let w = |x: Option<f64>| x.unwrap_or(f64::NAN);
         Self {
             from_s,
-            max_abs_error_rad: m.max_abs_error_after_transient_rad,
-            rms_error_rad: m.rms_error_rad,
+            max_abs_error_rad: w(m.max_abs_error_after_transient_rad),
+            rms_error_rad: w(m.rms_error_rad),
             max_rel_error: m.max_rel_error_after_transient,
-            rms_u_eq_m_s2: m.rms_u_eq_m_s2,
-            total_variation_u_eq_m_s2: m.total_variation_u_eq_m_s2,
+            rms_u_eq_m_s2: w(m.rms_u_eq_m_s2),
+            total_variation_u_eq_m_s2: w(m.total_variation_u_eq_m_s2),
         }
     }
 }

@@ -302,7 +302,9 @@ class Sweep:
 
     def table(self, sort: str | None = None, order: str = "asc") -> Any:
         """One row per point: ``index``, one column per axis, ``status``, ``job_id``, then every
-        metric (missing until the point has run). A pandas DataFrame when pandas is installed,
+        metric (missing until the point has run, ``None`` where the run could not measure it).
+        Sorted by ``sort``, the points that succeeded come first; those that diverged, failed or
+        were cancelled come last in either order. A pandas DataFrame when pandas is installed,
         else a list of dicts."""
         v = self.info(sort, order)
         rows = []
