@@ -82,9 +82,10 @@ for run in $(seq 1 "$RUNS"); do
     if [ "$rc" -ne 0 ]; then
       failures[$t]=$(( ${failures[$t]:-0} + 1 ))
       failed_total=$((failed_total + 1))
-      names=$(grep -E '^test .* \.\.\. FAILED$' "$log" | sed -E 's/^test (.*) \.\.\. FAILED$/\1/')
+      # `cargo test -q` names a failed test as `NAME --- FAILED`, without -q as `test NAME ... FAILED`.
+      names=$(sed -n -E 's/^(test )?([A-Za-z0-9_:]+) (---|\.\.\.) FAILED$/\2/p' "$log" | sort -u)
       [ -n "$names" ] || names="(no test named: exit $rc)"
-      for n in $names; do echo "run $run/$RUNS: $t: FAILED $n (log $log)"; done
+      while read -r n; do echo "run $run/$RUNS: $t: FAILED $n (log $log)"; done <<< "$names"
     else
       rm -f "$log"
     fi

@@ -86,7 +86,7 @@ pub struct ScenarioSpec {
     pub sampling: Option<SamplingSpec>,
 }
 
-/// A sampled controller (MODEL.md section 6).
+/// A sampled controller (docs/model.md section 6).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct SamplingSpec {
@@ -312,7 +312,7 @@ pub enum SwitchingSpec {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
 #[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
 pub enum ReferenceSpec {
-    /// The default hip gait of MODEL.md section 4, optionally with another period.
+    /// The default hip gait of docs/model.md section 4, optionally with another period.
     Gait {
         /// Gait period (s), default 1.2.
         #[serde(default = "default_gait_period")]
@@ -453,7 +453,7 @@ fn default_components() -> usize {
     32
 }
 
-/// Physical and geometric parameters, named as in MODEL.md; missing ones take Table I.
+/// Physical and geometric parameters, named as in docs/model.md; missing ones take Table I.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, ToSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct ParamsSpec {
@@ -478,7 +478,7 @@ pub struct ParamsSpec {
     pub d5: f64,
     /// Gravitational acceleration (m/s^2).
     pub g: f64,
-    /// `reduced` (eq. 25, the paper's; default) or `electromechanical` (MODEL.md 5: the DC motor,
+    /// `reduced` (eq. 25, the paper's; default) or `electromechanical` (docs/model.md 5: the DC motor,
     /// ball screw and nut behind the spring, with `motor`). Only `plant` may be
     /// electromechanical: the controller's nominal model is the reduced plant.
     #[serde(skip_serializing_if = "PlantKind::is_reduced")]
@@ -496,7 +496,7 @@ pub enum PlantKind {
     /// The paper's reduced plant (eqs 7 and 25).
     #[default]
     Reduced,
-    /// The link, spring, ball screw and DC motor (MODEL.md section 5).
+    /// The link, spring, ball screw and DC motor (docs/model.md section 5).
     Electromechanical,
 }
 
@@ -506,7 +506,7 @@ impl PlantKind {
     }
 }
 
-/// The SEA's DC motor and drive (MODEL.md section 5); defaults: the paper's identification.
+/// The SEA's DC motor and drive (docs/model.md section 5); defaults: the paper's identification.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, ToSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct MotorSpec {

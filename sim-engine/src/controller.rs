@@ -1,4 +1,4 @@
-//! The backstepping sliding-mode controller (eqs 28-46, as MODEL.md section 3 resolves them).
+//! The backstepping sliding-mode controller (eqs 28-46, as docs/model.md section 3 resolves them).
 //!
 //! The controller only knows its *nominal* model ([`Geometry`] of the nominal parameters) and assumes
 //! zero disturbance. Its virtual controls' time derivatives `du_x` and `du_1` are exact: one pass of
@@ -214,7 +214,7 @@ impl Controller {
     ///
     /// Generic over the scalar: with `f64` it is the controller; with a [`Dual`](crate::dual::Dual)
     /// state (and a reference whose values carry their time derivatives) the same arithmetic gives
-    /// `U_eq`'s exact gradient. `sign`'s derivative is 0 there as everywhere (MODEL.md section 3).
+    /// `U_eq`'s exact gradient. `sign`'s derivative is 0 there as everywhere (docs/model.md section 3).
     #[inline(always)]
     pub fn control_with<T: Real>(
         &self,

@@ -1,4 +1,4 @@
-//! Disturbance torques `tau_D(t)` acting on the link (MODEL.md section 6): a sum of simple profiles.
+//! Disturbance torques `tau_D(t)` acting on the link (docs/model.md section 6): a sum of simple profiles.
 //!
 //! Every profile is a deterministic function of time, so the stages of a Runge-Kutta step, the
 //! re-evaluation after a rejected step and a rerun with the same seed all see the same torque.

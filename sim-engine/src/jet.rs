@@ -3,7 +3,7 @@
 //! A [`Jet`] carries a quantity and its first two total time derivatives, `(x, dx/dt, d2x/dt2)`.
 //! Arithmetic on jets is the chain rule written once: seeding `phi = (phi, dphi, ddphi)` and pushing it
 //! through the controller's formulas yields `(u_x, du_x, d2u_x)` in a single pass. This is how the
-//! engine gets the *exact* virtual-control derivatives that MODEL.md section 3 demands, at roughly a
+//! engine gets the *exact* virtual-control derivatives that docs/model.md section 3 demands, at roughly a
 //! quarter of the cost of nested dual numbers (which re-evaluate `u_x` for every derivative order).
 
 use crate::dual::Real;

@@ -1,8 +1,8 @@
 //! # sim-engine
 //!
 //! The simulation core of seasim: the UXA-90 hip joint driven by a series elastic actuator (the
-//! reduced plant of eqs 1-27, or the electromechanical plant of MODEL.md section 5) under the
-//! backstepping sliding-mode controller of eqs 28-46, exactly as the project's MODEL.md resolves
+//! reduced plant of eqs 1-27, or the electromechanical plant of docs/model.md section 5) under the
+//! backstepping sliding-mode controller of eqs 28-46, exactly as the project's docs/model.md resolves
 //! the paper's geometry, signs and typos, continuous or as a sampled digital controller; or under
 //! a cascaded PID baseline.
 //!

@@ -1,4 +1,4 @@
-//! Physical and geometric parameters (MODEL.md section 1, Table I) and the geometry derived from them.
+//! Physical and geometric parameters (docs/model.md section 1, Table I) and the geometry derived from them.
 //!
 //! The plant and the controller each hold their own [`PlantParams`]: the controller's copy is the
 //! *nominal* model, so that parameter uncertainty is studied by making the two differ.
@@ -83,7 +83,7 @@ pub struct Geometry {
 }
 
 impl Geometry {
-    /// Derive the geometry (MODEL.md section 1).
+    /// Derive the geometry (docs/model.md section 1).
     pub fn new(params: PlantParams) -> Self {
         let PlantParams {
             m,
@@ -155,7 +155,7 @@ impl Geometry {
         num / l2.sqrt()
     }
 
-    /// Control effectiveness `g(phi) = -k arm(phi) / J` (rad/s^2 per m of Delta), MODEL.md section 3.
+    /// Control effectiveness `g(phi) = -k arm(phi) / J` (rad/s^2 per m of Delta), docs/model.md section 3.
     pub fn g_of(&self, phi: f64) -> f64 {
         -self.params.k * self.arm(phi) / self.j
     }
@@ -209,7 +209,7 @@ mod tests {
         (a - b).abs() <= tol
     }
 
-    /// The derived values MODEL.md lists for Table I.
+    /// The derived values docs/model.md lists for Table I.
     #[test]
     fn table_one_derived_values() {
         let g = Geometry::new(PlantParams::default());

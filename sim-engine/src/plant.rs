@@ -1,4 +1,4 @@
-//! The reduced plant (MODEL.md section 2): the link of eq. 7 driven through the SEA spring, and the
+//! The reduced plant (docs/model.md section 2): the link of eq. 7 driven through the SEA spring, and the
 //! spring's deflection of eq. 25 driven by the control input `U_eq`.
 //!
 //! One definition serves every run loop: the continuous closed loop evaluates the controller at each
@@ -87,7 +87,7 @@ impl Plant {
     }
 }
 
-/// The SEA's motor and drive (MODEL.md section 5; the paper's identification). The controller's
+/// The SEA's motor and drive (docs/model.md section 5; the paper's identification). The controller's
 /// voltage law uses the same values.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct MotorParams {
@@ -130,7 +130,7 @@ impl Default for MotorParams {
 /// The electromechanical plant's state `(phi, dphi, X_0, v_0, I)` (rad, rad/s, m, m/s, A).
 pub type Xe = State<5>;
 
-/// The electromechanical plant (MODEL.md section 5): the link of eq. 7, the spring between the
+/// The electromechanical plant (docs/model.md section 5): the link of eq. 7, the spring between the
 /// output point C and the ball screw's nut, the nut driven through the screw by the DC motor
 /// (eqs 9, 13, 14). `X_C = L(phi) - L(0)` is C's travel along the actuator from the hanging pose,
 /// `Delta = X_C - X_0`, `F_SEA = -k Delta`, the load torque on the motor `T_L = F_SEA / (N eta)`.
@@ -199,7 +199,7 @@ impl Electromechanical {
     }
 }
 
-/// The controller's voltage law (MODEL.md section 5, eqs 17 and 23): `U_eq` from the reduced
+/// The controller's voltage law (docs/model.md section 5, eqs 17 and 23): `U_eq` from the reduced
 /// model becomes `U_v = a v_0 - U_eq` and `V_in = b U_v + (R T_L + L_m dT_L) / K_T`, with
 /// `a = (B_M R + K_EMF K_T) / (R J_eq + L_m B_M)`, `b = N (R J_eq + L_m B_M) / K_T`. `v_0`, `T_L` and
 /// `dT_L` come from the reading of `(phi, dphi, Delta, dDelta)` and the nominal spring and arm.

@@ -1,4 +1,4 @@
-//! Joint-angle references `phi_d(t)` with their derivatives up to the 4th (MODEL.md section 4).
+//! Joint-angle references `phi_d(t)` with their derivatives up to the 4th (docs/model.md section 4).
 //!
 //! `du_1` needs the reference's 4th derivative, so every reference here is at least C4: truncated
 //! Fourier series (the default gait, sinusoids, fitted gait cycles) and a degree-9 smoothstep whose
@@ -25,7 +25,7 @@ pub enum Reference {
 }
 
 impl Reference {
-    /// The paper's default gait (MODEL.md section 4): period 1.2 s,
+    /// The paper's default gait (docs/model.md section 4): period 1.2 s,
     /// `0.15 + 0.30 cos(wt) + 0.05 sin(wt) - 0.04 cos(2wt) + 0.03 sin(2wt)`.
     pub fn default_gait() -> Self {
         Reference::Fourier(FourierSeries {

@@ -3,7 +3,7 @@
 //! and a dense output of order 4.
 //!
 //! Why: the paper's closed loop has an internal mode near `sqrt(lambda) |g| ~ 3e5 rad/s`
-//! (MODEL.md section 3) that pins an explicit method's step under about 9e-6 s, while the gait,
+//! (docs/model.md section 3) that pins an explicit method's step under about 9e-6 s, while the gait,
 //! the error and the metrics move on milliseconds. A Rosenbrock method solves one linear system
 //! with `W = I / (h gamma) - J` per stage instead of iterating Newton's method: with the exact
 //! Jacobian `J = df/dx` and time derivative `df/dt` (the same controller code evaluated over

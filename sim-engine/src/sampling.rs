@@ -1,4 +1,4 @@
-//! The controller as a digital controller (MODEL.md section 6): it reads the state at the sample
+//! The controller as a digital controller (docs/model.md section 6): it reads the state at the sample
 //! instants `t_k = k T`, through sensors with seeded white noise, and holds its output `U_eq` over
 //! `[t_k, t_k + T)` (zero-order hold) while the plant moves on.
 //!

@@ -141,7 +141,7 @@ pub struct Scenario {
     pub duration_s: f64,
     /// The true plant.
     pub plant: PlantParams,
-    /// The motor and drive of the electromechanical plant (MODEL.md section 5); `None`: the
+    /// The motor and drive of the electromechanical plant (docs/model.md section 5); `None`: the
     /// reduced plant of eq. 25. The controller believes the reduced plant either way.
     pub motor: Option<MotorParams>,
     /// The controller's nominal model.

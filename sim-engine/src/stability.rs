@@ -1,4 +1,4 @@
-//! The explicit-step stability bound (MODEL.md section 3).
+//! The explicit-step stability bound (docs/model.md section 3).
 //!
 //! With the nominal model equal to the plant and no disturbance, the closed loop in the error
 //! coordinates `z = (e1, s, u_x - Delta, u_1 - dDelta)` is *exactly*

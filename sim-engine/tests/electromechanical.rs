@@ -1,4 +1,4 @@
-//! The electromechanical plant (MODEL.md section 5): the motor's energy balance closes, the
+//! The electromechanical plant (docs/model.md section 5): the motor's energy balance closes, the
 //! response converges as the inductance goes to zero and then tracks as the reduced plant does,
 //! and the voltage law and the supply limit act as documented.
 
@@ -68,7 +68,7 @@ fn the_motors_energy_balance_closes() {
 /// `phi(t)` about ten times less, a first-order singular perturbation), and the limit tracks the
 /// reference as the reduced plant does: after the transient the two angles are within 3 mrad of
 /// each other (each within 1.5 mrad of the reference). They are not the same model: eq. 25 treats
-/// the output point C as a mass `m_s` on the spring, MODEL.md's electromechanical plant ties C to
+/// the output point C as a mass `m_s` on the spring, docs/model.md's electromechanical plant ties C to
 /// the link, so during the first second they differ by up to 0.09 rad.
 #[test]
 fn a_vanishing_inductance_converges_and_tracks_as_the_reduced_plant() {
@@ -182,7 +182,7 @@ fn the_supply_limit_clips_the_voltage() {
     );
 }
 
-/// The voltage law's coefficients are MODEL.md's (about 47.6 and 5.68), and the reduced plant's
+/// The voltage law's coefficients are docs/model.md's (about 47.6 and 5.68), and the reduced plant's
 /// runs carry no motor telemetry.
 #[test]
 fn the_drive_coefficients_and_the_reduced_plant() {

@@ -11,7 +11,7 @@ const PNG_SIGNATURE: &[u8] = b"\x89PNG\r\n\x1a\n";
 const CLAIM_IDS: [char; 10] = ['a', 'b', 'c', 'd', 'e', 'f', 'g', 'h', 'i', 'j'];
 const VERDICTS: [&str; 4] = ["holds", "partly", "does not hold", "not measurable"];
 
-/// The Fig. 2 gains and the four sweeps (MODEL.md section 7, the brief's values).
+/// The Fig. 2 gains and the four sweeps (docs/model.md section 7, the brief's values).
 const BASE: [f64; 4] = [10.0, 3.0, 1.0, 5.0];
 const SWEEPS: [(&str, usize, [f64; 4]); 4] = [
     ("c", 0, [5.0, 10.0, 20.0, 40.0]),

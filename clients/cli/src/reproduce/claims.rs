@@ -1,4 +1,4 @@
-//! The qualitative claims of MODEL.md section 7, judged from the runs.
+//! The qualitative claims of docs/model.md section 7, judged from the runs.
 //!
 //! Every verdict is computed here from the measured metrics; nothing is assumed. The rules are
 //! deliberately simple and written out in the report so that a reader can redo them by hand:
@@ -28,7 +28,7 @@ pub const ABOUT_FACTOR: f64 = 2.0;
 pub const PAPER_REL_ERROR: f64 = 0.10;
 /// "Far better than 0.02 rad": at least this factor below it (so under 0.002 rad).
 pub const FAR_BETTER_FACTOR: f64 = 10.0;
-/// MODEL.md's transient duration (s).
+/// docs/model.md's transient duration (s).
 pub const MODEL_TRANSIENT_S: f64 = 1.0;
 
 /// A claim's verdict.
@@ -84,7 +84,7 @@ impl Verdict {
 pub struct Claim {
     /// `a` to `j`.
     pub id: char,
-    /// The claim, as MODEL.md section 7 states it.
+    /// The claim, as docs/model.md section 7 states it.
     pub claim: String,
     /// What we measured, with the numbers.
     pub measured: String,
@@ -399,7 +399,7 @@ pub fn judge(runs: &[RunRecord]) -> Vec<Claim> {
         "High rho leaves a larger steady-state error (Fig. 3)",
     ));
 
-    let claim_j = "MODEL.md: on the reduced plant the transient lasts under a second and tracking \
+    let claim_j = "docs/model.md: on the reduced plant the transient lasts under a second and tracking \
                    after it is far better than 0.02 rad";
     claims.push(match base {
         None => base_failed('j', claim_j),

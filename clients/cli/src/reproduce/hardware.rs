@@ -78,7 +78,7 @@ fn configs() -> Vec<Config> {
     ]
 }
 
-/// The plants: the reduced one and the electromechanical one with MODEL.md's motor, no supply
+/// The plants: the reduced one and the electromechanical one with docs/model.md's motor, no supply
 /// limit.
 fn plants() -> [(&'static str, Option<MotorParams>); 2] {
     [

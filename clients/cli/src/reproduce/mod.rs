@@ -1,8 +1,8 @@
-//! `seasim reproduce`: rerun the paper's Figs 2 and 3 and judge MODEL.md's claims about them.
+//! `seasim reproduce`: rerun the paper's Figs 2 and 3 and judge docs/model.md's claims about them.
 //!
 //! - [`runs`]: the 13 distinct gain sets (the Fig. 2 gains, then each sweep's other values) and how
 //!   each is simulated;
-//! - [`claims`]: the claims of MODEL.md section 7 and the rules that judge them from the runs;
+//! - [`claims`]: the claims of docs/model.md section 7 and the rules that judge them from the runs;
 //! - [`plots`]: `fig2.{png,svg}` and `fig3.{png,svg}`;
 //! - [`report`]: `report.md` and `runs.json`;
 //! - [`hardware`]: the "before hardware" section (`hardware.{png,svg}`, `hardware.json` and its

@@ -100,7 +100,7 @@ pub fn markdown(runs: &[RunRecord], claims: &[Claim]) -> String {
     );
     let _ = writeln!(
         md,
-        "- **After the transient** (claims a, j): the window [{} s, {} s], MODEL.md expecting the \
+        "- **After the transient** (claims a, j): the window [{} s, {} s], docs/model.md expecting the \
          transient to be over within a second.",
         d.fig2_window_from_s, d.duration_s
     );
@@ -198,7 +198,7 @@ pub fn markdown(runs: &[RunRecord], claims: &[Claim]) -> String {
     let _ = writeln!(md, "\n## Claims\n");
     let _ = writeln!(
         md,
-        "MODEL.md section 7, one row per claim; the verdicts are computed from the runs above by \
+        "docs/model.md section 7, one row per claim; the verdicts are computed from the runs above by \
          the rules under Definitions.\n"
     );
     let _ = writeln!(md, "| id | claim | measured | verdict |");

@@ -3,7 +3,7 @@
 use serde::Serialize;
 use sim_engine::{Gains, Metrics, Recorder, Sample, Scenario, Solver, Status, simulate};
 
-/// Start of the window the Fig. 2 claims look at (s): the engine's default, since MODEL.md expects
+/// Start of the window the Fig. 2 claims look at (s): the engine's default, since docs/model.md expects
 /// the transient to be over within a second.
 pub const FIG2_WINDOW_S: f64 = 1.0;
 /// Start of the "steady-state" window the Fig. 3 claims look at (s): late enough that even the
