@@ -1,7 +1,7 @@
 """The Rerun view a user opens: recordings read back with RrdReader (names, properties, the
 blueprint's views and ranges) and rendered in the real web viewer (`rerun --serve-web`, headless
 Chromium with software WebGL2) at 1600 x 900, each screenshot written where the test prints it.
-The README's Rerun screenshots are these."""
+The screenshots in docs/rerun.md are these."""
 
 from __future__ import annotations
 
