@@ -115,7 +115,8 @@ def test_three_jobs_at_once_reach_a_headless_receiver(tmp_path, procs):
     procs.append(recv)
     server = Server(tmp_path / "data", "--workers", "3", "--rerun-url", recv.url)
     procs.append(server)
-    jobs = [server.submit({"duration_s": 1.0 + 0.25 * i, "name": f"live {i}"}) for i in range(3)]
+    # Longer than the metrics transient (1 s), so that the result has window metrics to compare.
+    jobs = [server.submit({"duration_s": 1.25 + 0.25 * i, "name": f"live {i}"}) for i in range(3)]
     views = [server.wait(j) for j in jobs]
     for v in views:
         assert v["status"] == "succeeded"
