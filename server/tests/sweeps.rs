@@ -206,6 +206,18 @@ async fn an_oversized_sweep_is_refused_by_the_size_check() {
     app.stop().await;
 }
 
+/// Submit a sweep and wait for all its points; its id.
+async fn run_sweep(app: &common::TestApp, body: &str) -> String {
+    let r = app.post("/v1/sweeps", body).await;
+    assert_eq!(r.status().as_u16(), 202);
+    let id = r.json::<Value>().await.expect("json")["id"]
+        .as_str()
+        .expect("id")
+        .to_string();
+    wait_sweep(app, &id).await;
+    id
+}
+
 /// The metrics after the transient, which an empty window leaves unmeasured.
 const WINDOW_METRICS: [&str; 7] = [
     "max_abs_error_after_transient_rad",
@@ -223,19 +235,12 @@ const WINDOW_METRICS: [&str; 7] = [
 #[tokio::test]
 async fn diverged_points_come_last_and_show_no_error_figure() {
     let app = spawn_app().await;
-    let r = app
-        .post(
-            "/v1/sweeps",
-            r#"{"base": {"duration_s": 2, "gains": {"set": "digital"}},
-                "axes": [{"path": "sampling.period_s", "values": [0.02, 0.001, 0.05, 0.003]}]}"#,
-        )
-        .await;
-    assert_eq!(r.status().as_u16(), 202);
-    let id = r.json::<Value>().await.expect("json")["id"]
-        .as_str()
-        .expect("id")
-        .to_string();
-    wait_sweep(&app, &id).await;
+    let id = run_sweep(
+        &app,
+        r#"{"base": {"duration_s": 2, "gains": {"set": "digital"}},
+            "axes": [{"path": "sampling.period_s", "values": [0.02, 0.001, 0.05, 0.003]}]}"#,
+    )
+    .await;
     for key in ["max_abs_error_after_transient_rad", "rms_error_rad"] {
         for order in ["asc", "desc"] {
             let (code, v) = app
@@ -372,13 +377,7 @@ async fn the_heat_map_shows_points_that_did_not_succeed_in_their_own_colour() {
                 "axes": [{{"path": "sampling.period_s", "values": {periods}}},
                          {{"path": "gains.k2", "values": [40, 60]}}]}}"#
         );
-        let r = app.post("/v1/sweeps", &body).await;
-        assert_eq!(r.status().as_u16(), 202);
-        let id = r.json::<Value>().await.expect("json")["id"]
-            .as_str()
-            .expect("id")
-            .to_string();
-        wait_sweep(&app, &id).await;
+        let id = run_sweep(&app, &body).await;
         let (code, html) = app.get_bytes(&format!("/sweeps/{id}")).await;
         assert_eq!(code, 200);
         pages.push(String::from_utf8(html).expect("utf-8"));
