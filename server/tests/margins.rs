@@ -4,7 +4,7 @@
 
 mod common;
 
-use common::pg::{Proc, TestDb, sqlite_reader};
+use common::pg::{Proc, TestDb, kill_when_count};
 use common::{spawn_app, until};
 use serde_json::{Value, json};
 use std::time::Duration;
@@ -297,21 +297,14 @@ async fn a_search_survives_a_server_killed_in_the_middle_of_it() {
     .await;
     assert_eq!(before["status"], "running", "{before}");
     // Killed while the search runs one of its jobs, as the database says.
-    let db = sqlite_reader(&dir.path().join("seasim.db")).await;
-    let mid_run = || async {
-        sqlx::query_scalar::<_, i64>(
-            "SELECT count(*) FROM margins m JOIN margin_runs r ON r.margin_id = m.id \
-             JOIN jobs j ON j.id = r.job_id WHERE m.status = 'running' AND j.status = 'running'",
-        )
-        .fetch_one(&db)
-        .await
-        .ok()
-        .filter(|&n| n == 1)
-    };
-    first.stop_when(mid_run).await;
-    db.close().await;
-    first.signal("KILL");
-    first.wait();
+    kill_when_count(
+        first,
+        &dir.path().join("seasim.db"),
+        "SELECT count(*) FROM margins m JOIN margin_runs r ON r.margin_id = m.id \
+         JOIN jobs j ON j.id = r.job_id WHERE m.status = 'running' AND j.status = 'running'",
+        1,
+    )
+    .await;
 
     let second = Proc::start(&args);
     let url = format!("{}/v1/margins/{id}", second.url);

@@ -3,7 +3,7 @@
 
 mod common;
 
-use common::pg::{Proc, sqlite_reader};
+use common::pg::{Proc, kill_when_count};
 use serde_json::Value;
 use std::time::Duration;
 
@@ -42,18 +42,13 @@ async fn sigkill_mid_run_then_restart_finishes_every_job() {
     }
     // Stop the process while two jobs run (as its database says), then kill it without warning:
     // both jobs provably die in the middle of their run.
-    let db = sqlite_reader(&dir.path().join("seasim.db")).await;
-    let two_running = || async {
-        sqlx::query_scalar::<_, i64>("SELECT count(*) FROM jobs WHERE status = 'running'")
-            .fetch_one(&db)
-            .await
-            .ok()
-            .filter(|&n| n == 2)
-    };
-    server.stop_when(two_running).await;
-    db.close().await;
-    server.signal("KILL");
-    server.wait();
+    kill_when_count(
+        server,
+        &dir.path().join("seasim.db"),
+        "SELECT count(*) FROM jobs WHERE status = 'running'",
+        2,
+    )
+    .await;
 
     let server = start_server(data);
     let url = server.url.clone();

@@ -98,6 +98,25 @@ pub async fn sqlite_reader(db: &std::path::Path) -> sqlx::SqlitePool {
         .expect("open the database read-only")
 }
 
+/// Stop `server` (an embedded-store process) at a moment when `count_sql`, a `SELECT count(*)`
+/// over its database file `db`, gives `n`; then `SIGKILL` it and reap it. What the count names
+/// (jobs running, say) provably dies in the middle of its run.
+pub async fn kill_when_count(server: Proc, db: &std::path::Path, count_sql: &str, n: i64) {
+    let pool = sqlite_reader(db).await;
+    server
+        .stop_when(|| async {
+            sqlx::query_scalar::<_, i64>(count_sql)
+                .fetch_one(&pool)
+                .await
+                .ok()
+                .filter(|&c| c == n)
+        })
+        .await;
+    pool.close().await;
+    server.signal("KILL");
+    server.wait();
+}
+
 /// A `seasim-server` process, killed when dropped.
 pub struct Proc {
     pub child: Child,
