@@ -9,6 +9,7 @@ use crate::sweep::prefix;
 use crate::{DisturbanceSpec, FieldError, JobStatus, ScenarioSpec, parse_scenario};
 use serde::{Deserialize, Serialize};
 use serde_json::Value;
+use sim_engine::Memo;
 use sim_engine::margin::{Margin, MarginCriterion, MarginRun};
 use utoipa::ToSchema;
 use uuid::Uuid;
@@ -173,7 +174,7 @@ impl MarginRequest {
     pub fn plan(&self, limits: &Limits) -> Result<MarginPlan, FieldError> {
         let plan = self.checked()?;
         plan.scenario
-            .compile_with(limits)
+            .compile_with(limits, &Memo::new())
             .map_err(|e| prefix("scenario", e))?;
         Ok(plan)
     }

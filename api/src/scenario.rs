@@ -6,8 +6,8 @@ use serde::{Deserialize, Serialize};
 use sim_engine::plant::MotorParams;
 use sim_engine::sampling::{Sampling, SensorNoise};
 use sim_engine::{
-    Disturbance, FourierFit, Gains, Law, MetricsConfig, Noise, PidGains, PlantParams, Profile,
-    PulseShape, Reference, Scenario, SmoothStep, Solver, Switching, fit_fourier,
+    Disturbance, FourierFit, Gains, Law, Memo, MetricsConfig, Noise, PidGains, PlantParams,
+    Profile, PulseShape, Reference, Scenario, SmoothStep, Solver, Switching, fit_fourier,
 };
 use utoipa::ToSchema;
 
@@ -858,13 +858,13 @@ impl Check<'_> {
 impl ScenarioSpec {
     /// Validate every field and build the engine scenario, with the default [`Limits`].
     pub fn compile(&self) -> Result<Compiled, FieldError> {
-        self.compile_with(&Limits::default())
+        self.compile_with(&Limits::default(), &Memo::new())
     }
 
     /// Validate every field against `limits` and build the engine scenario. Physics-level checks
     /// (RK4's stability bound and step count, a scenario the named solver does not run) happen
-    /// here too, so a scenario that compiles runs.
-    pub fn compile_with(&self, limits: &Limits) -> Result<Compiled, FieldError> {
+    /// here too, so a scenario that compiles runs; the bounds they compute are kept in `memo`.
+    pub fn compile_with(&self, limits: &Limits, memo: &Memo) -> Result<Compiled, FieldError> {
         let top = Check { path: "" };
         let duration_s = top.num(
             "duration_s",
@@ -1041,7 +1041,7 @@ impl ScenarioSpec {
             motor,
             ..Scenario::default()
         };
-        scenario.check()?;
+        scenario.check(memo)?;
         Ok(Compiled { scenario, fit })
     }
 }

@@ -12,6 +12,7 @@ use rand_chacha::ChaCha8Rng;
 use rand_chacha::rand_core::{RngCore, SeedableRng};
 use serde::{Deserialize, Serialize};
 use serde_json::Value;
+use sim_engine::Memo;
 use utoipa::ToSchema;
 
 /// Most points one sweep may have.
@@ -336,6 +337,8 @@ impl SweepSpec {
         // The base must be a valid scenario on its own.
         let base_text = self.base.to_string();
         parse_scenario(&base_text).map_err(|e| prefix("base", e))?;
+        // The points share the base's plant and reference: one memo serves them all.
+        let memo = Memo::new();
 
         let combos: Vec<Vec<f64>> = match self.mode {
             SweepMode::Grid => {
@@ -393,7 +396,7 @@ impl SweepSpec {
                         format!("at sweep point {index} ({}): {}", describe(), e.reason),
                     )
                 })?;
-                spec.compile_with(limits).map_err(|e| {
+                spec.compile_with(limits, &memo).map_err(|e| {
                     FieldError::new(
                         e.field,
                         format!("at sweep point {index} ({}): {}", describe(), e.reason),

@@ -13,7 +13,7 @@ use seasim_api::{
     SolverSpec, SwitchingSpec, parse_scenario,
 };
 use sim_engine::{
-    Gains, Law, Method, PidGains, PlantParams, Reference, Scenario, Solver, Switching,
+    Gains, Law, Memo, Method, PidGains, PlantParams, Reference, Scenario, Solver, Switching,
 };
 
 // ---------------------------------------------------------------------------------------------
@@ -812,7 +812,7 @@ fn tightened_limits_apply() {
         ..d
     };
     assert_field(
-        &spec.compile_with(&short).unwrap_err(),
+        &spec.compile_with(&short, &Memo::new()).unwrap_err(),
         "duration_s",
         "must be in (0, 5], got 6",
         "max_duration_s 5",
@@ -821,7 +821,7 @@ fn tightened_limits_apply() {
         max_duration_s: 6.0,
         ..d
     };
-    assert!(spec.compile_with(&six).is_ok());
+    assert!(spec.compile_with(&six, &Memo::new()).is_ok());
 
     // The paper scenario takes 882000 steps at RK4's automatic step.
     let rk4 = ScenarioSpec {
@@ -833,7 +833,7 @@ fn tightened_limits_apply() {
         ..d
     };
     assert_field(
-        &rk4.compile_with(&few_steps).unwrap_err(),
+        &rk4.compile_with(&few_steps, &Memo::new()).unwrap_err(),
         "duration_s",
         "over the limit of 1000",
         "max_steps 1000",
@@ -844,7 +844,7 @@ fn tightened_limits_apply() {
         max_steps: 100,
         ..d
     };
-    let c = spec.compile_with(&hundred).unwrap();
+    let c = spec.compile_with(&hundred, &Memo::new()).unwrap();
     let out = sim_engine::simulate(&c.scenario, &mut ()).unwrap();
     assert!(
         matches!(out.status, sim_engine::Status::StepLimit { .. }),
@@ -855,7 +855,7 @@ fn tightened_limits_apply() {
         max_steps: 1_000_000,
         ..d
     };
-    let c = spec.compile_with(&enough).unwrap();
+    let c = spec.compile_with(&enough, &Memo::new()).unwrap();
     assert_eq!(
         c.scenario.max_steps, 1_000_000,
         "the step limit reaches the engine"
@@ -866,7 +866,7 @@ fn tightened_limits_apply() {
         ..d
     };
     assert_field(
-        &spec.compile_with(&few_samples).unwrap_err(),
+        &spec.compile_with(&few_samples, &Memo::new()).unwrap_err(),
         "telemetry_hz",
         "is 6000 samples, over the limit of 5000",
         "max_samples 5000",
@@ -875,7 +875,7 @@ fn tightened_limits_apply() {
         max_samples: 6000.0,
         ..d
     };
-    assert!(spec.compile_with(&exact).is_ok());
+    assert!(spec.compile_with(&exact, &Memo::new()).is_ok());
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -884,7 +884,9 @@ fn tightened_limits_apply() {
 
 #[test]
 fn rk4_step_above_the_stability_bound_is_refused() {
-    let bound = Scenario::default().stability_bound(Method::Rk4).dt_max_s;
+    let bound = Scenario::default()
+        .stability_bound(Method::Rk4, &Memo::new())
+        .dt_max_s;
     assert!(
         5e-6 < bound && bound < 1e-5,
         "precondition: the paper's RK4 bound {bound} lies between 5e-6 and 1e-5 s"
@@ -900,7 +902,7 @@ fn rk4_step_above_the_stability_bound_is_refused() {
 
     let sc = compile_json(r#"{"solver": {"kind": "rk4", "dt_s": 5e-6}}"#);
     assert_eq!(sc.solver, Solver::Rk4 { dt_s: Some(5e-6) });
-    assert_eq!(sc.rk4_step().unwrap().0, 5e-6);
+    assert_eq!(sc.rk4_step(&Memo::new()).unwrap().0, 5e-6);
 
     // Dopri5 has no fixed step to check.
     compile_json(r#"{"solver": {"kind": "dopri5", "max_dt_s": 1e-3}}"#);
@@ -1631,14 +1633,14 @@ fn a_sampled_run_with_more_periods_than_steps_is_refused() {
         max_steps: 1_000_000,
         ..Limits::default()
     };
-    let e = spec.compile_with(&limits).unwrap_err();
+    let e = spec.compile_with(&limits, &Memo::new()).unwrap_err();
     assert_field(&e, "sampling.period_s", "controller periods", json);
     // The same with Dormand-Prince between samples.
     let json =
         r#"{"duration_s": 100, "sampling": {"period_s": 1e-7}, "solver": {"kind": "dopri5"}}"#;
     let e = parse_scenario(json)
         .unwrap()
-        .compile_with(&limits)
+        .compile_with(&limits, &Memo::new())
         .unwrap_err();
     assert_field(&e, "sampling.period_s", "controller periods", json);
     // A sampled run's RK4 step is bounded by the plant alone, far above the closed loop's bound.

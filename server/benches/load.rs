@@ -6,7 +6,8 @@
 //! `SEASIM_LOAD_SOLVER` names (default `rk4`, at its automatic step: the workload the README's
 //! figures were first measured on; `auto` is the service's default).
 //!
-//! 1. Engine alone (before): the same N compiled scenarios run with `sim_engine::simulate(.., &mut ())`
+//! 1. Engine alone (before): the same N compiled scenarios run with `sim_engine::simulate_in` (one
+//!    memo shared, as the workers share the server's)
 //!    on as many threads as the server has workers, each thread taking the next job.
 //! 2. Server: an in-process server on 127.0.0.1 port 0 (temporary data directory, workers = cores,
 //!    queue large enough for every job) takes N submissions from concurrent client tasks; each
@@ -281,9 +282,10 @@ impl Observer for ServerLikeObserver {
 fn simulate_one(
     sc: &sim_engine::Scenario,
     work: Option<&WorkerWork<'_>>,
+    memo: &sim_engine::Memo,
 ) -> Result<sim_engine::Outcome, sim_engine::EngineError> {
     let Some(w) = work else {
-        return sim_engine::simulate(sc, &mut ());
+        return sim_engine::simulate_in(sc, &mut (), memo);
     };
     let id = Uuid::new_v4();
     let samples = (sc.duration_s * sc.telemetry_hz) as usize + 2;
@@ -292,7 +294,7 @@ fn simulate_one(
         viz: w.viz.job(&id.to_string(), Some("load"), "{}", sc),
         trace: Vec::with_capacity(samples * 80),
     };
-    let out = sim_engine::simulate(sc, &mut obs);
+    let out = sim_engine::simulate_in(sc, &mut obs, memo);
     let ServerLikeObserver { viz, trace, .. } = obs;
     let _ = viz.finish(None);
     drop(trace);
@@ -308,6 +310,8 @@ fn engine_run(
     work: Option<&WorkerWork<'_>>,
 ) -> BenchResult<EngineRun> {
     let next = AtomicUsize::new(0);
+    // One memo for every thread, as a server's workers share one.
+    let memo = sim_engine::Memo::new();
     let cpu0 = Cpu::now();
     let per_thread: Vec<BenchResult<u64>> = std::thread::scope(|s| {
         let handles: Vec<_> = (0..threads)
@@ -319,8 +323,8 @@ fn engine_run(
                         let Some(sc) = scenarios.get(i) else {
                             break;
                         };
-                        let out =
-                            simulate_one(sc, work).map_err(|e| format!("engine run {i}: {e}"))?;
+                        let out = simulate_one(sc, work, &memo)
+                            .map_err(|e| format!("engine run {i}: {e}"))?;
                         if !matches!(out.status, sim_engine::Status::Succeeded) {
                             return Err(format!(
                                 "engine run {i} did not succeed: {:?}",
@@ -593,7 +597,7 @@ fn submit_only(body: &str, jobs: usize, clients: usize) -> BenchResult<(Vec<f64>
     cfg.queue_size = cfg.queue_size.max(jobs);
     let gate = Arc::new((std::sync::Mutex::new(false), std::sync::Condvar::new()));
     let g = gate.clone();
-    let runner: seasim_server::Runner = Arc::new(move |_sc, _obs| {
+    let runner: seasim_server::Runner = Arc::new(move |_sc, _obs, _memo| {
         let (open, cv) = &*g;
         let mut o = open.lock().unwrap_or_else(|p| p.into_inner());
         while !*o {
@@ -773,7 +777,7 @@ fn run() -> BenchResult<bool> {
     let (cpu0, threads0) = (Cpu::now(), threads());
     let phase = client_rt.block_on(server_phase(&url, &body, jobs, clients));
     let (cpu1, threads1) = (Cpu::now(), threads());
-    let sim_busy_ns = server.state.stats.sim_busy_ns.load(Ordering::Relaxed);
+    let sim_busy_ns = (server.state.stats.sim_busy_s.get() * 1e9) as u64;
     // Every job has ended: nothing should be left live or counted as queued.
     let hub_left = server.state.hub.all().len();
     let queue_left = server.state.queue.depth();

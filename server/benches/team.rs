@@ -154,6 +154,8 @@ fn engine_alone(jobs: usize, duration_s: f64, threads: usize) -> BenchResult<f64
         })
         .collect::<BenchResult<Vec<_>>>()?;
     let next = std::sync::atomic::AtomicUsize::new(0);
+    // One memo for every thread, as a server's workers share one.
+    let memo = sim_engine::Memo::new();
     let t = Instant::now();
     std::thread::scope(|s| {
         let runs: Vec<_> = (0..threads)
@@ -164,7 +166,8 @@ fn engine_alone(jobs: usize, duration_s: f64, threads: usize) -> BenchResult<f64
                         let Some(c) = scenarios.get(k) else {
                             return Ok(());
                         };
-                        sim_engine::simulate(&c.scenario, &mut ()).map_err(|e| e.to_string())?;
+                        sim_engine::simulate_in(&c.scenario, &mut (), &memo)
+                            .map_err(|e| e.to_string())?;
                     }
                 })
             })

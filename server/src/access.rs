@@ -107,6 +107,26 @@ impl SubmitLimit {
     }
 }
 
+/// Whether a request's `Origin` may open a WebSocket: no `Origin` (not a browser), the server's own
+/// origin (the `Host` it was reached at), or one allowed by `--cors-origins`. Browsers do not apply
+/// CORS to WebSocket upgrades, so without this check any page a user visits could read a job's
+/// stream.
+pub fn origin_allowed(origin: Option<&str>, host: Option<&str>, allowed: &[String]) -> bool {
+    let Some(origin) = origin else {
+        return true;
+    };
+    if allowed
+        .iter()
+        .any(|o| o.trim() == "*" || o.trim() == origin)
+    {
+        return true;
+    }
+    let origin_host = origin
+        .strip_prefix("http://")
+        .or_else(|| origin.strip_prefix("https://"));
+    matches!((origin_host, host), (Some(o), Some(h)) if o.eq_ignore_ascii_case(h))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -163,5 +183,28 @@ mod tests {
             limit.check(b).is_ok(),
             "another client has its own allowance"
         );
+    }
+
+    #[test]
+    fn origins() {
+        let allowed = vec!["https://ok.example".to_string()];
+        assert!(origin_allowed(None, Some("h:1"), &allowed));
+        assert!(origin_allowed(
+            Some("https://ok.example"),
+            Some("h:1"),
+            &allowed
+        ));
+        assert!(origin_allowed(Some("http://h:1"), Some("h:1"), &allowed));
+        assert!(!origin_allowed(Some("http://h:2"), Some("h:1"), &allowed));
+        assert!(!origin_allowed(
+            Some("https://evil.example"),
+            Some("h:1"),
+            &allowed
+        ));
+        assert!(origin_allowed(
+            Some("https://any"),
+            None,
+            &["*".to_string()]
+        ));
     }
 }

@@ -184,26 +184,6 @@ async fn record_latency(State(state): State<AppState>, req: Request, next: Next)
     resp
 }
 
-/// Whether a request's `Origin` may open a WebSocket: no `Origin` (not a browser), the server's own
-/// origin (the `Host` it was reached at), or one allowed by `--cors-origins`. Browsers do not apply
-/// CORS to WebSocket upgrades, so without this check any page a user visits could read a job's
-/// stream.
-pub fn origin_allowed(origin: Option<&str>, host: Option<&str>, allowed: &[String]) -> bool {
-    let Some(origin) = origin else {
-        return true;
-    };
-    if allowed
-        .iter()
-        .any(|o| o.trim() == "*" || o.trim() == origin)
-    {
-        return true;
-    }
-    let origin_host = origin
-        .strip_prefix("http://")
-        .or_else(|| origin.strip_prefix("https://"));
-    matches!((origin_host, host), (Some(o), Some(h)) if o.eq_ignore_ascii_case(h))
-}
-
 /// A server that runs until [`RunningServer::shutdown`].
 #[derive(Debug)]
 pub struct RunningServer {
@@ -295,6 +275,7 @@ async fn build_state_with(
     Ok(AppState(Arc::new(Inner {
         config,
         limits,
+        memo: sim_engine::Memo::new(),
         store,
         hub: Hub::default(),
         queue,
@@ -341,10 +322,7 @@ async fn reap(state: AppState) {
                     cancelled = r.cancelled,
                     "reaped jobs whose lease expired"
                 );
-                state
-                    .stats
-                    .leases_reaped
-                    .fetch_add(r.requeued + r.cancelled, Ordering::Relaxed);
+                state.stats.leases_reaped.inc_by(r.requeued + r.cancelled);
                 state.queue.notify.notify_one();
                 changed = true;
             }
@@ -441,33 +419,5 @@ impl RunningServer {
         for b in self.background {
             b.abort();
         }
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn origins() {
-        let allowed = vec!["https://ok.example".to_string()];
-        assert!(origin_allowed(None, Some("h:1"), &allowed));
-        assert!(origin_allowed(
-            Some("https://ok.example"),
-            Some("h:1"),
-            &allowed
-        ));
-        assert!(origin_allowed(Some("http://h:1"), Some("h:1"), &allowed));
-        assert!(!origin_allowed(Some("http://h:2"), Some("h:1"), &allowed));
-        assert!(!origin_allowed(
-            Some("https://evil.example"),
-            Some("h:1"),
-            &allowed
-        ));
-        assert!(origin_allowed(
-            Some("https://any"),
-            None,
-            &["*".to_string()]
-        ));
     }
 }

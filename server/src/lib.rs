@@ -34,3 +34,15 @@ pub use app::{RunningServer, build_state, router, start, start_with_store};
 pub use config::{Config, Role};
 pub use error::AppError;
 pub use state::{AppState, Runner, engine_runner};
+
+/// Log to stderr at `RUST_LOG`'s levels (default: `info`, with the HTTP and SQL layers' own
+/// logs at `warn`), as the binaries that run a server do.
+pub fn init_logging() {
+    tracing_subscriber::fmt()
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env()
+                .unwrap_or_else(|_| "info,tower_http=warn,sqlx=warn".into()),
+        )
+        .with_writer(std::io::stderr)
+        .init();
+}

@@ -12,7 +12,8 @@
 //! a job, and every reap period in case another process ended it.
 
 use crate::error::AppError;
-use crate::state::{AppState, now_ms};
+use crate::state::AppState;
+use crate::store::now_ms;
 use crate::store::{JobStatus, MarginRecord, MarginRunRecord, MarginStatus, NewJob, StoreResult};
 use seasim_api::margin::{
     MarginLinks, MarginPending, MarginPlan, MarginReport, MarginView, parse_margin,

@@ -15,10 +15,8 @@ use crate::live::LiveMsg;
 use crate::state::AppState;
 use crate::stats::Stats;
 use crate::store::postgres::{JOBS_CHANNEL, LIVE_CHANNEL, LiveNote, PgStore};
-use crate::ws::final_from_record;
 use sqlx::postgres::PgListener;
 use std::sync::Arc;
-use std::sync::atomic::Ordering;
 use std::time::Duration;
 use tokio::sync::mpsc;
 use uuid::Uuid;
@@ -50,7 +48,7 @@ impl Relay {
     /// Queue `msg` of `job` for relaying, or drop it (counted in `stats`) when the queue is full.
     pub fn send(&self, stats: &Stats, job: Uuid, msg: LiveMsg) {
         if self.tx.try_send((job, msg)).is_err() {
-            stats.relay_dropped.fetch_add(1, Ordering::Relaxed);
+            stats.relay_dropped.inc();
         }
     }
 }
@@ -199,7 +197,7 @@ pub async fn finish_if_ended(state: &AppState, id: Uuid) {
     match state.store.get_job(id).await {
         Ok(Some(rec)) if rec.status.is_final() => {
             if let Some(live) = state.hub.get(id) {
-                live.finish(final_from_record(&rec));
+                live.finish(rec.final_msg());
             }
             state.hub.close(id);
         }

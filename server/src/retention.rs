@@ -9,10 +9,10 @@
 //! rows may be removed by any process sharing the store. Each pass therefore also removes the
 //! recordings in this process's data directory whose job no longer exists.
 
-use crate::state::{AppState, now_ms};
+use crate::state::AppState;
 use crate::store::StoreResult;
+use crate::store::now_ms;
 use std::path::{Path, PathBuf};
-use std::sync::atomic::Ordering;
 use std::time::Duration;
 use uuid::Uuid;
 
@@ -76,9 +76,8 @@ pub async fn pass(state: &AppState, cutoff_ms: i64) -> StoreResult<(u64, u64)> {
     }
     let orphans = remove_orphan_recordings(state).await;
     // Counted once the pass is over, so that a counter that moved means the pass has ended.
-    state.stats.jobs_removed.fetch_add(jobs, Ordering::Relaxed);
-    let removed = &state.stats.sweeps_removed;
-    removed.fetch_add(sweeps, Ordering::Relaxed);
+    state.stats.jobs_removed.inc_by(jobs);
+    state.stats.sweeps_removed.inc_by(sweeps);
     orphans.map(|()| (jobs, sweeps))
 }
 

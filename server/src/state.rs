@@ -6,19 +6,20 @@ use crate::live::Hub;
 use crate::stats::Stats;
 use crate::store::Store;
 use crate::viz::Viz;
-use sim_engine::{EngineError, Observer, Outcome, Scenario};
+use sim_engine::{EngineError, Memo, Observer, Outcome, Scenario};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
 use tokio::sync::{Notify, watch};
 
-/// The function that runs one simulation: `sim_engine::simulate`, replaceable in tests (for example
-/// by one that panics, to check that a panicking job fails alone).
+/// The function that runs one simulation: `sim_engine::simulate_in` with the server's [`Memo`],
+/// replaceable in tests (for example by one that panics, to check that a panicking job fails
+/// alone).
 pub type Runner =
-    Arc<dyn Fn(&Scenario, &mut dyn Observer) -> Result<Outcome, EngineError> + Send + Sync>;
+    Arc<dyn Fn(&Scenario, &mut dyn Observer, &Memo) -> Result<Outcome, EngineError> + Send + Sync>;
 
 /// The engine's own runner.
 pub fn engine_runner() -> Runner {
-    Arc::new(|sc, obs| sim_engine::simulate(sc, obs))
+    Arc::new(sim_engine::simulate_in)
 }
 
 /// Queue accounting: how many jobs wait, against the capacity. The jobs themselves are in the store;
@@ -94,6 +95,9 @@ pub struct Inner {
     pub config: Config,
     /// Scenario limits derived from it.
     pub limits: seasim_api::Limits,
+    /// The stability bounds and reference ranges that validations and runs compute: the jobs of
+    /// a sweep or a margin search share plants and references.
+    pub memo: Memo,
     /// Durable store.
     pub store: Arc<dyn Store>,
     /// Live jobs.
@@ -149,11 +153,4 @@ impl AppState {
     pub fn is_shutting_down(&self) -> bool {
         self.shutting_down.load(Ordering::Acquire)
     }
-}
-
-/// Milliseconds since the Unix epoch.
-pub fn now_ms() -> i64 {
-    std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .map_or(0, |d| d.as_millis() as i64)
 }

@@ -1,204 +1,299 @@
-//! Counters behind `GET /metrics`, in the Prometheus text format.
+//! The counters behind `GET /metrics`, kept and encoded by `prometheus-client` (the OpenMetrics
+//! text format, which Prometheus reads).
+//!
+//! The counters and the request histogram are updated where things happen; the figures that are
+//! read off the store and the queue at scrape time (jobs by status, queue depth, disk in use) are
+//! set on their gauges just before the registry is encoded.
 
-use std::collections::BTreeMap;
-use std::fmt::Write;
-use std::sync::Mutex;
-use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering};
+use prometheus_client::encoding::EncodeLabelSet;
+use prometheus_client::metrics::counter::Counter;
+use prometheus_client::metrics::family::Family;
+use prometheus_client::metrics::gauge::Gauge;
+use prometheus_client::metrics::histogram::Histogram;
+use prometheus_client::registry::Registry;
+use std::sync::atomic::{AtomicI64, AtomicU64};
 
 /// Upper bounds of the request-latency histogram buckets (s).
 const BUCKETS: [f64; 12] = [
     0.0005, 0.001, 0.0025, 0.005, 0.01, 0.025, 0.05, 0.1, 0.25, 0.5, 1.0, 5.0,
 ];
 
-#[derive(Debug, Default, Clone)]
-struct Histogram {
-    counts: [u64; BUCKETS.len()],
-    count: u64,
-    sum: f64,
+/// A request's labels on the latency histogram.
+#[derive(Debug, Clone, Hash, PartialEq, Eq, EncodeLabelSet)]
+struct RequestLabels {
+    method: String,
+    route: String,
+    status: u16,
 }
 
-/// Server counters.
-#[derive(Debug, Default)]
+/// One label: which part of the disk, which job status.
+#[derive(Debug, Clone, Hash, PartialEq, Eq, EncodeLabelSet)]
+struct PartLabel {
+    part: String,
+}
+
+#[derive(Debug, Clone, Hash, PartialEq, Eq, EncodeLabelSet)]
+struct StatusLabel {
+    status: String,
+}
+
+/// What the caller reads off the store and the queue at scrape time.
+#[derive(Debug, Clone, Copy)]
+pub struct Snapshot<'a> {
+    /// Jobs in the store by status.
+    pub jobs: &'a [(&'a str, i64)],
+    /// Jobs waiting for a worker.
+    pub queue_depth: usize,
+    /// Most jobs the queue takes.
+    pub queue_capacity: usize,
+    /// Worker tasks of this process.
+    pub workers: usize,
+    /// Disk in use, by part (bytes).
+    pub disk: &'a [(&'a str, u64)],
+}
+
+/// Server counters, and the registry that encodes them.
+#[derive(Debug)]
 pub struct Stats {
     /// Workers simulating right now.
-    pub busy_workers: AtomicUsize,
+    pub busy_workers: Gauge,
     /// Integrator steps taken by finished attempts.
-    pub steps_total: AtomicU64,
-    /// Wall time spent simulating (ns), summed over workers.
-    pub sim_busy_ns: AtomicU64,
+    pub steps: Counter,
+    /// Wall time spent simulating (s), summed over workers.
+    pub sim_busy_s: Counter<f64, AtomicU64>,
     /// Telemetry samples that could not be delivered to a live viewer.
-    pub telemetry_dropped: AtomicU64,
+    pub telemetry_dropped: Counter,
     /// Attempts of this process whose job was taken from them (lease expired) before their end
     /// could be stored; their ends were discarded.
-    pub attempts_superseded: AtomicU64,
+    pub attempts_superseded: Counter,
     /// Jobs this process put back in the queue (or ended, if cancelled) after their lease expired.
-    pub leases_reaped: AtomicU64,
+    pub leases_reaped: Counter,
     /// Live messages the cross-process relay dropped.
-    pub relay_dropped: AtomicU64,
+    pub relay_dropped: Counter,
     /// Jobs removed by retention (a sweep's jobs included).
-    pub jobs_removed: AtomicU64,
+    pub jobs_removed: Counter,
     /// Sweeps removed by retention.
-    pub sweeps_removed: AtomicU64,
-    latency: Mutex<BTreeMap<(String, String, u16), Histogram>>,
+    pub sweeps_removed: Counter,
+    requests: Family<RequestLabels, Histogram>,
+    steps_per_second: Gauge<f64, AtomicU64>,
+    jobs: Family<StatusLabel, Gauge>,
+    queue_depth: Gauge,
+    queue_capacity: Gauge,
+    workers: Gauge,
+    disk: Family<PartLabel, Gauge<i64, AtomicI64>>,
+    /// Every metric above, registered once at construction and only read after.
+    registry: Registry,
+}
+
+impl Default for Stats {
+    fn default() -> Self {
+        let requests =
+            Family::<RequestLabels, Histogram>::new_with_constructor(|| Histogram::new(BUCKETS));
+        let mut s = Stats {
+            busy_workers: Gauge::default(),
+            steps: Counter::default(),
+            sim_busy_s: Counter::default(),
+            telemetry_dropped: Counter::default(),
+            attempts_superseded: Counter::default(),
+            leases_reaped: Counter::default(),
+            relay_dropped: Counter::default(),
+            jobs_removed: Counter::default(),
+            sweeps_removed: Counter::default(),
+            requests,
+            steps_per_second: Gauge::default(),
+            jobs: Family::default(),
+            queue_depth: Gauge::default(),
+            queue_capacity: Gauge::default(),
+            workers: Gauge::default(),
+            disk: Family::default(),
+            registry: Registry::default(),
+        };
+        {
+            let r = &mut s.registry;
+            r.register(
+                "seasim_disk_bytes",
+                "Disk in use: the store's data and this process's recordings",
+                s.disk.clone(),
+            );
+            r.register("seasim_jobs", "Jobs in the store by status", s.jobs.clone());
+            r.register(
+                "seasim_queue_depth",
+                "Jobs waiting for a worker",
+                s.queue_depth.clone(),
+            );
+            r.register(
+                "seasim_queue_capacity",
+                "Most jobs the queue takes",
+                s.queue_capacity.clone(),
+            );
+            r.register("seasim_workers", "Worker tasks", s.workers.clone());
+            r.register(
+                "seasim_workers_busy",
+                "Workers simulating now",
+                s.busy_workers.clone(),
+            );
+            r.register(
+                "seasim_sim_steps",
+                "Integrator steps of finished attempts",
+                s.steps.clone(),
+            );
+            r.register(
+                "seasim_sim_busy_seconds",
+                "Wall time spent simulating, summed over workers",
+                s.sim_busy_s.clone(),
+            );
+            r.register(
+                "seasim_sim_steps_per_second",
+                "Steps per busy worker-second, over all finished attempts",
+                s.steps_per_second.clone(),
+            );
+            r.register(
+                "seasim_telemetry_dropped",
+                "Telemetry samples a live viewer did not get",
+                s.telemetry_dropped.clone(),
+            );
+            r.register(
+                "seasim_attempts_superseded",
+                "Attempts whose lease expired before their end was stored (end discarded)",
+                s.attempts_superseded.clone(),
+            );
+            r.register(
+                "seasim_leases_reaped",
+                "Jobs put back in the queue by this process after their lease expired",
+                s.leases_reaped.clone(),
+            );
+            r.register(
+                "seasim_relay_dropped",
+                "Live messages not relayed to other processes (relay queue full)",
+                s.relay_dropped.clone(),
+            );
+            r.register(
+                "seasim_retention_jobs_removed",
+                "Ended jobs removed by retention (with their traces and recordings)",
+                s.jobs_removed.clone(),
+            );
+            r.register(
+                "seasim_retention_sweeps_removed",
+                "Sweeps removed by retention, with their jobs",
+                s.sweeps_removed.clone(),
+            );
+            r.register(
+                "seasim_http_request_duration_seconds",
+                "Request latency",
+                s.requests.clone(),
+            );
+        }
+        s
+    }
 }
 
 impl Stats {
     /// Record one request's latency.
     pub fn observe_request(&self, method: &str, route: &str, status: u16, seconds: f64) {
-        let mut m = self.latency.lock().unwrap_or_else(|p| p.into_inner());
-        let h = m
-            .entry((method.to_string(), route.to_string(), status))
-            .or_default();
-        for (c, b) in h.counts.iter_mut().zip(BUCKETS) {
-            if seconds <= b {
-                *c += 1;
-            }
-        }
-        h.count += 1;
-        h.sum += seconds;
+        self.requests
+            .get_or_create(&RequestLabels {
+                method: method.to_string(),
+                route: route.to_string(),
+                status,
+            })
+            .observe(seconds);
     }
 
     /// Record a finished simulation attempt.
-    pub fn observe_run(&self, steps: u64, wall_ns: u64) {
-        self.steps_total.fetch_add(steps, Ordering::Relaxed);
-        self.sim_busy_ns.fetch_add(wall_ns, Ordering::Relaxed);
+    pub fn observe_run(&self, steps: u64, wall_s: f64) {
+        self.steps.inc_by(steps);
+        self.sim_busy_s.inc_by(wall_s);
     }
 
-    /// Render everything, with the job counts and queue figures supplied by the caller.
-    pub fn render(
-        &self,
-        jobs: &[(&str, i64)],
-        queue_depth: usize,
-        queue_capacity: usize,
-        workers: usize,
-        disk: &[(&str, u64)],
-    ) -> String {
-        let mut o = String::new();
-        let _ = writeln!(
-            o,
-            "# HELP seasim_disk_bytes Disk in use: the store's data and this process's recordings."
-        );
-        let _ = writeln!(o, "# TYPE seasim_disk_bytes gauge");
-        for (part, bytes) in disk {
-            let _ = writeln!(o, "seasim_disk_bytes{{part=\"{part}\"}} {bytes}");
+    /// Every metric in the OpenMetrics text format, with the figures of `now`.
+    pub fn render(&self, now: &Snapshot<'_>) -> String {
+        self.disk.clear();
+        for (part, bytes) in now.disk {
+            self.disk
+                .get_or_create(&PartLabel {
+                    part: (*part).to_string(),
+                })
+                .set(i64::try_from(*bytes).unwrap_or(i64::MAX));
         }
-        let _ = writeln!(o, "# HELP seasim_jobs Jobs in the store by status.");
-        let _ = writeln!(o, "# TYPE seasim_jobs gauge");
-        for (s, n) in jobs {
-            let _ = writeln!(o, "seasim_jobs{{status=\"{s}\"}} {n}");
+        self.jobs.clear();
+        for (status, n) in now.jobs {
+            self.jobs
+                .get_or_create(&StatusLabel {
+                    status: (*status).to_string(),
+                })
+                .set(*n);
         }
-        let _ = writeln!(o, "# HELP seasim_queue_depth Jobs waiting for a worker.");
-        let _ = writeln!(o, "# TYPE seasim_queue_depth gauge");
-        let _ = writeln!(o, "seasim_queue_depth {queue_depth}");
-        let _ = writeln!(o, "# HELP seasim_queue_capacity Most jobs the queue takes.");
-        let _ = writeln!(o, "# TYPE seasim_queue_capacity gauge");
-        let _ = writeln!(o, "seasim_queue_capacity {queue_capacity}");
-        let _ = writeln!(o, "# HELP seasim_workers Worker tasks.");
-        let _ = writeln!(o, "# TYPE seasim_workers gauge");
-        let _ = writeln!(o, "seasim_workers {workers}");
-        let _ = writeln!(o, "# HELP seasim_workers_busy Workers simulating now.");
-        let _ = writeln!(o, "# TYPE seasim_workers_busy gauge");
-        let _ = writeln!(
-            o,
-            "seasim_workers_busy {}",
-            self.busy_workers.load(Ordering::Relaxed)
-        );
-        let steps = self.steps_total.load(Ordering::Relaxed);
-        let busy_s = self.sim_busy_ns.load(Ordering::Relaxed) as f64 * 1e-9;
-        let _ = writeln!(
-            o,
-            "# HELP seasim_sim_steps_total Integrator steps of finished attempts."
-        );
-        let _ = writeln!(o, "# TYPE seasim_sim_steps_total counter");
-        let _ = writeln!(o, "seasim_sim_steps_total {steps}");
-        let _ = writeln!(
-            o,
-            "# HELP seasim_sim_busy_seconds_total Wall time spent simulating, summed over workers."
-        );
-        let _ = writeln!(o, "# TYPE seasim_sim_busy_seconds_total counter");
-        let _ = writeln!(o, "seasim_sim_busy_seconds_total {busy_s}");
-        let _ = writeln!(
-            o,
-            "# HELP seasim_sim_steps_per_second Steps per busy worker-second, over all finished attempts."
-        );
-        let _ = writeln!(o, "# TYPE seasim_sim_steps_per_second gauge");
-        let rate = if busy_s > 0.0 {
-            steps as f64 / busy_s
+        self.queue_depth.set(gauge(now.queue_depth));
+        self.queue_capacity.set(gauge(now.queue_capacity));
+        self.workers.set(gauge(now.workers));
+        let busy_s = self.sim_busy_s.get();
+        self.steps_per_second.set(if busy_s > 0.0 {
+            self.steps.get() as f64 / busy_s
         } else {
             0.0
-        };
-        let _ = writeln!(o, "seasim_sim_steps_per_second {rate}");
-        let _ = writeln!(
-            o,
-            "# HELP seasim_telemetry_dropped_total Telemetry samples a live viewer did not get."
-        );
-        let _ = writeln!(o, "# TYPE seasim_telemetry_dropped_total counter");
-        let _ = writeln!(
-            o,
-            "seasim_telemetry_dropped_total {}",
-            self.telemetry_dropped.load(Ordering::Relaxed)
-        );
-        for (name, help, v) in [
-            (
-                "seasim_attempts_superseded_total",
-                "Attempts whose lease expired before their end was stored (end discarded).",
-                &self.attempts_superseded,
-            ),
-            (
-                "seasim_leases_reaped_total",
-                "Jobs put back in the queue by this process after their lease expired.",
-                &self.leases_reaped,
-            ),
-            (
-                "seasim_relay_dropped_total",
-                "Live messages not relayed to other processes (relay queue full).",
-                &self.relay_dropped,
-            ),
-            (
-                "seasim_retention_jobs_removed_total",
-                "Ended jobs removed by retention (with their traces and recordings).",
-                &self.jobs_removed,
-            ),
-            (
-                "seasim_retention_sweeps_removed_total",
-                "Sweeps removed by retention, with their jobs.",
-                &self.sweeps_removed,
-            ),
+        });
+        let mut out = String::new();
+        // Writing to a String cannot fail.
+        let _ = prometheus_client::encoding::text::encode(&mut out, &self.registry);
+        out
+    }
+}
+
+fn gauge(n: usize) -> i64 {
+    i64::try_from(n).unwrap_or(i64::MAX)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn render_writes_every_family_with_the_figures_of_the_scrape() {
+        let stats = Stats::default();
+        stats.observe_run(120, 0.5);
+        stats.attempts_superseded.inc();
+        stats.observe_request("GET", "/v1/jobs/{id}", 200, 0.002);
+        let text = stats.render(&Snapshot {
+            jobs: &[("queued", 3), ("succeeded", 7)],
+            queue_depth: 3,
+            queue_capacity: 1024,
+            workers: 2,
+            disk: &[("store", 4096), ("recordings", 0)],
+        });
+        let lines: Vec<&str> = text.lines().collect();
+        for want in [
+            "seasim_jobs{status=\"queued\"} 3",
+            "seasim_jobs{status=\"succeeded\"} 7",
+            "seasim_queue_depth 3",
+            "seasim_queue_capacity 1024",
+            "seasim_workers 2",
+            "seasim_disk_bytes{part=\"store\"} 4096",
+            "seasim_sim_steps_total 120",
+            "seasim_sim_steps_per_second 240.0",
+            "seasim_attempts_superseded_total 1",
+            "# TYPE seasim_http_request_duration_seconds histogram",
+            "seasim_http_request_duration_seconds_count{method=\"GET\",route=\"/v1/jobs/{id}\",status=\"200\"} 1",
+            "# EOF",
         ] {
-            let _ = writeln!(o, "# HELP {name} {help}");
-            let _ = writeln!(o, "# TYPE {name} counter");
-            let _ = writeln!(o, "{name} {}", v.load(Ordering::Relaxed));
+            assert!(lines.contains(&want), "no line {want:?} in\n{text}");
         }
-        let _ = writeln!(
-            o,
-            "# HELP seasim_http_request_duration_seconds Request latency."
-        );
-        let _ = writeln!(o, "# TYPE seasim_http_request_duration_seconds histogram");
-        let m = self.latency.lock().unwrap_or_else(|p| p.into_inner());
-        for ((method, route, status), h) in m.iter() {
-            let labels = format!("method=\"{method}\",route=\"{route}\",status=\"{status}\"");
-            for (c, b) in h.counts.iter().zip(BUCKETS) {
-                let _ = writeln!(
-                    o,
-                    "seasim_http_request_duration_seconds_bucket{{{labels},le=\"{b}\"}} {c}"
-                );
-            }
-            let _ = writeln!(
-                o,
-                "seasim_http_request_duration_seconds_bucket{{{labels},le=\"+Inf\"}} {}",
-                h.count
-            );
-            let _ = writeln!(
-                o,
-                "seasim_http_request_duration_seconds_sum{{{labels}}} {}",
-                h.sum
-            );
-            let _ = writeln!(
-                o,
-                "seasim_http_request_duration_seconds_count{{{labels}}} {}",
-                h.count
-            );
-        }
-        o
+        // The bucket of 2.5 ms holds the 2 ms request, the one of 1 ms does not.
+        let bucket = |le: &str, n: u32| {
+            format!(
+                "seasim_http_request_duration_seconds_bucket{{le=\"{le}\",method=\"GET\",\
+                 route=\"/v1/jobs/{{id}}\",status=\"200\"}} {n}"
+            )
+        };
+        assert!(lines.contains(&bucket("0.0025", 1).as_str()), "{text}");
+        assert!(lines.contains(&bucket("0.001", 0).as_str()), "{text}");
+        // A status gone from the store is gone from the scrape.
+        let text = stats.render(&Snapshot {
+            jobs: &[("succeeded", 7)],
+            queue_depth: 0,
+            queue_capacity: 1024,
+            workers: 2,
+            disk: &[],
+        });
+        assert!(!text.contains("status=\"queued\""), "{text}");
     }
 }

@@ -14,7 +14,8 @@
 use crate::live::{LiveJob, LiveMsg, StopReason};
 use crate::relay::{RELAY_HZ, Relay};
 use crate::sim_thread::{SimError, SimThread};
-use crate::state::{AppState, now_ms};
+use crate::state::AppState;
+use crate::store::now_ms;
 use crate::store::{Completion, JobRecord, JobStatus, Lease};
 use crate::trace;
 use seasim_api::{RunResult, RunStatus, parse_scenario};
@@ -235,7 +236,7 @@ async fn run_job(state: &AppState, sim: &SimThread, job: JobRecord, lease: Lease
         );
     }
     let started = Instant::now();
-    state.stats.busy_workers.fetch_add(1, Ordering::Relaxed);
+    state.stats.busy_workers.inc();
     let lease_lost = Arc::new(AtomicBool::new(false));
     let heartbeat = tokio::spawn(heartbeat(
         state.clone(),
@@ -246,7 +247,7 @@ async fn run_job(state: &AppState, sim: &SimThread, job: JobRecord, lease: Lease
     let fate = attempt(state, sim, &job, live.clone(), started, lease_lost).await;
     heartbeat.abort();
     live.set_local(false);
-    state.stats.busy_workers.fetch_sub(1, Ordering::Relaxed);
+    state.stats.busy_workers.dec();
     Ran {
         job,
         lease,
@@ -408,10 +409,7 @@ async fn complete_retrying(
 async fn superseded(state: &AppState, lease: &Lease) {
     tracing::warn!(job = %lease.job_id, attempt = lease.attempt, worker = %lease.worker,
         "the attempt no longer holds its job; its end is discarded");
-    state
-        .stats
-        .attempts_superseded
-        .fetch_add(1, Ordering::Relaxed);
+    state.stats.attempts_superseded.inc();
     crate::relay::finish_if_ended(state, lease.job_id).await;
 }
 
@@ -434,7 +432,9 @@ async fn attempt(
             layout: trace::Layout::default(),
         }))
     };
-    let compiled = match parse_scenario(&job.scenario).and_then(|s| s.compile_with(&state.limits)) {
+    let compiled = match parse_scenario(&job.scenario)
+        .and_then(|s| s.compile_with(&state.limits, &state.memo))
+    {
         Ok(c) => c,
         Err(e) => return failed(format!("invalid scenario: {e}")),
     };
@@ -442,6 +442,8 @@ async fn attempt(
     let samples = (duration_s * compiled.scenario.telemetry_hz) as usize + 2;
     let layout = trace::Layout::of(&compiled.scenario);
     let runner = state.runner.clone();
+    // The run's thread shares the server's memo through the state.
+    let shared = state.clone();
     let max_wall = Duration::from_secs_f64(state.config.max_wall_s);
     let viz = state.viz.job(
         &job.id.to_string(),
@@ -469,7 +471,7 @@ async fn attempt(
             interrupt: None,
         };
         // The result is made here so that the live recording ends with it.
-        let out = runner(&compiled.scenario, &mut obs).map(|o| {
+        let out = runner(&compiled.scenario, &mut obs, &shared.memo).map(|o| {
             let r = RunResult::from_outcome(&o, compiled.fit.as_ref());
             (o, r)
         });
@@ -496,12 +498,9 @@ async fn attempt(
     };
     state
         .stats
-        .observe_run(outcome.stats.steps, started.elapsed().as_nanos() as u64);
+        .observe_run(outcome.stats.steps, started.elapsed().as_secs_f64());
     if let Some(v) = &viewer {
-        state
-            .stats
-            .telemetry_dropped
-            .fetch_add(v.samples_dropped, Ordering::Relaxed);
+        state.stats.telemetry_dropped.inc_by(v.samples_dropped);
     }
     result.viewer = viewer;
     let progress = if result.status == RunStatus::Succeeded {

@@ -39,7 +39,7 @@ pub async fn stream(
 ) -> Result<Response, AppError> {
     let header = |h| headers.get(h).and_then(|v| v.to_str().ok());
     let origin = header(axum::http::header::ORIGIN);
-    if !crate::app::origin_allowed(
+    if !crate::access::origin_allowed(
         origin,
         header(axum::http::header::HOST),
         &state.config.cors_origins,
@@ -65,7 +65,7 @@ pub async fn stream(
     // A job that runs in another process gets its entry here, fed by the relay; the job is read
     // again after subscribing, since it may have ended before the entry existed.
     let source = if rec.status.is_final() {
-        Source::Done(final_from_record(&rec))
+        Source::Done(rec.final_msg())
     } else {
         let live = state.hub.open(id);
         if rec.status == JobStatus::Running && !live.is_local() {
@@ -77,7 +77,7 @@ pub async fn stream(
                 if !live.is_local() {
                     state.hub.close(id);
                 }
-                Source::Done(final_from_record(&now))
+                Source::Done(now.final_msg())
             }
             _ => Source::Live(sub),
         }
@@ -98,18 +98,6 @@ pub enum Source {
     Live((broadcast::Receiver<Arc<LiveMsg>>, Snapshot)),
     /// A job that has ended: its final message.
     Done(LiveMsg),
-}
-
-/// The final message of a stored job.
-pub fn final_from_record(rec: &crate::store::JobRecord) -> LiveMsg {
-    LiveMsg::Final {
-        status: rec.status,
-        result: rec
-            .result
-            .as_deref()
-            .and_then(|s| serde_json::from_str(s).ok()),
-        error: rec.error.clone(),
-    }
 }
 
 fn text(m: &LiveMsg) -> String {

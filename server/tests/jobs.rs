@@ -387,11 +387,11 @@ async fn queue_full_gets_429_with_retry_after_and_stores_nothing() {
 
 #[tokio::test]
 async fn a_panicking_job_fails_alone() {
-    let runner: seasim_server::Runner = Arc::new(|sc, obs| {
+    let runner: seasim_server::Runner = Arc::new(|sc, obs, memo| {
         if sc.duration_s == 0.25 {
             panic!("injected fault");
         }
-        sim_engine::simulate(sc, obs)
+        sim_engine::simulate_in(sc, obs, memo)
     });
     let app = spawn_app_with(|_| {}, runner).await;
     let bad = app.submit(r#"{"duration_s": 0.25}"#).await;
@@ -498,7 +498,9 @@ async fn health_readiness_metrics_and_openapi() {
         local["metrics"]["steps"].as_u64(),
         "steps of the one job"
     );
-    assert!(text.contains("seasim_http_request_duration_seconds_bucket{method=\"POST\",route=\"/v1/jobs\",status=\"202\""));
+    assert!(text.contains(
+        "seasim_http_request_duration_seconds_bucket{le=\"+Inf\",method=\"POST\",route=\"/v1/jobs\",status=\"202\"}"
+    ));
     let (code, doc) = app.get_json("/openapi.json").await;
     assert_eq!(code, 200);
     assert!(doc["openapi"].as_str().expect("version").starts_with("3."));

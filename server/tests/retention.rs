@@ -320,7 +320,7 @@ async fn retain_removes_old_ended_jobs_their_files_and_nothing_else() {
             .await
             .expect("store"),
     );
-    let now = seasim_server::state::now_ms();
+    let now = seasim_server::store::now_ms();
     let day = 86_400_000;
     let s = &*store;
     let old = ended_job(s, &[0; 80], now - 2 * day).await;

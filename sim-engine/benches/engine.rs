@@ -3,10 +3,11 @@
 //! one controller evaluation.
 //!
 //! `cargo bench -p sim-engine` (criterion); `seasim bench --solver KIND` gives the same figures as
-//! JSON.
+//! JSON. The repeated runs share one [`Memo`], as a server's jobs do: its stability bound is
+//! computed once.
 
 use criterion::{Criterion, SamplingMode, Throughput, criterion_group, criterion_main};
-use sim_engine::{Reference, Scenario, Solver, Switching, simulate};
+use sim_engine::{Memo, Reference, Scenario, Solver, Switching, simulate, simulate_in};
 use std::hint::black_box;
 use std::time::Duration;
 
@@ -22,8 +23,9 @@ fn paper_runs(c: &mut Criterion) {
     for (name, sc) in [("default", Scenario::default()), ("rk4_auto_step", rk4)] {
         let steps = simulate(&sc, &mut ()).expect("runs").stats.steps;
         g.throughput(Throughput::Elements(steps));
+        let memo = Memo::new();
         g.bench_function(name, |b| {
-            b.iter(|| simulate(black_box(&sc), &mut ()).expect("runs"))
+            b.iter(|| simulate_in(black_box(&sc), &mut (), &memo).expect("runs"))
         });
     }
     g.finish();
@@ -44,8 +46,9 @@ fn paper_runs(c: &mut Criterion) {
         .sampling_mode(SamplingMode::Flat)
         .measurement_time(Duration::from_secs(12));
     g.throughput(Throughput::Elements(steps));
+    let memo = Memo::new();
     g.bench_function("dopri5", |b| {
-        b.iter(|| simulate(black_box(&smooth), &mut ()).expect("runs"))
+        b.iter(|| simulate_in(black_box(&smooth), &mut (), &memo).expect("runs"))
     });
     g.finish();
 }

@@ -6,9 +6,8 @@
 //! the paper's geometry, signs and typos, continuous or as a sampled digital controller; or under
 //! a cascaded PID baseline.
 //!
-//! The crate is pure: no I/O, no async, no threads (validation work that repeats, the stability
-//! bound and a reference's range, is memoised by its exact inputs: a hit is what computing gives). A caller builds a [`Scenario`], calls
-//! [`simulate`] with an [`Observer`] that receives telemetry and progress and may cancel, and gets an
+//! The crate is pure: no I/O, no async, no threads, no state of its own. A caller builds a
+//! [`Scenario`], calls [`simulate`] with an [`Observer`] that receives telemetry and progress and may cancel, and gets an
 //! [`Outcome`] back: the status (`succeeded`, `diverged` at a time, `cancelled`), the tracking
 //! [`Metrics`] and the solver's statistics. The same scenario gives bit-identical results.
 //!
@@ -18,7 +17,8 @@
 //! Jacobian from [`dual`] numbers), [`stability`] (the explicit-step bound),
 //! [`plant`] (the reduced and the electromechanical plant, the voltage law), [`pid`] (the
 //! baseline), [`sampling`] (the digital controller and its period's stability range),
-//! [`margin`] (the robustness-margin search), [`metrics`], and [`sim`] (scenario, outcome and
+//! [`margin`] (the robustness-margin search), [`metrics`], [`memo`] (the bounds and ranges a
+//! caller running many scenarios keeps, and passes to [`simulate_in`]), and [`sim`] (scenario, outcome and
 //! [`simulate`]; the run loops themselves are in the private `run` module).
 
 pub mod controller;
@@ -28,7 +28,7 @@ pub mod error;
 pub mod integrator;
 pub mod jet;
 pub mod margin;
-mod memo;
+pub mod memo;
 pub mod metrics;
 pub mod params;
 pub mod pid;
@@ -43,6 +43,7 @@ pub mod stability;
 pub use controller::{ControlOutput, Controller, Gains, Switching, SwitchingLaw};
 pub use disturbance::{Disturbance, Noise, Profile, PulseShape};
 pub use error::EngineError;
+pub use memo::Memo;
 pub use metrics::{Metrics, MetricsConfig};
 pub use params::{Geometry, Linkage, PlantParams};
 pub use pid::{Pid, PidGains};
@@ -50,6 +51,6 @@ pub use reference::{FourierFit, FourierSeries, Reference, SmoothStep, fit_fourie
 pub use sim::{
     CHECK_EVERY_FRACTION, CHECK_EVERY_STEPS, DEFAULT_ATOL, DEFAULT_RTOL, DivergenceLimits, Law,
     Observer, Outcome, Progress, Recorder, Sample, SampledReport, Scenario, Solver, SolverKind,
-    SolverStats, Status, simulate,
+    SolverStats, Status, simulate, simulate_in,
 };
 pub use stability::{Method, StabilityBound};

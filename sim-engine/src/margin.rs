@@ -12,7 +12,8 @@
 
 use crate::disturbance::Disturbance;
 use crate::error::EngineError;
-use crate::sim::{Observer, Outcome, Scenario, Status, simulate};
+use crate::memo::Memo;
+use crate::sim::{Observer, Outcome, Scenario, Status, simulate_in};
 
 /// What decides a run.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -214,9 +215,11 @@ pub fn margin(
     // Refuse a bad index before running anything.
     with_scaled(scenario, criterion.disturbance, 1.0)?;
     let mut search = MarginSearch::new(criterion);
+    // The runs differ in a disturbance only: their bounds and ranges are one computation.
+    let memo = Memo::new();
     while let Some(scale) = search.next() {
         let sc = with_scaled(scenario, criterion.disturbance, scale)?;
-        let out = simulate(&sc, obs(scale).as_mut())?;
+        let out = simulate_in(&sc, obs(scale).as_mut(), &memo)?;
         search.record(scale, &out);
     }
     Ok(search.result())

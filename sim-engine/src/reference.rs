@@ -96,8 +96,9 @@ impl Reference {
     /// A smooth step is monotone, so its range is its two levels. A Fourier series is sampled at
     /// 1025 points over one period (or the whole run, if shorter): the extremes it misses lie
     /// between samples, within `max |phi_d''| * (span / 2048)^2 / 2` (about 1e-5 rad for the default
-    /// gait), far inside the 0.1 rad margin the stability bound adds on both sides.
-    pub fn range(&self, duration_s: f64) -> (f64, f64) {
+    /// gait), far inside the 0.1 rad margin the stability bound adds on both sides. A Fourier
+    /// series' range is kept in `memo` by its coefficients and span.
+    pub fn range(&self, duration_s: f64, memo: &Memo) -> (f64, f64) {
         match self {
             Reference::SmoothStep(s) => (
                 s.initial_rad.min(s.final_rad),
@@ -116,7 +117,8 @@ impl Reference {
                             .map(|x| x.to_bits()),
                     )
                     .collect();
-                FOURIER_RANGE_MEMO.get_or_compute(key, || f.range_over(span))
+                memo.fourier_range
+                    .get_or_compute(key, || f.range_over(span))
             }
         }
     }
@@ -134,9 +136,6 @@ pub struct FourierSeries {
     /// Sine coefficients of harmonics 1, 2, ... (rad); same length as `cos`.
     pub sin: Vec<f64>,
 }
-
-/// Ranges of Fourier references, by span and coefficients (see [`crate::memo`]).
-static FOURIER_RANGE_MEMO: Memo<Vec<u64>, (f64, f64)> = Memo::new();
 
 impl FourierSeries {
     /// Lowest and highest value on 1025 evenly spaced times of `[0, span_s]` (rad).
@@ -381,7 +380,7 @@ mod tests {
             assert!((r.eval(t)[2] - want2).abs() < 1e-11);
             fd_check(&r, t);
         }
-        let (lo, hi) = r.range(6.0);
+        let (lo, hi) = r.range(6.0, &Memo::new());
         assert!(
             (lo + 0.19).abs() < 0.01 && (hi - 0.44).abs() < 0.01,
             "{lo} {hi}"
@@ -394,7 +393,7 @@ mod tests {
             Reference::default_gait(),
             Reference::sinusoid(0.1, 0.2, 0.8, 0.3),
         ] {
-            let (lo, hi) = r.range(6.0);
+            let (lo, hi) = r.range(6.0, &Memo::new());
             let period = r.period_s().unwrap_or(6.0).min(6.0);
             let n = 1 << 18;
             let (mut flo, mut fhi) = (f64::INFINITY, f64::NEG_INFINITY);
@@ -416,7 +415,7 @@ mod tests {
             start_s: 1.0,
             rise_s: 0.5,
         });
-        assert_eq!(s.range(6.0), (-0.2, 0.3));
+        assert_eq!(s.range(6.0, &Memo::new()), (-0.2, 0.3));
     }
 
     #[test]
@@ -432,6 +431,7 @@ mod tests {
             refs.push(gait);
         }
         // More keys than the memo keeps, twice: hits and misses after eviction alike.
+        let memo = Memo::new();
         for _ in 0..2 {
             for (i, r) in refs.iter().enumerate() {
                 let Reference::Fourier(f) = r else {
@@ -439,7 +439,7 @@ mod tests {
                 };
                 // The same coefficients over a shorter span than a period, then a whole one.
                 for duration in [0.3, 6.0] {
-                    let (lo, hi) = r.range(duration);
+                    let (lo, hi) = r.range(duration, &memo);
                     let (clo, chi) = f.range_over(duration.min(f.period_s));
                     assert_eq!(
                         (lo.to_bits(), hi.to_bits()),

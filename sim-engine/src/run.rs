@@ -12,6 +12,7 @@ use crate::dual::Dual;
 use crate::integrator::{
     State, System, dopri5_dense, dopri5_step, error_norm, hermite, next_step_size, rk4_step,
 };
+use crate::memo::Memo;
 use crate::metrics::{MetricsAccumulator, MotorSample, Node};
 use crate::pid::Pid;
 use crate::plant::{Drive, Electromechanical, Plant, X, Xe};
@@ -901,6 +902,7 @@ pub(crate) fn run_sampled<const N: usize, L: Held<N>>(
     mut digital: Digital,
     obs: &mut dyn Observer,
     plan: Between,
+    memo: &Memo,
 ) -> Outcome {
     let (method, bound) = match &plan {
         Between::Rk4 { bound, .. } => (SolverKind::Rk4, *bound),
@@ -1023,7 +1025,7 @@ pub(crate) fn run_sampled<const N: usize, L: Held<N>>(
         }
     }
     let evals = *sys.evals_mut();
-    let linearised = sc.linearised();
+    let linearised = sc.linearised(memo);
     let report = SampledReport {
         period_s: period,
         updates,

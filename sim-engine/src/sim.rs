@@ -5,6 +5,7 @@
 use crate::controller::{ControlOutput, Controller, Gains, Switching, SwitchingLaw};
 use crate::disturbance::Profile;
 use crate::error::EngineError;
+use crate::memo::Memo;
 use crate::metrics::{Metrics, MetricsConfig, MotorSample};
 use crate::params::{Geometry, PlantParams};
 use crate::pid::{Pid, PidGains};
@@ -208,9 +209,9 @@ impl Scenario {
 
     /// The explicit-step stability bound of this scenario for `method`, over the angles the reference
     /// and the initial state span.
-    pub fn stability_bound(&self, method: Method) -> StabilityBound {
-        let (lo, hi) = self.phi_span();
-        stability_bound(method, &self.controller(), lo, hi)
+    pub fn stability_bound(&self, method: Method, memo: &Memo) -> StabilityBound {
+        let (lo, hi) = self.phi_span(memo);
+        stability_bound(method, &self.controller(), lo, hi, memo)
     }
 
     /// The RK4 step this scenario runs with: the given one, checked against the stability bound, or
@@ -219,14 +220,14 @@ impl Scenario {
     ///
     /// A sampled run integrates the plant alone between samples (its input is held), so its step
     /// is bounded by the plant's own modes instead: see [`Scenario::sampled_step`].
-    pub fn rk4_step(&self) -> Result<(f64, StabilityBound), EngineError> {
+    pub fn rk4_step(&self, memo: &Memo) -> Result<(f64, StabilityBound), EngineError> {
         if let Some(sampling) = &self.sampling {
-            return self.sampled_step(sampling);
+            return self.sampled_step(sampling, memo);
         }
         if let Law::Pid(gains) = self.law {
-            return self.pid_step(gains);
+            return self.pid_step(gains, memo);
         }
-        let mut bound = self.stability_bound(Method::Rk4);
+        let mut bound = self.stability_bound(Method::Rk4, memo);
         if let Some((dt_max, _)) = self.electrical_mode(Method::Rk4) {
             bound.dt_max_s = bound.dt_max_s.min(dt_max);
         }
@@ -284,13 +285,14 @@ impl Scenario {
     /// Refuse what [`simulate`] would refuse, without running: an RK4 step above its stability
     /// bound, more RK4 steps or controller periods than `max_steps`, or a scenario Rodas5P does
     /// not run. (The adaptive solvers' step counts are not known before the run: a run that needs
-    /// more than `max_steps` ends as [`Status::StepLimit`].)
-    pub fn check(&self) -> Result<(), EngineError> {
+    /// more than `max_steps` ends as [`Status::StepLimit`].) The bounds it computes are kept in
+    /// `memo`.
+    pub fn check(&self, memo: &Memo) -> Result<(), EngineError> {
         if self.motor.is_some() && self.sampling.is_none() && matches!(self.law, Law::Pid(_)) {
             return Err(pid_on_motor_error());
         }
         match (self.chosen_solver(), &self.sampling) {
-            (Solver::Rk4 { .. }, _) => self.rk4_step().map(|_| ()),
+            (Solver::Rk4 { .. }, _) => self.rk4_step(memo).map(|_| ()),
             (Solver::Rodas5p { .. }, _) => self.rodas5p_supported(),
             // Dormand-Prince.
             (_, Some(sampling)) => self.sampled_intervals(sampling).map(|_| ()),
@@ -364,16 +366,16 @@ impl Scenario {
     }
 
     /// The angles a run is expected to span: the reference's range and the initial angle (rad).
-    fn phi_span(&self) -> (f64, f64) {
-        let (lo, hi) = self.reference.range(self.duration_s);
+    fn phi_span(&self, memo: &Memo) -> (f64, f64) {
+        let (lo, hi) = self.reference.range(self.duration_s, memo);
         let phi0 = self.initial_state[0];
         (lo.min(phi0), hi.max(phi0))
     }
 
     /// The plant's own explicit-step bound for `method` with its input held, over the angles the
     /// run spans (widened by [`PHI_MARGIN_RAD`]), and the fastest of its modes `max |mu|` (rad/s).
-    pub fn plant_bound(&self, method: Method) -> (StabilityBound, f64) {
-        let (lo, hi) = self.phi_span();
+    pub fn plant_bound(&self, method: Method, memo: &Memo) -> (StabilityBound, f64) {
+        let (lo, hi) = self.phi_span(memo);
         let (lo, hi) = (lo - PHI_MARGIN_RAD, hi + PHI_MARGIN_RAD);
         let plant = Plant::new(Geometry::new(self.plant));
         let mut dt_max_s = f64::INFINITY;
@@ -389,7 +391,7 @@ impl Scenario {
             dt_max_s = dt_max_s.min(dt_max);
             mu_max = mu_max.max(rate);
         }
-        let g_max = self.stability_bound(method).g_max;
+        let g_max = self.stability_bound(method, memo).g_max;
         (
             StabilityBound {
                 dt_max_s,
@@ -422,8 +424,12 @@ impl Scenario {
     /// The RK4 step of a sampled run: the given one or [`STEP_PHASE_ADVANCE`] over the plant's
     /// fastest mode, shortened so that a whole number of steps spans the controller period, and
     /// checked against the plant's own stability bound.
-    pub fn sampled_step(&self, sampling: &Sampling) -> Result<(f64, StabilityBound), EngineError> {
-        let (bound, mu_max) = self.plant_bound(Method::Rk4);
+    pub fn sampled_step(
+        &self,
+        sampling: &Sampling,
+        memo: &Memo,
+    ) -> Result<(f64, StabilityBound), EngineError> {
+        let (bound, mu_max) = self.plant_bound(Method::Rk4, memo);
         let intervals = self.sampled_intervals(sampling)?;
         let period = sampling.period_s.min(self.duration_s);
         let what = "the plant alone, which a sampled run integrates between samples";
@@ -435,8 +441,8 @@ impl Scenario {
 
     /// The RK4 step of a continuous PID: as for a sampled run, with the closed loop's modes and
     /// bound, the step dividing the telemetry period.
-    fn pid_step(&self, gains: PidGains) -> Result<(f64, StabilityBound), EngineError> {
-        let (bound, mu_max) = self.closed_loop_bound(Method::Rk4, gains);
+    fn pid_step(&self, gains: PidGains, memo: &Memo) -> Result<(f64, StabilityBound), EngineError> {
+        let (bound, mu_max) = self.closed_loop_bound(Method::Rk4, gains, memo);
         let what = "the PID's closed loop";
         let dt = self.fixed_step(&bound, mu_max, 1.0 / self.telemetry_hz, what)?;
         self.within_max_steps((self.duration_s / dt).ceil(), dt)?;
@@ -494,8 +500,13 @@ impl Scenario {
 
     /// The closed loop of a continuous PID, linearised: its explicit-step bound for `method` and
     /// its fastest mode (rad/s). The error integral is left out: its mode is slow.
-    pub fn closed_loop_bound(&self, method: Method, gains: PidGains) -> (StabilityBound, f64) {
-        let (lo, hi) = self.phi_span();
+    pub fn closed_loop_bound(
+        &self,
+        method: Method,
+        gains: PidGains,
+        memo: &Memo,
+    ) -> (StabilityBound, f64) {
+        let (lo, hi) = self.phi_span(memo);
         let pid = self.pid(gains);
         let plant = Plant::new(Geometry::new(self.plant));
         let (dt_max_s, mu_max) =
@@ -503,7 +514,7 @@ impl Scenario {
         (
             StabilityBound {
                 dt_max_s,
-                g_max: self.stability_bound(method).g_max,
+                g_max: self.stability_bound(method, memo).g_max,
                 phi_range_rad: (lo, hi),
             },
             mu_max,
@@ -512,8 +523,8 @@ impl Scenario {
 
     /// The sampled loop of this scenario, linearised over the angles it spans: see
     /// [`crate::sampling`].
-    pub fn linearised(&self) -> Linearised {
-        let (lo, hi) = self.phi_span();
+    pub fn linearised(&self, memo: &Memo) -> Linearised {
+        let (lo, hi) = self.phi_span(memo);
         let plant = Plant::new(Geometry::new(self.plant));
         match self.law {
             Law::Smc => Linearised::new(&plant, &Feedback::Smc(&self.controller()), lo, hi),
@@ -729,6 +740,16 @@ pub struct SampledReport {
 /// step count over the limit); everything that happens during a run, divergence included, is in the
 /// returned [`Outcome`].
 pub fn simulate(scenario: &Scenario, obs: &mut dyn Observer) -> Result<Outcome, EngineError> {
+    simulate_in(scenario, obs, &Memo::new())
+}
+
+/// [`simulate`], keeping the stability bounds and reference ranges it computes in `memo`: a
+/// caller that runs many scenarios sharing plants and references passes one memo to them all.
+pub fn simulate_in(
+    scenario: &Scenario,
+    obs: &mut dyn Observer,
+    memo: &Memo,
+) -> Result<Outcome, EngineError> {
     let solver = scenario.chosen_solver();
     if let Solver::Rodas5p { .. } = solver {
         scenario.rodas5p_supported()?;
@@ -743,6 +764,7 @@ pub fn simulate(scenario: &Scenario, obs: &mut dyn Observer) -> Result<Outcome, 
             solver,
             Electromechanical::new(plant, motor),
             obs,
+            memo,
         );
     }
     if let Some(sampling) = &scenario.sampling {
@@ -756,9 +778,9 @@ pub fn simulate(scenario: &Scenario, obs: &mut dyn Observer) -> Result<Outcome, 
             evals: 0,
             last: Default::default(),
         };
-        let plan = sampled_plan(scenario, solver, sampling)?;
+        let plan = sampled_plan(scenario, solver, sampling, memo)?;
         return Ok(run_sampled(
-            scenario, sampling, &mut sys, digital, obs, plan,
+            scenario, sampling, &mut sys, digital, obs, plan, memo,
         ));
     }
     match scenario.law {
@@ -784,11 +806,11 @@ pub fn simulate(scenario: &Scenario, obs: &mut dyn Observer) -> Result<Outcome, 
                     obs,
                     (rtol, atol),
                     max_dt_s.unwrap_or(f64::INFINITY),
-                    scenario.stability_bound(Method::Rk4),
+                    scenario.stability_bound(Method::Rk4, memo),
                 ));
             }
-            run_continuous(scenario, solver, &mut sys, obs, || {
-                scenario.stability_bound(Method::Dopri5)
+            run_continuous(scenario, solver, &mut sys, obs, memo, || {
+                scenario.stability_bound(Method::Dopri5, memo)
             })
         }
         Law::Pid(gains) => {
@@ -800,8 +822,8 @@ pub fn simulate(scenario: &Scenario, obs: &mut dyn Observer) -> Result<Outcome, 
                 evals: 0,
                 last: Default::default(),
             };
-            run_continuous(scenario, solver, &mut sys, obs, || {
-                scenario.closed_loop_bound(Method::Dopri5, gains).0
+            run_continuous(scenario, solver, &mut sys, obs, memo, || {
+                scenario.closed_loop_bound(Method::Dopri5, gains, memo).0
             })
         }
     }
@@ -814,11 +836,12 @@ fn run_continuous<const N: usize, L: Loop<N>>(
     solver: Solver,
     sys: &mut L,
     obs: &mut dyn Observer,
+    memo: &Memo,
     dopri5_bound: impl FnOnce() -> StabilityBound,
 ) -> Result<Outcome, EngineError> {
     match solver {
         Solver::Rk4 { .. } => {
-            let (dt, bound) = scenario.rk4_step()?;
+            let (dt, bound) = scenario.rk4_step(memo)?;
             Ok(run_rk4(scenario, sys, obs, dt, bound))
         }
         Solver::Dopri5 {
@@ -878,10 +901,11 @@ fn sampled_plan(
     scenario: &Scenario,
     solver: Solver,
     sampling: &Sampling,
+    memo: &Memo,
 ) -> Result<Between, EngineError> {
     Ok(match solver {
         Solver::Rk4 { .. } => {
-            let (dt, bound) = scenario.sampled_step(sampling)?;
+            let (dt, bound) = scenario.sampled_step(sampling, memo)?;
             Between::Rk4 { dt, bound }
         }
         Solver::Dopri5 {
@@ -896,7 +920,7 @@ fn sampled_plan(
                 max_dt: max_dt_s
                     .unwrap_or(1.0 / scenario.telemetry_hz)
                     .min(sampling.period_s),
-                bound: scenario.plant_bound(Method::Dopri5).0,
+                bound: scenario.plant_bound(Method::Dopri5, memo).0,
             }
         }
         Solver::Rodas5p { .. } => return Err(rodas5p_refusal(scenario)),
@@ -910,6 +934,7 @@ fn simulate_electromechanical(
     solver: Solver,
     plant: Electromechanical,
     obs: &mut dyn Observer,
+    memo: &Memo,
 ) -> Result<Outcome, EngineError> {
     let drive = Drive::new(plant.motor, Geometry::new(scenario.nominal));
     let law = std::hint::black_box(scenario.switching.law());
@@ -926,9 +951,9 @@ fn simulate_electromechanical(
             evals: 0,
             last: Default::default(),
         };
-        let plan = sampled_plan(scenario, solver, sampling)?;
+        let plan = sampled_plan(scenario, solver, sampling, memo)?;
         return Ok(run_sampled(
-            scenario, sampling, &mut sys, digital, obs, plan,
+            scenario, sampling, &mut sys, digital, obs, plan, memo,
         ));
     }
     if let Law::Pid(_) = scenario.law {
@@ -944,8 +969,8 @@ fn simulate_electromechanical(
         evals: 0,
         last: Default::default(),
     };
-    run_continuous(scenario, solver, &mut sys, obs, || {
-        let mut bound = scenario.stability_bound(Method::Dopri5);
+    run_continuous(scenario, solver, &mut sys, obs, memo, || {
+        let mut bound = scenario.stability_bound(Method::Dopri5, memo);
         if let Some((dt_max, _)) = scenario.electrical_mode(Method::Dopri5) {
             bound.dt_max_s = bound.dt_max_s.min(dt_max);
         }

@@ -167,11 +167,6 @@ pub fn spectral_radius(a: &Matrix4<f64>) -> f64 {
 /// Iterations the Schur decomposition of a 4x4 matrix may take (it converges in a few dozen).
 pub(crate) const SCHUR_MAX_ITERATIONS: usize = 10_000;
 
-/// `max |g|` over an angle range, by nominal parameters and range.
-static G_MAX_MEMO: Memo<[u64; 12], f64> = Memo::new();
-/// The stable step, by method, the gains as the error dynamics use them, and `max |g|`.
-static STEP_MEMO: Memo<[u64; 7], f64> = Memo::new();
-
 /// `max |g(phi)|` of the nominal model on 2001 evenly spaced angles of `[lo, hi]` (rad).
 fn g_max_over(ctrl: &Controller, lo: f64, hi: f64) -> f64 {
     let n = 2000;
@@ -185,14 +180,14 @@ fn g_max_over(ctrl: &Controller, lo: f64, hi: f64) -> f64 {
 }
 
 /// The stability bound for `ctrl` over joint angles in `[phi_lo, phi_hi]` (rad), widened by
-/// [`PHI_MARGIN_RAD`] on both sides. Computing it takes tens of microseconds (two thousand `g(phi)`
-/// evaluations and a scan of each eigenvalue's stability ray), most of what validating a scenario
-/// costs, so both parts are memoised by their exact inputs (see the private `memo` module).
+/// [`PHI_MARGIN_RAD`] on both sides. Computing it takes two thousand `g(phi)` evaluations and a
+/// scan of each eigenvalue's stability ray, so both parts are kept in `memo` by their exact inputs.
 pub fn stability_bound(
     method: Method,
     ctrl: &Controller,
     phi_lo: f64,
     phi_hi: f64,
+    memo: &Memo,
 ) -> StabilityBound {
     let (lo, hi) = (phi_lo - PHI_MARGIN_RAD, phi_hi + PHI_MARGIN_RAD);
     let p = &ctrl.nominal.params;
@@ -201,7 +196,9 @@ pub fn stability_bound(
         p.m, p.b, p.k, p.m_s, p.d1, p.d2, p.d3, p.d4, p.d5, p.g, lo, hi,
     ]
     .map(f64::to_bits);
-    let g_max = G_MAX_MEMO.get_or_compute(g_key, || g_max_over(ctrl, lo, hi));
+    let g_max = memo
+        .g_max
+        .get_or_compute(g_key, || g_max_over(ctrl, lo, hi));
     // What `error_dynamics` reads, and the method.
     let gs = ctrl.gains;
     let sw = gs.rho * ctrl.switching.slope_at_zero();
@@ -210,7 +207,7 @@ pub fn stability_bound(
         Method::Dopri5 => 1.0,
     };
     let step_key = [method_tag, gs.c, sw, gs.lambda, gs.k1, gs.k2, g_max].map(f64::to_bits);
-    let dt_max_s = STEP_MEMO.get_or_compute(step_key, || {
+    let dt_max_s = memo.step.get_or_compute(step_key, || {
         max_stable_step(method, &error_dynamics(ctrl, -g_max))
     });
     StabilityBound {
@@ -353,12 +350,13 @@ mod tests {
         plants.push(heavier);
         // More distinct keys than a memo holds, twice over: every lookup after the first pass of a
         // key may be a hit or (evicted) a miss, and both must give the computed value.
+        let memo = Memo::new();
         for round in 0..2 {
             for (n, (mut ctrl, _)) in spread().into_iter().enumerate() {
                 ctrl.nominal = plants[n % 2].nominal;
                 let (lo, hi) = (-0.19 - 0.001 * (n % 5) as f64, 0.44);
                 for method in [Method::Rk4, Method::Dopri5] {
-                    let b = stability_bound(method, &ctrl, lo, hi);
+                    let b = stability_bound(method, &ctrl, lo, hi, &memo);
                     let g_max = g_max_over(&ctrl, lo - PHI_MARGIN_RAD, hi + PHI_MARGIN_RAD);
                     let dt = max_stable_step(method, &error_dynamics(&ctrl, -g_max));
                     assert_eq!(
@@ -378,14 +376,14 @@ mod tests {
 
     #[test]
     fn paper_bound_is_about_two_root_two_over_g() {
-        let b = stability_bound(Method::Rk4, &paper(), -0.19, 0.44);
+        let b = stability_bound(Method::Rk4, &paper(), -0.19, 0.44, &Memo::new());
         let approx = 8f64.sqrt() / b.g_max;
         assert!((b.dt_max_s - approx).abs() < 0.01 * approx, "{b:?}");
         assert!(b.dt_max_s > 5e-6 && b.dt_max_s < 1e-5, "{b:?}");
         // lambda scales the bound by 1 / sqrt(lambda).
         let mut c = paper();
         c.gains.lambda = 4.0;
-        let b4 = stability_bound(Method::Rk4, &c, -0.19, 0.44);
+        let b4 = stability_bound(Method::Rk4, &c, -0.19, 0.44, &Memo::new());
         assert!((b4.dt_max_s * 2.0 - b.dt_max_s).abs() < 0.01 * b.dt_max_s);
     }
 }

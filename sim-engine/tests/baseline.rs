@@ -78,7 +78,7 @@ fn the_integral_removes_a_constant_disturbance_within_its_limit() {
 fn the_pid_period_range_agrees_with_runs() {
     let base = pid(Scenario::default());
     let edge = digital(base.clone(), 1e-3)
-        .linearised()
+        .linearised(&Memo::new())
         .range()
         .max_stable_s
         .expect("finite");

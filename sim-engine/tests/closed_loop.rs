@@ -172,7 +172,9 @@ fn stability_bound_refuses_1e5_and_accepts_5e6() {
     let err = simulate(&sc, &mut ()).unwrap_err();
     assert_eq!(err.field_name(), "solver.dt_s");
     let msg = err.to_string();
-    let bound = sc.stability_bound(sim_engine::Method::Rk4).dt_max_s;
+    let bound = sc
+        .stability_bound(sim_engine::Method::Rk4, &sim_engine::Memo::new())
+        .dt_max_s;
     assert!(
         msg.contains(&format!("{bound:.4e}")),
         "names the bound: {msg}"

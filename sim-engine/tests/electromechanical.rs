@@ -211,5 +211,5 @@ fn the_continuous_pid_on_the_motor_is_refused() {
     };
     let err = simulate(&sc, &mut ()).expect_err("refused");
     assert!(err.to_string().contains("controller"), "{err}");
-    assert!(sc.check().is_err());
+    assert!(sc.check(&Memo::new()).is_err());
 }

@@ -4,7 +4,7 @@ mod common;
 
 use common::record;
 use sim_engine::{
-    Law, PidGains, Sample, Scenario, Solver, SolverKind, Status, Switching, simulate,
+    Law, Memo, PidGains, Sample, Scenario, Solver, SolverKind, Status, Switching, simulate,
 };
 
 fn rodas() -> Solver {
@@ -152,7 +152,7 @@ fn unsupported_scenarios_are_refused_clearly() {
         let text = err.to_string();
         assert!(text.contains("solver.kind"), "{text}");
         assert!(text.contains("rodas5p"), "{text}");
-        assert!(sc.check().is_err());
+        assert!(sc.check(&Memo::new()).is_err());
     }
 }
 
@@ -255,7 +255,7 @@ fn auto_runs_rodas5p_where_it_can_and_dopri5_elsewhere() {
     };
     for sc in [pid, motor, sampled] {
         assert_eq!(sc.chosen_solver(), dopri5);
-        sc.check().expect("auto accepts it");
+        sc.check(&Memo::new()).expect("auto accepts it");
         let (o, _) = record(&sc);
         assert_eq!(o.stats.method, SolverKind::Dopri5);
         assert_eq!(o.status, Status::Succeeded);

@@ -76,7 +76,7 @@ fn the_period_range_agrees_with_runs_on_both_sides_of_its_edge() {
         let mut base = base;
         base.duration_s = 6.0;
         let edge = sampled(base.clone(), 1e-3, noise(), 3)
-            .linearised()
+            .linearised(&Memo::new())
             .range()
             .max_stable_s
             .expect("a finite range");
@@ -119,7 +119,7 @@ fn the_period_range_agrees_with_runs_on_both_sides_of_its_edge() {
 fn the_papers_law_does_not_survive_sampling() {
     let mut sc = sampled(Scenario::default(), 1e-6, SensorNoise::default(), 0);
     sc.duration_s = 0.1;
-    let range = sc.linearised().range();
+    let range = sc.linearised(&Memo::new()).range();
     let edge = range.max_stable_s.expect("finite");
     assert!(edge > 1e-12 && edge < 1e-10, "{edge:e}");
     let (out, _) = record(&sc);

@@ -7,7 +7,8 @@ test's own command). What the harness does for the user:
 - a shell block runs in bash (`-e`) in a scratch directory that holds the repository's
   `examples/`, `clients/` and `docker/`, with `SEASIM_URL` naming a live server (two workers,
   its own data directory) and the built binaries first on `PATH`;
-- `cargo run --release -p NAME -- ARGS` runs as `NAME ARGS`: the binary `cargo test --workspace`
+- `cargo run --release -p NAME -- ARGS` runs as `NAME ARGS` (and `cargo run --release -p NAME` as
+  `NAME`): the binary `cargo test --workspace`
   built (the README's commands build it themselves; here it is built already);
 - a Python block and the `python` of a shell block are the README venv's
   (`SEASIM_README_VENV`, which `.ci/run` makes with the README's own `pip install` line): the
@@ -31,7 +32,7 @@ sys.path.insert(0, str(ROOT / "tests" / "support"))
 from seasim_process import ServerProcess, server_bin  # noqa: E402
 
 SKIP = re.compile(r"<!--\s*not run:\s*(.+?)\s*-->")
-CARGO_RUN = re.compile(r"cargo run --release -p ([\w-]+) --( |$)")
+CARGO_RUN = re.compile(r"cargo run --release -p ([\w-]+)(?: --(?= |$)|(?=\s|$))", re.M)
 
 
 def blocks() -> list[tuple[int, str, str, str | None]]:
@@ -113,7 +114,7 @@ def test_block(line: int, lang: str, text: str, reason: str | None, server, scra
     else:
         if python is None and re.search(r"^\s*(python|pip)\b", text, re.M):
             pytest.skip(f"README.md:{line}: set SEASIM_README_VENV to run its Python commands")
-        cmd = ["bash", "-e", "-c", CARGO_RUN.sub(r"\1\2", text)]
+        cmd = ["bash", "-e", "-c", CARGO_RUN.sub(r"\1", text)]
     res = subprocess.run(cmd, cwd=scratch, env=env, capture_output=True, text=True, timeout=900)
     assert res.returncode == 0, (
         f"README.md:{line} ({lang}) exited {res.returncode}\n--- block\n{text}"

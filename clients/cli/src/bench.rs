@@ -2,7 +2,7 @@
 
 use crate::CliError;
 use serde::Serialize;
-use sim_engine::simulate;
+use sim_engine::simulate_in;
 use std::path::Path;
 use std::time::Instant;
 
@@ -55,9 +55,11 @@ pub fn bench(
     }
     let compiled = spec.compile()?;
     let sc = &compiled.scenario;
+    // One memo across the repeats, as a server keeps one across its jobs.
+    let memo = sim_engine::Memo::new();
     let once = || -> Result<(f64, sim_engine::Outcome), CliError> {
         let t = Instant::now();
-        let out = simulate(sc, &mut ()).map_err(|e| CliError::Input(e.into()))?;
+        let out = simulate_in(sc, &mut (), &memo).map_err(|e| CliError::Input(e.into()))?;
         Ok((t.elapsed().as_secs_f64(), out))
     };
     let (_, warm) = once()?;

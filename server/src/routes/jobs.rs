@@ -3,7 +3,8 @@
 use super::{ApiQuery, query_value};
 use crate::error::AppError;
 use crate::live::{LiveMsg, StopReason};
-use crate::state::{AppState, now_ms};
+use crate::state::AppState;
+use crate::store::now_ms;
 use crate::store::{JobRecord, JobStatus, ListFilter, NewJob};
 use crate::trace;
 use axum::Json;
@@ -60,7 +61,7 @@ pub fn view(state: &AppState, r: JobRecord) -> JobView {
 /// Parse and validate a scenario body into a job row.
 pub fn new_job(state: &AppState, text: &str, sweep_id: Option<Uuid>) -> Result<NewJob, AppError> {
     let spec = parse_scenario(text).map_err(AppError::Malformed)?;
-    spec.compile_with(&state.limits)
+    spec.compile_with(&state.limits, &state.memo)
         .map_err(AppError::Invalid)?;
     Ok(NewJob {
         id: Uuid::new_v4(),
@@ -391,8 +392,8 @@ pub async fn trace(
 ) -> Result<Response, AppError> {
     let id = parse_id(&id)?;
     let format = match q.format.as_deref() {
-        Some("csv") => trace::Format::Csv,
-        Some("json") => trace::Format::Json,
+        Some("csv") => super::trace::Format::Csv,
+        Some("json") => super::trace::Format::Json,
         Some(other) => {
             return Err(AppError::BadQuery {
                 field: "format".into(),
@@ -404,11 +405,11 @@ pub async fn trace(
             .and_then(|v| v.to_str().ok())
             .is_some_and(|a| a.contains("text/csv"))
         {
-            true => trace::Format::Csv,
-            false => trace::Format::Json,
+            true => super::trace::Format::Csv,
+            false => super::trace::Format::Json,
         },
     };
-    let sel = trace::Selection::new(
+    let sel = super::trace::Selection::new(
         query_value("from_s", q.from_s.as_deref())?,
         query_value("to_s", q.to_s.as_deref())?,
         query_value("every", q.every.as_deref())?,
@@ -435,7 +436,7 @@ pub async fn trace(
     };
     Ok((
         [(header::CONTENT_TYPE, format.content_type())],
-        trace::body(state.store.clone(), id, shape, sel, format),
+        super::trace::body(state.store.clone(), id, shape, sel, format),
     )
         .into_response())
 }
@@ -505,7 +506,9 @@ async fn render_recording(
         state.store.get_trace(id).await?.ok_or_else(|| {
             AppError::NotFound(format!("recording of job {id}: it has no telemetry"))
         })?;
-    let compiled = rec.compiled_scenario().map_err(AppError::Internal)?;
+    let compiled = rec
+        .compiled_scenario(&state.memo)
+        .map_err(AppError::Internal)?;
     let name = rec.name.clone();
     let scenario_json = rec.scenario.clone();
     let result = rec.run_result();

@@ -4,6 +4,7 @@ pub mod jobs;
 pub mod margins;
 pub mod ops;
 pub mod sweeps;
+pub mod trace;
 
 use crate::error::AppError;
 use axum::body::Bytes;

@@ -36,7 +36,7 @@ pub async fn readyz(State(state): State<AppState>) -> Result<impl IntoResponse, 
 }
 
 /// Prometheus metrics.
-#[utoipa::path(get, path = "/metrics", responses((status = 200, description = "Prometheus text format")), tag = "ops")]
+#[utoipa::path(get, path = "/metrics", responses((status = 200, description = "The counters in the OpenMetrics text format (which Prometheus reads)", content_type = "application/openmetrics-text")), tag = "ops")]
 pub async fn metrics(State(state): State<AppState>) -> Result<impl IntoResponse, AppError> {
     let counts = state.store.count_by_status().await?;
     let jobs: Vec<(&str, i64)> = JobStatus::ALL
@@ -56,14 +56,20 @@ pub async fn metrics(State(state): State<AppState>) -> Result<impl IntoResponse,
     })
     .await
     .map_err(|e| AppError::Internal(e.to_string()))?;
-    let text = state.stats.render(
-        &jobs,
-        state.queue.depth(),
-        state.queue.capacity(),
-        state.config.worker_count(),
-        &[("store", store_bytes), ("recordings", recording_bytes)],
-    );
-    Ok(([(header::CONTENT_TYPE, "text/plain; version=0.0.4")], text))
+    let text = state.stats.render(&crate::stats::Snapshot {
+        jobs: &jobs,
+        queue_depth: state.queue.depth(),
+        queue_capacity: state.queue.capacity(),
+        workers: state.config.worker_count(),
+        disk: &[("store", store_bytes), ("recordings", recording_bytes)],
+    });
+    Ok((
+        [(
+            header::CONTENT_TYPE,
+            "application/openmetrics-text; version=1.0.0; charset=utf-8",
+        )],
+        text,
+    ))
 }
 
 /// The API's OpenAPI 3 document, generated from the wire types.

@@ -3,7 +3,8 @@
 use super::ApiQuery;
 use crate::error::AppError;
 use crate::routes::jobs::{before_insert, insert_failed};
-use crate::state::{AppState, now_ms};
+use crate::state::AppState;
+use crate::store::now_ms;
 use crate::store::{NewJob, NewSweep, SweepPointRecord};
 use axum::Json;
 use axum::body::Bytes;
@@ -448,7 +449,9 @@ pub async fn recording(
             Some((shape, buf)) => crate::trace::samples(&buf, shape.layout),
             None => Vec::new(),
         };
-        let compiled = job.compiled_scenario().map_err(AppError::Internal)?;
+        let compiled = job
+            .compiled_scenario(&state.memo)
+            .map_err(AppError::Internal)?;
         let result = job.run_result();
         points.push(crate::viz::SweepPoint {
             index: row.index,

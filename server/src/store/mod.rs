@@ -60,6 +60,13 @@ impl From<sqlx::migrate::MigrateError> for StoreError {
 /// Result of a store call.
 pub type StoreResult<T> = Result<T, StoreError>;
 
+/// Milliseconds since the Unix epoch: the clock of every timestamp the server stores.
+pub fn now_ms() -> i64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_millis() as i64)
+}
+
 pub use seasim_api::JobStatus;
 pub use seasim_api::margin::MarginStatus;
 
@@ -170,11 +177,26 @@ impl JobRecord {
             .and_then(|s| serde_json::from_str(s).ok())
     }
 
+    /// The message that ends the job's live stream.
+    pub fn final_msg(&self) -> seasim_api::LiveMsg {
+        seasim_api::LiveMsg::Final {
+            status: self.status,
+            result: self
+                .result
+                .as_deref()
+                .and_then(|s| serde_json::from_str(s).ok()),
+            error: self.error.clone(),
+        }
+    }
+
     /// The stored scenario, compiled. It was validated when it was submitted; the limits of
     /// today's configuration do not apply to a run that already happened.
-    pub fn compiled_scenario(&self) -> Result<seasim_api::Compiled, String> {
+    pub fn compiled_scenario(
+        &self,
+        memo: &sim_engine::Memo,
+    ) -> Result<seasim_api::Compiled, String> {
         seasim_api::parse_scenario(&self.scenario)
-            .and_then(|s| s.compile_with(&seasim_api::Limits::unlimited()))
+            .and_then(|s| s.compile_with(&seasim_api::Limits::unlimited(), memo))
             .map_err(|e| format!("stored scenario of job {}: {e}", self.id))
     }
 }

@@ -9,7 +9,7 @@
 //!
 //! - [`JOBS_CHANNEL`]: jobs were queued (idle workers wake and claim);
 //! - [`LIVE_CHANNEL`]: a job ended ([`LiveNote::ended`]), and, from workers, batches of a running
-//!   job's live messages (see [`crate::relay`]).
+//!   job's live messages (the relay's).
 //!
 //! Submissions commit durably: a `202` means the job survives a crash of the database. The writes
 //! of attempts commit asynchronously (`synchronous_commit = off`), so a worker does not wait for
@@ -26,8 +26,8 @@ use super::{
     NewSweep, OWN_JOB_SQL, Reaped, Store, StoreError, StoreResult, SweepPointRecord, SweepRecord,
     SweepSummary, TraceShape, status_counts, stored_layout,
 };
-use crate::live::LiveMsg;
 use async_trait::async_trait;
+use seasim_api::LiveMsg;
 use serde::{Deserialize, Serialize};
 use sqlx::postgres::{PgConnectOptions, PgPoolOptions, PgRow};
 use sqlx::{PgPool, Postgres, QueryBuilder, Row};
@@ -46,7 +46,7 @@ pub const LIVE_CHANNEL: &str = "seasim_live";
 const DB_NOW_MS: &str = "(extract(epoch FROM clock_timestamp()) * 1000)::bigint";
 
 /// One notification on [`LIVE_CHANNEL`]. PostgreSQL limits a payload to 8000 bytes; the relay
-/// keeps every note under [`crate::relay::PAYLOAD_BUDGET`].
+/// keeps every note under its payload budget.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct LiveNote {
     /// The job.

@@ -4,9 +4,8 @@ use super::{
     ATTEMPT_COLS, AttemptRecord, Beat, Claimed, Completion, ENDED_SQL, Expired, JobRecord,
     JobStatus, Lease, ListFilter, MarginRecord, MarginRunRecord, MarginStatus, NewJob, NewMargin,
     NewSweep, OWN_JOB_SQL, Reaped, Store, StoreError, StoreResult, SweepPointRecord, SweepRecord,
-    SweepSummary, TraceShape, status_counts, stored_layout,
+    SweepSummary, TraceShape, now_ms, status_counts, stored_layout,
 };
-use crate::state::now_ms;
 use crate::trace::CHUNK_ROWS;
 use async_trait::async_trait;
 use sqlx::sqlite::{SqliteConnectOptions, SqliteJournalMode, SqlitePoolOptions, SqliteSynchronous};

@@ -245,7 +245,10 @@ pub fn rows() -> Result<Vec<Row>, CliError> {
                 mismatch: Verdict::of(&run(&mismatch)?),
                 heel_strikes: Verdict::of(&heel_out),
                 largest_period_tracking_s: largest_tracking_period(&c, motor)?,
-                stable_period_max_s: sampled.linearised().range().max_stable_s,
+                stable_period_max_s: sampled
+                    .linearised(&sim_engine::Memo::new())
+                    .range()
+                    .max_stable_s,
                 heel_strike_margin,
                 heel_samples: rec.samples,
             });

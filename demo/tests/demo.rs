@@ -1,4 +1,4 @@
-//! `seasim-server demo`, the README's main command: it runs the paper's scenario through its own
+//! `seasim-demo`, the README's main command: it runs the paper's scenario through its own
 //! HTTP API on a free loopback port of its choosing (so that a server already on 8080 does not
 //! stop it), prints the result and exits 0.
 
@@ -7,10 +7,9 @@ use std::process::Command;
 #[test]
 fn demo_runs_the_paper_scenario_on_a_port_of_its_own() {
     let dir = tempfile::tempdir().expect("dir");
-    let out = Command::new(env!("CARGO_BIN_EXE_seasim-server"))
+    let out = Command::new(env!("CARGO_BIN_EXE_seasim-demo"))
         .arg("--data-dir")
         .arg(dir.path())
-        .arg("demo")
         .env("RUST_LOG", "info")
         .env_remove("SEASIM_ADDR")
         .output()
