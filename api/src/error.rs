@@ -28,10 +28,26 @@ impl FieldError {
     }
 }
 
+/// The field of a scenario that a user changes to fix what the engine refuses.
+pub fn field_of(refusal: sim_engine::Refusal) -> &'static str {
+    use sim_engine::Refusal as R;
+    match refusal {
+        R::StepAboveBound => "solver.dt_s",
+        R::TooManySteps => "duration_s",
+        R::TooManyPeriods => "sampling.period_s",
+        R::SolverNotApplicable => "solver.kind",
+        R::ControllerNotApplicable => "controller",
+        R::NominalTooExtreme => "nominal",
+        R::PlantTooExtreme => "plant",
+        R::FitHarmonics => "reference.harmonics",
+        R::FitTimes => "reference.times_s",
+        R::FitValues => "reference.values_rad",
+        R::NoSuchDisturbance => "disturbance",
+    }
+}
+
 impl From<sim_engine::EngineError> for FieldError {
     fn from(e: sim_engine::EngineError) -> Self {
-        match e {
-            sim_engine::EngineError::InvalidField { field, reason } => FieldError { field, reason },
-        }
+        FieldError::new(field_of(e.refusal), e.reason)
     }
 }

@@ -23,6 +23,15 @@ pub struct Limits {
 }
 
 impl Limits {
+    /// The limits of a server started with its defaults: `duration_s` up to [`bounds::DURATION`],
+    /// the engine's [`sim_engine::DEFAULT_MAX_STEPS`], ten million telemetry samples. The
+    /// server's flags take their defaults from here.
+    pub const DEFAULT: Self = Self {
+        max_duration_s: bounds::DURATION.hi,
+        max_steps: sim_engine::DEFAULT_MAX_STEPS,
+        max_samples: 10_000_000.0,
+    };
+
     /// No limit at all: for re-reading a scenario that was accepted under the limits of its day.
     pub fn unlimited() -> Self {
         Self {
@@ -35,11 +44,7 @@ impl Limits {
 
 impl Default for Limits {
     fn default() -> Self {
-        Self {
-            max_duration_s: 3600.0,
-            max_steps: 200_000_000,
-            max_samples: 10_000_000.0,
-        }
+        Self::DEFAULT
     }
 }
 

@@ -603,7 +603,10 @@ fn submit_only(body: &str, jobs: usize, clients: usize) -> BenchResult<(Vec<f64>
         while !*o {
             o = cv.wait(o).unwrap_or_else(|p| p.into_inner());
         }
-        Err(sim_engine::EngineError::field("load", "diagnostic run"))
+        Err(sim_engine::EngineError::new(
+            sim_engine::Refusal::SolverNotApplicable,
+            "the diagnostic runner runs nothing",
+        ))
     });
     let server_rt = tokio::runtime::Builder::new_multi_thread()
         .enable_all()

@@ -38,6 +38,10 @@ impl Role {
     }
 }
 
+/// Jobs the queue holds by default: ten sweeps of the most points a sweep may have. Queued jobs are
+/// rows in the store, not memory; the bound keeps one client from queueing work without end.
+pub const DEFAULT_QUEUE_SIZE: usize = 10 * seasim_api::MAX_SWEEP_POINTS;
+
 /// How the server runs.
 #[derive(Debug, Clone, Args)]
 pub struct Config {
@@ -74,14 +78,15 @@ pub struct Config {
     /// priority).
     #[arg(long, env = "SEASIM_WORKER_NICE", default_value_t = 10, value_parser = clap::value_parser!(i32).range(0..=19))]
     pub worker_nice: i32,
-    /// Most jobs waiting in the queue; a submission past it gets 429.
-    #[arg(long, env = "SEASIM_QUEUE_SIZE", default_value_t = 1024)]
+    /// Most jobs waiting in the queue; a submission past it gets 429 (a sweep's or a margin
+    /// search's jobs count one each).
+    #[arg(long, env = "SEASIM_QUEUE_SIZE", default_value_t = DEFAULT_QUEUE_SIZE)]
     pub queue_size: usize,
     /// Longest simulated duration a job may ask for (s).
-    #[arg(long, env = "SEASIM_MAX_DURATION_S", default_value_t = 3600.0)]
+    #[arg(long, env = "SEASIM_MAX_DURATION_S", default_value_t = seasim_api::Limits::DEFAULT.max_duration_s)]
     pub max_duration_s: f64,
     /// Most integrator steps a job may take.
-    #[arg(long, env = "SEASIM_MAX_STEPS", default_value_t = 200_000_000)]
+    #[arg(long, env = "SEASIM_MAX_STEPS", default_value_t = seasim_api::Limits::DEFAULT.max_steps)]
     pub max_steps: u64,
     /// Most wall-clock time a job may run (s); past it the job fails.
     #[arg(long, env = "SEASIM_MAX_WALL_S", default_value_t = 600.0)]
@@ -139,35 +144,19 @@ pub struct Config {
 }
 
 impl Config {
-    /// A configuration for tests and embedding: loopback port 0, the given data directory.
+    /// A configuration for tests and embedding: every flag at its default (the environment is
+    /// not read), loopback port 0, the given data directory.
     pub fn local(data_dir: PathBuf) -> Self {
-        Self {
-            role: Role::All,
-            database_url: None,
-            lease_s: 20.0,
-            addr: SocketAddr::from(([127, 0, 0, 1], 0)),
-            data_dir,
-            db: None,
-            workers: None,
-            worker_policy: WorkerPolicy::Normal,
-            worker_nice: 10,
-            queue_size: 1024,
-            max_duration_s: 3600.0,
-            max_steps: 200_000_000,
-            max_wall_s: 600.0,
-            body_limit: 4 * 1024 * 1024,
-            request_timeout_s: 30.0,
-            cors_origins: Vec::new(),
-            token: None,
-            token_file: None,
-            submit_rate: None,
-            submit_burst: 10,
-            retain: None,
-            rerun_url: None,
-            rerun_serve: None,
-            rerun_memory_limit: "25%".into(),
-            rerun_web_url: "https://app.rerun.io/version/0.36.3".into(),
-        }
+        use clap::FromArgMatches;
+        let flags = Self::augment_args(clap::Command::new("seasim-server").no_binary_name(true))
+            .mut_args(|a| a.env(None::<&'static str>));
+        let matches = flags
+            .try_get_matches_from(std::iter::empty::<String>())
+            .expect("every flag has a default or is optional");
+        let mut config = Self::from_arg_matches(&matches).expect("the defaults are valid");
+        config.addr = SocketAddr::from(([127, 0, 0, 1], 0));
+        config.data_dir = data_dir;
+        config
     }
 
     /// Check what the flags cannot check one by one.
@@ -191,7 +180,12 @@ impl Config {
         }
         let seconds = [
             ("--lease-s", self.lease_s, 1.0, 3600.0),
-            ("--max-duration-s", self.max_duration_s, 1e-6, 3600.0),
+            (
+                "--max-duration-s",
+                self.max_duration_s,
+                1e-6,
+                seasim_api::bounds::DURATION.hi,
+            ),
             ("--max-wall-s", self.max_wall_s, 1e-3, 1e7),
             ("--request-timeout-s", self.request_timeout_s, 1e-3, 1e6),
         ];

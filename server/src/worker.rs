@@ -494,7 +494,12 @@ async fn attempt(
     };
     let (outcome, mut result) = match out {
         Ok(v) => v,
-        Err(e) => return failed(format!("invalid scenario: {e}")),
+        Err(e) => {
+            return failed(format!(
+                "invalid scenario: {}",
+                seasim_api::FieldError::from(e)
+            ));
+        }
     };
     state
         .stats

@@ -206,6 +206,25 @@ async fn an_oversized_sweep_is_refused_by_the_size_check() {
     app.stop().await;
 }
 
+/// With the default settings an idle server takes a sweep of the most points a sweep may have:
+/// the queue bound counts the points, and holds ten such sweeps.
+#[tokio::test]
+async fn a_sweep_of_the_most_points_is_accepted_with_the_default_queue() {
+    let app = spawn_app().await;
+    let body = format!(
+        r#"{{"base": {{"duration_s": 0.01}}, "axes": [
+            {{"path": "gains.k1", "range": {{"start": 1, "stop": 2, "num": {}}}}}]}}"#,
+        seasim_api::MAX_SWEEP_POINTS
+    );
+    let r = app.post("/v1/sweeps", &body).await;
+    assert_eq!(r.status().as_u16(), 202);
+    let acc: Value = r.json().await.expect("json");
+    assert_eq!(acc["points"], seasim_api::MAX_SWEEP_POINTS);
+    let (_, page) = app.get_json("/v1/jobs?limit=1").await;
+    assert_eq!(page["total"], seasim_api::MAX_SWEEP_POINTS);
+    app.stop().await;
+}
+
 /// Submit a sweep and wait for all its points; its id.
 async fn run_sweep(app: &common::TestApp, body: &str) -> String {
     let r = app.post("/v1/sweeps", body).await;

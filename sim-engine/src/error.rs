@@ -3,32 +3,51 @@
 
 use thiserror::Error;
 
-/// Why a scenario cannot be run as given.
+/// What the engine refuses to run, in its own terms. The API maps each to the field of a
+/// submission that a user changes to fix it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Refusal {
+    /// An RK4 step given above the stability bound of what it integrates.
+    StepAboveBound,
+    /// More RK4 steps than the scenario's `max_steps`.
+    TooManySteps,
+    /// More controller periods than the scenario's `max_steps` (each takes at least one step).
+    TooManyPeriods,
+    /// A solver that does not run this scenario.
+    SolverNotApplicable,
+    /// A controller that does not run on this plant as given.
+    ControllerNotApplicable,
+    /// The controller's nominal model leaves the closed loop no stable RK4 step.
+    NominalTooExtreme,
+    /// The plant integrated between samples, or the PID's closed loop, has no stable RK4 step.
+    PlantTooExtreme,
+    /// A Fourier fit asks for a number of harmonics out of range.
+    FitHarmonics,
+    /// A Fourier fit's sample times do not match its values or do not determine the harmonics.
+    FitTimes,
+    /// A Fourier fit's sample values are too few, or the least squares fails on them.
+    FitValues,
+    /// A disturbance number past the end of the scenario's list.
+    NoSuchDisturbance,
+}
+
+/// Why a scenario cannot be run as given: what is refused and, in a sentence, why and what to
+/// change.
 #[derive(Debug, Clone, PartialEq, Error)]
-pub enum EngineError {
-    /// A scenario field is out of what the engine can run; `field` is its JSON path.
-    #[error("{field}: {reason}")]
-    InvalidField {
-        /// JSON path of the offending field, e.g. `solver.dt_s`.
-        field: String,
-        /// What is wrong with it.
-        reason: String,
-    },
+#[error("{reason}")]
+pub struct EngineError {
+    /// What is refused.
+    pub refusal: Refusal,
+    /// Why, with the figures (the bound, the limit) and what to change.
+    pub reason: String,
 }
 
 impl EngineError {
-    /// An [`EngineError::InvalidField`].
-    pub fn field(field: impl Into<String>, reason: impl Into<String>) -> Self {
-        EngineError::InvalidField {
-            field: field.into(),
+    /// An error of `refusal`, for `reason`.
+    pub fn new(refusal: Refusal, reason: impl Into<String>) -> Self {
+        Self {
+            refusal,
             reason: reason.into(),
-        }
-    }
-
-    /// The JSON path of the field at fault.
-    pub fn field_name(&self) -> &str {
-        match self {
-            EngineError::InvalidField { field, .. } => field,
         }
     }
 }

@@ -42,15 +42,15 @@ pub mod stability;
 
 pub use controller::{ControlOutput, Controller, Gains, Switching, SwitchingLaw};
 pub use disturbance::{Disturbance, Noise, Profile, PulseShape};
-pub use error::EngineError;
+pub use error::{EngineError, Refusal};
 pub use memo::Memo;
 pub use metrics::{Metrics, MetricsConfig};
 pub use params::{Geometry, Linkage, PlantParams};
 pub use pid::{Pid, PidGains};
 pub use reference::{FourierFit, FourierSeries, Reference, SmoothStep, fit_fourier};
 pub use sim::{
-    CHECK_EVERY_FRACTION, CHECK_EVERY_STEPS, DEFAULT_ATOL, DEFAULT_RTOL, DivergenceLimits, Law,
-    Observer, Outcome, Progress, Recorder, Sample, SampledReport, Scenario, Solver, SolverKind,
-    SolverStats, Status, simulate, simulate_in,
+    CHECK_EVERY_FRACTION, CHECK_EVERY_STEPS, DEFAULT_ATOL, DEFAULT_MAX_STEPS, DEFAULT_RTOL,
+    DivergenceLimits, Law, Observer, Outcome, Progress, Recorder, Sample, SampledReport, Scenario,
+    Solver, SolverKind, SolverStats, Status, simulate, simulate_in,
 };
 pub use stability::{Method, StabilityBound};

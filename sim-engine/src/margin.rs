@@ -11,7 +11,7 @@
 //! its ends but nothing shows in between.
 
 use crate::disturbance::Disturbance;
-use crate::error::EngineError;
+use crate::error::{EngineError, Refusal};
 use crate::memo::Memo;
 use crate::sim::{Observer, Outcome, Scenario, Status, simulate_in};
 
@@ -194,8 +194,8 @@ impl Disturbance {
 pub fn with_scaled(scenario: &Scenario, index: usize, k: f64) -> Result<Scenario, EngineError> {
     let n = scenario.disturbance.parts.len();
     let d = scenario.disturbance.parts.get(index).ok_or_else(|| {
-        EngineError::field(
-            "disturbance",
+        EngineError::new(
+            Refusal::NoSuchDisturbance,
             format!(
                 "the scenario has {n} disturbances (numbered from 0), so there is no number {index}"
             ),

@@ -4,7 +4,7 @@
 //! Fourier series (the default gait, sinusoids, fitted gait cycles) and a degree-9 smoothstep whose
 //! first four derivatives vanish at both ends.
 
-use crate::error::EngineError;
+use crate::error::{EngineError, Refusal};
 use crate::memo::Memo;
 use nalgebra::{DMatrix, DVector};
 use std::f64::consts::TAU;
@@ -279,20 +279,20 @@ pub fn fit_fourier(
     let n = values_rad.len();
     let cols = 2 * harmonics + 1;
     if harmonics == 0 || harmonics > MAX_HARMONICS {
-        return Err(EngineError::field(
-            "reference.harmonics",
+        return Err(EngineError::new(
+            Refusal::FitHarmonics,
             format!("must be between 1 and {MAX_HARMONICS}, got {harmonics}"),
         ));
     }
     if times_s.len() != n {
-        return Err(EngineError::field(
-            "reference.times_s",
+        return Err(EngineError::new(
+            Refusal::FitTimes,
             format!("has {} entries but values_rad has {n}", times_s.len()),
         ));
     }
     if n < cols {
-        return Err(EngineError::field(
-            "reference.values_rad",
+        return Err(EngineError::new(
+            Refusal::FitValues,
             format!("{harmonics} harmonics need at least {cols} samples, got {n}"),
         ));
     }
@@ -311,8 +311,8 @@ pub fn fit_fourier(
     let smax = svd.singular_values.max();
     let rank = svd.rank(smax * 1e-10);
     if rank < cols {
-        return Err(EngineError::field(
-            "reference.times_s",
+        return Err(EngineError::new(
+            Refusal::FitTimes,
             format!(
                 "the samples do not determine {harmonics} harmonics (rank {rank} of {cols}): \
                  spread them over the whole cycle"
@@ -321,7 +321,7 @@ pub fn fit_fourier(
     }
     let coef = svd
         .solve(&y, smax * 1e-12)
-        .map_err(|e| EngineError::field("reference.values_rad", e.to_string()))?;
+        .map_err(|e| EngineError::new(Refusal::FitValues, e.to_string()))?;
     let resid = &a * &coef - &y;
     let residual_rms_rad = (resid.norm_squared() / n as f64).sqrt();
     let residual_max_rad = resid.amax();
@@ -505,12 +505,12 @@ mod tests {
     #[test]
     fn fourier_fit_rejects_underdetermined_input() {
         let e = fit_fourier(1.0, &[0.0, 0.1, 0.2], &[0.0, 0.1, 0.2], 2).unwrap_err();
-        assert!(e.to_string().contains("reference.values_rad"), "{e}");
+        assert_eq!(e.refusal, Refusal::FitValues, "{e}");
         // Enough samples, but all at the same phase.
         let t = vec![0.0, 1.0, 2.0, 3.0, 4.0, 5.0, 6.0];
         let e = fit_fourier(1.0, &t, &[0.0; 7], 2).unwrap_err();
-        assert!(e.to_string().contains("reference.times_s"), "{e}");
+        assert_eq!(e.refusal, Refusal::FitTimes, "{e}");
         let e = fit_fourier(1.0, &[0.0], &[0.0], 0).unwrap_err();
-        assert!(e.to_string().contains("reference.harmonics"), "{e}");
+        assert_eq!(e.refusal, Refusal::FitHarmonics, "{e}");
     }
 }

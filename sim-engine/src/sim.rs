@@ -4,7 +4,7 @@
 
 use crate::controller::{ControlOutput, Controller, Gains, Switching, SwitchingLaw};
 use crate::disturbance::Profile;
-use crate::error::EngineError;
+use crate::error::{EngineError, Refusal};
 use crate::memo::Memo;
 use crate::metrics::{Metrics, MetricsConfig, MotorSample};
 use crate::params::{Geometry, PlantParams};
@@ -99,6 +99,11 @@ impl Default for Solver {
     }
 }
 
+/// The most integrator steps (RK4 steps or controller periods before a run, any solver's steps
+/// during one) of a scenario that sets no limit of its own: far above what any run of an hour
+/// needs at its automatic step, low enough that a run stops within minutes.
+pub const DEFAULT_MAX_STEPS: u64 = 200_000_000;
+
 /// A run ends as diverged when the state leaves these bounds (or stops being finite).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct DivergenceLimits {
@@ -190,7 +195,7 @@ impl Default for Scenario {
             solver: Solver::default(),
             telemetry_hz: 1000.0,
             metrics: MetricsConfig::default(),
-            max_steps: 200_000_000,
+            max_steps: DEFAULT_MAX_STEPS,
             divergence: DivergenceLimits::default(),
             sampling: None,
         }
@@ -232,8 +237,8 @@ impl Scenario {
             bound.dt_max_s = bound.dt_max_s.min(dt_max);
         }
         if !(bound.dt_max_s > 0.0 && bound.g_max.is_finite()) {
-            return Err(EngineError::field(
-                "nominal",
+            return Err(EngineError::new(
+                Refusal::NominalTooExtreme,
                 format!(
                     "the nominal model gives the closed loop no stable RK4 step (max |g| = {:e} \
                      rad/s^2 per m); its parameters are too extreme to simulate",
@@ -244,8 +249,8 @@ impl Scenario {
         let dt = match self.solver {
             Solver::Rk4 { dt_s: Some(dt) } => {
                 if dt > bound.dt_max_s {
-                    return Err(EngineError::field(
-                        "solver.dt_s",
+                    return Err(EngineError::new(
+                        Refusal::StepAboveBound,
                         format!(
                             "{dt:e} s is above the RK4 stability bound of {:.4e} s for this \
                              scenario (max |g| = {:.4e} rad/s^2 per m); use a step under the \
@@ -271,8 +276,8 @@ impl Scenario {
         };
         let steps = (self.duration_s / dt).ceil();
         if steps > self.max_steps as f64 {
-            return Err(EngineError::field(
-                "duration_s",
+            return Err(EngineError::new(
+                Refusal::TooManySteps,
                 format!(
                     "needs {steps:.0} RK4 steps of {dt:.4e} s, over the limit of {}",
                     self.max_steps
@@ -336,8 +341,8 @@ impl Scenario {
         };
         match what {
             None => Ok(()),
-            Some(what) => Err(EngineError::field(
-                "solver.kind",
+            Some(what) => Err(EngineError::new(
+                Refusal::SolverNotApplicable,
                 format!(
                     "rodas5p does not run {what} yet; use auto (which runs dopri5 here), rk4 or \
                      dopri5 for this scenario"
@@ -353,8 +358,8 @@ impl Scenario {
             .ceil()
             .max(1.0);
         if intervals > self.max_steps as f64 {
-            return Err(EngineError::field(
-                "sampling.period_s",
+            return Err(EngineError::new(
+                Refusal::TooManyPeriods,
                 format!(
                     "{} s at a period of {:e} s is {intervals:.0} controller periods, each at \
                      least one integrator step, over the limit of {} steps",
@@ -461,8 +466,8 @@ impl Scenario {
         let wanted = match self.solver {
             Solver::Rk4 { dt_s: Some(dt) } => {
                 if dt > bound.dt_max_s {
-                    return Err(EngineError::field(
-                        "solver.dt_s",
+                    return Err(EngineError::new(
+                        Refusal::StepAboveBound,
                         format!(
                             "{dt:e} s is above the RK4 stability bound of {what}, {:.4e} s; use \
                              a step under it or leave dt_s out",
@@ -475,8 +480,8 @@ impl Scenario {
             _ => (STEP_PHASE_ADVANCE / mu_max).min(0.8 * bound.dt_max_s),
         };
         if !(wanted > 0.0 && wanted.is_finite()) {
-            return Err(EngineError::field(
-                "plant",
+            return Err(EngineError::new(
+                Refusal::PlantTooExtreme,
                 format!(
                     "{what} has no stable RK4 step; its parameters are too extreme to simulate"
                 ),
@@ -487,8 +492,8 @@ impl Scenario {
 
     fn within_max_steps(&self, steps: f64, dt: f64) -> Result<(), EngineError> {
         if steps > self.max_steps as f64 {
-            return Err(EngineError::field(
-                "duration_s",
+            return Err(EngineError::new(
+                Refusal::TooManySteps,
                 format!(
                     "needs {steps:.0} RK4 steps of {dt:.4e} s, over the limit of {}",
                     self.max_steps
@@ -868,8 +873,8 @@ fn run_continuous<const N: usize, L: Loop<N>>(
 /// a path that did not would say).
 fn rodas5p_refusal(scenario: &Scenario) -> EngineError {
     scenario.rodas5p_supported().err().unwrap_or_else(|| {
-        EngineError::field(
-            "solver.kind",
+        EngineError::new(
+            Refusal::SolverNotApplicable,
             "rodas5p runs the continuous sliding-mode law on the reduced plant only",
         )
     })
@@ -981,8 +986,8 @@ fn simulate_electromechanical(
 /// The continuous PID on the electromechanical plant is not simulated: its error integral and the
 /// motor's states would make a sixth state the run loops do not have.
 fn pid_on_motor_error() -> EngineError {
-    EngineError::field(
-        "controller",
+    EngineError::new(
+        Refusal::ControllerNotApplicable,
         "the PID runs on the electromechanical plant as a digital controller only: give \
          `sampling`",
     )

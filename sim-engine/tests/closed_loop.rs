@@ -170,7 +170,7 @@ fn stability_bound_refuses_1e5_and_accepts_5e6() {
         ..Scenario::default()
     };
     let err = simulate(&sc, &mut ()).unwrap_err();
-    assert_eq!(err.field_name(), "solver.dt_s");
+    assert_eq!(err.refusal, sim_engine::Refusal::StepAboveBound);
     let msg = err.to_string();
     let bound = sc
         .stability_bound(sim_engine::Method::Rk4, &sim_engine::Memo::new())

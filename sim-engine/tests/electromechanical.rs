@@ -210,6 +210,7 @@ fn the_continuous_pid_on_the_motor_is_refused() {
         ..Scenario::default()
     };
     let err = simulate(&sc, &mut ()).expect_err("refused");
-    assert!(err.to_string().contains("controller"), "{err}");
+    assert_eq!(err.refusal, sim_engine::Refusal::ControllerNotApplicable);
+    assert!(err.to_string().contains("sampling"), "{err}");
     assert!(sc.check(&Memo::new()).is_err());
 }

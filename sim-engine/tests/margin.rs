@@ -97,7 +97,7 @@ fn a_disturbance_that_is_not_there_is_refused() {
         |_| Box::new(()),
     )
     .expect_err("refused");
-    assert!(err.to_string().contains("disturbance"), "{err}");
+    assert_eq!(err.refusal, sim_engine::Refusal::NoSuchDisturbance);
     assert!(err.to_string().contains("no number 1"), "{err}");
 }
 

@@ -150,7 +150,7 @@ fn unsupported_scenarios_are_refused_clearly() {
     for sc in [pid, motor] {
         let err = simulate(&sc, &mut ()).expect_err("refused");
         let text = err.to_string();
-        assert!(text.contains("solver.kind"), "{text}");
+        assert_eq!(err.refusal, sim_engine::Refusal::SolverNotApplicable);
         assert!(text.contains("rodas5p"), "{text}");
         assert!(sc.check(&Memo::new()).is_err());
     }

@@ -201,7 +201,8 @@ fn a_step_above_the_plants_bound_is_refused() {
     let mut sc = sampled(digital(), 1e-3, SensorNoise::default(), 0);
     sc.solver = Solver::Rk4 { dt_s: Some(0.5) };
     let err = simulate(&sc, &mut ()).expect_err("refused");
-    assert!(err.to_string().contains("solver.dt_s"), "{err}");
+    assert_eq!(err.refusal, sim_engine::Refusal::StepAboveBound);
+    assert!(err.to_string().contains("stability bound"), "{err}");
 }
 
 /// The digital gain set at 1 kHz with sensor noise: inside its period range, and tracking to
