@@ -252,7 +252,13 @@ pub async fn get(
     Ok(Json(build(&state, &id, &q).await?))
 }
 
-/// The results table as CSV: index, one column per axis, job, status, then every metric.
+/// A CSV writer's error, which writing to memory does not give.
+fn csv_error(e: csv::Error) -> AppError {
+    AppError::Internal(format!("the sweep's CSV: {e}"))
+}
+
+/// The results table as CSV (quoted where a field needs it): index, one column per axis, job,
+/// status, then every metric.
 #[utoipa::path(get, path = "/v1/sweeps/{id}/results.csv", operation_id = "get_sweep_csv", params(("id" = Uuid, Path, description = "Sweep id"), TableQuery),
     responses((status = 200, description = "CSV table", content_type = "text/csv"),
               (status = 400, description = "A bad `sort` or `order`, named"), (status = 404, description = "No such sweep")), tag = "sweeps")]
@@ -262,40 +268,38 @@ pub async fn results_csv(
     ApiQuery(q): ApiQuery<TableQuery>,
 ) -> Result<Response, AppError> {
     let v = build(&state, &id, &q).await?;
-    let mut out = String::from("index");
-    for a in &v.axes {
-        out.push(',');
-        out.push_str(a);
-    }
-    out.push_str(",job_id,status");
-    for k in METRIC_KEYS {
-        out.push(',');
-        out.push_str(k);
-    }
-    out.push('\n');
+    let mut w = csv::WriterBuilder::new()
+        .terminator(csv::Terminator::Any(b'\n'))
+        .from_writer(Vec::new());
+    let head = ["index"]
+        .into_iter()
+        .chain(v.axes.iter().map(String::as_str))
+        .chain(["job_id", "status"])
+        .chain(METRIC_KEYS);
+    w.write_record(head).map_err(csv_error)?;
     for r in &v.rows {
-        out.push_str(&r.index.to_string());
-        for a in &v.axes {
-            out.push(',');
-            out.push_str(
-                &r.values
-                    .get(a)
-                    .and_then(|x| x.as_f64())
-                    .map_or(String::new(), |x| x.to_string()),
-            );
-        }
-        out.push(',');
-        out.push_str(&r.job_id.to_string());
-        out.push(',');
-        out.push_str(r.status.as_str());
-        for k in METRIC_KEYS {
-            out.push(',');
-            if let Some(x) = r.metrics.as_ref().and_then(|m| m.get(k)) {
-                out.push_str(&x.to_string());
-            }
-        }
-        out.push('\n');
+        let axes = v.axes.iter().map(|a| {
+            r.values
+                .get(a)
+                .and_then(|x| x.as_f64())
+                .map_or(String::new(), |x| x.to_string())
+        });
+        let metrics = METRIC_KEYS.iter().map(|k| {
+            r.metrics
+                .as_ref()
+                .and_then(|m| m.get(k))
+                .map_or(String::new(), |x| x.to_string())
+        });
+        let record = [r.index.to_string()]
+            .into_iter()
+            .chain(axes)
+            .chain([r.job_id.to_string(), r.status.as_str().to_string()])
+            .chain(metrics);
+        w.write_record(record).map_err(csv_error)?;
     }
+    let out = w
+        .into_inner()
+        .map_err(|e| AppError::Internal(format!("the sweep's CSV: {e}")))?;
     Ok(([(header::CONTENT_TYPE, "text/csv; charset=utf-8")], out).into_response())
 }
 
