@@ -100,8 +100,8 @@ impl Default for Solver {
 }
 
 /// The most integrator steps (RK4 steps or controller periods before a run, any solver's steps
-/// during one) of a scenario that sets no limit of its own: far above what any run of an hour
-/// needs at its automatic step, low enough that a run stops within minutes.
+/// during one) of a scenario that sets no limit of its own: 23 minutes of the paper's loop at
+/// RK4's automatic step (6.8e-6 s); the adaptive solvers take far fewer.
 pub const DEFAULT_MAX_STEPS: u64 = 200_000_000;
 
 /// A run ends as diverged when the state leaves these bounds (or stops being finite).

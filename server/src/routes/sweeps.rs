@@ -253,7 +253,7 @@ pub async fn get(
 }
 
 /// A CSV writer's error, which writing to memory does not give.
-fn csv_error(e: csv::Error) -> AppError {
+fn csv_error(e: impl std::fmt::Display) -> AppError {
     AppError::Internal(format!("the sweep's CSV: {e}"))
 }
 
@@ -297,9 +297,7 @@ pub async fn results_csv(
             .chain(metrics);
         w.write_record(record).map_err(csv_error)?;
     }
-    let out = w
-        .into_inner()
-        .map_err(|e| AppError::Internal(format!("the sweep's CSV: {e}")))?;
+    let out = w.into_inner().map_err(csv_error)?;
     Ok(([(header::CONTENT_TYPE, "text/csv; charset=utf-8")], out).into_response())
 }
 
