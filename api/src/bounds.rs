@@ -483,8 +483,40 @@ pub const MARGIN_DISTURBANCE: Integer = Integer {
     hi: DISTURBANCES.max as u64 - 1,
 };
 
+/// The evaluations a design search may make.
+pub const DESIGN_EVALUATIONS: Integer = Integer {
+    place: place("BudgetSpec", None, "evaluations"),
+    lo: 1,
+    hi: crate::design::MAX_DESIGN_EVALUATIONS as u64,
+};
+/// The Monte Carlo cases of a design search.
+pub const DESIGN_SAMPLES: Integer = Integer {
+    place: place("UncertaintySpec", None, "samples"),
+    lo: 0,
+    hi: crate::design::MAX_DESIGN_CASES as u64,
+};
+/// The seed of a design search's Monte Carlo draws: any `u64`.
+pub const DESIGN_SAMPLES_SEED: Integer = Integer {
+    place: place("UncertaintySpec", None, "seed"),
+    lo: 0,
+    hi: u64::MAX,
+};
+/// The candidates a design search's optimizer asks at a time (CMA-ES needs at least 2, which
+/// its check says).
+pub const DESIGN_POPULATION: Integer = Integer {
+    place: place("OptimizerSpec", None, "population"),
+    lo: 1,
+    hi: crate::design::MAX_DESIGN_EVALUATIONS as u64,
+};
+/// A design search optimizer's seed: any `u64`.
+pub const DESIGN_SEED: Integer = Integer {
+    place: place("OptimizerSpec", None, "seed"),
+    lo: 0,
+    hi: u64::MAX,
+};
+
 /// Every integer field.
-pub const INTEGERS: [&Integer; 7] = [
+pub const INTEGERS: [&Integer; 12] = [
     &SEED,
     &HARMONICS,
     &NOISE_COMPONENTS,
@@ -492,6 +524,11 @@ pub const INTEGERS: [&Integer; 7] = [
     &RANDOM_SAMPLES,
     &RANDOM_SEED,
     &MARGIN_DISTURBANCE,
+    &DESIGN_EVALUATIONS,
+    &DESIGN_SAMPLES,
+    &DESIGN_SAMPLES_SEED,
+    &DESIGN_POPULATION,
+    &DESIGN_SEED,
 ];
 
 /// How many items an array, or how many characters a string, may hold.
@@ -568,8 +605,52 @@ pub const AXIS_PATH: Length = Length {
     max: usize::MAX,
 };
 
+/// A design search's name, in characters.
+pub const DESIGN_NAME: Length = Length {
+    place: place("DesignSpec", None, "name"),
+    min: 0,
+    max: 200,
+};
+/// The parameters of a design search.
+pub const DESIGN_PARAMETERS: Length = Length {
+    place: place("DesignSpec", None, "parameters"),
+    min: 1,
+    max: crate::design::MAX_DESIGN_PARAMETERS,
+};
+/// The named cases of a design search (none, when Monte Carlo samples give them all).
+pub const DESIGN_CASES: Length = Length {
+    place: place("DesignSpec", None, "cases"),
+    min: 0,
+    max: crate::design::MAX_DESIGN_CASES,
+};
+/// The constraints of a design search.
+pub const DESIGN_CONSTRAINTS: Length = Length {
+    place: place("DesignSpec", None, "constraints"),
+    min: 0,
+    max: crate::design::MAX_DESIGN_CONSTRAINTS,
+};
+/// A design parameter's range: `[lo, hi]`.
+pub const PARAMETER_RANGE: Length = Length {
+    place: place("ParameterSpec", None, "range"),
+    min: 2,
+    max: 2,
+};
+/// A design parameter's path, in characters: not empty (what it names is checked against the
+/// base scenario).
+pub const PARAMETER_PATH: Length = Length {
+    place: place("ParameterSpec", None, "path"),
+    min: 1,
+    max: usize::MAX,
+};
+/// A design case's name, in characters.
+pub const CASE_NAME: Length = Length {
+    place: place("CaseSpec", None, "name"),
+    min: 1,
+    max: 200,
+};
+
 /// Every length.
-pub const LENGTHS: [&Length; 9] = [
+pub const LENGTHS: [&Length; 16] = [
     &SCENARIO_NAME,
     &MARGIN_NAME,
     &DISTURBANCES,
@@ -579,6 +660,13 @@ pub const LENGTHS: [&Length; 9] = [
     &AXES,
     &AXIS_VALUES,
     &AXIS_PATH,
+    &DESIGN_NAME,
+    &DESIGN_PARAMETERS,
+    &DESIGN_CASES,
+    &DESIGN_CONSTRAINTS,
+    &PARAMETER_RANGE,
+    &PARAMETER_PATH,
+    &CASE_NAME,
 ];
 
 /// An object that takes exactly one of `fields`, each of the others left out or `null`. In the
@@ -611,17 +699,24 @@ pub const AXIS_SOURCE: ExactlyOne = ExactlyOne {
     fields: &["values", "range"],
 };
 
+/// A design search's objective: a metric or a parameter.
+pub const OBJECTIVE: ExactlyOne = ExactlyOne {
+    schema: "ObjectiveSpec",
+    fields: &["metric", "parameter"],
+};
+
 /// Every object that takes exactly one of some fields.
-pub const EXACTLY_ONE: [&ExactlyOne; 1] = [&AXIS_SOURCE];
+pub const EXACTLY_ONE: [&ExactlyOne; 2] = [&AXIS_SOURCE, &OBJECTIVE];
 
 /// The `kind`-tagged schemas (and the sweep's mode) whose variants refuse unknown fields.
-pub const CLOSED_VARIANTS: [&str; 6] = [
+pub const CLOSED_VARIANTS: [&str; 7] = [
     "ControllerSpec",
     "SwitchingSpec",
     "ReferenceSpec",
     "DisturbanceSpec",
     "SolverSpec",
     "SweepMode",
+    "DistributionSpec",
 ];
 
 /// The object schema named `schema` in `doc`, or for a tagged schema (`kind` given) the variant

@@ -10,6 +10,7 @@
 //! make sense.
 
 pub mod bounds;
+pub mod design;
 mod error;
 mod integer;
 pub mod margin;
@@ -29,8 +30,8 @@ pub use scenario::{
 };
 pub use service::{
     CancelAnswer, ErrorBody, JobAccepted, JobLinks, JobPage, JobStatus, JobView, LiveMsg,
-    METRIC_KEYS, MOTOR_METRIC_KEYS, SampleMsg, SweepAccepted, SweepLinks, SweepPurged, SweepRow,
-    SweepView,
+    METRIC_KEYS, MOTOR_METRIC_KEYS, SampleMsg, SearchStatus, SweepAccepted, SweepLinks,
+    SweepPurged, SweepRow, SweepView,
 };
 pub use sweep::{
     Axis, MAX_SWEEP_AXES, MAX_SWEEP_POINTS, RandomSample, Range, SweepMode, SweepPoint, SweepSpec,

@@ -6,7 +6,7 @@
 use crate::bounds::{self, Bound, MAX_TORQUE_NM};
 use crate::scenario::{Limits, check_name, path_error};
 use crate::sweep::prefix;
-use crate::{DisturbanceSpec, FieldError, JobStatus, ScenarioSpec, parse_scenario};
+use crate::{DisturbanceSpec, FieldError, JobStatus, ScenarioSpec, SearchStatus, parse_scenario};
 use serde::{Deserialize, Serialize};
 use serde_json::Value;
 use sim_engine::Memo;
@@ -265,45 +265,6 @@ impl DisturbanceSpec {
     }
 }
 
-/// How a server's margin search stands.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, ToSchema)]
-#[serde(rename_all = "snake_case")]
-pub enum MarginStatus {
-    /// Its runs are being made.
-    Running,
-    /// The search ended with its answer.
-    Succeeded,
-    /// A run could not be made (its job failed); `error` says why.
-    Failed,
-    /// Cancelled by a user, or one of its jobs was.
-    Cancelled,
-}
-
-impl MarginStatus {
-    /// All statuses.
-    pub const ALL: [MarginStatus; 4] = [
-        MarginStatus::Running,
-        MarginStatus::Succeeded,
-        MarginStatus::Failed,
-        MarginStatus::Cancelled,
-    ];
-
-    /// The status word stored and sent on the wire.
-    pub fn as_str(self) -> &'static str {
-        match self {
-            MarginStatus::Running => "running",
-            MarginStatus::Succeeded => "succeeded",
-            MarginStatus::Failed => "failed",
-            MarginStatus::Cancelled => "cancelled",
-        }
-    }
-
-    /// Parse a status word.
-    pub fn parse(s: &str) -> Option<Self> {
-        Self::ALL.into_iter().find(|x| x.as_str() == s)
-    }
-}
-
 /// The run a server's search waits for.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
 pub struct MarginPending {
@@ -338,7 +299,7 @@ pub struct MarginAccepted {
     /// The search's id.
     pub id: Uuid,
     /// `running`.
-    pub status: MarginStatus,
+    pub status: SearchStatus,
     /// Where to follow it.
     pub links: MarginLinks,
 }
@@ -352,7 +313,7 @@ pub struct MarginView {
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub name: Option<String>,
     /// Status.
-    pub status: MarginStatus,
+    pub status: SearchStatus,
     /// The criterion as the search uses it (see [`MarginPlan::criterion`] for `max_scale`).
     pub criterion: MarginSpec,
     /// The largest scale that passed so far (the answer once `status` is `succeeded`).

@@ -66,6 +66,45 @@ impl std::fmt::Display for JobStatus {
     }
 }
 
+/// How a server's search (a margin search or a design search) stands.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, ToSchema)]
+#[serde(rename_all = "snake_case")]
+pub enum SearchStatus {
+    /// Its runs are being made.
+    Running,
+    /// The search ended with its answer.
+    Succeeded,
+    /// The search could not go on; `error` says why.
+    Failed,
+    /// Cancelled by a user (a margin search also when one of its jobs was).
+    Cancelled,
+}
+
+impl SearchStatus {
+    /// All statuses.
+    pub const ALL: [SearchStatus; 4] = [
+        SearchStatus::Running,
+        SearchStatus::Succeeded,
+        SearchStatus::Failed,
+        SearchStatus::Cancelled,
+    ];
+
+    /// The status word stored and sent on the wire.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            SearchStatus::Running => "running",
+            SearchStatus::Succeeded => "succeeded",
+            SearchStatus::Failed => "failed",
+            SearchStatus::Cancelled => "cancelled",
+        }
+    }
+
+    /// Parse a status word.
+    pub fn parse(s: &str) -> Option<Self> {
+        Self::ALL.into_iter().find(|x| x.as_str() == s)
+    }
+}
+
 /// The body of every error answer: `{"error": code, "field": path?, "message": text}`.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize, ToSchema)]
 pub struct ErrorBody {

@@ -192,7 +192,7 @@ impl AxisValues {
 }
 
 /// Set the number at `path` in `doc`, creating missing objects on the way.
-fn set_path(doc: &mut Value, path: &str, v: f64) -> Result<(), String> {
+pub(crate) fn set_path(doc: &mut Value, path: &str, v: f64) -> Result<(), String> {
     if !bounds::AXIS_PATH.admits(path.chars().count()) {
         return Err("is empty".into());
     }

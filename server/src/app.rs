@@ -4,7 +4,7 @@ use crate::config::Config;
 use crate::error::AppError;
 use crate::live::{Hub, StopReason};
 use crate::relay::{self, Relay};
-use crate::routes::{jobs, margins, ops, sweeps};
+use crate::routes::{designs, jobs, margins, ops, sweeps};
 use crate::state::{AppState, Inner, Queue, Runner};
 use crate::stats::Stats;
 use crate::store::postgres::PgStore;
@@ -45,6 +45,7 @@ pub fn router(state: AppState) -> Router {
         .route("/jobs", get(jobs::list).post(jobs::submit))
         .route("/sweeps", axum::routing::post(sweeps::submit))
         .route("/margins", axum::routing::post(margins::submit))
+        .route("/designs", axum::routing::post(designs::submit))
         .route_layer(middleware::from_fn_with_state(
             state.clone(),
             limit_submissions,
@@ -57,6 +58,7 @@ pub fn router(state: AppState) -> Router {
         .route("/sweeps/{id}/results.csv", get(sweeps::results_csv))
         .route("/sweeps/{id}/recording.rrd", get(sweeps::recording))
         .route("/margins/{id}", get(margins::get).delete(margins::remove))
+        .route("/designs/{id}", get(designs::get).delete(designs::remove))
         .layer(CompressionLayer::new())
         .layer(TimeoutLayer::with_status_code(
             StatusCode::REQUEST_TIMEOUT,
@@ -291,7 +293,7 @@ async fn build_state_with(
         ),
         shutting_down: AtomicBool::new(false),
         shutdown_tx,
-        margin_wake: tokio::sync::Notify::new(),
+        search_wake: tokio::sync::Notify::new(),
     })))
 }
 

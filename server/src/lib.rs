@@ -14,6 +14,7 @@
 pub mod access;
 pub mod app;
 pub mod config;
+pub mod designs;
 pub mod error;
 pub mod live;
 pub mod margins;

@@ -14,7 +14,7 @@
 use crate::error::AppError;
 use crate::state::AppState;
 use crate::store::now_ms;
-use crate::store::{JobStatus, MarginRecord, MarginRunRecord, MarginStatus, NewJob, StoreResult};
+use crate::store::{JobStatus, MarginRecord, MarginRunRecord, NewJob, SearchStatus, StoreResult};
 use seasim_api::margin::{
     MarginLinks, MarginPending, MarginPlan, MarginReport, MarginView, parse_margin,
 };
@@ -24,18 +24,21 @@ use uuid::Uuid;
 /// Running searches advanced per pass.
 const PASS_LIMIT: i64 = 500;
 
-/// Advance the running searches whenever a job ends here ([`crate::state::Inner::margin_wake`])
-/// and every reap period, until the process stops.
+/// Advance the running margin and design searches whenever a job ends here
+/// ([`crate::state::Inner::search_wake`]) and every reap period, until the process stops.
 pub async fn drive(state: AppState) {
     let mut tick = tokio::time::interval(state.config.reap_period());
     tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
     loop {
         tokio::select! {
             _ = tick.tick() => {}
-            _ = state.margin_wake.notified() => {}
+            _ = state.search_wake.notified() => {}
         }
         if let Err(e) = advance_running(&state).await {
             tracing::warn!(error = %e, "advancing margin searches failed");
+        }
+        if let Err(e) = crate::designs::advance_running(&state).await {
+            tracing::warn!(error = %e, "advancing design searches failed");
         }
     }
 }
@@ -55,7 +58,7 @@ struct Replayed {
     /// The run it waits for, with its job's status.
     pending: Option<(MarginRunRecord, JobStatus)>,
     /// A run that ended the search early: how, and why.
-    stopped: Option<(MarginStatus, String)>,
+    stopped: Option<(SearchStatus, String)>,
 }
 
 /// Replay the ended runs of `m` into its search, in order, up to the first that has not ended
@@ -87,7 +90,7 @@ async fn replay(state: &AppState, m: &MarginRecord) -> StoreResult<Result<Replay
                 }));
             }
             (JobStatus::Cancelled, _) => (
-                MarginStatus::Cancelled,
+                SearchStatus::Cancelled,
                 format!(
                     "the run at scale {} (job {}) was cancelled",
                     run.scale, job.id
@@ -104,7 +107,7 @@ async fn replay(state: &AppState, m: &MarginRecord) -> StoreResult<Result<Replay
                 continue;
             }
             (_, None) => (
-                MarginStatus::Failed,
+                SearchStatus::Failed,
                 format!(
                     "the run at scale {} (job {}) failed: {}",
                     run.scale,
@@ -163,7 +166,7 @@ pub async fn advance(state: &AppState, id: Uuid) -> StoreResult<()> {
     let Some(m) = state.store.get_margin(id).await? else {
         return Ok(());
     };
-    if m.status != MarginStatus::Running {
+    if m.status != SearchStatus::Running {
         return Ok(());
     }
     let r = match replay(state, &m).await? {
@@ -172,7 +175,7 @@ pub async fn advance(state: &AppState, id: Uuid) -> StoreResult<()> {
             tracing::error!(margin = %id, error = %msg, "a margin search cannot go on");
             state
                 .store
-                .end_margin(id, MarginStatus::Failed, Some(&msg), now_ms())
+                .end_margin(id, SearchStatus::Failed, Some(&msg), now_ms())
                 .await?;
             return Ok(());
         }
@@ -190,7 +193,7 @@ pub async fn advance(state: &AppState, id: Uuid) -> StoreResult<()> {
     let Some(scale) = r.search.next() else {
         state
             .store
-            .end_margin(id, MarginStatus::Succeeded, None, now_ms())
+            .end_margin(id, SearchStatus::Succeeded, None, now_ms())
             .await?;
         tracing::info!(margin = %id, runs = m.runs.len(), "margin search ended");
         return Ok(());
@@ -201,7 +204,7 @@ pub async fn advance(state: &AppState, id: Uuid) -> StoreResult<()> {
             let msg = e.to_string();
             state
                 .store
-                .end_margin(id, MarginStatus::Failed, Some(&msg), now_ms())
+                .end_margin(id, SearchStatus::Failed, Some(&msg), now_ms())
                 .await?;
             return Ok(());
         }
@@ -248,7 +251,7 @@ pub async fn view(state: &AppState, m: &MarginRecord) -> Result<MarginView, AppE
         runs: report.runs,
         pending: r
             .pending
-            .filter(|_| m.status == MarginStatus::Running)
+            .filter(|_| m.status == SearchStatus::Running)
             .map(|(run, status)| MarginPending {
                 scale: run.scale,
                 job_id: run.job_id,

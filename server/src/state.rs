@@ -124,8 +124,9 @@ pub struct Inner {
     pub shutting_down: AtomicBool,
     /// Tells idle workers to exit.
     pub shutdown_tx: watch::Sender<bool>,
-    /// Wakes [`crate::margins::drive`] when a job ends here: the job may be a margin search's run.
-    pub margin_wake: Notify,
+    /// Wakes [`crate::margins::drive`] when a job ends here: the job may be a margin or design
+    /// search's run.
+    pub search_wake: Notify,
 }
 
 impl std::fmt::Debug for Inner {

@@ -378,7 +378,7 @@ async fn store_end(state: AppState, ran: Ran) {
         error,
     });
     state.hub.close(job.id);
-    state.margin_wake.notify_one();
+    state.search_wake.notify_one();
 }
 
 /// Pauses between tries of storing a job's end.

@@ -116,7 +116,7 @@ impl Store for RefusesTraces {
     async fn end_margin(
         &self,
         id: Uuid,
-        s: MarginStatus,
+        s: SearchStatus,
         e: Option<&str>,
         at: i64,
     ) -> StoreResult<bool> {
@@ -133,6 +133,43 @@ impl Store for RefusesTraces {
     }
     async fn remove_margin(&self, id: Uuid) -> StoreResult<Option<Vec<Uuid>>> {
         self.inner.remove_margin(id).await
+    }
+    async fn insert_design(
+        &self,
+        d: &NewDesign,
+        r: &[DesignRunRecord],
+        j: &[NewJob],
+    ) -> StoreResult<()> {
+        self.inner.insert_design(d, r, j).await
+    }
+    async fn add_design_runs(
+        &self,
+        d: Uuid,
+        r: &[DesignRunRecord],
+        j: &[NewJob],
+    ) -> StoreResult<bool> {
+        self.inner.add_design_runs(d, r, j).await
+    }
+    async fn end_design(
+        &self,
+        id: Uuid,
+        s: SearchStatus,
+        e: Option<&str>,
+        at: i64,
+    ) -> StoreResult<bool> {
+        self.inner.end_design(id, s, e, at).await
+    }
+    async fn get_design(&self, id: Uuid) -> StoreResult<Option<DesignRecord>> {
+        self.inner.get_design(id).await
+    }
+    async fn design_of_job(&self, job: Uuid) -> StoreResult<Option<Uuid>> {
+        self.inner.design_of_job(job).await
+    }
+    async fn running_designs(&self, limit: i64) -> StoreResult<Vec<Uuid>> {
+        self.inner.running_designs(limit).await
+    }
+    async fn remove_design(&self, id: Uuid) -> StoreResult<Option<Vec<Uuid>>> {
+        self.inner.remove_design(id).await
     }
     async fn disk_bytes(&self) -> StoreResult<u64> {
         self.inner.disk_bytes().await

@@ -23,6 +23,7 @@ const LAYERS: &[(&str, &[&str])] = &[
             "state",
             "relay",
             "margins",
+            "designs",
             "retention",
         ],
     ),

@@ -9,7 +9,7 @@ use common::{ended_job, spawn_app, spawn_app_with};
 use seasim_server::store::postgres::PgStore;
 use seasim_server::store::sqlite::SqliteStore;
 use seasim_server::store::{
-    Completion, Expired, JobStatus, MarginRunRecord, MarginStatus, NewJob, NewMargin, NewSweep,
+    Completion, Expired, JobStatus, MarginRunRecord, NewJob, NewMargin, NewSweep, SearchStatus,
     Store, SweepPointRecord,
 };
 use seasim_server::{Config, engine_runner, start_with_store};
@@ -215,12 +215,12 @@ async fn margin_removal(store: Arc<dyn Store>) {
     assert_eq!(end_next(s, OLD).await, j3.id);
 
     assert!(
-        s.end_margin(done.id, MarginStatus::Succeeded, None, OLD)
+        s.end_margin(done.id, SearchStatus::Succeeded, None, OLD)
             .await
             .expect("end")
     );
     assert!(
-        !s.end_margin(done.id, MarginStatus::Failed, Some("late"), OLD)
+        !s.end_margin(done.id, SearchStatus::Failed, Some("late"), OLD)
             .await
             .expect("end"),
         "an ended search stays as it ended"
@@ -260,7 +260,7 @@ async fn margin_removal(store: Arc<dyn Store>) {
         None
     );
     let kept = s.get_margin(open.id).await.expect("get").expect("kept");
-    assert_eq!(kept.status, MarginStatus::Running);
+    assert_eq!(kept.status, SearchStatus::Running);
     assert_eq!(
         kept.runs.iter().map(|r| r.job_id).collect::<Vec<_>>(),
         vec![j2.id, j3.id]

@@ -2,6 +2,7 @@
 //!
 //! - `seasim run [SCENARIO.json]` runs a scenario locally (no server) and prints the result as JSON;
 //! - `seasim bench [SCENARIO.json]` measures the engine's throughput;
+//! - `seasim design FILE` runs a design search locally and prints its report as JSON;
 //! - `seasim reproduce --out DIR` reruns the paper's Figs 2 and 3 and checks its claims;
 //! - `seasim submit | status | watch | cancel | trace | sweep | jobs` talk to a server
 //!   (`--server URL`, `SEASIM_URL`; token `--token`, `SEASIM_TOKEN`).
@@ -12,6 +13,7 @@
 //! failed (5xx) or refused the token, 4 the server's job ended diverged, failed or cancelled.
 
 mod bench;
+mod design;
 mod margin;
 mod remote;
 mod reproduce;
@@ -89,6 +91,16 @@ enum Command {
         /// Largest scale tried.
         #[arg(long, default_value_t = 1000.0)]
         max_scale: f64,
+        /// Indent the JSON output.
+        #[arg(long)]
+        pretty: bool,
+    },
+    /// Search a scenario's numbers (gains, periods, limits) for the design that minimises an
+    /// objective over a set of cases subject to constraints, running every case locally. Prints
+    /// the report (best design, its scenario, the history) as JSON and a summary on stderr.
+    Design {
+        /// Design JSON file (`-` for standard input).
+        file: PathBuf,
         /// Indent the JSON output.
         #[arg(long)]
         pretty: bool,
@@ -196,6 +208,9 @@ pub enum CliError {
     /// Bad input: exit 2.
     #[error("invalid scenario: {0}")]
     Input(#[from] seasim_api::FieldError),
+    /// A design request that cannot be accepted: exit 2.
+    #[error("invalid design: {0}")]
+    Design(seasim_api::FieldError),
     /// A file could not be read or written: exit 1.
     #[error("{path}: {source}")]
     Io {
@@ -231,7 +246,10 @@ pub enum CliError {
 impl CliError {
     fn exit_code(&self) -> u8 {
         match self {
-            CliError::Input(_) | CliError::Usage(_) | CliError::Refused(_) => 2,
+            CliError::Input(_)
+            | CliError::Design(_)
+            | CliError::Usage(_)
+            | CliError::Refused(_) => 2,
             CliError::Server(_) => 3,
             CliError::JobEnded { .. } => 4,
             CliError::Io { .. } | CliError::Other(_) => 1,
@@ -303,6 +321,7 @@ fn remote_command(command: Command) -> Result<(), CliError> {
         Command::Run { .. }
         | Command::Bench { .. }
         | Command::Margin { .. }
+        | Command::Design { .. }
         | Command::Reproduce { .. } => {
             return Err(CliError::Other("not a server command".into()));
         }
@@ -335,6 +354,7 @@ fn main() -> ExitCode {
             solver,
         } => bench::bench(scenario.as_deref(), repeat, solver),
         Command::Reproduce { out } => reproduce::reproduce(&out),
+        Command::Design { file, pretty } => design::design(&file, pretty),
         Command::Margin {
             scenario,
             disturbance,

@@ -494,11 +494,87 @@ fn a_run_on_the_electromechanical_plant_traces_voltage_and_current() {
     assert!(rows.iter().all(|r| r.len() == 12 && r[10].abs() <= 24.0));
 }
 
+/// Two gains of a 0.6 s run with the digital gain set, searched by 12 random candidates under a
+/// bound on `U_eq`.
+const SMALL_DESIGN: &str = r#"{
+    "base": {"duration_s": 0.6, "metrics": {"transient_s": 0.2}, "gains": {"set": "digital"}},
+    "parameters": [{"path": "gains.c", "range": [3, 300], "log": true},
+                   {"path": "gains.k2", "range": [3, 3000], "log": true}],
+    "constraints": ["peak_abs_u_eq_m_s2 <= 2000"],
+    "budget": {"evaluations": 12},
+    "optimizer": {"kind": "random", "seed": 3}
+}"#;
+
+#[test]
+fn design_searches_locally_and_its_best_scenario_runs() {
+    let dir = tempfile::tempdir().unwrap();
+    let file = write_file(dir.path(), "design.json", SMALL_DESIGN);
+    let out = seasim(&["design", &file]);
+    let v = json_out(&out);
+    assert_eq!(v["evaluations"], 12);
+    assert_eq!(v["stopped"], "budget");
+    assert_eq!(v["parameters"], serde_json::json!(["gains.c", "gains.k2"]));
+    let history = v["history"].as_array().unwrap();
+    assert_eq!(history.len(), 12);
+    assert_eq!(history[0]["values"], serde_json::json!([100.0, 300.0]));
+    let best = &v["best"];
+    assert_eq!(best["feasible"], true, "{best}");
+    let objective = best["objective"].as_f64().unwrap();
+    let smallest = history
+        .iter()
+        .filter(|h| h["feasible"] == true)
+        .map(|h| h["objective"].as_f64().unwrap())
+        .fold(f64::INFINITY, f64::min);
+    assert_eq!(objective, smallest);
+    assert!(objective <= history[0]["objective"].as_f64().unwrap());
+    let err = text(&out.stderr);
+    assert!(
+        err.starts_with("seasim: design: 12 evaluations (budget), best #")
+            && err.contains("feasible"),
+        "{err}"
+    );
+    assert_eq!(err.lines().count(), 1, "{err}");
+    // The best design's scenario is a job: `seasim run` gives it the same error.
+    let run = json_out(&seasim_stdin(&["run", "-"], &best["scenario"].to_string()));
+    assert_eq!(
+        run["metrics"]["max_abs_error_after_transient_rad"].as_f64(),
+        Some(objective)
+    );
+}
+
+#[test]
+fn design_refuses_a_bad_field_naming_it() {
+    let dir = tempfile::tempdir().unwrap();
+    let bad = SMALL_DESIGN.replace("[3, 3000]", "[3000, 3]");
+    let file = write_file(dir.path(), "bad.json", &bad);
+    let out = seasim(&["design", &file]);
+    assert_exit(&out, 2);
+    let err = text(&out.stderr);
+    assert!(
+        err.starts_with("seasim: invalid design: parameters[1].range: needs lo < hi"),
+        "{err}"
+    );
+    assert!(out.stdout.is_empty());
+    let file = write_file(
+        dir.path(),
+        "kind.json",
+        &SMALL_DESIGN.replace("random", "annealing"),
+    );
+    let out = seasim(&["design", &file]);
+    assert_exit(&out, 2);
+    assert!(
+        text(&out.stderr)
+            .starts_with("seasim: invalid design: optimizer.kind: unknown variant `annealing`"),
+        "{}",
+        text(&out.stderr)
+    );
+}
+
 /// The server options belong to the server commands: a local command's help does not list them,
 /// a server command's does.
 #[test]
 fn only_server_commands_take_server_options() {
-    for local in ["run", "bench", "margin", "reproduce"] {
+    for local in ["run", "bench", "margin", "design", "reproduce"] {
         let out = seasim(&[local, "--help"]);
         assert_exit(&out, 0);
         let help = text(&out.stdout);

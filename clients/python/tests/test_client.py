@@ -207,6 +207,36 @@ def test_margin_search(server):
         assert e.value.field == "criterion.disturbance"
 
 
+def test_design_search(server):
+    spec = {
+        "name": "digital gains",
+        "base": {"duration_s": 1.0, "metrics": {"transient_s": 0.3}, "gains": {"set": "digital"}},
+        "parameters": [{"path": "gains.c", "range": [3, 300], "log": True}],
+        "cases": [{"name": "nominal"}, {"name": "heavy", "overlay": {"plant": {"m": 3.0}}}],
+        "constraints": ["peak_abs_u_eq_m_s2 <= 2000"],
+        "budget": {"evaluations": 10},
+    }
+    with seasim.Client(server.url) as client:
+        design = client.design(spec)
+        assert design.budget == 10 and design.cases == ["nominal", "heavy"]
+        end = design.wait(timeout=300)
+        assert end["status"] == "succeeded", end
+        assert end["evaluations"] == 10 and end["stopped"] == "budget"
+        best = end["best"]
+        assert best["feasible"] and best["values"]["gains.c"] == end["history"][best["index"]]["values"][0]
+        feasible = [h["objective"] for h in end["history"] if h["feasible"]]
+        assert best["objective"] == min(feasible)
+        # Each case of an evaluation is a job holding that case's result.
+        for case, job_id in zip(best["cases"], end["history"][best["index"]]["job_ids"]):
+            assert client.job(job_id).info()["result"]["metrics"] == case["metrics"]
+        # The best design runs as a job, to the nominal case's metrics.
+        job = design.best_job().wait()
+        assert job["result"]["metrics"] == best["cases"][0]["metrics"]
+        with pytest.raises(seasim.Refused) as e:
+            client.design({**spec, "constraints": ["speed <= 1"]})
+        assert e.value.field == "constraints[0]"
+
+
 @pytest.mark.parametrize("script", ["paper.py", "heatmap.py"])
 def test_examples_write_their_png(server, tmp_path, script):
     out = tmp_path / script.replace(".py", ".png")

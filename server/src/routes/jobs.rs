@@ -11,7 +11,7 @@ use axum::Json;
 use axum::body::Bytes;
 use axum::extract::rejection::BytesRejection;
 use axum::extract::{Path, State};
-use axum::http::{HeaderMap, HeaderValue, StatusCode, header};
+use axum::http::{HeaderMap, StatusCode, header};
 use axum::response::{IntoResponse, Response};
 use seasim_api::parse_scenario;
 pub use seasim_api::{CancelAnswer, JobAccepted, JobLinks, JobPage, JobView};
@@ -137,20 +137,16 @@ pub async fn submit(
         super::off_runtime(&state, move || new_job(&st, &text, None)).await??
     };
     enqueue(&state, std::slice::from_ref(&job)).await?;
-    let location = format!("/v1/jobs/{}", job.id);
-    let mut resp = (
-        StatusCode::ACCEPTED,
-        Json(JobAccepted {
+    let links = JobLinks::new(job.id);
+    let location = links.self_.clone();
+    Ok(super::accepted(
+        JobAccepted {
             id: job.id,
             status: JobStatus::Queued,
-            links: JobLinks::new(job.id),
-        }),
-    )
-        .into_response();
-    if let Ok(v) = HeaderValue::from_str(&location) {
-        resp.headers_mut().insert(header::LOCATION, v);
-    }
-    Ok(resp)
+            links,
+        },
+        &location,
+    ))
 }
 
 /// One job: status, progress, timing and, when done, its result.
@@ -349,6 +345,12 @@ async fn purge_job(state: &AppState, rec: &JobRecord) -> Result<Response, AppErr
             return Err(AppError::Conflict(format!(
                 "job {id} is a run of margin search {margin} and goes with it: \
                  DELETE /v1/margins/{margin}?purge=true"
+            )));
+        }
+        if let Some(design) = state.store.design_of_job(id).await? {
+            return Err(AppError::Conflict(format!(
+                "job {id} runs a case of design search {design} and goes with it: \
+                 DELETE /v1/designs/{design}?purge=true"
             )));
         }
         return Err(AppError::NotFound(format!("job {id}")));

@@ -6,13 +6,13 @@ use crate::margins;
 use crate::routes::jobs::{DeleteQuery, before_insert, insert_failed, purge_asked, stop};
 use crate::state::AppState;
 use crate::store::now_ms;
-use crate::store::{MarginRecord, MarginStatus, NewMargin};
+use crate::store::{MarginRecord, NewMargin, SearchStatus};
 use axum::Json;
 use axum::body::Bytes;
 use axum::extract::rejection::BytesRejection;
 use axum::extract::{Path, State};
-use axum::http::{HeaderMap, HeaderValue, StatusCode, header};
-use axum::response::{IntoResponse, Response};
+use axum::http::HeaderMap;
+use axum::response::Response;
 use seasim_api::margin::{MarginAccepted, MarginLinks, MarginRequest, MarginView, parse_margin};
 use uuid::Uuid;
 
@@ -56,19 +56,15 @@ pub async fn submit(
     }
     state.queue.notify.notify_one();
     let links = MarginLinks::new(id);
-    let mut resp = (
-        StatusCode::ACCEPTED,
-        Json(MarginAccepted {
+    let location = links.self_.clone();
+    Ok(super::accepted(
+        MarginAccepted {
             id,
-            status: MarginStatus::Running,
-            links: links.clone(),
-        }),
-    )
-        .into_response();
-    if let Ok(v) = HeaderValue::from_str(&links.self_) {
-        resp.headers_mut().insert(header::LOCATION, v);
-    }
-    Ok(resp)
+            status: SearchStatus::Running,
+            links,
+        },
+        &location,
+    ))
 }
 
 /// The stored search `id`, or 404 (an id that is not a UUID names no search).
@@ -119,7 +115,7 @@ pub async fn remove(
         .store
         .end_margin(
             m.id,
-            MarginStatus::Cancelled,
+            SearchStatus::Cancelled,
             Some("cancelled by a user"),
             now_ms(),
         )

@@ -1,5 +1,6 @@
 //! HTTP handlers, by resource.
 
+pub mod designs;
 pub mod jobs;
 pub mod margins;
 pub mod ops;
@@ -13,6 +14,16 @@ use axum::extract::{FromRequestParts, Query};
 use axum::http::request::Parts;
 use axum::http::{HeaderMap, StatusCode, header};
 use serde::de::DeserializeOwned;
+
+/// `202 Accepted` with `body` as JSON and `Location: location`, the answer to a submission.
+pub fn accepted(body: impl serde::Serialize, location: &str) -> axum::response::Response {
+    use axum::response::IntoResponse;
+    let mut resp = (StatusCode::ACCEPTED, axum::Json(body)).into_response();
+    if let Ok(v) = axum::http::HeaderValue::from_str(location) {
+        resp.headers_mut().insert(header::LOCATION, v);
+    }
+    resp
+}
 
 /// A query string deserialized into `T`, or a JSON 400 (`invalid_query`) saying why: axum's own
 /// `Query` would answer a query it cannot split (bad percent-encoding) with plain text. Query

@@ -91,6 +91,9 @@ pub async fn metrics(State(state): State<AppState>) -> Result<impl IntoResponse,
         crate::routes::margins::submit,
         crate::routes::margins::get,
         crate::routes::margins::remove,
+        crate::routes::designs::submit,
+        crate::routes::designs::get,
+        crate::routes::designs::remove,
         healthz, readyz, metrics,
     ),
     components(schemas(
@@ -101,8 +104,10 @@ pub async fn metrics(State(state): State<AppState>) -> Result<impl IntoResponse,
         crate::routes::jobs::CancelAnswer, crate::routes::sweeps::SweepPurged,
         seasim_api::margin::MarginRequest, seasim_api::margin::MarginView,
         seasim_api::margin::MarginAccepted,
+        seasim_api::design::DesignSpec, seasim_api::design::DesignView,
+        seasim_api::design::DesignAccepted,
     )),
-    tags((name = "jobs"), (name = "sweeps"), (name = "margins"), (name = "ops")),
+    tags((name = "jobs"), (name = "sweeps"), (name = "margins"), (name = "designs"), (name = "ops")),
     modifiers(&ErrorResponses, &RefDefaults)
 )]
 pub struct ApiDoc;
@@ -266,7 +271,7 @@ mod tests {
         let n = ids.len();
         ids.sort();
         ids.dedup();
-        assert_eq!((ids.len(), n), (17, 17), "{ids:?}");
+        assert_eq!((ids.len(), n), (20, 20), "{ids:?}");
     }
 
     /// The duration's default is stated where this server accepts it, and left out where the

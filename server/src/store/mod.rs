@@ -68,7 +68,7 @@ pub fn now_ms() -> i64 {
 }
 
 pub use seasim_api::JobStatus;
-pub use seasim_api::margin::MarginStatus;
+pub use seasim_api::SearchStatus;
 
 /// Parse a status word read back from a store.
 pub fn stored_status(s: &str) -> StoreResult<JobStatus> {
@@ -76,8 +76,8 @@ pub fn stored_status(s: &str) -> StoreResult<JobStatus> {
 }
 
 /// Parse a margin search's status word read back from a store.
-pub fn stored_margin_status(s: &str) -> StoreResult<MarginStatus> {
-    MarginStatus::parse(s).ok_or_else(|| StoreError(format!("bad margin status {s}")))
+pub fn stored_search_status(s: &str) -> StoreResult<SearchStatus> {
+    SearchStatus::parse(s).ok_or_else(|| StoreError(format!("bad search status {s}")))
 }
 
 /// The ended statuses as an SQL list, for `status IN` (checked against [`JobStatus::is_final`]
@@ -96,9 +96,10 @@ pub fn list_sweeps_sql(limit: &str) -> String {
     )
 }
 
-/// The jobs that belong to no sweep and no margin search, as an SQL condition on `jobs`: only
-/// those are removed on their own; the others go with their sweep or search.
-pub const OWN_JOB_SQL: &str = "sweep_id IS NULL AND id NOT IN (SELECT job_id FROM margin_runs)";
+/// The jobs that belong to no sweep, no margin search and no design search, as an SQL condition
+/// on `jobs`: only those are removed on their own; the others go with their sweep or search.
+pub const OWN_JOB_SQL: &str = "sweep_id IS NULL AND id NOT IN (SELECT job_id FROM margin_runs) \
+     AND id NOT IN (SELECT job_id FROM design_runs WHERE job_id IS NOT NULL)";
 
 /// What retention may remove (see [`Store::expired`]).
 #[derive(Debug, Clone, Default, PartialEq, Eq)]
@@ -385,26 +386,86 @@ pub struct MarginRunRecord {
     pub job_id: Uuid,
 }
 
-/// A stored margin search.
+/// A stored search, a margin search's or a design search's, with its runs.
 #[derive(Debug, Clone, PartialEq)]
-pub struct MarginRecord {
+pub struct SearchRecord<R> {
     /// Id.
     pub id: Uuid,
     /// Label.
     pub name: Option<String>,
-    /// [`NewMargin::spec`].
+    /// The request as validated ([`NewMargin::spec`], [`NewDesign::spec`]).
     pub spec: String,
     /// Creation time (ms).
     pub created_ms: i64,
     /// Status.
-    pub status: MarginStatus,
+    pub status: SearchStatus,
     /// When it ended (ms).
     pub ended_ms: Option<i64>,
     /// Why it failed.
     pub error: Option<String>,
     /// Its runs, in order.
-    pub runs: Vec<MarginRunRecord>,
+    pub runs: Vec<R>,
 }
+
+/// A stored margin search.
+pub type MarginRecord = SearchRecord<MarginRunRecord>;
+
+/// The tables of one kind of search, for the statements margin and design searches share: the
+/// searches' rows (`id`, `status`, `created_ms`, `ended_ms`, `error`), and their runs' rows, which
+/// name the search in `key` and their jobs in `job_id`.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct SearchTables {
+    /// The searches.
+    pub table: &'static str,
+    /// Their runs.
+    pub runs: &'static str,
+    /// The runs' column naming their search.
+    pub key: &'static str,
+}
+
+/// Margin searches' tables.
+pub(crate) const MARGINS: SearchTables = SearchTables {
+    table: "margins",
+    runs: "margin_runs",
+    key: "margin_id",
+};
+
+/// Design searches' tables.
+pub(crate) const DESIGNS: SearchTables = SearchTables {
+    table: "designs",
+    runs: "design_runs",
+    key: "design_id",
+};
+
+/// A design search to insert.
+#[derive(Debug, Clone)]
+pub struct NewDesign {
+    /// Id.
+    pub id: Uuid,
+    /// Label.
+    pub name: Option<String>,
+    /// The request as submitted (`seasim_api::design::DesignSpec` JSON).
+    pub spec: String,
+    /// Creation time (ms).
+    pub created_ms: i64,
+}
+
+/// One case of one evaluated candidate of a design search: the job that runs it, or why there is
+/// none (its scenario did not compile).
+#[derive(Debug, Clone, PartialEq)]
+pub struct DesignRunRecord {
+    /// The candidate's position in the search (0 is the start point).
+    pub evaluation: i64,
+    /// The case's position in the design's cases.
+    pub case: i64,
+    /// The job, when the case's scenario compiled.
+    pub job_id: Option<Uuid>,
+    /// Why the case has no job.
+    pub error: Option<String>,
+}
+
+/// A stored design search; its runs by evaluation, then case.
+pub type DesignRecord = SearchRecord<DesignRunRecord>;
 
 /// The storage interface. Implementations must be safe to call from many tasks (and, for a shared
 /// store, many processes) at once, and [`Store::claim_next`] must hand each queued job to one
@@ -499,7 +560,7 @@ pub trait Store: Send + Sync + 'static {
     async fn end_margin(
         &self,
         id: Uuid,
-        status: MarginStatus,
+        status: SearchStatus,
         error: Option<&str>,
         ended_ms: i64,
     ) -> StoreResult<bool>;
@@ -513,6 +574,40 @@ pub trait Store: Send + Sync + 'static {
     /// traces and attempts; returns its jobs' ids, or `None` when there is no such search or it or
     /// one of its jobs has not ended.
     async fn remove_margin(&self, id: Uuid) -> StoreResult<Option<Vec<Uuid>>>;
+    /// Insert a design search (`running`) with its first runs and their jobs, atomically.
+    async fn insert_design(
+        &self,
+        design: &NewDesign,
+        runs: &[DesignRunRecord],
+        jobs: &[NewJob],
+    ) -> StoreResult<()>;
+    /// Add the runs of the next candidates of a design search and their jobs, atomically, if the
+    /// search is still running and has no run at or after the first of `runs`' evaluations;
+    /// returns whether it did. Several processes may try to add the same runs: one succeeds.
+    async fn add_design_runs(
+        &self,
+        design: Uuid,
+        runs: &[DesignRunRecord],
+        jobs: &[NewJob],
+    ) -> StoreResult<bool>;
+    /// End a running design search with `status` (and `error`); returns whether it was running.
+    async fn end_design(
+        &self,
+        id: Uuid,
+        status: SearchStatus,
+        error: Option<&str>,
+        ended_ms: i64,
+    ) -> StoreResult<bool>;
+    /// One design search with its runs.
+    async fn get_design(&self, id: Uuid) -> StoreResult<Option<DesignRecord>>;
+    /// The design search a job runs a case of, if it is one.
+    async fn design_of_job(&self, job: Uuid) -> StoreResult<Option<Uuid>>;
+    /// Up to `limit` running design searches, oldest first.
+    async fn running_designs(&self, limit: i64) -> StoreResult<Vec<Uuid>>;
+    /// Remove a design search that has ended and whose jobs have all ended, with its runs, jobs,
+    /// traces and attempts; returns its jobs' ids, or `None` when there is no such search or it or
+    /// one of its jobs has not ended.
+    async fn remove_design(&self, id: Uuid) -> StoreResult<Option<Vec<Uuid>>>;
     /// Whether the store answers.
     async fn ping(&self) -> StoreResult<()>;
     /// Up to `limit` jobs of no sweep and no margin search that ended before `cutoff_ms`, up to

@@ -21,9 +21,10 @@
 //! is still recorded once.
 
 use super::{
-    ATTEMPT_COLS, AttemptRecord, Beat, Claimed, Completion, ENDED_SQL, Expired, JobRecord,
-    JobStatus, Lease, ListFilter, MarginRecord, MarginRunRecord, MarginStatus, NewJob, NewMargin,
-    NewSweep, OWN_JOB_SQL, Reaped, Store, StoreError, StoreResult, SweepPointRecord, SweepRecord,
+    ATTEMPT_COLS, AttemptRecord, Beat, Claimed, Completion, DESIGNS, DesignRecord, DesignRunRecord,
+    ENDED_SQL, Expired, JobRecord, JobStatus, Lease, ListFilter, MARGINS, MarginRecord,
+    MarginRunRecord, NewDesign, NewJob, NewMargin, NewSweep, OWN_JOB_SQL, Reaped, SearchRecord,
+    SearchStatus, SearchTables, Store, StoreError, StoreResult, SweepPointRecord, SweepRecord,
     SweepSummary, TraceShape, status_counts, stored_layout,
 };
 use async_trait::async_trait;
@@ -151,6 +152,28 @@ impl PgStore {
             .await?;
         Ok(())
     }
+}
+
+/// Insert a design search's run rows, [`ROWS_PER_INSERT`] to a statement.
+async fn insert_design_rows(
+    conn: &mut sqlx::PgConnection,
+    design_id: Uuid,
+    runs: &[DesignRunRecord],
+) -> StoreResult<()> {
+    for chunk in runs.chunks(ROWS_PER_INSERT) {
+        let mut q = QueryBuilder::<Postgres>::new(
+            "INSERT INTO design_runs (design_id, evaluation, case_idx, job_id, error) ",
+        );
+        q.push_values(chunk, |mut row, r| {
+            row.push_bind(design_id)
+                .push_bind(r.evaluation)
+                .push_bind(r.case)
+                .push_bind(r.job_id)
+                .push_bind(r.error.as_deref());
+        });
+        q.build().execute(&mut *conn).await?;
+    }
+    Ok(())
 }
 
 /// Insert job rows, [`ROWS_PER_INSERT`] to a statement, each statement announcing the new jobs on
@@ -682,7 +705,7 @@ impl Store for PgStore {
         .bind(&margin.name)
         .bind(&margin.spec)
         .bind(margin.created_ms)
-        .bind(MarginStatus::Running.as_str())
+        .bind(SearchStatus::Running.as_str())
         .execute(&mut *tx)
         .await?;
         insert_job_rows(&mut tx, std::slice::from_ref(job)).await?;
@@ -733,34 +756,18 @@ impl Store for PgStore {
     async fn end_margin(
         &self,
         id: Uuid,
-        status: MarginStatus,
+        status: SearchStatus,
         error: Option<&str>,
         ended_ms: i64,
     ) -> StoreResult<bool> {
-        let r = sqlx::query(
-            "UPDATE margins SET status = $1, error = $2, ended_ms = $3 \
-             WHERE id = $4 AND status = 'running'",
-        )
-        .bind(status.as_str())
-        .bind(error)
-        .bind(ended_ms)
-        .bind(id)
-        .execute(&self.pool)
-        .await?;
-        Ok(r.rows_affected() == 1)
+        self.end_search(&MARGINS, id, status, error, ended_ms).await
     }
 
     async fn get_margin(&self, id: Uuid) -> StoreResult<Option<MarginRecord>> {
-        let Some(row) = sqlx::query(
-            "SELECT name, spec, created_ms, status, ended_ms, error FROM margins WHERE id = $1",
-        )
-        .bind(id)
-        .fetch_optional(&self.pool)
-        .await?
-        else {
+        let Some(mut search) = self.search_head(&MARGINS, id).await? else {
             return Ok(None);
         };
-        let runs = sqlx::query(
+        search.runs = sqlx::query(
             "SELECT idx, scale, job_id FROM margin_runs WHERE margin_id = $1 ORDER BY idx",
         )
         .bind(id)
@@ -775,52 +782,225 @@ impl Store for PgStore {
             })
         })
         .collect::<StoreResult<Vec<_>>>()?;
-        Ok(Some(MarginRecord {
+        Ok(Some(search))
+    }
+
+    async fn margin_of_job(&self, job: Uuid) -> StoreResult<Option<Uuid>> {
+        self.search_of_job(&MARGINS, job).await
+    }
+
+    async fn running_margins(&self, limit: i64) -> StoreResult<Vec<Uuid>> {
+        self.running_searches(&MARGINS, limit).await
+    }
+
+    async fn remove_margin(&self, id: Uuid) -> StoreResult<Option<Vec<Uuid>>> {
+        self.remove_search(&MARGINS, id).await
+    }
+
+    async fn insert_design(
+        &self,
+        design: &NewDesign,
+        runs: &[DesignRunRecord],
+        jobs: &[NewJob],
+    ) -> StoreResult<()> {
+        let mut tx = self.pool.begin().await?;
+        sqlx::query(
+            "INSERT INTO designs (id, name, spec, created_ms, status) VALUES ($1, $2, $3, $4, $5)",
+        )
+        .bind(design.id)
+        .bind(&design.name)
+        .bind(&design.spec)
+        .bind(design.created_ms)
+        .bind(SearchStatus::Running.as_str())
+        .execute(&mut *tx)
+        .await?;
+        insert_job_rows(&mut tx, jobs).await?;
+        insert_design_rows(&mut tx, design.id, runs).await?;
+        tx.commit().await?;
+        Ok(())
+    }
+
+    async fn add_design_runs(
+        &self,
+        design: Uuid,
+        runs: &[DesignRunRecord],
+        jobs: &[NewJob],
+    ) -> StoreResult<bool> {
+        let Some(first) = runs.first() else {
+            return Ok(false);
+        };
+        // The search's row is locked first: a second process adding the same runs waits, then
+        // finds them there, and a cancellation waits for the runs to be stored, so that it sees
+        // their jobs and stops them.
+        let mut tx = self.pool.begin().await?;
+        let status: Option<(String,)> =
+            sqlx::query_as("SELECT status FROM designs WHERE id = $1 FOR UPDATE")
+                .bind(design)
+                .fetch_optional(&mut *tx)
+                .await?;
+        if status.is_none_or(|(s,)| s != SearchStatus::Running.as_str()) {
+            return Ok(false);
+        }
+        let (taken,): (bool,) = sqlx::query_as(
+            "SELECT EXISTS (SELECT 1 FROM design_runs WHERE design_id = $1 AND evaluation >= $2)",
+        )
+        .bind(design)
+        .bind(first.evaluation)
+        .fetch_one(&mut *tx)
+        .await?;
+        if taken {
+            return Ok(false);
+        }
+        insert_job_rows(&mut tx, jobs).await?;
+        insert_design_rows(&mut tx, design, runs).await?;
+        tx.commit().await?;
+        Ok(true)
+    }
+
+    async fn end_design(
+        &self,
+        id: Uuid,
+        status: SearchStatus,
+        error: Option<&str>,
+        ended_ms: i64,
+    ) -> StoreResult<bool> {
+        self.end_search(&DESIGNS, id, status, error, ended_ms).await
+    }
+
+    async fn get_design(&self, id: Uuid) -> StoreResult<Option<DesignRecord>> {
+        let Some(mut search) = self.search_head(&DESIGNS, id).await? else {
+            return Ok(None);
+        };
+        search.runs = sqlx::query(
+            "SELECT evaluation, case_idx, job_id, error FROM design_runs WHERE design_id = $1 \
+             ORDER BY evaluation, case_idx",
+        )
+        .bind(id)
+        .fetch_all(&self.pool)
+        .await?
+        .iter()
+        .map(|r| {
+            Ok(DesignRunRecord {
+                evaluation: r.try_get("evaluation")?,
+                case: r.try_get("case_idx")?,
+                job_id: r.try_get("job_id")?,
+                error: r.try_get("error")?,
+            })
+        })
+        .collect::<StoreResult<Vec<_>>>()?;
+        Ok(Some(search))
+    }
+
+    async fn design_of_job(&self, job: Uuid) -> StoreResult<Option<Uuid>> {
+        self.search_of_job(&DESIGNS, job).await
+    }
+
+    async fn running_designs(&self, limit: i64) -> StoreResult<Vec<Uuid>> {
+        self.running_searches(&DESIGNS, limit).await
+    }
+
+    async fn remove_design(&self, id: Uuid) -> StoreResult<Option<Vec<Uuid>>> {
+        self.remove_search(&DESIGNS, id).await
+    }
+
+    async fn disk_bytes(&self) -> StoreResult<u64> {
+        let (bytes,): (i64,) = sqlx::query_as("SELECT pg_database_size(current_database())")
+            .fetch_one(&self.pool)
+            .await?;
+        Ok(bytes as u64)
+    }
+}
+
+/// The searches' tables, named for the statements that margin and design searches share.
+impl PgStore {
+    /// The search `id`'s own row, with no runs yet.
+    async fn search_head<R: Send>(
+        &self,
+        t: &SearchTables,
+        id: Uuid,
+    ) -> StoreResult<Option<SearchRecord<R>>> {
+        let Some(row) = sqlx::query(&format!(
+            "SELECT name, spec, created_ms, status, ended_ms, error FROM {} WHERE id = $1",
+            t.table
+        ))
+        .bind(id)
+        .fetch_optional(&self.pool)
+        .await?
+        else {
+            return Ok(None);
+        };
+        Ok(Some(SearchRecord {
             id,
             name: row.try_get("name")?,
             spec: row.try_get("spec")?,
             created_ms: row.try_get("created_ms")?,
-            status: super::stored_margin_status(row.try_get::<&str, _>("status")?)?,
+            status: super::stored_search_status(row.try_get::<&str, _>("status")?)?,
             ended_ms: row.try_get("ended_ms")?,
             error: row.try_get("error")?,
-            runs,
+            runs: Vec::new(),
         }))
     }
 
-    async fn margin_of_job(&self, job: Uuid) -> StoreResult<Option<Uuid>> {
-        let row: Option<(Uuid,)> =
-            sqlx::query_as("SELECT margin_id FROM margin_runs WHERE job_id = $1")
-                .bind(job)
-                .fetch_optional(&self.pool)
-                .await?;
+    async fn end_search(
+        &self,
+        t: &SearchTables,
+        id: Uuid,
+        status: SearchStatus,
+        error: Option<&str>,
+        ended_ms: i64,
+    ) -> StoreResult<bool> {
+        let r = sqlx::query(&format!(
+            "UPDATE {} SET status = $1, error = $2, ended_ms = $3 \
+             WHERE id = $4 AND status = 'running'",
+            t.table
+        ))
+        .bind(status.as_str())
+        .bind(error)
+        .bind(ended_ms)
+        .bind(id)
+        .execute(&self.pool)
+        .await?;
+        Ok(r.rows_affected() == 1)
+    }
+
+    async fn search_of_job(&self, t: &SearchTables, job: Uuid) -> StoreResult<Option<Uuid>> {
+        let row: Option<(Uuid,)> = sqlx::query_as(&format!(
+            "SELECT {} FROM {} WHERE job_id = $1",
+            t.key, t.runs
+        ))
+        .bind(job)
+        .fetch_optional(&self.pool)
+        .await?;
         Ok(row.map(|(id,)| id))
     }
 
-    async fn running_margins(&self, limit: i64) -> StoreResult<Vec<Uuid>> {
-        let rows: Vec<(Uuid,)> = sqlx::query_as(
-            "SELECT id FROM margins WHERE status = 'running' ORDER BY created_ms LIMIT $1",
-        )
+    async fn running_searches(&self, t: &SearchTables, limit: i64) -> StoreResult<Vec<Uuid>> {
+        let rows: Vec<(Uuid,)> = sqlx::query_as(&format!(
+            "SELECT id FROM {} WHERE status = 'running' ORDER BY created_ms LIMIT $1",
+            t.table
+        ))
         .bind(limit)
         .fetch_all(&self.pool)
         .await?;
         Ok(rows.into_iter().map(|(id,)| id).collect())
     }
 
-    async fn remove_margin(&self, id: Uuid) -> StoreResult<Option<Vec<Uuid>>> {
+    async fn remove_search(&self, t: &SearchTables, id: Uuid) -> StoreResult<Option<Vec<Uuid>>> {
+        let SearchTables { table, runs, key } = *t;
         let mut tx = self.pool.begin().await?;
         // The search's row is locked first, so a concurrent removal waits, then finds it gone.
-        let ended: Option<(String,)> =
-            sqlx::query_as("SELECT status FROM margins WHERE id = $1 FOR UPDATE")
-                .bind(id)
-                .fetch_optional(&mut *tx)
-                .await?;
-        if ended.is_none_or(|(s,)| s == MarginStatus::Running.as_str()) {
+        let ended: Option<(String,)> = sqlx::query_as(&format!(
+            "SELECT status FROM {table} WHERE id = $1 FOR UPDATE"
+        ))
+        .bind(id)
+        .fetch_optional(&mut *tx)
+        .await?;
+        if ended.is_none_or(|(s,)| s == SearchStatus::Running.as_str()) {
             return Ok(None);
         }
-        let jobs: Vec<(Uuid, String)> = sqlx::query_as(
-            "SELECT j.id, j.status FROM margin_runs r JOIN jobs j ON j.id = r.job_id \
-             WHERE r.margin_id = $1",
-        )
+        let jobs: Vec<(Uuid, String)> = sqlx::query_as(&format!(
+            "SELECT j.id, j.status FROM {runs} r JOIN jobs j ON j.id = r.job_id WHERE r.{key} = $1"
+        ))
         .bind(id)
         .fetch_all(&mut *tx)
         .await?;
@@ -832,13 +1012,19 @@ impl Store for PgStore {
         let jobs: Vec<Uuid> = jobs.into_iter().map(|(j, _)| j).collect();
         // The rows that refer to others go first (foreign keys).
         for (sql, by_job) in [
-            ("DELETE FROM traces WHERE job_id = ANY($1)", true),
-            ("DELETE FROM job_attempts WHERE job_id = ANY($1)", true),
-            ("DELETE FROM margin_runs WHERE margin_id = $1", false),
-            ("DELETE FROM jobs WHERE id = ANY($1)", true),
-            ("DELETE FROM margins WHERE id = $1", false),
+            (
+                "DELETE FROM traces WHERE job_id = ANY($1)".to_string(),
+                true,
+            ),
+            (
+                "DELETE FROM job_attempts WHERE job_id = ANY($1)".to_string(),
+                true,
+            ),
+            (format!("DELETE FROM {runs} WHERE {key} = $1"), false),
+            ("DELETE FROM jobs WHERE id = ANY($1)".to_string(), true),
+            (format!("DELETE FROM {table} WHERE id = $1"), false),
         ] {
-            let q = sqlx::query(sql);
+            let q = sqlx::query(&sql);
             let q = match by_job {
                 true => q.bind(jobs.as_slice()),
                 false => q.bind(id),
@@ -847,12 +1033,5 @@ impl Store for PgStore {
         }
         tx.commit().await?;
         Ok(Some(jobs))
-    }
-
-    async fn disk_bytes(&self) -> StoreResult<u64> {
-        let (bytes,): (i64,) = sqlx::query_as("SELECT pg_database_size(current_database())")
-            .fetch_one(&self.pool)
-            .await?;
-        Ok(bytes as u64)
     }
 }

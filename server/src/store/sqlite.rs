@@ -1,9 +1,10 @@
 //! The embedded default store: one SQLite file (WAL mode) through sqlx.
 
 use super::{
-    ATTEMPT_COLS, AttemptRecord, Beat, Claimed, Completion, ENDED_SQL, Expired, JobRecord,
-    JobStatus, Lease, ListFilter, MarginRecord, MarginRunRecord, MarginStatus, NewJob, NewMargin,
-    NewSweep, OWN_JOB_SQL, Reaped, Store, StoreError, StoreResult, SweepPointRecord, SweepRecord,
+    ATTEMPT_COLS, AttemptRecord, Beat, Claimed, Completion, DESIGNS, DesignRecord, DesignRunRecord,
+    ENDED_SQL, Expired, JobRecord, JobStatus, Lease, ListFilter, MARGINS, MarginRecord,
+    MarginRunRecord, NewDesign, NewJob, NewMargin, NewSweep, OWN_JOB_SQL, Reaped, SearchRecord,
+    SearchStatus, SearchTables, Store, StoreError, StoreResult, SweepPointRecord, SweepRecord,
     SweepSummary, TraceShape, now_ms, status_counts, stored_layout,
 };
 use crate::trace::CHUNK_ROWS;
@@ -168,6 +169,29 @@ async fn insert_job_rows(conn: &mut SqliteConnection, jobs: &[&NewJob]) -> Store
                 .push_bind(j.scenario.as_str())
                 .push_bind(j.sweep_id.map(|s| s.to_string()))
                 .push_bind(j.created_ms);
+        });
+        q.build().execute(&mut *conn).await?;
+    }
+    Ok(())
+}
+
+/// Insert a design search's run rows, [`ROWS_PER_INSERT`] to a statement.
+async fn insert_design_rows(
+    conn: &mut SqliteConnection,
+    design_id: Uuid,
+    runs: &[DesignRunRecord],
+) -> StoreResult<()> {
+    let design_id = design_id.to_string();
+    for chunk in runs.chunks(ROWS_PER_INSERT) {
+        let mut q = QueryBuilder::<Sqlite>::new(
+            "INSERT INTO design_runs (design_id, evaluation, case_idx, job_id, error) ",
+        );
+        q.push_values(chunk, |mut row, r| {
+            row.push_bind(design_id.as_str())
+                .push_bind(r.evaluation)
+                .push_bind(r.case)
+                .push_bind(r.job_id.map(|j| j.to_string()))
+                .push_bind(r.error.as_deref());
         });
         q.build().execute(&mut *conn).await?;
     }
@@ -769,7 +793,7 @@ impl Store for SqliteStore {
         .bind(&margin.name)
         .bind(&margin.spec)
         .bind(margin.created_ms)
-        .bind(MarginStatus::Running.as_str())
+        .bind(SearchStatus::Running.as_str())
         .execute(&mut *tx)
         .await?;
         insert_job_rows(&mut tx, &[job]).await?;
@@ -815,34 +839,18 @@ impl Store for SqliteStore {
     async fn end_margin(
         &self,
         id: Uuid,
-        status: MarginStatus,
+        status: SearchStatus,
         error: Option<&str>,
         ended_ms: i64,
     ) -> StoreResult<bool> {
-        let r = sqlx::query(
-            "UPDATE margins SET status = ?, error = ?, ended_ms = ? \
-             WHERE id = ? AND status = 'running'",
-        )
-        .bind(status.as_str())
-        .bind(error)
-        .bind(ended_ms)
-        .bind(id.to_string())
-        .execute(&self.write)
-        .await?;
-        Ok(r.rows_affected() == 1)
+        self.end_search(&MARGINS, id, status, error, ended_ms).await
     }
 
     async fn get_margin(&self, id: Uuid) -> StoreResult<Option<MarginRecord>> {
-        let Some(row) = sqlx::query(
-            "SELECT name, spec, created_ms, status, ended_ms, error FROM margins WHERE id = ?",
-        )
-        .bind(id.to_string())
-        .fetch_optional(&self.read)
-        .await?
-        else {
+        let Some(mut search) = self.search_head(&MARGINS, id).await? else {
             return Ok(None);
         };
-        let runs = sqlx::query(
+        search.runs = sqlx::query(
             "SELECT idx, scale, job_id FROM margin_runs WHERE margin_id = ? ORDER BY idx",
         )
         .bind(id.to_string())
@@ -857,81 +865,121 @@ impl Store for SqliteStore {
             })
         })
         .collect::<StoreResult<Vec<_>>>()?;
-        Ok(Some(MarginRecord {
-            id,
-            name: row.try_get("name")?,
-            spec: row.try_get("spec")?,
-            created_ms: row.try_get("created_ms")?,
-            status: super::stored_margin_status(row.try_get::<&str, _>("status")?)?,
-            ended_ms: row.try_get("ended_ms")?,
-            error: row.try_get("error")?,
-            runs,
-        }))
+        Ok(Some(search))
     }
 
     async fn margin_of_job(&self, job: Uuid) -> StoreResult<Option<Uuid>> {
-        let row: Option<(String,)> =
-            sqlx::query_as("SELECT margin_id FROM margin_runs WHERE job_id = ?")
-                .bind(job.to_string())
-                .fetch_optional(&self.read)
-                .await?;
-        row.map(|(id,)| uuid(&id)).transpose()
+        self.search_of_job(&MARGINS, job).await
     }
 
     async fn running_margins(&self, limit: i64) -> StoreResult<Vec<Uuid>> {
-        let rows: Vec<(String,)> = sqlx::query_as(
-            "SELECT id FROM margins WHERE status = 'running' ORDER BY created_ms LIMIT ?",
-        )
-        .bind(limit)
-        .fetch_all(&self.read)
-        .await?;
-        rows.iter().map(|(id,)| uuid(id)).collect()
+        self.running_searches(&MARGINS, limit).await
     }
 
     async fn remove_margin(&self, id: Uuid) -> StoreResult<Option<Vec<Uuid>>> {
-        let mid = id.to_string();
+        self.remove_search(&MARGINS, id).await
+    }
+
+    async fn insert_design(
+        &self,
+        design: &NewDesign,
+        runs: &[DesignRunRecord],
+        jobs: &[NewJob],
+    ) -> StoreResult<()> {
         let mut tx = self.write.begin().await?;
-        let (ended, open): (i64, i64) = sqlx::query_as(&format!(
-            "SELECT (SELECT COUNT(*) FROM margins WHERE id = ?1 AND status <> 'running'), \
-             (SELECT COUNT(*) FROM margin_runs r JOIN jobs j ON j.id = r.job_id \
-              WHERE r.margin_id = ?1 AND j.status NOT IN {ENDED_SQL})"
-        ))
-        .bind(&mid)
+        sqlx::query(
+            "INSERT INTO designs (id, name, spec, created_ms, status) VALUES (?, ?, ?, ?, ?)",
+        )
+        .bind(design.id.to_string())
+        .bind(&design.name)
+        .bind(&design.spec)
+        .bind(design.created_ms)
+        .bind(SearchStatus::Running.as_str())
+        .execute(&mut *tx)
+        .await?;
+        let jobs: Vec<&NewJob> = jobs.iter().collect();
+        insert_job_rows(&mut tx, &jobs).await?;
+        insert_design_rows(&mut tx, design.id, runs).await?;
+        tx.commit().await?;
+        Ok(())
+    }
+
+    async fn add_design_runs(
+        &self,
+        design: Uuid,
+        runs: &[DesignRunRecord],
+        jobs: &[NewJob],
+    ) -> StoreResult<bool> {
+        let Some(first) = runs.first() else {
+            return Ok(false);
+        };
+        // The one writing connection makes the check and the inserts one step for every caller.
+        let mut tx = self.write.begin().await?;
+        let (free,): (i64,) = sqlx::query_as(
+            "SELECT EXISTS (SELECT 1 FROM designs WHERE id = ?1 AND status = 'running') \
+             AND NOT EXISTS (SELECT 1 FROM design_runs WHERE design_id = ?1 AND evaluation >= ?2)",
+        )
+        .bind(design.to_string())
+        .bind(first.evaluation)
         .fetch_one(&mut *tx)
         .await?;
-        if ended == 0 || open > 0 {
-            return Ok(None);
+        if free == 0 {
+            return Ok(false);
         }
-        for table in ["trace_chunks", "job_attempts"] {
-            sqlx::query(&format!(
-                "DELETE FROM {table} WHERE job_id IN \
-                 (SELECT job_id FROM margin_runs WHERE margin_id = ?)"
-            ))
-            .bind(&mid)
-            .execute(&mut *tx)
-            .await?;
-        }
-        let jobs: Vec<(String,)> = sqlx::query_as(
-            "DELETE FROM jobs WHERE id IN (SELECT job_id FROM margin_runs WHERE margin_id = ?) \
-             RETURNING id",
-        )
-        .bind(&mid)
-        .fetch_all(&mut *tx)
-        .await?;
-        sqlx::query("DELETE FROM margin_runs WHERE margin_id = ?")
-            .bind(&mid)
-            .execute(&mut *tx)
-            .await?;
-        sqlx::query("DELETE FROM margins WHERE id = ?")
-            .bind(&mid)
-            .execute(&mut *tx)
-            .await?;
+        let jobs: Vec<&NewJob> = jobs.iter().collect();
+        insert_job_rows(&mut tx, &jobs).await?;
+        insert_design_rows(&mut tx, design, runs).await?;
         tx.commit().await?;
-        Ok(Some(
-            jobs.iter()
-                .map(|(j,)| uuid(j))
-                .collect::<StoreResult<_>>()?,
-        ))
+        Ok(true)
+    }
+
+    async fn end_design(
+        &self,
+        id: Uuid,
+        status: SearchStatus,
+        error: Option<&str>,
+        ended_ms: i64,
+    ) -> StoreResult<bool> {
+        self.end_search(&DESIGNS, id, status, error, ended_ms).await
+    }
+
+    async fn get_design(&self, id: Uuid) -> StoreResult<Option<DesignRecord>> {
+        let Some(mut search) = self.search_head(&DESIGNS, id).await? else {
+            return Ok(None);
+        };
+        search.runs = sqlx::query(
+            "SELECT evaluation, case_idx, job_id, error FROM design_runs WHERE design_id = ? \
+             ORDER BY evaluation, case_idx",
+        )
+        .bind(id.to_string())
+        .fetch_all(&self.read)
+        .await?
+        .iter()
+        .map(|r| {
+            Ok(DesignRunRecord {
+                evaluation: r.try_get("evaluation")?,
+                case: r.try_get("case_idx")?,
+                job_id: r
+                    .try_get::<Option<&str>, _>("job_id")?
+                    .map(uuid)
+                    .transpose()?,
+                error: r.try_get("error")?,
+            })
+        })
+        .collect::<StoreResult<Vec<_>>>()?;
+        Ok(Some(search))
+    }
+
+    async fn design_of_job(&self, job: Uuid) -> StoreResult<Option<Uuid>> {
+        self.search_of_job(&DESIGNS, job).await
+    }
+
+    async fn running_designs(&self, limit: i64) -> StoreResult<Vec<Uuid>> {
+        self.running_searches(&DESIGNS, limit).await
+    }
+
+    async fn remove_design(&self, id: Uuid) -> StoreResult<Option<Vec<Uuid>>> {
+        self.remove_search(&DESIGNS, id).await
     }
 
     async fn disk_bytes(&self) -> StoreResult<u64> {
@@ -947,5 +995,122 @@ impl Store for SqliteStore {
             }
         }
         Ok(total)
+    }
+}
+
+/// The searches' tables, named for the statements that margin and design searches share.
+impl SqliteStore {
+    /// The search `id`'s own row, with no runs yet.
+    async fn search_head<R: Send>(
+        &self,
+        t: &SearchTables,
+        id: Uuid,
+    ) -> StoreResult<Option<SearchRecord<R>>> {
+        let Some(row) = sqlx::query(&format!(
+            "SELECT name, spec, created_ms, status, ended_ms, error FROM {} WHERE id = ?",
+            t.table
+        ))
+        .bind(id.to_string())
+        .fetch_optional(&self.read)
+        .await?
+        else {
+            return Ok(None);
+        };
+        Ok(Some(SearchRecord {
+            id,
+            name: row.try_get("name")?,
+            spec: row.try_get("spec")?,
+            created_ms: row.try_get("created_ms")?,
+            status: super::stored_search_status(row.try_get::<&str, _>("status")?)?,
+            ended_ms: row.try_get("ended_ms")?,
+            error: row.try_get("error")?,
+            runs: Vec::new(),
+        }))
+    }
+
+    async fn end_search(
+        &self,
+        t: &SearchTables,
+        id: Uuid,
+        status: SearchStatus,
+        error: Option<&str>,
+        ended_ms: i64,
+    ) -> StoreResult<bool> {
+        let r = sqlx::query(&format!(
+            "UPDATE {} SET status = ?, error = ?, ended_ms = ? WHERE id = ? AND status = 'running'",
+            t.table
+        ))
+        .bind(status.as_str())
+        .bind(error)
+        .bind(ended_ms)
+        .bind(id.to_string())
+        .execute(&self.write)
+        .await?;
+        Ok(r.rows_affected() == 1)
+    }
+
+    async fn search_of_job(&self, t: &SearchTables, job: Uuid) -> StoreResult<Option<Uuid>> {
+        let row: Option<(String,)> = sqlx::query_as(&format!(
+            "SELECT {} FROM {} WHERE job_id = ?",
+            t.key, t.runs
+        ))
+        .bind(job.to_string())
+        .fetch_optional(&self.read)
+        .await?;
+        row.map(|(id,)| uuid(&id)).transpose()
+    }
+
+    async fn running_searches(&self, t: &SearchTables, limit: i64) -> StoreResult<Vec<Uuid>> {
+        let rows: Vec<(String,)> = sqlx::query_as(&format!(
+            "SELECT id FROM {} WHERE status = 'running' ORDER BY created_ms LIMIT ?",
+            t.table
+        ))
+        .bind(limit)
+        .fetch_all(&self.read)
+        .await?;
+        rows.iter().map(|(id,)| uuid(id)).collect()
+    }
+
+    async fn remove_search(&self, t: &SearchTables, id: Uuid) -> StoreResult<Option<Vec<Uuid>>> {
+        let sid = id.to_string();
+        let SearchTables { table, runs, key } = *t;
+        let mut tx = self.write.begin().await?;
+        let (ended, open): (i64, i64) = sqlx::query_as(&format!(
+            "SELECT (SELECT COUNT(*) FROM {table} WHERE id = ?1 AND status <> 'running'), \
+             (SELECT COUNT(*) FROM {runs} r JOIN jobs j ON j.id = r.job_id \
+              WHERE r.{key} = ?1 AND j.status NOT IN {ENDED_SQL})"
+        ))
+        .bind(&sid)
+        .fetch_one(&mut *tx)
+        .await?;
+        if ended == 0 || open > 0 {
+            return Ok(None);
+        }
+        for jobs_table in ["trace_chunks", "job_attempts"] {
+            sqlx::query(&format!(
+                "DELETE FROM {jobs_table} WHERE job_id IN (SELECT job_id FROM {runs} WHERE {key} = ?)"
+            ))
+            .bind(&sid)
+            .execute(&mut *tx)
+            .await?;
+        }
+        let jobs: Vec<(String,)> = sqlx::query_as(&format!(
+            "DELETE FROM jobs WHERE id IN (SELECT job_id FROM {runs} WHERE {key} = ?) RETURNING id"
+        ))
+        .bind(&sid)
+        .fetch_all(&mut *tx)
+        .await?;
+        for (sql_table, column) in [(runs, key), (table, "id")] {
+            sqlx::query(&format!("DELETE FROM {sql_table} WHERE {column} = ?"))
+                .bind(&sid)
+                .execute(&mut *tx)
+                .await?;
+        }
+        tx.commit().await?;
+        Ok(Some(
+            jobs.iter()
+                .map(|(j,)| uuid(j))
+                .collect::<StoreResult<_>>()?,
+        ))
     }
 }

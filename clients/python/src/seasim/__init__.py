@@ -1,7 +1,7 @@
 """Python client of the seasim service.
 
 ``Client`` talks to one server (``SEASIM_URL`` and ``SEASIM_TOKEN`` by default); ``Job``,
-``Sweep`` and ``Margin`` are handles on work submitted to it. Answers are the server's JSON as dicts; a trace and
+``Sweep``, ``Margin`` and ``Design`` are handles on work submitted to it. Answers are the server's JSON as dicts; a trace and
 a sweep's table are pandas DataFrames when pandas is installed.
 """
 
@@ -10,6 +10,7 @@ from ._client import (
     METRIC_KEYS,
     MOTOR_METRIC_KEYS,
     Client,
+    Design,
     Job,
     Margin,
     Refused,
@@ -25,6 +26,7 @@ __all__ = [
     "METRIC_KEYS",
     "MOTOR_METRIC_KEYS",
     "Client",
+    "Design",
     "Job",
     "Margin",
     "Refused",

@@ -190,6 +190,14 @@ class Client:
         answer = self.json("POST", "/v1/margins", json=body)
         return Margin(self, answer["id"])
 
+    def design(self, spec: dict[str, Any]) -> Design:
+        """Start a design search (``{"base", "parameters", "cases", "objective", "constraints",
+        "budget", "optimizer"}``, as ``seasim design`` takes it): the values of the parameters
+        that minimise the objective over the cases under the constraints. The server runs each
+        case of each candidate as a job."""
+        answer = self.json("POST", "/v1/designs", json=spec)
+        return Design(self, answer["id"], answer["budget"], answer["cases"])
+
 
 def _wait(
     poll: Callable[[], dict[str, Any]],
@@ -346,3 +354,38 @@ class Margin:
     def cancel(self) -> dict[str, Any]:
         """Cancel it, and its pending run's job; the search's JSON after."""
         return self.client.json("DELETE", f"/v1/margins/{self.id}")
+
+
+class Design:
+    """A design search on a server."""
+
+    def __init__(self, client: Client, design_id: str, budget: int, cases: list[str]) -> None:
+        self.client = client
+        self.id = design_id
+        self.budget = budget
+        self.cases = cases
+
+    def __repr__(self) -> str:
+        return f"Design({self.id!r}, budget={self.budget})"
+
+    def info(self) -> dict[str, Any]:
+        """The search as ``GET /v1/designs/{id}`` returns it now: ``status``, ``best`` (its
+        ``values``, per-case metrics, binding constraints and ``scenario``), ``history`` and the
+        ``pending`` jobs."""
+        return self.client.json("GET", f"/v1/designs/{self.id}")
+
+    def wait(self, timeout: float | None = None) -> dict[str, Any]:
+        """Wait until the search has ended; its JSON then (``best`` is the answer when ``status``
+        is ``succeeded``)."""
+        return _wait(self.info, lambda v: v["status"] != "running", timeout, f"design search {self.id}")
+
+    def best_job(self) -> Job:
+        """Submit the best design so far as a job."""
+        best = self.info()["best"]
+        if best is None:
+            raise SeasimError(f"design search {self.id} has no evaluation yet")
+        return self.client.submit(best["scenario"])
+
+    def cancel(self) -> dict[str, Any]:
+        """Cancel it, and the jobs of its pending candidates; the search's JSON after."""
+        return self.client.json("DELETE", f"/v1/designs/{self.id}")

@@ -1,0 +1,573 @@
+//! Design searches as the api reads and runs them: bad bodies refused by the field at fault, cases
+//! and Monte Carlo samples expanded deterministically, and small real searches on the engine that
+//! improve on their start, the same seed giving the same report bit for bit.
+
+#![allow(clippy::unwrap_used)] // Tests: a failed unwrap is a failed test.
+
+use seasim_api::Limits;
+use seasim_api::design::{
+    CaseOutcome, Design, DesignReport, DesignSearch, MAX_DESIGN_EVALUATIONS, engine, parse_design,
+    run_design,
+};
+use serde_json::{Value, json};
+use sim_engine::{Memo, Scenario};
+
+fn design(body: &Value) -> Result<Design, seasim_api::FieldError> {
+    parse_design(&body.to_string())?.design(&Limits::default())
+}
+
+/// A short scenario whose window after the transient is not empty, with the digital gain set: a
+/// run takes milliseconds over the whole range the searches explore.
+fn short_base() -> Value {
+    json!({"duration_s": 1.0, "metrics": {"transient_s": 0.3}, "gains": {"set": "digital"}})
+}
+
+fn minimal(extra: Value) -> Value {
+    let mut body = json!({
+        "base": short_base(),
+        "parameters": [{"path": "gains.c", "range": [1, 100], "log": true}],
+        "budget": {"evaluations": 10}
+    });
+    for (k, v) in extra.as_object().unwrap() {
+        body[k] = v.clone();
+    }
+    body
+}
+
+#[test]
+fn bad_bodies_are_refused_naming_the_field() {
+    let p = |path: &str, range: Value| json!([{"path": path, "range": range}]);
+    let table: Vec<(Value, &str, &[&str])> = vec![
+        (
+            minimal(json!({"parameters": p("gains.cc", json!([1, 2]))})),
+            "parameters[0].path",
+            &["gains.cc", "unknown field"],
+        ),
+        (
+            minimal(json!({"parameters": p("gains.set", json!([1, 2]))})),
+            "parameters[0].path",
+            &["not a numeric scenario field"],
+        ),
+        (
+            minimal(json!({"parameters": p("disturbances[0].torque_nm", json!([1, 2]))})),
+            "parameters[0].path",
+            &["disturbances"],
+        ),
+        (
+            minimal(json!({"parameters": p("gains.c", json!([20, 50]))})),
+            "parameters[0].range",
+            &["does not contain the start", "gains.c = 100"],
+        ),
+        (
+            minimal(json!({"parameters":
+                [{"path": "gains.c", "range": [1, 50], "start": 60}]})),
+            "parameters[0].start",
+            &["60 is not in the range [1, 50]"],
+        ),
+        (
+            minimal(json!({"parameters": p("gains.c", json!([5, 5]))})),
+            "parameters[0].range",
+            &["lo < hi"],
+        ),
+        (
+            minimal(json!({"parameters": p("gains.c", json!([50, 5]))})),
+            "parameters[0].range",
+            &["lo < hi"],
+        ),
+        (
+            minimal(json!({"parameters":
+                [{"path": "gains.rho", "range": [0, 10], "log": true}]})),
+            "parameters[0].range",
+            &["log", "lo > 0"],
+        ),
+        (
+            minimal(json!({"parameters": p("gains.c", json!([1e-3, 10001]))})),
+            "parameters[0].range",
+            &["at hi = 10001: gains.c: must be in (0, 10000]"],
+        ),
+        (
+            minimal(json!({"parameters": p("sampling.period_s", json!([1e-4, 1e-2]))})),
+            "parameters[0].start",
+            &["leaves `sampling.period_s` out", "give a start"],
+        ),
+        (
+            minimal(json!({"parameters": [
+                {"path": "gains.c", "range": [1, 200]},
+                {"path": "gains.c", "range": [1, 300]}]})),
+            "parameters[1].path",
+            &["already parameters[0]"],
+        ),
+        (
+            minimal(json!({"parameters": []})),
+            "parameters",
+            &["at least one"],
+        ),
+        (
+            minimal(json!({"constraints": ["peak_speed <= 3"]})),
+            "constraints[0]",
+            &["unknown metric `peak_speed`"],
+        ),
+        (
+            minimal(json!({"constraints": ["settling_time_s < 1"]})),
+            "constraints[0]",
+            &["expected `METRIC <= NUMBER`"],
+        ),
+        (
+            minimal(json!({"constraints": ["settling_time_s <= 1", "peak_abs_v_in_v <= 24"]})),
+            "constraints[1]",
+            &["electromechanical plant only", "nominal"],
+        ),
+        (
+            minimal(json!({"objective": {"metric": "fastness"}})),
+            "objective.metric",
+            &["unknown metric `fastness`"],
+        ),
+        (
+            minimal(json!({"objective": {"metric": "rms_error_rad", "over": "p150"}})),
+            "objective.over",
+            &["pNN", "p150"],
+        ),
+        (
+            minimal(json!({"objective": {"metric": "rms_error_rad", "over": "median"}})),
+            "objective.over",
+            &["`max`, `mean` or `pNN`"],
+        ),
+        (
+            minimal(json!({"objective": {"parameter": "gains.k2"}})),
+            "objective.parameter",
+            &["not one of the parameters' paths", "gains.c"],
+        ),
+        (
+            minimal(json!({"objective": {"metric": "rms_error_rad", "parameter": "gains.c"}})),
+            "objective",
+            &["exactly one of `metric` and `parameter`"],
+        ),
+        (
+            minimal(json!({"base": {"duration_s": 1.0, "gains": {"set": "digital"}}})),
+            "objective.metric",
+            &["measured after metrics.transient_s", "lengthen duration_s"],
+        ),
+        (
+            minimal(json!({"budget": {"evaluations": MAX_DESIGN_EVALUATIONS + 1}})),
+            "budget.evaluations",
+            &["at most 10000"],
+        ),
+        (
+            minimal(json!({"budget": {"evaluations": 0}})),
+            "budget.evaluations",
+            &["at least 1"],
+        ),
+        (
+            minimal(json!({"budget": {"evaluations": 2.5}})),
+            "budget.evaluations",
+            &["invalid value"],
+        ),
+        (
+            minimal(json!({"optimizer": {"kind": "simulated-annealing"}})),
+            "optimizer.kind",
+            &["unknown variant `simulated-annealing`", "cma-es"],
+        ),
+        (
+            minimal(json!({"optimizer": {"kind": "cma-es", "population": 1}})),
+            "optimizer.population",
+            &["[2, 10000]", "got 1"],
+        ),
+        (
+            minimal(json!({"optimizer": {"kind": "nelder-mead", "population": 4}})),
+            "optimizer.population",
+            &["does not apply to nelder-mead"],
+        ),
+        (
+            minimal(json!({"cases": [{"name": "a"}, {"name": "a"}]})),
+            "cases[1].name",
+            &["already the name of cases[0]"],
+        ),
+        (
+            minimal(json!({"cases": [{"name": "a", "overlay": {"plant": {"m": -1}}}]})),
+            "cases[0].overlay.plant.m",
+            &["must be in"],
+        ),
+        (
+            minimal(json!({"cases": [{"name": "a", "overlay": {"plant": {"mass": 2}}}]})),
+            "cases[0].overlay.plant.mass",
+            &["unknown field"],
+        ),
+        (
+            minimal(
+                json!({"uncertainty": {"parameters": {"plant.m": {"kind": "normal", "mean": 2.0, "sd": -1}}, "samples": 4}}),
+            ),
+            "uncertainty.parameters.plant.m.sd",
+            &["sd >= 0"],
+        ),
+        (
+            minimal(
+                json!({"uncertainty": {"parameters": {"plant.m": {"kind": "uniform", "lo": 3, "hi": 1}},
+                "samples": 4}}),
+            ),
+            "uncertainty.parameters.plant.m.hi",
+            &["lo <= hi"],
+        ),
+        (
+            minimal(
+                json!({"uncertainty": {"parameters": {"gains.c": {"kind": "uniform", "lo": 1, "hi": 2}},
+                "samples": 4}}),
+            ),
+            "uncertainty.parameters.gains.c",
+            &["design parameter"],
+        ),
+        (
+            // Every draw of a mass around 0 is refused somewhere among 20 samples.
+            minimal(
+                json!({"uncertainty": {"parameters": {"plant.m": {"kind": "normal", "mean": 0.0, "sd": 1.0}}, "samples": 20, "seed": 3}}),
+            ),
+            "uncertainty.parameters.plant.m",
+            &["Monte Carlo case mc-", "seed 3", "plant.m"],
+        ),
+        (
+            minimal(
+                json!({"uncertainty": {"parameters": {"plant.m": {"kind": "gamma", "lo": 1}},
+                "samples": 4}}),
+            ),
+            "uncertainty.parameters.plant.m.kind",
+            &["unknown variant `gamma`"],
+        ),
+        (
+            minimal(json!({"base": {"gains": {"rho": -3}}})),
+            "base.gains.rho",
+            &["must be in"],
+        ),
+        (
+            minimal(json!({"budgets": 3})),
+            "budgets",
+            &["unknown field"],
+        ),
+    ];
+    for (body, field, words) in table {
+        let e = design(&body).expect_err(&format!("refused: {body}"));
+        assert_eq!(e.field, field, "{body}: {e}");
+        for w in words {
+            assert!(e.reason.contains(w), "{body}: {e} should contain {w:?}");
+        }
+    }
+}
+
+#[test]
+fn defaults_come_from_the_base_as_it_compiles() {
+    let d = design(&json!({
+        "base": {"duration_s": 1.0, "metrics": {"transient_s": 0.3}, "gains": {"set": "digital", "k1": 40},
+                 "controller": {"kind": "smc"}},
+        "parameters": [
+            {"path": "gains.c", "range": [1, 1000]},
+            {"path": "gains.k1", "range": [1, 100]},
+            {"path": "gains.lambda", "range": [1e-9, 1], "log": true},
+            {"path": "plant.B", "range": [0.1, 10]}
+        ],
+        "budget": {"evaluations": 5}
+    }))
+    .unwrap();
+    // The digital set's c and lambda, the base's own k1, Table I's B.
+    assert_eq!(d.start(), vec![100.0, 40.0, 3e-7, 0.5]);
+    let pid = design(&json!({
+        "base": {"duration_s": 1.0, "metrics": {"transient_s": 0.3}, "controller": {"kind": "pid"}},
+        "parameters": [{"path": "controller.kp", "range": [0.5, 50], "log": true}],
+        "budget": {"evaluations": 5}
+    }))
+    .unwrap();
+    assert_eq!(pid.start(), vec![5.0]);
+    let cases = pid.scenarios(&[7.5]);
+    assert_eq!(cases.len(), 1);
+    assert_eq!(cases[0].0, "nominal");
+    match cases[0].1.as_ref().unwrap().law {
+        sim_engine::Law::Pid(g) => assert_eq!(g.kp, 7.5),
+        other => panic!("{other:?}"),
+    }
+}
+
+fn uncertain(seed: u64) -> Design {
+    design(&minimal(json!({
+        "cases": [{"name": "light", "overlay": {"plant": {"m": 1.5}}},
+                  {"name": "stiff", "overlay": {"plant": {"k": 40000}, "gains": {"c": 50}}}],
+        "uncertainty": {"parameters": {"plant.m": {"kind": "normal", "mean": 2.5, "sd": 0.2},
+                                       "plant.B": {"kind": "uniform", "lo": 0.5, "hi": 1.5}},
+                        "samples": 6, "seed": seed}
+    })))
+    .unwrap()
+}
+
+#[test]
+fn cases_and_samples_expand_deterministically() {
+    let (a, b, c) = (uncertain(7), uncertain(7), uncertain(8));
+    assert_eq!(a, b, "the same seed, the same design");
+    assert_ne!(a.cases(), c.cases(), "another seed, other samples");
+    let names: Vec<&str> = a.cases().iter().map(|c| c.name.as_str()).collect();
+    assert_eq!(
+        names,
+        [
+            "light", "stiff", "mc-0", "mc-1", "mc-2", "mc-3", "mc-4", "mc-5"
+        ]
+    );
+    assert_eq!(
+        a.cases()[..2],
+        c.cases()[..2],
+        "the named cases do not depend on it"
+    );
+
+    let scenarios = a.scenarios(&[20.0]);
+    let plant = |k: usize| scenarios[k].1.as_ref().unwrap().plant;
+    let gains = |k: usize| scenarios[k].1.as_ref().unwrap().gains;
+    assert_eq!(plant(0).m, 1.5);
+    assert_eq!(plant(1).k, 40000.0);
+    // The candidate's value is set after the overlay: gains.c is the candidate's in every case.
+    assert!((0..8).all(|k| gains(k).c == 20.0));
+    let defaults = sim_engine::PlantParams::default();
+    assert_eq!(plant(0).b, defaults.b);
+    let mut masses = Vec::new();
+    for k in 2..8 {
+        let p = plant(k);
+        assert!((0.5..=1.5).contains(&p.b), "uniform B: {}", p.b);
+        assert!((p.m - 2.5).abs() < 1.0, "normal m: {}", p.m);
+        assert_eq!(p.k, defaults.k, "the samples are on the base");
+        masses.push(p.m);
+    }
+    masses.dedup();
+    assert_eq!(masses.len(), 6, "every sample draws its own mass");
+    // Every scenario is the same after another expansion.
+    let again = b.scenarios(&[20.0]);
+    for ((n1, s1), (n2, s2)) in scenarios.iter().zip(&again) {
+        assert_eq!(n1, n2);
+        assert_eq!(s1.as_ref().unwrap(), s2.as_ref().unwrap());
+    }
+}
+
+fn search(kind: &str, seed: u64) -> DesignReport {
+    let d = design_quick(&json!({
+        "base": short_base(),
+        "parameters": [
+            {"path": "gains.c", "range": [3, 300], "log": true},
+            {"path": "gains.k2", "range": [3, 3000], "log": true}
+        ],
+        "cases": [{"name": "nominal"}, {"name": "heavy", "overlay": {"plant": {"m": 3.0}}}],
+        "objective": {"metric": "max_abs_error_after_transient_rad", "over": "max"},
+        "constraints": ["peak_abs_u_eq_m_s2 <= 2000"],
+        "budget": {"evaluations": 40},
+        "optimizer": {"kind": kind, "seed": seed}
+    }));
+    let memo = Memo::new();
+    run_design(&d, engine(&memo))
+}
+
+/// A design of the short base, validated with a step limit that keeps every run short: a run that
+/// reaches it fails, and its candidate is infeasible.
+fn design_quick(body: &Value) -> Design {
+    let limits = Limits {
+        max_steps: 20_000,
+        ..Limits::default()
+    };
+    parse_design(&body.to_string())
+        .unwrap()
+        .design(&limits)
+        .unwrap()
+}
+
+#[test]
+fn random_and_cma_es_improve_on_the_start() {
+    for kind in ["random", "cma-es"] {
+        let r = search(kind, 1);
+        assert_eq!(r.evaluations, 40, "{kind}");
+        assert_eq!(r.history.len(), 40);
+        assert_eq!(r.stopped.as_deref(), Some("budget"));
+        let start = &r.history[0];
+        assert_eq!(start.values, vec![100.0, 300.0], "the digital set's gains");
+        assert!(start.feasible, "{kind}: the start holds: {start:?}");
+        let best = &r.best;
+        assert!(best.feasible, "{kind}: {best:?}");
+        assert!(best.index > 0, "{kind}: the start is not the best");
+        let (b, s) = (best.objective.unwrap(), start.objective.unwrap());
+        assert!(b < 0.8 * s, "{kind}: best {b} against the start's {s}");
+        assert_eq!(r.history[best.index].objective, best.objective);
+        // The best is the smallest feasible objective of the history.
+        let min = r
+            .history
+            .iter()
+            .filter(|h| h.feasible)
+            .filter_map(|h| h.objective)
+            .fold(f64::INFINITY, f64::min);
+        assert_eq!(min, b, "{kind}");
+        // Its cases' metrics give the objective, and its scenario runs to the same metrics.
+        let worst = best
+            .cases
+            .iter()
+            .map(|c| {
+                c.metrics
+                    .unwrap()
+                    .max_abs_error_after_transient_rad
+                    .unwrap()
+            })
+            .fold(f64::NEG_INFINITY, f64::max);
+        assert_eq!(worst, b);
+        let spec = seasim_api::parse_scenario(&best.scenario.to_string()).unwrap();
+        assert_eq!(spec.gains.c, best.values["gains.c"]);
+        let out = sim_engine::simulate(&spec.compile().unwrap().scenario, &mut ()).unwrap();
+        assert_eq!(
+            out.metrics.max_abs_error_after_transient_rad,
+            best.cases[0]
+                .metrics
+                .unwrap()
+                .max_abs_error_after_transient_rad
+        );
+        assert_eq!(best.constraints.len(), 1);
+        assert!(best.constraints[0].satisfied);
+        assert!(best.constraints[0].worst.unwrap() <= 2000.0);
+    }
+}
+
+#[test]
+fn the_same_seed_gives_the_same_report_bit_for_bit() {
+    let (a, b, c) = (
+        search("cma-es", 5),
+        search("cma-es", 5),
+        search("cma-es", 6),
+    );
+    let bits = |r: &DesignReport| -> Vec<Vec<u64>> {
+        r.history
+            .iter()
+            .map(|h| {
+                h.unit
+                    .iter()
+                    .chain(&h.values)
+                    .map(|v| v.to_bits())
+                    .collect()
+            })
+            .collect()
+    };
+    assert_eq!(bits(&a), bits(&b));
+    assert_eq!(
+        serde_json::to_string(&a).unwrap(),
+        serde_json::to_string(&b).unwrap()
+    );
+    assert_ne!(bits(&a), bits(&c), "another seed searches elsewhere");
+}
+
+#[test]
+fn infeasible_and_diverged_candidates_rank_behind_feasible_ones() {
+    // Minimise the surface's slope subject to tracking: small slopes track worse.
+    let d = design_quick(&json!({
+        "base": short_base(),
+        "parameters": [{"path": "gains.c", "range": [1, 300], "log": true}],
+        "objective": {"parameter": "gains.c"},
+        "constraints": ["max_abs_error_after_transient_rad <= 0.01"],
+        "budget": {"evaluations": 12},
+        "optimizer": {"kind": "random", "seed": 2, "population": 11}
+    }));
+    let memo = Memo::new();
+    let r = run_design(&d, engine(&memo));
+    assert_eq!(r.evaluations, 12);
+    let feasible: Vec<_> = r.history.iter().filter(|h| h.feasible).collect();
+    let infeasible: Vec<_> = r.history.iter().filter(|h| !h.feasible).collect();
+    assert!(!feasible.is_empty() && !infeasible.is_empty(), "{r:?}");
+    let worst_feasible = feasible.iter().filter_map(|h| h.value).fold(0.0, f64::max);
+    for h in &infeasible {
+        assert!(h.violation.is_none_or(|v| v > 0.0), "{h:?}");
+        assert!(h.value.is_none_or(|v| v > worst_feasible), "{h:?}");
+    }
+    assert!(r.best.feasible);
+    let smallest = feasible
+        .iter()
+        .map(|h| h.values[0])
+        .fold(f64::INFINITY, f64::min);
+    assert_eq!(r.best.values["gains.c"], smallest);
+    assert!(r.best.constraints[0].satisfied);
+
+    // A case that could not run makes the candidate infeasible with an infinite violation.
+    let failing = run_design(&d, |s: &[Scenario]| {
+        s.iter().map(|_| Err("no worker".to_string())).collect()
+    });
+    assert!(
+        failing
+            .history
+            .iter()
+            .all(|h| !h.feasible && h.violation.is_none())
+    );
+    assert_eq!(failing.best.index, 0, "ties go to the earliest");
+    assert_eq!(failing.best.cases[0].status, None);
+}
+
+#[test]
+fn the_example_design_validates() {
+    let d = parse_design(include_str!("../../examples/design.json"))
+        .unwrap()
+        .design(&Limits::default())
+        .unwrap();
+    assert_eq!(d.cases().len(), 6, "two named cases and four samples");
+    assert_eq!(d.start(), vec![100.0, 300.0]);
+    assert_eq!(d.budget(), 60);
+}
+
+#[test]
+fn a_search_replayed_from_its_recorded_outcomes_goes_on_as_the_original() {
+    let d = design_quick(&json!({
+        "base": short_base(),
+        "parameters": [
+            {"path": "gains.c", "range": [3, 300], "log": true},
+            {"path": "gains.k2", "range": [3, 3000], "log": true}
+        ],
+        "cases": [{"name": "nominal"}, {"name": "heavy", "overlay": {"plant": {"m": 3.0}}}],
+        "constraints": ["peak_abs_u_eq_m_s2 <= 2000"],
+        "budget": {"evaluations": 23},
+        "optimizer": {"kind": "cma-es", "seed": 3}
+    }));
+    let memo = Memo::new();
+    let mut run = engine(&memo);
+    // Driven generation by generation, each candidate's outcomes kept in the order recorded.
+    let mut search = DesignSearch::new(&d);
+    let mut log: Vec<(Vec<f64>, Vec<CaseOutcome>)> = Vec::new();
+    let mut generations = 0;
+    loop {
+        let pending = search.pending();
+        if pending.is_empty() {
+            break;
+        }
+        generations += 1;
+        for values in pending {
+            let scenarios: Vec<Scenario> = d
+                .scenarios(&values)
+                .into_iter()
+                .map(|(_, s)| s.unwrap())
+                .collect();
+            let outcomes = run(&scenarios);
+            assert!(search.record(&outcomes).is_some());
+            log.push((values, outcomes));
+        }
+    }
+    assert!(
+        search.record(&[]).is_none(),
+        "nothing is pending at the end"
+    );
+    let full = search.report();
+    assert_eq!(full.evaluations, 23);
+    assert!(generations > 3, "{generations} generations");
+    assert_eq!(
+        full,
+        run_design(&d, engine(&memo)),
+        "the same as run_design"
+    );
+
+    // From any prefix of the log a new search asks for the original's next candidates and, fed
+    // the rest, ends with the same report.
+    for cut in [0, 1, 2, 7, 12, log.len() - 1, log.len()] {
+        let mut replay = DesignSearch::new(&d);
+        for (_, o) in &log[..cut] {
+            replay.record(o).unwrap();
+        }
+        match log.get(cut) {
+            Some((next, _)) => assert_eq!(replay.pending().first(), Some(next), "cut {cut}"),
+            None => assert!(replay.pending().is_empty()),
+        }
+        for (_, o) in &log[cut..] {
+            replay.record(o).unwrap();
+        }
+        assert!(replay.pending().is_empty());
+        assert_eq!(replay.report(), full, "cut {cut}");
+        assert_eq!(replay.stopped(), Some("budget"));
+    }
+}
