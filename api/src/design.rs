@@ -67,8 +67,11 @@
 //! Each candidate is scored ([`Design::score`]): the objective, whether every constraint holds in
 //! every case (feasible) and the violation, the sum over constraints and cases of the relative
 //! excess `max(0, value - bound) / |bound|` (for `>=`, `max(0, bound - value) / |bound|`; divided
-//! by 1 when the bound is 0); a case whose run diverged, failed or could not be compiled makes the
-//! violation infinite. The optimizer is told one number per candidate ([`Evaluation::value`]):
+//! by 1 when the bound is 0), plus, for each case whose run ended without succeeding (diverged,
+//! failed or cancelled), its shortfall `1 + (1 - end_time_s / duration_s)`, between 1 and 2: the
+//! earlier a run stops, the worse its candidate ranks, which leads a search out of gains that
+//! diverge. A case whose scenario did not compile, or that has no result, makes the violation
+//! infinite. The optimizer is told one number per candidate ([`Evaluation::value`]):
 //! the objective when feasible (capped at [`INFEASIBLE_OFFSET`]), `INFEASIBLE_OFFSET * (1 +
 //! violation)` when not, `+∞` for an infinite violation or an unmeasured objective; every
 //! feasible candidate ranks before every infeasible one, and the infeasible ones by violation.
@@ -372,6 +375,8 @@ pub struct Case {
     pub name: String,
     /// The base with the case's overlay (or draws) merged in.
     pub scenario: Value,
+    /// Its duration at the start point (s): what a run that stops early falls short of.
+    pub duration_s: f64,
 }
 
 /// How a metric is aggregated over the cases.
@@ -611,7 +616,7 @@ impl DesignSpec {
             ));
         }
 
-        let cases = self.cases(&parameters)?;
+        let mut cases = self.cases(&parameters)?;
         let runs = n.saturating_mul(cases.len());
         if runs > MAX_DESIGN_RUNS {
             return Err(FieldError::new(
@@ -623,7 +628,7 @@ impl DesignSpec {
                 ),
             ));
         }
-        for (k, c) in cases.iter().enumerate() {
+        for (k, c) in cases.iter_mut().enumerate() {
             let named = k < self.cases.len();
             let doc = with_values(&c.scenario, &parameters, &start).map_err(|e| {
                 FieldError::new(format!("cases[{k}]"), format!("case `{}`: {e}", c.name))
@@ -636,6 +641,7 @@ impl DesignSpec {
                 }
             })?;
             check_measurable(c, &compiled, &objective, &constraints)?;
+            c.duration_s = compiled.duration_s;
         }
         let unit_start: Vec<f64> = parameters.iter().map(|p| p.unit(p.start)).collect();
         let optimizer = self.optimizer.build(&unit_start)?;
@@ -700,6 +706,7 @@ impl DesignSpec {
             cases.push(Case {
                 name: c.name.clone(),
                 scenario,
+                duration_s: 0.0,
             });
         }
         if let Some(u) = &self.uncertainty {
@@ -717,7 +724,11 @@ impl DesignSpec {
                         FieldError::new(format!("uncertainty.parameters.{path}"), e)
                     })?;
                 }
-                cases.push(Case { name, scenario });
+                cases.push(Case {
+                    name,
+                    scenario,
+                    duration_s: 0.0,
+                });
             }
         }
         Ok(cases)
@@ -1151,8 +1162,9 @@ pub struct Evaluation {
     pub objective: f64,
     /// Every constraint holds in every case, and every case succeeded.
     pub feasible: bool,
-    /// The sum of the relative constraint excesses over constraints and cases; 0 when feasible,
-    /// `+∞` when a case did not succeed or left a constrained metric null.
+    /// The sum of the relative constraint excesses over constraints and cases and of the
+    /// shortfalls of the runs that did not succeed; 0 when feasible, `+∞` when a case has no
+    /// result or left a constrained metric null.
     pub violation: f64,
     /// The cases, in order.
     pub cases: Vec<CaseReport>,
@@ -1335,7 +1347,13 @@ impl Design {
             }
         };
 
-        let mut violation = if all_ran { 0.0 } else { f64::INFINITY };
+        let mut violation: f64 = (0..cases.len())
+            .map(|k| match outcomes.get(k) {
+                Some(Ok(r)) if r.status == RunStatus::Succeeded => 0.0,
+                Some(Ok(r)) => shortfall(r.end_time_s, self.cases[k].duration_s),
+                _ => f64::INFINITY,
+            })
+            .sum();
         let constraints: Vec<ConstraintReport> = self
             .constraints
             .iter()
@@ -1344,7 +1362,9 @@ impl Design {
                 let mut measured = true;
                 for k in 0..cases.len() {
                     let v = metric(k, &c.metric);
-                    violation += c.excess(v);
+                    if succeeded(k) {
+                        violation += c.excess(v);
+                    }
                     match v {
                         Some(v) if !v.is_nan() => {
                             let s = c.signed_excess(v);
@@ -1751,6 +1771,17 @@ pub fn run_design(
             search.record(&outcomes);
         }
     }
+}
+
+/// How far short of its case's `duration_s` a run that did not succeed stopped, as a violation:
+/// `1 + (1 - end_time_s / duration_s)`, from 1 (it reached the end) to 2 (it stopped at once).
+fn shortfall(end_time_s: f64, duration_s: f64) -> f64 {
+    let reached = if duration_s > 0.0 {
+        (end_time_s / duration_s).clamp(0.0, 1.0)
+    } else {
+        0.0
+    };
+    if reached.is_nan() { 2.0 } else { 2.0 - reached }
 }
 
 /// The outcome of a case whose scenario does not compile at a candidate, as its report says it.

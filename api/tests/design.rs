@@ -571,3 +571,38 @@ fn a_search_replayed_from_its_recorded_outcomes_goes_on_as_the_original() {
         assert_eq!(replay.stopped(), Some("budget"));
     }
 }
+
+#[test]
+fn a_search_from_gains_that_diverge_ranks_them_by_how_long_they_run_and_gets_out() {
+    // The paper's gains at 1 kHz diverge within the first period; lambda is the way out.
+    let d = design_quick(&json!({
+        "base": {"duration_s": 1.0, "metrics": {"transient_s": 0.3}, "sampling": {"period_s": 1e-3}},
+        "parameters": [{"path": "gains.lambda", "range": [1e-9, 10], "log": true}],
+        "budget": {"evaluations": 30},
+        "optimizer": {"kind": "cma-es", "seed": 1}
+    }));
+    let memo = Memo::new();
+    let r = run_design(&d, engine(&memo));
+    let start = &r.history[0];
+    assert!(
+        !start.feasible,
+        "the paper's gains diverge at 1 kHz: {start:?}"
+    );
+    // A run that stops early is infeasible with a finite violation between 1 and 2: its
+    // shortfall, so that the optimizer can tell a longer run from a shorter one.
+    let diverged: Vec<_> = r.history.iter().filter(|h| !h.feasible).collect();
+    for h in &diverged {
+        let v = h.violation.expect("finite");
+        assert!((1.0..=2.0).contains(&v), "{h:?}");
+        assert_eq!(
+            h.value,
+            Some(seasim_api::design::INFEASIBLE_OFFSET * (1.0 + v))
+        );
+    }
+    assert!(
+        r.best.feasible,
+        "the search found gains that run: {:?}",
+        r.best
+    );
+    assert!(r.best.values["gains.lambda"] < 1e-3, "{:?}", r.best.values);
+}

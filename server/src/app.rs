@@ -73,6 +73,8 @@ pub fn router(state: AppState) -> Router {
         .route("/", get(pages::index))
         .route("/jobs/{id}", get(pages::job))
         .route("/sweeps/{id}", get(pages::sweep))
+        .route("/designs/{id}", get(pages::searches::design))
+        .route("/margins/{id}", get(pages::searches::margin))
         .route_layer(middleware::from_fn_with_state(state.clone(), page_auth))
         .route("/login", get(pages::login_form).post(pages::login))
         .layer(CompressionLayer::new());

@@ -171,6 +171,13 @@ impl Store for RefusesTraces {
     async fn remove_design(&self, id: Uuid) -> StoreResult<Option<Vec<Uuid>>> {
         self.inner.remove_design(id).await
     }
+    async fn recent_searches(
+        &self,
+        kind: SearchKind,
+        limit: i64,
+    ) -> StoreResult<Vec<SearchRecord<()>>> {
+        self.inner.recent_searches(kind, limit).await
+    }
     async fn disk_bytes(&self) -> StoreResult<u64> {
         self.inner.disk_bytes().await
     }

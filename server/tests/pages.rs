@@ -347,3 +347,121 @@ async fn sweeps_are_listed_newest_first_with_their_progress_on_postgres() {
     sweep_listing(std::sync::Arc::new(store)).await;
     drop(db);
 }
+
+/// Wait until the search at `path` (`/v1/designs/ID` or `/v1/margins/ID`) has ended.
+async fn wait_search(app: &common::TestApp, path: &str) -> Value {
+    for _ in 0..30_000 {
+        let (_, v) = app.get_json(path).await;
+        if v["status"] != "running" {
+            return v;
+        }
+        tokio::time::sleep(std::time::Duration::from_millis(10)).await;
+    }
+    panic!("{path} did not end");
+}
+
+#[tokio::test]
+async fn design_and_margin_searches_have_pages_linked_from_the_front_page() {
+    let app = spawn_app().await;
+    let (_, empty) = page(&app, "/").await;
+    assert!(
+        empty.contains("No design or margin searches yet"),
+        "{empty}"
+    );
+    let design = serde_json::json!({
+        "name": "gains <c>",
+        "base": {"duration_s": 1.0, "metrics": {"transient_s": 0.3}, "gains": {"set": "digital"}},
+        "parameters": [{"path": "gains.c", "range": [3, 300], "log": true}],
+        "cases": [{"name": "nominal"}, {"name": "heavy", "overlay": {"plant": {"m": 3.0}}}],
+        "constraints": ["peak_abs_u_eq_m_s2 <= 2000"],
+        "budget": {"evaluations": 8}
+    });
+    let r = app.post("/v1/designs", &design.to_string()).await;
+    assert_eq!(r.status().as_u16(), 202);
+    let d: Value = r.json().await.expect("json");
+    let did = d["id"].as_str().expect("id").to_string();
+    let margin = serde_json::json!({
+        "name": "step",
+        "scenario": {"duration_s": 2.0, "gains": {"set": "digital"}, "sampling": {"period_s": 1e-3},
+                     "disturbances": [{"kind": "step", "torque_nm": 1.0, "start_s": 1.2}]},
+        "criterion": {"disturbance": 0, "tolerance_rad": 0.02, "rel_tol": 0.2}
+    });
+    let r = app.post("/v1/margins", &margin.to_string()).await;
+    assert_eq!(r.status().as_u16(), 202);
+    let m: Value = r.json().await.expect("json");
+    let mid = m["id"].as_str().expect("id").to_string();
+
+    let dv = wait_search(&app, &format!("/v1/designs/{did}")).await;
+    let mv = wait_search(&app, &format!("/v1/margins/{mid}")).await;
+    let (code, front) = page(&app, "/").await;
+    assert_eq!(code, 200);
+    assert!(
+        front.contains(&format!("href=\"/designs/{did}\"")),
+        "{front}"
+    );
+    assert!(
+        front.contains(&format!("href=\"/margins/{mid}\"")),
+        "{front}"
+    );
+    assert!(
+        front.contains("gains &#60;c&#62;"),
+        "names are escaped: {front}"
+    );
+
+    // The design's page: the convergence plot, the best candidate's values and, per case, its
+    // metrics as the API has them and links to the job that ran it.
+    let (code, html) = page(&app, &format!("/designs/{did}")).await;
+    assert_eq!(code, 200);
+    assert!(
+        !html.contains("http-equiv=\"refresh\""),
+        "an ended search is not refreshed"
+    );
+    assert!(
+        html.contains("<svg") && html.contains("best feasible objective"),
+        "{html}"
+    );
+    assert!(
+        html.contains("8 of 8 evaluations, ended by budget"),
+        "{html}"
+    );
+    let best = &dv["best"];
+    let index = best["index"].as_u64().expect("index");
+    assert!(
+        html.contains(&format!("Best candidate: evaluation {index}")),
+        "{html}"
+    );
+    for (c, job) in dv["history"][index as usize]["job_ids"]
+        .as_array()
+        .expect("jobs")
+        .iter()
+        .enumerate()
+    {
+        let job = job.as_str().expect("job");
+        assert!(html.contains(&format!("href=\"/jobs/{job}\"")), "{html}");
+        assert!(html.contains(&format!("href=\"/v1/jobs/{job}/recording.rrd\"")));
+        let e = best["cases"][c]["metrics"]["max_abs_error_after_transient_rad"]
+            .as_f64()
+            .expect("metric");
+        assert!(html.contains(&format!("{e:.4e}")), "{e:.4e} in {html}");
+    }
+    assert!(html.contains("peak_abs_u_eq_m_s2 &#60;= 2000"), "{html}");
+
+    // The margin's page: its answer and every run, each linked to its job.
+    let (code, html) = page(&app, &format!("/margins/{mid}")).await;
+    assert_eq!(code, 200);
+    let margin = mv["margin"].as_f64().expect("margin");
+    assert!(
+        html.contains(&format!("id=\"margin\">{margin:.4e}<"))
+            || html.contains(&format!("id=\"margin\">{margin}<")),
+        "{html}"
+    );
+    for r in mv["runs"].as_array().expect("runs") {
+        let job = r["job_id"].as_str().expect("job");
+        assert!(html.contains(&format!("href=\"/jobs/{job}\"")), "{html}");
+    }
+    let (code, _) = page(&app, "/designs/00000000-0000-0000-0000-000000000000").await;
+    assert_eq!(code, 404);
+    let (code, _) = page(&app, "/margins/not-an-id").await;
+    assert_eq!(code, 404);
+    app.stop().await;
+}

@@ -1,5 +1,6 @@
-//! The web pages: `GET /` (recent jobs and sweeps), `GET /jobs/{id}` (a job's plots, metrics and
-//! links) and `GET /sweeps/{id}` (its table, sortable by any metric, and its heat map), and, for a
+//! The web pages: `GET /` (recent jobs, sweeps and searches), `GET /jobs/{id}` (a job's plots,
+//! metrics and links), `GET /sweeps/{id}` (its table, sortable by any metric, and its heat map),
+//! `GET /designs/{id}` and `GET /margins/{id}` ([`searches`]), and, for a
 //! server with a token, `GET`/`POST /login`, which keeps the token in a cookie ([`TOKEN_COOKIE`]:
 //! HTTP only, same site) that the server accepts on `GET` requests in place of the bearer header.
 //!
@@ -8,11 +9,12 @@
 //! itself every two seconds.
 
 pub mod plots;
+pub mod searches;
 
 use crate::error::AppError;
 use crate::routes::{ApiQuery, jobs, sweeps};
 use crate::state::AppState;
-use crate::store::ListFilter;
+use crate::store::{ListFilter, SearchKind};
 use crate::trace::{self, CHUNK_ROWS};
 use askama::Template;
 use axum::Form;
@@ -187,6 +189,15 @@ struct SweepLine {
     created: String,
 }
 
+struct SearchLine {
+    href: String,
+    kind: &'static str,
+    short_id: String,
+    name: String,
+    status: &'static str,
+    created: String,
+}
+
 #[derive(Template)]
 #[template(path = "index.html")]
 struct IndexPage {
@@ -194,6 +205,7 @@ struct IndexPage {
     jobs: Vec<JobLine>,
     total_jobs: i64,
     sweeps: Vec<SweepLine>,
+    searches: Vec<SearchLine>,
     key_metrics: [&'static str; 3],
 }
 
@@ -242,15 +254,42 @@ pub async fn index(State(state): State<AppState>) -> Result<Response, PageError>
             created: created(s.created_ms),
         })
         .collect();
+    let mut searches = Vec::new();
+    for (kind, word, path) in [
+        (SearchKind::Design, "design", "designs"),
+        (SearchKind::Margin, "margin", "margins"),
+    ] {
+        for s in state.store.recent_searches(kind, RECENT).await? {
+            searches.push((
+                s.created_ms,
+                SearchLine {
+                    href: format!("/{path}/{}", s.id),
+                    kind: word,
+                    short_id: s.id.to_string()[..8].to_string(),
+                    name: s.name.unwrap_or_default(),
+                    status: s.status.as_str(),
+                    created: created(s.created_ms),
+                },
+            ));
+        }
+    }
+    searches.sort_by_key(|(created_ms, _)| std::cmp::Reverse(*created_ms));
+    let searches: Vec<SearchLine> = searches
+        .into_iter()
+        .take(RECENT as usize)
+        .map(|(_, s)| s)
+        .collect();
     let refresh = jobs
         .iter()
         .any(|j| matches!(j.status, "queued" | "running"))
-        || sweeps.iter().any(|s| s.done < s.points);
+        || sweeps.iter().any(|s| s.done < s.points)
+        || searches.iter().any(|s| s.status == "running");
     Ok(page(&IndexPage {
         refresh,
         jobs,
         total_jobs,
         sweeps,
+        searches,
         key_metrics: KEY_METRICS,
     })?)
 }

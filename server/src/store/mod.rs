@@ -423,6 +423,25 @@ pub(crate) struct SearchTables {
     pub key: &'static str,
 }
 
+/// A kind of search.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum SearchKind {
+    /// A margin search (`/v1/margins`).
+    Margin,
+    /// A design search (`/v1/designs`).
+    Design,
+}
+
+impl SearchKind {
+    /// Its tables.
+    pub(crate) fn tables(self) -> &'static SearchTables {
+        match self {
+            SearchKind::Margin => &MARGINS,
+            SearchKind::Design => &DESIGNS,
+        }
+    }
+}
+
 /// Margin searches' tables.
 pub(crate) const MARGINS: SearchTables = SearchTables {
     table: "margins",
@@ -608,6 +627,12 @@ pub trait Store: Send + Sync + 'static {
     /// traces and attempts; returns its jobs' ids, or `None` when there is no such search or it or
     /// one of its jobs has not ended.
     async fn remove_design(&self, id: Uuid) -> StoreResult<Option<Vec<Uuid>>>;
+    /// The newest `limit` searches of `kind`, newest first, without their runs.
+    async fn recent_searches(
+        &self,
+        kind: SearchKind,
+        limit: i64,
+    ) -> StoreResult<Vec<SearchRecord<()>>>;
     /// Whether the store answers.
     async fn ping(&self) -> StoreResult<()>;
     /// Up to `limit` jobs of no sweep and no margin search that ended before `cutoff_ms`, up to

@@ -23,9 +23,9 @@
 use super::{
     ATTEMPT_COLS, AttemptRecord, Beat, Claimed, Completion, DESIGNS, DesignRecord, DesignRunRecord,
     ENDED_SQL, Expired, JobRecord, JobStatus, Lease, ListFilter, MARGINS, MarginRecord,
-    MarginRunRecord, NewDesign, NewJob, NewMargin, NewSweep, OWN_JOB_SQL, Reaped, SearchRecord,
-    SearchStatus, SearchTables, Store, StoreError, StoreResult, SweepPointRecord, SweepRecord,
-    SweepSummary, TraceShape, status_counts, stored_layout,
+    MarginRunRecord, NewDesign, NewJob, NewMargin, NewSweep, OWN_JOB_SQL, Reaped, SearchKind,
+    SearchRecord, SearchStatus, SearchTables, Store, StoreError, StoreResult, SweepPointRecord,
+    SweepRecord, SweepSummary, TraceShape, status_counts, stored_layout,
 };
 use async_trait::async_trait;
 use seasim_api::LiveMsg;
@@ -903,6 +903,24 @@ impl Store for PgStore {
         self.remove_search(&DESIGNS, id).await
     }
 
+    async fn recent_searches(
+        &self,
+        kind: SearchKind,
+        limit: i64,
+    ) -> StoreResult<Vec<SearchRecord<()>>> {
+        let rows = sqlx::query(&format!(
+            "SELECT id, name, spec, created_ms, status, ended_ms, error FROM {} \
+             ORDER BY created_ms DESC LIMIT $1",
+            kind.tables().table
+        ))
+        .bind(limit)
+        .fetch_all(&self.pool)
+        .await?;
+        rows.iter()
+            .map(|row| search_row(row, row.try_get("id")?))
+            .collect()
+    }
+
     async fn disk_bytes(&self) -> StoreResult<u64> {
         let (bytes,): (i64,) = sqlx::query_as("SELECT pg_database_size(current_database())")
             .fetch_one(&self.pool)
@@ -929,16 +947,7 @@ impl PgStore {
         else {
             return Ok(None);
         };
-        Ok(Some(SearchRecord {
-            id,
-            name: row.try_get("name")?,
-            spec: row.try_get("spec")?,
-            created_ms: row.try_get("created_ms")?,
-            status: super::stored_search_status(row.try_get::<&str, _>("status")?)?,
-            ended_ms: row.try_get("ended_ms")?,
-            error: row.try_get("error")?,
-            runs: Vec::new(),
-        }))
+        Ok(Some(search_row(&row, id)?))
     }
 
     async fn end_search(
@@ -1034,4 +1043,18 @@ impl PgStore {
         tx.commit().await?;
         Ok(Some(jobs))
     }
+}
+
+/// A search's own row (`name`, `spec`, `created_ms`, `status`, `ended_ms`, `error`), with no runs.
+fn search_row<R>(row: &PgRow, id: Uuid) -> StoreResult<SearchRecord<R>> {
+    Ok(SearchRecord {
+        id,
+        name: row.try_get("name")?,
+        spec: row.try_get("spec")?,
+        created_ms: row.try_get("created_ms")?,
+        status: super::stored_search_status(row.try_get::<&str, _>("status")?)?,
+        ended_ms: row.try_get("ended_ms")?,
+        error: row.try_get("error")?,
+        runs: Vec::new(),
+    })
 }

@@ -3,9 +3,9 @@
 use super::{
     ATTEMPT_COLS, AttemptRecord, Beat, Claimed, Completion, DESIGNS, DesignRecord, DesignRunRecord,
     ENDED_SQL, Expired, JobRecord, JobStatus, Lease, ListFilter, MARGINS, MarginRecord,
-    MarginRunRecord, NewDesign, NewJob, NewMargin, NewSweep, OWN_JOB_SQL, Reaped, SearchRecord,
-    SearchStatus, SearchTables, Store, StoreError, StoreResult, SweepPointRecord, SweepRecord,
-    SweepSummary, TraceShape, now_ms, status_counts, stored_layout,
+    MarginRunRecord, NewDesign, NewJob, NewMargin, NewSweep, OWN_JOB_SQL, Reaped, SearchKind,
+    SearchRecord, SearchStatus, SearchTables, Store, StoreError, StoreResult, SweepPointRecord,
+    SweepRecord, SweepSummary, TraceShape, now_ms, status_counts, stored_layout,
 };
 use crate::trace::CHUNK_ROWS;
 use async_trait::async_trait;
@@ -982,6 +982,24 @@ impl Store for SqliteStore {
         self.remove_search(&DESIGNS, id).await
     }
 
+    async fn recent_searches(
+        &self,
+        kind: SearchKind,
+        limit: i64,
+    ) -> StoreResult<Vec<SearchRecord<()>>> {
+        let rows = sqlx::query(&format!(
+            "SELECT id, name, spec, created_ms, status, ended_ms, error FROM {} \
+             ORDER BY created_ms DESC LIMIT ?",
+            kind.tables().table
+        ))
+        .bind(limit)
+        .fetch_all(&self.read)
+        .await?;
+        rows.iter()
+            .map(|row| search_row(row, uuid(row.try_get::<&str, _>("id")?)?))
+            .collect()
+    }
+
     async fn disk_bytes(&self) -> StoreResult<u64> {
         // The database file and its write-ahead log (freed pages stay in the file for reuse).
         let mut total = 0;
@@ -1016,16 +1034,7 @@ impl SqliteStore {
         else {
             return Ok(None);
         };
-        Ok(Some(SearchRecord {
-            id,
-            name: row.try_get("name")?,
-            spec: row.try_get("spec")?,
-            created_ms: row.try_get("created_ms")?,
-            status: super::stored_search_status(row.try_get::<&str, _>("status")?)?,
-            ended_ms: row.try_get("ended_ms")?,
-            error: row.try_get("error")?,
-            runs: Vec::new(),
-        }))
+        Ok(Some(search_row(&row, id)?))
     }
 
     async fn end_search(
@@ -1113,4 +1122,18 @@ impl SqliteStore {
                 .collect::<StoreResult<_>>()?,
         ))
     }
+}
+
+/// A search's own row (`name`, `spec`, `created_ms`, `status`, `ended_ms`, `error`), with no runs.
+fn search_row<R>(row: &sqlx::sqlite::SqliteRow, id: Uuid) -> StoreResult<SearchRecord<R>> {
+    Ok(SearchRecord {
+        id,
+        name: row.try_get("name")?,
+        spec: row.try_get("spec")?,
+        created_ms: row.try_get("created_ms")?,
+        status: super::stored_search_status(row.try_get::<&str, _>("status")?)?,
+        ended_ms: row.try_get("ended_ms")?,
+        error: row.try_get("error")?,
+        runs: Vec::new(),
+    })
 }
