@@ -501,6 +501,20 @@ fn the_example_design_validates() {
     assert_eq!(d.cases().len(), 6, "two named cases and four samples");
     assert_eq!(d.start(), vec![100.0, 300.0]);
     assert_eq!(d.budget(), 60);
+    // The two searches of docs/design.md.
+    for (text, cases, budget, parameters) in [
+        (include_str!("../../examples/design-1khz.json"), 3, 2000, 5),
+        (include_str!("../../examples/design-vmax.json"), 3, 1000, 6),
+    ] {
+        let d = parse_design(text)
+            .unwrap()
+            .design(&Limits::default())
+            .unwrap();
+        assert_eq!(
+            (d.cases().len(), d.budget(), d.parameters().len()),
+            (cases, budget, parameters)
+        );
+    }
 }
 
 #[test]

@@ -1,5 +1,6 @@
 """The web pages rendered by a real browser: the list, a job page with its plots, a sweep page with
-its heat map and sortable table, a one-axis sweep's plot. Each page's screenshot is written where
+its heat map and sortable table, a one-axis sweep's plot, a design search's and a margin search's
+pages. Each page's screenshot is written where
 the test prints."""
 
 from __future__ import annotations
@@ -101,6 +102,56 @@ def test_list_job_and_sweep_pages_render(server, browser, shots):
     assert "against gains.k2" in browser.find_element(By.ID, "plot").text
     assert len(browser.find_elements(By.CSS_SELECTOR, "#plot svg circle")) == 6
     shoot(browser, shots, "sweep-one-axis")
+
+
+def test_design_and_margin_pages_render(server, browser, shots):
+    with seasim.Client(server.url) as client:
+        design = client.design({
+            "name": "c and k2, heavy leg",
+            "base": {"duration_s": 1.0, "metrics": {"transient_s": 0.3}, "gains": {"set": "digital"}},
+            "parameters": [{"path": "gains.c", "range": [3, 300], "log": True},
+                           {"path": "gains.k2", "range": [3, 3000], "log": True}],
+            "cases": [{"name": "nominal"}, {"name": "heavy", "overlay": {"plant": {"m": 3.0}}}],
+            "constraints": ["peak_abs_u_eq_m_s2 <= 2000"],
+            "budget": {"evaluations": 40},
+        })
+        margin = client.margin(
+            {"duration_s": 2.0, "gains": {"set": "digital"}, "sampling": {"period_s": 1e-3},
+             "disturbances": [{"kind": "step", "torque_nm": 1.0, "start_s": 1.2}]},
+            0, 0.02, rel_tol=0.1, name="torque step")
+        d = design.wait(timeout=300)
+        m = margin.wait(timeout=300)
+    wait = WebDriverWait(browser, 30)
+
+    browser.get(server.url + "/")
+    wait.until(ec.presence_of_element_located((By.ID, "searches")))
+    assert len(browser.find_elements(By.CSS_SELECTOR, "#searches tr")) == 1 + 2
+
+    # The design: the convergence plot drawn, the best candidate's cases with their jobs.
+    browser.find_element(By.CSS_SELECTOR, f'a[href="/designs/{design.id}"]').click()
+    wait.until(ec.presence_of_element_located((By.CSS_SELECTOR, "#plot svg")))
+    assert rendered_width(browser, "#plot svg") > 600
+    assert "best feasible objective against evaluations" in browser.find_element(By.ID, "plot").text
+    best = d["best"]
+    rows = browser.find_elements(By.CSS_SELECTOR, "#cases tr")[1:]
+    assert len(rows) == 2
+    for row, case in zip(rows, best["cases"]):
+        cells = row.find_elements(By.TAG_NAME, "td")
+        assert cells[0].text == case["name"] and cells[1].text == "succeeded"
+        shown = float(cells[2].text)
+        assert shown == float(f"{case['metrics']['max_abs_error_after_transient_rad']:.4e}")
+    assert len(browser.find_elements(By.CSS_SELECTOR, "#cases a[href^='/jobs/']")) == 2
+    assert len(browser.find_elements(By.CSS_SELECTOR, "#constraints tr")) == 2
+    shoot(browser, shots, "design")
+
+    # The margin: its answer and a row per run, each linked to its job.
+    browser.get(f"{server.url}/margins/{margin.id}")
+    wait.until(ec.presence_of_element_located((By.ID, "runs")))
+    assert float(browser.find_element(By.ID, "margin").text) == float(f"{m['margin']:.4e}") or \
+        float(browser.find_element(By.ID, "margin").text) == m["margin"]
+    assert len(browser.find_elements(By.CSS_SELECTOR, "#runs tr")) == 1 + len(m["runs"])
+    assert len(browser.find_elements(By.CSS_SELECTOR, "#runs a[href^='/jobs/']")) == len(m["runs"])
+    shoot(browser, shots, "margin")
 
 
 def test_a_running_job_page_refreshes_itself(server, browser):
