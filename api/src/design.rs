@@ -1415,10 +1415,10 @@ pub struct HistoryEntry {
     pub violation: Option<f64>,
     /// The value told to the optimizer ([`Evaluation::value`]); null when infinite.
     pub value: Option<f64>,
-    /// On a server, the jobs that ran its cases, in case order (a case whose scenario did not
-    /// compile has none).
+    /// On a server, the job that ran each of its cases, in case order; null for a case whose
+    /// scenario did not compile, which has no job.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
-    pub job_ids: Vec<Uuid>,
+    pub job_ids: Vec<Option<Uuid>>,
 }
 
 /// The best candidate of a search.

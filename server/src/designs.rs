@@ -51,8 +51,8 @@ pub fn rebuild(limits: &Limits, d: &DesignRecord) -> Result<Design, String> {
 pub struct Replayed<'a> {
     /// The search, fed every evaluation up to the first with a job not ended.
     pub search: DesignSearch<'a>,
-    /// The jobs of each evaluation stored, in order, in case order.
-    pub jobs: Vec<Vec<Uuid>>,
+    /// The job of each case of each evaluation stored, in order (`None`: the case did not compile).
+    pub jobs: Vec<Vec<Option<Uuid>>>,
     /// The stored jobs that have not ended.
     pub pending: Vec<Uuid>,
 }
@@ -86,7 +86,7 @@ pub fn replay<'a>(
 ) -> Result<Replayed<'a>, String> {
     let n_cases = design.cases().len();
     let mut search = DesignSearch::new(design);
-    let mut by_evaluation: Vec<Vec<Uuid>> = Vec::new();
+    let mut by_evaluation: Vec<Vec<Option<Uuid>>> = Vec::new();
     let mut pending = Vec::new();
     for (k, chunk) in runs.chunks(n_cases).enumerate() {
         if chunk.len() != n_cases
@@ -99,7 +99,7 @@ pub fn replay<'a>(
                 "evaluation {k} does not have one run for each of the {n_cases} cases"
             ));
         }
-        by_evaluation.push(chunk.iter().filter_map(|r| r.job_id).collect());
+        by_evaluation.push(chunk.iter().map(|r| r.job_id).collect());
         let waiting: Vec<Uuid> = chunk
             .iter()
             .filter_map(|r| r.job_id)

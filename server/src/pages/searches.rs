@@ -102,18 +102,18 @@ pub async fn design(
     let best = v.best.as_ref();
     let best_jobs = best
         .and_then(|b| v.history.get(b.index))
-        .map(|h| &h.job_ids);
-    // The jobs of a candidate name only the cases whose scenario compiled, in case order.
-    let mut jobs = best_jobs.into_iter().flatten();
+        .map(|h| h.job_ids.as_slice())
+        .unwrap_or_default();
     let cases = best
         .map(|b| {
             b.cases
                 .iter()
-                .map(|c| CaseLine {
+                .enumerate()
+                .map(|(k, c)| CaseLine {
                     name: c.name.clone(),
                     status: c.status.map_or("not run", |s| s.as_str()).to_string(),
                     message: c.message.clone().unwrap_or_default(),
-                    job_id: c.status.and_then(|_| jobs.next().copied()),
+                    job_id: best_jobs.get(k).copied().flatten(),
                     metrics: CASE_METRICS
                         .iter()
                         .map(|k| number(c.metrics.as_ref().and_then(|m| m.get(k))))
