@@ -1,6 +1,7 @@
 //! Design searches on the server (`/v1/designs`): the answer equals the local search's,
-//! evaluation for evaluation; the search survives a killed server (SQLite) and a killed worker
-//! (PostgreSQL); bad input is refused by name; a search can be cancelled and purged.
+//! evaluation for evaluation; the search survives a killed server (SQLite), and a killed worker and
+//! a killed and restarted API process (PostgreSQL); bad input is refused by name; a search can be
+//! cancelled and purged.
 
 mod common;
 
@@ -292,21 +293,21 @@ async fn a_search_survives_a_server_killed_in_the_middle_of_it() {
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn a_search_survives_a_killed_worker_process_on_postgresql() {
-    let Some(db) = TestDb::create("a_design_survives_a_killed_worker_process_on_postgresql").await
+async fn a_search_survives_a_killed_worker_and_an_api_restart_on_postgresql() {
+    let Some(db) = TestDb::create("a_design_survives_a_killed_worker_and_an_api_restart").await
     else {
         return;
     };
     let http = reqwest::Client::new();
     let pg = ["--database-url", db.url.as_str(), "--lease-s", "2"];
-    let api = Proc::start(&[&["--role", "api"][..], &pg[..]].concat());
+    let api_args = [&["--role", "api"][..], &pg[..]].concat();
+    let api = Proc::start(&api_args);
     let worker = |n: &'static str| {
         Proc::start(&[&["--role", "worker", "--workers", n][..], &pg[..]].concat())
     };
     let doomed = worker("1");
     let body = request_for(LONG_S, 13);
     let id = submit(&http, &api.url, &body).await;
-    let url = format!("{}/v1/designs/{id}", api.url);
     // Killed while it runs one of the search's jobs, as the database says.
     let pool = db.pool().await;
     let prefix = doomed.worker_prefix();
@@ -321,7 +322,12 @@ async fn a_search_survives_a_killed_worker_process_on_postgresql() {
     };
     doomed.stop_when(mid_run).await;
     doomed.signal("KILL");
+    // The API process is killed too, while the search runs, and another takes its place.
+    api.signal("KILL");
+    api.wait();
+    let api = Proc::start(&api_args);
     let _spare = worker("2");
+    let url = format!("{}/v1/designs/{id}", api.url);
     let view = until(&http, &url, 300, ended).await;
     assert_matches_local(&view, &body);
 }
