@@ -80,7 +80,8 @@ use crate::bounds;
 use crate::scenario::{check_name, path_error};
 use crate::sweep::{prefix, set_path};
 use crate::{
-    FieldError, Limits, METRIC_KEYS, MOTOR_METRIC_KEYS, RunResult, RunStatus, parse_scenario,
+    FieldError, Limits, METRIC_KEYS, MOTOR_METRIC_KEYS, RunResult, RunStatus, WINDOW_METRIC_KEYS,
+    parse_scenario,
 };
 use crate::{MetricsReport, ScenarioSpec, SearchStatus};
 use rand_chacha::ChaCha8Rng;
@@ -115,21 +116,6 @@ pub const INFEASIBLE_OFFSET: f64 = 1e12;
 /// A constraint binds at the best design when its worst case is within this fraction of its
 /// bound (relative slack at most 0.05), or violates it.
 pub const BINDING_TOLERANCE: f64 = 0.05;
-
-/// The metrics measured over the window after `metrics.transient_s`: null when the window is
-/// empty, so an objective or constraint on one needs `duration_s > metrics.transient_s`.
-const WINDOW_METRICS: [&str; 10] = [
-    "max_abs_error_after_transient_rad",
-    "rms_error_rad",
-    "iae_rad_s",
-    "ise_rad2_s",
-    "itae_rad_s2",
-    "max_rel_error_after_transient",
-    "rms_u_eq_m_s2",
-    "total_variation_u_eq_m_s2",
-    "rms_v_in_v",
-    "rms_current_a",
-];
 
 /// A design search request.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
@@ -854,7 +840,9 @@ fn check_measurable(
                 ),
             ));
         }
-        if WINDOW_METRICS.contains(&metric) && compiled.duration_s <= compiled.metrics.transient_s {
+        if WINDOW_METRIC_KEYS.contains(&metric)
+            && compiled.duration_s <= compiled.metrics.transient_s
+        {
             return Err(FieldError::new(
                 field,
                 format!(

@@ -31,7 +31,7 @@ pub use scenario::{
 pub use service::{
     CancelAnswer, ErrorBody, JobAccepted, JobLinks, JobPage, JobStatus, JobView, LiveMsg,
     METRIC_KEYS, MOTOR_METRIC_KEYS, SampleMsg, SearchStatus, SweepAccepted, SweepLinks,
-    SweepPurged, SweepRow, SweepView,
+    SweepPurged, SweepRow, SweepView, WINDOW_METRIC_KEYS,
 };
 pub use sweep::{
     Axis, MAX_SWEEP_AXES, MAX_SWEEP_POINTS, RandomSample, Range, SweepMode, SweepPoint, SweepSpec,

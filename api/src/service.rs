@@ -293,6 +293,22 @@ pub const MOTOR_METRIC_KEYS: [&str; 4] = [
     "rms_current_a",
 ];
 
+/// The metrics of [`METRIC_KEYS`] measured over the window after `metrics.transient_s`: null when
+/// that window is empty (a run no longer than the transient), so a design's objective or
+/// constraint on one needs `duration_s > metrics.transient_s`.
+pub const WINDOW_METRIC_KEYS: [&str; 10] = [
+    "max_abs_error_after_transient_rad",
+    "rms_error_rad",
+    "iae_rad_s",
+    "ise_rad2_s",
+    "itae_rad_s2",
+    "max_rel_error_after_transient",
+    "rms_u_eq_m_s2",
+    "total_variation_u_eq_m_s2",
+    "rms_v_in_v",
+    "rms_current_a",
+];
+
 /// The metric names a table can be sorted by, in column order.
 pub const METRIC_KEYS: [&str; 21] = [
     "max_abs_error_rad",

@@ -620,3 +620,29 @@ fn a_search_from_gains_that_diverge_ranks_them_by_how_long_they_run_and_gets_out
     );
     assert!(r.best.values["gains.lambda"] < 1e-3, "{:?}", r.best.values);
 }
+
+#[test]
+fn the_window_metrics_are_exactly_those_an_empty_window_leaves_null() {
+    // A run no longer than its transient, on the electromechanical plant (the motor's metrics too),
+    // starting on the reference: every window metric is null, every other metric is measured.
+    let spec = seasim_api::parse_scenario(
+        r#"{"duration_s": 0.2, "metrics": {"transient_s": 0.5},
+            "plant": {"kind": "electromechanical"}, "sampling": {"period_s": 1e-3},
+            "gains": {"set": "digital"}}"#,
+    )
+    .unwrap();
+    let out = sim_engine::simulate(&spec.compile().unwrap().scenario, &mut ()).unwrap();
+    let r = seasim_api::RunResult::from_outcome(&out, None);
+    for (key, v) in r.metrics.values() {
+        let window = seasim_api::WINDOW_METRIC_KEYS.contains(&key);
+        let always = !matches!(key, "settling_time_s" | "overshoot_rad" | "overshoot_ratio");
+        if window {
+            assert_eq!(v, None, "{key} is a window metric");
+        } else if always {
+            assert!(v.is_some(), "{key} is measured without a window");
+        }
+    }
+    for key in seasim_api::WINDOW_METRIC_KEYS {
+        assert!(seasim_api::METRIC_KEYS.contains(&key), "{key}");
+    }
+}
