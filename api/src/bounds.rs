@@ -53,6 +53,29 @@ impl Bound {
     pub const fn sym(b: f64) -> Self {
         Self::closed(-b, b)
     }
+
+    /// `v` if it is finite and in the range; else the error naming the field `name`.
+    pub fn check(&self, name: impl Into<String>, v: f64) -> Result<f64, FieldError> {
+        if !v.is_finite() {
+            return Err(FieldError::new(
+                name,
+                format!("must be a finite number, got {v}"),
+            ));
+        }
+        let below = if self.open_lo {
+            v <= self.lo
+        } else {
+            v < self.lo
+        };
+        if below || v > self.hi {
+            let l = if self.open_lo { "(" } else { "[" };
+            return Err(FieldError::new(
+                name,
+                format!("must be in {l}{}, {}], got {v}", self.lo, self.hi),
+            ));
+        }
+        Ok(v)
+    }
 }
 
 /// The ranges of one object of the scenario: `schema` is its name in the OpenAPI document, `kind`
@@ -74,6 +97,19 @@ impl Section {
             .iter()
             .find(|(f, _)| *f == field)
             .map(|(_, b)| *b)
+    }
+
+    /// `v` if it is in the range of `field`, else the error naming the field as `name(field)`
+    /// gives it (a field the table lacks accepts nothing).
+    pub fn check(
+        &self,
+        field: &str,
+        v: f64,
+        name: impl Fn(&str) -> String,
+    ) -> Result<f64, FieldError> {
+        self.get(field)
+            .unwrap_or(Bound::closed(0.0, 0.0))
+            .check(name(field), v)
     }
 }
 
@@ -307,7 +343,7 @@ section!(
 );
 
 /// Every section.
-pub const SECTIONS: [&Section; 26] = [
+pub const SECTIONS: [&Section; 27] = [
     &TOP,
     &GAINS,
     &SWITCHING_SAT,
@@ -334,7 +370,18 @@ pub const SECTIONS: [&Section; 26] = [
     &CONTROLLER_PID,
     &MOTOR,
     &MARGIN,
+    &DESIGN_BUDGET,
 ];
+
+section!(
+    DESIGN_BUDGET,
+    "BudgetSpec",
+    None,
+    [(
+        "wall_time_s",
+        Bound::open(0.0, crate::design::MAX_DESIGN_WALL_TIME_S)
+    )]
+);
 
 section!(
     MARGIN,

@@ -50,8 +50,13 @@
 //!   `max_abs_error_after_transient_rad` over the cases.
 //! - `constraints`: strings `"METRIC <= NUMBER"` or `"METRIC >= NUMBER"`; each must hold in every
 //!   case. A metric that a run leaves null (a run that never settled) violates its constraint.
-//! - `budget`: `{"evaluations": N}`, `1 <= N <= MAX_DESIGN_EVALUATIONS`; an evaluation is one
-//!   candidate run in every case, and the start point's evaluation is the first of them.
+//! - `budget`: `{"evaluations": N, "wall_time_s": T}`, `1 <= N <= MAX_DESIGN_EVALUATIONS`; an
+//!   evaluation is one candidate run in every case, and the start point's evaluation is the
+//!   first of them. `wall_time_s` (optional, up to [`MAX_DESIGN_WALL_TIME_S`]) ends the search
+//!   at the first generation boundary after that many seconds (on a server, counted from the
+//!   submission): the generation under way is evaluated to its end, no further one is asked, and
+//!   the report says `stopped: "wall time"`. The candidates are the same as without the limit, so
+//!   a search stopped by its wall time holds the first evaluations of the same search unlimited.
 //! - `optimizer`: `{"kind": "cma-es" | "nelder-mead" | "random", "seed", "population"}`;
 //!   default CMA-ES, seed 0, the optimizer's default population.
 //!
@@ -93,6 +98,7 @@ use serde_json::Value;
 use sim_engine::{Memo, Scenario};
 use std::cmp::Ordering;
 use std::collections::BTreeMap;
+use std::time::{Duration, Instant};
 use utoipa::ToSchema;
 use uuid::Uuid;
 
@@ -106,6 +112,10 @@ pub const MAX_DESIGN_CASES: usize = 256;
 pub const MAX_DESIGN_CONSTRAINTS: usize = 64;
 /// Most runs (evaluations times cases) one design search may make.
 pub const MAX_DESIGN_RUNS: usize = 200_000;
+/// Longest wall-time budget of one design search (s): a week.
+pub const MAX_DESIGN_WALL_TIME_S: f64 = 604_800.0;
+/// [`DesignReport::stopped`] of a search its wall-time budget ended.
+pub const WALL_TIME_STOP: &str = "wall time";
 /// CMA-ES's initial step size in the normalised coordinates: 0.3 of each parameter's range.
 pub const CMA_ES_SIGMA0: f64 = 0.3;
 /// Nelder-Mead's initial simplex step in the normalised coordinates.
@@ -248,12 +258,16 @@ impl Default for ObjectiveSpec {
 }
 
 /// The search's budget.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, ToSchema)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct BudgetSpec {
     /// Candidates evaluated (each in every case), the start point included.
     #[serde(deserialize_with = "crate::integer::usize")]
     pub evaluations: usize,
+    /// Seconds after which no further generation is asked (on a server, from the submission);
+    /// unset: no limit.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub wall_time_s: Option<f64>,
 }
 
 /// The optimizer.
@@ -527,6 +541,7 @@ pub struct Design {
     objective: Objective,
     constraints: Vec<Constraint>,
     evaluations: usize,
+    wall_time: Option<Duration>,
     optimizer: Optimizer,
     limits: Limits,
 }
@@ -602,6 +617,13 @@ impl DesignSpec {
             ));
         }
 
+        let wall_time = self
+            .budget
+            .wall_time_s
+            .map(|t| bounds::DESIGN_BUDGET.check("wall_time_s", t, |f| format!("budget.{f}")))
+            .transpose()?
+            .map(Duration::from_secs_f64);
+
         let mut cases = self.cases(&parameters)?;
         let runs = n.saturating_mul(cases.len());
         if runs > MAX_DESIGN_RUNS {
@@ -639,6 +661,7 @@ impl DesignSpec {
             objective,
             constraints,
             evaluations: n,
+            wall_time,
             optimizer,
             limits: *limits,
         })
@@ -1208,6 +1231,11 @@ impl Design {
         self.evaluations
     }
 
+    /// The wall-time budget, if any.
+    pub fn wall_time(&self) -> Option<Duration> {
+        self.wall_time
+    }
+
     /// The start point, in the parameters' units.
     pub fn start(&self) -> Vec<f64> {
         self.parameters.iter().map(|p| p.start).collect()
@@ -1456,6 +1484,8 @@ pub struct DesignLinks {
     /// The search.
     #[serde(rename = "self")]
     pub self_: String,
+    /// Its Rerun recording: the objective and the parameters against the evaluations.
+    pub recording: String,
 }
 
 impl DesignLinks {
@@ -1463,6 +1493,7 @@ impl DesignLinks {
     pub fn new(id: Uuid) -> Self {
         Self {
             self_: format!("/v1/designs/{id}"),
+            recording: format!("/v1/designs/{id}/recording.rrd"),
         }
     }
 }
@@ -1657,6 +1688,12 @@ impl<'a> DesignSearch<'a> {
         self.history.last()
     }
 
+    /// End the search now for `reason` (its wall time, say), unless it has ended already: no
+    /// further candidate is pending, and the report says why.
+    pub fn stop(&mut self, reason: &str) {
+        self.stopped.get_or_insert_with(|| reason.to_string());
+    }
+
     /// The evaluations recorded so far, in order.
     pub fn history(&self) -> &[HistoryEntry] {
         &self.history
@@ -1728,14 +1765,21 @@ pub fn engine(memo: &Memo) -> impl FnMut(&[Scenario]) -> Vec<CaseOutcome> + '_ {
 /// candidate's cases, tell, until the budget is spent or the optimizer suggests stopping.
 /// `evaluate` runs one candidate's compiled case scenarios (the cases whose scenario compiled, in
 /// case order) and returns their outcomes in the same order. A pure function of the design and
-/// of what `evaluate` returns: the same seed, the same report.
+/// of what `evaluate` returns (the same seed, the same report), except that a wall-time budget
+/// ends it at the first generation boundary after that time.
 pub fn run_design(
     design: &Design,
     mut evaluate: impl FnMut(&[Scenario]) -> Vec<CaseOutcome>,
 ) -> DesignReport {
     let memo = Memo::new();
+    let started = Instant::now();
     let mut search = DesignSearch::new(design);
     loop {
+        // The start point's generation always runs, as a server queues it at submission.
+        if !search.history().is_empty() && design.wall_time.is_some_and(|t| started.elapsed() >= t)
+        {
+            search.stop(WALL_TIME_STOP);
+        }
         let pending = search.pending();
         if pending.is_empty() {
             return search.report();

@@ -3,7 +3,7 @@
 //! or on a server, whose `POST /v1/margins` takes a [`MarginRequest`], runs each step of the
 //! search as a job and answers `GET /v1/margins/{id}` with a [`MarginView`].
 
-use crate::bounds::{self, Bound, MAX_TORQUE_NM};
+use crate::bounds::{self, MAX_TORQUE_NM};
 use crate::scenario::{Limits, check_name, path_error};
 use crate::sweep::prefix;
 use crate::{DisturbanceSpec, FieldError, JobStatus, ScenarioSpec, SearchStatus, parse_scenario};
@@ -44,19 +44,7 @@ impl MarginSpec {
     /// CLI names its options, the server its JSON fields). The disturbance's index is checked
     /// against the scenario by the search itself.
     pub fn criterion(&self, name: impl Fn(&str) -> String) -> Result<MarginCriterion, FieldError> {
-        let check = |field: &str, v: f64| {
-            let b: Bound = bounds::MARGIN.get(field).unwrap_or(Bound::closed(0.0, 0.0));
-            let below = if b.open_lo { v <= b.lo } else { v < b.lo };
-            if !v.is_finite() || below || v > b.hi {
-                let l = if b.open_lo { "(" } else { "[" };
-                Err(FieldError::new(
-                    name(field),
-                    format!("must be a number in {l}{}, {}], got {v}", b.lo, b.hi),
-                ))
-            } else {
-                Ok(v)
-            }
-        };
+        let check = |field: &str, v: f64| bounds::MARGIN.check(field, v, &name);
         Ok(MarginCriterion {
             disturbance: self.disturbance,
             tolerance_rad: check("tolerance_rad", self.tolerance_rad)?,

@@ -812,21 +812,7 @@ impl Check<'_> {
 
     /// `v` must be finite and within `b`.
     fn num(&self, field: &str, v: f64, b: Bound) -> Result<f64, FieldError> {
-        if !v.is_finite() {
-            return Err(FieldError::new(
-                self.name(field),
-                format!("must be a finite number, got {v}"),
-            ));
-        }
-        let below = if b.open_lo { v <= b.lo } else { v < b.lo };
-        if below || v > b.hi {
-            let l = if b.open_lo { "(" } else { "[" };
-            return Err(FieldError::new(
-                self.name(field),
-                format!("must be in {l}{}, {}], got {v}", b.lo, b.hi),
-            ));
-        }
-        Ok(v)
+        b.check(self.name(field), v)
     }
 
     /// `v` (reported as `field`) within the range `section` gives `key`.

@@ -6,8 +6,8 @@
 
 use seasim_api::Limits;
 use seasim_api::design::{
-    CaseOutcome, Design, DesignReport, DesignSearch, MAX_DESIGN_EVALUATIONS, engine, parse_design,
-    run_design,
+    CaseOutcome, Design, DesignReport, DesignSearch, MAX_DESIGN_EVALUATIONS, WALL_TIME_STOP,
+    engine, parse_design, run_design,
 };
 use serde_json::{Value, json};
 use sim_engine::{Memo, Scenario};
@@ -161,6 +161,21 @@ fn bad_bodies_are_refused_naming_the_field() {
             minimal(json!({"budget": {"evaluations": 2.5}})),
             "budget.evaluations",
             &["invalid value"],
+        ),
+        (
+            minimal(json!({"budget": {"evaluations": 10, "wall_time_s": 0}})),
+            "budget.wall_time_s",
+            &["must be in (0, 604800], got 0"],
+        ),
+        (
+            minimal(json!({"budget": {"evaluations": 10, "wall_time_s": 1e6}})),
+            "budget.wall_time_s",
+            &["must be in (0, 604800]"],
+        ),
+        (
+            minimal(json!({"budget": {"evaluations": 10, "hours": 1}})),
+            "budget.hours",
+            &["unknown field"],
         ),
         (
             minimal(json!({"optimizer": {"kind": "simulated-annealing"}})),
@@ -419,6 +434,36 @@ fn random_and_cma_es_improve_on_the_start() {
         assert!(best.constraints[0].satisfied);
         assert!(best.constraints[0].worst.unwrap() <= 2000.0);
     }
+}
+
+#[test]
+fn a_wall_time_budget_ends_the_search_at_a_generation_boundary_with_the_same_candidates() {
+    let body = |budget: Value| {
+        json!({
+            "base": short_base(),
+            "parameters": [{"path": "gains.c", "range": [3, 300], "log": true}],
+            "budget": budget,
+            "optimizer": {"kind": "cma-es", "seed": 3, "population": 4}
+        })
+    };
+    let memo = Memo::new();
+    let full = run_design(
+        &design_quick(&body(json!({"evaluations": 9}))),
+        engine(&memo),
+    );
+    assert_eq!(full.stopped.as_deref(), Some("budget"));
+    // A nanosecond has passed once the start point has run: the first boundary ends the search.
+    let timed = design_quick(&body(json!({"evaluations": 9, "wall_time_s": 1e-9})));
+    assert_eq!(timed.wall_time(), Some(std::time::Duration::from_nanos(1)));
+    let cut = run_design(&timed, engine(&memo));
+    assert_eq!(cut.stopped.as_deref(), Some(WALL_TIME_STOP));
+    assert_eq!(cut.evaluations, 1, "the start point's generation only");
+    assert_eq!(cut.history[..], full.history[..1]);
+    // A budget it never reaches changes nothing.
+    let roomy = design_quick(&body(json!({"evaluations": 9, "wall_time_s": 3600})));
+    let same = run_design(&roomy, engine(&memo));
+    assert_eq!(same.history, full.history);
+    assert_eq!(same.stopped, full.stopped);
 }
 
 #[test]

@@ -9,7 +9,8 @@
 //!   moving with `phi` (and its ghost at `phi_d`) at up to 50 Hz;
 //! - [`log_end`]: the result's properties and metrics;
 //! - [`write_rrd`]: a complete `.rrd` file of a run; [`sweep`]: one file holding recordings of a
-//!   sweep's points and a recording that compares them;
+//!   sweep's points and a recording that compares them; [`design`]: a design search's objective
+//!   and parameters against its evaluations;
 //! - [`LiveStreamer`]: live streaming to a viewer or hub over gRPC from a thread of its own. The
 //!   simulation only ever `try_send`s batches into a bounded channel: a missing, slow or dead viewer
 //!   never slows, blocks or fails a run; what cannot be delivered is dropped and counted.
@@ -18,6 +19,7 @@
 //! SDK panics on a current-thread tokio runtime).
 
 pub mod blueprint;
+pub mod design;
 pub mod leg;
 pub mod live;
 mod recording;

@@ -59,6 +59,7 @@ pub fn router(state: AppState) -> Router {
         .route("/sweeps/{id}/recording.rrd", get(sweeps::recording))
         .route("/margins/{id}", get(margins::get).delete(margins::remove))
         .route("/designs/{id}", get(designs::get).delete(designs::remove))
+        .route("/designs/{id}/recording.rrd", get(designs::recording))
         .layer(CompressionLayer::new())
         .layer(TimeoutLayer::with_status_code(
             StatusCode::REQUEST_TIMEOUT,

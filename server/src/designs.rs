@@ -12,6 +12,9 @@
 //! first evaluation's position is still free, so two processes advancing one search at once add
 //! it once.
 //!
+//! A search with a wall-time budget ends `succeeded` at the first generation boundary after
+//! that time from its submission; its view then says `stopped: "wall time"`.
+//!
 //! Every process advances the running searches in [`crate::margins::drive`]'s loop: at once when
 //! one of its workers ends a job, and every reap period in case another process ended it.
 
@@ -20,8 +23,8 @@ use crate::state::AppState;
 use crate::store::now_ms;
 use crate::store::{DesignRecord, DesignRunRecord, JobRecord, NewJob, SearchStatus, StoreResult};
 use seasim_api::design::{
-    CaseOutcome, Design, DesignLinks, DesignSearch, DesignSpec, DesignView, parse_design,
-    uncompiled,
+    CaseOutcome, Design, DesignLinks, DesignSearch, DesignSpec, DesignView, WALL_TIME_STOP,
+    parse_design, uncompiled,
 };
 use seasim_api::{FieldError, Limits};
 use sim_engine::Memo;
@@ -170,6 +173,13 @@ pub fn generation(
     (runs, jobs)
 }
 
+/// Whether search `d`'s wall-time budget, counted from its submission, has run out at `now_ms`.
+fn out_of_time(design: &Design, d: &DesignRecord, now_ms: i64) -> bool {
+    design
+        .wall_time()
+        .is_some_and(|t| now_ms.saturating_sub(d.created_ms) >= t.as_millis() as i64)
+}
+
 /// What a pass over one search decided.
 enum Step {
     /// A job of the search has not ended.
@@ -203,7 +213,7 @@ fn next_step(
         return Step::Wait;
     }
     let candidates = r.search.pending();
-    if candidates.is_empty() {
+    if candidates.is_empty() || out_of_time(&design, d, now_ms()) {
         return Step::End(SearchStatus::Succeeded, None);
     }
     let first = r.search.history().len();
@@ -275,6 +285,10 @@ pub async fn view(state: &AppState, d: DesignRecord) -> Result<DesignView, AppEr
         if r.pending.is_empty() {
             // Learn whether the search has ended (the next generation asked, or a reason to stop).
             r.search.pending();
+            if d.status == SearchStatus::Succeeded && r.search.stopped().is_none() {
+                // It had more to ask: the only other way a search ends `succeeded`.
+                r.search.stop(WALL_TIME_STOP);
+            }
         }
         let mut report = r.search.report();
         for (entry, ids) in report.history.iter_mut().zip(&r.jobs) {

@@ -2,8 +2,9 @@
 //! than `--retain`, in the background; `DELETE /v1/jobs/{id}?purge=true` and
 //! `DELETE /v1/sweeps/{id}?purge=true` remove one now. A sweep's jobs are never removed on their
 //! own: a sweep goes whole, once every job of it ended longer ago than `--retain`, so a sweep
-//! table never has holes. A margin search likewise goes whole (`DELETE
-//! /v1/margins/{id}?purge=true`), once it and every job of it ended longer ago than `--retain`.
+//! table never has holes. A margin or design search likewise goes whole (`DELETE
+//! /v1/margins/{id}?purge=true`, `DELETE /v1/designs/{id}?purge=true`), once it and every job of
+//! it ended longer ago than `--retain`.
 //!
 //! Recordings (`<data dir>/<job id>.rrd`) belong to the API process that rendered them, while
 //! rows may be removed by any process sharing the store. Each pass therefore also removes the
@@ -48,7 +49,7 @@ pub async fn pass(state: &AppState, cutoff_ms: i64) -> StoreResult<(u64, u64)> {
     let (mut jobs, mut sweeps) = (0, 0);
     loop {
         let due = state.store.expired(cutoff_ms, BATCH).await?;
-        if due.jobs.is_empty() && due.sweeps.is_empty() && due.margins.is_empty() {
+        if due.is_empty() {
             break;
         }
         let removed = state.store.remove_jobs(&due.jobs).await?;
@@ -67,10 +68,13 @@ pub async fn pass(state: &AppState, cutoff_ms: i64) -> StoreResult<(u64, u64)> {
                 remove_recordings(state, &ids).await;
             }
         }
-        if [due.jobs.len(), due.sweeps.len(), due.margins.len()]
-            .iter()
-            .all(|n| (*n as i64) < BATCH)
-        {
+        for design in &due.designs {
+            if let Some(ids) = state.store.remove_design(*design).await? {
+                jobs += ids.len() as u64;
+                remove_recordings(state, &ids).await;
+            }
+        }
+        if due.lens().iter().all(|n| (*n as i64) < BATCH) {
             break;
         }
     }

@@ -228,15 +228,52 @@ pub fn render_sweep_recording(
                 })
             })
             .collect();
-        let out = tmp.to_path_buf();
-        let written =
-            std::thread::spawn(move || seasim_rerun::sweep::write_sweep_rrd(&out, &table, &runs))
-                .join()
-                .unwrap_or_else(|_| Err("the recording writer panicked".into()))
-                .and_then(|()| std::fs::read(tmp).map_err(|e| format!("{}: {e}", tmp.display())));
-        let _ = std::fs::remove_file(tmp);
-        written
+        rendered(tmp, move |out| {
+            seasim_rerun::sweep::write_sweep_rrd(out, &table, &runs)
+        })
     }
     #[cfg(not(feature = "rerun"))]
     Err("this build has no Rerun support (cargo feature `rerun`)".into())
+}
+
+/// A design search's recording (see [`seasim_rerun::design`]) as bytes, written through `tmp`
+/// (removed after). Blocking, as [`render_recording`].
+#[allow(unused_variables)]
+pub fn render_design_recording(
+    view: &seasim_api::design::DesignView,
+    tmp: &Path,
+) -> Result<Vec<u8>, String> {
+    #[cfg(feature = "rerun")]
+    {
+        let view = view.clone();
+        rendered(tmp, move |out| {
+            let d = seasim_rerun::design::DesignRecording {
+                id: view.id.to_string(),
+                name: view.name.as_deref(),
+                parameters: &view.parameters,
+                history: &view.history,
+                best: view.best.as_ref(),
+                stopped: view.stopped.as_deref(),
+            };
+            seasim_rerun::design::write_design_rrd(out, &d)
+        })
+    }
+    #[cfg(not(feature = "rerun"))]
+    Err("this build has no Rerun support (cargo feature `rerun`)".into())
+}
+
+/// Run `write` on a plain thread of its own (the SDK's file stream must not see an async
+/// runtime) to make the recording at `tmp`, then read it and remove the file.
+#[cfg(feature = "rerun")]
+fn rendered(
+    tmp: &Path,
+    write: impl FnOnce(&Path) -> Result<(), String> + Send + 'static,
+) -> Result<Vec<u8>, String> {
+    let out = tmp.to_path_buf();
+    let written = std::thread::spawn(move || write(&out))
+        .join()
+        .unwrap_or_else(|_| Err("the recording writer panicked".into()))
+        .and_then(|()| std::fs::read(tmp).map_err(|e| format!("{}: {e}", tmp.display())));
+    let _ = std::fs::remove_file(tmp);
+    written
 }

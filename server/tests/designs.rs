@@ -216,6 +216,32 @@ async fn bad_requests_are_refused_naming_the_field() {
 }
 
 #[tokio::test]
+async fn a_wall_time_budget_ends_the_search_after_the_generation_under_way() {
+    let app = spawn_app().await;
+    let mut body = request();
+    // A millisecond from the submission has passed once the start point's jobs have run.
+    body["budget"]["wall_time_s"] = json!(0.001);
+    let id = submit(&app.http, &app.url, &body).await;
+    let url = format!("{}/v1/designs/{id}", app.url);
+    let view = until(&app.http, &url, 60, ended).await;
+    assert_eq!(view["status"], "succeeded", "{view}");
+    assert_eq!(view["stopped"], "wall time", "{view}");
+    assert_eq!(view["evaluations"], 1, "{view}");
+    assert_eq!(view["pending"], json!([]), "{view}");
+    // The evaluation it made is the unlimited search's first.
+    let local = local_report(&request());
+    let mut first = view["history"][0].clone();
+    first.as_object_mut().expect("entry").remove("job_ids");
+    assert_eq!(first, local["history"][0]);
+    let (_, jobs) = app.get_json("/v1/jobs").await;
+    assert_eq!(
+        jobs["total"], 2,
+        "no generation after the time ran out: {jobs}"
+    );
+    app.stop().await;
+}
+
+#[tokio::test]
 async fn a_search_can_be_cancelled_then_purged_with_its_jobs() {
     let app = spawn_app().await;
     // The start point's runs are long (the paper's continuous law, 60 s at RK4's step, some

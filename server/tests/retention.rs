@@ -9,8 +9,8 @@ use common::{ended_job, spawn_app, spawn_app_with};
 use seasim_server::store::postgres::PgStore;
 use seasim_server::store::sqlite::SqliteStore;
 use seasim_server::store::{
-    Completion, Expired, JobStatus, MarginRunRecord, NewJob, NewMargin, NewSweep, SearchStatus,
-    Store, SweepPointRecord,
+    Completion, DesignRunRecord, Expired, JobStatus, MarginRunRecord, NewDesign, NewJob, NewMargin,
+    NewSweep, SearchStatus, Store, SweepPointRecord,
 };
 use seasim_server::{Config, engine_runner, start_with_store};
 use serde_json::Value;
@@ -104,7 +104,7 @@ async fn removal(store: Arc<dyn Store>) {
         Expired {
             jobs: vec![old],
             sweeps: vec![done_sweep],
-            margins: vec![],
+            ..Expired::default()
         }
     );
     // Removal takes ended jobs of no sweep only, whatever their age (purge asks for one now).
@@ -266,6 +266,95 @@ async fn margin_removal(store: Arc<dyn Store>) {
         vec![j2.id, j3.id]
     );
     assert_eq!(kept.runs[1], r3);
+}
+
+/// A design search's jobs go with the search once it and they have ended, and not before; a case
+/// without a job (its scenario did not compile) does not hold the search back.
+async fn design_removal(store: Arc<dyn Store>) {
+    let s = &*store;
+    let search = |jobs: &[&NewJob]| {
+        let d = NewDesign {
+            id: Uuid::new_v4(),
+            name: None,
+            spec: "{}".into(),
+            created_ms: 500,
+        };
+        let mut runs: Vec<DesignRunRecord> = jobs
+            .iter()
+            .enumerate()
+            .map(|(c, j)| DesignRunRecord {
+                evaluation: 0,
+                case: c as i64,
+                job_id: Some(j.id),
+                error: None,
+            })
+            .collect();
+        runs.push(DesignRunRecord {
+            evaluation: 0,
+            case: jobs.len() as i64,
+            job_id: None,
+            error: Some("does not compile".into()),
+        });
+        (d, runs)
+    };
+    let (a, b, c) = (new_job(None), new_job(None), new_job(None));
+    let (done, runs) = search(&[&a, &b]);
+    s.insert_design(&done, &runs, &[a.clone(), b.clone()])
+        .await
+        .expect("insert");
+    let (open, runs) = search(&[&c]);
+    s.insert_design(&open, &runs, std::slice::from_ref(&c))
+        .await
+        .expect("insert");
+    for _ in 0..3 {
+        end_next(s, OLD).await;
+    }
+    assert!(
+        s.end_design(done.id, SearchStatus::Succeeded, None, OLD)
+            .await
+            .expect("end")
+    );
+    assert_eq!(
+        s.expired(CUTOFF, 100).await.expect("expired"),
+        Expired {
+            designs: vec![done.id],
+            ..Expired::default()
+        },
+        "the running search is kept, and the ended search's jobs are not listed on their own"
+    );
+    assert_eq!(s.remove_design(open.id).await.expect("remove"), None);
+    let mut removed = s
+        .remove_design(done.id)
+        .await
+        .expect("remove")
+        .expect("ended");
+    removed.sort();
+    let mut expected = vec![a.id, b.id];
+    expected.sort();
+    assert_eq!(removed, expected);
+    assert_eq!(s.get_design(done.id).await.expect("get"), None);
+    assert_eq!(s.get_job(a.id).await.expect("get"), None);
+    assert!(s.get_design(open.id).await.expect("get").is_some());
+    assert!(s.get_job(c.id).await.expect("get").is_some());
+}
+
+#[tokio::test]
+async fn design_removal_on_sqlite() {
+    let dir = tempfile::tempdir().expect("dir");
+    let store = SqliteStore::open(&dir.path().join("s.db"))
+        .await
+        .expect("store");
+    design_removal(Arc::new(store)).await;
+}
+
+#[tokio::test]
+async fn design_removal_on_postgres() {
+    let Some(db) = TestDb::create("design_removal_on_postgres").await else {
+        return;
+    };
+    let store = PgStore::connect(&db.url).await.expect("store");
+    design_removal(Arc::new(store)).await;
+    drop(db);
 }
 
 #[tokio::test]

@@ -189,7 +189,7 @@ async fn the_openapi_document_lists_every_error_answer_with_its_body() {
             }
         }
     }
-    assert_eq!(operations, 20);
+    assert_eq!(operations, 21);
     let params = |path: &str| doc["paths"][path]["get"]["parameters"].clone();
     let find = |ps: &Value, name: &str| {
         ps.as_array()

@@ -4,6 +4,7 @@ missing or vanishing viewer never holds up a job."""
 from __future__ import annotations
 
 import csv
+import json
 import os
 import signal
 import sqlite3
@@ -37,10 +38,11 @@ def _seconds(col: pa.Array) -> np.ndarray:
 
 
 def read_series(
-    path: Path, recording_id: str | None = None, series: dict[str, str] = SERIES
+    path: Path, recording_id: str | None = None, series: dict[str, str] = SERIES,
+    timeline: str = "sim_time",
 ) -> dict[str, tuple[np.ndarray, np.ndarray]]:
     """The scalar series named in `series` of one recording in an .rrd file: entity -> (t, value),
-    sorted by t."""
+    sorted by t, the time on `timeline` (seconds, or a sequence's numbers)."""
     reader = RrdReader(path)
     store = None
     if recording_id is not None:
@@ -54,7 +56,7 @@ def read_series(
             continue
         rb = chunk.to_record_batch()
         names = rb.schema.names
-        tcol = next(n for n in names if n.endswith("sim_time") or n == "sim_time")
+        tcol = next(n for n in names if n.endswith(timeline) or n == timeline)
         vcol = next(n for n in names if n.lower().endswith("scalars"))
         t = _seconds(rb.column(tcol))
         v = np.array([x[0] for x in rb.column(vcol).to_pylist()], dtype=float)
@@ -253,3 +255,72 @@ def test_a_servers_recording_of_an_electromechanical_job_has_voltage_and_current
         np.testing.assert_allclose(t, trace["t"], rtol=0, atol=1e-9)
         np.testing.assert_array_equal(v, trace[col], err_msg=ent)
     assert np.max(np.abs(series["/motor/v_in"][1])) <= 24.0
+
+
+def _design_series(parameters: int) -> dict[str, str]:
+    out = {e: e for e in ("/objective/feasible", "/objective/infeasible", "/objective/best",
+                          "/violation")}
+    out.update({f"/parameters/{i}": f"/parameters/{i}" for i in range(parameters)})
+    return out
+
+
+def test_a_design_search_in_rerun(tmp_path, procs):
+    """A server's design search recording: each parameter and each objective against the
+    evaluations equal the search's history, the best-so-far line ends at the best candidate's
+    objective, and `seasim design --rrd` records the same search with the same series."""
+    body = {
+        "name": "rerun check",
+        "base": {"duration_s": 1.0, "metrics": {"transient_s": 0.3}, "gains": {"set": "digital"}},
+        "parameters": [{"path": "gains.c", "range": [3, 300], "log": True},
+                       {"path": "gains.k2", "range": [3, 3000], "log": True}],
+        "constraints": ["peak_abs_u_eq_m_s2 <= 2000"],
+        "budget": {"evaluations": 13},
+        "optimizer": {"kind": "cma-es", "seed": 2},
+    }
+    server = Server(tmp_path / "data", "--workers", "2")
+    procs.append(server)
+    code, v = server.json("POST", "/v1/designs", body)
+    assert code == 202, v
+    deadline = time.time() + 120
+    while True:
+        code, view = server.json("GET", v["links"]["self"])
+        assert code == 200, view
+        if view["status"] != "running":
+            break
+        assert time.time() < deadline, view
+        time.sleep(0.05)
+    assert view["status"] == "succeeded", view
+    code, raw = server.request("GET", v["links"]["recording"])
+    assert code == 200
+    path = tmp_path / "design.rrd"
+    path.write_bytes(raw)
+    assert "design rerun check" in recording_name(path)
+    wanted = _design_series(2)
+    series = read_series(path, series=wanted, timeline="evaluation")
+    history = view["history"]
+    n = len(history)
+    assert n == 13
+    for i in range(2):
+        k, x = series[f"/parameters/{i}"]
+        np.testing.assert_array_equal(k, np.arange(n))
+        np.testing.assert_array_equal(x, [h["values"][i] for h in history])
+    k, best = series["/objective/best"]
+    np.testing.assert_array_equal(k, np.arange(n))
+    assert best[-1] == view["best"]["objective"]
+    assert np.all(np.diff(best) <= 0), best
+    feasible = [j for j, h in enumerate(history) if h["feasible"] and h["objective"] is not None]
+    k, o = series["/objective/feasible"]
+    np.testing.assert_array_equal(k, feasible)
+    np.testing.assert_array_equal(o, [history[j]["objective"] for j in feasible])
+
+    cli = Path(os.environ["SEASIM_SERVER_BIN"]).with_name("seasim")
+    spec = tmp_path / "design.json"
+    spec.write_text(json.dumps(body))
+    local = tmp_path / "local.rrd"
+    subprocess.run([cli, "design", spec, "--rrd", local], check=True, capture_output=True,
+                   timeout=300)
+    mine = read_series(local, series=wanted, timeline="evaluation")
+    assert set(mine) == set(series)
+    for ent in series:
+        for a, b in zip(mine[ent], series[ent]):
+            np.testing.assert_array_equal(a, b, err_msg=ent)

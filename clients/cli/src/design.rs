@@ -7,14 +7,22 @@ use sim_engine::Memo;
 use std::path::Path;
 
 /// `seasim design`: read the design JSON, run its search, print the report as JSON on stdout and
-/// a one-line summary on stderr.
-pub fn design(path: &Path, pretty: bool) -> Result<(), CliError> {
+/// a one-line summary on stderr, and write its recording to `rrd` when asked.
+pub fn design(path: &Path, rrd: Option<&Path>, pretty: bool) -> Result<(), CliError> {
+    if rrd.is_some() && cfg!(not(feature = "rerun")) {
+        return Err(CliError::Other(
+            "--rrd needs a build with the `rerun` feature".into(),
+        ));
+    }
     let text = crate::run::read_text(Some(path))?;
     let design = parse_design(&text)
         .and_then(|spec| spec.design(&Limits::default()))
         .map_err(CliError::Design)?;
     let memo = Memo::new();
     let report = run_design(&design, engine(&memo));
+    if let Some(rrd) = rrd {
+        write_recording(rrd, &report)?;
+    }
     let text = if pretty {
         serde_json::to_string_pretty(&report)
     } else {
@@ -46,4 +54,25 @@ pub fn design(path: &Path, pretty: bool) -> Result<(), CliError> {
         }
     );
     Ok(())
+}
+
+#[cfg(feature = "rerun")]
+fn write_recording(path: &Path, report: &seasim_api::design::DesignReport) -> Result<(), CliError> {
+    use seasim_rerun::design::{DesignRecording, write_design_rrd};
+    let d = DesignRecording {
+        id: format!("local-{}", uuid::Uuid::new_v4()),
+        name: report.name.as_deref(),
+        parameters: &report.parameters,
+        history: &report.history,
+        best: (report.evaluations > 0).then_some(&report.best),
+        stopped: report.stopped.as_deref(),
+    };
+    write_design_rrd(path, &d).map_err(CliError::Other)
+}
+
+#[cfg(not(feature = "rerun"))]
+fn write_recording(_: &Path, _: &seasim_api::design::DesignReport) -> Result<(), CliError> {
+    Err(CliError::Other(
+        "--rrd needs a build with the `rerun` feature".into(),
+    ))
 }

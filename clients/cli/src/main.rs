@@ -101,6 +101,10 @@ enum Command {
     Design {
         /// Design JSON file (`-` for standard input).
         file: PathBuf,
+        /// Write a Rerun recording (`.rrd`) of the search to this file: the objective and each
+        /// parameter against the evaluations.
+        #[arg(long)]
+        rrd: Option<PathBuf>,
         /// Indent the JSON output.
         #[arg(long)]
         pretty: bool,
@@ -354,7 +358,7 @@ fn main() -> ExitCode {
             solver,
         } => bench::bench(scenario.as_deref(), repeat, solver),
         Command::Reproduce { out } => reproduce::reproduce(&out),
-        Command::Design { file, pretty } => design::design(&file, pretty),
+        Command::Design { file, rrd, pretty } => design::design(&file, rrd.as_deref(), pretty),
         Command::Margin {
             scenario,
             disturbance,

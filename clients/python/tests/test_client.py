@@ -207,7 +207,7 @@ def test_margin_search(server):
         assert e.value.field == "criterion.disturbance"
 
 
-def test_design_search(server):
+def test_design_search(server, tmp_path):
     spec = {
         "name": "digital gains",
         "base": {"duration_s": 1.0, "metrics": {"transient_s": 0.3}, "gains": {"set": "digital"}},
@@ -232,6 +232,8 @@ def test_design_search(server):
         # The best design runs as a job, to the nominal case's metrics.
         job = design.best_job().wait()
         assert job["result"]["metrics"] == best["cases"][0]["metrics"]
+        rrd = design.recording(tmp_path / "design.rrd")
+        assert rrd.read_bytes()[:4] == b"RRF2", rrd.read_bytes()[:8]
         with pytest.raises(seasim.Refused) as e:
             client.design({**spec, "constraints": ["speed <= 1"]})
         assert e.value.field == "constraints[0]"

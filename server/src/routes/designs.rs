@@ -11,8 +11,8 @@ use axum::Json;
 use axum::body::Bytes;
 use axum::extract::rejection::BytesRejection;
 use axum::extract::{Path, State};
-use axum::http::HeaderMap;
-use axum::response::Response;
+use axum::http::{HeaderMap, header};
+use axum::response::{IntoResponse, Response};
 use seasim_api::design::{DesignAccepted, DesignLinks, DesignSpec, DesignView, parse_design};
 use uuid::Uuid;
 
@@ -91,6 +91,41 @@ pub async fn get(
 ) -> Result<Json<DesignView>, AppError> {
     let d = stored(&state, &id).await?;
     Ok(Json(designs::view(&state, d).await?))
+}
+
+/// The search in Rerun: the objective of each evaluation and the best so far, the violation, and
+/// each parameter against the evaluations, on one `evaluation` timeline, with a summary of the
+/// best candidate. Made from the search as it stands (a running one's evaluations so far).
+#[utoipa::path(get, path = "/v1/designs/{id}/recording.rrd", operation_id = "get_design_recording", params(("id" = Uuid, Path, description = "Design search id")),
+    responses((status = 200, description = "The .rrd file", content_type = "application/octet-stream"),
+              (status = 404, description = "No such design search")), tag = "designs")]
+pub async fn recording(
+    State(state): State<AppState>,
+    Path(id): Path<String>,
+) -> Result<Response, AppError> {
+    let d = stored(&state, &id).await?;
+    let view = designs::view(&state, d).await?;
+    let id = view.id;
+    let tmp = state
+        .config
+        .data_dir
+        .join(format!("design-{id}.{}.rrd.tmp", Uuid::new_v4()));
+    let bytes =
+        tokio::task::spawn_blocking(move || crate::viz::render_design_recording(&view, &tmp))
+            .await
+            .map_err(|e| AppError::Internal(format!("recording of design search {id}: {e}")))?
+            .map_err(|e| AppError::Internal(format!("recording of design search {id}: {e}")))?;
+    Ok((
+        [
+            (header::CONTENT_TYPE, "application/octet-stream".to_string()),
+            (
+                header::CONTENT_DISPOSITION,
+                format!("attachment; filename=\"design-{id}.rrd\""),
+            ),
+        ],
+        bytes,
+    )
+        .into_response())
 }
 
 /// Cancel a running search (the jobs of its pending candidates too), or with `?purge=true`

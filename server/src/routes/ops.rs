@@ -93,6 +93,7 @@ pub async fn metrics(State(state): State<AppState>) -> Result<impl IntoResponse,
         crate::routes::margins::remove,
         crate::routes::designs::submit,
         crate::routes::designs::get,
+        crate::routes::designs::recording,
         crate::routes::designs::remove,
         healthz, readyz, metrics,
     ),
@@ -271,7 +272,7 @@ mod tests {
         let n = ids.len();
         ids.sort();
         ids.dedup();
-        assert_eq!((ids.len(), n), (20, 20), "{ids:?}");
+        assert_eq!((ids.len(), n), (21, 21), "{ids:?}");
     }
 
     /// The duration's default is stated where this server accepts it, and left out where the
@@ -485,8 +486,8 @@ mod tests {
         }
         assert!(numbers >= 50, "{numbers} numbers checked");
         assert_eq!(
-            integers, 7,
-            "seed, harmonics, components, num, samples, seed, disturbance"
+            integers, 8,
+            "seed, harmonics, components, num, samples, seed, disturbance, a design's evaluations"
         );
         assert!(arrays >= 5, "{arrays} arrays checked");
         let c = &schemas["GainsSpec"]["properties"]["c"];

@@ -104,12 +104,48 @@ pub const OWN_JOB_SQL: &str = "sweep_id IS NULL AND id NOT IN (SELECT job_id FRO
 /// What retention may remove (see [`Store::expired`]).
 #[derive(Debug, Clone, Default, PartialEq, Eq)]
 pub struct Expired {
-    /// Ended jobs of no sweep and no margin search.
+    /// Ended jobs of no sweep and no search.
     pub jobs: Vec<Uuid>,
     /// Sweeps whose jobs have all ended.
     pub sweeps: Vec<Uuid>,
     /// Margin searches that have ended, with all their jobs.
     pub margins: Vec<Uuid>,
+    /// Design searches that have ended, with all their jobs.
+    pub designs: Vec<Uuid>,
+}
+
+impl Expired {
+    /// Whether there is nothing to remove.
+    pub fn is_empty(&self) -> bool {
+        self.lens().iter().all(|n| *n == 0)
+    }
+
+    /// The numbers of jobs, sweeps, margin and design searches listed.
+    pub fn lens(&self) -> [usize; 4] {
+        [
+            self.jobs.len(),
+            self.sweeps.len(),
+            self.margins.len(),
+            self.designs.len(),
+        ]
+    }
+}
+
+/// [`Store::expired`]'s query for one kind of search: the searches that ended before a cutoff
+/// and whose every job ended before it, oldest first. `cutoff` and `limit` are the backend's
+/// placeholders (each used where it appears: SQLite's `?` is bound once per appearance).
+pub(crate) fn expired_searches_sql(t: &SearchTables, cutoff: [&str; 2], limit: &str) -> String {
+    format!(
+        "SELECT id FROM {table} m WHERE status <> 'running' AND ended_ms < {c0} \
+         AND NOT EXISTS (SELECT 1 FROM {runs} r JOIN jobs j ON j.id = r.job_id \
+         WHERE r.{key} = m.id AND (j.status NOT IN {ENDED_SQL} OR j.finished_ms >= {c1})) \
+         ORDER BY ended_ms LIMIT {limit}",
+        table = t.table,
+        runs = t.runs,
+        key = t.key,
+        c0 = cutoff[0],
+        c1 = cutoff[1],
+    )
 }
 
 /// The `(status, count)` rows of a `GROUP BY status` as job counts.

@@ -25,7 +25,7 @@ use super::{
     ENDED_SQL, Expired, JobRecord, JobStatus, Lease, ListFilter, MARGINS, MarginRecord,
     MarginRunRecord, NewDesign, NewJob, NewMargin, NewSweep, OWN_JOB_SQL, Reaped, SearchKind,
     SearchRecord, SearchStatus, SearchTables, Store, StoreError, StoreResult, SweepPointRecord,
-    SweepRecord, SweepSummary, TraceShape, status_counts, stored_layout,
+    SweepRecord, SweepSummary, TraceShape, expired_searches_sql, status_counts, stored_layout,
 };
 use async_trait::async_trait;
 use seasim_api::LiveMsg;
@@ -610,20 +610,11 @@ impl Store for PgStore {
         .bind(limit)
         .fetch_all(&self.pool)
         .await?;
-        let margins: Vec<(Uuid,)> = sqlx::query_as(&format!(
-            "SELECT id FROM margins m WHERE status <> 'running' AND ended_ms < $1 \
-             AND NOT EXISTS (SELECT 1 FROM margin_runs r JOIN jobs j ON j.id = r.job_id \
-             WHERE r.margin_id = m.id AND (j.status NOT IN {ENDED_SQL} OR j.finished_ms >= $1)) \
-             ORDER BY ended_ms LIMIT $2"
-        ))
-        .bind(cutoff_ms)
-        .bind(limit)
-        .fetch_all(&self.pool)
-        .await?;
         Ok(Expired {
             jobs: jobs.into_iter().map(|(id,)| id).collect(),
             sweeps: sweeps.into_iter().map(|(id,)| id).collect(),
-            margins: margins.into_iter().map(|(id,)| id).collect(),
+            margins: self.expired_searches(&MARGINS, cutoff_ms, limit).await?,
+            designs: self.expired_searches(&DESIGNS, cutoff_ms, limit).await?,
         })
     }
 
@@ -970,6 +961,21 @@ impl PgStore {
         .execute(&self.pool)
         .await?;
         Ok(r.rows_affected() == 1)
+    }
+
+    /// The searches of one kind retention may remove ([`Store::expired`]).
+    async fn expired_searches(
+        &self,
+        t: &SearchTables,
+        cutoff_ms: i64,
+        limit: i64,
+    ) -> StoreResult<Vec<Uuid>> {
+        let rows: Vec<(Uuid,)> = sqlx::query_as(&expired_searches_sql(t, ["$1", "$1"], "$2"))
+            .bind(cutoff_ms)
+            .bind(limit)
+            .fetch_all(&self.pool)
+            .await?;
+        Ok(rows.into_iter().map(|(id,)| id).collect())
     }
 
     async fn search_of_job(&self, t: &SearchTables, job: Uuid) -> StoreResult<Option<Uuid>> {

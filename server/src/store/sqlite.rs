@@ -5,7 +5,8 @@ use super::{
     ENDED_SQL, Expired, JobRecord, JobStatus, Lease, ListFilter, MARGINS, MarginRecord,
     MarginRunRecord, NewDesign, NewJob, NewMargin, NewSweep, OWN_JOB_SQL, Reaped, SearchKind,
     SearchRecord, SearchStatus, SearchTables, Store, StoreError, StoreResult, SweepPointRecord,
-    SweepRecord, SweepSummary, TraceShape, now_ms, status_counts, stored_layout,
+    SweepRecord, SweepSummary, TraceShape, expired_searches_sql, now_ms, status_counts,
+    stored_layout,
 };
 use crate::trace::CHUNK_ROWS;
 use async_trait::async_trait;
@@ -682,24 +683,14 @@ impl Store for SqliteStore {
         .bind(limit)
         .fetch_all(&self.read)
         .await?;
-        let margins: Vec<(String,)> = sqlx::query_as(&format!(
-            "SELECT id FROM margins m WHERE status <> 'running' AND ended_ms < ? \
-             AND NOT EXISTS (SELECT 1 FROM margin_runs r JOIN jobs j ON j.id = r.job_id \
-             WHERE r.margin_id = m.id AND (j.status NOT IN {ENDED_SQL} OR j.finished_ms >= ?)) \
-             ORDER BY ended_ms LIMIT ?"
-        ))
-        .bind(cutoff_ms)
-        .bind(cutoff_ms)
-        .bind(limit)
-        .fetch_all(&self.read)
-        .await?;
         let ids = |rows: &[(String,)]| -> StoreResult<Vec<Uuid>> {
             rows.iter().map(|(id,)| uuid(id)).collect()
         };
         Ok(Expired {
             jobs: ids(&jobs)?,
             sweeps: ids(&sweeps)?,
-            margins: ids(&margins)?,
+            margins: self.expired_searches(&MARGINS, cutoff_ms, limit).await?,
+            designs: self.expired_searches(&DESIGNS, cutoff_ms, limit).await?,
         })
     }
 
@@ -1056,6 +1047,22 @@ impl SqliteStore {
         .execute(&self.write)
         .await?;
         Ok(r.rows_affected() == 1)
+    }
+
+    /// The searches of one kind retention may remove ([`Store::expired`]).
+    async fn expired_searches(
+        &self,
+        t: &SearchTables,
+        cutoff_ms: i64,
+        limit: i64,
+    ) -> StoreResult<Vec<Uuid>> {
+        let rows: Vec<(String,)> = sqlx::query_as(&expired_searches_sql(t, ["?", "?"], "?"))
+            .bind(cutoff_ms)
+            .bind(cutoff_ms)
+            .bind(limit)
+            .fetch_all(&self.read)
+            .await?;
+        rows.iter().map(|(id,)| uuid(id)).collect()
     }
 
     async fn search_of_job(&self, t: &SearchTables, job: Uuid) -> StoreResult<Option<Uuid>> {

@@ -389,3 +389,11 @@ class Design:
     def cancel(self) -> dict[str, Any]:
         """Cancel it, and the jobs of its pending candidates; the search's JSON after."""
         return self.client.json("DELETE", f"/v1/designs/{self.id}")
+
+    def recording(self, path: str | Path) -> Path:
+        """Write the search's Rerun recording to ``path`` (``rerun PATH`` opens it): the
+        objective and each parameter against the evaluations so far. Returns the path."""
+        r = self.client.request("GET", f"/v1/designs/{self.id}/recording.rrd")
+        out = Path(path)
+        out.write_bytes(r.content)
+        return out
