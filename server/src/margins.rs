@@ -34,12 +34,16 @@ pub async fn drive(state: AppState) {
             _ = tick.tick() => {}
             _ = state.search_wake.notified() => {}
         }
+        let pass = std::time::Instant::now();
         if let Err(e) = advance_running(&state).await {
             tracing::warn!(error = %e, "advancing margin searches failed");
         }
         if let Err(e) = crate::designs::advance_running(&state).await {
             tracing::warn!(error = %e, "advancing design searches failed");
         }
+        state
+            .stats
+            .observe_phase(crate::stats::Phase::SearchPass, pass.elapsed());
     }
 }
 

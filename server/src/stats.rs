@@ -18,6 +18,81 @@ const BUCKETS: [f64; 12] = [
     0.0005, 0.001, 0.0025, 0.005, 0.01, 0.025, 0.05, 0.1, 0.25, 0.5, 1.0, 5.0,
 ];
 
+/// Upper bounds of the job-phase histogram buckets (s): 10 us to 3 s, about three per decade.
+const PHASE_BUCKETS: [f64; 16] = [
+    1e-5, 3e-5, 1e-4, 2e-4, 5e-4, 1e-3, 2e-3, 5e-3, 1e-2, 2e-2, 5e-2, 0.1, 0.2, 0.5, 1.0, 3.0,
+];
+
+/// A part of a job's way through a worker, timed on `seasim_job_phase_seconds{phase}`.
+///
+/// On a worker's own path, one after the other for each job: [`Phase::Claim`],
+/// [`Phase::Start`], [`Phase::Compile`], [`Phase::Simulate`], [`Phase::Thread`] and
+/// [`Phase::EndWait`]; between jobs, [`Phase::Idle`]. Beside that path, overlapping the next
+/// job's simulation: [`Phase::StoreEnd`] and [`Phase::Finish`]; and, once per job end,
+/// [`Phase::SearchPass`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Phase {
+    /// Claiming the next queued job from the store (a claim that found one).
+    Claim,
+    /// Opening the job's live channel and its heartbeat, and telling watchers it runs.
+    Start,
+    /// Parsing and compiling the stored scenario.
+    Compile,
+    /// The engine's run, on the simulation thread (the trace, live samples and Rerun stream
+    /// included).
+    Simulate,
+    /// Handing the run to the simulation thread and its outcome back, around [`Phase::Simulate`],
+    /// with the result made from the outcome.
+    Thread,
+    /// The worker waiting for the previous job's end to be stored before it hands over this one.
+    EndWait,
+    /// Waiting for a job to be queued.
+    Idle,
+    /// Storing a job's end: status, result and trace, in one transaction.
+    StoreEnd,
+    /// Telling a job's watchers it ended and closing its live channel.
+    Finish,
+    /// One pass of the search driver over the running margin and design searches.
+    SearchPass,
+}
+
+impl Phase {
+    /// Every phase, in the order above.
+    pub const ALL: [Phase; 10] = [
+        Phase::Claim,
+        Phase::Start,
+        Phase::Compile,
+        Phase::Simulate,
+        Phase::Thread,
+        Phase::EndWait,
+        Phase::Idle,
+        Phase::StoreEnd,
+        Phase::Finish,
+        Phase::SearchPass,
+    ];
+
+    /// Its label value.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Phase::Claim => "claim",
+            Phase::Start => "start",
+            Phase::Compile => "compile",
+            Phase::Simulate => "simulate",
+            Phase::Thread => "thread",
+            Phase::EndWait => "end_wait",
+            Phase::Idle => "idle",
+            Phase::StoreEnd => "store_end",
+            Phase::Finish => "finish",
+            Phase::SearchPass => "search_pass",
+        }
+    }
+}
+
+#[derive(Debug, Clone, Hash, PartialEq, Eq, EncodeLabelSet)]
+struct PhaseLabel {
+    phase: String,
+}
+
 /// A request's labels on the latency histogram.
 #[derive(Debug, Clone, Hash, PartialEq, Eq, EncodeLabelSet)]
 struct RequestLabels {
@@ -75,6 +150,9 @@ pub struct Stats {
     /// Sweeps removed by retention.
     pub sweeps_removed: Counter,
     requests: Family<RequestLabels, Histogram>,
+    phases: Family<PhaseLabel, Histogram>,
+    /// The histogram of each phase of [`Phase::ALL`], by its position.
+    phase_hists: Vec<Histogram>,
     steps_per_second: Gauge<f64, AtomicU64>,
     jobs: Family<StatusLabel, Gauge>,
     queue_depth: Gauge,
@@ -100,6 +178,8 @@ impl Default for Stats {
             jobs_removed: Counter::default(),
             sweeps_removed: Counter::default(),
             requests,
+            phases: Family::new_with_constructor(|| Histogram::new(PHASE_BUCKETS)),
+            phase_hists: Vec::new(),
             steps_per_second: Gauge::default(),
             jobs: Family::default(),
             queue_depth: Gauge::default(),
@@ -182,7 +262,24 @@ impl Default for Stats {
                 "Request latency",
                 s.requests.clone(),
             );
+            r.register(
+                "seasim_job_phase_seconds",
+                "Wall time of each part of a job's way through this process's workers",
+                s.phases.clone(),
+            );
         }
+        // Every phase is made at the start, so that a scrape lists them all whatever has
+        // happened yet, and an observation needs no look-up.
+        s.phase_hists = Phase::ALL
+            .iter()
+            .map(|p| {
+                s.phases
+                    .get_or_create(&PhaseLabel {
+                        phase: p.as_str().to_string(),
+                    })
+                    .clone()
+            })
+            .collect();
         s
     }
 }
@@ -197,6 +294,13 @@ impl Stats {
                 status,
             })
             .observe(seconds);
+    }
+
+    /// Record how long one `phase` took.
+    pub fn observe_phase(&self, phase: Phase, d: std::time::Duration) {
+        if let Some(h) = self.phase_hists.get(phase as usize) {
+            h.observe(d.as_secs_f64());
+        }
     }
 
     /// Record a finished simulation attempt.
@@ -248,11 +352,19 @@ mod tests {
     use super::*;
 
     #[test]
+    fn each_phase_is_at_its_position_in_all() {
+        for (i, p) in Phase::ALL.iter().enumerate() {
+            assert_eq!(*p as usize, i, "{p:?}");
+        }
+    }
+
+    #[test]
     fn render_writes_every_family_with_the_figures_of_the_scrape() {
         let stats = Stats::default();
         stats.observe_run(120, 0.5);
         stats.attempts_superseded.inc();
         stats.observe_request("GET", "/v1/jobs/{id}", 200, 0.002);
+        stats.observe_phase(Phase::StoreEnd, std::time::Duration::from_millis(3));
         let text = stats.render(&Snapshot {
             jobs: &[("queued", 3), ("succeeded", 7)],
             queue_depth: 3,
@@ -273,6 +385,8 @@ mod tests {
             "seasim_attempts_superseded_total 1",
             "# TYPE seasim_http_request_duration_seconds histogram",
             "seasim_http_request_duration_seconds_count{method=\"GET\",route=\"/v1/jobs/{id}\",status=\"200\"} 1",
+            "seasim_job_phase_seconds_count{phase=\"store_end\"} 1",
+            "seasim_job_phase_seconds_count{phase=\"claim\"} 0",
             "# EOF",
         ] {
             assert!(lines.contains(&want), "no line {want:?} in\n{text}");

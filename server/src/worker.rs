@@ -15,6 +15,7 @@ use crate::live::{LiveJob, LiveMsg, StopReason};
 use crate::relay::{RELAY_HZ, Relay};
 use crate::sim_thread::{SimError, SimThread};
 use crate::state::AppState;
+use crate::stats::Phase;
 use crate::store::now_ms;
 use crate::store::{Completion, JobRecord, JobStatus, Lease};
 use crate::trace;
@@ -62,6 +63,7 @@ async fn worker(state: AppState, index: usize, sim: SimThread) {
         if state.is_shutting_down() {
             break;
         }
+        let asked = Instant::now();
         let claimed = state
             .store
             .claim_next(&worker_id, state.config.lease_ms())
@@ -72,6 +74,7 @@ async fn worker(state: AppState, index: usize, sim: SimThread) {
         }
         match claimed {
             Ok(Some(claimed)) => {
+                state.stats.observe_phase(Phase::Claim, asked.elapsed());
                 state.queue.release(1);
                 // More may be waiting: pass the wake-up on to another idle worker.
                 state.queue.notify.notify_one();
@@ -79,11 +82,13 @@ async fn worker(state: AppState, index: usize, sim: SimThread) {
                 ended = Some(run_job(&state, &sim, claimed.job, claimed.lease).await);
             }
             Ok(None) => {
+                let idle = Instant::now();
                 tokio::select! {
                     _ = state.queue.notify.notified() => {}
                     _ = tokio::time::sleep(idle_poll(&state)) => {}
                     _ = shutdown.changed() => {}
                 }
+                state.stats.observe_phase(Phase::Idle, idle.elapsed());
             }
             Err(e) => {
                 tracing::error!(worker = index, error = %e, "claiming a job failed");
@@ -101,7 +106,9 @@ async fn worker(state: AppState, index: usize, sim: SimThread) {
 async fn hand_over(state: &AppState, storing: &mut Option<JoinHandle<()>>, ran: Option<Ran>) {
     let Some(ran) = ran else { return };
     if let Some(prev) = storing.take() {
+        let waited = Instant::now();
         let _ = prev.await;
+        state.stats.observe_phase(Phase::EndWait, waited.elapsed());
     }
     *storing = Some(tokio::spawn(store_end(state.clone(), ran)));
 }
@@ -223,6 +230,7 @@ struct Ran {
 }
 
 async fn run_job(state: &AppState, sim: &SimThread, job: JobRecord, lease: Lease) -> Ran {
+    let begun = Instant::now();
     let live = state.hub.open(job.id);
     live.set_local(true);
     live.status(JobStatus::Running);
@@ -244,6 +252,7 @@ async fn run_job(state: &AppState, sim: &SimThread, job: JobRecord, lease: Lease
         live.clone(),
         lease_lost.clone(),
     ));
+    state.stats.observe_phase(Phase::Start, begun.elapsed());
     let fate = attempt(state, sim, &job, live.clone(), started, lease_lost).await;
     heartbeat.abort();
     live.set_local(false);
@@ -325,7 +334,12 @@ async fn store_end(state: AppState, ran: Ran) {
         layout: ending.layout,
         finished_ms: now_ms(),
     };
-    let (status, result, error) = match complete_retrying(&state, &lease, &completion).await {
+    let storing = Instant::now();
+    let stored = complete_retrying(&state, &lease, &completion).await;
+    state
+        .stats
+        .observe_phase(Phase::StoreEnd, storing.elapsed());
+    let (status, result, error) = match stored {
         Ok(true) => (
             ending.status,
             ending.result.and_then(|r| serde_json::to_value(r).ok()),
@@ -372,6 +386,7 @@ async fn store_end(state: AppState, ran: Ran) {
         }
     };
     tracing::info!(job = %job.id, status = status.as_str(), wall_s = started.elapsed().as_secs_f64(), "job ended");
+    let finishing = Instant::now();
     live.finish(LiveMsg::Final {
         status,
         result,
@@ -379,6 +394,9 @@ async fn store_end(state: AppState, ran: Ran) {
     });
     state.hub.close(job.id);
     state.search_wake.notify_one();
+    state
+        .stats
+        .observe_phase(Phase::Finish, finishing.elapsed());
 }
 
 /// Pauses between tries of storing a job's end.
@@ -432,12 +450,16 @@ async fn attempt(
             layout: trace::Layout::default(),
         }))
     };
+    let compiling = Instant::now();
     let compiled = match parse_scenario(&job.scenario)
         .and_then(|s| s.compile_with(&state.limits, &state.memo))
     {
         Ok(c) => c,
         Err(e) => return failed(format!("invalid scenario: {e}")),
     };
+    state
+        .stats
+        .observe_phase(Phase::Compile, compiling.elapsed());
     let duration_s = compiled.scenario.duration_s;
     let samples = (duration_s * compiled.scenario.telemetry_hz) as usize + 2;
     let layout = trace::Layout::of(&compiled.scenario);
@@ -458,6 +480,7 @@ async fn attempt(
         next_sample_t: 0.0,
         next_progress_t: 0.0,
     });
+    let handed = Instant::now();
     let ran = sim.run(move || {
         let mut obs = JobObserver {
             live,
@@ -471,7 +494,10 @@ async fn attempt(
             interrupt: None,
         };
         // The result is made here so that the live recording ends with it.
-        let out = runner(&compiled.scenario, &mut obs, &shared.memo).map(|o| {
+        let simulating = Instant::now();
+        let out = runner(&compiled.scenario, &mut obs, &shared.memo);
+        let simulated = simulating.elapsed();
+        let out = out.map(|o| {
             let r = RunResult::from_outcome(&o, compiled.fit.as_ref());
             (o, r)
         });
@@ -482,10 +508,16 @@ async fn attempt(
             ..
         } = obs;
         let viewer = viz.finish(out.as_ref().ok().map(|(_, r)| r));
-        (out, trace, interrupt, viewer)
+        (out, trace, interrupt, viewer, simulated)
     });
     let (out, trace, interrupt, viewer) = match ran.await {
-        Ok(v) => v,
+        Ok((out, trace, interrupt, viewer, simulated)) => {
+            state.stats.observe_phase(Phase::Simulate, simulated);
+            state
+                .stats
+                .observe_phase(Phase::Thread, handed.elapsed().saturating_sub(simulated));
+            (out, trace, interrupt, viewer)
+        }
         Err(SimError::Panicked(msg)) => {
             tracing::error!(job = %job.id, panic = %msg, "a simulation panicked");
             return failed(format!("internal error: the simulation panicked: {msg}"));
