@@ -124,8 +124,8 @@ pub struct Inner {
     pub shutting_down: AtomicBool,
     /// Tells idle workers to exit.
     pub shutdown_tx: watch::Sender<bool>,
-    /// Wakes [`crate::margins::drive`] when a job ends here: the job may be a margin or design
-    /// search's run.
+    /// Wakes [`crate::margins::drive`] when a job of no sweep ends here: the job may be a margin
+    /// or design search's run.
     pub search_wake: Notify,
 }
 

@@ -393,7 +393,10 @@ async fn store_end(state: AppState, ran: Ran) {
         error,
     });
     state.hub.close(job.id);
-    state.search_wake.notify_one();
+    // A sweep's job belongs to no search: the search driver has nothing to do for it.
+    if job.sweep_id.is_none() {
+        state.search_wake.notify_one();
+    }
     state
         .stats
         .observe_phase(Phase::Finish, finishing.elapsed());
