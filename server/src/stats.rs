@@ -42,7 +42,7 @@ pub enum Phase {
     /// included).
     Simulate,
     /// Handing the run to the simulation thread and its outcome back, around [`Phase::Simulate`],
-    /// with the result made from the outcome.
+    /// with the result made from the outcome and the live Rerun stream ended.
     Thread,
     /// The worker waiting for the previous job's end to be stored before it hands over this one.
     EndWait,
