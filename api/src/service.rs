@@ -280,7 +280,7 @@ pub struct SweepView {
     pub progress: f64,
     /// Points by status.
     pub by_status: HashMap<String, usize>,
-    /// One row per point.
+    /// One row per point; empty when asked for the counts only (`?rows=false`).
     pub rows: Vec<SweepRow>,
 }
 

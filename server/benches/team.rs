@@ -79,7 +79,8 @@ async fn run_sweep(
     };
     let t = Instant::now();
     loop {
-        let v = get(format!("{api}/v1/sweeps/{id}")).await?;
+        // The counts alone, as the clients poll them.
+        let v = get(format!("{api}/v1/sweeps/{id}?rows=false")).await?;
         if v["done"] == v["points"] {
             if v["by_status"]["succeeded"].as_u64() != Some(jobs as u64) {
                 return Err(format!("not every point succeeded: {}", v["by_status"]));

@@ -90,6 +90,9 @@ impl Store for RefusesTraces {
     async fn list_sweeps(&self, limit: i64) -> StoreResult<Vec<SweepSummary>> {
         self.inner.list_sweeps(limit).await
     }
+    async fn sweep_counts(&self, id: Uuid) -> StoreResult<Option<SweepCounts>> {
+        self.inner.sweep_counts(id).await
+    }
     async fn ping(&self) -> StoreResult<()> {
         self.inner.ping().await
     }

@@ -139,6 +139,13 @@ async fn a_300_point_sweep_survives_a_killed_worker_and_an_api_restart() {
     let rows = table["rows"].as_array().expect("rows");
     assert_eq!(rows.len(), 300);
     assert!(rows.iter().all(|r| r["status"] == "succeeded"), "{table}");
+    // The counts alone, as a progress poll asks them, agree with the table.
+    let counts = get(
+        &http,
+        &format!("{}/v1/sweeps/{sweep}?rows=false", api_proc.url),
+    )
+    .await;
+    common::assert_counts_match(&counts, &table);
 
     // Every job ended exactly once, by its last attempt, and no attempt is left running.
     let per_job = sqlx::query(

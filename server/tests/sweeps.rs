@@ -140,6 +140,20 @@ async fn identical_points_run_once_and_bad_sweeps_name_the_field() {
     assert_ne!(rows[0]["job_id"], rows[2]["job_id"]);
     let (_, page) = app.get_json("/v1/jobs").await;
     assert_eq!(page["total"], 2, "two runs for three points");
+    // The counts alone (a progress poll): the table's figures, no rows; a bad parameter named.
+    let id = acc["id"].as_str().expect("id");
+    let (code, counts) = app.get_json(&format!("/v1/sweeps/{id}?rows=false")).await;
+    assert_eq!(code, 200, "{counts}");
+    common::assert_counts_match(&counts, &table);
+    assert_eq!(counts["by_status"]["succeeded"], 3, "{counts}");
+    for (query, field) in [("rows=maybe", "rows"), ("rows=false&sort=speed", "sort")] {
+        let (code, e) = app.get_json(&format!("/v1/sweeps/{id}?{query}")).await;
+        assert_eq!(
+            (code, e["field"].as_str()),
+            (400, Some(field)),
+            "{query}: {e}"
+        );
+    }
 
     let cases: &[(&str, u16, &str)] = &[
         (r#"{"axes": []}"#, 422, "axes"),
@@ -171,10 +185,14 @@ async fn identical_points_run_once_and_bad_sweeps_name_the_field() {
         let v: Value = r.json().await.expect("json");
         assert_eq!(v["field"], *field, "{body}: {v}");
     }
-    let (code, _) = app
-        .get_json("/v1/sweeps/00000000-0000-0000-0000-000000000000")
-        .await;
-    assert_eq!(code, 404);
+    for rows in ["", "?rows=false"] {
+        let (code, _) = app
+            .get_json(&format!(
+                "/v1/sweeps/00000000-0000-0000-0000-000000000000{rows}"
+            ))
+            .await;
+        assert_eq!(code, 404, "{rows}");
+    }
     app.stop().await;
 }
 

@@ -291,8 +291,13 @@ impl Client {
         }
     }
 
-    /// Poll sweep `id` until every point has ended, calling `seen` with each view read; returns
-    /// the last view, sorted as asked.
+    /// `GET /v1/sweeps/{id}?rows=false`: the sweep's counts, with no rows.
+    pub async fn sweep_progress(&self, id: Uuid) -> ClientResult<Answer<SweepView>> {
+        self.get(&format!("/v1/sweeps/{id}?rows=false")).await
+    }
+
+    /// Poll sweep `id`'s counts until every point has ended, calling `seen` with each view read
+    /// (its `rows` empty); returns the whole view then, sorted as asked.
     pub async fn wait_sweep(
         &self,
         id: Uuid,
@@ -302,10 +307,10 @@ impl Client {
     ) -> ClientResult<Answer<SweepView>> {
         let mut pause = Duration::from_millis(100);
         loop {
-            let sweep = self.sweep(id, sort, descending).await?;
-            seen(&sweep.value);
-            if sweep.value.done == sweep.value.points {
-                return Ok(sweep);
+            let counts = self.sweep_progress(id).await?;
+            seen(&counts.value);
+            if counts.value.done == counts.value.points {
+                return self.sweep(id, sort, descending).await;
             }
             tokio::time::sleep(pause).await;
             pause = (pause * 2).min(Duration::from_secs(1));

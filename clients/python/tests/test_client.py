@@ -157,6 +157,9 @@ def test_sweep_table(server, tmp_path):
         assert (sweep.points, sweep.unique_points) == (4, 4)
         end = sweep.wait(timeout=120)
         assert end["done"] == 4
+        counts = sweep.progress()
+        assert counts["rows"] == [] and counts["by_status"] == end["by_status"] == {"succeeded": 4}
+        assert (counts["points"], counts["done"], counts["progress"]) == (4, 4, 1.0)
         table = sweep.table(sort="rms_error_rad")
         assert isinstance(table, pd.DataFrame)
         assert list(table.columns[:5]) == ["index", "gains.k1", "gains.k2", "status", "job_id"]

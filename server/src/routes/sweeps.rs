@@ -109,6 +109,22 @@ pub struct TableQuery {
     pub order: Option<String>,
 }
 
+/// `GET /v1/sweeps/{id}` parameters: the table's, and whether to send the table at all.
+#[derive(Debug, Deserialize, IntoParams)]
+#[into_params(parameter_in = Query)]
+pub struct ViewQuery {
+    /// Sort rows by this metric (any key of the metrics object); default by point index.
+    #[param(schema_with = super::metric_param)]
+    pub sort: Option<String>,
+    /// `asc` (default) or `desc`.
+    #[param(schema_with = super::order_param)]
+    pub order: Option<String>,
+    /// `false`: the counts only, with `rows` empty: what a poll of a sweep's progress needs,
+    /// answered without reading any point's job (default `true`).
+    #[param(value_type = Option<bool>)]
+    pub rows: Option<String>,
+}
+
 /// `DELETE /v1/sweeps/{id}` parameters: `purge`, which must be `true`. Kept as text so that a
 /// missing or wrong value is a 400 naming it.
 #[derive(Debug, Deserialize)]
@@ -141,6 +157,30 @@ impl IntoParams for PurgeQuery {
 /// A sweep id from a path (an id that is not a UUID names no sweep).
 fn parse_sweep_id(id: &str) -> Result<Uuid, AppError> {
     Uuid::parse_str(id).map_err(|_| AppError::NotFound(format!("sweep {id}")))
+}
+
+/// The metric `q` sorts by and whether descending; `None` for index order.
+fn ordering(q: &TableQuery) -> Result<Option<(&str, bool)>, AppError> {
+    let Some(key) = q.sort.as_deref() else {
+        return Ok(None);
+    };
+    if !METRIC_KEYS.contains(&key) {
+        return Err(AppError::BadQuery {
+            field: "sort".into(),
+            reason: format!("unknown metric `{key}`; one of {}", METRIC_KEYS.join(", ")),
+        });
+    }
+    let desc = match q.order.as_deref() {
+        None | Some("asc") => false,
+        Some("desc") => true,
+        Some(o) => {
+            return Err(AppError::BadQuery {
+                field: "order".into(),
+                reason: format!("`{o}` is neither `asc` nor `desc`"),
+            });
+        }
+    };
+    Ok(Some((key, desc)))
 }
 
 /// A sweep's view with its rows sorted as `q` asks.
@@ -183,23 +223,7 @@ pub async fn build(state: &AppState, id: &str, q: &TableQuery) -> Result<SweepVi
             message: result.and_then(|r| r.message).or_else(|| job.error.clone()),
         });
     }
-    if let Some(key) = &q.sort {
-        if !METRIC_KEYS.contains(&key.as_str()) {
-            return Err(AppError::BadQuery {
-                field: "sort".into(),
-                reason: format!("unknown metric `{key}`; one of {}", METRIC_KEYS.join(", ")),
-            });
-        }
-        let desc = match q.order.as_deref() {
-            None | Some("asc") => false,
-            Some("desc") => true,
-            Some(o) => {
-                return Err(AppError::BadQuery {
-                    field: "order".into(),
-                    reason: format!("`{o}` is neither `asc` nor `desc`"),
-                });
-            }
-        };
+    if let Some((key, desc)) = ordering(q)? {
         // Only a succeeded run's figure ranks it: rows that did not succeed (diverged, failed,
         // cancelled: their metrics are partial) or have no figure (not run yet, null) go last
         // either way, in index order. Each row's value is read once, not at every comparison.
@@ -230,26 +254,68 @@ pub async fn build(state: &AppState, id: &str, q: &TableQuery) -> Result<SweepVi
         points,
         unique_points: ids.len(),
         done,
-        progress: if points > 0 {
-            done as f64 / points as f64
-        } else {
-            1.0
-        },
+        progress: progress(done, points),
         by_status,
         rows,
     })
 }
 
-/// A sweep's progress and results table.
-#[utoipa::path(get, path = "/v1/sweeps/{id}", operation_id = "get_sweep", params(("id" = Uuid, Path, description = "Sweep id"), TableQuery),
-    responses((status = 200, body = SweepView), (status = 400, description = "A bad `sort` or `order`, named"),
+/// A sweep's progress and results table (with `?rows=false`, its progress only).
+#[utoipa::path(get, path = "/v1/sweeps/{id}", operation_id = "get_sweep", params(("id" = Uuid, Path, description = "Sweep id"), ViewQuery),
+    responses((status = 200, body = SweepView), (status = 400, description = "A bad `sort`, `order` or `rows`, named"),
               (status = 404, description = "No such sweep")), tag = "sweeps")]
 pub async fn get(
     State(state): State<AppState>,
     Path(id): Path<String>,
-    ApiQuery(q): ApiQuery<TableQuery>,
+    ApiQuery(q): ApiQuery<ViewQuery>,
 ) -> Result<Json<SweepView>, AppError> {
-    Ok(Json(build(&state, &id, &q).await?))
+    let rows = super::query_value::<bool>("rows", q.rows.as_deref())?.unwrap_or(true);
+    let table = TableQuery {
+        sort: q.sort,
+        order: q.order,
+    };
+    if rows {
+        return Ok(Json(build(&state, &id, &table).await?));
+    }
+    // Checked although there are no rows to sort: a bad parameter is named either way.
+    ordering(&table)?;
+    let id = parse_sweep_id(&id)?;
+    let c = state
+        .store
+        .sweep_counts(id)
+        .await?
+        .ok_or_else(|| AppError::NotFound(format!("sweep {id}")))?;
+    let points: usize = c.by_status.iter().map(|(_, n)| n).sum();
+    let done: usize = c
+        .by_status
+        .iter()
+        .filter(|(s, _)| s.is_final())
+        .map(|(_, n)| n)
+        .sum();
+    Ok(Json(SweepView {
+        id,
+        name: c.name,
+        axes: c.axes,
+        points,
+        unique_points: c.unique_points,
+        done,
+        progress: progress(done, points),
+        by_status: c
+            .by_status
+            .iter()
+            .map(|(s, n)| (s.as_str().to_string(), *n))
+            .collect(),
+        rows: Vec::new(),
+    }))
+}
+
+/// The fraction of `points` that have ended (1 for a sweep of none).
+fn progress(done: usize, points: usize) -> f64 {
+    if points > 0 {
+        done as f64 / points as f64
+    } else {
+        1.0
+    }
 }
 
 /// A CSV writer's error, which writing to memory does not give.

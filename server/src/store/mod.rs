@@ -380,6 +380,52 @@ pub struct SweepRecord {
     pub points: Vec<SweepPointRecord>,
 }
 
+/// A sweep's head and how many of its points are at each status, without its points: what a poll
+/// of its progress needs ([`Store::sweep_counts`]).
+#[derive(Debug, Clone, PartialEq)]
+pub struct SweepCounts {
+    /// Label.
+    pub name: Option<String>,
+    /// Axis paths.
+    pub axes: Vec<String>,
+    /// Distinct jobs (points with the same scenario share one).
+    pub unique_points: usize,
+    /// Points by their job's status (a job shared by several points counts once for each).
+    pub by_status: Vec<(JobStatus, usize)>,
+}
+
+/// [`Store::sweep_counts`]'s query of the counts (`{id}` is the backend's placeholder).
+pub fn sweep_counts_sql(id: &str) -> String {
+    format!(
+        "SELECT j.status, COUNT(*) AS points, COUNT(DISTINCT j.id) AS jobs FROM sweep_points p \
+         JOIN jobs j ON j.id = p.job_id WHERE p.sweep_id = {id} GROUP BY j.status"
+    )
+}
+
+/// The counts of a sweep from its head's `name` and `axes` and the rows of [`sweep_counts_sql`]
+/// as `(status, points, jobs)`.
+pub fn sweep_counts(
+    name: Option<String>,
+    axes: Vec<String>,
+    rows: Vec<(String, i64, i64)>,
+) -> StoreResult<SweepCounts> {
+    let mut unique_points = 0;
+    let mut by_status = Vec::with_capacity(rows.len());
+    for (status, points, jobs) in rows {
+        unique_points += usize::try_from(jobs).unwrap_or(0);
+        by_status.push((
+            stored_status(&status)?,
+            usize::try_from(points).unwrap_or(0),
+        ));
+    }
+    Ok(SweepCounts {
+        name,
+        axes,
+        unique_points,
+        by_status,
+    })
+}
+
 /// A sweep in a listing: its size and how much of it has ended.
 #[derive(Debug, Clone, PartialEq)]
 pub struct SweepSummary {
@@ -595,6 +641,8 @@ pub trait Store: Send + Sync + 'static {
     async fn get_sweep(&self, id: Uuid) -> StoreResult<Option<SweepRecord>>;
     /// The newest `limit` sweeps, newest first, with their progress.
     async fn list_sweeps(&self, limit: i64) -> StoreResult<Vec<SweepSummary>>;
+    /// One sweep's head and counts by status, in two statements that read no point's job row.
+    async fn sweep_counts(&self, id: Uuid) -> StoreResult<Option<SweepCounts>>;
     /// Insert a margin search (`running`) with its first run and that run's job, atomically.
     async fn insert_margin(
         &self,

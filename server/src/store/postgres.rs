@@ -24,8 +24,9 @@ use super::{
     ATTEMPT_COLS, AttemptRecord, Beat, Claimed, Completion, DESIGNS, DesignRecord, DesignRunRecord,
     ENDED_SQL, Expired, JobRecord, JobStatus, Lease, ListFilter, MARGINS, MarginRecord,
     MarginRunRecord, NewDesign, NewJob, NewMargin, NewSweep, OWN_JOB_SQL, Reaped, SearchKind,
-    SearchRecord, SearchStatus, SearchTables, Store, StoreError, StoreResult, SweepPointRecord,
-    SweepRecord, SweepSummary, TraceShape, expired_searches_sql, status_counts, stored_layout,
+    SearchRecord, SearchStatus, SearchTables, Store, StoreError, StoreResult, SweepCounts,
+    SweepPointRecord, SweepRecord, SweepSummary, TraceShape, expired_searches_sql, status_counts,
+    stored_layout,
 };
 use async_trait::async_trait;
 use seasim_api::LiveMsg;
@@ -566,6 +567,22 @@ impl Store for PgStore {
             created_ms: row.try_get("created_ms")?,
             points,
         }))
+    }
+
+    async fn sweep_counts(&self, id: Uuid) -> StoreResult<Option<SweepCounts>> {
+        let Some((name, axes)): Option<(Option<String>, Vec<String>)> =
+            sqlx::query_as("SELECT name, axes FROM sweeps WHERE id = $1")
+                .bind(id)
+                .fetch_optional(&self.pool)
+                .await?
+        else {
+            return Ok(None);
+        };
+        let rows: Vec<(String, i64, i64)> = sqlx::query_as(&super::sweep_counts_sql("$1"))
+            .bind(id)
+            .fetch_all(&self.pool)
+            .await?;
+        super::sweep_counts(name, axes, rows).map(Some)
     }
 
     async fn list_sweeps(&self, limit: i64) -> StoreResult<Vec<SweepSummary>> {

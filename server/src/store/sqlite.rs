@@ -4,9 +4,9 @@ use super::{
     ATTEMPT_COLS, AttemptRecord, Beat, Claimed, Completion, DESIGNS, DesignRecord, DesignRunRecord,
     ENDED_SQL, Expired, JobRecord, JobStatus, Lease, ListFilter, MARGINS, MarginRecord,
     MarginRunRecord, NewDesign, NewJob, NewMargin, NewSweep, OWN_JOB_SQL, Reaped, SearchKind,
-    SearchRecord, SearchStatus, SearchTables, Store, StoreError, StoreResult, SweepPointRecord,
-    SweepRecord, SweepSummary, TraceShape, expired_searches_sql, now_ms, status_counts,
-    stored_layout,
+    SearchRecord, SearchStatus, SearchTables, Store, StoreError, StoreResult, SweepCounts,
+    SweepPointRecord, SweepRecord, SweepSummary, TraceShape, expired_searches_sql, now_ms,
+    status_counts, stored_layout,
 };
 use crate::trace::CHUNK_ROWS;
 use async_trait::async_trait;
@@ -637,6 +637,23 @@ impl Store for SqliteStore {
             created_ms: row.try_get("created_ms")?,
             points,
         }))
+    }
+
+    async fn sweep_counts(&self, id: Uuid) -> StoreResult<Option<SweepCounts>> {
+        let Some((name, axes)): Option<(Option<String>, String)> =
+            sqlx::query_as("SELECT name, axes FROM sweeps WHERE id = ?")
+                .bind(id.to_string())
+                .fetch_optional(&self.read)
+                .await?
+        else {
+            return Ok(None);
+        };
+        let rows: Vec<(String, i64, i64)> = sqlx::query_as(&super::sweep_counts_sql("?"))
+            .bind(id.to_string())
+            .fetch_all(&self.read)
+            .await?;
+        let axes = serde_json::from_str(&axes).map_err(|e| StoreError(e.to_string()))?;
+        super::sweep_counts(name, axes, rows).map(Some)
     }
 
     async fn list_sweeps(&self, limit: i64) -> StoreResult<Vec<SweepSummary>> {

@@ -199,3 +199,20 @@ pub async fn ended_job_with(
     );
     id
 }
+
+/// A sweep's counts (`GET /v1/sweeps/{id}?rows=false`) agree with its whole view, and have no
+/// rows.
+pub fn assert_counts_match(counts: &serde_json::Value, view: &serde_json::Value) {
+    for field in [
+        "name",
+        "axes",
+        "points",
+        "unique_points",
+        "done",
+        "progress",
+        "by_status",
+    ] {
+        assert_eq!(counts[field], view[field], "{field}: {counts}");
+    }
+    assert_eq!(counts["rows"], serde_json::json!([]), "{counts}");
+}

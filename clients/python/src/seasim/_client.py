@@ -294,9 +294,16 @@ class Sweep:
         params = {"sort": sort, "order": order} if sort else None
         return self.client.json("GET", f"/v1/sweeps/{self.id}", params=params)
 
+    def progress(self) -> dict[str, Any]:
+        """The sweep's counts now (``points``, ``done``, ``progress``, ``by_status``), without its
+        rows: ``GET /v1/sweeps/{id}?rows=false``, which reads no point's job."""
+        return self.client.json("GET", f"/v1/sweeps/{self.id}", params={"rows": "false"})
+
     def wait(self, timeout: float | None = None) -> dict[str, Any]:
-        """Wait until every point has ended; the sweep JSON then."""
-        return _wait(self.info, lambda v: v["done"] == v["points"], timeout, f"sweep {self.id}")
+        """Wait until every point has ended, polling its counts; the sweep JSON (with its rows)
+        then."""
+        _wait(self.progress, lambda v: v["done"] == v["points"], timeout, f"sweep {self.id}")
+        return self.info()
 
     def recording(self, path: str | Path, points: list[int] | None = None) -> Path:
         """Write the sweep's Rerun recording to ``path`` (``rerun PATH`` opens it): a recording
