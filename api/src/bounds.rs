@@ -829,7 +829,7 @@ pub fn apply(doc: &mut OpenApi, max_duration_s: f64) -> Vec<String> {
             // and the field is required.
             if p.default
                 .as_ref()
-                .and_then(|d| d.as_f64())
+                .and_then(serde_json::Value::as_f64)
                 .is_some_and(|d| d > b.hi)
             {
                 p.default = None;
@@ -925,7 +925,7 @@ fn exactly_one(doc: &mut OpenApi, e: &ExactlyOne) -> bool {
         title.push_str(&field[1..]);
         title.push_str(e.schema);
         v.title = Some(title);
-        for (name, p) in v.properties.iter_mut() {
+        for (name, p) in &mut v.properties {
             if name == field {
                 *p = non_null(p.clone());
             } else if e.fields.contains(&name.as_str()) {
@@ -1012,7 +1012,9 @@ fn set_integer(p: &mut utoipa::openapi::schema::Object, i: &Integer) {
     p.exclusive_minimum = None;
     p.maximum = Some(n(i.hi));
     // Past `int64` the range says it exactly and no format does.
-    p.format = (i.hi <= i64::MAX as u64).then_some(SchemaFormat::KnownFormat(KnownFormat::Int64));
+    p.format = i64::try_from(i.hi)
+        .is_ok()
+        .then_some(SchemaFormat::KnownFormat(KnownFormat::Int64));
 }
 
 fn set(p: &mut utoipa::openapi::schema::Object, b: Bound) {

@@ -135,7 +135,7 @@ pub struct DesignSpec {
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub name: Option<String>,
     /// The base scenario (the same JSON as a job); default the paper's.
-    #[serde(default = "empty_object")]
+    #[serde(default = "crate::empty_object")]
     #[schema(value_type = Object)]
     pub base: Value,
     /// The numbers searched.
@@ -159,14 +159,10 @@ pub struct DesignSpec {
     pub optimizer: OptimizerSpec,
 }
 
-fn empty_object() -> Value {
-    Value::Object(Default::default())
-}
-
 fn default_cases() -> Vec<CaseSpec> {
     vec![CaseSpec {
         name: "nominal".into(),
-        overlay: empty_object(),
+        overlay: crate::empty_object(),
     }]
 }
 
@@ -193,7 +189,7 @@ pub struct CaseSpec {
     /// The case's name, unique among the cases.
     pub name: String,
     /// JSON merged into the base scenario; default `{}`.
-    #[serde(default = "empty_object")]
+    #[serde(default = "crate::empty_object")]
     #[schema(value_type = Object)]
     pub overlay: Value,
 }
@@ -559,7 +555,7 @@ impl DesignSpec {
         base_spec
             .compile_with(limits, &Memo::new())
             .map_err(|e| prefix("base", e))?;
-        let effective = serde_json::to_value(&base_spec).unwrap_or_else(|_| empty_object());
+        let effective = serde_json::to_value(&base_spec).unwrap_or_else(|_| crate::empty_object());
 
         if self.parameters.is_empty() {
             return Err(FieldError::new(
@@ -910,43 +906,40 @@ impl ParameterSpec {
                 ),
             )
         })?;
-        let start = match self.start {
-            Some(s) => {
-                if !(s.is_finite() && lo <= s && s <= hi) {
-                    return Err(FieldError::new(
-                        f("start"),
-                        format!("{s} is not in the range [{lo}, {hi}]"),
-                    ));
-                }
-                s
+        let start = if let Some(s) = self.start {
+            if !(s.is_finite() && lo <= s && s <= hi) {
+                return Err(FieldError::new(
+                    f("start"),
+                    format!("{s} is not in the range [{lo}, {hi}]"),
+                ));
             }
-            None => {
-                let v = get_path(effective, &self.path).ok_or_else(|| {
-                    FieldError::new(
-                        f("start"),
-                        format!(
-                            "the base scenario leaves `{}` out and it has no default: give a start",
-                            self.path
-                        ),
-                    )
-                })?;
-                let s = v.as_f64().ok_or_else(|| {
-                    FieldError::new(
-                        f("path"),
-                        format!("`{}` is {v} in the base scenario, not a number", self.path),
-                    )
-                })?;
-                if !(lo <= s && s <= hi) {
-                    return Err(FieldError::new(
-                        f("range"),
-                        format!(
-                            "[{lo}, {hi}] does not contain the start, the base scenario's {} = {s}",
-                            self.path
-                        ),
-                    ));
-                }
-                s
+            s
+        } else {
+            let v = get_path(effective, &self.path).ok_or_else(|| {
+                FieldError::new(
+                    f("start"),
+                    format!(
+                        "the base scenario leaves `{}` out and it has no default: give a start",
+                        self.path
+                    ),
+                )
+            })?;
+            let s = v.as_f64().ok_or_else(|| {
+                FieldError::new(
+                    f("path"),
+                    format!("`{}` is {v} in the base scenario, not a number", self.path),
+                )
+            })?;
+            if !(lo <= s && s <= hi) {
+                return Err(FieldError::new(
+                    f("range"),
+                    format!(
+                        "[{lo}, {hi}] does not contain the start, the base scenario's {} = {s}",
+                        self.path
+                    ),
+                ));
             }
+            s
         };
         Ok(Parameter {
             path: self.path.clone(),
@@ -1077,7 +1070,7 @@ fn merge(doc: &mut Value, patch: &Value) {
                 {
                     merge(existing, v);
                 } else {
-                    let mut fresh = empty_object();
+                    let mut fresh = crate::empty_object();
                     if v.is_object() {
                         merge(&mut fresh, v);
                     } else {
@@ -1204,6 +1197,11 @@ impl Design {
     /// The label.
     pub fn name(&self) -> Option<&str> {
         self.name.as_deref()
+    }
+
+    /// The limits it was validated under, which its cases' scenarios compile under.
+    pub fn limits(&self) -> &Limits {
+        &self.limits
     }
 
     /// The parameters, in the request's order.

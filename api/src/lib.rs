@@ -21,7 +21,8 @@ mod sweep;
 
 pub use error::FieldError;
 pub use result::{
-    FitReport, MetricsReport, RunResult, RunStatus, SamplingReport, SolverReport, ViewerReport,
+    FitReport, METRIC_KEYS, MetricsReport, RunResult, RunStatus, SamplingReport, SolverReport,
+    ViewerReport,
 };
 pub use scenario::{
     Compiled, ControllerSpec, DisturbanceSpec, GainSet, GainsSpec, InitialStateSpec, Limits,
@@ -30,10 +31,16 @@ pub use scenario::{
 };
 pub use service::{
     CancelAnswer, ErrorBody, JobAccepted, JobLinks, JobPage, JobStatus, JobView, LiveMsg,
-    METRIC_KEYS, MOTOR_METRIC_KEYS, SampleMsg, SearchStatus, SweepAccepted, SweepLinks,
-    SweepPurged, SweepRow, SweepView, WINDOW_METRIC_KEYS,
+    MOTOR_METRIC_KEYS, SampleMsg, SearchStatus, SweepAccepted, SweepLinks, SweepPurged, SweepRow,
+    SweepView, WINDOW_METRIC_KEYS,
 };
 pub use sweep::{
     Axis, MAX_SWEEP_AXES, MAX_SWEEP_POINTS, RandomSample, Range, SweepMode, SweepPoint, SweepSpec,
     parse_sweep,
 };
+
+/// An empty JSON object: the default of a request's scenario document (a sweep's `base`, a margin
+/// search's `scenario`, a design's `base` and a case's `overlay`), which means the paper's.
+pub(crate) fn empty_object() -> serde_json::Value {
+    serde_json::Value::Object(serde_json::Map::new())
+}

@@ -121,15 +121,11 @@ pub struct MarginRequest {
     pub name: Option<String>,
     /// The scenario (the same JSON as a job, and validated as one); default the paper's, which
     /// has no disturbance.
-    #[serde(default = "empty_object")]
+    #[serde(default = "crate::empty_object")]
     #[schema(value_type = ScenarioSpec)]
     pub scenario: Value,
     /// The disturbance to scale and what a run must achieve.
     pub criterion: MarginSpec,
-}
-
-fn empty_object() -> Value {
-    Value::Object(Default::default())
 }
 
 /// Parse a margin request from JSON text; errors name the JSON path of the field at fault. Its
@@ -218,7 +214,8 @@ impl MarginPlan {
     pub fn request(&self) -> MarginRequest {
         MarginRequest {
             name: self.name.clone(),
-            scenario: serde_json::to_value(&self.scenario).unwrap_or_else(|_| empty_object()),
+            scenario: serde_json::to_value(&self.scenario)
+                .unwrap_or_else(|_| crate::empty_object()),
             criterion: self.criterion.into(),
         }
     }

@@ -18,20 +18,77 @@ pub enum RunStatus {
     Failed,
 }
 
-impl MetricsReport {
-    /// Every metric by its name on the wire, in [`crate::METRIC_KEYS`] order (`None`: `null`,
-    /// e.g. a run that never settled).
-    pub fn values(&self) -> Vec<(&'static str, Option<f64>)> {
-        let v = serde_json::to_value(self).unwrap_or_default();
-        crate::METRIC_KEYS
-            .iter()
-            .map(|k| (*k, v.get(*k).and_then(serde_json::Value::as_f64)))
-            .collect()
-    }
+/// A metric's value as a number (`None`: null).
+trait MetricValue {
+    fn number(self) -> Option<f64>;
+}
 
-    /// One metric by its name on the wire (`None`: `null`, or no such metric).
-    pub fn get(&self, key: &str) -> Option<f64> {
-        serde_json::to_value(self).ok()?.get(key)?.as_f64()
+impl MetricValue for f64 {
+    fn number(self) -> Option<f64> {
+        Some(self)
+    }
+}
+
+impl MetricValue for Option<f64> {
+    fn number(self) -> Option<f64> {
+        self
+    }
+}
+
+impl MetricValue for u64 {
+    fn number(self) -> Option<f64> {
+        Some(self as f64)
+    }
+}
+
+/// [`METRIC_KEYS`] and [`MetricsReport::get`] from one list of [`MetricsReport`]'s fields: a
+/// metric's name on the wire is its field's name.
+macro_rules! metric_keys {
+    ($($field:ident),* $(,)?) => {
+        /// The metric names a table can be sorted by, in column order: [`MetricsReport`]'s fields.
+        pub const METRIC_KEYS: [&str; [$(stringify!($field)),*].len()] = [$(stringify!($field)),*];
+
+        impl MetricsReport {
+            /// One metric by its name on the wire (`None`: `null`, or no such metric).
+            pub fn get(&self, key: &str) -> Option<f64> {
+                match key {
+                    $(stringify!($field) => self.$field.number(),)*
+                    _ => None,
+                }
+            }
+        }
+    };
+}
+
+metric_keys!(
+    max_abs_error_rad,
+    max_abs_error_after_transient_rad,
+    rms_error_rad,
+    iae_rad_s,
+    ise_rad2_s,
+    itae_rad_s2,
+    settling_time_s,
+    overshoot_rad,
+    overshoot_ratio,
+    max_rel_error_after_transient,
+    peak_abs_delta_m,
+    peak_abs_u_eq_m_s2,
+    rms_u_eq_m_s2,
+    total_variation_u_eq_m_s2,
+    window_s,
+    peak_abs_v_in_v,
+    rms_v_in_v,
+    peak_abs_current_a,
+    rms_current_a,
+    steps,
+    rhs_evals,
+);
+
+impl MetricsReport {
+    /// Every metric by its name on the wire, in [`METRIC_KEYS`] order (`None`: `null`, e.g. a
+    /// run that never settled).
+    pub fn values(&self) -> Vec<(&'static str, Option<f64>)> {
+        METRIC_KEYS.iter().map(|k| (*k, self.get(k))).collect()
     }
 }
 
@@ -294,5 +351,64 @@ impl RunResult {
             }),
             warnings,
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::{METRIC_KEYS, MetricsReport};
+
+    /// A report with every metric set, each to a value of its own.
+    fn full() -> MetricsReport {
+        MetricsReport {
+            max_abs_error_rad: 1.0,
+            max_abs_error_after_transient_rad: Some(2.0),
+            rms_error_rad: Some(3.0),
+            iae_rad_s: Some(4.0),
+            ise_rad2_s: Some(5.0),
+            itae_rad_s2: Some(6.0),
+            settling_time_s: Some(7.0),
+            overshoot_rad: Some(8.0),
+            overshoot_ratio: Some(9.0),
+            max_rel_error_after_transient: Some(10.0),
+            peak_abs_delta_m: 11.0,
+            peak_abs_u_eq_m_s2: 12.0,
+            rms_u_eq_m_s2: Some(13.0),
+            total_variation_u_eq_m_s2: Some(14.0),
+            window_s: 15.0,
+            peak_abs_v_in_v: Some(16.0),
+            rms_v_in_v: Some(17.0),
+            peak_abs_current_a: Some(18.0),
+            rms_current_a: Some(19.0),
+            steps: 20,
+            rhs_evals: 21,
+        }
+    }
+
+    /// The names are the report's JSON fields, every one of them, in the struct's order (each
+    /// field holds its position), and `get` reads what the JSON holds under each.
+    #[test]
+    fn the_metric_names_are_the_reports_fields_and_get_reads_them() {
+        let m = full();
+        let json = serde_json::to_value(m).unwrap_or_default();
+        let mut fields: Vec<&str> = json
+            .as_object()
+            .map(|o| o.keys().map(String::as_str).collect())
+            .unwrap_or_default();
+        fields.sort_unstable();
+        let mut names = METRIC_KEYS.to_vec();
+        names.sort_unstable();
+        assert_eq!(fields, names);
+        for (i, k) in METRIC_KEYS.iter().enumerate() {
+            assert_eq!(m.get(k), json[k].as_f64(), "{k}");
+            assert_eq!(m.get(k), Some((i + 1) as f64), "{k} is field {i}");
+        }
+        assert_eq!(m.get("no_such_metric"), None);
+        let m = MetricsReport {
+            settling_time_s: None,
+            ..m
+        };
+        assert_eq!(m.get("settling_time_s"), None);
+        assert_eq!(m.values()[6], ("settling_time_s", None));
     }
 }

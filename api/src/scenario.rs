@@ -11,8 +11,10 @@ use sim_engine::{
 };
 use utoipa::ToSchema;
 
-/// Limits on what one scenario may ask for. The server may tighten them from its configuration.
-#[derive(Debug, Clone, Copy, PartialEq)]
+/// Limits on what one scenario may ask for. The server may tighten them from its configuration,
+/// and keeps with each job the limits it was accepted under (as this JSON), so that the job runs
+/// under them whatever the server's configuration is when it runs.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct Limits {
     /// Longest simulated duration (s).
     pub max_duration_s: f64,
@@ -855,7 +857,51 @@ impl ScenarioSpec {
     /// Validate every field against `limits` and build the engine scenario. Physics-level checks
     /// (RK4's stability bound and step count, a scenario the named solver does not run) happen
     /// here too, so a scenario that compiles runs; the bounds they compute are kept in `memo`.
+    /// Sections are checked in the document's order, so the first error is the first bad field.
     pub fn compile_with(&self, limits: &Limits, memo: &Memo) -> Result<Compiled, FieldError> {
+        let (duration_s, telemetry_hz) = self.span(limits)?;
+        check_name("name", self.name.as_deref(), &bounds::SCENARIO_NAME)?;
+        let law = self.controller.compile()?;
+        let gains = self.gains.compile()?;
+        let switching = self.switching.compile()?;
+        let (reference, fit, disturbance) = self.reference_and_disturbance()?;
+        let plant = self.plant.compile("plant")?;
+        let motor = self.plant.compile_motor("plant")?;
+        let nominal = self.nominal.compile("nominal")?;
+        self.nominal.compile_motor("nominal")?;
+        let initial_state = self.initial_state.compile()?;
+        let solver = self.solver.compile()?;
+        let metrics = self.metrics.compile()?;
+        let sampling = self
+            .sampling
+            .as_ref()
+            .map(|sp| sp.compile(self.seed))
+            .transpose()?;
+
+        let scenario = Scenario {
+            duration_s,
+            plant,
+            nominal,
+            gains,
+            switching,
+            reference,
+            disturbance,
+            initial_state,
+            solver,
+            telemetry_hz,
+            metrics,
+            max_steps: limits.max_steps,
+            sampling,
+            law,
+            motor,
+            ..Scenario::default()
+        };
+        scenario.check(memo)?;
+        Ok(Compiled { scenario, fit })
+    }
+
+    /// `duration_s` and `telemetry_hz`, within `limits` (the samples they make too).
+    fn span(&self, limits: &Limits) -> Result<(f64, f64), FieldError> {
         let top = Check { path: "" };
         let duration_s = top.num(
             "duration_s",
@@ -873,51 +919,14 @@ impl ScenarioSpec {
                 ),
             ));
         }
-        check_name("name", self.name.as_deref(), &bounds::SCENARIO_NAME)?;
+        Ok((duration_s, telemetry_hz))
+    }
 
-        let co = Check { path: "controller" };
-        let law = match self.controller {
-            ControllerSpec::Smc {} => Law::Smc,
-            ControllerSpec::Pid {
-                kp,
-                ki,
-                kd,
-                kp_delta,
-                kd_delta,
-                integral_limit_nm,
-            } => Law::Pid(PidGains {
-                kp: co.field(&bounds::CONTROLLER_PID, "kp", kp)?,
-                ki: co.field(&bounds::CONTROLLER_PID, "ki", ki)?,
-                kd: co.field(&bounds::CONTROLLER_PID, "kd", kd)?,
-                kp_delta: co.field(&bounds::CONTROLLER_PID, "kp_delta", kp_delta)?,
-                kd_delta: co.field(&bounds::CONTROLLER_PID, "kd_delta", kd_delta)?,
-                integral_limit_nm: co.field(
-                    &bounds::CONTROLLER_PID,
-                    "integral_limit_nm",
-                    integral_limit_nm,
-                )?,
-            }),
-        };
-        let g = Check { path: "gains" };
-        let gs = &self.gains;
-        let gains = Gains {
-            c: g.field(&bounds::GAINS, "c", gs.c)?,
-            rho: g.field(&bounds::GAINS, "rho", gs.rho)?,
-            k1: g.field(&bounds::GAINS, "k1", gs.k1)?,
-            k2: g.field(&bounds::GAINS, "k2", gs.k2)?,
-            lambda: g.field(&bounds::GAINS, "lambda", gs.lambda)?,
-        };
-        let sw = Check { path: "switching" };
-        let switching = match self.switching {
-            SwitchingSpec::Sign {} => Switching::Sign,
-            SwitchingSpec::Sat { eps } => Switching::Sat {
-                eps: sw.field(&bounds::SWITCHING_SAT, "eps", eps)?,
-            },
-            SwitchingSpec::Tanh { eps } => Switching::Tanh {
-                eps: sw.field(&bounds::SWITCHING_TANH, "eps", eps)?,
-            },
-        };
-
+    /// The reference (with its fit, for a fitted one) and the disturbance profile, whose periodic
+    /// components take the reference's period.
+    fn reference_and_disturbance(
+        &self,
+    ) -> Result<(Reference, Option<FourierFit>, Profile), FieldError> {
         if !bounds::DISTURBANCES.admits(self.disturbances.len()) {
             return Err(FieldError::new(
                 "disturbances",
@@ -938,24 +947,84 @@ impl ScenarioSpec {
                 .map(|(i, d)| d.compile(i, period, self.seed))
                 .collect::<Result<_, _>>()?,
         };
+        Ok((reference, fit, disturbance))
+    }
+}
 
-        let plant = self.plant.compile("plant")?;
-        let motor = self.plant.compile_motor("plant")?;
-        let nominal = self.nominal.compile("nominal")?;
-        self.nominal.compile_motor("nominal")?;
+impl ControllerSpec {
+    fn compile(&self) -> Result<Law, FieldError> {
+        let co = Check { path: "controller" };
+        Ok(match *self {
+            ControllerSpec::Smc {} => Law::Smc,
+            ControllerSpec::Pid {
+                kp,
+                ki,
+                kd,
+                kp_delta,
+                kd_delta,
+                integral_limit_nm,
+            } => Law::Pid(PidGains {
+                kp: co.field(&bounds::CONTROLLER_PID, "kp", kp)?,
+                ki: co.field(&bounds::CONTROLLER_PID, "ki", ki)?,
+                kd: co.field(&bounds::CONTROLLER_PID, "kd", kd)?,
+                kp_delta: co.field(&bounds::CONTROLLER_PID, "kp_delta", kp_delta)?,
+                kd_delta: co.field(&bounds::CONTROLLER_PID, "kd_delta", kd_delta)?,
+                integral_limit_nm: co.field(
+                    &bounds::CONTROLLER_PID,
+                    "integral_limit_nm",
+                    integral_limit_nm,
+                )?,
+            }),
+        })
+    }
+}
+
+impl GainsSpec {
+    fn compile(&self) -> Result<Gains, FieldError> {
+        let g = Check { path: "gains" };
+        Ok(Gains {
+            c: g.field(&bounds::GAINS, "c", self.c)?,
+            rho: g.field(&bounds::GAINS, "rho", self.rho)?,
+            k1: g.field(&bounds::GAINS, "k1", self.k1)?,
+            k2: g.field(&bounds::GAINS, "k2", self.k2)?,
+            lambda: g.field(&bounds::GAINS, "lambda", self.lambda)?,
+        })
+    }
+}
+
+impl SwitchingSpec {
+    fn compile(&self) -> Result<Switching, FieldError> {
+        let sw = Check { path: "switching" };
+        Ok(match *self {
+            SwitchingSpec::Sign {} => Switching::Sign,
+            SwitchingSpec::Sat { eps } => Switching::Sat {
+                eps: sw.field(&bounds::SWITCHING_SAT, "eps", eps)?,
+            },
+            SwitchingSpec::Tanh { eps } => Switching::Tanh {
+                eps: sw.field(&bounds::SWITCHING_TANH, "eps", eps)?,
+            },
+        })
+    }
+}
+
+impl InitialStateSpec {
+    fn compile(&self) -> Result<[f64; 4], FieldError> {
         let is = Check {
             path: "initial_state",
         };
-        let x0 = &self.initial_state;
-        let initial_state = [
-            is.field(&bounds::INITIAL_STATE, "phi_rad", x0.phi_rad)?,
-            is.field(&bounds::INITIAL_STATE, "dphi_rad_s", x0.dphi_rad_s)?,
-            is.field(&bounds::INITIAL_STATE, "delta_m", x0.delta_m)?,
-            is.field(&bounds::INITIAL_STATE, "ddelta_m_s", x0.ddelta_m_s)?,
-        ];
+        Ok([
+            is.field(&bounds::INITIAL_STATE, "phi_rad", self.phi_rad)?,
+            is.field(&bounds::INITIAL_STATE, "dphi_rad_s", self.dphi_rad_s)?,
+            is.field(&bounds::INITIAL_STATE, "delta_m", self.delta_m)?,
+            is.field(&bounds::INITIAL_STATE, "ddelta_m_s", self.ddelta_m_s)?,
+        ])
+    }
+}
 
+impl SolverSpec {
+    fn compile(&self) -> Result<Solver, FieldError> {
         let so = Check { path: "solver" };
-        let solver = match self.solver {
+        Ok(match *self {
             SolverSpec::Auto { rtol, atol } => {
                 let (rtol, atol, _) = so.tolerances(&bounds::SOLVER_AUTO, rtol, atol, None)?;
                 Solver::Auto { rtol, atol }
@@ -991,49 +1060,18 @@ impl ScenarioSpec {
                     max_dt_s,
                 }
             }
-        };
+        })
+    }
+}
 
+impl MetricsSpec {
+    fn compile(&self) -> Result<MetricsConfig, FieldError> {
         let mc = Check { path: "metrics" };
-        let metrics = MetricsConfig {
-            transient_s: mc.field(&bounds::METRICS, "transient_s", self.metrics.transient_s)?,
-            settle_band_rad: mc.field(
-                &bounds::METRICS,
-                "settle_band_rad",
-                self.metrics.settle_band_rad,
-            )?,
-            rel_floor_rad: mc.field(
-                &bounds::METRICS,
-                "rel_floor_rad",
-                self.metrics.rel_floor_rad,
-            )?,
-        };
-
-        let sampling = self
-            .sampling
-            .as_ref()
-            .map(|sp| sp.compile(self.seed))
-            .transpose()?;
-
-        let scenario = Scenario {
-            duration_s,
-            plant,
-            nominal,
-            gains,
-            switching,
-            reference,
-            disturbance,
-            initial_state,
-            solver,
-            telemetry_hz,
-            metrics,
-            max_steps: limits.max_steps,
-            sampling,
-            law,
-            motor,
-            ..Scenario::default()
-        };
-        scenario.check(memo)?;
-        Ok(Compiled { scenario, fit })
+        Ok(MetricsConfig {
+            transient_s: mc.field(&bounds::METRICS, "transient_s", self.transient_s)?,
+            settle_band_rad: mc.field(&bounds::METRICS, "settle_band_rad", self.settle_band_rad)?,
+            rel_floor_rad: mc.field(&bounds::METRICS, "rel_floor_rad", self.rel_floor_rad)?,
+        })
     }
 }
 

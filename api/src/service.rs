@@ -105,6 +105,56 @@ impl SearchStatus {
     }
 }
 
+/// A status as a store's column: its status word as text, on any database whose text type
+/// `sqlx` maps (the `sqlx` feature, which the server enables). A word the enum does not know is
+/// a decoding error, never a default.
+#[cfg(feature = "sqlx")]
+macro_rules! status_column {
+    ($t:ty) => {
+        impl<DB: sqlx::Database> sqlx::Type<DB> for $t
+        where
+            str: sqlx::Type<DB>,
+        {
+            fn type_info() -> DB::TypeInfo {
+                <str as sqlx::Type<DB>>::type_info()
+            }
+            fn compatible(ty: &DB::TypeInfo) -> bool {
+                <str as sqlx::Type<DB>>::compatible(ty)
+            }
+        }
+
+        impl<'q, DB: sqlx::Database> sqlx::Encode<'q, DB> for $t
+        where
+            &'q str: sqlx::Encode<'q, DB>,
+        {
+            fn encode_by_ref(
+                &self,
+                buf: &mut <DB as sqlx::Database>::ArgumentBuffer<'q>,
+            ) -> Result<sqlx::encode::IsNull, sqlx::error::BoxDynError> {
+                let word: &'q str = self.as_str();
+                <&'q str as sqlx::Encode<'q, DB>>::encode_by_ref(&word, buf)
+            }
+        }
+
+        impl<'r, DB: sqlx::Database> sqlx::Decode<'r, DB> for $t
+        where
+            &'r str: sqlx::Decode<'r, DB>,
+        {
+            fn decode(
+                value: <DB as sqlx::Database>::ValueRef<'r>,
+            ) -> Result<Self, sqlx::error::BoxDynError> {
+                let word = <&'r str as sqlx::Decode<'r, DB>>::decode(value)?;
+                Self::parse(word).ok_or_else(|| format!("unknown status `{word}`").into())
+            }
+        }
+    };
+}
+
+#[cfg(feature = "sqlx")]
+status_column!(JobStatus);
+#[cfg(feature = "sqlx")]
+status_column!(SearchStatus);
+
 /// The body of every error answer: `{"error": code, "field": path?, "message": text}`.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize, ToSchema)]
 pub struct ErrorBody {
@@ -284,7 +334,7 @@ pub struct SweepView {
     pub rows: Vec<SweepRow>,
 }
 
-/// The metrics of [`METRIC_KEYS`] that only a run on the electromechanical plant reports (its
+/// The metrics of [`crate::METRIC_KEYS`] that only a run on the electromechanical plant reports (its
 /// voltage and current); a reduced-plant run leaves them out.
 pub const MOTOR_METRIC_KEYS: [&str; 4] = [
     "peak_abs_v_in_v",
@@ -293,7 +343,7 @@ pub const MOTOR_METRIC_KEYS: [&str; 4] = [
     "rms_current_a",
 ];
 
-/// The metrics of [`METRIC_KEYS`] measured over the window after `metrics.transient_s`: null when
+/// The metrics of [`crate::METRIC_KEYS`] measured over the window after `metrics.transient_s`: null when
 /// that window is empty (a run no longer than the transient), so a design's objective or
 /// constraint on one needs `duration_s > metrics.transient_s`.
 pub const WINDOW_METRIC_KEYS: [&str; 10] = [
@@ -307,31 +357,6 @@ pub const WINDOW_METRIC_KEYS: [&str; 10] = [
     "total_variation_u_eq_m_s2",
     "rms_v_in_v",
     "rms_current_a",
-];
-
-/// The metric names a table can be sorted by, in column order.
-pub const METRIC_KEYS: [&str; 21] = [
-    "max_abs_error_rad",
-    "max_abs_error_after_transient_rad",
-    "rms_error_rad",
-    "iae_rad_s",
-    "ise_rad2_s",
-    "itae_rad_s2",
-    "settling_time_s",
-    "overshoot_rad",
-    "overshoot_ratio",
-    "max_rel_error_after_transient",
-    "peak_abs_delta_m",
-    "peak_abs_u_eq_m_s2",
-    "rms_u_eq_m_s2",
-    "total_variation_u_eq_m_s2",
-    "window_s",
-    "peak_abs_v_in_v",
-    "rms_v_in_v",
-    "peak_abs_current_a",
-    "rms_current_a",
-    "steps",
-    "rhs_evals",
 ];
 
 /// Answer to a sweep's removal.

@@ -29,7 +29,7 @@ pub struct SweepSpec {
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub name: Option<String>,
     /// The base scenario (same JSON as a job); default the paper's.
-    #[serde(default = "empty_object")]
+    #[serde(default = "crate::empty_object")]
     #[schema(value_type = Object)]
     pub base: Value,
     /// The axes, one per swept field.
@@ -37,10 +37,6 @@ pub struct SweepSpec {
     /// Full grid (default) or a seeded random sample.
     #[serde(default)]
     pub mode: SweepMode,
-}
-
-fn empty_object() -> Value {
-    Value::Object(Default::default())
 }
 
 /// One swept field.
@@ -231,7 +227,7 @@ pub(crate) fn set_path(doc: &mut Value, path: &str, v: f64) -> Result<(), String
         }
         cur = obj
             .entry(key.to_string())
-            .or_insert_with(|| Value::Object(Default::default()));
+            .or_insert_with(crate::empty_object);
         for (ii, idx) in indices.iter().enumerate() {
             let arr = cur
                 .as_array_mut()
@@ -646,7 +642,7 @@ mod size_tests {
     fn spec(axes: Vec<Axis>, mode: SweepMode) -> SweepSpec {
         SweepSpec {
             name: None,
-            base: empty_object(),
+            base: crate::empty_object(),
             axes,
             mode,
         }

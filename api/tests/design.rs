@@ -37,227 +37,212 @@ fn minimal(extra: Value) -> Value {
 #[test]
 fn bad_bodies_are_refused_naming_the_field() {
     let p = |path: &str, range: Value| json!([{"path": path, "range": range}]);
+    // (the top-level fields a case sets on the `minimal` body, the field at fault, words the reason
+    // contains)
     let table: Vec<(Value, &str, &[&str])> = vec![
         (
-            minimal(json!({"parameters": p("gains.cc", json!([1, 2]))})),
+            json!({"parameters": p("gains.cc", json!([1, 2]))}),
             "parameters[0].path",
             &["gains.cc", "unknown field"],
         ),
         (
-            minimal(json!({"parameters": p("gains.set", json!([1, 2]))})),
+            json!({"parameters": p("gains.set", json!([1, 2]))}),
             "parameters[0].path",
             &["not a numeric scenario field"],
         ),
         (
-            minimal(json!({"parameters": p("disturbances[0].torque_nm", json!([1, 2]))})),
+            json!({"parameters": p("disturbances[0].torque_nm", json!([1, 2]))}),
             "parameters[0].path",
             &["disturbances"],
         ),
         (
-            minimal(json!({"parameters": p("gains.c", json!([20, 50]))})),
+            json!({"parameters": p("gains.c", json!([20, 50]))}),
             "parameters[0].range",
             &["does not contain the start", "gains.c = 100"],
         ),
         (
-            minimal(json!({"parameters":
-                [{"path": "gains.c", "range": [1, 50], "start": 60}]})),
+            json!({"parameters":
+                [{"path": "gains.c", "range": [1, 50], "start": 60}]}),
             "parameters[0].start",
             &["60 is not in the range [1, 50]"],
         ),
         (
-            minimal(json!({"parameters": p("gains.c", json!([5, 5]))})),
+            json!({"parameters": p("gains.c", json!([5, 5]))}),
             "parameters[0].range",
             &["lo < hi"],
         ),
         (
-            minimal(json!({"parameters": p("gains.c", json!([50, 5]))})),
+            json!({"parameters": p("gains.c", json!([50, 5]))}),
             "parameters[0].range",
             &["lo < hi"],
         ),
         (
-            minimal(json!({"parameters":
-                [{"path": "gains.rho", "range": [0, 10], "log": true}]})),
+            json!({"parameters":
+                [{"path": "gains.rho", "range": [0, 10], "log": true}]}),
             "parameters[0].range",
             &["log", "lo > 0"],
         ),
         (
-            minimal(json!({"parameters": p("gains.c", json!([1e-3, 10001]))})),
+            json!({"parameters": p("gains.c", json!([1e-3, 10001]))}),
             "parameters[0].range",
             &["at hi = 10001: gains.c: must be in (0, 10000]"],
         ),
         (
-            minimal(json!({"parameters": p("sampling.period_s", json!([1e-4, 1e-2]))})),
+            json!({"parameters": p("sampling.period_s", json!([1e-4, 1e-2]))}),
             "parameters[0].start",
             &["leaves `sampling.period_s` out", "give a start"],
         ),
         (
-            minimal(json!({"parameters": [
+            json!({"parameters": [
                 {"path": "gains.c", "range": [1, 200]},
-                {"path": "gains.c", "range": [1, 300]}]})),
+                {"path": "gains.c", "range": [1, 300]}]}),
             "parameters[1].path",
             &["already parameters[0]"],
         ),
+        (json!({"parameters": []}), "parameters", &["at least one"]),
         (
-            minimal(json!({"parameters": []})),
-            "parameters",
-            &["at least one"],
-        ),
-        (
-            minimal(json!({"constraints": ["peak_speed <= 3"]})),
+            json!({"constraints": ["peak_speed <= 3"]}),
             "constraints[0]",
             &["unknown metric `peak_speed`"],
         ),
         (
-            minimal(json!({"constraints": ["settling_time_s < 1"]})),
+            json!({"constraints": ["settling_time_s < 1"]}),
             "constraints[0]",
             &["expected `METRIC <= NUMBER`"],
         ),
         (
-            minimal(json!({"constraints": ["settling_time_s <= 1", "peak_abs_v_in_v <= 24"]})),
+            json!({"constraints": ["settling_time_s <= 1", "peak_abs_v_in_v <= 24"]}),
             "constraints[1]",
             &["electromechanical plant only", "nominal"],
         ),
         (
-            minimal(json!({"objective": {"metric": "fastness"}})),
+            json!({"objective": {"metric": "fastness"}}),
             "objective.metric",
             &["unknown metric `fastness`"],
         ),
         (
-            minimal(json!({"objective": {"metric": "rms_error_rad", "over": "p150"}})),
+            json!({"objective": {"metric": "rms_error_rad", "over": "p150"}}),
             "objective.over",
             &["pNN", "p150"],
         ),
         (
-            minimal(json!({"objective": {"metric": "rms_error_rad", "over": "median"}})),
+            json!({"objective": {"metric": "rms_error_rad", "over": "median"}}),
             "objective.over",
             &["`max`, `mean` or `pNN`"],
         ),
         (
-            minimal(json!({"objective": {"parameter": "gains.k2"}})),
+            json!({"objective": {"parameter": "gains.k2"}}),
             "objective.parameter",
             &["not one of the parameters' paths", "gains.c"],
         ),
         (
-            minimal(json!({"objective": {"metric": "rms_error_rad", "parameter": "gains.c"}})),
+            json!({"objective": {"metric": "rms_error_rad", "parameter": "gains.c"}}),
             "objective",
             &["exactly one of `metric` and `parameter`"],
         ),
         (
-            minimal(json!({"base": {"duration_s": 1.0, "gains": {"set": "digital"}}})),
+            json!({"base": {"duration_s": 1.0, "gains": {"set": "digital"}}}),
             "objective.metric",
             &["measured after metrics.transient_s", "lengthen duration_s"],
         ),
         (
-            minimal(json!({"budget": {"evaluations": MAX_DESIGN_EVALUATIONS + 1}})),
+            json!({"budget": {"evaluations": MAX_DESIGN_EVALUATIONS + 1}}),
             "budget.evaluations",
             &["at most 10000"],
         ),
         (
-            minimal(json!({"budget": {"evaluations": 0}})),
+            json!({"budget": {"evaluations": 0}}),
             "budget.evaluations",
             &["at least 1"],
         ),
         (
-            minimal(json!({"budget": {"evaluations": 2.5}})),
+            json!({"budget": {"evaluations": 2.5}}),
             "budget.evaluations",
             &["invalid value"],
         ),
         (
-            minimal(json!({"budget": {"evaluations": 10, "wall_time_s": 0}})),
+            json!({"budget": {"evaluations": 10, "wall_time_s": 0}}),
             "budget.wall_time_s",
             &["must be in (0, 604800], got 0"],
         ),
         (
-            minimal(json!({"budget": {"evaluations": 10, "wall_time_s": 1e6}})),
+            json!({"budget": {"evaluations": 10, "wall_time_s": 1e6}}),
             "budget.wall_time_s",
             &["must be in (0, 604800]"],
         ),
         (
-            minimal(json!({"budget": {"evaluations": 10, "hours": 1}})),
+            json!({"budget": {"evaluations": 10, "hours": 1}}),
             "budget.hours",
             &["unknown field"],
         ),
         (
-            minimal(json!({"optimizer": {"kind": "simulated-annealing"}})),
+            json!({"optimizer": {"kind": "simulated-annealing"}}),
             "optimizer.kind",
             &["unknown variant `simulated-annealing`", "cma-es"],
         ),
         (
-            minimal(json!({"optimizer": {"kind": "cma-es", "population": 1}})),
+            json!({"optimizer": {"kind": "cma-es", "population": 1}}),
             "optimizer.population",
             &["[2, 10000]", "got 1"],
         ),
         (
-            minimal(json!({"optimizer": {"kind": "nelder-mead", "population": 4}})),
+            json!({"optimizer": {"kind": "nelder-mead", "population": 4}}),
             "optimizer.population",
             &["does not apply to nelder-mead"],
         ),
         (
-            minimal(json!({"cases": [{"name": "a"}, {"name": "a"}]})),
+            json!({"cases": [{"name": "a"}, {"name": "a"}]}),
             "cases[1].name",
             &["already the name of cases[0]"],
         ),
         (
-            minimal(json!({"cases": [{"name": "a", "overlay": {"plant": {"m": -1}}}]})),
+            json!({"cases": [{"name": "a", "overlay": {"plant": {"m": -1}}}]}),
             "cases[0].overlay.plant.m",
             &["must be in"],
         ),
         (
-            minimal(json!({"cases": [{"name": "a", "overlay": {"plant": {"mass": 2}}}]})),
+            json!({"cases": [{"name": "a", "overlay": {"plant": {"mass": 2}}}]}),
             "cases[0].overlay.plant.mass",
             &["unknown field"],
         ),
         (
-            minimal(
-                json!({"uncertainty": {"parameters": {"plant.m": {"kind": "normal", "mean": 2.0, "sd": -1}}, "samples": 4}}),
-            ),
+            json!({"uncertainty": {"parameters": {"plant.m": {"kind": "normal", "mean": 2.0, "sd": -1}}, "samples": 4}}),
             "uncertainty.parameters.plant.m.sd",
             &["sd >= 0"],
         ),
         (
-            minimal(
-                json!({"uncertainty": {"parameters": {"plant.m": {"kind": "uniform", "lo": 3, "hi": 1}},
+            json!({"uncertainty": {"parameters": {"plant.m": {"kind": "uniform", "lo": 3, "hi": 1}},
                 "samples": 4}}),
-            ),
             "uncertainty.parameters.plant.m.hi",
             &["lo <= hi"],
         ),
         (
-            minimal(
-                json!({"uncertainty": {"parameters": {"gains.c": {"kind": "uniform", "lo": 1, "hi": 2}},
+            json!({"uncertainty": {"parameters": {"gains.c": {"kind": "uniform", "lo": 1, "hi": 2}},
                 "samples": 4}}),
-            ),
             "uncertainty.parameters.gains.c",
             &["design parameter"],
         ),
         (
             // Every draw of a mass around 0 is refused somewhere among 20 samples.
-            minimal(
-                json!({"uncertainty": {"parameters": {"plant.m": {"kind": "normal", "mean": 0.0, "sd": 1.0}}, "samples": 20, "seed": 3}}),
-            ),
+            json!({"uncertainty": {"parameters": {"plant.m": {"kind": "normal", "mean": 0.0, "sd": 1.0}}, "samples": 20, "seed": 3}}),
             "uncertainty.parameters.plant.m",
             &["Monte Carlo case mc-", "seed 3", "plant.m"],
         ),
         (
-            minimal(
-                json!({"uncertainty": {"parameters": {"plant.m": {"kind": "gamma", "lo": 1}},
+            json!({"uncertainty": {"parameters": {"plant.m": {"kind": "gamma", "lo": 1}},
                 "samples": 4}}),
-            ),
             "uncertainty.parameters.plant.m.kind",
             &["unknown variant `gamma`"],
         ),
         (
-            minimal(json!({"base": {"gains": {"rho": -3}}})),
+            json!({"base": {"gains": {"rho": -3}}}),
             "base.gains.rho",
             &["must be in"],
         ),
-        (
-            minimal(json!({"budgets": 3})),
-            "budgets",
-            &["unknown field"],
-        ),
+        (json!({"budgets": 3}), "budgets", &["unknown field"]),
     ];
-    for (body, field, words) in table {
+    for (overrides, field, words) in table {
+        let body = minimal(overrides);
         let e = design(&body).expect_err(&format!("refused: {body}"));
         assert_eq!(e.field, field, "{body}: {e}");
         for w in words {
@@ -294,7 +279,7 @@ fn defaults_come_from_the_base_as_it_compiles() {
     assert_eq!(cases[0].0, "nominal");
     match cases[0].1.as_ref().unwrap().law {
         sim_engine::Law::Pid(g) => assert_eq!(g.kp, 7.5),
-        other => panic!("{other:?}"),
+        other @ sim_engine::Law::Smc => panic!("{other:?}"),
     }
 }
 

@@ -8,9 +8,10 @@
 use serde_json::{Map, Value, json};
 use sha2::{Digest, Sha256};
 use sim_engine::{Recorder, simulate};
+use std::fmt::Write as _;
 
 /// Name and scenario.
-const SCENARIOS: [(&str, &str); 12] = [
+const SCENARIOS: [(&str, &str); 14] = [
     (
         "default",
         r#"{"duration_s": 1.5, "metrics": {"transient_s": 0.5}}"#,
@@ -43,6 +44,16 @@ const SCENARIOS: [(&str, &str); 12] = [
             "sampling": {"period_s": 1e-3, "sensor_noise": {"phi_rad": 1e-4, "dphi_rad_s": 0.05, "delta_m": 1e-6, "ddelta_m_s": 1e-3}},
             "disturbances": [{"kind": "noise", "rms_nm": 0.05, "cutoff_hz": 20}],
             "metrics": {"transient_s": 0.5}}"#,
+    ),
+    (
+        "digital_1khz_rk4_between_samples",
+        r#"{"duration_s": 1.2, "gains": {"set": "digital"}, "solver": {"kind": "rk4"},
+            "sampling": {"period_s": 1e-3}, "metrics": {"transient_s": 0.5}}"#,
+    ),
+    (
+        "digital_1khz_dopri5_between_samples",
+        r#"{"duration_s": 1.2, "gains": {"set": "digital"}, "solver": {"kind": "dopri5"},
+            "sampling": {"period_s": 1e-3}, "metrics": {"transient_s": 0.5}}"#,
     ),
     (
         "pid_continuous",
@@ -88,7 +99,10 @@ fn run(scenario: &str) -> Value {
             h.update(v.to_bits().to_le_bytes());
         }
     }
-    let digest: String = h.finalize().iter().map(|b| format!("{b:02x}")).collect();
+    let digest = h.finalize().iter().fold(String::new(), |mut hex, b| {
+        let _ = write!(hex, "{b:02x}");
+        hex
+    });
     json!({
         "result": serde_json::to_value(&result).expect("json"),
         "samples": rec.samples.len(),

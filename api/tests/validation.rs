@@ -2,6 +2,10 @@
 //! field at fault and a reason that says what is wrong, and good input compiles to exactly the engine
 //! scenario it describes.
 //!
+//! Most tests check a table of cases: a bad document (or a change to the default spec) with the
+//! field its error names and a substring of the error's reason, or a good document with the engine
+//! value it compiles to. A failing case's message names the case.
+//!
 //! Tests marked `#[ignore]` state the documented contract where the current code falls short; run
 //! them with `cargo test -p seasim-api --test validation -- --ignored`.
 
@@ -19,6 +23,10 @@ use sim_engine::{
 // ---------------------------------------------------------------------------------------------
 // Helpers
 // ---------------------------------------------------------------------------------------------
+
+/// A case of bad input: the JSON document, the field its error names, and a substring of the
+/// error's reason.
+type Refusal = (&'static str, &'static str, &'static str);
 
 /// `json` must fail to parse; returns the error.
 fn parse_err(json: &str) -> FieldError {
@@ -42,6 +50,14 @@ fn compile_err(spec: &ScenarioSpec) -> FieldError {
     }
 }
 
+/// `json` must be refused, by the parser or else by `compile`; returns the error.
+fn refusal(json: &str) -> FieldError {
+    match parse_scenario(json) {
+        Err(e) => e,
+        Ok(spec) => compile_err(&spec),
+    }
+}
+
 #[track_caller]
 fn assert_field(e: &FieldError, field: &str, reason: &str, what: &str) {
     assert_eq!(e.field, field, "field of the error for {what} ({e})");
@@ -60,6 +76,36 @@ fn assert_parse_err(json: &str, field: &str, reason: &str) {
 #[track_caller]
 fn assert_compile_err(json: &str, field: &str, reason: &str) {
     assert_field(&compile_err_json(json), field, reason, json);
+}
+
+#[track_caller]
+fn assert_refused(json: &str, field: &str, reason: &str) {
+    assert_field(&refusal(json), field, reason, json);
+}
+
+/// Each case's document must fail to parse, with the case's field and reason.
+#[track_caller]
+fn assert_parse_errs(cases: &[Refusal]) {
+    for &(json, field, reason) in cases {
+        assert_parse_err(json, field, reason);
+    }
+}
+
+/// Each case's document must parse and then fail to compile, with the case's field and reason.
+#[track_caller]
+fn assert_compile_errs(cases: &[Refusal]) {
+    for &(json, field, reason) in cases {
+        assert_compile_err(json, field, reason);
+    }
+}
+
+/// Each case's document must be refused, by the parser or else by `compile`, with the case's field
+/// and reason.
+#[track_caller]
+fn assert_refusals(cases: &[Refusal]) {
+    for &(json, field, reason) in cases {
+        assert_refused(json, field, reason);
+    }
 }
 
 fn compile_json(json: &str) -> sim_engine::Scenario {
@@ -91,6 +137,12 @@ fn cycle(n: usize) -> Vec<f64> {
         .collect()
 }
 
+/// `values` with the one at `i` replaced by `x`.
+fn replaced(mut values: Vec<f64>, i: usize, x: f64) -> Vec<f64> {
+    values[i] = x;
+    values
+}
+
 // ---------------------------------------------------------------------------------------------
 // The error type
 // ---------------------------------------------------------------------------------------------
@@ -109,28 +161,36 @@ fn field_error_displays_as_field_colon_reason() {
 
 /// Malformed JSON is an error of the document as a whole: its field is `$` and its reason says
 /// where the JSON broke.
-#[test]
-fn malformed_json_names_the_document_and_where_it_broke() {
-    assert_parse_err("", "$", "EOF while parsing a value at line 1 column 0");
-    assert_parse_err("not json", "$", "expected ident at line 1 column 2");
-    assert_parse_err("   ", "$", "EOF while parsing");
-    assert_parse_err(
+const MALFORMED_DOCUMENTS: &[Refusal] = &[
+    ("", "$", "EOF while parsing a value at line 1 column 0"),
+    ("not json", "$", "expected ident at line 1 column 2"),
+    ("   ", "$", "EOF while parsing"),
+    (
         "{\"duration_s\" 1}",
         "$",
         "expected `:` at line 1 column 15",
-    );
-    assert_parse_err("{1: 2}", "$", "key must be a string at line 1 column 2");
+    ),
+    ("{1: 2}", "$", "key must be a string at line 1 column 2"),
     // A document that is not an object at all.
-    assert_parse_err("null", "$", "invalid type: null");
-    assert_parse_err("6", "$", "invalid type: integer `6`");
-    assert_parse_err("\"paper\"", "$", "invalid type: string");
-}
+    ("null", "$", "invalid type: null"),
+    ("6", "$", "invalid type: integer `6`"),
+    ("\"paper\"", "$", "invalid type: string"),
+    // A truncated document is malformed as a whole: the error does not point at a made-up path.
+    ("{", "$", "EOF while parsing"),
+    ("{\"duration_s\": 6,", "$", "EOF while parsing"),
+    // Trailing characters after the document.
+    ("{} x", "$", "trailing characters"),
+    ("{}{}", "$", "trailing characters"),
+    (
+        "{\"duration_s\": 1} {\"duration_s\": 2}",
+        "$",
+        "trailing characters",
+    ),
+];
 
-/// A truncated document is malformed JSON as a whole: the error should not point at a made-up path.
 #[test]
-fn truncated_json_names_the_document() {
-    assert_parse_err("{", "$", "EOF while parsing");
-    assert_parse_err("{\"duration_s\": 6,", "$", "EOF while parsing");
+fn malformed_json_names_the_document_and_where_it_broke() {
+    assert_parse_errs(MALFORMED_DOCUMENTS);
 }
 
 /// Whatever the field of a malformed document is, it is never a path with a `?` in it.
@@ -148,96 +208,82 @@ fn malformed_json_never_names_a_question_mark_path() {
 }
 
 #[test]
-fn trailing_characters_are_refused() {
-    assert_parse_err("{} x", "$", "trailing characters");
-    assert_parse_err("{}{}", "$", "trailing characters");
-    assert_parse_err(
-        "{\"duration_s\": 1} {\"duration_s\": 2}",
-        "$",
-        "trailing characters",
-    );
-}
-
-#[test]
 fn trailing_whitespace_is_fine() {
     assert_eq!(parse_scenario(" {}\n\t ").unwrap(), ScenarioSpec::default());
 }
 
-/// A scenario and its nested sections are JSON objects; arrays are not objects.
-#[test]
-fn arrays_are_not_objects() {
-    assert_parse_err("[]", "", "invalid type: sequence");
-    assert_parse_err(r#"{"gains":[20]}"#, "gains", "invalid type: sequence");
-    assert_parse_err(r#"{"plant":[2.0]}"#, "plant", "invalid type: sequence");
-}
-
-#[test]
-fn unknown_fields_at_the_top_and_in_plain_sections_are_named() {
-    assert_parse_err(r#"{"foo": 1}"#, "foo", "unknown field `foo`");
+/// Unknown fields are named by their JSON path, inside `kind`-tagged sections too, and the reason
+/// names the key.
+const UNKNOWN_FIELDS: &[Refusal] = &[
+    (r#"{"foo": 1}"#, "foo", "unknown field `foo`"),
     // The reason lists what is allowed.
-    assert_parse_err(r#"{"foo": 1}"#, "foo", "`duration_s`");
-    assert_parse_err(r#"{"gains": {"cc": 1}}"#, "gains.cc", "unknown field `cc`");
-    assert_parse_err(r#"{"plant": {"kk": 1}}"#, "plant.kk", "unknown field `kk`");
+    (r#"{"foo": 1}"#, "foo", "`duration_s`"),
+    (r#"{"gains": {"cc": 1}}"#, "gains.cc", "unknown field `cc`"),
+    (r#"{"plant": {"kk": 1}}"#, "plant.kk", "unknown field `kk`"),
     // `B` is spelled as in the paper; the Rust name is not accepted.
-    assert_parse_err(r#"{"plant": {"b": 1}}"#, "plant.b", "unknown field `b`");
-    assert_parse_err(
+    (r#"{"plant": {"b": 1}}"#, "plant.b", "unknown field `b`"),
+    (
         r#"{"initial_state": {"phi": 1}}"#,
         "initial_state.phi",
         "unknown field `phi`",
-    );
-    assert_parse_err(
+    ),
+    (
         r#"{"metrics": {"transient": 1}}"#,
         "metrics.transient",
         "unknown field `transient`",
-    );
+    ),
+    // The documented contract: errors name the JSON path of the field at fault, inside tagged
+    // sections as in plain ones.
+    (
+        r#"{"solver": {"kind": "rk4", "dtt": 1e-6}}"#,
+        "solver.dtt",
+        "unknown field `dtt`",
+    ),
+    (
+        r#"{"disturbances": [{"kind": "constant", "torque_nm": 1, "foo": 2}]}"#,
+        "disturbances[0].foo",
+        "unknown field `foo`",
+    ),
+    (
+        r#"{"reference": {"kind": "gait", "period": 1.0}}"#,
+        "reference.period",
+        "unknown field `period`",
+    ),
+];
+
+#[test]
+fn unknown_fields_are_named_with_their_full_path() {
+    assert_parse_errs(UNKNOWN_FIELDS);
 }
 
-/// Unknown fields inside `kind`-tagged sections are refused, and the reason names the key.
+/// Unknown fields inside `kind`-tagged sections are refused, and the reason names the key:
+/// `(document, key)`.
+const UNKNOWN_KEYS_IN_TAGGED_SECTIONS: &[(&str, &str)] = &[
+    (r#"{"solver": {"kind": "rk4", "dtt": 1e-6}}"#, "dtt"),
+    (r#"{"solver": {"kind": "dopri5", "rtoll": 1e-6}}"#, "rtoll"),
+    (
+        r#"{"disturbances": [{"kind": "constant", "torque_nm": 1, "foo": 2}]}"#,
+        "foo",
+    ),
+    (
+        r#"{"reference": {"kind": "gait", "period": 1.0}}"#,
+        "period",
+    ),
+    (
+        r#"{"switching": {"kind": "sat", "eps": 0.1, "width": 1}}"#,
+        "width",
+    ),
+];
+
 #[test]
 fn unknown_fields_in_tagged_sections_are_refused() {
-    for (json, key) in [
-        (r#"{"solver": {"kind": "rk4", "dtt": 1e-6}}"#, "dtt"),
-        (r#"{"solver": {"kind": "dopri5", "rtoll": 1e-6}}"#, "rtoll"),
-        (
-            r#"{"disturbances": [{"kind": "constant", "torque_nm": 1, "foo": 2}]}"#,
-            "foo",
-        ),
-        (
-            r#"{"reference": {"kind": "gait", "period": 1.0}}"#,
-            "period",
-        ),
-        (
-            r#"{"switching": {"kind": "sat", "eps": 0.1, "width": 1}}"#,
-            "width",
-        ),
-    ] {
+    for &(json, key) in UNKNOWN_KEYS_IN_TAGGED_SECTIONS {
         let e = parse_err(json);
         assert!(
             e.reason.contains(&format!("unknown field `{key}`")),
             "{json}: {e}"
         );
     }
-}
-
-/// The documented contract: errors name the JSON path of the field at fault, inside tagged sections
-/// too (as they do for plain sections, e.g. `gains.cc`).
-#[test]
-fn unknown_fields_in_tagged_sections_have_their_full_path() {
-    assert_parse_err(
-        r#"{"solver": {"kind": "rk4", "dtt": 1e-6}}"#,
-        "solver.dtt",
-        "unknown field `dtt`",
-    );
-    assert_parse_err(
-        r#"{"disturbances": [{"kind": "constant", "torque_nm": 1, "foo": 2}]}"#,
-        "disturbances[0].foo",
-        "unknown field `foo`",
-    );
-    assert_parse_err(
-        r#"{"reference": {"kind": "gait", "period": 1.0}}"#,
-        "reference.period",
-        "unknown field `period`",
-    );
 }
 
 /// A wrong type inside a `kind`-tagged section: serde buffers the section's content before the
@@ -261,128 +307,150 @@ fn parameters_on_sign_switching_are_refused() {
     assert!(e.reason.contains("unknown field `eps`"), "{e}");
 }
 
-#[test]
-fn wrong_types_are_named() {
-    assert_parse_err(
+/// A value of the wrong type is named by its field and the type it has.
+const WRONG_TYPES: &[Refusal] = &[
+    // A scenario and its nested sections are JSON objects; arrays are not objects.
+    ("[]", "", "invalid type: sequence"),
+    (r#"{"gains":[20]}"#, "gains", "invalid type: sequence"),
+    (r#"{"plant":[2.0]}"#, "plant", "invalid type: sequence"),
+    (
         r#"{"gains": {"c": "ten"}}"#,
         "gains.c",
         "invalid type: string \"ten\", expected f64",
-    );
-    assert_parse_err(
+    ),
+    (
         r#"{"duration_s": true}"#,
         "duration_s",
         "invalid type: boolean `true`, expected f64",
-    );
-    assert_parse_err(
+    ),
+    (
         r#"{"duration_s": null}"#,
         "duration_s",
         "invalid type: null, expected f64",
-    );
-    assert_parse_err(
+    ),
+    (
         r#"{"seed": -1}"#,
         "seed",
         "invalid value: integer `-1`, expected a non-negative integer",
-    );
-    assert_parse_err(
+    ),
+    (
         r#"{"seed": 1.5}"#,
         "seed",
         "invalid value: floating point `1.5`, expected a non-negative integer",
-    );
-    assert_parse_err(
+    ),
+    (
         r#"{"seed": 18446744073709551616}"#,
         "seed",
         "expected a non-negative integer",
-    );
-    assert_parse_err(
+    ),
+    (
         r#"{"disturbances": [{"kind": "noise", "rms_nm": 1, "cutoff_hz": 10, "components": 2.5}]}"#,
         "disturbances[0]",
         "invalid value: floating point `2.5`, expected a non-negative integer",
-    );
-    assert_parse_err(r#"{"name": 7}"#, "name", "expected a string");
-    assert_parse_err(r#"{"gains": 3}"#, "gains", "invalid type: integer `3`");
-    assert_parse_err(
+    ),
+    (r#"{"name": 7}"#, "name", "expected a string"),
+    (r#"{"gains": 3}"#, "gains", "invalid type: integer `3`"),
+    (
         r#"{"disturbances": {}}"#,
         "disturbances",
         "expected a sequence",
-    );
-    assert_parse_err(
+    ),
+    (
         r#"{"switching": "sign"}"#,
         "switching",
         "invalid type: string \"sign\"",
-    );
-}
+    ),
+];
 
 #[test]
-fn missing_required_variant_fields_are_named() {
-    assert_parse_err(
+fn wrong_types_are_named() {
+    assert_parse_errs(WRONG_TYPES);
+}
+
+/// A `kind`-tagged section without its `kind` or a field its kind requires is named by the
+/// section.
+const MISSING_VARIANT_FIELDS: &[Refusal] = &[
+    (
         r#"{"switching": {"kind": "sat"}}"#,
         "switching",
         "missing field `eps`",
-    );
-    assert_parse_err(r#"{"switching": {}}"#, "switching", "missing field `kind`");
-    assert_parse_err(
+    ),
+    (r#"{"switching": {}}"#, "switching", "missing field `kind`"),
+    (
         r#"{"disturbances": [{"kind": "constant"}]}"#,
         "disturbances[0]",
         "missing field `torque_nm`",
-    );
-    assert_parse_err(
+    ),
+    (
         r#"{"reference": {"kind": "sinusoid", "amplitude_rad": 0.1}}"#,
         "reference",
         "missing field `frequency_hz`",
-    );
-}
+    ),
+];
 
 #[test]
-fn unknown_kind_tags_are_named() {
-    assert_parse_err(
+fn missing_required_variant_fields_are_named() {
+    assert_parse_errs(MISSING_VARIANT_FIELDS);
+}
+
+/// An unknown `kind` is named, and the reason lists the kinds there are.
+const UNKNOWN_KINDS: &[Refusal] = &[
+    (
         r#"{"switching": {"kind": "signum"}}"#,
         "switching.kind",
         "unknown variant `signum`, expected one of `sign`, `sat`, `tanh`",
-    );
-    assert_parse_err(
+    ),
+    (
         r#"{"reference": {"kind": "square"}}"#,
         "reference.kind",
         "unknown variant `square`, expected one of `gait`, `sinusoid`, `smooth_step`, `fourier_fit`",
-    );
-    assert_parse_err(
+    ),
+    (
         r#"{"disturbances": [{"kind": "constant", "torque_nm": 1}, {"kind": "impulse"}]}"#,
         "disturbances[1].kind",
         "unknown variant `impulse`",
-    );
-    assert_parse_err(
+    ),
+    (
         r#"{"solver": {"kind": "euler"}}"#,
         "solver.kind",
         "unknown variant `euler`, expected one of `auto`, `rk4`, `dopri5`, `rodas5p`",
-    );
-    assert_parse_err(
+    ),
+    (
         r#"{"disturbances": [{"kind": "pulse", "shape": "square", "torque_nm": 1, "start_s": 0, "width_s": 1}]}"#,
         "disturbances[0]",
         "unknown variant `square`, expected `rect` or `half_sine`",
-    );
+    ),
+];
+
+#[test]
+fn unknown_kind_tags_are_named() {
+    assert_parse_errs(UNKNOWN_KINDS);
 }
 
 /// serde_json refuses numbers beyond f64 (it does not round them to infinity): the error names the
-/// field, inside tagged sections too.
+/// field, inside tagged sections too. `(document, field)`; the reason is `number out of range`.
+const OUT_OF_F64_RANGE: &[(&str, &str)] = &[
+    (r#"{"duration_s": 1e999}"#, "duration_s"),
+    (r#"{"duration_s": -1e999}"#, "duration_s"),
+    (r#"{"gains": {"c": 1e999}}"#, "gains.c"),
+    (r#"{"plant": {"k": 1e400}}"#, "plant.k"),
+    (
+        r#"{"solver": {"kind": "rk4", "dt_s": 1e999}}"#,
+        "solver.dt_s",
+    ),
+    (
+        r#"{"reference": {"kind": "sinusoid", "amplitude_rad": 0.1, "frequency_hz": 1e999}}"#,
+        "reference.frequency_hz",
+    ),
+    (
+        r#"{"disturbances": [{"kind": "constant", "torque_nm": 1e999}]}"#,
+        "disturbances[0].torque_nm",
+    ),
+];
+
 #[test]
 fn numbers_out_of_f64_range_are_refused_with_their_field() {
-    for (json, field) in [
-        (r#"{"duration_s": 1e999}"#, "duration_s"),
-        (r#"{"duration_s": -1e999}"#, "duration_s"),
-        (r#"{"gains": {"c": 1e999}}"#, "gains.c"),
-        (r#"{"plant": {"k": 1e400}}"#, "plant.k"),
-        (
-            r#"{"solver": {"kind": "rk4", "dt_s": 1e999}}"#,
-            "solver.dt_s",
-        ),
-        (
-            r#"{"reference": {"kind": "sinusoid", "amplitude_rad": 0.1, "frequency_hz": 1e999}}"#,
-            "reference.frequency_hz",
-        ),
-        (
-            r#"{"disturbances": [{"kind": "constant", "torque_nm": 1e999}]}"#,
-            "disturbances[0].torque_nm",
-        ),
-    ] {
+    for &(json, field) in OUT_OF_F64_RANGE {
         assert_parse_err(json, field, "number out of range");
     }
 }
@@ -391,196 +459,136 @@ fn numbers_out_of_f64_range_are_refused_with_their_field() {
 // Non-finite values (impossible in JSON, possible for a Rust caller)
 // ---------------------------------------------------------------------------------------------
 
+/// A case of a bad spec: a change to the default spec, the field its error names, and a substring
+/// of the error's reason.
+type SpecChange = (fn(&mut ScenarioSpec), &'static str, &'static str);
+
+/// Changes that put a non-finite number into one field of the default spec.
+const NON_FINITE: &[SpecChange] = &[
+    (
+        |s| s.gains.c = f64::NAN,
+        "gains.c",
+        "must be a finite number, got NaN",
+    ),
+    (
+        |s| s.gains.rho = f64::INFINITY,
+        "gains.rho",
+        "must be a finite number, got inf",
+    ),
+    (
+        |s| s.plant.k = f64::INFINITY,
+        "plant.k",
+        "must be a finite number, got inf",
+    ),
+    (
+        |s| s.nominal.k = f64::NEG_INFINITY,
+        "nominal.k",
+        "must be a finite number, got -inf",
+    ),
+    (
+        |s| s.plant.b = f64::NAN,
+        "plant.B",
+        "must be a finite number, got NaN",
+    ),
+    (
+        |s| {
+            s.disturbances = vec![
+                DisturbanceSpec::Constant { torque_nm: 1.0 },
+                DisturbanceSpec::Step {
+                    torque_nm: f64::NAN,
+                    start_s: 1.0,
+                },
+            ];
+        },
+        "disturbances[1].torque_nm",
+        "must be a finite number, got NaN",
+    ),
+    (
+        |s| {
+            s.disturbances = vec![DisturbanceSpec::Noise {
+                rms_nm: 1.0,
+                cutoff_hz: f64::INFINITY,
+                components: 8,
+            }];
+        },
+        "disturbances[0].cutoff_hz",
+        "must be a finite number, got inf",
+    ),
+    (
+        |s| {
+            s.reference = ReferenceSpec::Sinusoid {
+                offset_rad: 0.0,
+                amplitude_rad: 0.2,
+                frequency_hz: f64::INFINITY,
+                phase_rad: 0.0,
+            };
+        },
+        "reference.frequency_hz",
+        "must be a finite number, got inf",
+    ),
+    (
+        |s| s.reference = ReferenceSpec::Gait { period_s: f64::NAN },
+        "reference.period_s",
+        "must be a finite number, got NaN",
+    ),
+    (
+        |s| *s = fourier_fit(replaced(cycle(16), 3, f64::NAN), None, 2),
+        "reference.values_rad[3]",
+        "must be a finite number, got NaN",
+    ),
+    (
+        |s| s.duration_s = f64::NAN,
+        "duration_s",
+        "must be a finite number, got NaN",
+    ),
+    (
+        |s| s.telemetry_hz = f64::INFINITY,
+        "telemetry_hz",
+        "must be a finite number, got inf",
+    ),
+    (
+        |s| s.initial_state.dphi_rad_s = f64::NAN,
+        "initial_state.dphi_rad_s",
+        "must be a finite number, got NaN",
+    ),
+    (
+        |s| {
+            s.solver = SolverSpec::Rk4 {
+                dt_s: Some(f64::NAN),
+            };
+        },
+        "solver.dt_s",
+        "must be a finite number, got NaN",
+    ),
+    (
+        |s| {
+            s.solver = SolverSpec::Dopri5 {
+                rtol: f64::NAN,
+                atol: 1e-9,
+                max_dt_s: None,
+            };
+        },
+        "solver.rtol",
+        "must be a finite number, got NaN",
+    ),
+    (
+        |s| s.switching = SwitchingSpec::Tanh { eps: f64::NAN },
+        "switching.eps",
+        "must be a finite number, got NaN",
+    ),
+    (
+        |s| s.metrics.transient_s = f64::INFINITY,
+        "metrics.transient_s",
+        "must be a finite number, got inf",
+    ),
+];
+
 #[test]
 fn non_finite_numbers_are_refused_by_compile() {
-    let d = ScenarioSpec::default;
-    let cases: Vec<(ScenarioSpec, &str, &str)> = vec![
-        (
-            ScenarioSpec {
-                gains: GainsSpec {
-                    c: f64::NAN,
-                    ..GainsSpec::default()
-                },
-                ..d()
-            },
-            "gains.c",
-            "must be a finite number, got NaN",
-        ),
-        (
-            ScenarioSpec {
-                gains: GainsSpec {
-                    rho: f64::INFINITY,
-                    ..GainsSpec::default()
-                },
-                ..d()
-            },
-            "gains.rho",
-            "must be a finite number, got inf",
-        ),
-        (
-            ScenarioSpec {
-                plant: ParamsSpec {
-                    k: f64::INFINITY,
-                    ..ParamsSpec::default()
-                },
-                ..d()
-            },
-            "plant.k",
-            "must be a finite number, got inf",
-        ),
-        (
-            ScenarioSpec {
-                nominal: ParamsSpec {
-                    k: f64::NEG_INFINITY,
-                    ..ParamsSpec::default()
-                },
-                ..d()
-            },
-            "nominal.k",
-            "must be a finite number, got -inf",
-        ),
-        (
-            ScenarioSpec {
-                plant: ParamsSpec {
-                    b: f64::NAN,
-                    ..ParamsSpec::default()
-                },
-                ..d()
-            },
-            "plant.B",
-            "must be a finite number, got NaN",
-        ),
-        (
-            ScenarioSpec {
-                disturbances: vec![
-                    DisturbanceSpec::Constant { torque_nm: 1.0 },
-                    DisturbanceSpec::Step {
-                        torque_nm: f64::NAN,
-                        start_s: 1.0,
-                    },
-                ],
-                ..d()
-            },
-            "disturbances[1].torque_nm",
-            "must be a finite number, got NaN",
-        ),
-        (
-            ScenarioSpec {
-                disturbances: vec![DisturbanceSpec::Noise {
-                    rms_nm: 1.0,
-                    cutoff_hz: f64::INFINITY,
-                    components: 8,
-                }],
-                ..d()
-            },
-            "disturbances[0].cutoff_hz",
-            "must be a finite number, got inf",
-        ),
-        (
-            ScenarioSpec {
-                reference: ReferenceSpec::Sinusoid {
-                    offset_rad: 0.0,
-                    amplitude_rad: 0.2,
-                    frequency_hz: f64::INFINITY,
-                    phase_rad: 0.0,
-                },
-                ..d()
-            },
-            "reference.frequency_hz",
-            "must be a finite number, got inf",
-        ),
-        (
-            ScenarioSpec {
-                reference: ReferenceSpec::Gait { period_s: f64::NAN },
-                ..d()
-            },
-            "reference.period_s",
-            "must be a finite number, got NaN",
-        ),
-        (
-            fourier_fit(
-                {
-                    let mut v = cycle(16);
-                    v[3] = f64::NAN;
-                    v
-                },
-                None,
-                2,
-            ),
-            "reference.values_rad[3]",
-            "must be a finite number, got NaN",
-        ),
-        (
-            ScenarioSpec {
-                duration_s: f64::NAN,
-                ..d()
-            },
-            "duration_s",
-            "must be a finite number, got NaN",
-        ),
-        (
-            ScenarioSpec {
-                telemetry_hz: f64::INFINITY,
-                ..d()
-            },
-            "telemetry_hz",
-            "must be a finite number, got inf",
-        ),
-        (
-            ScenarioSpec {
-                initial_state: InitialStateSpec {
-                    dphi_rad_s: f64::NAN,
-                    ..InitialStateSpec::default()
-                },
-                ..d()
-            },
-            "initial_state.dphi_rad_s",
-            "must be a finite number, got NaN",
-        ),
-        (
-            ScenarioSpec {
-                solver: SolverSpec::Rk4 {
-                    dt_s: Some(f64::NAN),
-                },
-                ..d()
-            },
-            "solver.dt_s",
-            "must be a finite number, got NaN",
-        ),
-        (
-            ScenarioSpec {
-                solver: SolverSpec::Dopri5 {
-                    rtol: f64::NAN,
-                    atol: 1e-9,
-                    max_dt_s: None,
-                },
-                ..d()
-            },
-            "solver.rtol",
-            "must be a finite number, got NaN",
-        ),
-        (
-            ScenarioSpec {
-                switching: SwitchingSpec::Tanh { eps: f64::NAN },
-                ..d()
-            },
-            "switching.eps",
-            "must be a finite number, got NaN",
-        ),
-        (
-            ScenarioSpec {
-                metrics: MetricsSpec {
-                    transient_s: f64::INFINITY,
-                    ..MetricsSpec::default()
-                },
-                ..d()
-            },
-            "metrics.transient_s",
-            "must be a finite number, got inf",
-        ),
-    ];
-    for (spec, field, reason) in &cases {
-        assert_field(&compile_err(spec), field, reason, field);
+    for &(change, field, reason) in NON_FINITE {
+        let mut spec = ScenarioSpec::default();
+        change(&mut spec);
+        assert_field(&compile_err(&spec), field, reason, field);
     }
 }
 
@@ -657,38 +665,43 @@ fn zero_is_accepted_where_allowed() {
     assert_compile_err(r#"{"plant": {"B": -0.5}}"#, "plant.B", "got -0.5");
 }
 
-#[test]
-fn absurd_values_are_refused() {
-    assert_compile_err(
+/// Values far outside their ranges.
+const ABSURD_VALUES: &[Refusal] = &[
+    (
         r#"{"duration_s": 1e6}"#,
         "duration_s",
         "must be in (0, 3600], got 1000000",
-    );
-    assert_compile_err(
+    ),
+    (
         r#"{"telemetry_hz": 1e9}"#,
         "telemetry_hz",
         "must be in (0, 100000], got 1000000000",
-    );
-    assert_compile_err(
+    ),
+    (
         r#"{"disturbances": [{"kind": "constant", "torque_nm": 1e9}]}"#,
         "disturbances[0].torque_nm",
         "must be in [-10000, 10000], got 1000000000",
-    );
-    assert_compile_err(
+    ),
+    (
         r#"{"disturbances": [{"kind": "step", "torque_nm": 1, "start_s": 0}, {"kind": "sinusoid", "amplitude_nm": -1e9, "frequency_hz": 1}]}"#,
         "disturbances[1].amplitude_nm",
         "must be in [-10000, 10000], got -1000000000",
-    );
-    assert_compile_err(
+    ),
+    (
         r#"{"plant": {"k": 1e12}}"#,
         "plant.k",
         "must be in (0, 1000000000], got 1000000000000",
-    );
-    assert_compile_err(
+    ),
+    (
         r#"{"gains": {"c": 1e5}}"#,
         "gains.c",
         "must be in (0, 10000], got 100000",
-    );
+    ),
+];
+
+#[test]
+fn absurd_values_are_refused() {
+    assert_compile_errs(ABSURD_VALUES);
     let long = "x".repeat(201);
     assert_compile_err(
         &format!(r#"{{"name": "{long}"}}"#),
@@ -730,28 +743,33 @@ fn integer_fields_take_integral_numbers_in_any_notation() {
     assert_eq!(spec.seed, 500);
 }
 
-#[test]
-fn initial_state_out_of_range_is_refused() {
-    assert_compile_err(
+/// An initial state past its range.
+const INITIAL_STATE_OUT_OF_RANGE: &[Refusal] = &[
+    (
         r#"{"initial_state": {"phi_rad": 4}}"#,
         "initial_state.phi_rad",
         "must be in [-3.141592653589793, 3.141592653589793], got 4",
-    );
-    assert_compile_err(
+    ),
+    (
         r#"{"initial_state": {"dphi_rad_s": -101}}"#,
         "initial_state.dphi_rad_s",
         "must be in [-100, 100], got -101",
-    );
-    assert_compile_err(
+    ),
+    (
         r#"{"initial_state": {"delta_m": 0.2}}"#,
         "initial_state.delta_m",
         "must be in [-0.1, 0.1], got 0.2",
-    );
-    assert_compile_err(
+    ),
+    (
         r#"{"initial_state": {"ddelta_m_s": 1e3}}"#,
         "initial_state.ddelta_m_s",
         "must be in [-100, 100], got 1000",
-    );
+    ),
+];
+
+#[test]
+fn initial_state_out_of_range_is_refused() {
+    assert_compile_errs(INITIAL_STATE_OUT_OF_RANGE);
     let sc = compile_json(r#"{"initial_state": {"phi_rad": 0.1, "delta_m": -0.001}}"#);
     assert_eq!(sc.initial_state, [0.1, 0.0, -0.001, 0.0]);
 }
@@ -914,59 +932,61 @@ fn rk4_step_above_the_stability_bound_is_refused() {
 
 #[test]
 fn fourier_fit_errors_are_named() {
-    assert_field(
-        &compile_err(&fourier_fit(cycle(4), None, 2)),
-        "reference.values_rad",
-        "2 harmonics need at least 5 samples, got 4",
-        "too few samples",
-    );
-    assert_field(
-        &compile_err(&fourier_fit(Vec::new(), None, 1)),
-        "reference.values_rad",
-        "need at least 3 samples, got 0",
-        "no samples",
-    );
-    assert_field(
-        &compile_err(&fourier_fit(cycle(16), None, 0)),
-        "reference.harmonics",
-        "must be between 1 and 64, got 0",
-        "0 harmonics",
-    );
-    assert_field(
-        &compile_err(&fourier_fit(cycle(200), None, 65)),
-        "reference.harmonics",
-        "must be between 1 and 64, got 65",
-        "65 harmonics",
-    );
-    let times: Vec<f64> = (0..10).map(|i| 0.1 * i as f64).collect();
-    assert_field(
-        &compile_err(&fourier_fit(cycle(16), Some(times), 2)),
-        "reference.times_s",
-        "has 10 entries but values_rad has 16",
-        "times_s length",
-    );
-    assert_field(
-        &compile_err(&fourier_fit(cycle(16), Some(vec![0.3; 16]), 2)),
-        "reference.times_s",
-        "do not determine 2 harmonics (rank 1 of 5)",
-        "all samples at one phase",
-    );
-    let mut late = (0..16).map(|i| 0.075 * i as f64).collect::<Vec<_>>();
-    late[7] = 1.3;
-    assert_field(
-        &compile_err(&fourier_fit(cycle(16), Some(late), 2)),
-        "reference.times_s[7]",
-        "must be in [0, 1.2], got 1.3",
-        "a time past the period",
-    );
-    let mut wild = cycle(16);
-    wild[5] = 4.0;
-    assert_field(
-        &compile_err(&fourier_fit(wild, None, 2)),
-        "reference.values_rad[5]",
-        "got 4",
-        "a value past pi",
-    );
+    let ramp = |n: usize, step: f64| (0..n).map(|i| step * i as f64).collect::<Vec<_>>();
+    // (what is wrong, the spec, the field, the reason)
+    let cases = [
+        (
+            "too few samples",
+            fourier_fit(cycle(4), None, 2),
+            "reference.values_rad",
+            "2 harmonics need at least 5 samples, got 4",
+        ),
+        (
+            "no samples",
+            fourier_fit(Vec::new(), None, 1),
+            "reference.values_rad",
+            "need at least 3 samples, got 0",
+        ),
+        (
+            "0 harmonics",
+            fourier_fit(cycle(16), None, 0),
+            "reference.harmonics",
+            "must be between 1 and 64, got 0",
+        ),
+        (
+            "65 harmonics",
+            fourier_fit(cycle(200), None, 65),
+            "reference.harmonics",
+            "must be between 1 and 64, got 65",
+        ),
+        (
+            "times_s length",
+            fourier_fit(cycle(16), Some(ramp(10, 0.1)), 2),
+            "reference.times_s",
+            "has 10 entries but values_rad has 16",
+        ),
+        (
+            "all samples at one phase",
+            fourier_fit(cycle(16), Some(vec![0.3; 16]), 2),
+            "reference.times_s",
+            "do not determine 2 harmonics (rank 1 of 5)",
+        ),
+        (
+            "a time past the period",
+            fourier_fit(cycle(16), Some(replaced(ramp(16, 0.075), 7, 1.3)), 2),
+            "reference.times_s[7]",
+            "must be in [0, 1.2], got 1.3",
+        ),
+        (
+            "a value past pi",
+            fourier_fit(replaced(cycle(16), 5, 4.0), None, 2),
+            "reference.values_rad[5]",
+            "got 4",
+        ),
+    ];
+    for (what, spec, field, reason) in &cases {
+        assert_field(&compile_err(spec), field, reason, what);
+    }
 }
 
 #[test]
@@ -997,21 +1017,52 @@ fn fourier_fit_of_the_gait_recovers_it() {
 // Disturbances
 // ---------------------------------------------------------------------------------------------
 
-#[test]
-fn periodic_disturbance_wider_than_its_period_is_refused() {
-    // Period from the gait (1.2 s).
-    assert_compile_err(
+/// Disturbances whose parameters do not fit together or with the reference.
+const BAD_DISTURBANCES: &[Refusal] = &[
+    // A periodic disturbance wider than its period: the gait's (1.2 s) or its own.
+    (
         r#"{"disturbances": [{"kind": "periodic", "torque_nm": 5, "width_s": 2}]}"#,
         "disturbances[0].width_s",
         "2 s is longer than the period of 1.2 s",
-    );
-    // Explicit period.
-    assert_compile_err(
+    ),
+    (
         r#"{"disturbances": [{"kind": "constant", "torque_nm": 1}, {"kind": "periodic", "torque_nm": 5, "period_s": 0.5, "width_s": 0.6}]}"#,
         "disturbances[1].width_s",
         "0.6 s is longer than the period of 0.5 s",
-    );
-    // As wide as the period is fine, and the gait's period is taken.
+    ),
+    // A periodic disturbance needs a period of its own with a step reference, and a positive one.
+    (
+        r#"{"reference": {"kind": "smooth_step", "final_rad": 0.3, "rise_s": 0.5}, "disturbances": [{"kind": "periodic", "torque_nm": 5, "width_s": 0.1}]}"#,
+        "disturbances[0].period_s",
+        "is required: the reference is not periodic",
+    ),
+    (
+        r#"{"disturbances": [{"kind": "periodic", "torque_nm": 5, "period_s": 0, "width_s": 0.1}]}"#,
+        "disturbances[0].period_s",
+        "must be in (0, 10000], got 0",
+    ),
+    // Noise has 1 to 1024 components.
+    (
+        r#"{"disturbances": [{"kind": "noise", "rms_nm": 1, "cutoff_hz": 20, "components": 0}]}"#,
+        "disturbances[0].components",
+        "must be between 1 and 1024, got 0",
+    ),
+    (
+        r#"{"disturbances": [{"kind": "noise", "rms_nm": 1, "cutoff_hz": 20, "components": 2000}]}"#,
+        "disturbances[0].components",
+        "must be between 1 and 1024, got 2000",
+    ),
+];
+
+#[test]
+fn bad_disturbances_are_refused_with_their_field() {
+    assert_compile_errs(BAD_DISTURBANCES);
+}
+
+/// A periodic disturbance as wide as its period compiles, with the gait's period when it gives
+/// none and its own with a step reference; noise takes 1 to 1024 components.
+#[test]
+fn disturbances_at_the_edges_of_their_ranges_compile() {
     let sc =
         compile_json(r#"{"disturbances": [{"kind": "periodic", "torque_nm": 5, "width_s": 1.2}]}"#);
     assert_eq!(
@@ -1024,43 +1075,13 @@ fn periodic_disturbance_wider_than_its_period_is_refused() {
             width_s: 1.2,
         }]
     );
-}
-
-#[test]
-fn periodic_disturbance_needs_a_period_with_a_step_reference() {
-    let step = r#""reference": {"kind": "smooth_step", "final_rad": 0.3, "rise_s": 0.5}"#;
-    assert_compile_err(
-        &format!(
-            r#"{{{step}, "disturbances": [{{"kind": "periodic", "torque_nm": 5, "width_s": 0.1}}]}}"#
-        ),
-        "disturbances[0].period_s",
-        "is required: the reference is not periodic",
+    let sc = compile_json(
+        r#"{"reference": {"kind": "smooth_step", "final_rad": 0.3, "rise_s": 0.5}, "disturbances": [{"kind": "periodic", "torque_nm": 5, "period_s": 0.8, "width_s": 0.1}]}"#,
     );
-    let sc = compile_json(&format!(
-        r#"{{{step}, "disturbances": [{{"kind": "periodic", "torque_nm": 5, "period_s": 0.8, "width_s": 0.1}}]}}"#
-    ));
     assert!(matches!(
         sc.disturbance.parts[0],
         sim_engine::Disturbance::Periodic { period_s: 0.8, .. }
     ));
-    assert_compile_err(
-        r#"{"disturbances": [{"kind": "periodic", "torque_nm": 5, "period_s": 0, "width_s": 0.1}]}"#,
-        "disturbances[0].period_s",
-        "must be in (0, 10000], got 0",
-    );
-}
-
-#[test]
-fn noise_components_are_bounded() {
-    for n in [0, 2000] {
-        assert_compile_err(
-            &format!(
-                r#"{{"disturbances": [{{"kind": "noise", "rms_nm": 1, "cutoff_hz": 20, "components": {n}}}]}}"#
-            ),
-            "disturbances[0].components",
-            &format!("must be between 1 and 1024, got {n}"),
-        );
-    }
     for n in [1, 1024] {
         compile_json(&format!(
             r#"{{"disturbances": [{{"kind": "noise", "rms_nm": 1, "cutoff_hz": 20, "components": {n}}}]}}"#
@@ -1245,17 +1266,24 @@ fn plant_override_leaves_nominal_at_table_one() {
     assert_eq!(sc.nominal.m_s, 2.2);
 }
 
+/// Each switching law and the engine form it compiles to.
+const SWITCHING_LAWS: &[(&str, Switching)] = &[
+    ("{}", Switching::Sign),
+    (
+        r#"{"switching": {"kind": "sat", "eps": 0.05}}"#,
+        Switching::Sat { eps: 0.05 },
+    ),
+    (
+        r#"{"switching": {"kind": "tanh", "eps": 0.2}}"#,
+        Switching::Tanh { eps: 0.2 },
+    ),
+];
+
 #[test]
 fn switching_variants_compile_to_their_engine_form() {
-    assert_eq!(compile_json("{}").switching, Switching::Sign);
-    assert_eq!(
-        compile_json(r#"{"switching": {"kind": "sat", "eps": 0.05}}"#).switching,
-        Switching::Sat { eps: 0.05 }
-    );
-    assert_eq!(
-        compile_json(r#"{"switching": {"kind": "tanh", "eps": 0.2}}"#).switching,
-        Switching::Tanh { eps: 0.2 }
-    );
+    for &(json, switching) in SWITCHING_LAWS {
+        assert_eq!(compile_json(json).switching, switching, "{json}");
+    }
 }
 
 /// [`cycle`] rounded to 3 decimals: numbers with short decimal forms.
@@ -1407,7 +1435,7 @@ fn every_variant() -> Vec<ScenarioSpec> {
             reference: ReferenceSpec::FourierFit {
                 period_s: 1.2,
                 values_rad: cycle_3dp(24),
-                times_s: Some((0..24).map(|i| i as f64 / 20.0).collect()),
+                times_s: Some((0..24).map(|i| f64::from(i) / 20.0).collect()),
                 harmonics: 3,
             },
             solver: SolverSpec::Dopri5 {
@@ -1483,7 +1511,7 @@ fn arbitrary_f64_values_round_trip_exactly() {
         reference: ReferenceSpec::FourierFit {
             period_s: 1.2,
             values_rad: cycle(24),
-            times_s: Some((0..24).map(|i| 0.05 * i as f64).collect()),
+            times_s: Some((0..24).map(|i| 0.05 * f64::from(i)).collect()),
             harmonics: 3,
         },
         ..ScenarioSpec::default()
@@ -1542,7 +1570,7 @@ fn sampling_compiles_to_the_engine_sampling_with_the_scenario_seed() {
             .sampling
             .unwrap()
             .sensor_noise,
-        Default::default()
+        sim_engine::sampling::SensorNoise::default()
     );
     assert!(
         ScenarioSpec::default()
@@ -1557,72 +1585,69 @@ fn sampling_compiles_to_the_engine_sampling_with_the_scenario_seed() {
     assert_eq!(back, spec);
 }
 
+/// Bad `sampling` sections, refused by the parser or by `compile`.
+const BAD_SAMPLING: &[Refusal] = &[
+    (
+        r#"{"sampling": {}}"#,
+        "sampling",
+        "missing field `period_s`",
+    ),
+    (
+        r#"{"sampling": {"period_s": 0}}"#,
+        "sampling.period_s",
+        "must be in (0, 1]",
+    ),
+    (
+        r#"{"sampling": {"period_s": -1e-3}}"#,
+        "sampling.period_s",
+        "must be in (0, 1]",
+    ),
+    (
+        r#"{"sampling": {"period_s": 2}}"#,
+        "sampling.period_s",
+        "must be in (0, 1]",
+    ),
+    (
+        r#"{"sampling": {"period_s": "1ms"}}"#,
+        "sampling.period_s",
+        "invalid type",
+    ),
+    (
+        r#"{"sampling": {"period_s": 1e-3, "hold": "foh"}}"#,
+        "sampling.hold",
+        "unknown field",
+    ),
+    (r#"{"sampling": []}"#, "sampling", "expected an object"),
+    (
+        r#"{"sampling": {"period_s": 1e-3, "sensor_noise": {"phi_rad": -1e-4}}}"#,
+        "sampling.sensor_noise.phi_rad",
+        "must be in [0, 1]",
+    ),
+    (
+        r#"{"sampling": {"period_s": 1e-3, "sensor_noise": {"dphi_rad_s": 1000}}}"#,
+        "sampling.sensor_noise.dphi_rad_s",
+        "must be in [0, 100]",
+    ),
+    (
+        r#"{"sampling": {"period_s": 1e-3, "sensor_noise": {"delta_m": 0.5}}}"#,
+        "sampling.sensor_noise.delta_m",
+        "must be in [0, 0.01]",
+    ),
+    (
+        r#"{"sampling": {"period_s": 1e-3, "sensor_noise": {"ddelta_m_s": -1}}}"#,
+        "sampling.sensor_noise.ddelta_m_s",
+        "must be in [0, 10]",
+    ),
+    (
+        r#"{"sampling": {"period_s": 1e-3, "sensor_noise": {"phi": 1}}}"#,
+        "sampling.sensor_noise.phi",
+        "unknown field",
+    ),
+];
+
 #[test]
 fn bad_sampling_input_is_refused_with_its_field() {
-    for (json, field, reason) in [
-        (
-            r#"{"sampling": {}}"#,
-            "sampling",
-            "missing field `period_s`",
-        ),
-        (
-            r#"{"sampling": {"period_s": 0}}"#,
-            "sampling.period_s",
-            "must be in (0, 1]",
-        ),
-        (
-            r#"{"sampling": {"period_s": -1e-3}}"#,
-            "sampling.period_s",
-            "must be in (0, 1]",
-        ),
-        (
-            r#"{"sampling": {"period_s": 2}}"#,
-            "sampling.period_s",
-            "must be in (0, 1]",
-        ),
-        (
-            r#"{"sampling": {"period_s": "1ms"}}"#,
-            "sampling.period_s",
-            "invalid type",
-        ),
-        (
-            r#"{"sampling": {"period_s": 1e-3, "hold": "foh"}}"#,
-            "sampling.hold",
-            "unknown field",
-        ),
-        (r#"{"sampling": []}"#, "sampling", "expected an object"),
-        (
-            r#"{"sampling": {"period_s": 1e-3, "sensor_noise": {"phi_rad": -1e-4}}}"#,
-            "sampling.sensor_noise.phi_rad",
-            "must be in [0, 1]",
-        ),
-        (
-            r#"{"sampling": {"period_s": 1e-3, "sensor_noise": {"dphi_rad_s": 1000}}}"#,
-            "sampling.sensor_noise.dphi_rad_s",
-            "must be in [0, 100]",
-        ),
-        (
-            r#"{"sampling": {"period_s": 1e-3, "sensor_noise": {"delta_m": 0.5}}}"#,
-            "sampling.sensor_noise.delta_m",
-            "must be in [0, 0.01]",
-        ),
-        (
-            r#"{"sampling": {"period_s": 1e-3, "sensor_noise": {"ddelta_m_s": -1}}}"#,
-            "sampling.sensor_noise.ddelta_m_s",
-            "must be in [0, 10]",
-        ),
-        (
-            r#"{"sampling": {"period_s": 1e-3, "sensor_noise": {"phi": 1}}}"#,
-            "sampling.sensor_noise.phi",
-            "unknown field",
-        ),
-    ] {
-        let e = match parse_scenario(json) {
-            Err(e) => e,
-            Ok(spec) => compile_err(&spec),
-        };
-        assert_field(&e, field, reason, json);
-    }
+    assert_refusals(BAD_SAMPLING);
 }
 
 #[test]
@@ -1655,25 +1680,28 @@ fn a_sampled_run_with_more_periods_than_steps_is_refused() {
 
 #[test]
 fn the_digital_gain_set_fills_the_gains_left_out() {
-    let digital = compile_json(r#"{"gains": {"set": "digital"}}"#).gains;
-    assert_eq!(digital, Gains::digital());
-    let tuned = compile_json(r#"{"gains": {"set": "digital", "k1": 50}}"#).gains;
-    assert_eq!(
-        tuned,
-        Gains {
-            k1: 50.0,
-            ..Gains::digital()
-        }
-    );
-    let paper = compile_json(r#"{"gains": {"set": "paper", "rho": 4}}"#).gains;
-    assert_eq!(
-        paper,
-        Gains {
-            rho: 4.0,
-            ..Gains::default()
-        }
-    );
-    assert_eq!(compile_json(r#"{"gains": {}}"#).gains, Gains::default());
+    // (document, the gains it compiles to)
+    let cases = [
+        (r#"{"gains": {"set": "digital"}}"#, Gains::digital()),
+        (
+            r#"{"gains": {"set": "digital", "k1": 50}}"#,
+            Gains {
+                k1: 50.0,
+                ..Gains::digital()
+            },
+        ),
+        (
+            r#"{"gains": {"set": "paper", "rho": 4}}"#,
+            Gains {
+                rho: 4.0,
+                ..Gains::default()
+            },
+        ),
+        (r#"{"gains": {}}"#, Gains::default()),
+    ];
+    for (json, gains) in cases {
+        assert_eq!(compile_json(json).gains, gains, "{json}");
+    }
     // The set is written back with the resolved gains, and reads back the same.
     let spec = parse_scenario(r#"{"gains": {"set": "digital", "c": 80}}"#).unwrap();
     let text = serde_json::to_string(&spec.gains).unwrap();
@@ -1685,18 +1713,27 @@ fn the_digital_gain_set_fills_the_gains_left_out() {
         serde_json::from_str::<GainsSpec>(&text).unwrap(),
         spec.gains
     );
-    assert_parse_err(
+}
+
+/// Bad `gains` sections, refused by the parser.
+const BAD_GAINS: &[Refusal] = &[
+    (
         r#"{"gains": {"set": "fast"}}"#,
         "gains.set",
         "unknown variant `fast`",
-    );
-    assert_parse_err(r#"{"gains": {"set": 1}}"#, "gains.set", "invalid type");
-    assert_parse_err(r#"{"gains": {"kp": 1}}"#, "gains.kp", "unknown field");
-    assert_parse_err(
+    ),
+    (r#"{"gains": {"set": 1}}"#, "gains.set", "invalid type"),
+    (r#"{"gains": {"kp": 1}}"#, "gains.kp", "unknown field"),
+    (
         r#"{"gains": {"lambda": null}}"#,
         "gains.lambda",
         "invalid type: null",
-    );
+    ),
+];
+
+#[test]
+fn bad_gains_are_refused_with_their_field() {
+    assert_parse_errs(BAD_GAINS);
     // A gain given is checked whatever the set.
     assert_compile_err(
         r#"{"gains": {"set": "digital", "lambda": 0}}"#,
@@ -1707,24 +1744,26 @@ fn the_digital_gain_set_fills_the_gains_left_out() {
 
 #[test]
 fn the_pid_controller_compiles_with_its_defaults_and_overrides() {
-    assert_eq!(compile_json("{}").law, Law::Smc);
-    assert_eq!(
-        compile_json(r#"{"controller": {"kind": "smc"}}"#).law,
-        Law::Smc
-    );
-    assert_eq!(
-        compile_json(r#"{"controller": {"kind": "pid"}}"#).law,
-        Law::Pid(PidGains::default())
-    );
-    let tuned = compile_json(r#"{"controller": {"kind": "pid", "kp": 8, "integral_limit_nm": 0}}"#);
-    assert_eq!(
-        tuned.law,
-        Law::Pid(PidGains {
-            kp: 8.0,
-            integral_limit_nm: 0.0,
-            ..PidGains::default()
-        })
-    );
+    // (document, the control law it compiles to)
+    let cases = [
+        ("{}", Law::Smc),
+        (r#"{"controller": {"kind": "smc"}}"#, Law::Smc),
+        (
+            r#"{"controller": {"kind": "pid"}}"#,
+            Law::Pid(PidGains::default()),
+        ),
+        (
+            r#"{"controller": {"kind": "pid", "kp": 8, "integral_limit_nm": 0}}"#,
+            Law::Pid(PidGains {
+                kp: 8.0,
+                integral_limit_nm: 0.0,
+                ..PidGains::default()
+            }),
+        ),
+    ];
+    for (json, law) in cases {
+        assert_eq!(compile_json(json).law, law, "{json}");
+    }
     // Usable with sampling; written back with every gain, and read back the same.
     let spec = parse_scenario(
         r#"{"controller": {"kind": "pid", "kd": 0.5}, "sampling": {"period_s": 1e-3}}"#,
@@ -1745,73 +1784,70 @@ fn the_pid_controller_compiles_with_its_defaults_and_overrides() {
     );
 }
 
+/// Bad `controller` sections, refused by the parser or by `compile`.
+const BAD_CONTROLLERS: &[Refusal] = &[
+    (
+        r#"{"controller": {"kind": "lqr"}}"#,
+        "controller.kind",
+        "unknown variant `lqr`",
+    ),
+    (
+        r#"{"controller": {}}"#,
+        "controller",
+        "missing field `kind`",
+    ),
+    (
+        r#"{"controller": {"kind": "smc", "kp": 1}}"#,
+        "controller.kp",
+        "unknown field",
+    ),
+    (
+        r#"{"controller": {"kind": "pid", "rho": 3}}"#,
+        "controller.rho",
+        "unknown field",
+    ),
+    (r#"{"controller": []}"#, "controller", "expected an object"),
+    (
+        r#"{"controller": {"kind": "pid", "kp": -1}}"#,
+        "controller.kp",
+        "must be in [0, 10000]",
+    ),
+    (
+        r#"{"controller": {"kind": "pid", "ki": 1e6}}"#,
+        "controller.ki",
+        "must be in [0, 100000]",
+    ),
+    (
+        r#"{"controller": {"kind": "pid", "kd": -0.1}}"#,
+        "controller.kd",
+        "must be in [0, 1000]",
+    ),
+    (
+        r#"{"controller": {"kind": "pid", "kp_delta": 1e10}}"#,
+        "controller.kp_delta",
+        "must be in [0, 1000000000]",
+    ),
+    (
+        r#"{"controller": {"kind": "pid", "kd_delta": -5}}"#,
+        "controller.kd_delta",
+        "must be in [0, 1000000]",
+    ),
+    (
+        r#"{"controller": {"kind": "pid", "integral_limit_nm": -1}}"#,
+        "controller.integral_limit_nm",
+        "must be in [0, 1000]",
+    ),
+    // The known limitation of kind-tagged sections: a wrong type is named on the section.
+    (
+        r#"{"controller": {"kind": "pid", "kp": "5"}}"#,
+        "controller",
+        "invalid type: string \"5\"",
+    ),
+];
+
 #[test]
 fn bad_controller_input_is_refused_with_its_field() {
-    for (json, field, reason) in [
-        (
-            r#"{"controller": {"kind": "lqr"}}"#,
-            "controller.kind",
-            "unknown variant `lqr`",
-        ),
-        (
-            r#"{"controller": {}}"#,
-            "controller",
-            "missing field `kind`",
-        ),
-        (
-            r#"{"controller": {"kind": "smc", "kp": 1}}"#,
-            "controller.kp",
-            "unknown field",
-        ),
-        (
-            r#"{"controller": {"kind": "pid", "rho": 3}}"#,
-            "controller.rho",
-            "unknown field",
-        ),
-        (r#"{"controller": []}"#, "controller", "expected an object"),
-        (
-            r#"{"controller": {"kind": "pid", "kp": -1}}"#,
-            "controller.kp",
-            "must be in [0, 10000]",
-        ),
-        (
-            r#"{"controller": {"kind": "pid", "ki": 1e6}}"#,
-            "controller.ki",
-            "must be in [0, 100000]",
-        ),
-        (
-            r#"{"controller": {"kind": "pid", "kd": -0.1}}"#,
-            "controller.kd",
-            "must be in [0, 1000]",
-        ),
-        (
-            r#"{"controller": {"kind": "pid", "kp_delta": 1e10}}"#,
-            "controller.kp_delta",
-            "must be in [0, 1000000000]",
-        ),
-        (
-            r#"{"controller": {"kind": "pid", "kd_delta": -5}}"#,
-            "controller.kd_delta",
-            "must be in [0, 1000000]",
-        ),
-        (
-            r#"{"controller": {"kind": "pid", "integral_limit_nm": -1}}"#,
-            "controller.integral_limit_nm",
-            "must be in [0, 1000]",
-        ),
-        // The known limitation of kind-tagged sections: a wrong type is named on the section.
-        (
-            r#"{"controller": {"kind": "pid", "kp": "5"}}"#,
-            "controller",
-            "invalid type: string \"5\"",
-        ),
-    ] {
-        let e = match parse_scenario(json) {
-            Err(e) => e,
-            Ok(spec) => compile_err(&spec),
-        };
-        assert_field(&e, field, reason, json);
-    }
+    assert_refusals(BAD_CONTROLLERS);
 }
 
 #[test]
@@ -1852,7 +1888,7 @@ fn the_metric_keys_are_the_metrics_a_run_reports() {
     };
     let mut all: Vec<String> = seasim_api::METRIC_KEYS
         .iter()
-        .map(|k| k.to_string())
+        .map(std::string::ToString::to_string)
         .collect();
     all.sort();
     let em = r#"{"duration_s": 0.05, "plant": {"kind": "electromechanical"},
@@ -1872,64 +1908,61 @@ fn the_metric_keys_are_the_metrics_a_run_reports() {
     );
 }
 
+/// Bad electromechanical plants and motors, refused by the parser or by `compile`.
+const BAD_ELECTROMECHANICAL: &[Refusal] = &[
+    (
+        r#"{"plant": {"kind": "hydraulic"}}"#,
+        "plant.kind",
+        "unknown variant `hydraulic`",
+    ),
+    (
+        r#"{"plant": {"motor": {}}}"#,
+        "plant.motor",
+        "only for a plant of kind `electromechanical`",
+    ),
+    (
+        r#"{"nominal": {"kind": "electromechanical"}}"#,
+        "nominal.kind",
+        "nominal model is the reduced plant",
+    ),
+    (
+        r#"{"plant": {"kind": "electromechanical", "motor": {"r_ohm": 0}}}"#,
+        "plant.motor.r_ohm",
+        "must be in (0, 1000]",
+    ),
+    (
+        r#"{"plant": {"kind": "electromechanical", "motor": {"l_h": 2}}}"#,
+        "plant.motor.l_h",
+        "must be in (0, 1]",
+    ),
+    (
+        r#"{"plant": {"kind": "electromechanical", "motor": {"eta": 1.5}}}"#,
+        "plant.motor.eta",
+        "must be in (0, 1]",
+    ),
+    (
+        r#"{"plant": {"kind": "electromechanical", "motor": {"v_max": -12}}}"#,
+        "plant.motor.v_max",
+        "must be in (0, 10000]",
+    ),
+    (
+        r#"{"plant": {"kind": "electromechanical", "motor": {"b_m": -1}}}"#,
+        "plant.motor.b_m",
+        "must be in [0, 10]",
+    ),
+    (
+        r#"{"plant": {"kind": "electromechanical", "motor": {"R": 5}}}"#,
+        "plant.motor.R",
+        "unknown field",
+    ),
+    (
+        r#"{"plant": {"kind": "electromechanical"}, "controller": {"kind": "pid"}}"#,
+        "controller",
+        "digital controller only",
+    ),
+];
+
 #[test]
 fn bad_electromechanical_input_is_refused_with_its_field() {
-    for (json, field, reason) in [
-        (
-            r#"{"plant": {"kind": "hydraulic"}}"#,
-            "plant.kind",
-            "unknown variant `hydraulic`",
-        ),
-        (
-            r#"{"plant": {"motor": {}}}"#,
-            "plant.motor",
-            "only for a plant of kind `electromechanical`",
-        ),
-        (
-            r#"{"nominal": {"kind": "electromechanical"}}"#,
-            "nominal.kind",
-            "nominal model is the reduced plant",
-        ),
-        (
-            r#"{"plant": {"kind": "electromechanical", "motor": {"r_ohm": 0}}}"#,
-            "plant.motor.r_ohm",
-            "must be in (0, 1000]",
-        ),
-        (
-            r#"{"plant": {"kind": "electromechanical", "motor": {"l_h": 2}}}"#,
-            "plant.motor.l_h",
-            "must be in (0, 1]",
-        ),
-        (
-            r#"{"plant": {"kind": "electromechanical", "motor": {"eta": 1.5}}}"#,
-            "plant.motor.eta",
-            "must be in (0, 1]",
-        ),
-        (
-            r#"{"plant": {"kind": "electromechanical", "motor": {"v_max": -12}}}"#,
-            "plant.motor.v_max",
-            "must be in (0, 10000]",
-        ),
-        (
-            r#"{"plant": {"kind": "electromechanical", "motor": {"b_m": -1}}}"#,
-            "plant.motor.b_m",
-            "must be in [0, 10]",
-        ),
-        (
-            r#"{"plant": {"kind": "electromechanical", "motor": {"R": 5}}}"#,
-            "plant.motor.R",
-            "unknown field",
-        ),
-        (
-            r#"{"plant": {"kind": "electromechanical"}, "controller": {"kind": "pid"}}"#,
-            "controller",
-            "digital controller only",
-        ),
-    ] {
-        let e = match parse_scenario(json) {
-            Err(e) => e,
-            Ok(spec) => compile_err(&spec),
-        };
-        assert_field(&e, field, reason, json);
-    }
+    assert_refusals(BAD_ELECTROMECHANICAL);
 }

@@ -227,7 +227,7 @@ mod tests {
     fn inverse_undoes_transform() {
         let t = transform();
         for k in 0..=200 {
-            let y = [k as f64 / 200.0, -3.0 + 103.0 * k as f64 / 200.0];
+            let y = [f64::from(k) / 200.0, -3.0 + 103.0 * f64::from(k) / 200.0];
             let back = t.transform(&t.inverse(&y));
             for (a, b) in back.iter().zip(&y) {
                 assert!(

@@ -129,7 +129,7 @@ impl CmaEs {
         // eq 49: w'_i = ln((λ + 1) / 2) - ln i for i = 1, …, λ, positive for i ≤ μ, zero for
         // i = (λ + 1) / 2 when λ is odd, negative beyond.
         let raw: Vec<f64> = (1..=lambda)
-            .map(|i| ((lambda as f64 + 1.0) / 2.0).ln() - (i as f64).ln())
+            .map(|i| f64::midpoint(lambda as f64, 1.0).ln() - (i as f64).ln())
             .collect();
         let (raw_positive, raw_negative) = raw.split_at(mu);
         // Table 1: μ_eff = (Σ_{i ≤ μ} w'_i)² / Σ_{i ≤ μ} w'_i², and μ_eff⁻ the same over i > μ.

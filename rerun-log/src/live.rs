@@ -42,7 +42,10 @@ struct Counters {
 
 impl Counters {
     fn decide(&self, delivered: bool) {
-        let mut v = self.verdict.lock().unwrap_or_else(|p| p.into_inner());
+        let mut v = self
+            .verdict
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner);
         if v.is_none() {
             *v = Some(delivered);
         }
@@ -169,14 +172,11 @@ impl LiveJob {
             self.drop_samples(batch.len());
             return;
         }
-        match self.tx.try_send(Cmd::Batch(self.id.clone(), batch)) {
-            Ok(()) => {}
-            Err(
-                TrySendError::Full(Cmd::Batch(_, b)) | TrySendError::Disconnected(Cmd::Batch(_, b)),
-            ) => {
-                self.drop_samples(b.len());
-            }
-            Err(_) => {}
+        if let Err(
+            TrySendError::Full(Cmd::Batch(_, b)) | TrySendError::Disconnected(Cmd::Batch(_, b)),
+        ) = self.tx.try_send(Cmd::Batch(self.id.clone(), batch))
+        {
+            self.drop_samples(b.len());
         }
     }
 
@@ -191,12 +191,12 @@ impl LiveJob {
                 .counters
                 .verdict
                 .lock()
-                .unwrap_or_else(|p| p.into_inner());
+                .unwrap_or_else(std::sync::PoisonError::into_inner);
             let (guard, _) = self
                 .counters
                 .done
                 .wait_timeout_while(guard, wait, |v| v.is_none())
-                .unwrap_or_else(|p| p.into_inner());
+                .unwrap_or_else(std::sync::PoisonError::into_inner);
             guard.unwrap_or(false)
         } else {
             false
@@ -280,9 +280,8 @@ fn open(
 }
 
 fn streamer(rx: Receiver<Cmd>, url: String) {
-    let uri = match url.parse() {
-        Ok(rerun::external::re_uri::RedapUri::Proxy(u)) => u,
-        _ => return,
+    let Ok(rerun::external::re_uri::RedapUri::Proxy(uri)) = url.parse() else {
+        return;
     };
     let mut streams: HashMap<String, Live> = HashMap::new();
     while let Ok(cmd) = rx.recv() {

@@ -5,6 +5,7 @@ use rerun::components::{Scalar, Text};
 use rerun::{AnyValues, RecordingStream, RecordingStreamResult};
 use seasim_api::RunResult;
 use sim_engine::{Disturbance, Law, PulseShape, Reference, Scenario, Switching};
+use std::fmt::Write as _;
 
 /// A run's scenario in words and numbers, read once from the compiled scenario.
 #[derive(Debug, Clone, PartialEq)]
@@ -212,25 +213,24 @@ impl About {
         );
         match end {
             Some(r) => {
-                md.push_str(&format!("\n## Result: {}\n\n", status_text(r)));
+                let _ = write!(md, "\n## Result: {}\n\n", status_text(r));
                 md.push_str("| metric | value |\n|---|---|\n");
                 for (k, v) in r.metrics.values() {
                     if let Some(v) = v {
-                        md.push_str(&format!("| {k} | {} |\n", short(v)));
+                        let _ = writeln!(md, "| {k} | {} |", short(v));
                     }
                 }
-                md.push_str(&format!(
+                let _ = write!(
+                    md,
                     "\nThe Control view's scale is set by peak |U_eq| = {} m/s^2; \"U_eq after \
                      the transient\" shows t >= {} s.\n",
                     short(r.metrics.peak_abs_u_eq_m_s2),
                     g(self.transient_s)
-                ));
+                );
             }
             None => md.push_str("\n## Result\n\nrunning\n"),
         }
-        md.push_str(&format!(
-            "\n## Scenario JSON\n\n```json\n{scenario_json}\n```\n"
-        ));
+        let _ = write!(md, "\n## Scenario JSON\n\n```json\n{scenario_json}\n```\n");
         md
     }
 

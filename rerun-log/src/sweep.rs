@@ -19,6 +19,7 @@ use rerun::{
 };
 use seasim_api::{METRIC_KEYS, RunResult};
 use sim_engine::Sample;
+use std::fmt::Write as _;
 use std::path::Path;
 use std::sync::Arc;
 use std::time::Duration;
@@ -187,12 +188,13 @@ fn markdown(t: &Table, points: &[PointRun]) -> String {
         .filter_map(|r| Some((figure(r, key)?, r)))
         .min_by(|a, b| a.0.total_cmp(&b.0))
     {
-        md.push_str(&format!(
+        let _ = write!(
+            md,
             "\nSmallest {key}: {:.4e} at point #{} ({}).\n",
             best.0,
             best.1.index,
             t.point_name(best.1)
-        ));
+        );
     }
     md.push_str("\n| # | ");
     md.push_str(&t.axes.join(" | "));
@@ -202,24 +204,27 @@ fn markdown(t: &Table, points: &[PointRun]) -> String {
     md.push_str(&"---|".repeat(2 + t.axes.len() + SHOWN.len()));
     md.push('\n');
     for r in t.rows.iter().take(TABLE_ROWS) {
-        md.push_str(&format!("| {} | ", r.index));
+        let _ = write!(md, "| {} | ", r.index);
         for v in &r.values {
-            md.push_str(&format!("{v} | "));
+            let _ = write!(md, "{v} | ");
         }
         md.push_str(&r.status);
         for k in SHOWN {
             match metric(r, k) {
-                Some(v) => md.push_str(&format!(" | {v:.4e}")),
+                Some(v) => {
+                    let _ = write!(md, " | {v:.4e}");
+                }
                 None => md.push_str(" | -"),
             }
         }
         md.push_str(" |\n");
     }
     if t.rows.len() > TABLE_ROWS {
-        md.push_str(&format!(
+        let _ = write!(
+            md,
             "\n{} more points: the sweep's CSV has them all.\n",
             t.rows.len() - TABLE_ROWS
-        ));
+        );
     }
     md
 }
@@ -479,7 +484,7 @@ pub fn write_sweep_rrd(path: &Path, t: &Table, points: &[PointRun]) -> Result<()
     }
     // The last reference: dropping it ends the file.
     let sink = Arc::try_unwrap(sink).map_err(|_| err(&"the file is still in use"))?;
-    sink.flush_blocking(Duration::from_secs(60))
+    sink.flush_blocking(Duration::from_mins(1))
         .map_err(|e| err(&e))?;
     drop(sink);
     Ok(())

@@ -6,7 +6,7 @@ use sim_engine::{Recorder, Scenario, simulate};
 use std::time::Duration;
 
 fn threads() -> usize {
-    std::fs::read_dir("/proc/self/task").map_or(0, |d| d.count())
+    std::fs::read_dir("/proc/self/task").map_or(0, std::iter::Iterator::count)
 }
 
 /// The SDK's `Blueprint::send` leaves two threads behind per call; recordings (of runs, and of

@@ -53,7 +53,7 @@ const P99_TARGET_MS: f64 = 10.0;
 const FRACTION_TARGET: f64 = 0.90;
 const POLL_EVERY: Duration = Duration::from_millis(50);
 /// Give up waiting for the jobs after this long.
-const WAIT_LIMIT: Duration = Duration::from_secs(600);
+const WAIT_LIMIT: Duration = Duration::from_mins(10);
 /// Kernel clock ticks per second of `/proc/*/stat` (USER_HZ; 100 on Linux).
 const TICKS_PER_S: f64 = 100.0;
 
@@ -265,7 +265,7 @@ struct ServerLikeObserver {
 
 impl Observer for ServerLikeObserver {
     fn sample(&mut self, s: &Sample) {
-        seasim_server::trace::push(&mut self.trace, Default::default(), s);
+        seasim_server::trace::push(&mut self.trace, seasim_server::trace::Layout::default(), s);
         self.live.sample(s);
         self.viz.sample(s);
     }
@@ -599,9 +599,13 @@ fn submit_only(body: &str, jobs: usize, clients: usize) -> BenchResult<(Vec<f64>
     let g = gate.clone();
     let runner: seasim_server::Runner = Arc::new(move |_sc, _obs, _memo| {
         let (open, cv) = &*g;
-        let mut o = open.lock().unwrap_or_else(|p| p.into_inner());
+        let mut o = open
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner);
         while !*o {
-            o = cv.wait(o).unwrap_or_else(|p| p.into_inner());
+            o = cv
+                .wait(o)
+                .unwrap_or_else(std::sync::PoisonError::into_inner);
         }
         Err(sim_engine::EngineError::new(
             sim_engine::Refusal::SolverNotApplicable,
@@ -620,7 +624,9 @@ fn submit_only(body: &str, jobs: usize, clients: usize) -> BenchResult<(Vec<f64>
     let submitted = client_rt.block_on(submit_all(&server.url(), body, jobs, clients));
     {
         let (open, cv) = &*gate;
-        *open.lock().unwrap_or_else(|p| p.into_inner()) = true;
+        *open
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner) = true;
         cv.notify_all();
     }
     server_rt.block_on(server.shutdown());
@@ -808,7 +814,7 @@ fn run() -> BenchResult<bool> {
         None
     };
 
-    let engine_wall_s = (before.wall_s + after.wall_s) / 2.0;
+    let engine_wall_s = f64::midpoint(before.wall_s, after.wall_s);
     let spread = (before.wall_s - after.wall_s).abs() / engine_wall_s;
     let engine_steps = before.steps; // identical runs
     let engine_steps_per_s = engine_steps as f64 / engine_wall_s;

@@ -53,7 +53,7 @@ struct Tally {
 type Shared = Arc<Mutex<Tally>>;
 
 fn tally(t: &Shared) -> std::sync::MutexGuard<'_, Tally> {
-    t.lock().unwrap_or_else(|p| p.into_inner())
+    t.lock().unwrap_or_else(std::sync::PoisonError::into_inner)
 }
 
 /// Record an answer of `kind`, unexpected unless its status is in `ok`.
@@ -133,7 +133,7 @@ async fn sweeper(url: String, t: Shared, until: Instant) {
         let spec = json!({
             "name": format!("soak {n}"),
             "base": {"duration_s": 0.5, "solver": {"kind": "rk4"}},
-            "axes": [{"path": "gains.k2", "values": (1..=8).map(|i| (i as f64) * 3.0 + (n % 7) as f64).collect::<Vec<_>>()}]
+            "axes": [{"path": "gains.k2", "values": (1..=8).map(|i| f64::from(i) * 3.0 + (n % 7) as f64).collect::<Vec<_>>()}]
         });
         match http
             .post(format!("{url}/v1/sweeps"))
@@ -475,7 +475,7 @@ async fn run() -> BenchResult<(Value, bool)> {
     }
     // Every accepted job must end: the longest are 60 s of simulated time.
     stop.store(true, std::sync::atomic::Ordering::Relaxed);
-    let drained = tokio::time::timeout(Duration::from_secs(600), watch)
+    let drained = tokio::time::timeout(Duration::from_mins(10), watch)
         .await
         .is_ok();
     let (rss, threads, fds) = resources(pid)?;

@@ -87,7 +87,7 @@ async fn run_sweep(
             }
             break;
         }
-        if t.elapsed() > Duration::from_secs(900) {
+        if t.elapsed() > Duration::from_mins(15) {
             return Err("the sweep did not finish in 900 s".into());
         }
         tokio::time::sleep(Duration::from_millis(250)).await;

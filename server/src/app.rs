@@ -292,7 +292,7 @@ async fn build_state_with(
         submit_limit,
         process_id: process_id(),
         validations: tokio::sync::Semaphore::new(
-            std::thread::available_parallelism().map_or(2, |n| n.get()),
+            std::thread::available_parallelism().map_or(2, std::num::NonZero::get),
         ),
         shutting_down: AtomicBool::new(false),
         shutdown_tx,

@@ -258,7 +258,9 @@ impl Config {
             return 0;
         }
         self.workers
-            .unwrap_or_else(|| std::thread::available_parallelism().map_or(2, |n| n.get()))
+            .unwrap_or_else(|| {
+                std::thread::available_parallelism().map_or(2, std::num::NonZero::get)
+            })
             .max(1)
     }
 
@@ -339,7 +341,7 @@ mod tests {
             ("--token", |c| c.token = Some(" ".into())),
             ("--cors-origins", |c| c.cors_origins = vec!["evil".into()]),
             ("--retain", |c| {
-                c.retain = Some(Duration::from_millis(10).into())
+                c.retain = Some(Duration::from_millis(10).into());
             }),
             ("--submit-rate", |c| c.submit_rate = Some(0)),
             ("--submit-burst", |c| c.submit_burst = 0),

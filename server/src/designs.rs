@@ -21,7 +21,9 @@
 use crate::error::AppError;
 use crate::state::AppState;
 use crate::store::now_ms;
-use crate::store::{DesignRecord, DesignRunRecord, JobRecord, NewJob, SearchStatus, StoreResult};
+use crate::store::{
+    DesignRecord, DesignRunRecord, JobRecord, NewJob, SearchKind, SearchStatus, StoreResult,
+};
 use seasim_api::design::{
     CaseOutcome, Design, DesignLinks, DesignSearch, DesignSpec, DesignView, WALL_TIME_STOP,
     parse_design, uncompiled,
@@ -36,16 +38,21 @@ const PASS_LIMIT: i64 = 500;
 
 /// Advance every running search once.
 pub async fn advance_running(state: &AppState) -> StoreResult<()> {
-    for id in state.store.running_designs(PASS_LIMIT).await? {
+    for id in state
+        .store
+        .running_searches(SearchKind::Design, PASS_LIMIT)
+        .await?
+    {
         advance(state, id).await?;
     }
     Ok(())
 }
 
-/// The design of a stored search: its request validated again under the server's limits.
-pub fn rebuild(limits: &Limits, d: &DesignRecord) -> Result<Design, String> {
+/// The design of a stored search: its request validated again under the limits it was accepted
+/// under (for a search stored before searches kept them, under `server`, the server's).
+pub fn rebuild(server: &Limits, d: &DesignRecord) -> Result<Design, String> {
     parse_design(&d.spec)
-        .and_then(|spec| spec.design(limits))
+        .and_then(|spec| spec.design(d.limits.as_ref().unwrap_or(server)))
         .map_err(|e| format!("design search {} is unreadable: {e}", d.id))
 }
 
@@ -155,6 +162,7 @@ pub fn generation(
                         scenario: text,
                         sweep_id: None,
                         created_ms,
+                        limits: *design.limits(),
                     };
                     let id = job.id;
                     jobs.push(job);
@@ -245,7 +253,7 @@ pub async fn advance(state: &AppState, id: Uuid) -> StoreResult<()> {
                 }
                 state
                     .store
-                    .end_design(id, status, error.as_deref(), now_ms())
+                    .end_search(SearchKind::Design, id, status, error.as_deref(), now_ms())
                     .await?;
                 tracing::info!(design = %id, status = status.as_str(), "design search ended");
                 return Ok(());

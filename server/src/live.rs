@@ -96,7 +96,9 @@ impl LiveJob {
 
     fn lock(&self) -> std::sync::MutexGuard<'_, Snapshot> {
         // A poisoned snapshot is still a valid snapshot: take it.
-        self.snapshot.lock().unwrap_or_else(|p| p.into_inner())
+        self.snapshot
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner)
     }
 
     /// Publish a sample (never blocks).
@@ -204,7 +206,9 @@ pub struct Hub {
 
 impl Hub {
     fn map(&self) -> std::sync::MutexGuard<'_, HashMap<Uuid, Arc<LiveJob>>> {
-        self.jobs.lock().unwrap_or_else(|p| p.into_inner())
+        self.jobs
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner)
     }
 
     /// The live job for `id`, created if missing.

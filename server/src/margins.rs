@@ -14,7 +14,10 @@
 use crate::error::AppError;
 use crate::state::AppState;
 use crate::store::now_ms;
-use crate::store::{JobStatus, MarginRecord, MarginRunRecord, NewJob, SearchStatus, StoreResult};
+use crate::store::{
+    JobStatus, MarginRecord, MarginRunRecord, NewJob, SearchKind, SearchStatus, StoreResult,
+};
+use seasim_api::Limits;
 use seasim_api::margin::{
     MarginLinks, MarginPending, MarginPlan, MarginReport, MarginView, parse_margin,
 };
@@ -32,7 +35,7 @@ pub async fn drive(state: AppState) {
     loop {
         tokio::select! {
             _ = tick.tick() => {}
-            _ = state.search_wake.notified() => {}
+            () = state.search_wake.notified() => {}
         }
         let pass = std::time::Instant::now();
         if let Err(e) = advance_running(&state).await {
@@ -49,7 +52,11 @@ pub async fn drive(state: AppState) {
 
 /// Advance every running search once.
 pub async fn advance_running(state: &AppState) -> StoreResult<()> {
-    for id in state.store.running_margins(PASS_LIMIT).await? {
+    for id in state
+        .store
+        .running_searches(SearchKind::Margin, PASS_LIMIT)
+        .await?
+    {
         advance(state, id).await?;
     }
     Ok(())
@@ -135,8 +142,8 @@ async fn replay(state: &AppState, m: &MarginRecord) -> StoreResult<Result<Replay
     }))
 }
 
-/// The job of the run at `scale` of search `id`.
-fn run_job(plan: &MarginPlan, id: Uuid, scale: f64) -> Result<NewJob, AppError> {
+/// The job of the run at `scale` of search `id`, which runs under `limits` (the search's).
+fn run_job(plan: &MarginPlan, id: Uuid, scale: f64, limits: Limits) -> Result<NewJob, AppError> {
     let label = plan.name.clone().unwrap_or_else(|| format!("margin {id}"));
     Ok(NewJob {
         id: Uuid::new_v4(),
@@ -145,15 +152,20 @@ fn run_job(plan: &MarginPlan, id: Uuid, scale: f64) -> Result<NewJob, AppError> 
             .map_err(|e| AppError::Internal(e.to_string()))?,
         sweep_id: None,
         created_ms: now_ms(),
+        limits,
     })
 }
 
-/// The first run of a new search (scale 0, [`MarginSearch`]'s first).
-pub fn first_run(plan: &MarginPlan, id: Uuid) -> Result<(MarginRunRecord, NewJob), AppError> {
+/// The first run of a new search (scale 0, [`MarginSearch`]'s first), accepted under `limits`.
+pub fn first_run(
+    plan: &MarginPlan,
+    id: Uuid,
+    limits: Limits,
+) -> Result<(MarginRunRecord, NewJob), AppError> {
     let scale = MarginSearch::new(plan.criterion)
         .next()
         .ok_or_else(|| AppError::Internal("a new margin search has no first run".into()))?;
-    let job = run_job(plan, id, scale)?;
+    let job = run_job(plan, id, scale, limits)?;
     Ok((
         MarginRunRecord {
             index: 0,
@@ -173,45 +185,34 @@ pub async fn advance(state: &AppState, id: Uuid) -> StoreResult<()> {
     if m.status != SearchStatus::Running {
         return Ok(());
     }
+    let end = async |status: SearchStatus, error: Option<&str>| {
+        state
+            .store
+            .end_search(SearchKind::Margin, id, status, error, now_ms())
+            .await
+            .map(|_| ())
+    };
     let r = match replay(state, &m).await? {
         Ok(r) => r,
         Err(msg) => {
             tracing::error!(margin = %id, error = %msg, "a margin search cannot go on");
-            state
-                .store
-                .end_margin(id, SearchStatus::Failed, Some(&msg), now_ms())
-                .await?;
-            return Ok(());
+            return end(SearchStatus::Failed, Some(&msg)).await;
         }
     };
     if r.pending.is_some() {
         return Ok(());
     }
     if let Some((status, why)) = r.stopped {
-        state
-            .store
-            .end_margin(id, status, Some(&why), now_ms())
-            .await?;
-        return Ok(());
+        return end(status, Some(&why)).await;
     }
     let Some(scale) = r.search.next() else {
-        state
-            .store
-            .end_margin(id, SearchStatus::Succeeded, None, now_ms())
-            .await?;
+        end(SearchStatus::Succeeded, None).await?;
         tracing::info!(margin = %id, runs = m.runs.len(), "margin search ended");
         return Ok(());
     };
-    let job = match run_job(&r.plan, id, scale) {
+    let job = match run_job(&r.plan, id, scale, m.limits.unwrap_or(state.limits)) {
         Ok(j) => j,
-        Err(e) => {
-            let msg = e.to_string();
-            state
-                .store
-                .end_margin(id, SearchStatus::Failed, Some(&msg), now_ms())
-                .await?;
-            return Ok(());
-        }
+        Err(e) => return end(SearchStatus::Failed, Some(&e.to_string())).await,
     };
     let run = MarginRunRecord {
         index: m.runs.len() as i64,

@@ -239,14 +239,14 @@ mod tests {
     #[test]
     fn notes_stay_under_the_payload_limit_and_keep_every_message_in_order() {
         let (a, b) = (Uuid::new_v4(), Uuid::new_v4());
-        let mut batch: Vec<(Uuid, LiveMsg)> = (0..300).map(|k| (a, sample(k as f64))).collect();
+        let mut batch: Vec<(Uuid, LiveMsg)> = (0..300).map(|k| (a, sample(f64::from(k)))).collect();
         batch.push((
             b,
             LiveMsg::Status {
                 status: JobStatus::Running,
             },
         ));
-        batch.extend((300..400).map(|k| (a, sample(k as f64))));
+        batch.extend((300..400).map(|k| (a, sample(f64::from(k)))));
         let notes = pack(Uuid::new_v4(), &batch);
         assert!(notes.len() >= 4, "{} notes", notes.len());
         let mut seen = Vec::new();

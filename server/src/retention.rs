@@ -11,8 +11,8 @@
 //! recordings in this process's data directory whose job no longer exists.
 
 use crate::state::AppState;
-use crate::store::StoreResult;
 use crate::store::now_ms;
+use crate::store::{SearchKind, StoreResult};
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 use uuid::Uuid;
@@ -22,7 +22,7 @@ const BATCH: i64 = 500;
 
 /// How often retention runs: a tenth of `--retain`, between once a second and once a minute.
 fn period(retain: Duration) -> Duration {
-    (retain / 10).clamp(Duration::from_secs(1), Duration::from_secs(60))
+    (retain / 10).clamp(Duration::from_secs(1), Duration::from_mins(1))
 }
 
 /// Run retention passes until the process stops (nothing to do without `--retain`).
@@ -63,13 +63,21 @@ pub async fn pass(state: &AppState, cutoff_ms: i64) -> StoreResult<(u64, u64)> {
             }
         }
         for margin in &due.margins {
-            if let Some(ids) = state.store.remove_margin(*margin).await? {
+            if let Some(ids) = state
+                .store
+                .remove_search(SearchKind::Margin, *margin)
+                .await?
+            {
                 jobs += ids.len() as u64;
                 remove_recordings(state, &ids).await;
             }
         }
         for design in &due.designs {
-            if let Some(ids) = state.store.remove_design(*design).await? {
+            if let Some(ids) = state
+                .store
+                .remove_search(SearchKind::Design, *design)
+                .await?
+            {
                 jobs += ids.len() as u64;
                 remove_recordings(state, &ids).await;
             }
@@ -111,7 +119,7 @@ pub fn recordings(dir: &Path) -> Vec<(Uuid, PathBuf, u64)> {
                 .to_str()?
                 .strip_suffix(".rrd")
                 .and_then(|stem| Uuid::parse_str(stem).ok())?;
-            let len = e.metadata().ok().filter(|m| m.is_file())?.len();
+            let len = e.metadata().ok().filter(std::fs::Metadata::is_file)?.len();
             Some((id, path, len))
         })
         .collect()
@@ -146,11 +154,8 @@ mod tests {
     #[test]
     fn passes_run_a_tenth_of_the_retention_apart_within_bounds() {
         assert_eq!(period(Duration::from_secs(2)), Duration::from_secs(1));
-        assert_eq!(period(Duration::from_secs(300)), Duration::from_secs(30));
-        assert_eq!(
-            period(Duration::from_secs(30 * 86_400)),
-            Duration::from_secs(60)
-        );
+        assert_eq!(period(Duration::from_mins(5)), Duration::from_secs(30));
+        assert_eq!(period(Duration::from_hours(720)), Duration::from_mins(1));
     }
 
     #[test]

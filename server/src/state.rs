@@ -44,7 +44,9 @@ impl Queue {
     }
 
     fn lock(&self) -> std::sync::MutexGuard<'_, usize> {
-        self.queued.lock().unwrap_or_else(|p| p.into_inner())
+        self.queued
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner)
     }
 
     /// Reserve room for `n` jobs, all or none.

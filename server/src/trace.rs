@@ -62,9 +62,10 @@ impl Layout {
 
     /// The CSV header line (without its newline).
     pub fn csv_header(self) -> String {
-        match self.motor {
-            true => format!("{},{}", Sample::CSV_HEADER, Sample::MOTOR_CSV_HEADER),
-            false => Sample::CSV_HEADER.to_string(),
+        if self.motor {
+            format!("{},{}", Sample::CSV_HEADER, Sample::MOTOR_CSV_HEADER)
+        } else {
+            Sample::CSV_HEADER.to_string()
         }
     }
 }

@@ -205,10 +205,15 @@ pub fn render_sweep_recording(
             values: view
                 .axes
                 .iter()
-                .map(|a| r.values.get(a).and_then(|v| v.as_f64()).unwrap_or(f64::NAN))
+                .map(|a| {
+                    r.values
+                        .get(a)
+                        .and_then(serde_json::Value::as_f64)
+                        .unwrap_or(f64::NAN)
+                })
                 .collect(),
             status: r.status.as_str().to_string(),
-            metrics: r.metrics.as_ref().map(|m| m.values()),
+            metrics: r.metrics.as_ref().map(seasim_api::MetricsReport::values),
         };
         let table = Table {
             id: view.id.to_string(),

@@ -19,7 +19,7 @@ use crate::stats::Phase;
 use crate::store::now_ms;
 use crate::store::{Completion, JobRecord, JobStatus, Lease};
 use crate::trace;
-use seasim_api::{RunResult, RunStatus, parse_scenario};
+use seasim_api::{RunResult, RunStatus};
 use sim_engine::{Observer, Progress, Sample};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -84,8 +84,8 @@ async fn worker(state: AppState, index: usize, sim: SimThread) {
             Ok(None) => {
                 let idle = Instant::now();
                 tokio::select! {
-                    _ = state.queue.notify.notified() => {}
-                    _ = tokio::time::sleep(idle_poll(&state)) => {}
+                    () = state.queue.notify.notified() => {}
+                    () = tokio::time::sleep(idle_poll(&state)) => {}
                     _ = shutdown.changed() => {}
                 }
                 state.stats.observe_phase(Phase::Idle, idle.elapsed());
@@ -311,7 +311,7 @@ async fn store_end(state: AppState, ran: Ran) {
                 Ok(true) => live.status(JobStatus::Queued),
                 Ok(false) => superseded(&state, &lease).await,
                 Err(e) => {
-                    tracing::error!(job = %job.id, error = %e, "giving a job back at shutdown failed")
+                    tracing::error!(job = %job.id, error = %e, "giving a job back at shutdown failed");
                 }
             }
             return;
@@ -454,9 +454,7 @@ async fn attempt(
         }))
     };
     let compiling = Instant::now();
-    let compiled = match parse_scenario(&job.scenario)
-        .and_then(|s| s.compile_with(&state.limits, &state.memo))
-    {
+    let compiled = match job.compiled_scenario(&state.limits, &state.memo) {
         Ok(c) => c,
         Err(e) => return failed(format!("invalid scenario: {e}")),
     };

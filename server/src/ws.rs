@@ -229,7 +229,7 @@ mod tests {
         let src = Source::Live(live.subscribe());
         let task = tokio::spawn(pump(sink, futures_util::stream::pending(), src, 50.0));
         for k in 0..=1000 {
-            live.sample(&sample(k as f64 * 1e-3));
+            live.sample(&sample(f64::from(k) * 1e-3));
             if k % 200 == 0 {
                 tokio::task::yield_now().await;
             }

@@ -5,8 +5,10 @@
 
 mod common;
 
-use common::pg::{Proc, TestDb, kill_when_count};
-use common::{spawn_app, until};
+use common::pg::{TestDb, kill_worker_when_count};
+use common::{
+    edited, search_across_a_killed_server, search_ended, spawn_app, submit_search, until, without,
+};
 use seasim_api::Limits;
 use seasim_api::design::{engine, parse_design, run_design};
 use serde_json::{Value, json};
@@ -66,31 +68,11 @@ fn assert_matches_local(view: &Value, body: &Value) {
     assert_eq!(view["pending"], json!([]), "{view}");
 }
 
-async fn get(http: &reqwest::Client, url: &str) -> (u16, Value) {
-    let r = http.get(url).send().await.expect("request");
-    (r.status().as_u16(), r.json().await.expect("json"))
-}
-
+/// Submit a search of `body` to the server at `base`; its id. It names the request's cases.
 async fn submit(http: &reqwest::Client, base: &str, body: &Value) -> String {
-    let r = http
-        .post(format!("{base}/v1/designs"))
-        .header("content-type", "application/json")
-        .body(body.to_string())
-        .send()
-        .await
-        .expect("request");
-    assert_eq!(r.status().as_u16(), 202);
-    let location = r.headers()["location"].to_str().expect("ascii").to_string();
-    let v: Value = r.json().await.expect("json");
-    assert_eq!(v["status"], "running", "{v}");
+    let (id, v) = submit_search(http, base, "designs", body).await;
     assert_eq!(v["cases"], json!(["nominal", "heavy"]), "{v}");
-    let id = v["id"].as_str().expect("id").to_string();
-    assert_eq!(location, format!("/v1/designs/{id}"));
     id
-}
-
-fn ended(v: &Value) -> bool {
-    v["status"] != "running"
 }
 
 #[tokio::test]
@@ -99,7 +81,7 @@ async fn a_search_on_the_server_equals_the_local_search_evaluation_for_evaluatio
     let body = request();
     let id = submit(&app.http, &app.url, &body).await;
     let url = format!("{}/v1/designs/{id}", app.url);
-    let view = until(&app.http, &url, 300, ended).await;
+    let view = until(&app.http, &url, 300, search_ended).await;
     assert_matches_local(&view, &body);
     assert_eq!(view["evaluations"], 19);
     assert_eq!(view["budget"], 19);
@@ -127,91 +109,63 @@ async fn a_search_on_the_server_equals_the_local_search_evaluation_for_evaluatio
     assert_eq!(j["result"]["metrics"], view["best"]["cases"][0]["metrics"]);
     // A design's job goes with its search, not alone.
     let job = view["history"][0]["job_ids"][0].as_str().expect("job");
-    let (code, e) = app.delete(&format!("/v1/jobs/{job}?purge=true")).await;
-    assert_eq!(code, 409, "{e}");
-    assert!(
-        e["message"]
-            .as_str()
-            .is_some_and(|m| m.contains(&format!("DELETE /v1/designs/{id}?purge=true"))),
-        "{e}"
-    );
+    app.assert_purged_only_with_its_search(job, &format!("/v1/designs/{id}"))
+        .await;
     app.stop().await;
 }
 
 #[tokio::test]
 async fn bad_requests_are_refused_naming_the_field() {
     let app = spawn_app().await;
-    let with = |f: &dyn Fn(&mut Value)| {
-        let mut r = request();
-        f(&mut r);
-        r
-    };
     let cases: Vec<(Value, u16, &str)> = vec![
         (
-            with(&|r| r["parameters"][0]["path"] = json!("gains.cc")),
+            edited(request(), |r| {
+                r["parameters"][0]["path"] = json!("gains.cc");
+            }),
             422,
             "parameters[0].path",
         ),
         (
-            with(&|r| r["parameters"][0]["range"] = json!([200, 300])),
+            edited(request(), |r| {
+                r["parameters"][0]["range"] = json!([200, 300]);
+            }),
             422,
             "parameters[0].range",
         ),
         (
-            with(&|r| r["constraints"] = json!(["peak_abs_speed <= 1"])),
+            edited(request(), |r| {
+                r["constraints"] = json!(["peak_abs_speed <= 1"]);
+            }),
             422,
             "constraints[0]",
         ),
         (
-            with(&|r| r["budget"]["evaluations"] = json!(10_001)),
+            edited(request(), |r| r["budget"]["evaluations"] = json!(10_001)),
             422,
             "budget.evaluations",
         ),
         (
-            with(&|r| r["objective"] = json!({"metric": "rms_error_rad", "over": "p100"})),
+            edited(request(), |r| {
+                r["objective"] = json!({"metric": "rms_error_rad", "over": "p100"});
+            }),
             422,
             "objective.over",
         ),
         (
-            with(&|r| r["cases"][1]["overlay"] = json!({"plant": {"m": -1}})),
+            edited(request(), |r| {
+                r["cases"][1]["overlay"] = json!({"plant": {"m": -1}});
+            }),
             422,
             "cases[1].overlay.plant.m",
         ),
         (
-            with(&|r| r["optimizer"]["kind"] = json!("bfgs")),
+            edited(request(), |r| r["optimizer"]["kind"] = json!("bfgs")),
             400,
             "optimizer.kind",
         ),
-        (
-            with(&|r| {
-                r.as_object_mut()
-                    .expect("obj")
-                    .remove("budget")
-                    .map(drop)
-                    .unwrap_or(())
-            }),
-            400,
-            "",
-        ),
+        (without(request(), "budget"), 400, ""),
     ];
-    for (body, code, field) in cases {
-        let r = app.post("/v1/designs", &body.to_string()).await;
-        assert_eq!(r.status().as_u16(), code, "{body}");
-        let e: Value = r.json().await.expect("json");
-        if !field.is_empty() {
-            assert_eq!(e["field"], field, "{e}");
-        }
-        assert!(e["message"].as_str().is_some_and(|m| !m.is_empty()), "{e}");
-    }
-    // Nothing was queued.
-    let (_, jobs) = app.get_json("/v1/jobs").await;
-    assert_eq!(jobs["total"], 0, "{jobs}");
-    let (code, _) = app
-        .get_json("/v1/designs/00000000-0000-0000-0000-000000000000")
-        .await;
-    assert_eq!(code, 404);
-    let (code, _) = app.get_json("/v1/designs/not-a-uuid").await;
-    assert_eq!(code, 404);
+    app.assert_search_refusals("/v1/designs", cases).await;
     app.stop().await;
 }
 
@@ -223,7 +177,7 @@ async fn a_wall_time_budget_ends_the_search_after_the_generation_under_way() {
     body["budget"]["wall_time_s"] = json!(0.001);
     let id = submit(&app.http, &app.url, &body).await;
     let url = format!("{}/v1/designs/{id}", app.url);
-    let view = until(&app.http, &url, 60, ended).await;
+    let view = until(&app.http, &url, 60, search_ended).await;
     assert_eq!(view["status"], "succeeded", "{view}");
     assert_eq!(view["stopped"], "wall time", "{view}");
     assert_eq!(view["evaluations"], 1, "{view}");
@@ -250,12 +204,8 @@ async fn a_search_can_be_cancelled_then_purged_with_its_jobs() {
     body["base"] = json!({"duration_s": 60.0, "solver": {"kind": "rk4"}});
     body["parameters"] = json!([{"path": "gains.c", "range": [1, 100], "log": true}]);
     let id = submit(&app.http, &app.url, &body).await;
-    let (code, v) = app.delete(&format!("/v1/designs/{id}")).await;
-    assert_eq!(code, 200, "{v}");
-    assert_eq!(v["status"], "cancelled");
-    assert_eq!(v["error"], "cancelled by a user");
-    let (code, _) = app.delete(&format!("/v1/designs/{id}")).await;
-    assert_eq!(code, 409);
+    let path = format!("/v1/designs/{id}");
+    app.cancel_search(&path).await;
     // Its two jobs stop; no further candidate is added.
     let (_, jobs) = app.get_json("/v1/jobs").await;
     assert_eq!(jobs["total"], 2, "{jobs}");
@@ -271,14 +221,10 @@ async fn a_search_can_be_cancelled_then_purged_with_its_jobs() {
     tokio::time::sleep(Duration::from_millis(300)).await;
     let (_, jobs) = app.get_json("/v1/jobs").await;
     assert_eq!(jobs["total"], 2, "no candidate after the cancel: {jobs}");
-    let url = format!("{}/v1/designs/{id}", app.url);
-    let (_, v) = get(&app.http, &url).await;
+    let (_, v) = app.get_json(&path).await;
     assert_eq!(v["pending"], json!([]), "{v}");
 
-    let (code, v) = app.delete(&format!("/v1/designs/{id}?purge=true")).await;
-    assert_eq!(code, 200, "{v}");
-    let (code, _) = get(&app.http, &url).await;
-    assert_eq!(code, 404);
+    app.purge_search(&path).await;
     for job in &ids {
         let (code, _) = app.get_json(&format!("/v1/jobs/{job}")).await;
         assert_eq!(code, 404);
@@ -296,25 +242,11 @@ const MID_RUN_SQL: &str = "SELECT count(*) FROM designs d JOIN design_runs r ON 
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_search_survives_a_server_killed_in_the_middle_of_it() {
-    let dir = tempfile::tempdir().expect("dir");
-    let http = reqwest::Client::new();
-    let data = dir.path().to_str().expect("utf-8 path");
-    let args = ["--workers", "1", "--data-dir", data];
     let body = request_for(LONG_S, 13);
-    let first = Proc::start(&args);
-    let id = submit(&http, &first.url, &body).await;
-    let url = format!("{}/v1/designs/{id}", first.url);
-    let before = until(&http, &url, 120, |v| {
-        v["history"].as_array().is_some_and(|h| !h.is_empty())
-    })
-    .await;
-    assert_eq!(before["status"], "running", "{before}");
-    // Killed while the search runs one of its jobs, as the database says.
-    kill_when_count(first, &dir.path().join("seasim.db"), MID_RUN_SQL, 1).await;
-
-    let second = Proc::start(&args);
-    let url = format!("{}/v1/designs/{id}", second.url);
-    let view = until(&http, &url, 300, ended).await;
+    let started = |v: &Value| v["history"].as_array().is_some_and(|h| !h.is_empty());
+    let (accepted, _, view) =
+        search_across_a_killed_server("designs", &body, started, MID_RUN_SQL).await;
+    assert_eq!(accepted["cases"], json!(["nominal", "heavy"]), "{accepted}");
     assert_matches_local(&view, &body);
 }
 
@@ -325,35 +257,19 @@ async fn a_search_survives_a_killed_worker_and_an_api_restart_on_postgresql() {
         return;
     };
     let http = reqwest::Client::new();
-    let pg = ["--database-url", db.url.as_str(), "--lease-s", "2"];
-    let api_args = [&["--role", "api"][..], &pg[..]].concat();
-    let api = Proc::start(&api_args);
-    let worker = |n: &'static str| {
-        Proc::start(&[&["--role", "worker", "--workers", n][..], &pg[..]].concat())
-    };
-    let doomed = worker("1");
+    let api = db.api();
+    let doomed = db.worker("1");
     let body = request_for(LONG_S, 13);
     let id = submit(&http, &api.url, &body).await;
     // Killed while it runs one of the search's jobs, as the database says.
-    let pool = db.pool().await;
-    let prefix = doomed.worker_prefix();
     let sql = format!("{MID_RUN_SQL} AND j.lease_worker LIKE $1 || '%'");
-    let mid_run = || async {
-        sqlx::query_scalar::<_, i64>(&sql)
-            .bind(&prefix)
-            .fetch_one(&pool)
-            .await
-            .ok()
-            .filter(|&n| n == 1)
-    };
-    doomed.stop_when(mid_run).await;
-    doomed.signal("KILL");
+    kill_worker_when_count(&doomed, &db, &sql, 1).await;
     // The API process is killed too, while the search runs, and another takes its place.
     api.signal("KILL");
     api.wait();
-    let api = Proc::start(&api_args);
-    let _spare = worker("2");
+    let api = db.api();
+    let _spare = db.worker("2");
     let url = format!("{}/v1/designs/{id}", api.url);
-    let view = until(&http, &url, 300, ended).await;
+    let view = until(&http, &url, 300, search_ended).await;
     assert_matches_local(&view, &body);
 }

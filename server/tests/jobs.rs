@@ -47,15 +47,8 @@ async fn trace_as_json_and_csv() {
     assert_eq!(t.len(), 501);
     assert_eq!(t[500].as_f64(), Some(0.5));
     let csv = app
-        .http
-        .get(format!("{}/v1/jobs/{id}/trace", app.url))
-        .header("accept", "text/csv")
-        .send()
-        .await
-        .expect("csv")
-        .text()
-        .await
-        .expect("text");
+        .get_text_accepting(&format!("/v1/jobs/{id}/trace"), "text/csv")
+        .await;
     let mut lines = csv.lines();
     assert_eq!(
         lines.next(),
@@ -253,21 +246,11 @@ async fn cancel_running_and_queued_jobs() {
         let message = v["message"].as_str().unwrap_or_default();
         assert!(message.contains("its trace is stored when it ends"), "{v}");
     }
-    let r = app
-        .http
-        .delete(format!("{}/v1/jobs/{queued}", app.url))
-        .send()
-        .await
-        .expect("delete");
-    assert_eq!(r.status().as_u16(), 200);
+    let (code, v) = app.delete(&format!("/v1/jobs/{queued}")).await;
+    assert_eq!(code, 200, "{v}");
     let t0 = Instant::now();
-    let r = app
-        .http
-        .delete(format!("{}/v1/jobs/{running}", app.url))
-        .send()
-        .await
-        .expect("delete");
-    assert_eq!(r.status().as_u16(), 202);
+    let (code, v) = app.delete(&format!("/v1/jobs/{running}")).await;
+    assert_eq!(code, 202, "{v}");
     let v = app.wait(&running).await;
     let stopped_in = t0.elapsed();
     assert_eq!(v["status"], "cancelled");
@@ -281,14 +264,8 @@ async fn cancel_running_and_queued_jobs() {
     assert_eq!(q["status"], "cancelled");
     assert_eq!(q["attempts"], 0, "a job cancelled while queued never ran");
     assert_eq!(q["progress"], 0.0, "nor made any progress");
-    let r = app
-        .http
-        .delete(format!("{}/v1/jobs/{queued}", app.url))
-        .send()
-        .await
-        .expect("delete");
-    assert_eq!(r.status().as_u16(), 409);
-    let v: Value = r.json().await.expect("json");
+    let (code, v) = app.delete(&format!("/v1/jobs/{queued}")).await;
+    assert_eq!(code, 409);
     assert!(
         v["message"]
             .as_str()
@@ -388,9 +365,7 @@ async fn queue_full_gets_429_with_retry_after_and_stores_nothing() {
 #[tokio::test]
 async fn a_panicking_job_fails_alone() {
     let runner: seasim_server::Runner = Arc::new(|sc, obs, memo| {
-        if sc.duration_s == 0.25 {
-            panic!("injected fault");
-        }
+        assert!(sc.duration_s != 0.25, "injected fault");
         sim_engine::simulate_in(sc, obs, memo)
     });
     let app = spawn_app_with(|_| {}, runner).await;
@@ -467,15 +442,7 @@ async fn health_readiness_metrics_and_openapi() {
     let (code, r) = app.get_json("/readyz").await;
     assert_eq!(code, 200);
     assert_eq!(r["workers"], 2);
-    let text = app
-        .http
-        .get(format!("{}/metrics", app.url))
-        .send()
-        .await
-        .expect("metrics")
-        .text()
-        .await
-        .expect("text");
+    let text = app.get_text("/metrics").await;
     assert!(
         text.contains("seasim_jobs{status=\"succeeded\"} 1"),
         "{text}"
@@ -519,55 +486,23 @@ async fn health_readiness_metrics_and_openapi() {
 
 #[tokio::test]
 async fn graceful_shutdown_requeues_running_jobs_and_a_restart_finishes_them() {
-    let dir = tempfile::tempdir().expect("dir");
-    let mut cfg = seasim_server::Config::local(dir.path().to_path_buf());
-    cfg.workers = Some(1);
-    let server = seasim_server::start(cfg.clone(), engine_runner())
-        .await
-        .expect("start");
-    let http = reqwest::Client::new();
-    let v: Value = http
-        .post(format!("{}/v1/jobs", server.url()))
-        .header("content-type", "application/json")
-        .body(r#"{"duration_s": 20, "solver": {"kind": "rk4"}}"#)
-        .send()
-        .await
-        .expect("post")
-        .json()
-        .await
-        .expect("json");
-    let id = v["id"].as_str().expect("id").to_string();
+    let app = spawn_app_with(|c| c.workers = Some(1), engine_runner()).await;
+    let id = app
+        .submit(r#"{"duration_s": 20, "solver": {"kind": "rk4"}}"#)
+        .await;
     // About a second of simulation: still running when the shutdown comes right after.
-    common::until(&http, &format!("{}/v1/jobs/{id}", server.url()), 60, |v| {
+    common::until(&app.http, &format!("{}/v1/jobs/{id}", app.url), 60, |v| {
         v["status"] == "running"
     })
     .await;
-    server.shutdown().await;
-    let server = seasim_server::start(cfg, engine_runner())
-        .await
-        .expect("restart");
-    let url = server.url();
-    let mut status = String::new();
-    let mut attempts = 0;
-    for _ in 0..3000 {
-        let v: Value = http
-            .get(format!("{url}/v1/jobs/{id}"))
-            .send()
-            .await
-            .expect("get")
-            .json()
-            .await
-            .expect("json");
-        status = v["status"].as_str().expect("status").to_string();
-        attempts = v["attempts"].as_i64().expect("attempts");
-        if status != "queued" && status != "running" {
-            break;
-        }
-        tokio::time::sleep(Duration::from_millis(10)).await;
-    }
-    assert_eq!(status, "succeeded");
-    assert_eq!(attempts, 2, "ran once before the shutdown and once after");
-    server.shutdown().await;
+    let app = app.restart(|c| c.workers = Some(1), engine_runner()).await;
+    let v = app.wait(&id).await;
+    assert_eq!(v["status"], "succeeded", "{v}");
+    assert_eq!(
+        v["attempts"], 2,
+        "ran once before the shutdown and once after: {v}"
+    );
+    app.stop().await;
 }
 
 #[cfg(feature = "rerun")]
@@ -592,7 +527,7 @@ async fn a_recording_is_rendered_from_the_trace_on_first_request_then_kept() {
     assert_eq!((code, again), (200, first));
     let leftovers: Vec<_> = std::fs::read_dir(app.dir.path())
         .expect("data dir")
-        .filter_map(|e| e.ok())
+        .filter_map(std::result::Result::ok)
         .filter(|e| e.file_name().to_string_lossy().ends_with(".tmp"))
         .collect();
     assert!(leftovers.is_empty(), "temporary files left: {leftovers:?}");
@@ -657,5 +592,44 @@ async fn websocket_upgrades_from_other_origins_are_refused() {
             Err(e) => panic!("{origin:?}: {e}"),
         }
     }
+    app.stop().await;
+}
+
+/// A job runs under the limits it was accepted under: one stored with a longest duration of 10 s
+/// runs its 5 s, and gets its recording, on a server whose limit is now 2 s, where the same
+/// scenario submitted anew is refused.
+#[tokio::test]
+async fn a_job_runs_under_the_limits_it_was_accepted_under() {
+    use seasim_server::store::{NewJob, Store, now_ms};
+    let (dir, store) = common::sqlite_store("s.db").await;
+    let scenario = r#"{"duration_s": 5, "solver": {"kind": "rk4"}}"#;
+    let canonical = serde_json::to_string(&seasim_api::parse_scenario(scenario).expect("parses"))
+        .expect("json");
+    let accepted = seasim_api::Limits {
+        max_duration_s: 10.0,
+        ..seasim_api::Limits::DEFAULT
+    };
+    let id = uuid::Uuid::new_v4();
+    store
+        .insert_jobs(&[NewJob {
+            id,
+            name: None,
+            scenario: canonical,
+            sweep_id: None,
+            created_ms: now_ms(),
+            limits: accepted,
+        }])
+        .await
+        .expect("insert");
+    let app = common::spawn_app_on_store(dir, store, |c| c.max_duration_s = 2.0).await;
+    let job = app.wait(&id.to_string()).await;
+    assert_eq!(job["status"], "succeeded", "{job}");
+    assert_eq!(job["result"], local_result(scenario));
+    let (status, rrd) = app.get_bytes(&format!("/v1/jobs/{id}/recording.rrd")).await;
+    assert_eq!(status, 200, "{}", String::from_utf8_lossy(&rrd));
+    let refused = app.post("/v1/jobs", scenario).await;
+    assert_eq!(refused.status(), 422);
+    let body: Value = refused.json().await.expect("json");
+    assert_eq!(body["field"], "duration_s", "{body}");
     app.stop().await;
 }

@@ -6,7 +6,6 @@ mod common;
 
 use common::pg::TestDb;
 use seasim_server::store::postgres::PgStore;
-use seasim_server::store::sqlite::SqliteStore;
 use seasim_server::store::{Completion, JobStatus, Lease, NewJob, Reaped, Store};
 use std::sync::Arc;
 use std::time::Duration;
@@ -19,6 +18,7 @@ fn job() -> NewJob {
         scenario: "{}".into(),
         sweep_id: None,
         created_ms: 1,
+        limits: seasim_api::Limits::default(),
     }
 }
 
@@ -29,7 +29,7 @@ fn end<'a>(result: &'a str, trace: &'a [u8]) -> Completion<'a> {
         result: Some(result),
         error: None,
         trace: Some(trace),
-        layout: Default::default(),
+        layout: seasim_server::store::Layout::default(),
         finished_ms: 2,
     }
 }
@@ -242,20 +242,12 @@ async fn contract(store: Arc<dyn Store>) {
 
 #[tokio::test]
 async fn the_embedded_store_keeps_the_lease_contract() {
-    let dir = tempfile::tempdir().expect("dir");
-    let store = SqliteStore::open(&dir.path().join("s.db"))
-        .await
-        .expect("store");
-    contract(Arc::new(store)).await;
+    common::with_sqlite_store(contract).await;
 }
 
 #[tokio::test]
 async fn the_postgres_store_keeps_the_lease_contract() {
-    let Some(db) = TestDb::create("the_postgres_store_keeps_the_lease_contract").await else {
-        return;
-    };
-    let store = PgStore::connect(&db.url).await.expect("store");
-    contract(Arc::new(store)).await;
+    common::pg::with_pg_store("the_postgres_store_keeps_the_lease_contract", contract).await;
 }
 
 #[tokio::test]

@@ -4,8 +4,10 @@
 
 mod common;
 
-use common::pg::{Proc, TestDb, kill_when_count};
-use common::{spawn_app, until};
+use common::pg::{TestDb, kill_worker_when_count};
+use common::{
+    edited, search_across_a_killed_server, search_ended, spawn_app, submit_search, until, without,
+};
 use serde_json::{Value, json};
 use std::time::Duration;
 
@@ -79,35 +81,18 @@ fn assert_matches_local(view: &Value, duration_s: f64) {
     assert_eq!(view.get("pending"), Some(&Value::Null), "{view}");
 }
 
-async fn get(http: &reqwest::Client, url: &str) -> (u16, Value) {
-    let r = http.get(url).send().await.expect("request");
-    (r.status().as_u16(), r.json().await.expect("json"))
-}
-
+/// Submit a search of `body` to the server at `base`; its id.
 async fn submit(http: &reqwest::Client, base: &str, body: &Value) -> String {
-    let r = http
-        .post(format!("{base}/v1/margins"))
-        .header("content-type", "application/json")
-        .body(body.to_string())
-        .send()
-        .await
-        .expect("request");
-    assert_eq!(r.status().as_u16(), 202);
-    let location = r.headers()["location"].to_str().expect("ascii").to_string();
-    let v: Value = r.json().await.expect("json");
-    assert_eq!(v["status"], "running");
-    let id = v["id"].as_str().expect("id").to_string();
-    assert_eq!(location, format!("/v1/margins/{id}"));
-    id
+    submit_search(http, base, "margins", body).await.0
 }
 
 /// The runs' length in the tests that kill a process in the middle of a search: long enough
 /// that the search is still running when the process is killed.
 const LONG_S: f64 = 60.0;
 
-fn ended(v: &Value) -> bool {
-    v["status"] != "running"
-}
+/// Jobs of a running margin search that are running, as SQL over either store.
+const MID_RUN_SQL: &str = "SELECT count(*) FROM margins m JOIN margin_runs r ON r.margin_id = m.id \
+     JOIN jobs j ON j.id = r.job_id WHERE m.status = 'running' AND j.status = 'running'";
 
 #[tokio::test]
 async fn a_search_on_the_server_equals_the_local_search_run_for_run() {
@@ -115,7 +100,7 @@ async fn a_search_on_the_server_equals_the_local_search_run_for_run() {
     let id = submit(&app.http, &app.url, &request()).await;
     let url = format!("{}/v1/margins/{id}", app.url);
     // While it runs, it waits on one run, whose job is in the queue like any other.
-    let (_, early) = get(&app.http, &url).await;
+    let (_, early) = app.get_json(&format!("/v1/margins/{id}")).await;
     if early["status"] == "running" {
         let job = early["pending"]["job_id"].as_str().expect("a pending run");
         let (code, j) = app.get_json(&format!("/v1/jobs/{job}")).await;
@@ -127,7 +112,7 @@ async fn a_search_on_the_server_equals_the_local_search_run_for_run() {
             "{j}"
         );
     }
-    let view = until(&app.http, &url, 300, ended).await;
+    let view = until(&app.http, &url, 300, search_ended).await;
     assert_matches_local(&view, 2.0);
     assert_eq!(view["name"], "heel strikes");
     assert_eq!(view["criterion"]["disturbance"], 1);
@@ -143,103 +128,73 @@ async fn a_search_on_the_server_equals_the_local_search_run_for_run() {
     }
     // A margin's job goes with its search, not alone.
     let job = view["runs"][0]["job_id"].as_str().expect("job");
-    let (code, e) = app.delete(&format!("/v1/jobs/{job}?purge=true")).await;
-    assert_eq!(code, 409, "{e}");
-    assert!(
-        e["message"]
-            .as_str()
-            .is_some_and(|m| m.contains(&format!("DELETE /v1/margins/{id}?purge=true"))),
-        "{e}"
-    );
+    app.assert_purged_only_with_its_search(job, &format!("/v1/margins/{id}"))
+        .await;
     app.stop().await;
 }
 
 #[tokio::test]
 async fn bad_requests_are_refused_naming_the_field() {
     let app = spawn_app().await;
-    let with = |f: &dyn Fn(&mut Value)| {
-        let mut r = request();
-        f(&mut r);
-        r
-    };
     let cases: Vec<(Value, u16, &str)> = vec![
         (
-            with(&|r| r["criterion"]["disturbance"] = json!(2)),
+            edited(request(), |r| r["criterion"]["disturbance"] = json!(2)),
             422,
             "criterion.disturbance",
         ),
         (
-            with(&|r| r["criterion"]["disturbance"] = json!(0)),
+            edited(request(), |r| r["criterion"]["disturbance"] = json!(0)),
             422,
             "criterion.disturbance",
         ),
         (
-            with(&|r| r["criterion"]["disturbance"] = json!(-1)),
+            edited(request(), |r| r["criterion"]["disturbance"] = json!(-1)),
             400,
             "criterion.disturbance",
         ),
         (
-            with(&|r| r["criterion"]["tolerance_rad"] = json!(0.0)),
+            edited(request(), |r| r["criterion"]["tolerance_rad"] = json!(0.0)),
             422,
             "criterion.tolerance_rad",
         ),
         (
-            with(&|r| r["criterion"]["rel_tol"] = json!(2.0)),
+            edited(request(), |r| r["criterion"]["rel_tol"] = json!(2.0)),
             422,
             "criterion.rel_tol",
         ),
         (
-            with(&|r| r["criterion"]["max_scale"] = json!(0.5)),
+            edited(request(), |r| r["criterion"]["max_scale"] = json!(0.5)),
             422,
             "criterion.max_scale",
         ),
         (
-            with(&|r| r["criterion"]["tolerance"] = json!(1.0)),
+            edited(request(), |r| r["criterion"]["tolerance"] = json!(1.0)),
             400,
             "criterion.tolerance",
         ),
         (
-            with(&|r| r["scenario"]["gains"]["k1"] = json!(-1.0)),
+            edited(request(), |r| r["scenario"]["gains"]["k1"] = json!(-1.0)),
             422,
             "scenario.gains.k1",
         ),
         (
-            with(&|r| r["scenario"]["gainz"] = json!({})),
+            edited(request(), |r| r["scenario"]["gainz"] = json!({})),
             422,
             "scenario.gainz",
         ),
-        (with(&|r| r["scenario"] = json!([1])), 422, "scenario"),
-        (with(&|r| r["name"] = json!("x".repeat(201))), 422, "name"),
         (
-            with(&|r| {
-                r.as_object_mut()
-                    .expect("obj")
-                    .remove("criterion")
-                    .map(drop)
-                    .unwrap_or(())
-            }),
-            400,
-            "",
+            edited(request(), |r| r["scenario"] = json!([1])),
+            422,
+            "scenario",
         ),
+        (
+            edited(request(), |r| r["name"] = json!("x".repeat(201))),
+            422,
+            "name",
+        ),
+        (without(request(), "criterion"), 400, ""),
     ];
-    for (body, code, field) in cases {
-        let r = app.post("/v1/margins", &body.to_string()).await;
-        assert_eq!(r.status().as_u16(), code, "{body}");
-        let e: Value = r.json().await.expect("json");
-        if !field.is_empty() {
-            assert_eq!(e["field"], field, "{e}");
-        }
-        assert!(e["message"].as_str().is_some_and(|m| !m.is_empty()), "{e}");
-    }
-    // Nothing was queued.
-    let (_, jobs) = app.get_json("/v1/jobs").await;
-    assert_eq!(jobs["total"], 0, "{jobs}");
-    let (code, _) = app
-        .get_json("/v1/margins/00000000-0000-0000-0000-000000000000")
-        .await;
-    assert_eq!(code, 404);
-    let (code, _) = app.get_json("/v1/margins/not-a-uuid").await;
-    assert_eq!(code, 404);
+    app.assert_search_refusals("/v1/margins", cases).await;
     app.stop().await;
 }
 
@@ -255,15 +210,10 @@ async fn a_search_can_be_cancelled_then_purged_with_its_jobs() {
     sc.insert("duration_s".into(), json!(60.0));
     sc.insert("solver".into(), json!({"kind": "rk4"}));
     let id = submit(&app.http, &app.url, &req).await;
-    let (code, v) = app.delete(&format!("/v1/margins/{id}")).await;
-    assert_eq!(code, 200, "{v}");
-    assert_eq!(v["status"], "cancelled");
-    assert_eq!(v["error"], "cancelled by a user");
-    let (code, _) = app.delete(&format!("/v1/margins/{id}")).await;
-    assert_eq!(code, 409);
+    let path = format!("/v1/margins/{id}");
+    app.cancel_search(&path).await;
     // Its one run's job stops; no further run is added.
-    let url = format!("{}/v1/margins/{id}", app.url);
-    let (_, v) = get(&app.http, &url).await;
+    let (_, v) = app.get_json(&path).await;
     assert_eq!(v.get("pending"), Some(&Value::Null), "{v}");
     let (_, jobs) = app.get_json("/v1/jobs").await;
     assert_eq!(jobs["total"], 1, "{jobs}");
@@ -273,10 +223,7 @@ async fn a_search_can_be_cancelled_then_purged_with_its_jobs() {
     let (_, jobs) = app.get_json("/v1/jobs").await;
     assert_eq!(jobs["total"], 1, "no run after the cancel: {jobs}");
 
-    let (code, v) = app.delete(&format!("/v1/margins/{id}?purge=true")).await;
-    assert_eq!(code, 200, "{v}");
-    let (code, _) = get(&app.http, &url).await;
-    assert_eq!(code, 404);
+    app.purge_search(&path).await;
     let (code, _) = app.get_json(&format!("/v1/jobs/{job}")).await;
     assert_eq!(code, 404);
     app.stop().await;
@@ -284,31 +231,9 @@ async fn a_search_can_be_cancelled_then_purged_with_its_jobs() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_search_survives_a_server_killed_in_the_middle_of_it() {
-    let dir = tempfile::tempdir().expect("dir");
-    let http = reqwest::Client::new();
-    let data = dir.path().to_str().expect("utf-8 path");
-    let args = ["--workers", "1", "--data-dir", data];
-    let first = Proc::start(&args);
-    let id = submit(&http, &first.url, &request_for(LONG_S)).await;
-    let url = format!("{}/v1/margins/{id}", first.url);
-    let before = until(&http, &url, 120, |v| {
-        v["runs"].as_array().is_some_and(|r| r.len() >= 3)
-    })
-    .await;
-    assert_eq!(before["status"], "running", "{before}");
-    // Killed while the search runs one of its jobs, as the database says.
-    kill_when_count(
-        first,
-        &dir.path().join("seasim.db"),
-        "SELECT count(*) FROM margins m JOIN margin_runs r ON r.margin_id = m.id \
-         JOIN jobs j ON j.id = r.job_id WHERE m.status = 'running' AND j.status = 'running'",
-        1,
-    )
-    .await;
-
-    let second = Proc::start(&args);
-    let url = format!("{}/v1/margins/{id}", second.url);
-    let view = until(&http, &url, 300, ended).await;
+    let started = |v: &Value| v["runs"].as_array().is_some_and(|r| r.len() >= 3);
+    let (_, before, view) =
+        search_across_a_killed_server("margins", &request_for(LONG_S), started, MID_RUN_SQL).await;
     assert_matches_local(&view, LONG_S);
     assert!(
         view["runs"].as_array().expect("runs").len()
@@ -323,12 +248,8 @@ async fn a_search_survives_a_killed_worker_process_on_postgresql() {
         return;
     };
     let http = reqwest::Client::new();
-    let pg = ["--database-url", db.url.as_str(), "--lease-s", "2"];
-    let api = Proc::start(&[&["--role", "api"][..], &pg[..]].concat());
-    let worker = |n: &'static str| {
-        Proc::start(&[&["--role", "worker", "--workers", n][..], &pg[..]].concat())
-    };
-    let doomed = worker("1");
+    let api = db.api();
+    let doomed = db.worker("1");
     let id = submit(&http, &api.url, &request_for(LONG_S)).await;
     let url = format!("{}/v1/margins/{id}", api.url);
     let before = until(&http, &url, 120, |v| {
@@ -337,24 +258,10 @@ async fn a_search_survives_a_killed_worker_process_on_postgresql() {
     .await;
     assert_eq!(before["status"], "running", "{before}");
     // Killed while it runs one of the search's jobs, as the database says.
-    let pool = db.pool().await;
-    let prefix = doomed.worker_prefix();
-    let mid_run = || async {
-        sqlx::query_scalar::<_, i64>(
-            "SELECT count(*) FROM margins m JOIN margin_runs r ON r.margin_id = m.id \
-             JOIN jobs j ON j.id = r.job_id WHERE m.status = 'running' AND j.status = 'running' \
-             AND j.lease_worker LIKE $1 || '%'",
-        )
-        .bind(&prefix)
-        .fetch_one(&pool)
-        .await
-        .ok()
-        .filter(|&n| n == 1)
-    };
-    doomed.stop_when(mid_run).await;
-    doomed.signal("KILL");
-    let _spare = worker("2");
-    let view = until(&http, &url, 300, ended).await;
+    let sql = format!("{MID_RUN_SQL} AND j.lease_worker LIKE $1 || '%'");
+    kill_worker_when_count(&doomed, &db, &sql, 1).await;
+    let _spare = db.worker("2");
+    let view = until(&http, &url, 300, search_ended).await;
     assert_matches_local(&view, LONG_S);
     assert!(
         view["runs"].as_array().expect("runs").len()

@@ -279,6 +279,7 @@ async fn sweep_listing(store: std::sync::Arc<dyn seasim_server::store::Store>) {
         scenario: r#"{"duration_s": 0.1}"#.into(),
         sweep_id: None,
         created_ms,
+        limits: seasim_api::Limits::default(),
     };
     let mut made = Vec::new();
     for (n, created_ms) in [(1usize, 10i64), (2, 20)] {
@@ -329,23 +330,12 @@ async fn sweep_listing(store: std::sync::Arc<dyn seasim_server::store::Store>) {
 
 #[tokio::test]
 async fn sweeps_are_listed_newest_first_with_their_progress_on_sqlite() {
-    let dir = tempfile::tempdir().expect("dir");
-    let store = seasim_server::store::sqlite::SqliteStore::open(&dir.path().join("s.db"))
-        .await
-        .expect("store");
-    sweep_listing(std::sync::Arc::new(store)).await;
+    common::with_sqlite_store(sweep_listing).await;
 }
 
 #[tokio::test]
 async fn sweeps_are_listed_newest_first_with_their_progress_on_postgres() {
-    let Some(db) = common::pg::TestDb::create("sweeps_listed_on_postgres").await else {
-        return;
-    };
-    let store = seasim_server::store::postgres::PgStore::connect(&db.url)
-        .await
-        .expect("store");
-    sweep_listing(std::sync::Arc::new(store)).await;
-    drop(db);
+    common::pg::with_pg_store("sweeps_listed_on_postgres", sweep_listing).await;
 }
 
 /// Wait until the search at `path` (`/v1/designs/ID` or `/v1/margins/ID`) has ended.

@@ -5,49 +5,12 @@
 mod common;
 
 use common::pg::{Proc, TestDb};
-use common::{spawn_app, until};
+use common::{get_json_at, job_ended, spawn_app, until};
 use futures_util::StreamExt;
 use serde_json::{Value, json};
 use sqlx::Row;
 use std::collections::HashMap;
 use std::time::{Duration, Instant};
-
-/// Leases short enough for a test: a dead worker's job is back in the queue within 2.5 s.
-const LEASE: &str = "2";
-
-fn api(db: &TestDb) -> Proc {
-    Proc::start(&[
-        "--role",
-        "api",
-        "--database-url",
-        &db.url,
-        "--lease-s",
-        LEASE,
-    ])
-}
-
-fn worker(db: &TestDb) -> Proc {
-    Proc::start(&[
-        "--role",
-        "worker",
-        "--workers",
-        "1",
-        "--database-url",
-        &db.url,
-        "--lease-s",
-        LEASE,
-    ])
-}
-
-async fn get(http: &reqwest::Client, url: &str) -> Value {
-    http.get(url)
-        .send()
-        .await
-        .expect("request")
-        .json()
-        .await
-        .expect("json")
-}
 
 async fn post(http: &reqwest::Client, url: &str, body: &Value) -> (u16, Value) {
     let r = http
@@ -91,10 +54,6 @@ async fn stopped_mid_job(pool: &sqlx::PgPool, w: &Proc) -> (uuid::Uuid, i64) {
     w.stop_when(|| held_by(pool, w)).await
 }
 
-fn is_ended(v: &Value) -> bool {
-    !matches!(v["status"].as_str(), Some("queued" | "running"))
-}
-
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_300_point_sweep_survives_a_killed_worker_and_an_api_restart() {
     let Some(db) =
@@ -104,8 +63,8 @@ async fn a_300_point_sweep_survives_a_killed_worker_and_an_api_restart() {
     };
     let http = reqwest::Client::new();
     let pool = db.pool().await;
-    let mut api_proc = api(&db);
-    let workers: Vec<Proc> = (0..3).map(|_| worker(&db)).collect();
+    let mut api_proc = db.api();
+    let workers: Vec<Proc> = (0..3).map(|_| db.worker("1")).collect();
     let spec = json!({
         "name": "k2 line",
         "base": {"duration_s": 0.4},
@@ -127,7 +86,7 @@ async fn a_300_point_sweep_survives_a_killed_worker_and_an_api_restart() {
     // Restart the API process once, while the sweep runs.
     api_proc.signal("TERM");
     api_proc.wait();
-    api_proc = api(&db);
+    api_proc = db.api();
 
     let table = until(
         &http,
@@ -140,7 +99,7 @@ async fn a_300_point_sweep_survives_a_killed_worker_and_an_api_restart() {
     assert_eq!(rows.len(), 300);
     assert!(rows.iter().all(|r| r["status"] == "succeeded"), "{table}");
     // The counts alone, as a progress poll asks them, agree with the table.
-    let counts = get(
+    let (_, counts) = get_json_at(
         &http,
         &format!("{}/v1/sweeps/{sweep}?rows=false", api_proc.url),
     )
@@ -241,8 +200,8 @@ async fn a_paused_worker_cannot_overwrite_the_attempt_that_replaced_it() {
     };
     let http = reqwest::Client::new();
     let pool = db.pool().await;
-    let api_proc = api(&db);
-    let mut first = worker(&db);
+    let api_proc = db.api();
+    let mut first = db.worker("1");
     // About a second of simulation.
     let (code, acc) = post(
         &http,
@@ -254,9 +213,9 @@ async fn a_paused_worker_cannot_overwrite_the_attempt_that_replaced_it() {
     let id = acc["id"].as_str().expect("id").to_string();
     let (job, attempt) = stopped_mid_job(&pool, &first).await;
     assert_eq!((job.to_string(), attempt), (id.clone(), 1));
-    let second = worker(&db);
+    let second = db.worker("1");
     let url = format!("{}/v1/jobs/{id}", api_proc.url);
-    let done = until(&http, &url, 120, is_ended).await;
+    let done = until(&http, &url, 120, job_ended).await;
     assert_eq!(done["status"], "succeeded");
     assert_eq!(done["attempts"], 2);
     let stored = |pool: &sqlx::PgPool| {
@@ -328,8 +287,8 @@ async fn cancel_through_the_api_stops_a_job_in_a_worker_process() {
     };
     let http = reqwest::Client::new();
     let pool = db.pool().await;
-    let api_proc = api(&db);
-    let w = worker(&db);
+    let api_proc = db.api();
+    let w = db.worker("1");
     let (_, acc) = post(
         &http,
         &format!("{}/v1/jobs", api_proc.url),
@@ -350,7 +309,7 @@ async fn cancel_through_the_api_stops_a_job_in_a_worker_process() {
         &http,
         &format!("{}/v1/jobs/{id}", api_proc.url),
         60,
-        is_ended,
+        job_ended,
     )
     .await;
     eprintln!(
@@ -379,8 +338,8 @@ async fn a_websocket_on_the_api_streams_a_job_running_in_a_worker_process() {
         return;
     };
     let http = reqwest::Client::new();
-    let api_proc = api(&db);
-    let _w = worker(&db);
+    let api_proc = db.api();
+    let _w = db.worker("1");
     let (_, acc) = post(
         &http,
         &format!("{}/v1/jobs", api_proc.url),
@@ -420,6 +379,6 @@ async fn a_websocket_on_the_api_streams_a_job_running_in_a_worker_process() {
     let fin = msgs.last().expect("final");
     assert_eq!(fin["type"], "final");
     assert_eq!(fin["status"], "succeeded");
-    let job = get(&http, &format!("{}/v1/jobs/{id}", api_proc.url)).await;
+    let (_, job) = get_json_at(&http, &format!("{}/v1/jobs/{id}", api_proc.url)).await;
     assert_eq!(fin["result"], job["result"]);
 }

@@ -4,15 +4,15 @@
 
 mod common;
 
-use common::pg::TestDb;
-use common::{ended_job, spawn_app, spawn_app_with};
-use seasim_server::store::postgres::PgStore;
-use seasim_server::store::sqlite::SqliteStore;
-use seasim_server::store::{
-    Completion, DesignRunRecord, Expired, JobStatus, MarginRunRecord, NewDesign, NewJob, NewMargin,
-    NewSweep, SearchStatus, Store, SweepPointRecord,
+use common::pg::with_pg_store;
+use common::{
+    ended_job, spawn_app, spawn_app_on_store, spawn_app_with, sqlite_store, with_sqlite_store,
 };
-use seasim_server::{Config, engine_runner, start_with_store};
+use seasim_server::engine_runner;
+use seasim_server::store::{
+    Completion, DesignRunRecord, Expired, JobStatus, MarginRunRecord, NewJob, NewSearch, NewSweep,
+    SearchKind, SearchStatus, Store, SweepPointRecord,
+};
 use serde_json::Value;
 use std::sync::Arc;
 use std::time::Duration;
@@ -25,6 +25,7 @@ fn new_job(sweep_id: Option<Uuid>) -> NewJob {
         scenario: r#"{"duration_s": 0.1}"#.into(),
         sweep_id,
         created_ms: 1,
+        limits: seasim_api::Limits::default(),
     }
 }
 
@@ -41,7 +42,7 @@ async fn end_next(store: &dyn Store, finished_ms: i64) -> Uuid {
         result: Some("{}"),
         error: None,
         trace: Some(&[0; 80]),
-        layout: Default::default(),
+        layout: seasim_server::store::Layout::default(),
         finished_ms,
     };
     assert!(store.complete(&c.lease, &end).await.expect("complete"));
@@ -176,11 +177,12 @@ async fn removal(store: Arc<dyn Store>) {
 async fn margin_removal(store: Arc<dyn Store>) {
     let s = &*store;
     let search = |j: &NewJob| {
-        let m = NewMargin {
+        let m = NewSearch {
             id: Uuid::new_v4(),
             name: None,
             spec: "{}".into(),
             created_ms: 500,
+            limits: seasim_api::Limits::default(),
         };
         let run = MarginRunRecord {
             index: 0,
@@ -215,14 +217,26 @@ async fn margin_removal(store: Arc<dyn Store>) {
     assert_eq!(end_next(s, OLD).await, j3.id);
 
     assert!(
-        s.end_margin(done.id, SearchStatus::Succeeded, None, OLD)
-            .await
-            .expect("end")
+        s.end_search(
+            SearchKind::Margin,
+            done.id,
+            SearchStatus::Succeeded,
+            None,
+            OLD
+        )
+        .await
+        .expect("end")
     );
     assert!(
-        !s.end_margin(done.id, SearchStatus::Failed, Some("late"), OLD)
-            .await
-            .expect("end"),
+        !s.end_search(
+            SearchKind::Margin,
+            done.id,
+            SearchStatus::Failed,
+            Some("late"),
+            OLD
+        )
+        .await
+        .expect("end"),
         "an ended search stays as it ended"
     );
     let late = new_job(None);
@@ -233,7 +247,12 @@ async fn margin_removal(store: Arc<dyn Store>) {
     };
     assert!(!s.add_margin_run(done.id, &r, &late).await.expect("add"));
     assert_eq!(s.get_job(late.id).await.expect("get"), None);
-    assert_eq!(s.running_margins(10).await.expect("running"), vec![open.id]);
+    assert_eq!(
+        s.running_searches(SearchKind::Margin, 10)
+            .await
+            .expect("running"),
+        vec![open.id]
+    );
 
     assert_eq!(
         s.expired(CUTOFF, 100).await.expect("expired"),
@@ -247,9 +266,16 @@ async fn margin_removal(store: Arc<dyn Store>) {
         Vec::<Uuid>::new(),
         "a search's jobs are not removed on their own"
     );
-    assert_eq!(s.remove_margin(open.id).await.expect("remove"), None);
     assert_eq!(
-        s.remove_margin(done.id).await.expect("remove"),
+        s.remove_search(SearchKind::Margin, open.id)
+            .await
+            .expect("remove"),
+        None
+    );
+    assert_eq!(
+        s.remove_search(SearchKind::Margin, done.id)
+            .await
+            .expect("remove"),
         Some(vec![j1.id])
     );
     assert_eq!(s.get_margin(done.id).await.expect("get"), None);
@@ -273,11 +299,12 @@ async fn margin_removal(store: Arc<dyn Store>) {
 async fn design_removal(store: Arc<dyn Store>) {
     let s = &*store;
     let search = |jobs: &[&NewJob]| {
-        let d = NewDesign {
+        let d = NewSearch {
             id: Uuid::new_v4(),
             name: None,
             spec: "{}".into(),
             created_ms: 500,
+            limits: seasim_api::Limits::default(),
         };
         let mut runs: Vec<DesignRunRecord> = jobs
             .iter()
@@ -310,9 +337,15 @@ async fn design_removal(store: Arc<dyn Store>) {
         end_next(s, OLD).await;
     }
     assert!(
-        s.end_design(done.id, SearchStatus::Succeeded, None, OLD)
-            .await
-            .expect("end")
+        s.end_search(
+            SearchKind::Design,
+            done.id,
+            SearchStatus::Succeeded,
+            None,
+            OLD
+        )
+        .await
+        .expect("end")
     );
     assert_eq!(
         s.expired(CUTOFF, 100).await.expect("expired"),
@@ -322,9 +355,14 @@ async fn design_removal(store: Arc<dyn Store>) {
         },
         "the running search is kept, and the ended search's jobs are not listed on their own"
     );
-    assert_eq!(s.remove_design(open.id).await.expect("remove"), None);
+    assert_eq!(
+        s.remove_search(SearchKind::Design, open.id)
+            .await
+            .expect("remove"),
+        None
+    );
     let mut removed = s
-        .remove_design(done.id)
+        .remove_search(SearchKind::Design, done.id)
         .await
         .expect("remove")
         .expect("ended");
@@ -340,58 +378,32 @@ async fn design_removal(store: Arc<dyn Store>) {
 
 #[tokio::test]
 async fn design_removal_on_sqlite() {
-    let dir = tempfile::tempdir().expect("dir");
-    let store = SqliteStore::open(&dir.path().join("s.db"))
-        .await
-        .expect("store");
-    design_removal(Arc::new(store)).await;
+    with_sqlite_store(design_removal).await;
 }
 
 #[tokio::test]
 async fn design_removal_on_postgres() {
-    let Some(db) = TestDb::create("design_removal_on_postgres").await else {
-        return;
-    };
-    let store = PgStore::connect(&db.url).await.expect("store");
-    design_removal(Arc::new(store)).await;
-    drop(db);
+    with_pg_store("design_removal_on_postgres", design_removal).await;
 }
 
 #[tokio::test]
 async fn margin_removal_on_sqlite() {
-    let dir = tempfile::tempdir().expect("dir");
-    let store = SqliteStore::open(&dir.path().join("s.db"))
-        .await
-        .expect("store");
-    margin_removal(Arc::new(store)).await;
+    with_sqlite_store(margin_removal).await;
 }
 
 #[tokio::test]
 async fn margin_removal_on_postgres() {
-    let Some(db) = TestDb::create("margin_removal_on_postgres").await else {
-        return;
-    };
-    let store = PgStore::connect(&db.url).await.expect("store");
-    margin_removal(Arc::new(store)).await;
-    drop(db);
+    with_pg_store("margin_removal_on_postgres", margin_removal).await;
 }
 
 #[tokio::test]
 async fn removal_on_sqlite() {
-    let dir = tempfile::tempdir().expect("dir");
-    let store = SqliteStore::open(&dir.path().join("s.db"))
-        .await
-        .expect("store");
-    removal(Arc::new(store)).await;
+    with_sqlite_store(removal).await;
 }
 
 #[tokio::test]
 async fn removal_on_postgres() {
-    let Some(db) = TestDb::create("removal_on_postgres").await else {
-        return;
-    };
-    let store = PgStore::connect(&db.url).await.expect("store");
-    removal(Arc::new(store)).await;
+    with_pg_store("removal_on_postgres", removal).await;
 }
 
 /// A metric's value from `/metrics`.
@@ -403,12 +415,8 @@ fn metric(text: &str, name: &str) -> f64 {
 
 #[tokio::test]
 async fn retain_removes_old_ended_jobs_their_files_and_nothing_else() {
-    let dir = tempfile::tempdir().expect("dir");
-    let store = Arc::new(
-        SqliteStore::open(&dir.path().join("seasim.db"))
-            .await
-            .expect("store"),
-    );
+    let (dir, store) = sqlite_store("seasim.db").await;
+    let data = dir.path().to_path_buf();
     let now = seasim_server::store::now_ms();
     let day = 86_400_000;
     let s = &*store;
@@ -418,31 +426,20 @@ async fn retain_removes_old_ended_jobs_their_files_and_nothing_else() {
     end_next(s, now - 2 * day).await;
     end_next(s, now - 2 * day).await;
     let orphan = Uuid::new_v4();
-    let file = |id: Uuid| dir.path().join(format!("{id}.rrd"));
+    let file = |id: Uuid| data.join(format!("{id}.rrd"));
     for id in [old, fresh, orphan, old_sweep_jobs[0], old_sweep_jobs[1]] {
         std::fs::write(file(id), b"rrd").expect("recording");
     }
-    std::fs::write(dir.path().join("notes.txt"), b"kept").expect("file");
+    std::fs::write(data.join("notes.txt"), b"kept").expect("file");
 
-    let mut cfg = Config::local(dir.path().to_path_buf());
-    cfg.workers = Some(1);
-    cfg.retain = Some("1day".parse().expect("duration"));
-    let server = start_with_store(cfg, engine_runner(), store.clone())
-        .await
-        .expect("server");
-    let url = server.url();
-    let http = reqwest::Client::new();
+    let app = spawn_app_on_store(dir, store.clone(), |c| {
+        c.workers = Some(1);
+        c.retain = Some("1day".parse().expect("duration"));
+    })
+    .await;
     let status = |path: String| {
-        let http = http.clone();
-        let url = format!("{url}{path}");
-        async move {
-            http.get(url)
-                .send()
-                .await
-                .expect("request")
-                .status()
-                .as_u16()
-        }
+        let app = &app;
+        async move { app.get_bytes(&path).await.0 }
     };
     // The first pass runs at start.
     let mut waited = 0;
@@ -452,14 +449,7 @@ async fn retain_removes_old_ended_jobs_their_files_and_nothing_else() {
         waited += 1;
     }
     let metrics = loop {
-        let text = http
-            .get(format!("{url}/metrics"))
-            .send()
-            .await
-            .expect("metrics")
-            .text()
-            .await
-            .expect("text");
+        let text = app.get_text("/metrics").await;
         if metric(&text, "seasim_retention_sweeps_removed_total") == 1.0 {
             break text;
         }
@@ -481,9 +471,9 @@ async fn retain_removes_old_ended_jobs_their_files_and_nothing_else() {
     assert_eq!(status(format!("/v1/jobs/{fresh}")).await, 200);
     assert_eq!(status(format!("/v1/jobs/{fresh}/trace")).await, 200);
     assert!(file(fresh).exists(), "the fresh job's recording is kept");
-    assert!(dir.path().join("notes.txt").exists());
-    assert!(dir.path().join("seasim.db").exists());
-    server.shutdown().await;
+    assert!(data.join("notes.txt").exists());
+    assert!(data.join("seasim.db").exists());
+    app.stop().await;
 }
 
 #[tokio::test]

@@ -13,6 +13,7 @@ fn job(id: Uuid) -> NewJob {
         scenario: "{}".into(),
         sweep_id: None,
         created_ms: 0,
+        limits: seasim_api::Limits::default(),
     }
 }
 
@@ -75,6 +76,7 @@ async fn a_large_insert_is_all_or_nothing_and_keeps_every_field() {
             scenario: format!("{{\"duration_s\":{}}}", i + 1),
             sweep_id: (i % 3 == 0).then(Uuid::new_v4),
             created_ms: 1000 + i,
+            limits: seasim_api::Limits::default(),
         })
         .collect();
 

@@ -89,15 +89,7 @@ async fn a_50_point_sweep_table_matches_50_single_jobs() {
     assert_eq!(bad["field"], "sort");
 
     // The CSV has the same numbers.
-    let csv = app
-        .http
-        .get(format!("{}/v1/sweeps/{id}/results.csv", app.url))
-        .send()
-        .await
-        .expect("csv")
-        .text()
-        .await
-        .expect("text");
+    let csv = app.get_text(&format!("/v1/sweeps/{id}/results.csv")).await;
     let mut lines = csv.lines();
     let header: Vec<&str> = lines.next().expect("header").split(',').collect();
     assert_eq!(

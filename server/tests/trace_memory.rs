@@ -9,10 +9,7 @@
 
 mod common;
 
-use seasim_server::store::sqlite::SqliteStore;
 use seasim_server::trace::{COLUMNS, ROW_BYTES};
-use seasim_server::{Config, engine_runner, start_with_store};
-use std::sync::Arc;
 
 const SAMPLES: u64 = 1_000_000;
 const LIMIT_BYTES: u64 = 64 << 20;
@@ -123,7 +120,10 @@ fn expected_csv() -> Expected {
             if i == SAMPLES {
                 return false;
             }
-            let line: Vec<String> = sample(i).iter().map(|v| v.to_string()).collect();
+            let line: Vec<String> = sample(i)
+                .iter()
+                .map(std::string::ToString::to_string)
+                .collect();
             out.extend_from_slice(line.join(",").as_bytes());
             out.push(b'\n');
             i += 1;
@@ -134,12 +134,7 @@ fn expected_csv() -> Expected {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn serving_a_million_sample_trace_grows_peak_memory_by_less_than_64_mib() {
-    let dir = tempfile::tempdir().expect("dir");
-    let store = Arc::new(
-        SqliteStore::open(&dir.path().join("s.db"))
-            .await
-            .expect("store"),
-    );
+    let (dir, store) = common::sqlite_store("s.db").await;
     let id = {
         let mut trace = Vec::with_capacity(SAMPLES as usize * ROW_BYTES);
         for i in 0..SAMPLES {
@@ -149,13 +144,9 @@ async fn serving_a_million_sample_trace_grows_peak_memory_by_less_than_64_mib() 
         }
         common::ended_job(&*store, &trace, 2).await
     };
-    let mut cfg = Config::local(dir.path().to_path_buf());
-    cfg.workers = Some(1);
-    let server = start_with_store(cfg, engine_runner(), store)
-        .await
-        .expect("server");
-    let url = format!("{}/v1/jobs/{id}/trace", server.url());
-    let http = reqwest::Client::new();
+    let app = common::spawn_app_on_store(dir, store, |c| c.workers = Some(1)).await;
+    let url = format!("{}/v1/jobs/{id}/trace", app.url);
+    let http = &app.http;
 
     for (format, expected) in [("json", expected_json()), ("csv", expected_csv())] {
         // Warm-up: the first request sizes the allocator's pools and SQLite's page cache.
@@ -188,5 +179,5 @@ async fn serving_a_million_sample_trace_grows_peak_memory_by_less_than_64_mib() 
             "{format}: the peak resident size grew by {growth} bytes while serving {bytes}"
         );
     }
-    server.shutdown().await;
+    app.stop().await;
 }

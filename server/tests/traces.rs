@@ -5,13 +5,11 @@
 
 mod common;
 
-use common::pg::TestDb;
-use common::{ended_job, ended_job_with};
-use seasim_server::store::postgres::PgStore;
+use common::pg::with_pg_store;
+use common::{ended_job, ended_job_with, spawn_app_on_store, sqlite_store, with_sqlite_store};
 use seasim_server::store::sqlite::SqliteStore;
 use seasim_server::store::{Completion, JobStatus, NewJob, Store, TraceShape};
 use seasim_server::trace::{CHUNK_ROWS, Layout, ROW_BYTES, rows};
-use seasim_server::{Config, engine_runner, start_with_store};
 use serde_json::Value;
 use std::sync::Arc;
 use uuid::Uuid;
@@ -98,21 +96,12 @@ async fn ranges(store: Arc<dyn Store>) {
 
 #[tokio::test]
 async fn trace_ranges_on_sqlite() {
-    let dir = tempfile::tempdir().expect("dir");
-    let store = SqliteStore::open(&dir.path().join("s.db"))
-        .await
-        .expect("store");
-    ranges(Arc::new(store)).await;
+    with_sqlite_store(ranges).await;
 }
 
 #[tokio::test]
 async fn trace_ranges_on_postgres() {
-    let Some(db) = TestDb::create("trace_ranges_on_postgres").await else {
-        return;
-    };
-    let store = PgStore::connect(&db.url).await.expect("store");
-    ranges(Arc::new(store)).await;
-    drop(db);
+    with_pg_store("trace_ranges_on_postgres", ranges).await;
 }
 
 #[tokio::test]
@@ -130,6 +119,7 @@ async fn a_new_end_replaces_a_longer_trace_whole() {
             scenario: "{}".into(),
             sweep_id: None,
             created_ms: 1,
+            limits: seasim_api::Limits::default(),
         }])
         .await
         .expect("insert");
@@ -139,7 +129,7 @@ async fn a_new_end_replaces_a_longer_trace_whole() {
         result: Some("{}"),
         error: None,
         trace: Some(trace),
-        layout: Default::default(),
+        layout: Layout::default(),
         finished_ms: 2,
     };
     let long = synthetic(3 * CHUNK_ROWS);
@@ -257,22 +247,12 @@ async fn a_database_from_before_pieces_keeps_its_traces() {
 
 #[tokio::test]
 async fn trace_query_selects_samples_and_names_bad_parameters() {
-    let dir = tempfile::tempdir().expect("dir");
-    let store = Arc::new(
-        SqliteStore::open(&dir.path().join("s.db"))
-            .await
-            .expect("store"),
-    );
+    let (dir, store) = sqlite_store("s.db").await;
     let n = CHUNK_ROWS + 500;
     let trace = synthetic(n);
     let id = ended_job(&*store, &trace, 2).await;
-    let mut cfg = Config::local(dir.path().to_path_buf());
-    cfg.workers = Some(1);
-    let server = start_with_store(cfg, engine_runner(), store)
-        .await
-        .expect("server");
-    let url = server.url();
-    let http = reqwest::Client::new();
+    let app = spawn_app_on_store(dir, store, |c| c.workers = Some(1)).await;
+    let (url, http) = (&app.url, &app.http);
     let get = |q: String| {
         let http = http.clone();
         let url = format!("{url}/v1/jobs/{id}/trace{q}");
@@ -351,5 +331,5 @@ async fn trace_query_selects_samples_and_names_bad_parameters() {
         let v: Value = serde_json::from_str(&body).expect("json error");
         assert_eq!(v["field"], field, "{q}: {body}");
     }
-    server.shutdown().await;
+    app.stop().await;
 }

@@ -25,7 +25,7 @@ fn paper_runs(c: &mut Criterion) {
         g.throughput(Throughput::Elements(steps));
         let memo = Memo::new();
         g.bench_function(name, |b| {
-            b.iter(|| simulate_in(black_box(&sc), &mut (), &memo).expect("runs"))
+            b.iter(|| simulate_in(black_box(&sc), &mut (), &memo).expect("runs"));
         });
     }
     g.finish();
@@ -48,7 +48,7 @@ fn paper_runs(c: &mut Criterion) {
     g.throughput(Throughput::Elements(steps));
     let memo = Memo::new();
     g.bench_function("dopri5", |b| {
-        b.iter(|| simulate_in(black_box(&smooth), &mut (), &memo).expect("runs"))
+        b.iter(|| simulate_in(black_box(&smooth), &mut (), &memo).expect("runs"));
     });
     g.finish();
 }
@@ -64,7 +64,7 @@ fn controller(c: &mut Criterion) {
             let x: [f64; 4] = [0.2, 0.3, 1e-4, 1e-3];
             let (s, co) = x[0].sin_cos();
             black_box(ctrl.control(black_box(x), s, co, &r.eval(t)))
-        })
+        });
     });
 }
 

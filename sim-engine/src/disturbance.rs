@@ -372,7 +372,10 @@ mod tests {
         );
         let n = 200_000;
         let dt = 1e-3;
-        let ms = (0..n).map(|i| a.eval(i as f64 * dt).powi(2)).sum::<f64>() / n as f64;
+        let ms = (0..n)
+            .map(|i| a.eval(f64::from(i) * dt).powi(2))
+            .sum::<f64>()
+            / f64::from(n);
         let rms = ms.sqrt();
         assert!((rms - 0.3).abs() < 0.03, "rms {rms}");
     }

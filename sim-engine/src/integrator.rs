@@ -258,7 +258,7 @@ mod tests {
         let h = 0.1;
         let st = dopri5_step(&mut sys, 0.0, &x0, &k1, h);
         for i in 0..=10 {
-            let th = i as f64 / 10.0;
+            let th = f64::from(i) / 10.0;
             let y = dopri5_dense(&st.cont, th);
             let t = th * h;
             assert!(
@@ -279,7 +279,7 @@ mod tests {
         let f = |t: f64| State::<1>::new(3.0 * t * t - 1.0);
         let (t0, h) = (0.5, 1.0);
         for i in 0..=8 {
-            let th = i as f64 / 8.0;
+            let th = f64::from(i) / 8.0;
             let y = hermite(&x(t0), &f(t0), &x(t0 + h), &f(t0 + h), h, th);
             assert!((y[0] - x(t0 + th * h)[0]).abs() < 1e-14);
         }

@@ -70,7 +70,9 @@ impl<K, V> Lru<K, V> {
     fn lock(&self) -> std::sync::MutexGuard<'_, VecDeque<(K, V)>> {
         // The entries are whole after any panic (pushes and removals only), so a poisoned lock is
         // taken as it is.
-        self.entries.lock().unwrap_or_else(|p| p.into_inner())
+        self.entries
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner)
     }
 }
 

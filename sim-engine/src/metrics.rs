@@ -216,10 +216,10 @@ impl MetricsAccumulator {
         let measured = self.window > 0.0;
         let win = |x: f64| measured.then_some(x);
         let rms = |int: f64| win((int / self.window).sqrt());
-        let (overshoot_rad, overshoot_ratio) = if self.e0 != 0.0 {
-            (Some(self.overshoot), Some(self.overshoot / self.e0.abs()))
-        } else {
+        let (overshoot_rad, overshoot_ratio) = if self.e0 == 0.0 {
             (None, None)
+        } else {
+            (Some(self.overshoot), Some(self.overshoot / self.e0.abs()))
         };
         Metrics {
             max_abs_error_rad: self.max_abs_e,

@@ -230,7 +230,7 @@ mod tests {
         let g = Geometry::new(PlantParams::default());
         let p = g.params;
         for i in 0..50 {
-            let phi = -1.0 + 0.04 * i as f64;
+            let phi = -1.0 + 0.04 * f64::from(i);
             let theta = phi - g.alpha;
             let l_eq3 = (p.d4 * p.d4
                 + p.d5 * p.d5

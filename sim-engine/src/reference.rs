@@ -144,7 +144,7 @@ impl FourierSeries {
         let mut lo = f64::INFINITY;
         let mut hi = f64::NEG_INFINITY;
         for i in 0..=n {
-            let v = self.eval(span_s * i as f64 / n as f64)[0];
+            let v = self.eval(span_s * f64::from(i) / f64::from(n))[0];
             lo = lo.min(v);
             hi = hi.max(v);
         }
@@ -368,7 +368,7 @@ mod tests {
         let r = Reference::default_gait();
         let w = TAU / 1.2;
         for i in 0..100 {
-            let t = 0.037 * i as f64;
+            let t = 0.037 * f64::from(i);
             let want = 0.15 + 0.30 * (w * t).cos() + 0.05 * (w * t).sin()
                 - 0.04 * (2.0 * w * t).cos()
                 + 0.03 * (2.0 * w * t).sin();
@@ -398,7 +398,7 @@ mod tests {
             let n = 1 << 18;
             let (mut flo, mut fhi) = (f64::INFINITY, f64::NEG_INFINITY);
             for i in 0..=n {
-                let v = r.eval(period * i as f64 / n as f64)[0];
+                let v = r.eval(period * f64::from(i) / f64::from(n))[0];
                 flo = flo.min(v);
                 fhi = fhi.max(v);
             }
@@ -422,7 +422,7 @@ mod tests {
     fn memoised_ranges_equal_computed_ones_bit_for_bit() {
         let mut refs = Vec::new();
         for i in 0..40 {
-            let x = i as f64;
+            let x = f64::from(i);
             refs.push(Reference::sinusoid(0.01 * x, 0.2, 0.5 + 0.1 * x, 0.3));
             let mut gait = Reference::default_gait();
             if let Reference::Fourier(f) = &mut gait {
@@ -455,7 +455,7 @@ mod tests {
     fn sinusoid_and_smooth_step_derivatives() {
         let s = Reference::sinusoid(0.1, 0.2, 0.8, 0.3);
         for i in 0..40 {
-            let t = 0.05 * i as f64;
+            let t = 0.05 * f64::from(i);
             let want = 0.1 + 0.2 * (TAU * 0.8 * t + 0.3).sin();
             assert!((s.eval(t)[0] - want).abs() < 1e-14);
             fd_check(&s, t);
@@ -474,7 +474,7 @@ mod tests {
         );
         for i in 1..40 {
             // The step's 5th derivative is large: a finer difference keeps truncation small.
-            fd_check_h(&st, 0.5 + 0.01 * i as f64, 1e-5);
+            fd_check_h(&st, 0.5 + 0.01 * f64::from(i), 1e-5);
         }
         // C4 at the ends: the derivatives go to zero continuously.
         let near = st.eval(0.5 + 1e-9);
@@ -485,7 +485,7 @@ mod tests {
     fn fourier_fit_recovers_a_series_and_reports_residual() {
         let truth = Reference::default_gait();
         let n = 60;
-        let times: Vec<f64> = (0..n).map(|i| 1.2 * i as f64 / n as f64).collect();
+        let times: Vec<f64> = (0..n).map(|i| 1.2 * f64::from(i) / f64::from(n)).collect();
         let values: Vec<f64> = times.iter().map(|&t| truth.eval(t)[0]).collect();
         let fit = fit_fourier(1.2, &times, &values, 4).expect("fit");
         assert!(fit.residual_rms_rad < 1e-14, "{}", fit.residual_rms_rad);

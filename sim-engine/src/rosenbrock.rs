@@ -635,7 +635,7 @@ mod tests {
         assert_eq!(rodas_dense(&x0, &st.x1, &st.dense, 0.0), x0);
         assert_eq!(rodas_dense(&x0, &st.x1, &st.dense, 1.0), st.x1);
         for i in 1..10 {
-            let th = i as f64 / 10.0;
+            let th = f64::from(i) / 10.0;
             let y = rodas_dense(&x0, &st.x1, &st.dense, th);
             let t = th * h;
             assert!(

@@ -94,36 +94,105 @@ pub(crate) trait Held<const N: usize>: Loop<N> {
     fn hold(&mut self, out: ControlOutput, y: [f64; 4]);
 }
 
-/// The continuous closed loop of the paper: the true reduced plant (eqs 7 and 25) under the
-/// sliding-mode controller, evaluated at every stage.
-pub(crate) struct ClosedLoop<'a> {
-    pub(crate) plant: Plant,
-    pub(crate) ctrl: Controller,
-    /// `ctrl.switching.law()`, made once per run.
-    pub(crate) law: SwitchingLaw,
+/// A closed loop driven by its scenario's reference and disturbance: the dynamics `D` evaluated at
+/// `(t, x)` with the reference's values and the disturbance torque at `t`, counting the
+/// evaluations and keeping what the last one computed besides the derivative.
+pub(crate) struct Driven<'a, D> {
+    pub(crate) dynamics: D,
     pub(crate) reference: &'a Reference,
     pub(crate) disturbance: &'a Profile,
     pub(crate) evals: u64,
     pub(crate) last: Aux,
 }
 
-impl System<4> for ClosedLoop<'_> {
+impl<'a, D> Driven<'a, D> {
+    /// `dynamics` driven by the scenario's reference and disturbance, not yet evaluated.
+    pub(crate) fn new(dynamics: D, sc: &'a Scenario) -> Self {
+        Self {
+            dynamics,
+            reference: &sc.reference,
+            disturbance: &sc.disturbance,
+            evals: 0,
+            last: Aux::default(),
+        }
+    }
+}
+
+/// A closed loop's dynamics, given the reference and the disturbance at the instant.
+pub(crate) trait Dynamics<const N: usize> {
+    /// The derivative at `x` under the reference's values `r` (`phi_d` and its first four
+    /// derivatives) and the disturbance torque `tau_d` (N m), with the controller's output and
+    /// the motor's sample that telemetry shows.
+    fn rate(
+        &self,
+        x: &State<N>,
+        r: &[f64; 5],
+        tau_d: f64,
+    ) -> (State<N>, ControlOutput, Option<MotorSample>);
+    /// The initial state of a scenario: its `(phi, dphi, Delta, dDelta)`, then 0 for each state
+    /// beyond them (a PID's error integral).
+    fn initial(&self, sc: &Scenario) -> State<N> {
+        State::<N>::from_fn(|i, _| sc.initial_state.get(i).copied().unwrap_or(0.0))
+    }
+    /// `(phi, dphi, Delta, dDelta)` of a state (see [`Loop::view`]).
+    fn view(&self, x: &State<N>) -> X {
+        X::new(x[0], x[1], x[2], x[3])
+    }
+}
+
+impl<const N: usize, D: Dynamics<N>> System<N> for Driven<'_, D> {
     #[inline(always)]
-    fn rhs(&mut self, t: f64, x: &X) -> X {
+    fn rhs(&mut self, t: f64, x: &State<N>) -> State<N> {
         self.evals += 1;
-        let (sin_phi, cos_phi) = x[0].sin_cos();
         let r = self.reference.eval(t);
         let tau_d = self.disturbance.eval(t);
-        let u = self
-            .ctrl
-            .control_with(self.law, [x[0], x[1], x[2], x[3]], sin_phi, cos_phi, &r);
+        let (f, u, motor) = self.dynamics.rate(x, &r, tau_d);
         self.last = Aux {
             phi_d: r[0],
             tau_d,
             u,
-            motor: None,
+            motor,
         };
-        self.plant.derivative(x, sin_phi, cos_phi, tau_d, u.u_eq)
+        f
+    }
+}
+
+impl<const N: usize, D: Dynamics<N>> Loop<N> for Driven<'_, D> {
+    fn aux(&self) -> &Aux {
+        &self.last
+    }
+    fn evals_mut(&mut self) -> &mut u64 {
+        &mut self.evals
+    }
+    fn initial(&self, sc: &Scenario) -> State<N> {
+        self.dynamics.initial(sc)
+    }
+    fn view(&self, x: &State<N>) -> X {
+        self.dynamics.view(x)
+    }
+}
+
+/// The continuous closed loop of the paper: the true reduced plant (eqs 7 and 25) under the
+/// sliding-mode controller, evaluated at every stage.
+pub(crate) type ClosedLoop<'a> = Driven<'a, Smc>;
+
+/// The sliding-mode law on the reduced plant, continuous.
+pub(crate) struct Smc {
+    pub(crate) plant: Plant,
+    pub(crate) ctrl: Controller,
+    /// `ctrl.switching.law()`, made once per run.
+    pub(crate) law: SwitchingLaw,
+}
+
+impl Dynamics<4> for Smc {
+    #[inline(always)]
+    fn rate(&self, x: &X, r: &[f64; 5], tau_d: f64) -> (X, ControlOutput, Option<MotorSample>) {
+        let (sin_phi, cos_phi) = x[0].sin_cos();
+        let u = self
+            .ctrl
+            .control_with(self.law, [x[0], x[1], x[2], x[3]], sin_phi, cos_phi, r);
+        let f = self.plant.derivative(x, sin_phi, cos_phi, tau_d, u.u_eq);
+        (f, u, None)
     }
 }
 
@@ -145,8 +214,9 @@ impl Linearised<4> for ClosedLoop<'_> {
         let tau = with_rate(tau_d, self.disturbance.rate(t));
         let xd: [D; 4] = std::array::from_fn(|i| D::var(x[i], i));
         let (sin_phi, cos_phi) = crate::dual::Real::sin_cos(xd[0]);
-        let u = self.ctrl.control_with(self.law, xd, sin_phi, cos_phi, &rd);
-        let f = self.plant.rate(xd, sin_phi, cos_phi, tau, u.u_eq);
+        let Smc { plant, ctrl, law } = &self.dynamics;
+        let u = ctrl.control_with(*law, xd, sin_phi, cos_phi, &rd);
+        let f = plant.rate(xd, sin_phi, cos_phi, tau, u.u_eq);
         self.last = Aux {
             phi_d: r[0],
             tau_d,
@@ -170,145 +240,87 @@ impl Linearised<4> for ClosedLoop<'_> {
     }
 }
 
-impl Loop<4> for ClosedLoop<'_> {
-    fn aux(&self) -> &Aux {
-        &self.last
-    }
-    fn evals_mut(&mut self) -> &mut u64 {
-        &mut self.evals
-    }
-    fn initial(&self, sc: &Scenario) -> X {
-        X::from(sc.initial_state)
-    }
-}
-
 /// The continuous cascaded PID: the plant's four states and the error integral `I` (rad s).
-pub(crate) struct PidLoop<'a> {
+pub(crate) struct PidLaw {
     pub(crate) plant: Plant,
     pub(crate) pid: Pid,
-    pub(crate) reference: &'a Reference,
-    pub(crate) disturbance: &'a Profile,
-    pub(crate) evals: u64,
-    pub(crate) last: Aux,
 }
 
-impl System<5> for PidLoop<'_> {
+impl Dynamics<5> for PidLaw {
     #[inline(always)]
-    fn rhs(&mut self, t: f64, x: &State<5>) -> State<5> {
-        self.evals += 1;
-        let r = self.reference.eval(t);
-        let tau_d = self.disturbance.eval(t);
-        let u = self.pid.output([x[0], x[1], x[2], x[3]], &r, x[4]);
-        self.last = Aux {
-            phi_d: r[0],
-            tau_d,
-            u,
-            motor: None,
-        };
+    fn rate(
+        &self,
+        x: &State<5>,
+        r: &[f64; 5],
+        tau_d: f64,
+    ) -> (State<5>, ControlOutput, Option<MotorSample>) {
+        let u = self.pid.output([x[0], x[1], x[2], x[3]], r, x[4]);
         let j = self.view(x);
         let (sin_phi, cos_phi) = x[0].sin_cos();
         let f = self.plant.derivative(&j, sin_phi, cos_phi, tau_d, u.u_eq);
-        State::<5>::new(f[0], f[1], f[2], f[3], self.pid.integral_rate(x[4], u.e1))
+        let f = State::<5>::new(f[0], f[1], f[2], f[3], self.pid.integral_rate(x[4], u.e1));
+        (f, u, None)
     }
 }
 
-impl Loop<5> for PidLoop<'_> {
-    fn aux(&self) -> &Aux {
-        &self.last
-    }
-    fn evals_mut(&mut self) -> &mut u64 {
-        &mut self.evals
-    }
-    fn initial(&self, sc: &Scenario) -> State<5> {
-        let [a, b, c, d] = sc.initial_state;
-        State::<5>::new(a, b, c, d, 0.0)
-    }
+/// What telemetry shows of a held controller output at state `x`: the true error and `s` (the
+/// sliding variable `e2 + c e1` for the sliding-mode law, the rate error `e2` for the PID, whose
+/// `c` is 0) with the held `U_eq`.
+fn held_telemetry(held: ControlOutput, c: f64, phi: f64, dphi: f64, r: &[f64; 5]) -> ControlOutput {
+    let e1 = r[0] - phi;
+    let s = r[1] - dphi + c * e1;
+    ControlOutput { s, e1, ..held }
 }
 
 /// The sampled closed loop between two samples: the plant under the held controller output.
-/// Telemetry and metrics see the true error and the held `U_eq`; `s` is the sliding variable
-/// `e2 + c e1` for the sliding-mode law and the rate error `e2` for the PID, both true.
-pub(crate) struct HeldLoop<'a> {
+pub(crate) struct HeldOutput {
     pub(crate) plant: Plant,
     /// The weight of `e1` in the `s` telemetry shows: the sliding-mode law's `c`, or 0.
     pub(crate) c: f64,
-    pub(crate) reference: &'a Reference,
-    pub(crate) disturbance: &'a Profile,
     /// The controller's output at the last sample instant.
     pub(crate) held: ControlOutput,
-    pub(crate) evals: u64,
-    pub(crate) last: Aux,
 }
 
-impl System<4> for HeldLoop<'_> {
+impl Dynamics<4> for HeldOutput {
     #[inline(always)]
-    fn rhs(&mut self, t: f64, x: &X) -> X {
-        self.evals += 1;
+    fn rate(&self, x: &X, r: &[f64; 5], tau_d: f64) -> (X, ControlOutput, Option<MotorSample>) {
         let (sin_phi, cos_phi) = x[0].sin_cos();
-        let r = self.reference.eval(t);
-        let tau_d = self.disturbance.eval(t);
-        let e1 = r[0] - x[0];
-        let s = r[1] - x[1] + self.c * e1;
-        self.last = Aux {
-            phi_d: r[0],
-            tau_d,
-            u: ControlOutput { e1, s, ..self.held },
-            motor: None,
-        };
-        self.plant
-            .derivative(x, sin_phi, cos_phi, tau_d, self.held.u_eq)
+        let u = held_telemetry(self.held, self.c, x[0], x[1], r);
+        let f = self
+            .plant
+            .derivative(x, sin_phi, cos_phi, tau_d, self.held.u_eq);
+        (f, u, None)
     }
 }
 
-impl Held<4> for HeldLoop<'_> {
+impl Held<4> for Driven<'_, HeldOutput> {
     fn hold(&mut self, out: ControlOutput, _y: [f64; 4]) {
-        self.held = out;
+        self.dynamics.held = out;
     }
 }
 
 /// The continuous sliding-mode law on the electromechanical plant: at every stage the
 /// controller reads `(phi, dphi, Delta, dDelta)` and its `U_eq` becomes a voltage.
-pub(crate) struct EmLoop<'a> {
+pub(crate) struct SmcEm {
     pub(crate) plant: Electromechanical,
     pub(crate) drive: Drive,
     pub(crate) ctrl: Controller,
     pub(crate) law: SwitchingLaw,
-    pub(crate) reference: &'a Reference,
-    pub(crate) disturbance: &'a Profile,
-    pub(crate) evals: u64,
-    pub(crate) last: Aux,
 }
 
-impl System<5> for EmLoop<'_> {
+impl Dynamics<5> for SmcEm {
     #[inline(always)]
-    fn rhs(&mut self, t: f64, x: &Xe) -> Xe {
-        self.evals += 1;
+    fn rate(&self, x: &Xe, r: &[f64; 5], tau_d: f64) -> (Xe, ControlOutput, Option<MotorSample>) {
         let j = self.plant.joint(x);
         let y = [j[0], j[1], j[2], j[3]];
         let (sin_phi, cos_phi) = j[0].sin_cos();
-        let r = self.reference.eval(t);
-        let tau_d = self.disturbance.eval(t);
-        let u = self.ctrl.control_with(self.law, y, sin_phi, cos_phi, &r);
+        let u = self.ctrl.control_with(self.law, y, sin_phi, cos_phi, r);
         let v_in = self.drive.voltage(y, u.u_eq);
-        self.last = Aux {
-            phi_d: r[0],
-            tau_d,
-            u,
-            motor: Some(MotorSample {
-                v_in,
-                current_a: x[4],
-            }),
+        let motor = MotorSample {
+            v_in,
+            current_a: x[4],
         };
-        self.plant.derivative(x, tau_d, v_in)
-    }
-}
-
-impl Loop<5> for EmLoop<'_> {
-    fn aux(&self) -> &Aux {
-        &self.last
-    }
-    fn evals_mut(&mut self) -> &mut u64 {
-        &mut self.evals
+        (self.plant.derivative(x, tau_d, v_in), u, Some(motor))
     }
     fn initial(&self, sc: &Scenario) -> Xe {
         self.plant.initial(&X::from(sc.initial_state))
@@ -320,46 +332,24 @@ impl Loop<5> for EmLoop<'_> {
 
 /// The sampled controller on the electromechanical plant: the voltage computed at each sample
 /// from the reading is held (the drive's PWM holds it) until the next.
-pub(crate) struct HeldEmLoop<'a> {
+pub(crate) struct HeldEm {
     pub(crate) plant: Electromechanical,
     pub(crate) drive: Drive,
-    /// As in [`HeldLoop`].
+    /// As in [`HeldOutput`].
     pub(crate) c: f64,
-    pub(crate) reference: &'a Reference,
-    pub(crate) disturbance: &'a Profile,
     pub(crate) held: ControlOutput,
     pub(crate) v_held: f64,
-    pub(crate) evals: u64,
-    pub(crate) last: Aux,
 }
 
-impl System<5> for HeldEmLoop<'_> {
+impl Dynamics<5> for HeldEm {
     #[inline(always)]
-    fn rhs(&mut self, t: f64, x: &Xe) -> Xe {
-        self.evals += 1;
-        let r = self.reference.eval(t);
-        let tau_d = self.disturbance.eval(t);
-        let e1 = r[0] - x[0];
-        let s = r[1] - x[1] + self.c * e1;
-        self.last = Aux {
-            phi_d: r[0],
-            tau_d,
-            u: ControlOutput { e1, s, ..self.held },
-            motor: Some(MotorSample {
-                v_in: self.v_held,
-                current_a: x[4],
-            }),
+    fn rate(&self, x: &Xe, r: &[f64; 5], tau_d: f64) -> (Xe, ControlOutput, Option<MotorSample>) {
+        let u = held_telemetry(self.held, self.c, x[0], x[1], r);
+        let motor = MotorSample {
+            v_in: self.v_held,
+            current_a: x[4],
         };
-        self.plant.derivative(x, tau_d, self.v_held)
-    }
-}
-
-impl Loop<5> for HeldEmLoop<'_> {
-    fn aux(&self) -> &Aux {
-        &self.last
-    }
-    fn evals_mut(&mut self) -> &mut u64 {
-        &mut self.evals
+        (self.plant.derivative(x, tau_d, self.v_held), u, Some(motor))
     }
     fn initial(&self, sc: &Scenario) -> Xe {
         self.plant.initial(&X::from(sc.initial_state))
@@ -369,22 +359,10 @@ impl Loop<5> for HeldEmLoop<'_> {
     }
 }
 
-impl Held<5> for HeldEmLoop<'_> {
+impl Held<5> for Driven<'_, HeldEm> {
     fn hold(&mut self, out: ControlOutput, y: [f64; 4]) {
-        self.held = out;
-        self.v_held = self.drive.voltage(y, out.u_eq);
-    }
-}
-
-impl Loop<4> for HeldLoop<'_> {
-    fn aux(&self) -> &Aux {
-        &self.last
-    }
-    fn evals_mut(&mut self) -> &mut u64 {
-        &mut self.evals
-    }
-    fn initial(&self, sc: &Scenario) -> X {
-        X::from(sc.initial_state)
+        self.dynamics.held = out;
+        self.dynamics.v_held = self.dynamics.drive.voltage(y, out.u_eq);
     }
 }
 
@@ -1246,16 +1224,19 @@ pub(crate) fn run_sampled<const N: usize, L: Held<N>>(
     let period = sampling.period_s;
     // `simulate` checked the count.
     let intervals = (sc.duration_s / period * (1.0 - 1e-12)).ceil().max(1.0) as u64;
-    let mut x = sys.initial(sc);
-    let mut t = 0.0;
-    let mut status = Status::Succeeded;
-    let mut rejected = 0u64;
-    let mut updates = 0u64;
-    let mut h_adaptive = match plan {
-        Between::Rk4 { dt, .. } => dt,
-        Between::Dopri5 { max_dt, bound, .. } => (0.5 * bound.dt_max_s).min(max_dt),
+    let mut span = Span {
+        x: sys.initial(sc),
+        f0: State::<N>::zeros(),
+        t: 0.0,
+        h_adaptive: match plan {
+            Between::Rk4 { dt, .. } => dt,
+            Between::Dopri5 { max_dt, bound, .. } => (0.5 * bound.dt_max_s).min(max_dt),
+        },
+        rejected: 0,
     };
-    'run: for k in 0..intervals {
+    let mut status = Status::Succeeded;
+    let mut updates = 0u64;
+    for k in 0..intervals {
         // The sample instant, from its index: no drift over a million periods.
         let t_k = k as f64 * period;
         let t_end = if k + 1 == intervals {
@@ -1263,14 +1244,14 @@ pub(crate) fn run_sampled<const N: usize, L: Held<N>>(
         } else {
             (k + 1) as f64 * period
         };
-        let y = sensor.read(&sys.view(&x));
+        let y = sensor.read(&sys.view(&span.x));
         let out = digital.update(y, &sc.reference.eval(t_k), period);
         sys.hold(out, y);
         updates += 1;
         // The held output changed: the derivative at the interval's start is a new one.
-        let mut f0 = sys.rhs(t, &x);
+        span.f0 = sys.rhs(span.t, &span.x);
         if k == 0
-            && let Some(s) = run.begin(sys, obs, &x)
+            && let Some(s) = run.begin(sys, obs, &span.x)
         {
             status = s;
             break;
@@ -1284,79 +1265,37 @@ pub(crate) fn run_sampled<const N: usize, L: Held<N>>(
                 t1 + 1e-9 * h
             }
         };
-        match plan {
+        let ended = match plan {
             Between::Rk4 { dt, .. } => {
-                let m = ((t_end - t_k) / dt * (1.0 - 1e-9)).ceil().max(1.0) as u64;
-                for j in 0..m {
-                    let t1 = if j + 1 == m {
-                        t_end
-                    } else {
-                        t_k + (j + 1) as f64 * dt
-                    };
-                    let h = t1 - t;
-                    let x1 = rk4_step(sys, t, &x, &f0, h);
-                    let f1 = sys.rhs(t1, &x1);
-                    if let Some(s) = run.accept(sys.aux(), obs, t1, sys.view(&x1), h) {
-                        status = s;
-                        t = t1;
-                        break 'run;
-                    }
-                    let (x0, g0) = (x, f0);
-                    run.telemetry_evals +=
-                        run.telemetry
-                            .emit_until(sys, obs, t, h, upto(t1, h), None, |th| {
-                                hermite(&x0, &g0, &x1, &f1, h, th)
-                            });
-                    x = x1;
-                    f0 = f1;
-                    t = t1;
-                }
+                rk4_interval(sys, &mut run, obs, &mut span, dt, (t_k, t_end), upto)
             }
             Between::Dopri5 {
                 rtol, atol, max_dt, ..
             } => {
-                while t < t_end {
-                    if run.steps + rejected >= sc.max_steps {
-                        status = Status::StepLimit { at_s: t };
-                        break 'run;
-                    }
-                    let last = t + h_adaptive >= t_end - 1e-12 * period;
-                    let h = if last { t_end - t } else { h_adaptive };
-                    let st = dopri5_step(sys, t, &x, &f0, h);
-                    let err = error_norm(&st.err, &x, &st.x1, rtol, atol);
-                    if !err.is_finite() || err > 1.0 {
-                        rejected += 1;
-                        match after_rejection(h, err, t, sc.duration_s) {
-                            Ok(shorter) => h_adaptive = shorter,
-                            Err(s) => {
-                                status = s;
-                                break 'run;
-                            }
-                        }
-                        continue;
-                    }
-                    let t1 = if last { t_end } else { t + h };
-                    if let Some(s) = run.accept(sys.aux(), obs, t1, sys.view(&st.x1), h) {
-                        status = s;
-                        t = t1;
-                        break 'run;
-                    }
-                    let cont = st.cont;
-                    run.telemetry_evals +=
-                        run.telemetry
-                            .emit_until(sys, obs, t, h, upto(t1, h), None, |th| {
-                                dopri5_dense(&cont, th)
-                            });
-                    x = st.x1;
-                    f0 = st.k7;
-                    t = t1;
-                    if !last {
-                        h_adaptive = next_step_size(h, err, false).min(max_dt);
-                    }
-                }
+                let adaptive = (rtol, atol, max_dt);
+                dopri5_interval(
+                    sc,
+                    sys,
+                    &mut run,
+                    obs,
+                    &mut span,
+                    adaptive,
+                    (period, t_end),
+                    upto,
+                )
             }
+        };
+        if let Some(s) = ended {
+            status = s;
+            break;
         }
     }
+    let Span {
+        t,
+        h_adaptive,
+        rejected,
+        ..
+    } = span;
     let evals = *sys.evals_mut();
     let linearised = sc.linearised(memo);
     let report = SampledReport {
@@ -1366,6 +1305,107 @@ pub(crate) fn run_sampled<const N: usize, L: Held<N>>(
         stable_at_period: linearised.stable_at(period),
     };
     run.finish(status, t, h_adaptive, rejected, evals, Some(report))
+}
+
+/// Where a sampled run's integration stands between two samples: the state at `t` and its
+/// derivative under the held output, the adaptive solver's next step and its rejected steps.
+struct Span<const N: usize> {
+    x: State<N>,
+    f0: State<N>,
+    t: f64,
+    h_adaptive: f64,
+    rejected: u64,
+}
+
+/// RK4 over one controller interval `(t_k, t_end)` of a sampled run, in steps of `dt` (the last
+/// one shorter to land on `t_end`), with telemetry up to `upto(t1, h)` after each step; the
+/// status when the run ends inside it.
+fn rk4_interval<const N: usize, L: Held<N>>(
+    sys: &mut L,
+    run: &mut Run<'_>,
+    obs: &mut dyn Observer,
+    span: &mut Span<N>,
+    dt: f64,
+    (t_k, t_end): (f64, f64),
+    upto: impl Fn(f64, f64) -> f64,
+) -> Option<Status> {
+    let m = ((t_end - t_k) / dt * (1.0 - 1e-9)).ceil().max(1.0) as u64;
+    for j in 0..m {
+        let t1 = if j + 1 == m {
+            t_end
+        } else {
+            t_k + (j + 1) as f64 * dt
+        };
+        let (t, x, f0) = (span.t, span.x, span.f0);
+        let h = t1 - t;
+        let x1 = rk4_step(sys, t, &x, &f0, h);
+        let f1 = sys.rhs(t1, &x1);
+        if let Some(s) = run.accept(sys.aux(), obs, t1, sys.view(&x1), h) {
+            span.t = t1;
+            return Some(s);
+        }
+        run.telemetry_evals += run
+            .telemetry
+            .emit_until(sys, obs, t, h, upto(t1, h), None, |th| {
+                hermite(&x, &f0, &x1, &f1, h, th)
+            });
+        span.x = x1;
+        span.f0 = f1;
+        span.t = t1;
+    }
+    None
+}
+
+/// Dormand-Prince over one controller interval of a sampled run (of `period`), up to `t_end`,
+/// with the tolerances and largest step of `(rtol, atol, max_dt)` and telemetry up to
+/// `upto(t1, h)` after each accepted step; the status when the run ends inside it.
+#[allow(clippy::too_many_arguments)] // The interval's loop state, passed as the loop had it.
+fn dopri5_interval<const N: usize, L: Held<N>>(
+    sc: &Scenario,
+    sys: &mut L,
+    run: &mut Run<'_>,
+    obs: &mut dyn Observer,
+    span: &mut Span<N>,
+    (rtol, atol, max_dt): (f64, f64, f64),
+    (period, t_end): (f64, f64),
+    upto: impl Fn(f64, f64) -> f64,
+) -> Option<Status> {
+    while span.t < t_end {
+        let (t, x, f0) = (span.t, span.x, span.f0);
+        if run.steps + span.rejected >= sc.max_steps {
+            return Some(Status::StepLimit { at_s: t });
+        }
+        let last = t + span.h_adaptive >= t_end - 1e-12 * period;
+        let h = if last { t_end - t } else { span.h_adaptive };
+        let st = dopri5_step(sys, t, &x, &f0, h);
+        let err = error_norm(&st.err, &x, &st.x1, rtol, atol);
+        if !err.is_finite() || err > 1.0 {
+            span.rejected += 1;
+            match after_rejection(h, err, t, sc.duration_s) {
+                Ok(shorter) => span.h_adaptive = shorter,
+                Err(s) => return Some(s),
+            }
+            continue;
+        }
+        let t1 = if last { t_end } else { t + h };
+        if let Some(s) = run.accept(sys.aux(), obs, t1, sys.view(&st.x1), h) {
+            span.t = t1;
+            return Some(s);
+        }
+        let cont = st.cont;
+        run.telemetry_evals += run
+            .telemetry
+            .emit_until(sys, obs, t, h, upto(t1, h), None, |th| {
+                dopri5_dense(&cont, th)
+            });
+        span.x = st.x1;
+        span.f0 = st.k7;
+        span.t = t1;
+        if !last {
+            span.h_adaptive = next_step_size(h, err, false).min(max_dt);
+        }
+    }
+    None
 }
 
 #[cfg(test)]
@@ -1398,18 +1438,15 @@ mod tests {
             Switching::Sat { eps: 1.0 },
             Switching::Tanh { eps: 0.5 },
         ] {
-            let mut sys = ClosedLoop {
+            let smc = Smc {
                 plant: Plant::new(Geometry::new(sc.plant)),
                 ctrl: Controller {
                     switching,
                     ..sc.controller()
                 },
                 law: switching.law(),
-                reference: &sc.reference,
-                disturbance: &sc.disturbance,
-                evals: 0,
-                last: Aux::default(),
             };
+            let mut sys = ClosedLoop::new(smc, &sc);
             for (t, x) in [
                 (0.3, X::new(0.2, -0.1, 1e-4, 2e-3)),
                 (0.71, X::new(0.05, 0.4, -2e-4, -1e-3)),

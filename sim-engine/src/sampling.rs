@@ -235,7 +235,7 @@ fn phi_1(a: &Matrix4<f64>, t: f64) -> Matrix4<f64> {
         let mut term = Matrix4::identity();
         let mut sum = term;
         for k in 1..14 {
-            term = term * at / (k + 1) as f64;
+            term = term * at / f64::from(k + 1);
             sum += term;
         }
         return sum;
@@ -437,18 +437,18 @@ mod tests {
             prev = y[1] - x[1];
         }
         for (i, rms) in noise.rms().iter().enumerate() {
-            let got = (sq[i] / n as f64).sqrt();
+            let got = (sq[i] / f64::from(n)).sqrt();
             assert!(
                 (got - rms).abs() <= 0.01 * rms,
                 "component {i}: {got} vs {rms}"
             );
             assert!(
-                (sum[i] / n as f64).abs() <= 0.02 * rms,
+                (sum[i] / f64::from(n)).abs() <= 0.02 * rms,
                 "component {i} mean"
             );
         }
         // White: successive readings uncorrelated.
-        assert!((lag / n as f64).abs() < 0.02 * 0.05 * 0.05);
+        assert!((lag / f64::from(n)).abs() < 0.02 * 0.05 * 0.05);
         let mut perfect = Sensor::new(&Sampling {
             sensor_noise: SensorNoise::default(),
             ..sampling(4)

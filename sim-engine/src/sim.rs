@@ -13,8 +13,8 @@ pub use crate::plant::X;
 use crate::plant::{Drive, Electromechanical, MotorParams, Plant};
 use crate::reference::Reference;
 use crate::run::{
-    Between, ClosedLoop, Digital, EmLoop, HeldEmLoop, HeldLoop, Loop, PidLoop, run_dopri5, run_rk4,
-    run_rodas5p, run_sampled,
+    Between, ClosedLoop, Digital, Driven, HeldEm, HeldOutput, Loop, PidLaw, Smc, SmcEm, run_dopri5,
+    run_rk4, run_rodas5p, run_sampled,
 };
 use crate::sampling::{Feedback, Linearised, PeriodRange, Sampling};
 use crate::stability::{
@@ -246,33 +246,30 @@ impl Scenario {
                 ),
             ));
         }
-        let dt = match self.solver {
-            Solver::Rk4 { dt_s: Some(dt) } => {
-                if dt > bound.dt_max_s {
-                    return Err(EngineError::new(
-                        Refusal::StepAboveBound,
-                        format!(
-                            "{dt:e} s is above the RK4 stability bound of {:.4e} s for this \
-                             scenario (max |g| = {:.4e} rad/s^2 per m); use a step under the \
-                             bound or leave dt_s out to let the engine choose",
-                            bound.dt_max_s, bound.g_max
-                        ),
-                    ));
-                }
-                dt
+        let dt = if let Solver::Rk4 { dt_s: Some(dt) } = self.solver {
+            if dt > bound.dt_max_s {
+                return Err(EngineError::new(
+                    Refusal::StepAboveBound,
+                    format!(
+                        "{dt:e} s is above the RK4 stability bound of {:.4e} s for this \
+                         scenario (max |g| = {:.4e} rad/s^2 per m); use a step under the \
+                         bound or leave dt_s out to let the engine choose",
+                        bound.dt_max_s, bound.g_max
+                    ),
+                ));
             }
-            _ => {
-                let period = 1.0 / self.telemetry_hz;
-                // On the electromechanical plant the armature's mode is real: a step near its
-                // bound is stable but misses the current's fast rises, so the step also keeps to
-                // `STEP_PHASE_ADVANCE` over its rate.
-                let wanted = match self.electrical_mode(Method::Rk4) {
-                    Some((_, rate)) => (0.8 * bound.dt_max_s).min(STEP_PHASE_ADVANCE / rate),
-                    None => 0.8 * bound.dt_max_s,
-                };
-                let per_sample = (period / wanted).ceil().max(1.0);
-                period / per_sample
-            }
+            dt
+        } else {
+            let period = 1.0 / self.telemetry_hz;
+            // On the electromechanical plant the armature's mode is real: a step near its
+            // bound is stable but misses the current's fast rises, so the step also keeps to
+            // `STEP_PHASE_ADVANCE` over its rate.
+            let wanted = match self.electrical_mode(Method::Rk4) {
+                Some((_, rate)) => (0.8 * bound.dt_max_s).min(STEP_PHASE_ADVANCE / rate),
+                None => 0.8 * bound.dt_max_s,
+            };
+            let per_sample = (period / wanted).ceil().max(1.0);
+            period / per_sample
         };
         let steps = (self.duration_s / dt).ceil();
         if steps > self.max_steps as f64 {
@@ -387,7 +384,7 @@ impl Scenario {
         let mut mu_max = 0.0_f64;
         let n = 16;
         for i in 0..=n {
-            let phi = lo + (hi - lo) * i as f64 / n as f64;
+            let phi = lo + (hi - lo) * f64::from(i) / f64::from(n);
             let a = plant.jacobian(&X::new(phi, 0.0, plant.static_deflection(phi), 0.0));
             dt_max_s = dt_max_s.min(max_stable_step(method, &a));
             mu_max = mu_max.max(spectral_radius(&a));
@@ -774,15 +771,12 @@ pub fn simulate_in(
     }
     if let Some(sampling) = &scenario.sampling {
         let (digital, c) = digital(scenario, law);
-        let mut sys = HeldLoop {
+        let held = HeldOutput {
             plant,
             c,
-            reference: &scenario.reference,
-            disturbance: &scenario.disturbance,
             held: ControlOutput::default(),
-            evals: 0,
-            last: Default::default(),
         };
+        let mut sys = Driven::new(held, scenario);
         let plan = sampled_plan(scenario, solver, sampling, memo)?;
         return Ok(run_sampled(
             scenario, sampling, &mut sys, digital, obs, plan, memo,
@@ -790,15 +784,12 @@ pub fn simulate_in(
     }
     match scenario.law {
         Law::Smc => {
-            let mut sys = ClosedLoop {
+            let smc = Smc {
                 plant,
                 ctrl: scenario.controller(),
                 law,
-                reference: &scenario.reference,
-                disturbance: &scenario.disturbance,
-                evals: 0,
-                last: Default::default(),
             };
+            let mut sys = ClosedLoop::new(smc, scenario);
             if let Solver::Rodas5p {
                 rtol,
                 atol,
@@ -819,14 +810,11 @@ pub fn simulate_in(
             })
         }
         Law::Pid(gains) => {
-            let mut sys = PidLoop {
+            let pid = PidLaw {
                 plant,
                 pid: scenario.pid(gains),
-                reference: &scenario.reference,
-                disturbance: &scenario.disturbance,
-                evals: 0,
-                last: Default::default(),
             };
+            let mut sys = Driven::new(pid, scenario);
             run_continuous(scenario, solver, &mut sys, obs, memo, || {
                 scenario.closed_loop_bound(Method::Dopri5, gains, memo).0
             })
@@ -945,17 +933,14 @@ fn simulate_electromechanical(
     let law = std::hint::black_box(scenario.switching.law());
     if let Some(sampling) = &scenario.sampling {
         let (digital, c) = digital(scenario, law);
-        let mut sys = HeldEmLoop {
+        let held = HeldEm {
             plant,
             drive,
             c,
-            reference: &scenario.reference,
-            disturbance: &scenario.disturbance,
             held: ControlOutput::default(),
             v_held: 0.0,
-            evals: 0,
-            last: Default::default(),
         };
+        let mut sys = Driven::new(held, scenario);
         let plan = sampled_plan(scenario, solver, sampling, memo)?;
         return Ok(run_sampled(
             scenario, sampling, &mut sys, digital, obs, plan, memo,
@@ -964,16 +949,13 @@ fn simulate_electromechanical(
     if let Law::Pid(_) = scenario.law {
         return Err(pid_on_motor_error());
     }
-    let mut sys = EmLoop {
+    let smc = SmcEm {
         plant,
         drive,
         ctrl: scenario.controller(),
         law,
-        reference: &scenario.reference,
-        disturbance: &scenario.disturbance,
-        evals: 0,
-        last: Default::default(),
     };
+    let mut sys = Driven::new(smc, scenario);
     run_continuous(scenario, solver, &mut sys, obs, memo, || {
         let mut bound = scenario.stability_bound(Method::Dopri5, memo);
         if let Some((dt_max, _)) = scenario.electrical_mode(Method::Dopri5) {

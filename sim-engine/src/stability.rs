@@ -36,7 +36,7 @@ impl Method {
         let taylor = |deg: u32| {
             let mut acc = Complex::new(1.0, 0.0);
             for k in (1..=deg).rev() {
-                acc = acc * z / k as f64 + 1.0;
+                acc = acc * z / f64::from(k) + 1.0;
             }
             acc
         };
@@ -121,7 +121,7 @@ pub fn max_stable_step(method: Method, a: &Matrix4<f64>) -> f64 {
         let mut lo = 0.0;
         let mut found = None;
         for i in 1..=n {
-            let h = h_top * i as f64 / n as f64;
+            let h = h_top * f64::from(i) / f64::from(n);
             if unstable(h) {
                 found = Some(h);
                 break;
@@ -173,7 +173,7 @@ fn g_max_over(ctrl: &Controller, lo: f64, hi: f64) -> f64 {
     (0..=n)
         .map(|i| {
             ctrl.nominal
-                .g_of(lo + (hi - lo) * i as f64 / n as f64)
+                .g_of(lo + (hi - lo) * f64::from(i) / f64::from(n))
                 .abs()
         })
         .fold(0.0, f64::max)
@@ -271,7 +271,7 @@ mod tests {
             let (n, h_top) = (800, 4.0 / r);
             let (mut lo, mut found) = (0.0, None);
             for i in 1..=n {
-                let h = h_top * i as f64 / n as f64;
+                let h = h_top * f64::from(i) / f64::from(n);
                 if unstable(h) {
                     found = Some(h);
                     break;

@@ -77,7 +77,7 @@ fn grid(only: &str) -> Vec<Case> {
                             plant,
                             ..Scenario::default()
                         };
-                        scenario.disturbance.parts = parts.clone();
+                        scenario.disturbance.parts.clone_from(parts);
                         cases.push(Case {
                             name: format!("{rn} | {sn} | {lambda} | {dn} | {pn}"),
                             scenario,
@@ -238,7 +238,7 @@ fn check_grid(reference_name: &str) {
             } else {
                 if rel > worst_metric[i].1 {
                     worst_metric[i].1 = rel;
-                    worst_metric[i].2 = case.name.clone();
+                    worst_metric[i].2.clone_from(&case.name);
                 }
                 worst_metric[i].3 = worst_metric[i].3.max(abs);
             }
@@ -267,7 +267,7 @@ fn check_grid(reference_name: &str) {
 fn the_default_solver_matches_rk4_where_it_runs_dopri5() {
     let sampled = Some(sim_engine::sampling::Sampling {
         period_s: 1e-3,
-        sensor_noise: Default::default(),
+        sensor_noise: sim_engine::sampling::SensorNoise::default(),
         seed: 0,
     });
     let base = Scenario {
@@ -379,26 +379,25 @@ fn the_default_solver_gives_a_resolving_rk4s_verdict_over_the_gains() {
         let (fine, _) = timed(Solver::Rk4 { dt_s: Some(2.5e-7) });
         let mut failure = None;
         let (at, at_fine) = (diverged(&o.status), diverged(&fine.status));
-        let verdict = match (at, at_fine) {
-            (None, None) => "succeeded".to_string(),
-            _ => {
-                let (finer, _) = timed(Solver::Rk4 {
-                    dt_s: Some(1.25e-7),
-                });
-                let at_ref = diverged(&finer.status);
-                if at.zip(at_ref).is_none_or(|(a, b)| (a - b).abs() >= 1e-3) || at_fine.is_none() {
-                    failure = Some(format!(
-                        "c {} k2 {} rho {} lambda {}: default {at:?}, RK4 2.5e-7 s {at_fine:?}, \
-                         1.25e-7 s {at_ref:?}",
-                        gains.c, gains.k2, gains.rho, gains.lambda
-                    ));
-                }
-                format!(
-                    "diverged at {:.4} s (RK4 1.25e-7 s: {:.4} s)",
-                    at.unwrap_or(f64::NAN),
-                    at_ref.unwrap_or(f64::NAN)
-                )
+        let verdict = if let (None, None) = (at, at_fine) {
+            "succeeded".to_string()
+        } else {
+            let (finer, _) = timed(Solver::Rk4 {
+                dt_s: Some(1.25e-7),
+            });
+            let at_ref = diverged(&finer.status);
+            if at.zip(at_ref).is_none_or(|(a, b)| (a - b).abs() >= 1e-3) || at_fine.is_none() {
+                failure = Some(format!(
+                    "c {} k2 {} rho {} lambda {}: default {at:?}, RK4 2.5e-7 s {at_fine:?}, \
+                     1.25e-7 s {at_ref:?}",
+                    gains.c, gains.k2, gains.rho, gains.lambda
+                ));
             }
+            format!(
+                "diverged at {:.4} s (RK4 1.25e-7 s: {:.4} s)",
+                at.unwrap_or(f64::NAN),
+                at_ref.unwrap_or(f64::NAN)
+            )
         };
         if o.status == Status::Succeeded && fine.status != Status::Succeeded {
             failure = Some(format!(

@@ -3,7 +3,10 @@
 
 mod common;
 
-use common::{max_abs_error, noise, record as run, sampled};
+use common::{
+    error_after_transient, max_abs_error, max_phi_difference_from_dopri5, noise, record as run,
+    sampled,
+};
 use sim_engine::*;
 
 fn pid(sc: Scenario) -> Scenario {
@@ -32,10 +35,7 @@ fn the_pid_tracks_a_slow_sine() {
     for sc in [slow_sine(), digital(slow_sine(), 1e-3)] {
         let (out, samples) = run(&sc);
         assert_eq!(out.status, Status::Succeeded);
-        let e = out
-            .metrics
-            .max_abs_error_after_transient_rad
-            .expect("a window");
+        let e = error_after_transient(&out);
         assert!(e < 0.02, "{e}");
         // It does track: the angle follows the sine's swing.
         let swing = samples.iter().map(|s| s.phi).fold(f64::MIN, f64::max)
@@ -98,18 +98,6 @@ fn the_pid_period_range_agrees_with_runs() {
 fn dopri5_agrees_with_rk4_for_the_pid() {
     let mut sc = slow_sine();
     sc.duration_s = 3.0;
-    let (_, rk4) = run(&sc);
-    sc.solver = Solver::Dopri5 {
-        rtol: 1e-9,
-        atol: 1e-12,
-        max_dt_s: None,
-    };
-    let (out, dp5) = run(&sc);
-    assert_eq!(out.status, Status::Succeeded);
-    let diff = rk4
-        .iter()
-        .zip(&dp5)
-        .map(|(a, b)| (a.phi - b.phi).abs())
-        .fold(0.0, f64::max);
+    let diff = max_phi_difference_from_dopri5(&sc);
     assert!(diff < 1e-7, "{diff:e}");
 }

@@ -28,10 +28,10 @@ impl System<4> for NominalFlow {
 /// Integrate the nominal flow from `(t0, x0)` to `t0 + span` (negative spans go backwards).
 fn flow(sys: &mut NominalFlow, t0: f64, x0: State<4>, span: f64) -> State<4> {
     let n = 200;
-    let h = span / n as f64;
+    let h = span / f64::from(n);
     let mut x = x0;
     for i in 0..n {
-        let t = t0 + i as f64 * h;
+        let t = t0 + f64::from(i) * h;
         let k1 = sys.rhs(t, &x);
         x = rk4_step(sys, t, &x, &k1, h);
     }

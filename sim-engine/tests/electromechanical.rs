@@ -4,7 +4,7 @@
 
 mod common;
 
-use common::{noise, record as run, sampled};
+use common::{error_after_transient, max_phi_difference, noise, record as run, sampled};
 use sim_engine::plant::MotorParams;
 use sim_engine::*;
 
@@ -88,12 +88,7 @@ fn a_vanishing_inductance_converges_and_tracks_as_the_reduced_plant() {
         let (out, samples) = run(&reduced);
         assert_eq!(out.status, Status::Succeeded);
         if let Some(prev) = &previous {
-            let d = prev
-                .iter()
-                .zip(&samples)
-                .map(|(a, b)| (a.phi - b.phi).abs())
-                .fold(0.0, f64::max);
-            moves.push(d);
+            moves.push(max_phi_difference(prev, &samples));
         }
         let after = samples
             .iter()
@@ -126,22 +121,12 @@ fn the_papers_law_needs_the_reduced_plant_and_the_digital_set_does_not() {
     let mut digital = digital_on_motor(MotorParams::default());
     let (out, _) = run(&digital);
     assert_eq!(out.status, Status::Succeeded);
-    assert!(
-        out.metrics
-            .max_abs_error_after_transient_rad
-            .expect("a window")
-            < 5e-3
-    );
+    assert!(error_after_transient(&out) < 5e-3);
     digital.telemetry_hz = 5000.0;
     let digital = sampled(digital, 1e-3, noise(), 1);
     let (out, samples) = run(&digital);
     assert_eq!(out.status, Status::Succeeded);
-    assert!(
-        out.metrics
-            .max_abs_error_after_transient_rad
-            .expect("a window")
-            < 5e-3
-    );
+    assert!(error_after_transient(&out) < 5e-3);
     let motor = out.metrics.motor.expect("motor metrics");
     let (rms_v, rms_i) = (
         motor.rms_v_in_v.expect("a window"),

@@ -282,7 +282,7 @@ fn auto_runs_rodas5p_where_it_can_and_dopri5_elsewhere() {
     let sampled = Scenario {
         sampling: Some(sim_engine::sampling::Sampling {
             period_s: 1e-3,
-            sensor_noise: Default::default(),
+            sensor_noise: sim_engine::sampling::SensorNoise::default(),
             seed: 1,
         }),
         gains: sim_engine::Gains::digital(),

@@ -3,7 +3,9 @@
 
 mod common;
 
-use common::{max_abs_error, noise, record, sampled};
+use common::{
+    error_after_transient, max_abs_error, max_phi_difference_from_dopri5, noise, record, sampled,
+};
 use sim_engine::sampling::SensorNoise;
 use sim_engine::*;
 
@@ -179,19 +181,7 @@ fn noisy_runs_are_bit_identical_per_seed() {
 fn dopri5_between_samples_agrees_with_rk4() {
     let mut base = sampled(digital(), 1e-3, noise(), 5);
     base.duration_s = 1.0;
-    let (_, rk4) = record(&base);
-    base.solver = Solver::Dopri5 {
-        rtol: 1e-9,
-        atol: 1e-12,
-        max_dt_s: None,
-    };
-    let (out, dp5) = record(&base);
-    assert_eq!(out.status, Status::Succeeded);
-    let diff = rk4
-        .iter()
-        .zip(&dp5)
-        .map(|(a, b)| (a.phi - b.phi).abs())
-        .fold(0.0, f64::max);
+    let diff = max_phi_difference_from_dopri5(&base);
     assert!(diff < 1e-7, "{diff:e}");
 }
 
@@ -235,10 +225,7 @@ fn the_digital_gain_set_works_at_one_kilohertz() {
             report.range.max_stable_s.expect("finite") > 5e-3,
             "{report:?}"
         );
-        let e = out
-            .metrics
-            .max_abs_error_after_transient_rad
-            .expect("a window");
+        let e = error_after_transient(&out);
         assert!(e < bound, "{e:e} over {bound:e}");
     }
     let paper = sampled(Scenario::default(), 1e-3, noise(), 1);

@@ -89,82 +89,11 @@ pub fn run(client: &Client, cmd: Remote<'_>, json: bool) -> Result<(), CliError>
 
 async fn dispatch(client: &Client, cmd: Remote<'_>, json: bool) -> Result<(), CliError> {
     match cmd {
-        Remote::Submit { file, wait } => {
-            let text = crate::run::read_text(file)?;
-            let accepted = client.submit(text).await?;
-            if !wait {
-                print_accepted(&accepted.body, accepted.value.id, json);
-                return Ok(());
-            }
-            let id = accepted.value.id;
-            eprintln!("job {id} accepted");
-            let bar = fraction_bar();
-            let job = client
-                .wait_job(id, |j| {
-                    bar.set_position(permille(j.progress));
-                    bar.set_message(j.status.as_str());
-                })
-                .await?;
-            bar.finish_and_clear();
-            print_job(&job.value, &job.body, json);
-            ended(&job.value)
-        }
-        Remote::Status(id) => {
-            let job = client.job(parse_id(id)?).await?;
-            print_job(&job.value, &job.body, json);
-            if job.value.status.is_final() {
-                ended(&job.value)
-            } else {
-                Ok(())
-            }
-        }
-        Remote::Watch(id) => {
-            let id = parse_id(id)?;
-            watch(client, id).await?;
-            let job = client.job(id).await?;
-            print_job(&job.value, &job.body, json);
-            if !job.value.status.is_final() {
-                // The server closed the stream without a final message (it is shutting down).
-                return Err(CliError::Server(format!(
-                    "the stream of job {id} ended while the job is {}",
-                    job.value.status
-                )));
-            }
-            ended(&job.value)
-        }
-        Remote::Cancel(id) => {
-            let answer = client.cancel(parse_id(id)?).await?;
-            if json {
-                println!("{}", answer.body);
-            } else {
-                println!("{} {}", answer.value.id, answer.value.status);
-            }
-            Ok(())
-        }
-        Remote::Trace { id, out } => {
-            let id = parse_id(id)?;
-            // The trace goes to a file beside `out` first, so that a failed download leaves no
-            // partial file under the name asked for.
-            let part = out.with_extension("csv.part");
-            let mut file = tokio::fs::File::create(&part)
-                .await
-                .map_err(|e| CliError::io(&part, e))?;
-            let written = client.trace_csv(id, &mut file).await;
-            drop(file);
-            match written {
-                Ok(n) => {
-                    tokio::fs::rename(&part, out)
-                        .await
-                        .map_err(|e| CliError::io(out, e))?;
-                    eprintln!("wrote {n} bytes to {}", out.display());
-                    Ok(())
-                }
-                Err(e) => {
-                    let _ = tokio::fs::remove_file(&part).await;
-                    Err(e.into())
-                }
-            }
-        }
+        Remote::Submit { file, wait } => submit(client, file, wait, json).await,
+        Remote::Status(id) => status(client, parse_id(id)?, json).await,
+        Remote::Watch(id) => watch_job(client, parse_id(id)?, json).await,
+        Remote::Cancel(id) => cancel(client, parse_id(id)?, json).await,
+        Remote::Trace { id, out } => trace(client, parse_id(id)?, out).await,
         Remote::Sweep {
             file,
             wait,
@@ -172,88 +101,204 @@ async fn dispatch(client: &Client, cmd: Remote<'_>, json: bool) -> Result<(), Cl
             desc,
             top,
         } => {
-            let sort = sort.unwrap_or(DEFAULT_SORT);
-            if !METRIC_KEYS.contains(&sort) {
-                return Err(CliError::Usage(format!(
-                    "--sort: unknown metric `{sort}`; one of {}",
-                    METRIC_KEYS.join(", ")
-                )));
-            }
-            let text = crate::run::read_text(Some(file))?;
-            let accepted = client.submit_sweep(text).await?;
-            if !wait {
-                print_accepted(&accepted.body, accepted.value.id, json);
-                return Ok(());
-            }
-            let a = &accepted.value;
-            eprintln!(
-                "sweep {} accepted: {} points, {} distinct",
-                a.id, a.points, a.unique_points
-            );
-            let bar = ProgressBar::new(a.points as u64).with_style(style(
-                "{bar:40} {pos}/{len} points {msg} [{elapsed_precise}]",
-            ));
-            let sweep = client
-                .wait_sweep(a.id, Some(sort), desc, |s| {
-                    bar.set_position(s.done as u64);
-                })
-                .await?;
-            bar.finish_and_clear();
-            if json {
-                println!("{}", sweep.body);
-            } else {
-                print_sweep(&sweep.value, sort, top);
-            }
+            sweep(
+                client,
+                file,
+                wait,
+                (sort.unwrap_or(DEFAULT_SORT), desc),
+                top,
+                json,
+            )
+            .await
+        }
+        Remote::Jobs { status, limit } => jobs(client, status, limit, json).await,
+    }
+}
+
+/// `seasim submit`: the job's acceptance, or with `wait` its end.
+async fn submit(
+    client: &Client,
+    file: Option<&Path>,
+    wait: bool,
+    json: bool,
+) -> Result<(), CliError> {
+    let text = crate::run::read_text(file)?;
+    let accepted = client.submit(text).await?;
+    if !wait {
+        print_accepted(&accepted.body, accepted.value.id, json);
+        return Ok(());
+    }
+    let id = accepted.value.id;
+    eprintln!("job {id} accepted");
+    let bar = fraction_bar();
+    let job = client
+        .wait_job(id, |j| {
+            bar.set_position(permille(j.progress));
+            bar.set_message(j.status.as_str());
+        })
+        .await?;
+    bar.finish_and_clear();
+    print_job(&job.value, &job.body, json);
+    ended(&job.value)
+}
+
+/// `seasim status`: the job as it stands; an ended job's exit code says how it ended.
+async fn status(client: &Client, id: Uuid, json: bool) -> Result<(), CliError> {
+    let job = client.job(id).await?;
+    print_job(&job.value, &job.body, json);
+    if job.value.status.is_final() {
+        ended(&job.value)
+    } else {
+        Ok(())
+    }
+}
+
+/// `seasim watch`: the job's live stream, then the job.
+async fn watch_job(client: &Client, id: Uuid, json: bool) -> Result<(), CliError> {
+    watch(client, id).await?;
+    let job = client.job(id).await?;
+    print_job(&job.value, &job.body, json);
+    if !job.value.status.is_final() {
+        // The server closed the stream without a final message (it is shutting down).
+        return Err(CliError::Server(format!(
+            "the stream of job {id} ended while the job is {}",
+            job.value.status
+        )));
+    }
+    ended(&job.value)
+}
+
+/// `seasim cancel`.
+async fn cancel(client: &Client, id: Uuid, json: bool) -> Result<(), CliError> {
+    let answer = client.cancel(id).await?;
+    if json {
+        println!("{}", answer.body);
+    } else {
+        println!("{} {}", answer.value.id, answer.value.status);
+    }
+    Ok(())
+}
+
+/// `seasim trace`: the job's trace as CSV in `out`. It goes to a file beside `out` first, so
+/// that a failed download leaves no partial file under the name asked for.
+async fn trace(client: &Client, id: Uuid, out: &Path) -> Result<(), CliError> {
+    let part = out.with_extension("csv.part");
+    let mut file = tokio::fs::File::create(&part)
+        .await
+        .map_err(|e| CliError::io(&part, e))?;
+    let written = client.trace_csv(id, &mut file).await;
+    drop(file);
+    match written {
+        Ok(n) => {
+            tokio::fs::rename(&part, out)
+                .await
+                .map_err(|e| CliError::io(out, e))?;
+            eprintln!("wrote {n} bytes to {}", out.display());
             Ok(())
         }
-        Remote::Jobs { status, limit } => {
-            let status = status
-                .map(|s| {
-                    JobStatus::parse(s).ok_or_else(|| {
-                        CliError::Usage(format!(
-                            "--status: unknown status `{s}`; one of {}",
-                            JobStatus::ALL.map(JobStatus::as_str).join(", ")
-                        ))
-                    })
-                })
-                .transpose()?;
-            let page = client.jobs(status, limit).await?;
-            if json {
-                println!("{}", page.body);
-            } else {
-                let mut t = table();
-                t.set_header(
-                    ["id", "name", "status", "progress", "created (UTC)"]
-                        .into_iter()
-                        .chain(KEY_METRICS),
-                );
-                for j in &page.value.jobs {
-                    let m = j.result.as_ref().map(|r| r.metrics);
-                    let mut row = vec![
-                        j.id.to_string(),
-                        j.name.clone().unwrap_or_default(),
-                        j.status.to_string(),
-                        format!("{:.0} %", j.progress * 100.0),
-                        created(j.created_ms),
-                    ];
-                    row.extend(
-                        KEY_METRICS
-                            .iter()
-                            .map(|k| metric_text(m.and_then(|m| m.get(k)))),
-                    );
-                    t.add_row(row);
-                }
-                println!("{t}");
-                println!(
-                    "{} of {} jobs{}",
-                    page.value.jobs.len(),
-                    page.value.total,
-                    status.map_or(String::new(), |s| format!(" {s}"))
-                );
-            }
-            Ok(())
+        Err(e) => {
+            let _ = tokio::fs::remove_file(&part).await;
+            Err(e.into())
         }
     }
+}
+
+/// `seasim sweep`: the sweep's acceptance, or with `wait` its table sorted by `sort` (a metric;
+/// with `desc`, largest first), its `top` rows.
+async fn sweep(
+    client: &Client,
+    file: &Path,
+    wait: bool,
+    (sort, desc): (&str, bool),
+    top: usize,
+    json: bool,
+) -> Result<(), CliError> {
+    if !METRIC_KEYS.contains(&sort) {
+        return Err(CliError::Usage(format!(
+            "--sort: unknown metric `{sort}`; one of {}",
+            METRIC_KEYS.join(", ")
+        )));
+    }
+    let text = crate::run::read_text(Some(file))?;
+    let accepted = client.submit_sweep(text).await?;
+    if !wait {
+        print_accepted(&accepted.body, accepted.value.id, json);
+        return Ok(());
+    }
+    let a = &accepted.value;
+    eprintln!(
+        "sweep {} accepted: {} points, {} distinct",
+        a.id, a.points, a.unique_points
+    );
+    let bar = ProgressBar::new(a.points as u64).with_style(style(
+        "{bar:40} {pos}/{len} points {msg} [{elapsed_precise}]",
+    ));
+    let sweep = client
+        .wait_sweep(a.id, Some(sort), desc, |s| {
+            bar.set_position(s.done as u64);
+        })
+        .await?;
+    bar.finish_and_clear();
+    if json {
+        println!("{}", sweep.body);
+    } else {
+        print_sweep(&sweep.value, sort, top);
+    }
+    Ok(())
+}
+
+/// `seasim jobs`: the newest `limit` jobs, of one `status` if given.
+async fn jobs(
+    client: &Client,
+    status: Option<&str>,
+    limit: u32,
+    json: bool,
+) -> Result<(), CliError> {
+    let status = status
+        .map(|s| {
+            JobStatus::parse(s).ok_or_else(|| {
+                CliError::Usage(format!(
+                    "--status: unknown status `{s}`; one of {}",
+                    JobStatus::ALL.map(JobStatus::as_str).join(", ")
+                ))
+            })
+        })
+        .transpose()?;
+    let page = client.jobs(status, limit).await?;
+    if json {
+        println!("{}", page.body);
+        return Ok(());
+    }
+    let mut t = table();
+    t.set_header(
+        ["id", "name", "status", "progress", "created (UTC)"]
+            .into_iter()
+            .chain(KEY_METRICS),
+    );
+    for j in &page.value.jobs {
+        let m = j.result.as_ref().map(|r| r.metrics);
+        let mut row = vec![
+            j.id.to_string(),
+            j.name.clone().unwrap_or_default(),
+            j.status.to_string(),
+            format!("{:.0} %", j.progress * 100.0),
+            created(j.created_ms),
+        ];
+        row.extend(
+            KEY_METRICS
+                .iter()
+                .map(|k| metric_text(m.and_then(|m| m.get(k)))),
+        );
+        t.add_row(row);
+    }
+    println!("{t}");
+    println!(
+        "{} of {} jobs{}",
+        page.value.jobs.len(),
+        page.value.total,
+        status.map_or(String::new(), |s| format!(" {s}"))
+    );
+    Ok(())
 }
 
 /// Follow job `id`'s stream to its final message, with a progress bar of simulated time and the
@@ -266,7 +311,7 @@ async fn watch(client: &Client, id: Uuid) -> Result<(), CliError> {
     loop {
         let msg = stream.next().await?;
         match msg {
-            None => break,
+            None | Some(LiveMsg::Final { .. }) => break,
             Some(LiveMsg::State {
                 status,
                 progress,
@@ -291,7 +336,6 @@ async fn watch(client: &Client, id: Uuid) -> Result<(), CliError> {
                 bar.set_position(permille(fraction));
             }
             Some(LiveMsg::Status { status }) => bar.set_prefix(status.as_str()),
-            Some(LiveMsg::Final { .. }) => break,
             Some(LiveMsg::Lagged { .. } | LiveMsg::Error { .. }) => {}
         }
         bar.set_message(format!("t = {t_s:.3} s  |e| = {abs_e:.3e} rad"));
@@ -412,7 +456,7 @@ fn print_sweep(sweep: &SweepView, sort: &str, top: usize) {
     columns.push("status".into());
     let mut metrics: Vec<&str> = vec![sort];
     metrics.extend(KEY_METRICS.iter().filter(|k| **k != sort));
-    columns.extend(metrics.iter().map(|m| m.to_string()));
+    columns.extend(metrics.iter().map(std::string::ToString::to_string));
     let mut t = table();
     t.set_header(columns);
     for r in sweep.rows.iter().take(top) {

@@ -4,6 +4,7 @@
 
 use serde_json::Value;
 use std::io::Write;
+use std::os::unix::process::ExitStatusExt as _;
 use std::path::Path;
 use std::process::{Command, Output, Stdio};
 
@@ -623,6 +624,5 @@ fn a_closed_pipe_ends_quietly() {
         "{err}"
     );
     // Ended by SIGPIPE, as any Unix tool writing to a closed pipe is.
-    use std::os::unix::process::ExitStatusExt;
     assert_eq!(out.status.signal(), Some(13), "{:?}", out.status);
 }

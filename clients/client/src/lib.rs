@@ -15,6 +15,7 @@ use seasim_api::{
     SweepView,
 };
 use serde::de::DeserializeOwned;
+use std::fmt::Write as _;
 use std::time::Duration;
 use tokio_tungstenite::tungstenite;
 use tokio_tungstenite::tungstenite::client::IntoClientRequest;
@@ -209,7 +210,7 @@ impl Client {
     ) -> ClientResult<Answer<JobPage>> {
         let mut path = format!("/v1/jobs?limit={limit}");
         if let Some(s) = status {
-            path.push_str(&format!("&status={s}"));
+            let _ = write!(path, "&status={s}");
         }
         self.get(&path).await
     }
@@ -264,10 +265,11 @@ impl Client {
     ) -> ClientResult<Answer<SweepView>> {
         let mut path = format!("/v1/sweeps/{id}");
         if let Some(s) = sort {
-            path.push_str(&format!(
+            let _ = write!(
+                path,
                 "?sort={s}&order={}",
                 if descending { "desc" } else { "asc" }
-            ));
+            );
         }
         self.get(&path).await
     }
@@ -378,14 +380,13 @@ impl JobStream {
     pub async fn next(&mut self) -> ClientResult<Option<LiveMsg>> {
         loop {
             match self.ws.next().await {
-                None => return Ok(None),
+                None | Some(Ok(tungstenite::Message::Close(_))) => return Ok(None),
                 Some(Err(e)) => return Err(ClientError::Protocol(format!("stream: {e}"))),
                 Some(Ok(tungstenite::Message::Text(t))) => {
                     return serde_json::from_str(t.as_str())
                         .map(Some)
                         .map_err(|e| ClientError::Protocol(format!("stream message: {e}")));
                 }
-                Some(Ok(tungstenite::Message::Close(_))) => return Ok(None),
                 Some(Ok(tungstenite::Message::Ping(p))) => {
                     let _ = self.ws.send(tungstenite::Message::Pong(p)).await;
                 }

@@ -368,12 +368,7 @@ pub async fn job(
         .ok_or_else(|| AppError::NotFound(format!("job {id}")))?;
     let v: JobView = jobs::view(&state, rec);
     let ended = v.status.is_final();
-    let (plot, plot_note) = if !ended {
-        (
-            None,
-            Some("The plots appear when the job ends.".to_string()),
-        )
-    } else {
+    let (plot, plot_note) = if ended {
         match decimated(&state, id).await? {
             None => (None, Some("This job has no trace.".to_string())),
             Some(d) => match plots::job_svg(&d) {
@@ -381,6 +376,11 @@ pub async fn job(
                 Err(e) => (None, Some(format!("No plot: {e}."))),
             },
         }
+    } else {
+        (
+            None,
+            Some("The plots appear when the job ends.".to_string()),
+        )
     };
     let m = v.result.as_ref().map(|r| &r.metrics);
     let metrics = m.map_or_else(Vec::new, |m| {
@@ -469,7 +469,8 @@ fn cell(r: &seasim_api::SweepRow, key: &str) -> Cell {
 /// The plot of a sweep: a heat map of a complete two-axis grid, the metric against the axis for
 /// one axis.
 fn sweep_plot(v: &SweepView, key: &str) -> Result<String, String> {
-    let value = |r: &seasim_api::SweepRow, a: &str| r.values.get(a).and_then(|x| x.as_f64());
+    let value =
+        |r: &seasim_api::SweepRow, a: &str| r.values.get(a).and_then(serde_json::Value::as_f64);
     match v.axes.as_slice() {
         [a] => {
             let pts: Vec<(f64, f64)> = v
@@ -552,7 +553,7 @@ pub async fn sweep(
             values: v
                 .axes
                 .iter()
-                .map(|a| number(r.values.get(a).and_then(|x| x.as_f64())))
+                .map(|a| number(r.values.get(a).and_then(serde_json::Value::as_f64)))
                 .collect(),
             status: r.status.as_str(),
             metrics: match &r.metrics {

@@ -303,8 +303,8 @@ pub fn heatmap_svg(
             .map_err(svg_error)?;
         let steps = 64;
         b.draw_series((0..steps).map(|k| {
-            let a = lo + (hi - lo) * k as f64 / steps as f64;
-            let z = lo + (hi - lo) * (k + 1) as f64 / steps as f64;
+            let a = lo + (hi - lo) * f64::from(k) / f64::from(steps);
+            let z = lo + (hi - lo) * f64::from(k + 1) / f64::from(steps);
             Rectangle::new(
                 [(0.0, a), (1.0, z)],
                 ViridisRGB::get_color_normalized(a, lo, hi).filled(),

@@ -1,18 +1,15 @@
 //! `/v1/designs`: design searches, whose candidates' cases are jobs (see [`crate::designs`]).
 
-use super::ApiQuery;
+use super::{ApiQuery, Submission, enqueue, searches};
 use crate::designs;
 use crate::error::AppError;
-use crate::routes::jobs::{DeleteQuery, before_insert, insert_failed, purge_asked, stop};
+use crate::routes::jobs::{DeleteQuery, purge_asked};
 use crate::state::AppState;
 use crate::store::now_ms;
-use crate::store::{DesignRecord, NewDesign, SearchStatus};
+use crate::store::{DesignRecord, NewSearch, SearchStatus};
 use axum::Json;
-use axum::body::Bytes;
-use axum::extract::rejection::BytesRejection;
 use axum::extract::{Path, State};
-use axum::http::{HeaderMap, header};
-use axum::response::{IntoResponse, Response};
+use axum::response::Response;
 use seasim_api::design::{DesignAccepted, DesignLinks, DesignSpec, DesignView, parse_design};
 use uuid::Uuid;
 
@@ -27,10 +24,8 @@ use uuid::Uuid;
               (status = 503, description = "The server is shutting down")), tag = "designs")]
 pub async fn submit(
     State(state): State<AppState>,
-    headers: HeaderMap,
-    body: Result<Bytes, BytesRejection>,
+    Submission(text): Submission,
 ) -> Result<Response, AppError> {
-    let text = super::submission(&state, &headers, body)?;
     let spec: DesignSpec = parse_design(&text).map_err(AppError::Malformed)?;
     let id = Uuid::new_v4();
     let stored = serde_json::to_string(&spec).map_err(|e| AppError::Internal(e.to_string()))?;
@@ -42,19 +37,14 @@ pub async fn submit(
         .await?
         .map_err(AppError::Invalid)?
     };
-    let new = NewDesign {
+    let new = NewSearch {
         id,
         name: design.name().map(str::to_string),
         spec: stored,
         created_ms: now_ms(),
+        limits: *design.limits(),
     };
-    state.queue.reserve(jobs.len())?;
-    before_insert(&state, &jobs);
-    if let Err(e) = state.store.insert_design(&new, &runs, &jobs).await {
-        insert_failed(&state, &jobs);
-        return Err(e.into());
-    }
-    state.queue.notify.notify_one();
+    enqueue(&state, &jobs, state.store.insert_design(&new, &runs, &jobs)).await?;
     if jobs.is_empty() {
         // The start point's cases all failed to compile: it is evaluated already.
         state.search_wake.notify_one();
@@ -73,13 +63,6 @@ pub async fn submit(
     ))
 }
 
-/// The stored search `id`, or 404 (an id that is not a UUID names no search).
-async fn stored(state: &AppState, id: &str) -> Result<DesignRecord, AppError> {
-    let not_found = || AppError::NotFound(format!("design search {id}"));
-    let id = Uuid::parse_str(id).map_err(|_| not_found())?;
-    state.store.get_design(id).await?.ok_or_else(not_found)
-}
-
 /// A design search: its status, the best candidate so far (its values, per-case metrics, which
 /// constraints bind, and its scenario, ready to submit as a job), and the history of its
 /// evaluations with their jobs.
@@ -89,7 +72,7 @@ pub async fn get(
     State(state): State<AppState>,
     Path(id): Path<String>,
 ) -> Result<Json<DesignView>, AppError> {
-    let d = stored(&state, &id).await?;
+    let d = searches::stored::<DesignRecord>(&state, &id).await?;
     Ok(Json(designs::view(&state, d).await?))
 }
 
@@ -103,29 +86,18 @@ pub async fn recording(
     State(state): State<AppState>,
     Path(id): Path<String>,
 ) -> Result<Response, AppError> {
-    let d = stored(&state, &id).await?;
+    let d = searches::stored::<DesignRecord>(&state, &id).await?;
     let view = designs::view(&state, d).await?;
     let id = view.id;
     let tmp = state
         .config
         .data_dir
         .join(format!("design-{id}.{}.rrd.tmp", Uuid::new_v4()));
-    let bytes =
-        tokio::task::spawn_blocking(move || crate::viz::render_design_recording(&view, &tmp))
-            .await
-            .map_err(|e| AppError::Internal(format!("recording of design search {id}: {e}")))?
-            .map_err(|e| AppError::Internal(format!("recording of design search {id}: {e}")))?;
-    Ok((
-        [
-            (header::CONTENT_TYPE, "application/octet-stream".to_string()),
-            (
-                header::CONTENT_DISPOSITION,
-                format!("attachment; filename=\"design-{id}.rrd\""),
-            ),
-        ],
-        bytes,
-    )
-        .into_response())
+    let bytes = super::render_recording(format!("recording of design search {id}"), move || {
+        crate::viz::render_design_recording(&view, &tmp)
+    })
+    .await?;
+    Ok(super::rrd_download(&format!("design-{id}.rrd"), bytes))
 }
 
 /// Cancel a running search (the jobs of its pending candidates too), or with `?purge=true`
@@ -141,43 +113,7 @@ pub async fn remove(
     ApiQuery(q): ApiQuery<DeleteQuery>,
 ) -> Result<Json<DesignView>, AppError> {
     let purge = purge_asked(q.purge.as_deref())?;
-    let d = stored(&state, &id).await?;
-    if purge {
-        let did = d.id;
-        let view = designs::view(&state, d).await?;
-        let Some(jobs) = state.store.remove_design(did).await? else {
-            return Err(AppError::Conflict(format!(
-                "design search {did} has not ended, or a job of it is still running; cancel it \
-                 (DELETE /v1/designs/{did}) or wait, then purge it (DELETE /v1/designs/{did}?purge=true)"
-            )));
-        };
-        crate::retention::remove_recordings(&state, &jobs).await;
-        return Ok(Json(view));
-    }
-    if !state
-        .store
-        .end_design(
-            d.id,
-            SearchStatus::Cancelled,
-            Some("cancelled by a user"),
-            now_ms(),
-        )
-        .await?
-    {
-        return Err(AppError::Conflict(format!(
-            "design search {id} has already ended ({}): nothing to cancel; purge it with \
-             DELETE /v1/designs/{id}?purge=true",
-            d.status.as_str(),
-            id = d.id
-        )));
-    }
-    // No generation is added to an ended search, so the jobs to stop are among those stored now.
-    let d = stored(&state, &id).await?;
-    let ids: Vec<Uuid> = d.runs.iter().filter_map(|r| r.job_id).collect();
-    for job in state.store.get_jobs(&ids).await? {
-        if !job.status.is_final() {
-            stop(&state, job.id).await?;
-        }
-    }
-    Ok(Json(designs::view(&state, d).await?))
+    Ok(Json(
+        searches::remove::<DesignRecord>(&state, &id, purge).await?,
+    ))
 }

@@ -1,15 +1,13 @@
 //! `/v1/jobs`: submit, inspect, list, cancel, and fetch traces.
 
-use super::{ApiQuery, query_value};
+use super::{ApiQuery, Submission, query_value};
 use crate::error::AppError;
 use crate::live::{LiveMsg, StopReason};
 use crate::state::AppState;
 use crate::store::now_ms;
-use crate::store::{JobRecord, JobStatus, ListFilter, NewJob};
+use crate::store::{JobRecord, JobStatus, ListFilter, NewJob, SearchKind};
 use crate::trace;
 use axum::Json;
-use axum::body::Bytes;
-use axum::extract::rejection::BytesRejection;
 use axum::extract::{Path, State};
 use axum::http::{HeaderMap, StatusCode, header};
 use axum::response::{IntoResponse, Response};
@@ -69,37 +67,8 @@ pub fn new_job(state: &AppState, text: &str, sweep_id: Option<Uuid>) -> Result<N
         scenario: serde_json::to_string(&spec).map_err(|e| AppError::Internal(e.to_string()))?,
         sweep_id,
         created_ms: now_ms(),
+        limits: state.limits,
     })
-}
-
-/// Store jobs and wake the workers, with queue room reserved first: a refused submission writes
-/// nothing.
-pub async fn enqueue(state: &AppState, jobs: &[NewJob]) -> Result<(), AppError> {
-    state.queue.reserve(jobs.len())?;
-    before_insert(state, jobs);
-    if let Err(e) = state.store.insert_jobs(jobs).await {
-        insert_failed(state, jobs);
-        return Err(e.into());
-    }
-    state.queue.notify.notify_one();
-    Ok(())
-}
-
-/// Open the live channels of jobs about to be stored. This comes before the insert: once a job is
-/// stored a worker may claim, run and close it at once, and a channel opened after that would
-/// stay open for good.
-pub fn before_insert(state: &AppState, jobs: &[NewJob]) {
-    for j in jobs {
-        state.hub.open(j.id);
-    }
-}
-
-/// Undo [`before_insert`] and the queue reservation after a failed insert.
-pub fn insert_failed(state: &AppState, jobs: &[NewJob]) {
-    for j in jobs {
-        state.hub.close(j.id);
-    }
-    state.queue.release(jobs.len());
 }
 
 /// The stored job `id`, or 404.
@@ -128,15 +97,14 @@ fn parse_id(id: &str) -> Result<Uuid, AppError> {
     ), tag = "jobs")]
 pub async fn submit(
     State(state): State<AppState>,
-    headers: HeaderMap,
-    body: Result<Bytes, BytesRejection>,
+    Submission(text): Submission,
 ) -> Result<Response, AppError> {
-    let text = super::submission(&state, &headers, body)?;
     let job = {
         let st = state.clone();
         super::off_runtime(&state, move || new_job(&st, &text, None)).await??
     };
-    enqueue(&state, std::slice::from_ref(&job)).await?;
+    let jobs = std::slice::from_ref(&job);
+    super::enqueue(&state, jobs, state.store.insert_jobs(jobs)).await?;
     let links = JobLinks::new(job.id);
     let location = links.self_.clone();
     Ok(super::accepted(
@@ -318,9 +286,10 @@ pub async fn stop(state: &AppState, id: Uuid) -> Result<Stopped, AppError> {
     if let Some(live) = &here {
         live.request_stop(StopReason::Cancelled);
     }
-    Ok(match running || here.is_some() {
-        true => Stopped::Cancelling,
-        false => Stopped::Ended,
+    Ok(if running || here.is_some() {
+        Stopped::Cancelling
+    } else {
+        Stopped::Ended
     })
 }
 
@@ -341,13 +310,13 @@ async fn purge_job(state: &AppState, rec: &JobRecord) -> Result<Response, AppErr
     }
     if state.store.remove_jobs(&[id]).await?.is_empty() {
         // Ended, of no sweep, and still there: it is a run of a margin search.
-        if let Some(margin) = state.store.margin_of_job(id).await? {
+        if let Some(margin) = state.store.search_of_job(SearchKind::Margin, id).await? {
             return Err(AppError::Conflict(format!(
                 "job {id} is a run of margin search {margin} and goes with it: \
                  DELETE /v1/margins/{margin}?purge=true"
             )));
         }
-        if let Some(design) = state.store.design_of_job(id).await? {
+        if let Some(design) = state.store.search_of_job(SearchKind::Design, id).await? {
             return Err(AppError::Conflict(format!(
                 "job {id} runs a case of design search {design} and goes with it: \
                  DELETE /v1/designs/{design}?purge=true"
@@ -402,14 +371,17 @@ pub async fn trace(
                 reason: format!("unknown format `{other}`; `json` or `csv`"),
             });
         }
-        None => match headers
-            .get(header::ACCEPT)
-            .and_then(|v| v.to_str().ok())
-            .is_some_and(|a| a.contains("text/csv"))
-        {
-            true => super::trace::Format::Csv,
-            false => super::trace::Format::Json,
-        },
+        None => {
+            if headers
+                .get(header::ACCEPT)
+                .and_then(|v| v.to_str().ok())
+                .is_some_and(|a| a.contains("text/csv"))
+            {
+                super::trace::Format::Csv
+            } else {
+                super::trace::Format::Json
+            }
+        }
     };
     let sel = super::trace::Selection::new(
         query_value("from_s", q.from_s.as_deref())?,
@@ -509,13 +481,13 @@ async fn render_recording(
             AppError::NotFound(format!("recording of job {id}: it has no telemetry"))
         })?;
     let compiled = rec
-        .compiled_scenario(&state.memo)
-        .map_err(AppError::Internal)?;
+        .compiled_scenario(&state.limits, &state.memo)
+        .map_err(|e| AppError::Internal(format!("stored scenario of job {id}: {e}")))?;
     let name = rec.name.clone();
     let scenario_json = rec.scenario.clone();
     let result = rec.run_result();
     let path = path.to_path_buf();
-    tokio::task::spawn_blocking(move || {
+    super::render_recording(format!("recording of job {id}"), move || {
         crate::viz::render_recording(
             &id.to_string(),
             name.as_deref(),
@@ -527,6 +499,4 @@ async fn render_recording(
         )
     })
     .await
-    .map_err(|e| AppError::Internal(format!("recording of job {id}: {e}")))?
-    .map_err(|e| AppError::Internal(format!("recording of job {id}: {e}")))
 }

@@ -1,17 +1,14 @@
 //! `/v1/margins`: robustness-margin searches, whose runs are jobs (see [`crate::margins`]).
 
-use super::ApiQuery;
+use super::{ApiQuery, Submission, enqueue, searches};
 use crate::error::AppError;
 use crate::margins;
-use crate::routes::jobs::{DeleteQuery, before_insert, insert_failed, purge_asked, stop};
+use crate::routes::jobs::{DeleteQuery, purge_asked};
 use crate::state::AppState;
 use crate::store::now_ms;
-use crate::store::{MarginRecord, NewMargin, SearchStatus};
+use crate::store::{MarginRecord, NewSearch, SearchStatus};
 use axum::Json;
-use axum::body::Bytes;
-use axum::extract::rejection::BytesRejection;
 use axum::extract::{Path, State};
-use axum::http::HeaderMap;
 use axum::response::Response;
 use seasim_api::margin::{MarginAccepted, MarginLinks, MarginRequest, MarginView, parse_margin};
 use uuid::Uuid;
@@ -27,10 +24,8 @@ use uuid::Uuid;
               (status = 503, description = "The server is shutting down")), tag = "margins")]
 pub async fn submit(
     State(state): State<AppState>,
-    headers: HeaderMap,
-    body: Result<Bytes, BytesRejection>,
+    Submission(text): Submission,
 ) -> Result<Response, AppError> {
-    let text = super::submission(&state, &headers, body)?;
     let req: MarginRequest = parse_margin(&text).map_err(AppError::Malformed)?;
     let plan = {
         let limits = state.limits;
@@ -39,22 +34,17 @@ pub async fn submit(
             .map_err(AppError::Invalid)?
     };
     let id = Uuid::new_v4();
-    let (run, job) = margins::first_run(&plan, id)?;
-    let margin = NewMargin {
+    let (run, job) = margins::first_run(&plan, id, state.limits)?;
+    let margin = NewSearch {
         id,
         name: plan.name.clone(),
         spec: serde_json::to_string(&plan.request())
             .map_err(|e| AppError::Internal(e.to_string()))?,
         created_ms: now_ms(),
+        limits: state.limits,
     };
     let jobs = std::slice::from_ref(&job);
-    state.queue.reserve(1)?;
-    before_insert(&state, jobs);
-    if let Err(e) = state.store.insert_margin(&margin, &run, &job).await {
-        insert_failed(&state, jobs);
-        return Err(e.into());
-    }
-    state.queue.notify.notify_one();
+    enqueue(&state, jobs, state.store.insert_margin(&margin, &run, &job)).await?;
     let links = MarginLinks::new(id);
     let location = links.self_.clone();
     Ok(super::accepted(
@@ -67,13 +57,6 @@ pub async fn submit(
     ))
 }
 
-/// The stored search `id`, or 404 (an id that is not a UUID names no search).
-async fn stored(state: &AppState, id: &str) -> Result<MarginRecord, AppError> {
-    let not_found = || AppError::NotFound(format!("margin search {id}"));
-    let id = Uuid::parse_str(id).map_err(|_| not_found())?;
-    state.store.get_margin(id).await?.ok_or_else(not_found)
-}
-
 /// A margin search: its status, its answer so far (`margin`, `bracket`) and its runs.
 #[utoipa::path(get, path = "/v1/margins/{id}", operation_id = "get_margin", params(("id" = Uuid, Path, description = "Margin search id")),
     responses((status = 200, body = MarginView), (status = 404, description = "No such margin search")), tag = "margins")]
@@ -81,7 +64,7 @@ pub async fn get(
     State(state): State<AppState>,
     Path(id): Path<String>,
 ) -> Result<Json<MarginView>, AppError> {
-    let m = stored(&state, &id).await?;
+    let m = searches::stored::<MarginRecord>(&state, &id).await?;
     Ok(Json(margins::view(&state, &m).await?))
 }
 
@@ -98,44 +81,7 @@ pub async fn remove(
     ApiQuery(q): ApiQuery<DeleteQuery>,
 ) -> Result<Json<MarginView>, AppError> {
     let purge = purge_asked(q.purge.as_deref())?;
-    let m = stored(&state, &id).await?;
-    if purge {
-        let view = margins::view(&state, &m).await?;
-        let Some(jobs) = state.store.remove_margin(m.id).await? else {
-            return Err(AppError::Conflict(format!(
-                "margin search {id} has not ended, or a job of it is still running; cancel it \
-                 (DELETE /v1/margins/{id}) or wait, then purge it (DELETE /v1/margins/{id}?purge=true)",
-                id = m.id
-            )));
-        };
-        crate::retention::remove_recordings(&state, &jobs).await;
-        return Ok(Json(view));
-    }
-    if !state
-        .store
-        .end_margin(
-            m.id,
-            SearchStatus::Cancelled,
-            Some("cancelled by a user"),
-            now_ms(),
-        )
-        .await?
-    {
-        return Err(AppError::Conflict(format!(
-            "margin search {id} has already ended ({}): nothing to cancel; purge it with \
-             DELETE /v1/margins/{id}?purge=true",
-            m.status.as_str(),
-            id = m.id
-        )));
-    }
-    // No run is added to an ended search, so its last run is the one to stop, if it has not
-    // ended.
-    let m = stored(&state, &id).await?;
-    if let Some(last) = m.runs.last()
-        && let Some(job) = state.store.get_job(last.job_id).await?
-        && !job.status.is_final()
-    {
-        stop(&state, job.id).await?;
-    }
-    Ok(Json(margins::view(&state, &m).await?))
+    Ok(Json(
+        searches::remove::<MarginRecord>(&state, &id, purge).await?,
+    ))
 }

@@ -4,16 +4,21 @@ pub mod designs;
 pub mod jobs;
 pub mod margins;
 pub mod ops;
+mod searches;
 pub mod sweeps;
 pub mod trace;
 
 use crate::error::AppError;
+use crate::state::AppState;
+use crate::store::{NewJob, StoreResult};
 use axum::body::Bytes;
 use axum::extract::rejection::BytesRejection;
-use axum::extract::{FromRequestParts, Query};
+use axum::extract::{FromRequest, FromRequestParts, Query, Request};
 use axum::http::request::Parts;
 use axum::http::{HeaderMap, StatusCode, header};
+use axum::response::Response;
 use serde::de::DeserializeOwned;
+use uuid::Uuid;
 
 /// `202 Accepted` with `body` as JSON and `Location: location`, the answer to a submission.
 pub fn accepted(body: impl serde::Serialize, location: &str) -> axum::response::Response {
@@ -119,16 +124,84 @@ pub async fn off_runtime<T: Send + 'static>(
         .map_err(|e| AppError::Internal(format!("validation failed: {e}")))
 }
 
-/// A submission's body as text, unless the server is shutting down (503): see [`body`].
-pub fn submission(
-    state: &crate::state::AppState,
-    headers: &HeaderMap,
-    b: Result<Bytes, BytesRejection>,
-) -> Result<String, AppError> {
-    if state.is_shutting_down() {
-        return Err(AppError::Unavailable("the server is shutting down".into()));
+/// A submission's body as text, unless the server is shutting down (503): see [`body`]. The
+/// extractor of every `POST` that submits work.
+#[derive(Debug)]
+pub struct Submission(pub String);
+
+impl FromRequest<AppState> for Submission {
+    type Rejection = AppError;
+
+    async fn from_request(req: Request, state: &AppState) -> Result<Self, AppError> {
+        let headers = req.headers().clone();
+        let b = Bytes::from_request(req, state).await;
+        if state.is_shutting_down() {
+            return Err(AppError::Unavailable("the server is shutting down".into()));
+        }
+        body(&headers, b, state.config.body_limit).map(Submission)
     }
-    body(headers, b, state.config.body_limit)
+}
+
+/// Store `jobs` by `insert` and wake the workers, with queue room reserved first: a refused
+/// submission writes nothing. The jobs' live channels open before the insert (once a job is
+/// stored a worker may claim, run and close it at once, and a channel opened after that would
+/// stay open for good); a failed insert closes them and gives the room back.
+pub async fn enqueue(
+    state: &AppState,
+    jobs: &[NewJob],
+    insert: impl Future<Output = StoreResult<()>>,
+) -> Result<(), AppError> {
+    state.queue.reserve(jobs.len())?;
+    for j in jobs {
+        state.hub.open(j.id);
+    }
+    if let Err(e) = insert.await {
+        for j in jobs {
+            state.hub.close(j.id);
+        }
+        state.queue.release(jobs.len());
+        return Err(e.into());
+    }
+    state.queue.notify.notify_one();
+    Ok(())
+}
+
+/// An item stored under a UUID, or 404 naming `what` (an id that is not a UUID names nothing).
+pub async fn stored<T>(
+    what: &str,
+    id: &str,
+    get: impl AsyncFnOnce(Uuid) -> StoreResult<Option<T>>,
+) -> Result<T, AppError> {
+    let not_found = || AppError::NotFound(format!("{what} {id}"));
+    let uuid = Uuid::parse_str(id).map_err(|_| not_found())?;
+    get(uuid).await?.ok_or_else(not_found)
+}
+
+/// Make a recording on the blocking pool; `what` names it in an error (`recording of sweep ...`).
+pub async fn render_recording<T: Send + 'static, E: std::fmt::Display + Send + 'static>(
+    what: String,
+    render: impl FnOnce() -> Result<T, E> + Send + 'static,
+) -> Result<T, AppError> {
+    tokio::task::spawn_blocking(render)
+        .await
+        .map_err(|e| AppError::Internal(format!("{what}: {e}")))?
+        .map_err(|e| AppError::Internal(format!("{what}: {e}")))
+}
+
+/// A `.rrd` file in the answer, to be saved as `filename`.
+pub fn rrd_download(filename: &str, body: impl Into<axum::body::Body>) -> Response {
+    use axum::response::IntoResponse;
+    (
+        [
+            (header::CONTENT_TYPE, "application/octet-stream".to_string()),
+            (
+                header::CONTENT_DISPOSITION,
+                format!("attachment; filename=\"{filename}\""),
+            ),
+        ],
+        body.into(),
+    )
+        .into_response()
 }
 
 /// Whether a `Content-Type` value is JSON (`application/json`, with any parameters).

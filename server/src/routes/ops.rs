@@ -8,6 +8,7 @@ use axum::extract::State;
 use axum::http::header;
 use axum::response::IntoResponse;
 use serde_json::json;
+use std::fmt::Write as _;
 use utoipa::OpenApi;
 
 /// Liveness: the process answers.
@@ -128,7 +129,7 @@ impl utoipa::Modify for ErrorResponses {
                 .schema(Some(Ref::from_schema_name("ErrorBody")))
                 .build()
         };
-        for (path, item) in api.paths.paths.iter_mut() {
+        for (path, item) in &mut api.paths.paths {
             let ops = [&mut item.get, &mut item.post, &mut item.delete];
             for op in ops.into_iter().flatten() {
                 let responses = &mut op.responses.responses;
@@ -222,7 +223,7 @@ fn ref_defaults(s: &mut utoipa::openapi::RefOr<utoipa::openapi::schema::Schema>)
                     && !text.to_lowercase().contains("default")
                 {
                     let sep = if text.is_empty() { "" } else { " " };
-                    text.push_str(&format!("{sep}Default: `{d}`."));
+                    let _ = write!(text, "{sep}Default: `{d}`.");
                 }
             }
             refs && one.items.len() == 1 && one.title.is_none() && one.description.is_none()

@@ -1,16 +1,13 @@
 //! `/v1/sweeps`: many points of one base scenario, run as jobs, read back as one table.
 
-use super::ApiQuery;
+use super::{ApiQuery, Submission, enqueue};
 use crate::error::AppError;
-use crate::routes::jobs::{before_insert, insert_failed};
 use crate::state::AppState;
 use crate::store::now_ms;
 use crate::store::{NewJob, NewSweep, SweepPointRecord};
 use axum::Json;
-use axum::body::Bytes;
-use axum::extract::rejection::BytesRejection;
 use axum::extract::{Path, State};
-use axum::http::{HeaderMap, StatusCode, header};
+use axum::http::{StatusCode, header};
 use axum::response::{IntoResponse, Response};
 use seasim_api::SweepSpec;
 pub use seasim_api::{METRIC_KEYS, SweepAccepted, SweepLinks, SweepPurged, SweepRow, SweepView};
@@ -27,10 +24,8 @@ use uuid::Uuid;
               (status = 503, description = "The server is shutting down")), tag = "sweeps")]
 pub async fn submit(
     State(state): State<AppState>,
-    headers: HeaderMap,
-    body: Result<Bytes, BytesRejection>,
+    Submission(text): Submission,
 ) -> Result<Response, AppError> {
-    let text = super::submission(&state, &headers, body)?;
     let spec: SweepSpec = seasim_api::parse_sweep(&text).map_err(AppError::Malformed)?;
     // The size first, from the axes alone: an oversized request is refused before anything is
     // expanded. Expanding and validating every point is then done off the runtime's threads.
@@ -58,6 +53,7 @@ pub async fn submit(
                 scenario: p.key.clone(),
                 sweep_id: Some(sweep_id),
                 created_ms,
+                limits: state.limits,
             });
             id
         });
@@ -67,7 +63,6 @@ pub async fn submit(
             job_id,
         });
     }
-    state.queue.reserve(jobs.len())?;
     let sweep = NewSweep {
         id: sweep_id,
         name: spec.name.clone(),
@@ -75,12 +70,12 @@ pub async fn submit(
         axes: spec.axes.iter().map(|a| a.path.clone()).collect(),
         created_ms,
     };
-    before_insert(&state, &jobs);
-    if let Err(e) = state.store.insert_sweep(&sweep, &rows, &jobs).await {
-        insert_failed(&state, &jobs);
-        return Err(e.into());
-    }
-    state.queue.notify.notify_one();
+    enqueue(
+        &state,
+        &jobs,
+        state.store.insert_sweep(&sweep, &rows, &jobs),
+    )
+    .await?;
     Ok((
         StatusCode::ACCEPTED,
         Json(SweepAccepted {
@@ -347,7 +342,7 @@ pub async fn results_csv(
         let axes = v.axes.iter().map(|a| {
             r.values
                 .get(a)
-                .and_then(|x| x.as_f64())
+                .and_then(serde_json::Value::as_f64)
                 .map_or(String::new(), |x| x.to_string())
         });
         let metrics = METRIC_KEYS.iter().map(|k| {
@@ -518,8 +513,8 @@ pub async fn recording(
             None => Vec::new(),
         };
         let compiled = job
-            .compiled_scenario(&state.memo)
-            .map_err(AppError::Internal)?;
+            .compiled_scenario(&state.limits, &state.memo)
+            .map_err(|e| AppError::Internal(format!("stored scenario of job {}: {e}", job.id)))?;
         let result = job.run_result();
         points.push(crate::viz::SweepPoint {
             index: row.index,
@@ -535,23 +530,11 @@ pub async fn recording(
         .config
         .data_dir
         .join(format!("sweep-{sweep_id}.{}.rrd.tmp", Uuid::new_v4()));
-    let bytes = tokio::task::spawn_blocking(move || {
+    let bytes = super::render_recording(format!("recording of sweep {sweep_id}"), move || {
         crate::viz::render_sweep_recording(&view, points, &tmp)
     })
-    .await
-    .map_err(|e| AppError::Internal(format!("recording of sweep {sweep_id}: {e}")))?
-    .map_err(|e| AppError::Internal(format!("recording of sweep {sweep_id}: {e}")))?;
-    Ok((
-        [
-            (header::CONTENT_TYPE, "application/octet-stream".to_string()),
-            (
-                header::CONTENT_DISPOSITION,
-                format!("attachment; filename=\"sweep-{sweep_id}.rrd\""),
-            ),
-        ],
-        bytes,
-    )
-        .into_response())
+    .await?;
+    Ok(super::rrd_download(&format!("sweep-{sweep_id}.rrd"), bytes))
 }
 
 #[cfg(test)]

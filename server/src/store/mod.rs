@@ -68,17 +68,8 @@ pub fn now_ms() -> i64 {
 }
 
 pub use seasim_api::JobStatus;
+use seasim_api::Limits;
 pub use seasim_api::SearchStatus;
-
-/// Parse a status word read back from a store.
-pub fn stored_status(s: &str) -> StoreResult<JobStatus> {
-    JobStatus::parse(s).ok_or_else(|| StoreError(format!("bad status {s}")))
-}
-
-/// Parse a margin search's status word read back from a store.
-pub fn stored_search_status(s: &str) -> StoreResult<SearchStatus> {
-    SearchStatus::parse(s).ok_or_else(|| StoreError(format!("bad search status {s}")))
-}
 
 /// The ended statuses as an SQL list, for `status IN` (checked against [`JobStatus::is_final`]
 /// by a test).
@@ -148,13 +139,6 @@ pub(crate) fn expired_searches_sql(t: &SearchTables, cutoff: [&str; 2], limit: &
     )
 }
 
-/// The `(status, count)` rows of a `GROUP BY status` as job counts.
-pub fn status_counts(rows: Vec<(String, i64)>) -> StoreResult<Vec<(JobStatus, i64)>> {
-    rows.into_iter()
-        .map(|(s, n)| Ok((stored_status(&s)?, n)))
-        .collect()
-}
-
 /// The columns of [`AttemptRecord`], for `SELECT`.
 pub const ATTEMPT_COLS: &str = "attempt, worker_id, started_ms, ended_ms, outcome";
 
@@ -171,6 +155,23 @@ pub struct NewJob {
     pub sweep_id: Option<Uuid>,
     /// Creation time (ms since the Unix epoch).
     pub created_ms: i64,
+    /// The limits it was accepted under: it runs under them.
+    pub limits: Limits,
+}
+
+/// The columns of a job row, for `SELECT` and `RETURNING`.
+pub(crate) const JOB_COLS: &str = "seq, id, status, name, scenario, sweep_id, created_ms, \
+    started_ms, finished_ms, attempts, result, error, lease_worker, progress, limits";
+
+/// The `limits` column of a job or a search: the limits it was accepted under, as JSON.
+pub(crate) fn limits_column(limits: &Limits) -> String {
+    serde_json::to_string(limits).unwrap_or_default()
+}
+
+/// A `limits` column read back (`None`: stored before the store kept limits).
+pub(crate) fn stored_limits(text: Option<&str>) -> StoreResult<Option<Limits>> {
+    text.map(|t| serde_json::from_str(t).map_err(|e| StoreError(format!("bad limits {t}: {e}"))))
+        .transpose()
 }
 
 /// A stored job.
@@ -204,6 +205,8 @@ pub struct JobRecord {
     pub worker: Option<String>,
     /// Fraction done, as of the running attempt's last heartbeat (1 once ended).
     pub progress: f64,
+    /// The limits it was accepted under (`None` for a job stored before jobs kept them).
+    pub limits: Option<Limits>,
 }
 
 impl JobRecord {
@@ -226,15 +229,16 @@ impl JobRecord {
         }
     }
 
-    /// The stored scenario, compiled. It was validated when it was submitted; the limits of
-    /// today's configuration do not apply to a run that already happened.
+    /// The stored scenario, compiled under the limits it was accepted under, for its run and
+    /// for its recording alike; a job stored before jobs kept their limits is compiled under
+    /// `server` (the server's own).
     pub fn compiled_scenario(
         &self,
+        server: &Limits,
         memo: &sim_engine::Memo,
-    ) -> Result<seasim_api::Compiled, String> {
+    ) -> Result<seasim_api::Compiled, seasim_api::FieldError> {
         seasim_api::parse_scenario(&self.scenario)
-            .and_then(|s| s.compile_with(&seasim_api::Limits::unlimited(), memo))
-            .map_err(|e| format!("stored scenario of job {}: {e}", self.id))
+            .and_then(|s| s.compile_with(self.limits.as_ref().unwrap_or(server), memo))
     }
 }
 
@@ -279,17 +283,15 @@ pub struct Reaped {
 
 impl Reaped {
     /// Count reaped jobs by the status the reaping gave them (queued or cancelled), as stored.
-    pub fn from_statuses(statuses: &[String]) -> StoreResult<Self> {
-        let mut cancelled = 0;
-        for s in statuses {
-            if stored_status(s)? == JobStatus::Cancelled {
-                cancelled += 1;
-            }
-        }
-        Ok(Self {
+    pub fn from_statuses(statuses: &[JobStatus]) -> Self {
+        let cancelled = statuses
+            .iter()
+            .filter(|s| **s == JobStatus::Cancelled)
+            .count() as u64;
+        Self {
             requeued: statuses.len() as u64 - cancelled,
             cancelled,
-        })
+        }
     }
 }
 
@@ -407,23 +409,20 @@ pub fn sweep_counts_sql(id: &str) -> String {
 pub fn sweep_counts(
     name: Option<String>,
     axes: Vec<String>,
-    rows: Vec<(String, i64, i64)>,
-) -> StoreResult<SweepCounts> {
+    rows: Vec<(JobStatus, i64, i64)>,
+) -> SweepCounts {
     let mut unique_points = 0;
     let mut by_status = Vec::with_capacity(rows.len());
     for (status, points, jobs) in rows {
         unique_points += usize::try_from(jobs).unwrap_or(0);
-        by_status.push((
-            stored_status(&status)?,
-            usize::try_from(points).unwrap_or(0),
-        ));
+        by_status.push((status, usize::try_from(points).unwrap_or(0)));
     }
-    Ok(SweepCounts {
+    SweepCounts {
         name,
         axes,
         unique_points,
         by_status,
-    })
+    }
 }
 
 /// A sweep in a listing: its size and how much of it has ended.
@@ -443,18 +442,21 @@ pub struct SweepSummary {
     pub done: i64,
 }
 
-/// A margin search to insert.
+/// A search to insert: a margin search or a design search.
 #[derive(Debug, Clone)]
-pub struct NewMargin {
+pub struct NewSearch {
     /// Id.
     pub id: Uuid,
     /// Label.
     pub name: Option<String>,
-    /// The search as validated: `seasim_api::margin::MarginRequest` JSON, its scenario in
-    /// canonical form and its `max_scale` the one the search uses.
+    /// The request: for a margin search, `seasim_api::margin::MarginRequest` JSON as validated
+    /// (its scenario in canonical form, its `max_scale` the one the search uses); for a design
+    /// search, the `seasim_api::design::DesignSpec` as submitted.
     pub spec: String,
     /// Creation time (ms).
     pub created_ms: i64,
+    /// The limits it was accepted under: its runs are planned, and its jobs run, under them.
+    pub limits: Limits,
 }
 
 /// One run of a margin search: the disturbance's scale and the job that runs it.
@@ -475,7 +477,7 @@ pub struct SearchRecord<R> {
     pub id: Uuid,
     /// Label.
     pub name: Option<String>,
-    /// The request as validated ([`NewMargin::spec`], [`NewDesign::spec`]).
+    /// The request ([`NewSearch::spec`]).
     pub spec: String,
     /// Creation time (ms).
     pub created_ms: i64,
@@ -485,6 +487,8 @@ pub struct SearchRecord<R> {
     pub ended_ms: Option<i64>,
     /// Why it failed.
     pub error: Option<String>,
+    /// The limits it was accepted under (`None` for a search stored before searches kept them).
+    pub limits: Option<Limits>,
     /// Its runs, in order.
     pub runs: Vec<R>,
 }
@@ -537,19 +541,6 @@ pub(crate) const DESIGNS: SearchTables = SearchTables {
     runs: "design_runs",
     key: "design_id",
 };
-
-/// A design search to insert.
-#[derive(Debug, Clone)]
-pub struct NewDesign {
-    /// Id.
-    pub id: Uuid,
-    /// Label.
-    pub name: Option<String>,
-    /// The request as submitted (`seasim_api::design::DesignSpec` JSON).
-    pub spec: String,
-    /// Creation time (ms).
-    pub created_ms: i64,
-}
 
 /// One case of one evaluated candidate of a design search: the job that runs it, or why there is
 /// none (its scenario did not compile).
@@ -646,7 +637,7 @@ pub trait Store: Send + Sync + 'static {
     /// Insert a margin search (`running`) with its first run and that run's job, atomically.
     async fn insert_margin(
         &self,
-        margin: &NewMargin,
+        margin: &NewSearch,
         run: &MarginRunRecord,
         job: &NewJob,
     ) -> StoreResult<()>;
@@ -659,28 +650,12 @@ pub trait Store: Send + Sync + 'static {
         run: &MarginRunRecord,
         job: &NewJob,
     ) -> StoreResult<bool>;
-    /// End a running margin search with `status` (and `error`); returns whether it was running.
-    async fn end_margin(
-        &self,
-        id: Uuid,
-        status: SearchStatus,
-        error: Option<&str>,
-        ended_ms: i64,
-    ) -> StoreResult<bool>;
     /// One margin search with its runs.
     async fn get_margin(&self, id: Uuid) -> StoreResult<Option<MarginRecord>>;
-    /// The margin search a job is a run of, if it is one.
-    async fn margin_of_job(&self, job: Uuid) -> StoreResult<Option<Uuid>>;
-    /// Up to `limit` running margin searches, oldest first.
-    async fn running_margins(&self, limit: i64) -> StoreResult<Vec<Uuid>>;
-    /// Remove a margin search that has ended and whose jobs have all ended, with its runs, jobs,
-    /// traces and attempts; returns its jobs' ids, or `None` when there is no such search or it or
-    /// one of its jobs has not ended.
-    async fn remove_margin(&self, id: Uuid) -> StoreResult<Option<Vec<Uuid>>>;
     /// Insert a design search (`running`) with its first runs and their jobs, atomically.
     async fn insert_design(
         &self,
-        design: &NewDesign,
+        design: &NewSearch,
         runs: &[DesignRunRecord],
         jobs: &[NewJob],
     ) -> StoreResult<()>;
@@ -693,24 +668,27 @@ pub trait Store: Send + Sync + 'static {
         runs: &[DesignRunRecord],
         jobs: &[NewJob],
     ) -> StoreResult<bool>;
-    /// End a running design search with `status` (and `error`); returns whether it was running.
-    async fn end_design(
+    /// One design search with its runs.
+    async fn get_design(&self, id: Uuid) -> StoreResult<Option<DesignRecord>>;
+    /// End a running search of `kind` with `status` (and `error`); returns whether it was
+    /// running.
+    async fn end_search(
         &self,
+        kind: SearchKind,
         id: Uuid,
         status: SearchStatus,
         error: Option<&str>,
         ended_ms: i64,
     ) -> StoreResult<bool>;
-    /// One design search with its runs.
-    async fn get_design(&self, id: Uuid) -> StoreResult<Option<DesignRecord>>;
-    /// The design search a job runs a case of, if it is one.
-    async fn design_of_job(&self, job: Uuid) -> StoreResult<Option<Uuid>>;
-    /// Up to `limit` running design searches, oldest first.
-    async fn running_designs(&self, limit: i64) -> StoreResult<Vec<Uuid>>;
-    /// Remove a design search that has ended and whose jobs have all ended, with its runs, jobs,
-    /// traces and attempts; returns its jobs' ids, or `None` when there is no such search or it or
-    /// one of its jobs has not ended.
-    async fn remove_design(&self, id: Uuid) -> StoreResult<Option<Vec<Uuid>>>;
+    /// The search of `kind` a job runs for (a margin search's run, a design search's case), if
+    /// it is one.
+    async fn search_of_job(&self, kind: SearchKind, job: Uuid) -> StoreResult<Option<Uuid>>;
+    /// Up to `limit` running searches of `kind`, oldest first.
+    async fn running_searches(&self, kind: SearchKind, limit: i64) -> StoreResult<Vec<Uuid>>;
+    /// Remove a search of `kind` that has ended and whose jobs have all ended, with its runs,
+    /// jobs, traces and attempts; returns its jobs' ids, or `None` when there is no such search or
+    /// it or one of its jobs has not ended.
+    async fn remove_search(&self, kind: SearchKind, id: Uuid) -> StoreResult<Option<Vec<Uuid>>>;
     /// The newest `limit` searches of `kind`, newest first, without their runs.
     async fn recent_searches(
         &self,

@@ -22,11 +22,10 @@
 
 use super::{
     ATTEMPT_COLS, AttemptRecord, Beat, Claimed, Completion, DESIGNS, DesignRecord, DesignRunRecord,
-    ENDED_SQL, Expired, JobRecord, JobStatus, Lease, ListFilter, MARGINS, MarginRecord,
-    MarginRunRecord, NewDesign, NewJob, NewMargin, NewSweep, OWN_JOB_SQL, Reaped, SearchKind,
-    SearchRecord, SearchStatus, SearchTables, Store, StoreError, StoreResult, SweepCounts,
-    SweepPointRecord, SweepRecord, SweepSummary, TraceShape, expired_searches_sql, status_counts,
-    stored_layout,
+    ENDED_SQL, Expired, JOB_COLS, JobRecord, JobStatus, Lease, ListFilter, MARGINS, MarginRecord,
+    MarginRunRecord, NewJob, NewSearch, NewSweep, OWN_JOB_SQL, Reaped, SearchKind, SearchRecord,
+    SearchStatus, SearchTables, Store, StoreError, StoreResult, SweepCounts, SweepPointRecord,
+    SweepRecord, SweepSummary, TraceShape, expired_searches_sql, stored_layout,
 };
 use async_trait::async_trait;
 use seasim_api::LiveMsg;
@@ -78,15 +77,11 @@ pub struct PgStore {
 /// PostgreSQL's limit of 65 535 parameters.
 const ROWS_PER_INSERT: usize = 1000;
 
-const JOB_COLS: &str = "seq, id, status, name, scenario, sweep_id, created_ms, started_ms, \
-                        finished_ms, attempts, result, error, lease_worker, progress";
-
 fn job_row(r: &PgRow) -> StoreResult<JobRecord> {
-    let status: String = r.try_get("status")?;
     Ok(JobRecord {
         id: r.try_get("id")?,
         seq: r.try_get("seq")?,
-        status: super::stored_status(&status)?,
+        status: r.try_get("status")?,
         name: r.try_get("name")?,
         scenario: r.try_get("scenario")?,
         sweep_id: r.try_get("sweep_id")?,
@@ -98,6 +93,7 @@ fn job_row(r: &PgRow) -> StoreResult<JobRecord> {
         error: r.try_get("error")?,
         worker: r.try_get("lease_worker")?,
         progress: r.try_get("progress")?,
+        limits: super::stored_limits(r.try_get("limits")?)?,
     })
 }
 
@@ -182,15 +178,16 @@ async fn insert_design_rows(
 async fn insert_job_rows(conn: &mut sqlx::PgConnection, jobs: &[NewJob]) -> StoreResult<()> {
     for chunk in jobs.chunks(ROWS_PER_INSERT) {
         let mut q = QueryBuilder::<Postgres>::new(
-            "WITH ins AS (INSERT INTO jobs (id, status, name, scenario, sweep_id, created_ms) ",
+            "WITH ins AS (INSERT INTO jobs (id, status, name, scenario, sweep_id, created_ms, limits) ",
         );
         q.push_values(chunk, |mut row, j| {
             row.push_bind(j.id)
-                .push_bind(JobStatus::Queued.as_str())
+                .push_bind(JobStatus::Queued)
                 .push_bind(j.name.as_deref())
                 .push_bind(j.scenario.as_str())
                 .push_bind(j.sweep_id)
-                .push_bind(j.created_ms);
+                .push_bind(j.created_ms)
+                .push_bind(super::limits_column(&j.limits));
         });
         q.push(" RETURNING 1) SELECT pg_notify(")
             .push_bind(JOBS_CHANNEL)
@@ -374,7 +371,7 @@ impl Store for PgStore {
         )
         .bind(lease.job_id)
         .bind(lease.attempt)
-        .bind(c.status.as_str())
+        .bind(c.status)
         .bind(c.result)
         .bind(c.error)
         .bind(c.finished_ms)
@@ -448,9 +445,9 @@ impl Store for PgStore {
         .await?;
         let statuses = rows
             .iter()
-            .map(|r| r.try_get::<String, _>("status"))
+            .map(|r| r.try_get::<JobStatus, _>("status"))
             .collect::<Result<Vec<_>, _>>()?;
-        Reaped::from_statuses(&statuses)
+        Ok(Reaped::from_statuses(&statuses))
     }
 
     async fn cancel_queued(&self, id: Uuid, now_ms: i64) -> StoreResult<bool> {
@@ -530,7 +527,7 @@ impl Store for PgStore {
     }
 
     async fn count_by_status(&self) -> StoreResult<Vec<(JobStatus, i64)>> {
-        status_counts(
+        Ok(
             sqlx::query_as("SELECT status, COUNT(*) FROM jobs GROUP BY status")
                 .fetch_all(&self.pool)
                 .await?,
@@ -578,11 +575,11 @@ impl Store for PgStore {
         else {
             return Ok(None);
         };
-        let rows: Vec<(String, i64, i64)> = sqlx::query_as(&super::sweep_counts_sql("$1"))
+        let rows: Vec<(JobStatus, i64, i64)> = sqlx::query_as(&super::sweep_counts_sql("$1"))
             .bind(id)
             .fetch_all(&self.pool)
             .await?;
-        super::sweep_counts(name, axes, rows).map(Some)
+        Ok(Some(super::sweep_counts(name, axes, rows)))
     }
 
     async fn list_sweeps(&self, limit: i64) -> StoreResult<Vec<SweepSummary>> {
@@ -689,9 +686,10 @@ impl Store for PgStore {
             ("DELETE FROM sweeps WHERE id = $1", false),
         ] {
             let q = sqlx::query(sql);
-            let q = match by_job {
-                true => q.bind(jobs.as_slice()),
-                false => q.bind(id),
+            let q = if by_job {
+                q.bind(jobs.as_slice())
+            } else {
+                q.bind(id)
             };
             removed = q.execute(&mut *tx).await?.rows_affected() == 1;
         }
@@ -701,19 +699,20 @@ impl Store for PgStore {
 
     async fn insert_margin(
         &self,
-        margin: &NewMargin,
+        margin: &NewSearch,
         run: &MarginRunRecord,
         job: &NewJob,
     ) -> StoreResult<()> {
         let mut tx = self.pool.begin().await?;
         sqlx::query(
-            "INSERT INTO margins (id, name, spec, created_ms, status) VALUES ($1, $2, $3, $4, $5)",
+            "INSERT INTO margins (id, name, spec, created_ms, status, limits) VALUES ($1, $2, $3, $4, $5, $6)",
         )
         .bind(margin.id)
         .bind(&margin.name)
         .bind(&margin.spec)
         .bind(margin.created_ms)
-        .bind(SearchStatus::Running.as_str())
+        .bind(SearchStatus::Running)
+        .bind(super::limits_column(&margin.limits))
         .execute(&mut *tx)
         .await?;
         insert_job_rows(&mut tx, std::slice::from_ref(job)).await?;
@@ -761,16 +760,6 @@ impl Store for PgStore {
         Ok(added)
     }
 
-    async fn end_margin(
-        &self,
-        id: Uuid,
-        status: SearchStatus,
-        error: Option<&str>,
-        ended_ms: i64,
-    ) -> StoreResult<bool> {
-        self.end_search(&MARGINS, id, status, error, ended_ms).await
-    }
-
     async fn get_margin(&self, id: Uuid) -> StoreResult<Option<MarginRecord>> {
         let Some(mut search) = self.search_head(&MARGINS, id).await? else {
             return Ok(None);
@@ -793,33 +782,22 @@ impl Store for PgStore {
         Ok(Some(search))
     }
 
-    async fn margin_of_job(&self, job: Uuid) -> StoreResult<Option<Uuid>> {
-        self.search_of_job(&MARGINS, job).await
-    }
-
-    async fn running_margins(&self, limit: i64) -> StoreResult<Vec<Uuid>> {
-        self.running_searches(&MARGINS, limit).await
-    }
-
-    async fn remove_margin(&self, id: Uuid) -> StoreResult<Option<Vec<Uuid>>> {
-        self.remove_search(&MARGINS, id).await
-    }
-
     async fn insert_design(
         &self,
-        design: &NewDesign,
+        design: &NewSearch,
         runs: &[DesignRunRecord],
         jobs: &[NewJob],
     ) -> StoreResult<()> {
         let mut tx = self.pool.begin().await?;
         sqlx::query(
-            "INSERT INTO designs (id, name, spec, created_ms, status) VALUES ($1, $2, $3, $4, $5)",
+            "INSERT INTO designs (id, name, spec, created_ms, status, limits) VALUES ($1, $2, $3, $4, $5, $6)",
         )
         .bind(design.id)
         .bind(&design.name)
         .bind(&design.spec)
         .bind(design.created_ms)
-        .bind(SearchStatus::Running.as_str())
+        .bind(SearchStatus::Running)
+        .bind(super::limits_column(&design.limits))
         .execute(&mut *tx)
         .await?;
         insert_job_rows(&mut tx, jobs).await?;
@@ -841,12 +819,12 @@ impl Store for PgStore {
         // finds them there, and a cancellation waits for the runs to be stored, so that it sees
         // their jobs and stops them.
         let mut tx = self.pool.begin().await?;
-        let status: Option<(String,)> =
+        let status: Option<(SearchStatus,)> =
             sqlx::query_as("SELECT status FROM designs WHERE id = $1 FOR UPDATE")
                 .bind(design)
                 .fetch_optional(&mut *tx)
                 .await?;
-        if status.is_none_or(|(s,)| s != SearchStatus::Running.as_str()) {
+        if status.is_none_or(|(s,)| s != SearchStatus::Running) {
             return Ok(false);
         }
         let (taken,): (bool,) = sqlx::query_as(
@@ -863,16 +841,6 @@ impl Store for PgStore {
         insert_design_rows(&mut tx, design, runs).await?;
         tx.commit().await?;
         Ok(true)
-    }
-
-    async fn end_design(
-        &self,
-        id: Uuid,
-        status: SearchStatus,
-        error: Option<&str>,
-        ended_ms: i64,
-    ) -> StoreResult<bool> {
-        self.end_search(&DESIGNS, id, status, error, ended_ms).await
     }
 
     async fn get_design(&self, id: Uuid) -> StoreResult<Option<DesignRecord>> {
@@ -899,16 +867,103 @@ impl Store for PgStore {
         Ok(Some(search))
     }
 
-    async fn design_of_job(&self, job: Uuid) -> StoreResult<Option<Uuid>> {
-        self.search_of_job(&DESIGNS, job).await
+    async fn end_search(
+        &self,
+        kind: SearchKind,
+        id: Uuid,
+        status: SearchStatus,
+        error: Option<&str>,
+        ended_ms: i64,
+    ) -> StoreResult<bool> {
+        let t = kind.tables();
+        let r = sqlx::query(&format!(
+            "UPDATE {} SET status = $1, error = $2, ended_ms = $3 \
+             WHERE id = $4 AND status = 'running'",
+            t.table
+        ))
+        .bind(status)
+        .bind(error)
+        .bind(ended_ms)
+        .bind(id)
+        .execute(&self.pool)
+        .await?;
+        Ok(r.rows_affected() == 1)
     }
 
-    async fn running_designs(&self, limit: i64) -> StoreResult<Vec<Uuid>> {
-        self.running_searches(&DESIGNS, limit).await
+    async fn search_of_job(&self, kind: SearchKind, job: Uuid) -> StoreResult<Option<Uuid>> {
+        let t = kind.tables();
+        let row: Option<(Uuid,)> = sqlx::query_as(&format!(
+            "SELECT {} FROM {} WHERE job_id = $1",
+            t.key, t.runs
+        ))
+        .bind(job)
+        .fetch_optional(&self.pool)
+        .await?;
+        Ok(row.map(|(id,)| id))
     }
 
-    async fn remove_design(&self, id: Uuid) -> StoreResult<Option<Vec<Uuid>>> {
-        self.remove_search(&DESIGNS, id).await
+    async fn running_searches(&self, kind: SearchKind, limit: i64) -> StoreResult<Vec<Uuid>> {
+        let t = kind.tables();
+        let rows: Vec<(Uuid,)> = sqlx::query_as(&format!(
+            "SELECT id FROM {} WHERE status = 'running' ORDER BY created_ms LIMIT $1",
+            t.table
+        ))
+        .bind(limit)
+        .fetch_all(&self.pool)
+        .await?;
+        Ok(rows.into_iter().map(|(id,)| id).collect())
+    }
+
+    async fn remove_search(&self, kind: SearchKind, id: Uuid) -> StoreResult<Option<Vec<Uuid>>> {
+        let t = kind.tables();
+        let SearchTables { table, runs, key } = *t;
+        let mut tx = self.pool.begin().await?;
+        // The search's row is locked first, so a concurrent removal waits, then finds it gone.
+        let ended: Option<(SearchStatus,)> = sqlx::query_as(&format!(
+            "SELECT status FROM {table} WHERE id = $1 FOR UPDATE"
+        ))
+        .bind(id)
+        .fetch_optional(&mut *tx)
+        .await?;
+        if ended.is_none_or(|(s,)| s == SearchStatus::Running) {
+            return Ok(None);
+        }
+        let jobs: Vec<(Uuid, JobStatus)> = sqlx::query_as(&format!(
+            "SELECT j.id, j.status FROM {runs} r JOIN jobs j ON j.id = r.job_id WHERE r.{key} = $1"
+        ))
+        .bind(id)
+        .fetch_all(&mut *tx)
+        .await?;
+        for (_, s) in &jobs {
+            if !s.is_final() {
+                return Ok(None);
+            }
+        }
+        let jobs: Vec<Uuid> = jobs.into_iter().map(|(j, _)| j).collect();
+        // The rows that refer to others go first (foreign keys).
+        for (sql, by_job) in [
+            (
+                "DELETE FROM traces WHERE job_id = ANY($1)".to_string(),
+                true,
+            ),
+            (
+                "DELETE FROM job_attempts WHERE job_id = ANY($1)".to_string(),
+                true,
+            ),
+            (format!("DELETE FROM {runs} WHERE {key} = $1"), false),
+            ("DELETE FROM jobs WHERE id = ANY($1)".to_string(), true),
+            (format!("DELETE FROM {table} WHERE id = $1"), false),
+        ] {
+            let q = sqlx::query(&sql);
+            let q = if by_job {
+                q.bind(jobs.as_slice())
+            } else {
+                q.bind(id)
+            };
+            q.execute(&mut *tx).await?;
+        }
+        tx.commit().await?;
+        Ok(Some(jobs))
     }
 
     async fn recent_searches(
@@ -917,7 +972,7 @@ impl Store for PgStore {
         limit: i64,
     ) -> StoreResult<Vec<SearchRecord<()>>> {
         let rows = sqlx::query(&format!(
-            "SELECT id, name, spec, created_ms, status, ended_ms, error FROM {} \
+            "SELECT id, name, spec, created_ms, status, ended_ms, error, limits FROM {} \
              ORDER BY created_ms DESC LIMIT $1",
             kind.tables().table
         ))
@@ -946,7 +1001,7 @@ impl PgStore {
         id: Uuid,
     ) -> StoreResult<Option<SearchRecord<R>>> {
         let Some(row) = sqlx::query(&format!(
-            "SELECT name, spec, created_ms, status, ended_ms, error FROM {} WHERE id = $1",
+            "SELECT name, spec, created_ms, status, ended_ms, error, limits FROM {} WHERE id = $1",
             t.table
         ))
         .bind(id)
@@ -956,28 +1011,6 @@ impl PgStore {
             return Ok(None);
         };
         Ok(Some(search_row(&row, id)?))
-    }
-
-    async fn end_search(
-        &self,
-        t: &SearchTables,
-        id: Uuid,
-        status: SearchStatus,
-        error: Option<&str>,
-        ended_ms: i64,
-    ) -> StoreResult<bool> {
-        let r = sqlx::query(&format!(
-            "UPDATE {} SET status = $1, error = $2, ended_ms = $3 \
-             WHERE id = $4 AND status = 'running'",
-            t.table
-        ))
-        .bind(status.as_str())
-        .bind(error)
-        .bind(ended_ms)
-        .bind(id)
-        .execute(&self.pool)
-        .await?;
-        Ok(r.rows_affected() == 1)
     }
 
     /// The searches of one kind retention may remove ([`Store::expired`]).
@@ -994,78 +1027,6 @@ impl PgStore {
             .await?;
         Ok(rows.into_iter().map(|(id,)| id).collect())
     }
-
-    async fn search_of_job(&self, t: &SearchTables, job: Uuid) -> StoreResult<Option<Uuid>> {
-        let row: Option<(Uuid,)> = sqlx::query_as(&format!(
-            "SELECT {} FROM {} WHERE job_id = $1",
-            t.key, t.runs
-        ))
-        .bind(job)
-        .fetch_optional(&self.pool)
-        .await?;
-        Ok(row.map(|(id,)| id))
-    }
-
-    async fn running_searches(&self, t: &SearchTables, limit: i64) -> StoreResult<Vec<Uuid>> {
-        let rows: Vec<(Uuid,)> = sqlx::query_as(&format!(
-            "SELECT id FROM {} WHERE status = 'running' ORDER BY created_ms LIMIT $1",
-            t.table
-        ))
-        .bind(limit)
-        .fetch_all(&self.pool)
-        .await?;
-        Ok(rows.into_iter().map(|(id,)| id).collect())
-    }
-
-    async fn remove_search(&self, t: &SearchTables, id: Uuid) -> StoreResult<Option<Vec<Uuid>>> {
-        let SearchTables { table, runs, key } = *t;
-        let mut tx = self.pool.begin().await?;
-        // The search's row is locked first, so a concurrent removal waits, then finds it gone.
-        let ended: Option<(String,)> = sqlx::query_as(&format!(
-            "SELECT status FROM {table} WHERE id = $1 FOR UPDATE"
-        ))
-        .bind(id)
-        .fetch_optional(&mut *tx)
-        .await?;
-        if ended.is_none_or(|(s,)| s == SearchStatus::Running.as_str()) {
-            return Ok(None);
-        }
-        let jobs: Vec<(Uuid, String)> = sqlx::query_as(&format!(
-            "SELECT j.id, j.status FROM {runs} r JOIN jobs j ON j.id = r.job_id WHERE r.{key} = $1"
-        ))
-        .bind(id)
-        .fetch_all(&mut *tx)
-        .await?;
-        for (_, s) in &jobs {
-            if !super::stored_status(s)?.is_final() {
-                return Ok(None);
-            }
-        }
-        let jobs: Vec<Uuid> = jobs.into_iter().map(|(j, _)| j).collect();
-        // The rows that refer to others go first (foreign keys).
-        for (sql, by_job) in [
-            (
-                "DELETE FROM traces WHERE job_id = ANY($1)".to_string(),
-                true,
-            ),
-            (
-                "DELETE FROM job_attempts WHERE job_id = ANY($1)".to_string(),
-                true,
-            ),
-            (format!("DELETE FROM {runs} WHERE {key} = $1"), false),
-            ("DELETE FROM jobs WHERE id = ANY($1)".to_string(), true),
-            (format!("DELETE FROM {table} WHERE id = $1"), false),
-        ] {
-            let q = sqlx::query(&sql);
-            let q = match by_job {
-                true => q.bind(jobs.as_slice()),
-                false => q.bind(id),
-            };
-            q.execute(&mut *tx).await?;
-        }
-        tx.commit().await?;
-        Ok(Some(jobs))
-    }
 }
 
 /// A search's own row (`name`, `spec`, `created_ms`, `status`, `ended_ms`, `error`), with no runs.
@@ -1075,9 +1036,10 @@ fn search_row<R>(row: &PgRow, id: Uuid) -> StoreResult<SearchRecord<R>> {
         name: row.try_get("name")?,
         spec: row.try_get("spec")?,
         created_ms: row.try_get("created_ms")?,
-        status: super::stored_search_status(row.try_get::<&str, _>("status")?)?,
+        status: row.try_get("status")?,
         ended_ms: row.try_get("ended_ms")?,
         error: row.try_get("error")?,
+        limits: super::stored_limits(row.try_get("limits")?)?,
         runs: Vec::new(),
     })
 }

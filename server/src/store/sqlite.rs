@@ -2,11 +2,10 @@
 
 use super::{
     ATTEMPT_COLS, AttemptRecord, Beat, Claimed, Completion, DESIGNS, DesignRecord, DesignRunRecord,
-    ENDED_SQL, Expired, JobRecord, JobStatus, Lease, ListFilter, MARGINS, MarginRecord,
-    MarginRunRecord, NewDesign, NewJob, NewMargin, NewSweep, OWN_JOB_SQL, Reaped, SearchKind,
-    SearchRecord, SearchStatus, SearchTables, Store, StoreError, StoreResult, SweepCounts,
-    SweepPointRecord, SweepRecord, SweepSummary, TraceShape, expired_searches_sql, now_ms,
-    status_counts, stored_layout,
+    ENDED_SQL, Expired, JOB_COLS, JobRecord, JobStatus, Lease, ListFilter, MARGINS, MarginRecord,
+    MarginRunRecord, NewJob, NewSearch, NewSweep, OWN_JOB_SQL, Reaped, SearchKind, SearchRecord,
+    SearchStatus, SearchTables, Store, StoreError, StoreResult, SweepCounts, SweepPointRecord,
+    SweepRecord, SweepSummary, TraceShape, expired_searches_sql, now_ms, stored_layout,
 };
 use crate::trace::CHUNK_ROWS;
 use async_trait::async_trait;
@@ -128,16 +127,12 @@ fn uuid(s: &str) -> StoreResult<Uuid> {
     Uuid::parse_str(s).map_err(|e| StoreError(format!("bad uuid {s}: {e}")))
 }
 
-const JOB_COLS: &str = "seq, id, status, name, scenario, sweep_id, created_ms, started_ms, \
-                        finished_ms, attempts, result, error, lease_worker, progress";
-
 fn job_row(r: &sqlx::sqlite::SqliteRow) -> StoreResult<JobRecord> {
-    let status: String = r.try_get("status")?;
     let sweep: Option<String> = r.try_get("sweep_id")?;
     Ok(JobRecord {
         id: uuid(r.try_get::<&str, _>("id")?)?,
         seq: r.try_get("seq")?,
-        status: super::stored_status(&status)?,
+        status: r.try_get("status")?,
         name: r.try_get("name")?,
         scenario: r.try_get("scenario")?,
         sweep_id: sweep.as_deref().map(uuid).transpose()?,
@@ -149,6 +144,7 @@ fn job_row(r: &sqlx::sqlite::SqliteRow) -> StoreResult<JobRecord> {
         error: r.try_get("error")?,
         worker: r.try_get("lease_worker")?,
         progress: r.try_get("progress")?,
+        limits: super::stored_limits(r.try_get("limits")?)?,
     })
 }
 
@@ -161,15 +157,16 @@ const ROWS_PER_INSERT: usize = 500;
 async fn insert_job_rows(conn: &mut SqliteConnection, jobs: &[&NewJob]) -> StoreResult<()> {
     for chunk in jobs.chunks(ROWS_PER_INSERT) {
         let mut q = QueryBuilder::<Sqlite>::new(
-            "INSERT INTO jobs (id, status, name, scenario, sweep_id, created_ms) ",
+            "INSERT INTO jobs (id, status, name, scenario, sweep_id, created_ms, limits) ",
         );
         q.push_values(chunk.iter().copied(), |mut row, j| {
             row.push_bind(j.id.to_string())
-                .push_bind(JobStatus::Queued.as_str())
+                .push_bind(JobStatus::Queued)
                 .push_bind(j.name.as_deref())
                 .push_bind(j.scenario.as_str())
                 .push_bind(j.sweep_id.map(|s| s.to_string()))
-                .push_bind(j.created_ms);
+                .push_bind(j.created_ms)
+                .push_bind(super::limits_column(&j.limits));
         });
         q.build().execute(&mut *conn).await?;
     }
@@ -396,9 +393,9 @@ impl Store for SqliteStore {
         // pieces left by an interrupted attempt removed, then the new ones), the job row last, so
         // a job seen ended has its trace; a crash in between leaves the job `running`, to be run
         // again, and its new end replaces the trace (or removes it, for an end without one).
-        let id = lease.job_id.to_string();
         const HELD: &str = "EXISTS (SELECT 1 FROM jobs WHERE id = ? AND attempts = ? AND lease_worker = ? \
              AND status = 'running')";
+        let id = lease.job_id.to_string();
         sqlx::query(&format!(
             "DELETE FROM trace_chunks WHERE job_id = ? AND {HELD}"
         ))
@@ -412,11 +409,12 @@ impl Store for SqliteStore {
             // Pieces of CHUNK_ROWS samples (an empty trace is one empty piece), ROWS_PER_INSERT
             // to a statement, each statement fenced.
             let row_bytes = c.layout.row_bytes();
-            let pieces: Vec<(i64, &[u8])> = match t.is_empty() {
-                true => vec![(0, t)],
-                false => (0..)
+            let pieces: Vec<(i64, &[u8])> = if t.is_empty() {
+                vec![(0, t)]
+            } else {
+                (0..)
                     .zip(t.chunks(CHUNK_ROWS as usize * row_bytes))
-                    .collect(),
+                    .collect()
             };
             for group in pieces.chunks(ROWS_PER_INSERT) {
                 let mut q = QueryBuilder::<Sqlite>::new(
@@ -445,7 +443,7 @@ impl Store for SqliteStore {
              lease_worker = NULL, lease_expires_ms = NULL, progress = ? \
              WHERE id = ? AND attempts = ? AND lease_worker = ? AND status = 'running'",
         )
-        .bind(c.status.as_str())
+        .bind(c.status)
         .bind(c.result)
         .bind(c.error)
         .bind(c.finished_ms)
@@ -516,9 +514,9 @@ impl Store for SqliteStore {
         tx.commit().await?;
         let statuses = rows
             .iter()
-            .map(|r| r.try_get::<String, _>("status"))
+            .map(|r| r.try_get::<JobStatus, _>("status"))
             .collect::<Result<Vec<_>, _>>()?;
-        Reaped::from_statuses(&statuses)
+        Ok(Reaped::from_statuses(&statuses))
     }
 
     async fn cancel_queued(&self, id: Uuid, now_ms: i64) -> StoreResult<bool> {
@@ -598,7 +596,7 @@ impl Store for SqliteStore {
     }
 
     async fn count_by_status(&self) -> StoreResult<Vec<(JobStatus, i64)>> {
-        status_counts(
+        Ok(
             sqlx::query_as("SELECT status, COUNT(*) FROM jobs GROUP BY status")
                 .fetch_all(&self.read)
                 .await?,
@@ -648,12 +646,12 @@ impl Store for SqliteStore {
         else {
             return Ok(None);
         };
-        let rows: Vec<(String, i64, i64)> = sqlx::query_as(&super::sweep_counts_sql("?"))
+        let rows: Vec<(JobStatus, i64, i64)> = sqlx::query_as(&super::sweep_counts_sql("?"))
             .bind(id.to_string())
             .fetch_all(&self.read)
             .await?;
         let axes = serde_json::from_str(&axes).map_err(|e| StoreError(e.to_string()))?;
-        super::sweep_counts(name, axes, rows).map(Some)
+        Ok(Some(super::sweep_counts(name, axes, rows)))
     }
 
     async fn list_sweeps(&self, limit: i64) -> StoreResult<Vec<SweepSummary>> {
@@ -789,19 +787,20 @@ impl Store for SqliteStore {
 
     async fn insert_margin(
         &self,
-        margin: &NewMargin,
+        margin: &NewSearch,
         run: &MarginRunRecord,
         job: &NewJob,
     ) -> StoreResult<()> {
         let mut tx = self.write.begin().await?;
         sqlx::query(
-            "INSERT INTO margins (id, name, spec, created_ms, status) VALUES (?, ?, ?, ?, ?)",
+            "INSERT INTO margins (id, name, spec, created_ms, status, limits) VALUES (?, ?, ?, ?, ?, ?)",
         )
         .bind(margin.id.to_string())
         .bind(&margin.name)
         .bind(&margin.spec)
         .bind(margin.created_ms)
-        .bind(SearchStatus::Running.as_str())
+        .bind(SearchStatus::Running)
+        .bind(super::limits_column(&margin.limits))
         .execute(&mut *tx)
         .await?;
         insert_job_rows(&mut tx, &[job]).await?;
@@ -844,16 +843,6 @@ impl Store for SqliteStore {
         Ok(added)
     }
 
-    async fn end_margin(
-        &self,
-        id: Uuid,
-        status: SearchStatus,
-        error: Option<&str>,
-        ended_ms: i64,
-    ) -> StoreResult<bool> {
-        self.end_search(&MARGINS, id, status, error, ended_ms).await
-    }
-
     async fn get_margin(&self, id: Uuid) -> StoreResult<Option<MarginRecord>> {
         let Some(mut search) = self.search_head(&MARGINS, id).await? else {
             return Ok(None);
@@ -876,33 +865,22 @@ impl Store for SqliteStore {
         Ok(Some(search))
     }
 
-    async fn margin_of_job(&self, job: Uuid) -> StoreResult<Option<Uuid>> {
-        self.search_of_job(&MARGINS, job).await
-    }
-
-    async fn running_margins(&self, limit: i64) -> StoreResult<Vec<Uuid>> {
-        self.running_searches(&MARGINS, limit).await
-    }
-
-    async fn remove_margin(&self, id: Uuid) -> StoreResult<Option<Vec<Uuid>>> {
-        self.remove_search(&MARGINS, id).await
-    }
-
     async fn insert_design(
         &self,
-        design: &NewDesign,
+        design: &NewSearch,
         runs: &[DesignRunRecord],
         jobs: &[NewJob],
     ) -> StoreResult<()> {
         let mut tx = self.write.begin().await?;
         sqlx::query(
-            "INSERT INTO designs (id, name, spec, created_ms, status) VALUES (?, ?, ?, ?, ?)",
+            "INSERT INTO designs (id, name, spec, created_ms, status, limits) VALUES (?, ?, ?, ?, ?, ?)",
         )
         .bind(design.id.to_string())
         .bind(&design.name)
         .bind(&design.spec)
         .bind(design.created_ms)
-        .bind(SearchStatus::Running.as_str())
+        .bind(SearchStatus::Running)
+        .bind(super::limits_column(&design.limits))
         .execute(&mut *tx)
         .await?;
         let jobs: Vec<&NewJob> = jobs.iter().collect();
@@ -941,16 +919,6 @@ impl Store for SqliteStore {
         Ok(true)
     }
 
-    async fn end_design(
-        &self,
-        id: Uuid,
-        status: SearchStatus,
-        error: Option<&str>,
-        ended_ms: i64,
-    ) -> StoreResult<bool> {
-        self.end_search(&DESIGNS, id, status, error, ended_ms).await
-    }
-
     async fn get_design(&self, id: Uuid) -> StoreResult<Option<DesignRecord>> {
         let Some(mut search) = self.search_head(&DESIGNS, id).await? else {
             return Ok(None);
@@ -978,86 +946,20 @@ impl Store for SqliteStore {
         Ok(Some(search))
     }
 
-    async fn design_of_job(&self, job: Uuid) -> StoreResult<Option<Uuid>> {
-        self.search_of_job(&DESIGNS, job).await
-    }
-
-    async fn running_designs(&self, limit: i64) -> StoreResult<Vec<Uuid>> {
-        self.running_searches(&DESIGNS, limit).await
-    }
-
-    async fn remove_design(&self, id: Uuid) -> StoreResult<Option<Vec<Uuid>>> {
-        self.remove_search(&DESIGNS, id).await
-    }
-
-    async fn recent_searches(
-        &self,
-        kind: SearchKind,
-        limit: i64,
-    ) -> StoreResult<Vec<SearchRecord<()>>> {
-        let rows = sqlx::query(&format!(
-            "SELECT id, name, spec, created_ms, status, ended_ms, error FROM {} \
-             ORDER BY created_ms DESC LIMIT ?",
-            kind.tables().table
-        ))
-        .bind(limit)
-        .fetch_all(&self.read)
-        .await?;
-        rows.iter()
-            .map(|row| search_row(row, uuid(row.try_get::<&str, _>("id")?)?))
-            .collect()
-    }
-
-    async fn disk_bytes(&self) -> StoreResult<u64> {
-        // The database file and its write-ahead log (freed pages stay in the file for reuse).
-        let mut total = 0;
-        for suffix in ["", "-wal"] {
-            let mut p = self.path.clone().into_os_string();
-            p.push(suffix);
-            match std::fs::metadata(&p) {
-                Ok(m) => total += m.len(),
-                Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
-                Err(e) => return Err(StoreError(format!("{}: {e}", self.path.display()))),
-            }
-        }
-        Ok(total)
-    }
-}
-
-/// The searches' tables, named for the statements that margin and design searches share.
-impl SqliteStore {
-    /// The search `id`'s own row, with no runs yet.
-    async fn search_head<R: Send>(
-        &self,
-        t: &SearchTables,
-        id: Uuid,
-    ) -> StoreResult<Option<SearchRecord<R>>> {
-        let Some(row) = sqlx::query(&format!(
-            "SELECT name, spec, created_ms, status, ended_ms, error FROM {} WHERE id = ?",
-            t.table
-        ))
-        .bind(id.to_string())
-        .fetch_optional(&self.read)
-        .await?
-        else {
-            return Ok(None);
-        };
-        Ok(Some(search_row(&row, id)?))
-    }
-
     async fn end_search(
         &self,
-        t: &SearchTables,
+        kind: SearchKind,
         id: Uuid,
         status: SearchStatus,
         error: Option<&str>,
         ended_ms: i64,
     ) -> StoreResult<bool> {
+        let t = kind.tables();
         let r = sqlx::query(&format!(
             "UPDATE {} SET status = ?, error = ?, ended_ms = ? WHERE id = ? AND status = 'running'",
             t.table
         ))
-        .bind(status.as_str())
+        .bind(status)
         .bind(error)
         .bind(ended_ms)
         .bind(id.to_string())
@@ -1066,23 +968,8 @@ impl SqliteStore {
         Ok(r.rows_affected() == 1)
     }
 
-    /// The searches of one kind retention may remove ([`Store::expired`]).
-    async fn expired_searches(
-        &self,
-        t: &SearchTables,
-        cutoff_ms: i64,
-        limit: i64,
-    ) -> StoreResult<Vec<Uuid>> {
-        let rows: Vec<(String,)> = sqlx::query_as(&expired_searches_sql(t, ["?", "?"], "?"))
-            .bind(cutoff_ms)
-            .bind(cutoff_ms)
-            .bind(limit)
-            .fetch_all(&self.read)
-            .await?;
-        rows.iter().map(|(id,)| uuid(id)).collect()
-    }
-
-    async fn search_of_job(&self, t: &SearchTables, job: Uuid) -> StoreResult<Option<Uuid>> {
+    async fn search_of_job(&self, kind: SearchKind, job: Uuid) -> StoreResult<Option<Uuid>> {
+        let t = kind.tables();
         let row: Option<(String,)> = sqlx::query_as(&format!(
             "SELECT {} FROM {} WHERE job_id = ?",
             t.key, t.runs
@@ -1093,7 +980,8 @@ impl SqliteStore {
         row.map(|(id,)| uuid(&id)).transpose()
     }
 
-    async fn running_searches(&self, t: &SearchTables, limit: i64) -> StoreResult<Vec<Uuid>> {
+    async fn running_searches(&self, kind: SearchKind, limit: i64) -> StoreResult<Vec<Uuid>> {
+        let t = kind.tables();
         let rows: Vec<(String,)> = sqlx::query_as(&format!(
             "SELECT id FROM {} WHERE status = 'running' ORDER BY created_ms LIMIT ?",
             t.table
@@ -1104,7 +992,8 @@ impl SqliteStore {
         rows.iter().map(|(id,)| uuid(id)).collect()
     }
 
-    async fn remove_search(&self, t: &SearchTables, id: Uuid) -> StoreResult<Option<Vec<Uuid>>> {
+    async fn remove_search(&self, kind: SearchKind, id: Uuid) -> StoreResult<Option<Vec<Uuid>>> {
+        let t = kind.tables();
         let sid = id.to_string();
         let SearchTables { table, runs, key } = *t;
         let mut tx = self.write.begin().await?;
@@ -1146,6 +1035,77 @@ impl SqliteStore {
                 .collect::<StoreResult<_>>()?,
         ))
     }
+
+    async fn recent_searches(
+        &self,
+        kind: SearchKind,
+        limit: i64,
+    ) -> StoreResult<Vec<SearchRecord<()>>> {
+        let rows = sqlx::query(&format!(
+            "SELECT id, name, spec, created_ms, status, ended_ms, error, limits FROM {} \
+             ORDER BY created_ms DESC LIMIT ?",
+            kind.tables().table
+        ))
+        .bind(limit)
+        .fetch_all(&self.read)
+        .await?;
+        rows.iter()
+            .map(|row| search_row(row, uuid(row.try_get::<&str, _>("id")?)?))
+            .collect()
+    }
+
+    async fn disk_bytes(&self) -> StoreResult<u64> {
+        // The database file and its write-ahead log (freed pages stay in the file for reuse).
+        let mut total = 0;
+        for suffix in ["", "-wal"] {
+            let mut p = self.path.clone().into_os_string();
+            p.push(suffix);
+            match std::fs::metadata(&p) {
+                Ok(m) => total += m.len(),
+                Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
+                Err(e) => return Err(StoreError(format!("{}: {e}", self.path.display()))),
+            }
+        }
+        Ok(total)
+    }
+}
+
+/// The searches' tables, named for the statements that margin and design searches share.
+impl SqliteStore {
+    /// The search `id`'s own row, with no runs yet.
+    async fn search_head<R: Send>(
+        &self,
+        t: &SearchTables,
+        id: Uuid,
+    ) -> StoreResult<Option<SearchRecord<R>>> {
+        let Some(row) = sqlx::query(&format!(
+            "SELECT name, spec, created_ms, status, ended_ms, error, limits FROM {} WHERE id = ?",
+            t.table
+        ))
+        .bind(id.to_string())
+        .fetch_optional(&self.read)
+        .await?
+        else {
+            return Ok(None);
+        };
+        Ok(Some(search_row(&row, id)?))
+    }
+
+    /// The searches of one kind retention may remove ([`Store::expired`]).
+    async fn expired_searches(
+        &self,
+        t: &SearchTables,
+        cutoff_ms: i64,
+        limit: i64,
+    ) -> StoreResult<Vec<Uuid>> {
+        let rows: Vec<(String,)> = sqlx::query_as(&expired_searches_sql(t, ["?", "?"], "?"))
+            .bind(cutoff_ms)
+            .bind(cutoff_ms)
+            .bind(limit)
+            .fetch_all(&self.read)
+            .await?;
+        rows.iter().map(|(id,)| uuid(id)).collect()
+    }
 }
 
 /// A search's own row (`name`, `spec`, `created_ms`, `status`, `ended_ms`, `error`), with no runs.
@@ -1155,9 +1115,10 @@ fn search_row<R>(row: &sqlx::sqlite::SqliteRow, id: Uuid) -> StoreResult<SearchR
         name: row.try_get("name")?,
         spec: row.try_get("spec")?,
         created_ms: row.try_get("created_ms")?,
-        status: super::stored_search_status(row.try_get::<&str, _>("status")?)?,
+        status: row.try_get("status")?,
         ended_ms: row.try_get("ended_ms")?,
         error: row.try_get("error")?,
+        limits: super::stored_limits(row.try_get("limits")?)?,
         runs: Vec::new(),
     })
 }

@@ -4,9 +4,12 @@
 
 pub mod pg;
 
+use seasim_server::store::sqlite::SqliteStore;
 use seasim_server::store::{Completion, JobStatus, NewJob, Store};
-use seasim_server::{Config, Runner, RunningServer, engine_runner, start};
+use seasim_server::{Config, Runner, RunningServer, engine_runner, start, start_with_store};
 use serde_json::Value;
+use std::future::Future;
+use std::sync::Arc;
 use std::time::Duration;
 
 /// A running test server; shut it down with [`TestApp::stop`] (the data directory goes with it).
@@ -25,29 +28,83 @@ pub async fn spawn_app() -> TestApp {
 /// Start a server with a tweaked configuration and runner.
 pub async fn spawn_app_with(tweak: impl FnOnce(&mut Config), runner: Runner) -> TestApp {
     let dir = tempfile::tempdir().expect("temp dir");
+    let server = start(config_in(&dir, tweak), runner)
+        .await
+        .expect("server starts");
+    TestApp::on(server, dir)
+}
+
+/// Start a server on the data directory `dir` with its jobs in `store` (one the test filled or
+/// wraps), the engine's runner and a tweaked configuration.
+pub async fn spawn_app_on_store(
+    dir: tempfile::TempDir,
+    store: Arc<dyn Store>,
+    tweak: impl FnOnce(&mut Config),
+) -> TestApp {
+    let server = start_with_store(config_in(&dir, tweak), engine_runner(), store)
+        .await
+        .expect("server starts");
+    TestApp::on(server, dir)
+}
+
+/// The configuration of a test server on `dir`: the local defaults with 2 workers, then `tweak`.
+fn config_in(dir: &tempfile::TempDir, tweak: impl FnOnce(&mut Config)) -> Config {
     let mut cfg = Config::local(dir.path().to_path_buf());
     cfg.workers = Some(2);
     tweak(&mut cfg);
-    let server = start(cfg, runner).await.expect("server starts");
-    let url = server.url();
-    TestApp {
-        server,
-        url,
-        http: reqwest::Client::new(),
-        dir,
-    }
+    cfg
+}
+
+/// A fresh embedded store in the file `name` of a temporary directory, which goes when the
+/// returned guard is dropped.
+pub async fn sqlite_store(name: &str) -> (tempfile::TempDir, Arc<SqliteStore>) {
+    let dir = tempfile::tempdir().expect("dir");
+    let store = SqliteStore::open(&dir.path().join(name))
+        .await
+        .expect("store");
+    (dir, Arc::new(store))
+}
+
+/// Run `check` on a fresh embedded store, removed after it.
+pub async fn with_sqlite_store<F: Future<Output = ()>>(check: impl FnOnce(Arc<dyn Store>) -> F) {
+    let (_dir, store) = sqlite_store("s.db").await;
+    check(store).await;
 }
 
 impl TestApp {
+    fn on(server: RunningServer, dir: tempfile::TempDir) -> Self {
+        let url = server.url();
+        TestApp {
+            server,
+            url,
+            http: reqwest::Client::new(),
+            dir,
+        }
+    }
+
     pub async fn stop(self) {
         self.server.shutdown().await;
     }
 
+    /// Shut the server down gracefully and start another on the same data directory, its
+    /// configuration made as [`spawn_app_with`] makes it.
+    pub async fn restart(self, tweak: impl FnOnce(&mut Config), runner: Runner) -> TestApp {
+        let TestApp { server, dir, .. } = self;
+        server.shutdown().await;
+        let server = start(config_in(&dir, tweak), runner)
+            .await
+            .expect("server restarts");
+        TestApp::on(server, dir)
+    }
+
     pub async fn post(&self, path: &str, body: &str) -> reqwest::Response {
+        post_at(&self.http, &format!("{}{path}", self.url), body).await
+    }
+
+    /// Send a `method` request for `path` with no body.
+    async fn send(&self, method: reqwest::Method, path: &str) -> reqwest::Response {
         self.http
-            .post(format!("{}{path}", self.url))
-            .header("content-type", "application/json")
-            .body(body.to_string())
+            .request(method, format!("{}{path}", self.url))
             .send()
             .await
             .expect("request")
@@ -60,34 +117,40 @@ impl TestApp {
 
     /// GET `path`: status and raw body.
     pub async fn get_bytes(&self, path: &str) -> (u16, Vec<u8>) {
-        let r = self
-            .http
-            .get(format!("{}{path}", self.url))
-            .send()
-            .await
-            .expect("request");
+        let r = self.send(reqwest::Method::GET, path).await;
         let status = r.status().as_u16();
         (status, r.bytes().await.expect("body").to_vec())
     }
 
-    /// DELETE `path`: status and JSON body.
-    pub async fn delete(&self, path: &str) -> (u16, Value) {
-        let r = self
-            .http
-            .delete(format!("{}{path}", self.url))
+    /// GET `path`: the body as text, whatever the status.
+    pub async fn get_text(&self, path: &str) -> String {
+        let r = self.send(reqwest::Method::GET, path).await;
+        r.text().await.expect("text")
+    }
+
+    /// GET `path` asking for the media type `accept`: the body as text, whatever the status.
+    pub async fn get_text_accepting(&self, path: &str, accept: &str) -> String {
+        self.http
+            .get(format!("{}{path}", self.url))
+            .header("accept", accept)
             .send()
             .await
-            .expect("request");
+            .expect("request")
+            .text()
+            .await
+            .expect("text")
+    }
+
+    /// DELETE `path`: status and JSON body.
+    pub async fn delete(&self, path: &str) -> (u16, Value) {
+        let r = self.send(reqwest::Method::DELETE, path).await;
         let status = r.status().as_u16();
         (status, r.json().await.expect("json body"))
     }
 
     /// Submit a scenario; returns the job id.
     pub async fn submit(&self, scenario: &str) -> String {
-        let r = self.post("/v1/jobs", scenario).await;
-        assert_eq!(r.status().as_u16(), 202, "submission accepted");
-        let v: Value = r.json().await.expect("json");
-        v["id"].as_str().expect("id").to_string()
+        submit_at(&self.http, &self.url, scenario).await
     }
 
     /// Poll a job until it runs (panics after 60 s): for tests that act on a running job, whose
@@ -109,13 +172,163 @@ impl TestApp {
         for _ in 0..6000 {
             let (code, v) = self.get_json(&format!("/v1/jobs/{id}")).await;
             assert_eq!(code, 200);
-            if !matches!(v["status"].as_str(), Some("queued") | Some("running")) {
+            if job_ended(&v) {
                 return v;
             }
             tokio::time::sleep(Duration::from_millis(10)).await;
         }
         panic!("job {id} did not end in 60 s");
     }
+
+    /// Post each of `cases` (a body, the status it gets, the field its error names or "" for
+    /// none) to the search collection `collection` (`/v1/designs`, `/v1/margins`): each is
+    /// refused with that status, a message and that field. Then nothing was queued, and an
+    /// unknown id and one that is no UUID are not found.
+    pub async fn assert_search_refusals(&self, collection: &str, cases: Vec<(Value, u16, &str)>) {
+        for (body, code, field) in cases {
+            let r = self.post(collection, &body.to_string()).await;
+            assert_eq!(r.status().as_u16(), code, "{body}");
+            let e: Value = r.json().await.expect("json");
+            if !field.is_empty() {
+                assert_eq!(e["field"], field, "{e}");
+            }
+            assert!(e["message"].as_str().is_some_and(|m| !m.is_empty()), "{e}");
+        }
+        // Nothing was queued.
+        let (_, jobs) = self.get_json("/v1/jobs").await;
+        assert_eq!(jobs["total"], 0, "{jobs}");
+        let (code, _) = self
+            .get_json(&format!(
+                "{collection}/00000000-0000-0000-0000-000000000000"
+            ))
+            .await;
+        assert_eq!(code, 404);
+        let (code, _) = self.get_json(&format!("{collection}/not-a-uuid")).await;
+        assert_eq!(code, 404);
+    }
+
+    /// Cancel the running search at `path` (`/v1/designs/ID`, `/v1/margins/ID`): it answers
+    /// cancelled by a user, and a second cancel is refused (409).
+    pub async fn cancel_search(&self, path: &str) {
+        let (code, v) = self.delete(path).await;
+        assert_eq!(code, 200, "{v}");
+        assert_eq!(v["status"], "cancelled");
+        assert_eq!(v["error"], "cancelled by a user");
+        let (code, _) = self.delete(path).await;
+        assert_eq!(code, 409);
+    }
+
+    /// The job `job` of the search at `search_path` is not purged alone: the refusal (409) names
+    /// the purge of its search.
+    pub async fn assert_purged_only_with_its_search(&self, job: &str, search_path: &str) {
+        let (code, e) = self.delete(&format!("/v1/jobs/{job}?purge=true")).await;
+        assert_eq!(code, 409, "{e}");
+        assert!(
+            e["message"]
+                .as_str()
+                .is_some_and(|m| m.contains(&format!("DELETE {search_path}?purge=true"))),
+            "{e}"
+        );
+    }
+
+    /// Purge the ended search at `path`: it answers 200, and the search is not found after.
+    pub async fn purge_search(&self, path: &str) {
+        let (code, v) = self.delete(&format!("{path}?purge=true")).await;
+        assert_eq!(code, 200, "{v}");
+        let (code, _) = self.get_json(path).await;
+        assert_eq!(code, 404);
+    }
+}
+
+/// POST the JSON `body` to `url`.
+pub async fn post_at(http: &reqwest::Client, url: &str, body: &str) -> reqwest::Response {
+    http.post(url)
+        .header("content-type", "application/json")
+        .body(body.to_string())
+        .send()
+        .await
+        .expect("request")
+}
+
+/// GET `url`: status and JSON body.
+pub async fn get_json_at(http: &reqwest::Client, url: &str) -> (u16, Value) {
+    let r = http.get(url).send().await.expect("request");
+    (r.status().as_u16(), r.json().await.expect("json"))
+}
+
+/// Submit a scenario to the server at `base`; returns the job id.
+pub async fn submit_at(http: &reqwest::Client, base: &str, scenario: &str) -> String {
+    let r = post_at(http, &format!("{base}/v1/jobs"), scenario).await;
+    assert_eq!(r.status().as_u16(), 202, "submission accepted");
+    let v: Value = r.json().await.expect("json");
+    v["id"].as_str().expect("id").to_string()
+}
+
+/// Submit a search to the server at `base` (`kind` is `designs` or `margins`): it is accepted
+/// (202) and running, at the location its id names. Returns its id and the answer.
+pub async fn submit_search(
+    http: &reqwest::Client,
+    base: &str,
+    kind: &str,
+    body: &Value,
+) -> (String, Value) {
+    let r = post_at(http, &format!("{base}/v1/{kind}"), &body.to_string()).await;
+    assert_eq!(r.status().as_u16(), 202);
+    let location = r.headers()["location"].to_str().expect("ascii").to_string();
+    let v: Value = r.json().await.expect("json");
+    assert_eq!(v["status"], "running", "{v}");
+    let id = v["id"].as_str().expect("id").to_string();
+    assert_eq!(location, format!("/v1/{kind}/{id}"));
+    (id, v)
+}
+
+/// Run the search `body` (`kind` is `designs` or `margins`) on a `seasim-server` process of one
+/// worker on a fresh data directory. Once its view satisfies `started` (within 120 s) it still
+/// runs; the process is killed while it runs one of the search's jobs (`mid_run_sql` counts
+/// them), and another on the same directory ends it (within 300 s). Returns the search's answer
+/// at submission, its view before the kill and its ended view.
+pub async fn search_across_a_killed_server(
+    kind: &str,
+    body: &Value,
+    started: impl Fn(&Value) -> bool,
+    mid_run_sql: &str,
+) -> (Value, Value, Value) {
+    let data = pg::DataDir::new("1");
+    let http = reqwest::Client::new();
+    let first = data.start();
+    let (id, accepted) = submit_search(&http, &first.url, kind, body).await;
+    let url = format!("{}/v1/{kind}/{id}", first.url);
+    let before = until(&http, &url, 120, started).await;
+    assert_eq!(before["status"], "running", "{before}");
+    // Killed while the search runs one of its jobs, as the database says.
+    data.kill_when_count(first, mid_run_sql, 1).await;
+
+    let second = data.start();
+    let url = format!("{}/v1/{kind}/{id}", second.url);
+    let after = until(&http, &url, 300, search_ended).await;
+    (accepted, before, after)
+}
+
+/// Whether a job's view says it has ended (it is neither queued nor running).
+pub fn job_ended(v: &Value) -> bool {
+    !matches!(v["status"].as_str(), Some("queued" | "running"))
+}
+
+/// Whether a design or margin search's view says it has ended.
+pub fn search_ended(v: &Value) -> bool {
+    v["status"] != "running"
+}
+
+/// `v` after `edit`.
+pub fn edited(mut v: Value, edit: impl FnOnce(&mut Value)) -> Value {
+    edit(&mut v);
+    v
+}
+
+/// `v`, an object, without its member `key`.
+pub fn without(mut v: Value, key: &str) -> Value {
+    v.as_object_mut().expect("an object").remove(key);
+    v
 }
 
 /// GET `url` until its JSON answer satisfies `done`, or panic after `secs`.
@@ -157,7 +370,13 @@ pub fn local_result(scenario: &str) -> Value {
 /// Insert a job and end it `succeeded` at `finished_ms` with `trace`, through the store's own
 /// claim and end (the store must have no other job queued); returns its id.
 pub async fn ended_job(store: &dyn Store, trace: &[u8], finished_ms: i64) -> uuid::Uuid {
-    ended_job_with(store, trace, Default::default(), finished_ms).await
+    ended_job_with(
+        store,
+        trace,
+        seasim_server::trace::Layout::default(),
+        finished_ms,
+    )
+    .await
 }
 
 /// [`ended_job`] with a trace of `layout`.
@@ -174,6 +393,7 @@ pub async fn ended_job_with(
         scenario: r#"{"duration_s": 0.1}"#.into(),
         sweep_id: None,
         created_ms: 1,
+        limits: seasim_api::Limits::default(),
     };
     store.insert_jobs(&[job]).await.expect("insert");
     let claimed = store

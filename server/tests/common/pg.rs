@@ -1,10 +1,16 @@
 //! PostgreSQL for tests: a database of its own per test, created on the server named by
 //! `SEASIM_TEST_DATABASE_URL` (`.ci/run` sets it) and dropped when the test ends.
 
+use seasim_server::store::Store;
+use seasim_server::store::postgres::PgStore;
 use sqlx::Connection;
 use std::future::Future;
 use std::process::{Child, Command, Stdio};
+use std::sync::Arc;
 use std::time::{Duration, Instant};
+
+/// Leases short enough for a test: a dead worker's job is back in the queue within 2.5 s.
+pub const LEASE_S: &str = "2";
 
 /// How long a stopped process's last statements are given to land in the store before the store is
 /// read: a commit it sent just before `SIGSTOP` is applied by the database server, not by it.
@@ -62,6 +68,63 @@ impl TestDb {
     pub async fn pool(&self) -> sqlx::PgPool {
         sqlx::PgPool::connect(&self.url).await.expect("connect")
     }
+
+    /// A `--role api` process on this database, with leases of [`LEASE_S`].
+    pub fn api(&self) -> Proc {
+        Proc::start(&[
+            "--role",
+            "api",
+            "--database-url",
+            &self.url,
+            "--lease-s",
+            LEASE_S,
+        ])
+    }
+
+    /// A `--role worker` process of `workers` workers on this database, with leases of
+    /// [`LEASE_S`].
+    pub fn worker(&self, workers: &str) -> Proc {
+        Proc::start(&[
+            "--role",
+            "worker",
+            "--workers",
+            workers,
+            "--database-url",
+            &self.url,
+            "--lease-s",
+            LEASE_S,
+        ])
+    }
+}
+
+/// Run `check` on a PostgreSQL store in a database of its own for `test`, dropped after it; a
+/// no-op (with a note) when PostgreSQL tests are not enabled.
+pub async fn with_pg_store<F: Future<Output = ()>>(
+    test: &str,
+    check: impl FnOnce(Arc<dyn Store>) -> F,
+) {
+    let Some(db) = TestDb::create(test).await else {
+        return;
+    };
+    let store = PgStore::connect(&db.url).await.expect("store");
+    check(Arc::new(store)).await;
+}
+
+/// Stop the worker process `worker` at a moment when `count_sql`, a `SELECT count(*)` over the
+/// database `db` whose `$1` is bound to the worker's id prefix, gives `n`; then `SIGKILL` it.
+/// What the count names (its jobs running, say) provably dies in the middle of its run.
+pub async fn kill_worker_when_count(worker: &Proc, db: &TestDb, count_sql: &str, n: i64) {
+    let pool = db.pool().await;
+    let prefix = worker.worker_prefix();
+    worker
+        .stop_when_count(n, || {
+            sqlx::query_scalar::<_, i64>(count_sql)
+                .bind(&prefix)
+                .fetch_one(&pool)
+        })
+        .await;
+    pool.close().await;
+    worker.signal("KILL");
 }
 
 impl Drop for TestDb {
@@ -98,23 +161,42 @@ pub async fn sqlite_reader(db: &std::path::Path) -> sqlx::SqlitePool {
         .expect("open the database read-only")
 }
 
-/// Stop `server` (an embedded-store process) at a moment when `count_sql`, a `SELECT count(*)`
-/// over its database file `db`, gives `n`; then `SIGKILL` it and reap it. What the count names
-/// (jobs running, say) provably dies in the middle of its run.
-pub async fn kill_when_count(server: Proc, db: &std::path::Path, count_sql: &str, n: i64) {
-    let pool = sqlite_reader(db).await;
-    server
-        .stop_when(|| async {
-            sqlx::query_scalar::<_, i64>(count_sql)
-                .fetch_one(&pool)
-                .await
-                .ok()
-                .filter(|&c| c == n)
-        })
-        .await;
-    pool.close().await;
-    server.signal("KILL");
-    server.wait();
+/// A temporary data directory for `seasim-server` processes on the embedded store, started on it
+/// one after another: a test kills one and starts the next on the same data.
+pub struct DataDir {
+    pub dir: tempfile::TempDir,
+    workers: String,
+}
+
+impl DataDir {
+    /// A fresh data directory for processes of `workers` workers.
+    pub fn new(workers: &str) -> Self {
+        Self {
+            dir: tempfile::tempdir().expect("dir"),
+            workers: workers.to_string(),
+        }
+    }
+
+    /// Start a process on it (`--workers N --data-dir DIR`).
+    pub fn start(&self) -> Proc {
+        let data = self.dir.path().to_str().expect("utf-8 path");
+        Proc::start(&["--workers", &self.workers, "--data-dir", data])
+    }
+
+    /// Stop `server`, a process on this directory, at a moment when `count_sql`, a
+    /// `SELECT count(*)` over its database file, gives `n`; then `SIGKILL` it and reap it. What
+    /// the count names (jobs running, say) provably dies in the middle of its run.
+    pub async fn kill_when_count(&self, server: Proc, count_sql: &str, n: i64) {
+        let pool = sqlite_reader(&self.dir.path().join("seasim.db")).await;
+        server
+            .stop_when_count(n, || {
+                sqlx::query_scalar::<_, i64>(count_sql).fetch_one(&pool)
+            })
+            .await;
+        pool.close().await;
+        server.signal("KILL");
+        server.wait();
+    }
 }
 
 /// A `seasim-server` process, killed when dropped.
@@ -181,11 +263,24 @@ impl Proc {
             }
             self.signal("CONT");
             assert!(
-                t.elapsed() < Duration::from_secs(120),
+                t.elapsed() < Duration::from_mins(2),
                 "the process never stopped in the state the test needs"
             );
             tokio::time::sleep(Duration::from_millis(20)).await;
         }
+    }
+
+    /// Stop the process as [`Proc::stop_when`] does, at a moment when `count`, a count read from
+    /// the store, gives `n` (a failed read finds nothing).
+    pub async fn stop_when_count<Fut>(&self, n: i64, mut count: impl FnMut() -> Fut)
+    where
+        Fut: Future<Output = sqlx::Result<i64>>,
+    {
+        self.stop_when(|| {
+            let read = count();
+            async move { read.await.ok().filter(|&c| c == n) }
+        })
+        .await;
     }
 
     /// Panic, saying how it ended, if the process is no longer running.

@@ -3,13 +3,47 @@
 #![allow(dead_code)] // Each test file uses its own subset.
 
 use sim_engine::sampling::{Sampling, SensorNoise};
-use sim_engine::{Disturbance, Outcome, PulseShape, Recorder, Sample, Scenario, simulate};
+use sim_engine::{
+    Disturbance, Outcome, PulseShape, Recorder, Sample, Scenario, Solver, Status, simulate,
+};
 
 /// Run `sc`, keeping every telemetry sample.
 pub fn record(sc: &Scenario) -> (Outcome, Vec<Sample>) {
     let mut rec = Recorder::default();
     let out = simulate(sc, &mut rec).expect("runs");
     (out, rec.samples)
+}
+
+/// The largest `|e|` after the transient, which the run's window must measure.
+pub fn error_after_transient(out: &Outcome) -> f64 {
+    out.metrics
+        .max_abs_error_after_transient_rad
+        .expect("a window")
+}
+
+/// The largest `|phi|` difference between two runs' samples, taken in pairs.
+pub fn max_phi_difference(a: &[Sample], b: &[Sample]) -> f64 {
+    a.iter()
+        .zip(b)
+        .map(|(x, y)| (x.phi - y.phi).abs())
+        .fold(0.0, f64::max)
+}
+
+/// The largest `|phi|` difference between `sc` run with its own solver and with Dormand-Prince at
+/// `rtol` 1e-9 and `atol` 1e-12; the Dormand-Prince run must succeed.
+pub fn max_phi_difference_from_dopri5(sc: &Scenario) -> f64 {
+    let (_, own) = record(sc);
+    let dopri5 = Scenario {
+        solver: Solver::Dopri5 {
+            rtol: 1e-9,
+            atol: 1e-12,
+            max_dt_s: None,
+        },
+        ..sc.clone()
+    };
+    let (out, dp5) = record(&dopri5);
+    assert_eq!(out.status, Status::Succeeded);
+    max_phi_difference(&own, &dp5)
 }
 
 /// The sensor noise of the before-hardware runs: a 14-bit joint encoder, the deflection read to a

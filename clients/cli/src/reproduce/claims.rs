@@ -58,7 +58,7 @@ impl Verdict {
 
     /// Holds if both do, does not hold if neither holds even partly, partly otherwise.
     fn and(self, other: Verdict) -> Verdict {
-        use Verdict::*;
+        use Verdict::{DoesNotHold, Holds, NotMeasurable, Partly};
         match (self, other) {
             (NotMeasurable, _) | (_, NotMeasurable) => NotMeasurable,
             (Holds, Holds) => Holds,
@@ -85,7 +85,8 @@ pub struct Claim {
     /// `a` to `j`.
     pub id: char,
     /// The claim, as docs/model.md section 7 states it.
-    pub claim: String,
+    #[serde(rename = "claim")]
+    pub text: String,
     /// What we measured, with the numbers.
     pub measured: String,
     /// The verdict.
@@ -221,7 +222,7 @@ impl<'a> Sweep<'a> {
         let vals = self
             .values
             .iter()
-            .map(|v| v.to_string())
+            .map(std::string::ToString::to_string)
             .collect::<Vec<_>>()
             .join(", ");
         format!("{} = {vals}", self.knob.name())
@@ -231,7 +232,7 @@ impl<'a> Sweep<'a> {
 fn not_measurable(id: char, claim: &str, what: &str) -> Claim {
     Claim {
         id,
-        claim: claim.into(),
+        text: claim.into(),
         measured: format!("{what}: a run it needs is missing or was refused by the engine"),
         verdict: Verdict::NotMeasurable,
     }
@@ -251,7 +252,7 @@ fn transient_claim(runs: &[RunRecord], id: char, knob: Knob, want: Dir) -> Claim
     let ts = sw.settling();
     Claim {
         id,
-        claim,
+        text: claim,
         measured: format!("settling time for {}: {} s", sw.head(), list(&ts, secs)),
         verdict: trend(&ts, want),
     }
@@ -265,7 +266,7 @@ fn steady_claim(runs: &[RunRecord], id: char, knob: Knob, want: Dir, claim: &str
     let (mx, rms) = (sw.steady_max(), sw.steady_rms());
     Claim {
         id,
-        claim: claim.into(),
+        text: claim.into(),
         measured: format!(
             "after {STEADY_WINDOW_S} s, for {}: max |e| = {} rad; RMS e = {} rad",
             sw.head(),
@@ -278,159 +279,182 @@ fn steady_claim(runs: &[RunRecord], id: char, knob: Knob, want: Dir, claim: &str
 
 /// Judge all ten claims (a)-(j) from `runs`.
 pub fn judge(runs: &[RunRecord]) -> Vec<Claim> {
-    let base_run = runs.iter().find(|r| r.knob.is_none());
-    let base = base_run
-        .filter(|r| r.succeeded())
-        .and_then(|r| r.metrics.as_ref());
-    // The Fig. 2 claims cannot hold for a Fig. 2 run that diverged; only a refused or missing one
-    // leaves them unmeasurable.
-    let base_failed = |id: char, claim: &str| match base_run {
-        Some(r) if r.metrics.is_some() => Claim {
-            id,
-            claim: claim.into(),
-            measured: format!("the Fig. 2 run {}", r.failure_note()),
-            verdict: Verdict::DoesNotHold,
-        },
-        _ => not_measurable(id, claim, "the Fig. 2 run"),
-    };
-    let mut claims = Vec::with_capacity(10);
-
-    let claim_a = "With c = 10, rho = 3, k1 = 1, k2 = 5, after the initial transient the largest \
-                   |e| is about 0.02 rad and under 10 % of the reference at every instant (Fig. 2)";
-    claims.push(match base {
-        None => base_failed('a', claim_a),
-        Some(m) => {
-            let w = &m.after_1s;
-            let about = w.max_abs_error_rad >= PAPER_ERROR_RAD / ABOUT_FACTOR
-                && w.max_abs_error_rad <= PAPER_ERROR_RAD * ABOUT_FACTOR;
-            let rel = w.max_rel_error.unwrap_or(f64::INFINITY);
-            let under = rel < PAPER_REL_ERROR;
-            Claim {
-                id: 'a',
-                claim: claim_a.into(),
-                measured: format!(
-                    "after {FIG2_WINDOW_S} s: max |e| = {} rad ({:.2} x 0.02 rad; \"about\" = \
-                     within a factor {ABOUT_FACTOR}: {}); max |e|/|phi_d| = {:.2} % (under 10 %: {})",
-                    sci(w.max_abs_error_rad),
-                    w.max_abs_error_rad / PAPER_ERROR_RAD,
-                    yes(about),
-                    100.0 * rel,
-                    yes(under)
-                ),
-                verdict: Verdict::from_count(usize::from(about) + usize::from(under), 2),
-            }
-        }
-    });
-
-    claims.push(transient_claim(runs, 'b', Knob::K1, Dir::Down));
-    claims.push(transient_claim(runs, 'c', Knob::K2, Dir::Down));
-    claims.push(transient_claim(runs, 'd', Knob::Rho, Dir::Down));
-    claims.push(transient_claim(runs, 'e', Knob::C, Dir::Up));
-    claims.push(steady_claim(
-        runs,
-        'f',
-        Knob::C,
-        Dir::Down,
-        "Raising c lowers the steady-state error (Fig. 3)",
-    ));
-
-    let claim_g = "High k1 and k2 overshoot (Fig. 3)";
+    let fig2 = runs.iter().find(|r| r.knob.is_none());
     let (k1, k2) = (Sweep::find(runs, Knob::K1), Sweep::find(runs, Knob::K2));
-    claims.push(
-        match (&k1, &k2, base_run.and_then(|r| r.metrics.as_ref())) {
-            (Some(k1), Some(k2), Some(b)) => {
-                let b_ratio = b.overshoot_ratio.unwrap_or(0.0);
-                let overshoots = |sw: &Sweep<'_>| {
-                    let top = sw.overshoot().last().copied().unwrap_or(0.0);
-                    top > OVERSHOOT_RATIO && top > b_ratio
-                };
-                let met = usize::from(overshoots(k1)) + usize::from(overshoots(k2));
-                Claim {
-                    id: 'g',
-                    claim: claim_g.into(),
-                    measured: format!(
-                        "overshoot / |e(0)| for {}: {} %; for {}: {} % (overshoot = over {} %)",
-                        k1.head(),
-                        list(&k1.overshoot(), pct),
-                        k2.head(),
-                        list(&k2.overshoot(), pct),
-                        100.0 * OVERSHOOT_RATIO
-                    ),
-                    verdict: Verdict::from_count(met, 2),
-                }
-            }
-            _ => not_measurable('g', claim_g, "k1, k2"),
-        },
-    );
+    let rho = Sweep::find(runs, Knob::Rho);
+    vec![
+        fig2_error_claim(fig2),
+        transient_claim(runs, 'b', Knob::K1, Dir::Down),
+        transient_claim(runs, 'c', Knob::K2, Dir::Down),
+        transient_claim(runs, 'd', Knob::Rho, Dir::Down),
+        transient_claim(runs, 'e', Knob::C, Dir::Up),
+        steady_claim(
+            runs,
+            'f',
+            Knob::C,
+            Dir::Down,
+            "Raising c lowers the steady-state error (Fig. 3)",
+        ),
+        gain_overshoot_claim(fig2, k1.as_ref(), k2.as_ref()),
+        rho_overshoot_claim(rho.as_ref(), k1.as_ref(), k2.as_ref()),
+        steady_claim(
+            runs,
+            'i',
+            Knob::Rho,
+            Dir::Up,
+            "High rho leaves a larger steady-state error (Fig. 3)",
+        ),
+        model_claim(fig2),
+    ]
+}
 
-    let claim_h = "Raising rho hardly creates overshoot (Fig. 3)";
-    claims.push(match (Sweep::find(runs, Knob::Rho), &k1, &k2) {
-        (Some(rho), Some(k1), Some(k2)) => {
-            let top = |v: Vec<f64>| v.into_iter().fold(0.0, f64::max);
-            let r = top(rho.overshoot());
-            let k = top(k1.overshoot()).max(top(k2.overshoot()));
-            let verdict = if r <= OVERSHOOT_RATIO {
-                Verdict::Holds
-            } else if r < k {
-                Verdict::Partly
-            } else {
-                Verdict::DoesNotHold
-            };
-            Claim {
-                id: 'h',
-                claim: claim_h.into(),
-                measured: format!(
-                    "overshoot / |e(0)| for {}: {} % (largest of the k1 and k2 sweeps: {} %)",
-                    rho.head(),
-                    list(&rho.overshoot(), pct),
-                    pct(k)
-                ),
-                verdict,
-            }
-        }
-        _ => not_measurable('h', claim_h, "rho, k1, k2"),
-    });
+/// A claim about the Fig. 2 run (`fig2`): when the run finished, `measure` gives what was measured
+/// and the verdict from its metrics. The claim cannot hold for a Fig. 2 run that diverged; only a
+/// refused or missing one leaves it unmeasurable.
+fn fig2_claim(
+    fig2: Option<&RunRecord>,
+    id: char,
+    claim: &str,
+    measure: impl FnOnce(&RunMetrics) -> (String, Verdict),
+) -> Claim {
+    let Some((run, m)) = fig2.and_then(|r| Some((r, r.metrics.as_ref()?))) else {
+        return not_measurable(id, claim, "the Fig. 2 run");
+    };
+    let (measured, verdict) = if run.succeeded() {
+        measure(m)
+    } else {
+        (
+            format!("the Fig. 2 run {}", run.failure_note()),
+            Verdict::DoesNotHold,
+        )
+    };
+    Claim {
+        id,
+        text: claim.into(),
+        measured,
+        verdict,
+    }
+}
 
-    claims.push(steady_claim(
-        runs,
-        'i',
-        Knob::Rho,
-        Dir::Up,
-        "High rho leaves a larger steady-state error (Fig. 3)",
-    ));
+/// Claim (a): after the transient the Fig. 2 run's largest |e| is about 0.02 rad (within
+/// [`ABOUT_FACTOR`]) and its relative error under [`PAPER_REL_ERROR`].
+fn fig2_error_claim(fig2: Option<&RunRecord>) -> Claim {
+    let claim = "With c = 10, rho = 3, k1 = 1, k2 = 5, after the initial transient the largest \
+                 |e| is about 0.02 rad and under 10 % of the reference at every instant (Fig. 2)";
+    fig2_claim(fig2, 'a', claim, |m| {
+        let w = &m.after_1s;
+        let about = w.max_abs_error_rad >= PAPER_ERROR_RAD / ABOUT_FACTOR
+            && w.max_abs_error_rad <= PAPER_ERROR_RAD * ABOUT_FACTOR;
+        let rel = w.max_rel_error.unwrap_or(f64::INFINITY);
+        let under = rel < PAPER_REL_ERROR;
+        let measured = format!(
+            "after {FIG2_WINDOW_S} s: max |e| = {} rad ({:.2} x 0.02 rad; \"about\" = \
+             within a factor {ABOUT_FACTOR}: {}); max |e|/|phi_d| = {:.2} % (under 10 %: {})",
+            sci(w.max_abs_error_rad),
+            w.max_abs_error_rad / PAPER_ERROR_RAD,
+            yes(about),
+            100.0 * rel,
+            yes(under)
+        );
+        let verdict = Verdict::from_count(usize::from(about) + usize::from(under), 2);
+        (measured, verdict)
+    })
+}
 
-    let claim_j = "docs/model.md: on the reduced plant the transient lasts under a second and tracking \
-                   after it is far better than 0.02 rad";
-    claims.push(match base {
-        None => base_failed('j', claim_j),
-        Some(m) => {
-            let ts = m.settling_time_s.unwrap_or(f64::INFINITY);
-            let short = ts < MODEL_TRANSIENT_S;
-            let w = &m.after_1s;
-            let far = w.max_abs_error_rad <= PAPER_ERROR_RAD / FAR_BETTER_FACTOR;
-            Claim {
-                id: 'j',
-                claim: claim_j.into(),
-                measured: format!(
-                    "settling time {} s (under {MODEL_TRANSIENT_S} s: {}); max |e| after {} s = {} \
-                     rad, {:.1} x below 0.02 rad (far better = {FAR_BETTER_FACTOR} x or more: {}); \
-                     RMS e after {} s = {} rad; max |e| after {} s = {} rad",
-                    secs(ts),
-                    yes(short),
-                    w.from_s,
-                    sci(w.max_abs_error_rad),
-                    PAPER_ERROR_RAD / w.max_abs_error_rad,
-                    yes(far),
-                    w.from_s,
-                    sci(w.rms_error_rad),
-                    m.after_2s.from_s,
-                    sci(m.after_2s.max_abs_error_rad)
-                ),
-                verdict: Verdict::from_count(usize::from(short) + usize::from(far), 2),
-            }
-        }
-    });
-    claims
+/// Claim (g): the runs with the largest k1 and the largest k2 each overshoot, by more than
+/// [`OVERSHOOT_RATIO`] and by more than the Fig. 2 run (`fig2`).
+fn gain_overshoot_claim(
+    fig2: Option<&RunRecord>,
+    k1: Option<&Sweep<'_>>,
+    k2: Option<&Sweep<'_>>,
+) -> Claim {
+    let claim = "High k1 and k2 overshoot (Fig. 3)";
+    let (Some(k1), Some(k2), Some(b)) = (k1, k2, fig2.and_then(|r| r.metrics.as_ref())) else {
+        return not_measurable('g', claim, "k1, k2");
+    };
+    let b_ratio = b.overshoot_ratio.unwrap_or(0.0);
+    let overshoots = |sw: &Sweep<'_>| {
+        let top = sw.overshoot().last().copied().unwrap_or(0.0);
+        top > OVERSHOOT_RATIO && top > b_ratio
+    };
+    let met = usize::from(overshoots(k1)) + usize::from(overshoots(k2));
+    Claim {
+        id: 'g',
+        text: claim.into(),
+        measured: format!(
+            "overshoot / |e(0)| for {}: {} %; for {}: {} % (overshoot = over {} %)",
+            k1.head(),
+            list(&k1.overshoot(), pct),
+            k2.head(),
+            list(&k2.overshoot(), pct),
+            100.0 * OVERSHOOT_RATIO
+        ),
+        verdict: Verdict::from_count(met, 2),
+    }
+}
+
+/// Claim (h): the rho sweep's largest overshoot is at most [`OVERSHOOT_RATIO`] (holds), or at
+/// least below the largest of the k1 and k2 sweeps (partly).
+fn rho_overshoot_claim(
+    rho: Option<&Sweep<'_>>,
+    k1: Option<&Sweep<'_>>,
+    k2: Option<&Sweep<'_>>,
+) -> Claim {
+    let claim = "Raising rho hardly creates overshoot (Fig. 3)";
+    let (Some(rho), Some(k1), Some(k2)) = (rho, k1, k2) else {
+        return not_measurable('h', claim, "rho, k1, k2");
+    };
+    let top = |v: Vec<f64>| v.into_iter().fold(0.0, f64::max);
+    let r = top(rho.overshoot());
+    let k = top(k1.overshoot()).max(top(k2.overshoot()));
+    let verdict = if r <= OVERSHOOT_RATIO {
+        Verdict::Holds
+    } else if r < k {
+        Verdict::Partly
+    } else {
+        Verdict::DoesNotHold
+    };
+    Claim {
+        id: 'h',
+        text: claim.into(),
+        measured: format!(
+            "overshoot / |e(0)| for {}: {} % (largest of the k1 and k2 sweeps: {} %)",
+            rho.head(),
+            list(&rho.overshoot(), pct),
+            pct(k)
+        ),
+        verdict,
+    }
+}
+
+/// Claim (j), from docs/model.md: the Fig. 2 run settles within [`MODEL_TRANSIENT_S`] and its
+/// largest |e| after the transient is at least [`FAR_BETTER_FACTOR`] below 0.02 rad.
+fn model_claim(fig2: Option<&RunRecord>) -> Claim {
+    let claim = "docs/model.md: on the reduced plant the transient lasts under a second and tracking \
+                 after it is far better than 0.02 rad";
+    fig2_claim(fig2, 'j', claim, |m| {
+        let ts = m.settling_time_s.unwrap_or(f64::INFINITY);
+        let short = ts < MODEL_TRANSIENT_S;
+        let w = &m.after_1s;
+        let far = w.max_abs_error_rad <= PAPER_ERROR_RAD / FAR_BETTER_FACTOR;
+        let measured = format!(
+            "settling time {} s (under {MODEL_TRANSIENT_S} s: {}); max |e| after {} s = {} \
+             rad, {:.1} x below 0.02 rad (far better = {FAR_BETTER_FACTOR} x or more: {}); \
+             RMS e after {} s = {} rad; max |e| after {} s = {} rad",
+            secs(ts),
+            yes(short),
+            w.from_s,
+            sci(w.max_abs_error_rad),
+            PAPER_ERROR_RAD / w.max_abs_error_rad,
+            yes(far),
+            w.from_s,
+            sci(w.rms_error_rad),
+            m.after_2s.from_s,
+            sci(m.after_2s.max_abs_error_rad)
+        );
+        let verdict = Verdict::from_count(usize::from(short) + usize::from(far), 2);
+        (measured, verdict)
+    })
 }
 
 fn yes(b: bool) -> &'static str {

@@ -12,6 +12,7 @@ use sim_engine::{
     Disturbance, Gains, Law, Outcome, PidGains, PulseShape, Recorder, Sample, Scenario, Solver,
     Status, simulate,
 };
+use std::fmt::Write as _;
 
 /// A run tracks when it ends succeeded with its error after the transient within this (rad).
 pub const TRACKS_RAD: f64 = 0.02;
@@ -260,7 +261,8 @@ pub fn rows() -> Result<Vec<Row>, CliError> {
 /// The section of `report.md`.
 pub fn markdown(rows: &[Row]) -> String {
     let mut md = String::from("\n## Before hardware\n\n");
-    md.push_str(&format!(
+    let _ = write!(
+        md,
         "Each configuration on the default gait for 6 s; sampled runs read the state through \
          sensors with white noise (RMS {} rad, {} rad/s, {} m, {} m/s; seed {SEED}) and hold their \
          output. Mismatch: plant `B` and `m` 20 % above the nominal. Heel strikes: a 1 N m \
@@ -270,7 +272,7 @@ pub fn markdown(rows: &[Row]) -> String {
          range's edge is the linearised sampled loop's (reduced plant); the heel-strike margin is \
          the largest scale of the strikes that still tracks (`seasim margin`).\n\n",
         NOISE.phi_rad, NOISE.dphi_rad_s, NOISE.delta_m, NOISE.ddelta_m_s, PERIOD_GRID_S
-    ));
+    );
     md.push_str(
         "| controller | plant | nominal | B, m +20 % | heel strikes | largest period that tracks \
          | stability range edge | heel-strike margin |\n|---|---|---|---|---|---|---|---|\n",
@@ -290,15 +292,16 @@ pub fn markdown(rows: &[Row]) -> String {
         let edge = r
             .stable_period_max_s
             .map_or_else(|| "above 1 s".to_string(), |t| format!("{t:.2e} s"));
-        md.push_str(&format!(
-            "| {} | {} | {} | {} | {} | {period} | {edge} | {:.3} |\n",
+        let _ = writeln!(
+            md,
+            "| {} | {} | {} | {} | {} | {period} | {edge} | {:.3} |",
             r.controller,
             r.plant,
             r.nominal.cell(),
             r.mismatch.cell(),
             r.heel_strikes.cell(),
             r.heel_strike_margin
-        ));
+        );
     }
     md.push_str(
         "\n`hardware.png` and `hardware.svg` show the error under heel strikes of every \

@@ -56,7 +56,7 @@ pub fn reproduce(out: &Path) -> Result<(), CliError> {
             "({}) {}: {} -- {}",
             c.id,
             c.verdict.as_str(),
-            c.claim,
+            c.text,
             c.measured
         );
     }

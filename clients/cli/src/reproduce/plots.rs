@@ -1,7 +1,9 @@
-//! Figs 2 and 3 as PNG and SVG, drawn with plotters.
+//! Figs 2 and 3 and the before-hardware figure as PNG and SVG, drawn with plotters.
 //!
 //! Each figure is drawn by one function generic over the backend and rendered twice, so the PNG and
-//! the SVG show exactly the same thing.
+//! the SVG show exactly the same thing. A figure is a list of panels: [`Look::chart`] builds a
+//! panel's axes in its figure's [`Look`], [`curve`] draws its series with a [`Pen`] each and
+//! [`legend`] boxes their labels.
 //!
 //! With exact derivatives the error decays exponentially over many decades, so a linear axis shows
 //! nothing after the first second: both figures add `|e|` on a log scale, and Fig. 2 the error after
@@ -11,12 +13,19 @@ use super::claims::PAPER_ERROR_RAD;
 use super::runs::{FIG2_WINDOW_S, Knob, RunRecord, STEADY_WINDOW_S, spread, sweep_runs};
 use crate::CliError;
 use plotters::coord::Shift;
+use plotters::coord::ranged1d::ValueFormatter;
+use plotters::coord::types::RangedCoordf64;
 use plotters::prelude::*;
 use sim_engine::Sample;
+use std::ops::Range;
 use std::path::Path;
 
+/// Error of drawing on a backend `DB`.
+type DrawError<DB> = DrawingAreaErrorKind<<DB as DrawingBackend>::ErrorType>;
 /// Result of drawing on a backend `DB`.
-type Drawn<DB> = Result<(), DrawingAreaErrorKind<<DB as DrawingBackend>::ErrorType>>;
+type Drawn<DB> = Result<(), DrawError<DB>>;
+/// A panel's chart on a backend `DB`: time along x, the y coordinate `Y` (linear or log) up.
+type Chart<'a, DB, Y> = ChartContext<'a, DB, Cartesian2d<RangedCoordf64, Y>>;
 
 const FONT: &str = "sans-serif";
 /// Curve colours (matplotlib's tab10): one per sweep value.
@@ -35,7 +44,17 @@ const MARK_GREY: RGBColor = RGBColor(150, 150, 150);
 const WIDTHS: [u32; 4] = [8, 5, 3, 1];
 
 const FIG2_SIZE: (u32, u32) = (1600, 1150);
+const FIG2_LOOK: Look = Look {
+    margin: 14,
+    label_areas: (50, 75),
+    fonts: (16, 18),
+};
 const FIG3_SIZE: (u32, u32) = (2000, 1200);
+const FIG3_LOOK: Look = Look {
+    margin: 10,
+    label_areas: (45, 65),
+    fonts: (15, 17),
+};
 /// Fig. 3's top row shows this window (s): where the transients differ.
 const FIG3_TRANSIENT_S: f64 = 2.0;
 /// Floor of the log-scale `|e|` axes (rad): zero crossings of `e` would otherwise pull them down to
@@ -133,6 +152,180 @@ fn log_range<'a>(runs: impl Iterator<Item = &'a RunRecord> + Clone) -> (f64, f64
     (lo, hi * 1e3)
 }
 
+/// How a figure's panels look (sizes in pixels).
+struct Look {
+    /// Space around each panel.
+    margin: u32,
+    /// Height of the x axis's label area, width of the y axis's.
+    label_areas: (u32, u32),
+    /// Font sizes of the tick labels and of the axis descriptions.
+    fonts: (u32, u32),
+}
+
+impl Look {
+    /// A panel on `area`: `caption` (if any) above it, time over `t` along x and `y` up, with its
+    /// mesh, its tick labels and the axis descriptions "t (s)" and `y_desc` drawn.
+    fn chart<'a, DB: DrawingBackend, Y: Scale>(
+        &self,
+        area: &'a DrawingArea<DB, Shift>,
+        caption: Option<&str>,
+        t: Range<f64>,
+        y: Y,
+        y_desc: &str,
+    ) -> Result<Chart<'a, DB, Y::Coord>, DrawError<DB>> {
+        let mut builder = ChartBuilder::on(area);
+        if let Some(caption) = caption {
+            builder.caption(caption, (FONT, 22));
+        }
+        let mut ch = builder
+            .margin(self.margin)
+            .x_label_area_size(self.label_areas.0)
+            .y_label_area_size(self.label_areas.1)
+            .build_cartesian_2d(t, y.coord())?;
+        ch.configure_mesh()
+            .x_desc("t (s)")
+            .y_desc(y_desc)
+            .y_label_formatter(&|v: &f64| y.label(v))
+            .label_style((FONT, self.fonts.0))
+            .axis_desc_style((FONT, self.fonts.1))
+            .draw()?;
+        Ok(ch)
+    }
+}
+
+/// A panel's y axis: the coordinate its chart is built on and the labels of its ticks.
+trait Scale {
+    type Coord: Ranged<ValueType = f64> + ValueFormatter<f64>;
+    fn coord(&self) -> Self::Coord;
+    fn label(&self, v: &f64) -> String;
+}
+
+/// A linear y axis over `lo..hi`, labelled by [`ticks`].
+struct Linear(f64, f64);
+
+impl Scale for Linear {
+    type Coord = RangedCoordf64;
+    fn coord(&self) -> RangedCoordf64 {
+        (self.0..self.1).into()
+    }
+    fn label(&self, v: &f64) -> String {
+        ticks(self.0, self.1)(v)
+    }
+}
+
+/// A log-scale y axis over `lo..hi`, labelled by [`log_tick`].
+struct Logarithmic(f64, f64);
+
+impl Scale for Logarithmic {
+    type Coord = LogCoord<f64>;
+    fn coord(&self) -> LogCoord<f64> {
+        (self.0..self.1).log_scale().into()
+    }
+    fn label(&self, v: &f64) -> String {
+        log_tick(v)
+    }
+}
+
+/// How a series is drawn: its colour, its width in the plot and beside its legend label, and for a
+/// dashed line the lengths of its dashes and gaps (all in pixels).
+#[derive(Clone, Copy)]
+struct Pen {
+    colour: RGBColor,
+    width: u32,
+    legend_width: u32,
+    dashes: Option<(u32, u32)>,
+}
+
+impl Pen {
+    /// A solid line of `colour`, `width` pixels wide, as wide in the legend.
+    const fn solid(colour: RGBColor, width: u32) -> Self {
+        Pen {
+            colour,
+            width,
+            legend_width: width,
+            dashes: None,
+        }
+    }
+
+    /// This pen, `width` pixels wide in the legend.
+    const fn legend_width(self, width: u32) -> Self {
+        Pen {
+            legend_width: width,
+            ..self
+        }
+    }
+
+    /// This pen, drawing dashes `dash` pixels long with gaps `gap` long.
+    const fn dashed(self, dash: u32, gap: u32) -> Self {
+        Pen {
+            dashes: Some((dash, gap)),
+            ..self
+        }
+    }
+
+    /// A marker line (a level or a window start): dashed, light grey, `width` pixels wide.
+    const fn marker(width: u32) -> Self {
+        Pen::solid(MARK_GREY, width).dashed(8, 6)
+    }
+}
+
+/// Draw `points` with `pen`, listed in the legend as `label`.
+fn curve<DB: DrawingBackend, Y: Ranged<ValueType = f64>>(
+    ch: &mut Chart<'_, DB, Y>,
+    points: impl IntoIterator<Item = (f64, f64)>,
+    pen: Pen,
+    label: impl Into<String>,
+) -> Drawn<DB> {
+    let style = pen.colour.stroke_width(pen.width);
+    let drawn = match pen.dashes {
+        None => ch.draw_series(LineSeries::new(points, style))?,
+        Some((dash, gap)) => {
+            let points: Vec<(f64, f64)> = points.into_iter().collect();
+            ch.draw_series(DashedLineSeries::new(points, dash, gap, style))?
+        }
+    };
+    drawn
+        .label(label)
+        .legend(legend_line(pen.colour, pen.legend_width));
+    Ok(())
+}
+
+/// Draw the reference `phi_d` at `points`: dashed, dark grey, on top of the responses.
+fn reference<DB: DrawingBackend, Y: Ranged<ValueType = f64>>(
+    ch: &mut Chart<'_, DB, Y>,
+    points: impl IntoIterator<Item = (f64, f64)>,
+) -> Drawn<DB> {
+    let pen = Pen::solid(REF_GREY, 2).dashed(10, 7);
+    curve(ch, points, pen, "phi_d (reference, dashed)")
+}
+
+/// Draw the legend of `ch`'s labelled series at `position`: labels in `size`-pixel type, in a white
+/// box with a black border.
+fn legend<'a, DB: DrawingBackend + 'a, Y: Ranged<ValueType = f64>>(
+    ch: &mut Chart<'a, DB, Y>,
+    position: SeriesLabelPosition,
+    size: u32,
+) -> Drawn<DB> {
+    ch.configure_series_labels()
+        .position(position)
+        .label_font((FONT, size))
+        .background_style(WHITE.mix(0.9))
+        .border_style(BLACK)
+        .draw()
+}
+
+/// Clear `root` to white, write `title` across its top and split the rest into `grid` (rows,
+/// columns) equal cells.
+fn frame<DB: DrawingBackend>(
+    root: &DrawingArea<DB, Shift>,
+    title: &str,
+    grid: (usize, usize),
+) -> Result<Vec<DrawingArea<DB, Shift>>, DrawError<DB>> {
+    root.fill(&WHITE)?;
+    let body = root.titled(title, (FONT, 28))?;
+    Ok(body.split_evenly(grid))
+}
+
 /// Fig. 2: the Fig. 2 run's response, its error (linear and log) and the error after the transient
 /// on its own scale.
 pub fn fig2(dir: &Path, base: &RunRecord) -> Result<(), CliError> {
@@ -141,7 +334,6 @@ pub fn fig2(dir: &Path, base: &RunRecord) -> Result<(), CliError> {
 }
 
 fn draw_fig2<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, run: &RunRecord) -> Drawn<DB> {
-    root.fill(&WHITE)?;
     let g = run.gains();
     let title = format!(
         "Fig. 2 rerun: c = {}, rho = {}, k1 = {}, k2 = {} (sign switching, default gait){}",
@@ -151,140 +343,50 @@ fn draw_fig2<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, run: &RunRecord)
         g.k2,
         suffix(run)
     );
-    let body = root.titled(&title, (FONT, 28))?;
-    let panels = body.split_evenly((2, 2));
+    let panels = frame(root, &title, (2, 2))?;
     let s = &run.samples;
     let t_end = s.last().map_or(6.0, |x| x.t).max(1e-3);
 
     // Top left: phi and phi_d.
     let (lo, hi) = padded_range(s.iter().flat_map(|x| [x.phi, x.phi_d]));
-    let (lo, hi) = (lo - 0.25 * (hi - lo), hi);
-    let mut ch = ChartBuilder::on(&panels[0])
-        .caption("Joint angle", (FONT, 22))
-        .margin(14)
-        .x_label_area_size(50)
-        .y_label_area_size(75)
-        .build_cartesian_2d(0.0..t_end, lo..hi)?;
-    ch.configure_mesh()
-        .x_desc("t (s)")
-        .y_desc("angle (rad)")
-        .y_label_formatter(&ticks(lo, hi))
-        .label_style((FONT, 16))
-        .axis_desc_style((FONT, 18))
-        .draw()?;
-    ch.draw_series(LineSeries::new(
-        s.iter().map(|x| (x.t, x.phi)),
-        COLOURS[0].stroke_width(4),
-    ))?
-    .label("phi (simulated)")
-    .legend(legend_line(COLOURS[0], 4));
-    ch.draw_series(DashedLineSeries::new(
-        s.iter().map(|x| (x.t, x.phi_d)),
-        10,
-        7,
-        REF_GREY.stroke_width(2),
-    ))?
-    .label("phi_d (reference, dashed)")
-    .legend(legend_line(REF_GREY, 2));
-    ch.configure_series_labels()
-        .position(SeriesLabelPosition::LowerRight)
-        .label_font((FONT, 17))
-        .background_style(WHITE.mix(0.9))
-        .border_style(BLACK)
-        .draw()?;
+    let y = Linear(lo - 0.25 * (hi - lo), hi);
+    let caption = Some("Joint angle");
+    let mut ch = FIG2_LOOK.chart(&panels[0], caption, 0.0..t_end, y, "angle (rad)")?;
+    let phi = s.iter().map(|x| (x.t, x.phi));
+    curve(&mut ch, phi, Pen::solid(COLOURS[0], 4), "phi (simulated)")?;
+    reference(&mut ch, s.iter().map(|x| (x.t, x.phi_d)))?;
+    legend(&mut ch, SeriesLabelPosition::LowerRight, 17)?;
 
     // Top right: e over the whole run.
     let (lo, hi) = padded_range(s.iter().map(|x| x.e));
-    let mut ch = ChartBuilder::on(&panels[1])
-        .caption("Tracking error e = phi_d - phi", (FONT, 22))
-        .margin(14)
-        .x_label_area_size(50)
-        .y_label_area_size(75)
-        .build_cartesian_2d(0.0..t_end, lo..hi)?;
-    ch.configure_mesh()
-        .x_desc("t (s)")
-        .y_desc("e (rad)")
-        .y_label_formatter(&ticks(lo, hi))
-        .label_style((FONT, 16))
-        .axis_desc_style((FONT, 18))
-        .draw()?;
-    ch.draw_series(LineSeries::new(
-        s.iter().map(|x| (x.t, x.e)),
-        COLOURS[3].stroke_width(2),
-    ))?;
+    let caption = Some("Tracking error e = phi_d - phi");
+    let mut ch = FIG2_LOOK.chart(&panels[1], caption, 0.0..t_end, Linear(lo, hi), "e (rad)")?;
+    let e = s.iter().map(|x| (x.t, x.e));
+    ch.draw_series(LineSeries::new(e, COLOURS[3].stroke_width(2)))?;
 
     // Bottom left: |e| on a log scale, with the paper's level.
     let (lo, hi) = log_range(std::iter::once(run));
-    let mut ch = ChartBuilder::on(&panels[2])
-        .caption(
-            format!("|e| on a log scale (below {LOG_FLOOR_RAD:.0e} rad: drawn at the floor)"),
-            (FONT, 22),
-        )
-        .margin(14)
-        .x_label_area_size(50)
-        .y_label_area_size(75)
-        .build_cartesian_2d(0.0..t_end, (lo..hi).log_scale())?;
-    ch.configure_mesh()
-        .x_desc("t (s)")
-        .y_desc("|e| (rad)")
-        .y_label_formatter(&log_tick)
-        .label_style((FONT, 16))
-        .axis_desc_style((FONT, 18))
-        .draw()?;
-    ch.draw_series(LineSeries::new(
-        s.iter().map(|x| (x.t, x.e.abs().max(lo))),
-        COLOURS[3].stroke_width(2),
-    ))?
-    .label("|e|")
-    .legend(legend_line(COLOURS[3], 2));
-    ch.draw_series(DashedLineSeries::new(
-        [(0.0, PAPER_ERROR_RAD), (t_end, PAPER_ERROR_RAD)],
-        8,
-        6,
-        MARK_GREY.stroke_width(2),
-    ))?
-    .label("0.02 rad: the paper's error after the transient")
-    .legend(legend_line(MARK_GREY, 2));
-    ch.draw_series(DashedLineSeries::new(
-        [(FIG2_WINDOW_S, lo), (FIG2_WINDOW_S, hi)],
-        8,
-        6,
-        MARK_GREY.stroke_width(1),
-    ))?
-    .label(format!(
-        "t = {FIG2_WINDOW_S} s: end of the transient window"
-    ))
-    .legend(legend_line(MARK_GREY, 1));
-    ch.configure_series_labels()
-        .position(SeriesLabelPosition::UpperRight)
-        .label_font((FONT, 16))
-        .background_style(WHITE.mix(0.9))
-        .border_style(BLACK)
-        .draw()?;
+    let caption = format!("|e| on a log scale (below {LOG_FLOOR_RAD:.0e} rad: drawn at the floor)");
+    let y = Logarithmic(lo, hi);
+    let mut ch = FIG2_LOOK.chart(&panels[2], Some(&caption), 0.0..t_end, y, "|e| (rad)")?;
+    let abs_e = s.iter().map(|x| (x.t, x.e.abs().max(lo)));
+    curve(&mut ch, abs_e, Pen::solid(COLOURS[3], 2), "|e|")?;
+    let paper = [(0.0, PAPER_ERROR_RAD), (t_end, PAPER_ERROR_RAD)];
+    let label = "0.02 rad: the paper's error after the transient";
+    curve(&mut ch, paper, Pen::marker(2), label)?;
+    let window = [(FIG2_WINDOW_S, lo), (FIG2_WINDOW_S, hi)];
+    let label = format!("t = {FIG2_WINDOW_S} s: end of the transient window");
+    curve(&mut ch, window, Pen::marker(1), label)?;
+    legend(&mut ch, SeriesLabelPosition::UpperRight, 16)?;
 
     // Bottom right: e after the transient, in mrad, on its own scale.
     let late: Vec<&Sample> = s.iter().filter(|x| x.t >= FIG2_WINDOW_S).collect();
     let (lo, hi) = padded_range(late.iter().map(|x| 1e3 * x.e));
-    let mut ch = ChartBuilder::on(&panels[3])
-        .caption(
-            format!("Error after the transient (t >= {FIG2_WINDOW_S} s), own scale"),
-            (FONT, 22),
-        )
-        .margin(14)
-        .x_label_area_size(50)
-        .y_label_area_size(75)
-        .build_cartesian_2d(FIG2_WINDOW_S..t_end.max(FIG2_WINDOW_S + 1e-3), lo..hi)?;
-    ch.configure_mesh()
-        .x_desc("t (s)")
-        .y_desc("e (mrad)")
-        .y_label_formatter(&ticks(lo, hi))
-        .label_style((FONT, 16))
-        .axis_desc_style((FONT, 18))
-        .draw()?;
-    ch.draw_series(LineSeries::new(
-        late.iter().map(|x| (x.t, 1e3 * x.e)),
-        COLOURS[3].stroke_width(2),
-    ))?;
+    let caption = format!("Error after the transient (t >= {FIG2_WINDOW_S} s), own scale");
+    let t = FIG2_WINDOW_S..t_end.max(FIG2_WINDOW_S + 1e-3);
+    let mut ch = FIG2_LOOK.chart(&panels[3], Some(&caption), t, Linear(lo, hi), "e (mrad)")?;
+    let e_mrad = late.iter().map(|x| (x.t, 1e3 * x.e));
+    ch.draw_series(LineSeries::new(e_mrad, COLOURS[3].stroke_width(2)))?;
     Ok(())
 }
 
@@ -302,144 +404,143 @@ fn legend_label(knob: Knob, v: f64, run: Option<&RunRecord>) -> String {
     }
 }
 
-fn draw_fig3<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, runs: &[RunRecord]) -> Drawn<DB> {
-    root.fill(&WHITE)?;
-    let body = root.titled(
-        "Fig. 3 rerun: one gain changed at a time from c = 10, rho = 3, k1 = 1, k2 = 5",
-        (FONT, 28),
-    )?;
-    let cells = body.split_evenly((2, 4));
-    let reference: Option<&RunRecord> = runs.iter().find(|r| r.knob.is_none());
-    for (col, knob) in Knob::ALL.into_iter().enumerate() {
-        let sweep = sweep_runs(runs, knob);
-        let present: Vec<&RunRecord> = sweep.iter().filter_map(|(_, r)| *r).collect();
+/// One column of Fig. 3: the swept gain, each of its values with its run (`None`: not run), and
+/// the runs there are.
+struct Sweep<'r> {
+    knob: Knob,
+    values: Vec<(f64, Option<&'r RunRecord>)>,
+    present: Vec<&'r RunRecord>,
+}
 
-        // Top: phi over the transient.
-        let (head, plot) = cells[col].split_vertically(62);
-        head.draw_text(
-            &format!(
-                "Sweep of {}: phi(t), first {FIG3_TRANSIENT_S} s",
-                knob.name()
-            ),
-            &(FONT, 22).into_text_style(&head),
-            (75, 8),
-        )?;
-        head.draw_text(
-            &format!(
-                "the four phi(t) differ by at most {:.2e} rad over the run",
-                spread(&present)
-            ),
-            &(FONT, 16).into_text_style(&head),
-            (75, 38),
-        )?;
-        let window = |x: &&Sample| x.t <= FIG3_TRANSIENT_S;
-        let ref_samples: Vec<&Sample> = reference
-            .or(present.first().copied())
-            .map(|r| r.samples.iter().filter(window).collect())
-            .unwrap_or_default();
-        let (lo, hi) = padded_range(
-            present
-                .iter()
-                .flat_map(|r| r.samples.iter().filter(window).map(|x| x.phi))
-                .chain(ref_samples.iter().map(|x| x.phi_d)),
-        );
-        // Room below the curves for the legend.
-        let (lo, hi) = (lo - 0.5 * (hi - lo), hi);
-        let mut ch = ChartBuilder::on(&plot)
-            .margin(10)
-            .x_label_area_size(45)
-            .y_label_area_size(65)
-            .build_cartesian_2d(0.0..FIG3_TRANSIENT_S, lo..hi)?;
-        ch.configure_mesh()
-            .x_desc("t (s)")
-            .y_desc("phi (rad)")
-            .y_label_formatter(&ticks(lo, hi))
-            .label_style((FONT, 15))
-            .axis_desc_style((FONT, 17))
-            .draw()?;
-        for (i, (v, run)) in sweep.iter().enumerate() {
-            let pts: Vec<(f64, f64)> = run
-                .map(|r| {
-                    r.samples
-                        .iter()
-                        .filter(window)
-                        .map(|x| (x.t, x.phi))
-                        .collect()
-                })
-                .unwrap_or_default();
-            ch.draw_series(LineSeries::new(pts, COLOURS[i].stroke_width(WIDTHS[i])))?
-                .label(legend_label(knob, *v, *run))
-                .legend(legend_line(COLOURS[i], WIDTHS[i].clamp(2, 6)));
+impl<'r> Sweep<'r> {
+    fn of(runs: &'r [RunRecord], knob: Knob) -> Self {
+        let values = sweep_runs(runs, knob);
+        let present = values.iter().filter_map(|(_, r)| *r).collect();
+        Sweep {
+            knob,
+            values,
+            present,
         }
-        ch.draw_series(DashedLineSeries::new(
-            ref_samples.iter().map(|x| (x.t, x.phi_d)),
-            10,
-            7,
-            REF_GREY.stroke_width(2),
-        ))?
-        .label("phi_d (reference, dashed)")
-        .legend(legend_line(REF_GREY, 2));
-        ch.configure_series_labels()
-            .position(SeriesLabelPosition::LowerLeft)
-            .label_font((FONT, 16))
-            .background_style(WHITE.mix(0.9))
-            .border_style(BLACK)
-            .draw()?;
+    }
 
-        // Bottom: |e| on a log scale over the whole run, where the later error shows.
-        let (head, plot) = cells[4 + col].split_vertically(40);
-        head.draw_text(
-            &format!(
-                "Sweep of {}: |e(t)|, log scale (floor {LOG_FLOOR_RAD:.0e} rad)",
-                knob.name()
-            ),
-            &(FONT, 19).into_text_style(&head),
-            (75, 10),
-        )?;
-        let t_end = present
+    /// Each value's legend label and points (none for a value not run), in sweep order.
+    fn curves(
+        &self,
+        points: impl Fn(&RunRecord) -> Vec<(f64, f64)>,
+    ) -> Vec<(String, Vec<(f64, f64)>)> {
+        self.values
             .iter()
-            .filter_map(|r| r.samples.last().map(|x| x.t))
-            .fold(1e-3, f64::max);
-        let (lo, hi) = log_range(present.iter().copied());
-        let mut ch = ChartBuilder::on(&plot)
-            .margin(10)
-            .x_label_area_size(45)
-            .y_label_area_size(65)
-            .build_cartesian_2d(0.0..t_end, (lo..hi).log_scale())?;
-        ch.configure_mesh()
-            .x_desc("t (s)")
-            .y_desc("|e| (rad)")
-            .y_label_formatter(&log_tick)
-            .label_style((FONT, 15))
-            .axis_desc_style((FONT, 17))
-            .draw()?;
-        ch.draw_series(DashedLineSeries::new(
-            [(STEADY_WINDOW_S, lo), (STEADY_WINDOW_S, hi)],
-            8,
-            6,
-            MARK_GREY.stroke_width(1),
-        ))?
-        .label(format!("t = {STEADY_WINDOW_S} s: steady-state window"))
-        .legend(legend_line(MARK_GREY, 1));
-        for (i, (v, run)) in sweep.iter().enumerate() {
-            let pts: Vec<(f64, f64)> = run
-                .map(|r| r.samples.iter().map(|x| (x.t, x.e.abs().max(lo))).collect())
-                .unwrap_or_default();
-            ch.draw_series(LineSeries::new(pts, COLOURS[i].stroke_width(2)))?
-                .label(legend_label(knob, *v, *run))
-                .legend(legend_line(COLOURS[i], 2));
-        }
-        ch.configure_series_labels()
-            .position(SeriesLabelPosition::UpperRight)
-            .label_font((FONT, 16))
-            .background_style(WHITE.mix(0.9))
-            .border_style(BLACK)
-            .draw()?;
+            .map(|(v, run)| {
+                let label = legend_label(self.knob, *v, *run);
+                (label, run.map(&points).unwrap_or_default())
+            })
+            .collect()
+    }
+}
+
+/// Write `text` in `size`-pixel type on a Fig. 3 heading area, `y` pixels from its top, starting
+/// where the plot below it starts.
+fn fig3_heading<DB: DrawingBackend>(
+    head: &DrawingArea<DB, Shift>,
+    text: &str,
+    size: u32,
+    y: i32,
+) -> Drawn<DB> {
+    let x = (FIG3_LOOK.margin + FIG3_LOOK.label_areas.1) as i32;
+    head.draw_text(text, &(FONT, size).into_text_style(head), (x, y))
+}
+
+fn draw_fig3<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, runs: &[RunRecord]) -> Drawn<DB> {
+    let title = "Fig. 3 rerun: one gain changed at a time from c = 10, rho = 3, k1 = 1, k2 = 5";
+    let cells = frame(root, title, (2, 4))?;
+    let base: Option<&RunRecord> = runs.iter().find(|r| r.knob.is_none());
+    for (col, knob) in Knob::ALL.into_iter().enumerate() {
+        let sweep = Sweep::of(runs, knob);
+        fig3_transient(&cells[col], &sweep, base)?;
+        fig3_log_error(&cells[4 + col], &sweep)?;
     }
     Ok(())
 }
 
+/// Fig. 3, top: phi over the transient for each value of the sweep, and the reference (that of
+/// `base`, the Fig. 2 run, or else of the sweep's first run).
+fn fig3_transient<DB: DrawingBackend>(
+    cell: &DrawingArea<DB, Shift>,
+    sweep: &Sweep,
+    base: Option<&RunRecord>,
+) -> Drawn<DB> {
+    let name = sweep.knob.name();
+    let (head, plot) = cell.split_vertically(62);
+    let title = format!("Sweep of {name}: phi(t), first {FIG3_TRANSIENT_S} s");
+    fig3_heading(&head, &title, 22, 8)?;
+    let spread = format!(
+        "the four phi(t) differ by at most {:.2e} rad over the run",
+        spread(&sweep.present)
+    );
+    fig3_heading(&head, &spread, 16, 38)?;
+    let window = |x: &&Sample| x.t <= FIG3_TRANSIENT_S;
+    let ref_samples: Vec<&Sample> = base
+        .or(sweep.present.first().copied())
+        .map(|r| r.samples.iter().filter(window).collect())
+        .unwrap_or_default();
+    let (lo, hi) = padded_range(
+        sweep
+            .present
+            .iter()
+            .flat_map(|r| r.samples.iter().filter(window).map(|x| x.phi))
+            .chain(ref_samples.iter().map(|x| x.phi_d)),
+    );
+    // Room below the curves for the legend.
+    let y = Linear(lo - 0.5 * (hi - lo), hi);
+    let mut ch = FIG3_LOOK.chart(&plot, None, 0.0..FIG3_TRANSIENT_S, y, "phi (rad)")?;
+    let phi = |r: &RunRecord| {
+        r.samples
+            .iter()
+            .filter(window)
+            .map(|x| (x.t, x.phi))
+            .collect()
+    };
+    for (i, (label, pts)) in sweep.curves(phi).into_iter().enumerate() {
+        let pen = Pen::solid(COLOURS[i], WIDTHS[i]).legend_width(WIDTHS[i].clamp(2, 6));
+        curve(&mut ch, pts, pen, label)?;
+    }
+    reference(&mut ch, ref_samples.iter().map(|x| (x.t, x.phi_d)))?;
+    legend(&mut ch, SeriesLabelPosition::LowerLeft, 16)
+}
+
+/// Fig. 3, bottom: |e| on a log scale over the whole run, where the later error shows, for each
+/// value of the sweep.
+fn fig3_log_error<DB: DrawingBackend>(cell: &DrawingArea<DB, Shift>, sweep: &Sweep) -> Drawn<DB> {
+    let (head, plot) = cell.split_vertically(40);
+    let title = format!(
+        "Sweep of {}: |e(t)|, log scale (floor {LOG_FLOOR_RAD:.0e} rad)",
+        sweep.knob.name()
+    );
+    fig3_heading(&head, &title, 19, 10)?;
+    let t_end = sweep
+        .present
+        .iter()
+        .filter_map(|r| r.samples.last().map(|x| x.t))
+        .fold(1e-3, f64::max);
+    let (lo, hi) = log_range(sweep.present.iter().copied());
+    let y = Logarithmic(lo, hi);
+    let mut ch = FIG3_LOOK.chart(&plot, None, 0.0..t_end, y, "|e| (rad)")?;
+    let window = [(STEADY_WINDOW_S, lo), (STEADY_WINDOW_S, hi)];
+    let label = format!("t = {STEADY_WINDOW_S} s: steady-state window");
+    curve(&mut ch, window, Pen::marker(1), label)?;
+    let abs_e = |r: &RunRecord| r.samples.iter().map(|x| (x.t, x.e.abs().max(lo))).collect();
+    for (i, (label, pts)) in sweep.curves(abs_e).into_iter().enumerate() {
+        curve(&mut ch, pts, Pen::solid(COLOURS[i], 2), label)?;
+    }
+    legend(&mut ch, SeriesLabelPosition::UpperRight, 16)
+}
+
 const HARDWARE_SIZE: (u32, u32) = (1800, 1000);
+const HARDWARE_LOOK: Look = Look {
+    margin: 15,
+    label_areas: (45, 70),
+    fonts: (15, 17),
+};
 
 /// The before-hardware figure: `|e|` under heel strikes for every configuration that runs to the
 /// end, the reduced plant on the left, the electromechanical on the right.
@@ -454,12 +555,8 @@ fn draw_hardware<DB: DrawingBackend>(
     root: &DrawingArea<DB, Shift>,
     rows: &[super::hardware::Row],
 ) -> Drawn<DB> {
-    root.fill(&WHITE)?;
-    let body = root.titled(
-        "Before hardware: |e| under heel strikes (1 N m, 30 ms, once per gait cycle)",
-        (FONT, 28),
-    )?;
-    let cells = body.split_evenly((1, 2));
+    let title = "Before hardware: |e| under heel strikes (1 N m, 30 ms, once per gait cycle)";
+    let cells = frame(root, title, (1, 2))?;
     for (cell, plant) in cells.iter().zip(["reduced", "electromechanical"]) {
         let ran: Vec<&super::hardware::Row> = rows
             .iter()
@@ -475,19 +572,9 @@ fn draw_hardware<DB: DrawingBackend>(
             .iter()
             .filter_map(|r| r.heel_samples.last().map(|s| s.t))
             .fold(1e-3, f64::max);
-        let mut ch = ChartBuilder::on(cell)
-            .caption(format!("{plant} plant"), (FONT, 22))
-            .margin(15)
-            .x_label_area_size(45)
-            .y_label_area_size(70)
-            .build_cartesian_2d(0.0..t_end, (lo..hi).log_scale())?;
-        ch.configure_mesh()
-            .x_desc("t (s)")
-            .y_desc("|e| (rad)")
-            .y_label_formatter(&log_tick)
-            .label_style((FONT, 15))
-            .axis_desc_style((FONT, 17))
-            .draw()?;
+        let caption = format!("{plant} plant");
+        let y = Logarithmic(lo, hi);
+        let mut ch = HARDWARE_LOOK.chart(cell, Some(&caption), 0.0..t_end, y, "|e| (rad)")?;
         // One colour per controller, the same in both panels.
         let controllers: Vec<&str> = rows.iter().fold(Vec::new(), |mut v, r| {
             if !v.contains(&r.controller) {
@@ -502,21 +589,11 @@ fn draw_hardware<DB: DrawingBackend>(
                 .unwrap_or(0);
             let RGBAColor(red, green, blue, _) = Palette99::pick(i).to_rgba();
             let colour = RGBColor(red, green, blue);
-            let pts: Vec<(f64, f64)> = r
-                .heel_samples
-                .iter()
-                .map(|s| (s.t, s.e.abs().max(lo)))
-                .collect();
-            ch.draw_series(LineSeries::new(pts, colour.stroke_width(2)))?
-                .label(r.controller)
-                .legend(legend_line(colour, 3));
+            let pts = r.heel_samples.iter().map(|s| (s.t, s.e.abs().max(lo)));
+            let pen = Pen::solid(colour, 2).legend_width(3);
+            curve(&mut ch, pts, pen, r.controller)?;
         }
-        ch.configure_series_labels()
-            .position(SeriesLabelPosition::UpperRight)
-            .label_font((FONT, 16))
-            .background_style(WHITE.mix(0.9))
-            .border_style(BLACK)
-            .draw()?;
+        legend(&mut ch, SeriesLabelPosition::UpperRight, 16)?;
     }
     Ok(())
 }

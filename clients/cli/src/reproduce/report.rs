@@ -3,7 +3,9 @@
 use super::claims::{
     ABOUT_FACTOR, Claim, FAR_BETTER_FACTOR, OVERSHOOT_RATIO, PAPER_REL_ERROR, REL_TOL,
 };
-use super::runs::{FIG2_WINDOW_S, Knob, RunRecord, STEADY_WINDOW_S, spread, sweep_runs};
+use super::runs::{
+    FIG2_WINDOW_S, Knob, RunMetrics, RunRecord, STEADY_WINDOW_S, spread, sweep_runs,
+};
 use serde::Serialize;
 use sim_engine::{MetricsConfig, Scenario};
 use std::fmt::Write;
@@ -71,19 +73,32 @@ fn opt(v: Option<f64>, f: impl Fn(f64) -> String, none: &str) -> String {
 pub fn markdown(runs: &[RunRecord], claims: &[Claim]) -> String {
     let d = Definitions::current();
     let mut md = String::new();
-    // Writing to a String cannot fail; `let _ =` keeps the formatting calls terse.
+    // Each section appends to `md`. Writing to a String cannot fail; `let _ =` keeps the
+    // formatting calls terse.
+    header(&mut md, d.duration_s, runs.len());
+    definitions(&mut md, &d);
+    runs_table(&mut md, &d, runs);
+    observations(&mut md, runs);
+    claims_table(&mut md, claims);
+    md
+}
+
+/// The title, what the runs are (`n_runs` of them, `duration_s` each) and the two figures.
+fn header(md: &mut String, duration_s: f64, n_runs: usize) {
     let _ = writeln!(md, "# Reproduction of the paper's Figs 2 and 3\n");
     let _ = writeln!(
         md,
         "Written by `seasim reproduce`. Every run is the paper's Fig. 2 scenario (reduced plant, \
          Table I parameters, nominal model = plant, no disturbance, sign switching, default gait, \
-         {} s from rest, RK4 with the engine's automatic step) with one gain changed at a time. \
-         The base gains (c = 10, rho = 3, k1 = 1, k2 = 5) are run once and shared by Fig. 2 and \
-         all four Fig. 3 sweeps: {} distinct runs.\n",
-        d.duration_s,
-        runs.len()
+         {duration_s} s from rest, RK4 with the engine's automatic step) with one gain changed at \
+         a time. The base gains (c = 10, rho = 3, k1 = 1, k2 = 5) are run once and shared by \
+         Fig. 2 and all four Fig. 3 sweeps: {n_runs} distinct runs.\n"
     );
     let _ = writeln!(md, "![Fig. 2](fig2.png)\n\n![Fig. 3](fig3.png)\n");
+}
+
+/// The "Definitions" section: how each metric is measured and the rules behind the verdicts.
+fn definitions(md: &mut String, d: &Definitions) {
     let _ = writeln!(md, "## Definitions\n");
     let _ = writeln!(
         md,
@@ -139,7 +154,10 @@ pub fn markdown(runs: &[RunRecord], claims: &[Claim]) -> String {
         "- U_eq is in m/s^2; its total variation (TV, sum of |change| between integrator steps) \
          over the steady-state window measures chattering.\n"
     );
+}
 
+/// The "Runs" section: a table with one row per run.
+fn runs_table(md: &mut String, d: &Definitions, runs: &[RunRecord]) {
     let _ = writeln!(md, "## Runs\n");
     let _ = writeln!(
         md,
@@ -152,49 +170,58 @@ pub fn markdown(runs: &[RunRecord], claims: &[Claim]) -> String {
     );
     let _ = writeln!(md, "|{}", "---|".repeat(16));
     for r in runs {
-        let status = match &r.detail {
-            None => r.status.clone(),
-            Some(why) => format!("{} ({})", r.failure_note(), why),
-        };
-        let _ = write!(
-            md,
-            "| {} | {} | {} | {} | {} | {} |",
-            r.id,
-            r.c,
-            r.rho,
-            r.k1,
-            r.k2,
-            cell(&status)
-        );
-        match &r.metrics {
-            None => {
-                let _ = writeln!(md, "{}", " - |".repeat(11));
-            }
-            Some(m) => {
-                let _ = writeln!(
-                    md,
-                    " {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |",
-                    opt(m.settling_time_s, |v| format!("{v:.3}"), "never"),
-                    opt(m.overshoot_rad, sci, "-"),
-                    opt(m.overshoot_ratio, |v| format!("{:.3} %", 100.0 * v), "-"),
-                    sci(m.after_1s.max_abs_error_rad),
-                    sci(m.after_2s.max_abs_error_rad),
-                    sci(m.after_2s.rms_error_rad),
-                    opt(
-                        m.after_2s.max_rel_error,
-                        |v| format!("{:.3} %", 100.0 * v),
-                        "-"
-                    ),
-                    sci(m.peak_abs_u_eq_m_s2),
-                    sci(m.after_2s.total_variation_u_eq_m_s2),
-                    sci(m.max_abs_error_last_cycle_rad),
-                );
-            }
-        }
+        run_row(md, r);
     }
+}
 
-    observations(&mut md, runs);
+/// The row of run `r`: its gains and status, then its metrics ("-" in each cell if it has none).
+fn run_row(md: &mut String, r: &RunRecord) {
+    let status = match &r.detail {
+        None => r.status.clone(),
+        Some(why) => format!("{} ({})", r.failure_note(), why),
+    };
+    let _ = write!(
+        md,
+        "| {} | {} | {} | {} | {} | {} |",
+        r.id,
+        r.c,
+        r.rho,
+        r.k1,
+        r.k2,
+        cell(&status)
+    );
+    match &r.metrics {
+        None => {
+            let _ = writeln!(md, "{}", " - |".repeat(11));
+        }
+        Some(m) => metric_cells(md, m),
+    }
+}
 
+/// The metric cells of a run's row, ending the row.
+fn metric_cells(md: &mut String, m: &RunMetrics) {
+    let _ = writeln!(
+        md,
+        " {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |",
+        opt(m.settling_time_s, |v| format!("{v:.3}"), "never"),
+        opt(m.overshoot_rad, sci, "-"),
+        opt(m.overshoot_ratio, |v| format!("{:.3} %", 100.0 * v), "-"),
+        sci(m.after_1s.max_abs_error_rad),
+        sci(m.after_2s.max_abs_error_rad),
+        sci(m.after_2s.rms_error_rad),
+        opt(
+            m.after_2s.max_rel_error,
+            |v| format!("{:.3} %", 100.0 * v),
+            "-"
+        ),
+        sci(m.peak_abs_u_eq_m_s2),
+        sci(m.after_2s.total_variation_u_eq_m_s2),
+        sci(m.max_abs_error_last_cycle_rad),
+    );
+}
+
+/// The "Claims" section: a table with one row per judged claim.
+fn claims_table(md: &mut String, claims: &[Claim]) {
     let _ = writeln!(md, "\n## Claims\n");
     let _ = writeln!(
         md,
@@ -208,12 +235,11 @@ pub fn markdown(runs: &[RunRecord], claims: &[Claim]) -> String {
             md,
             "| ({}) | {} | {} | **{}** |",
             c.id,
-            cell(&c.claim),
+            cell(&c.text),
             cell(&c.measured),
             c.verdict.as_str()
         );
     }
-    md
 }
 
 /// Facts about the runs that the claims do not ask for but that explain their verdicts.

@@ -7,8 +7,6 @@ a sweep's table are pandas DataFrames when pandas is installed.
 
 from ._client import (
     DEFAULT_URL,
-    METRIC_KEYS,
-    MOTOR_METRIC_KEYS,
     Client,
     Design,
     Job,
@@ -20,6 +18,7 @@ from ._client import (
     Unauthorized,
     Unreachable,
 )
+from ._metrics import METRIC_KEYS, MOTOR_METRIC_KEYS
 
 __all__ = [
     "DEFAULT_URL",
