@@ -85,7 +85,7 @@ use crate::bounds;
 use crate::scenario::{check_name, path_error};
 use crate::sweep::{prefix, set_path};
 use crate::{
-    FieldError, Limits, METRIC_KEYS, MOTOR_METRIC_KEYS, RunResult, RunStatus, WINDOW_METRIC_KEYS,
+    FieldError, Limits, METRIC_KEYS, MOTOR_METRIC_KEYS, RunResult, WINDOW_METRIC_KEYS,
     parse_scenario,
 };
 use crate::{MetricsReport, ScenarioSpec, SearchStatus};
@@ -1133,7 +1133,7 @@ pub struct CaseReport {
     pub name: String,
     /// How its run ended; null when there is no run to read: its scenario did not compile, or its
     /// job ended without a result (`message` says why).
-    pub status: Option<RunStatus>,
+    pub status: Option<crate::JobStatus>,
     /// Why it did not succeed.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub message: Option<String>,
@@ -1341,8 +1341,7 @@ impl Design {
                 },
             })
             .collect();
-        let succeeded =
-            |k: usize| matches!(outcomes.get(k), Some(Ok(r)) if r.status == RunStatus::Succeeded);
+        let succeeded = |k: usize| matches!(outcomes.get(k), Some(Ok(r)) if r.status == crate::JobStatus::Succeeded);
         let metric = |k: usize, m: &str| -> Option<f64> {
             if !succeeded(k) {
                 return None;
@@ -1363,7 +1362,7 @@ impl Design {
 
         let mut violation: f64 = (0..cases.len())
             .map(|k| match outcomes.get(k) {
-                Some(Ok(r)) if r.status == RunStatus::Succeeded => 0.0,
+                Some(Ok(r)) if r.status == crate::JobStatus::Succeeded => 0.0,
                 Some(Ok(r)) => shortfall(r.end_time_s, self.cases[k].duration_s),
                 _ => f64::INFINITY,
             })

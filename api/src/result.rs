@@ -1,22 +1,9 @@
 //! What a run returns: status, tracking metrics and the solver's statistics, as JSON.
 
+use crate::JobStatus;
 use serde::{Deserialize, Serialize};
 use sim_engine::{FourierFit, Outcome, Status};
 use utoipa::ToSchema;
-
-/// How a run ended.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, ToSchema)]
-#[serde(rename_all = "snake_case")]
-pub enum RunStatus {
-    /// Ran to the end.
-    Succeeded,
-    /// The state blew up; `diverged_at_s` says when.
-    Diverged,
-    /// Stopped on request.
-    Cancelled,
-    /// Could not finish (a limit was reached); `message` says which.
-    Failed,
-}
 
 /// A metric's value as a number (`None`: null).
 trait MetricValue {
@@ -89,18 +76,6 @@ impl MetricsReport {
     /// run that never settled).
     pub fn values(&self) -> Vec<(&'static str, Option<f64>)> {
         METRIC_KEYS.iter().map(|k| (*k, self.get(k))).collect()
-    }
-}
-
-impl RunStatus {
-    /// The status word used on the wire.
-    pub fn as_str(self) -> &'static str {
-        match self {
-            RunStatus::Succeeded => "succeeded",
-            RunStatus::Diverged => "diverged",
-            RunStatus::Cancelled => "cancelled",
-            RunStatus::Failed => "failed",
-        }
     }
 }
 
@@ -216,8 +191,9 @@ pub struct ViewerReport {
 /// The result of one run.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
 pub struct RunResult {
-    /// How it ended.
-    pub status: RunStatus,
+    /// How it ended: `succeeded`, `diverged` (`diverged_at_s` says when), `cancelled`, or
+    /// `failed` (a limit was reached; `message` says which).
+    pub status: JobStatus,
     /// For anything but success: what happened, e.g. `diverged at t = 0.4719 s: ...`.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub message: Option<String>,
@@ -271,19 +247,19 @@ impl RunResult {
     /// The wire form of an engine outcome.
     pub fn from_outcome(out: &Outcome, fit: Option<&FourierFit>) -> Self {
         let (status, message, diverged_at_s) = match &out.status {
-            Status::Succeeded => (RunStatus::Succeeded, None, None),
+            Status::Succeeded => (JobStatus::Succeeded, None, None),
             Status::Diverged { at_s, reason } => (
-                RunStatus::Diverged,
+                JobStatus::Diverged,
                 Some(format!("diverged at t = {at_s:.6} s: {reason}")),
                 Some(*at_s),
             ),
             Status::Cancelled { at_s } => (
-                RunStatus::Cancelled,
+                JobStatus::Cancelled,
                 Some(format!("cancelled at t = {at_s:.6} s")),
                 None,
             ),
             Status::StepLimit { at_s } => (
-                RunStatus::Failed,
+                JobStatus::Failed,
                 Some(format!(
                     "step limit of the adaptive solver reached at t = {at_s:.6} s; loosen rtol/atol \
                      or use smooth switching"
@@ -294,7 +270,7 @@ impl RunResult {
         let m = &out.metrics;
         let st = &out.stats;
         let mut warnings = Vec::new();
-        if status == RunStatus::Succeeded && m.window_s == 0.0 {
+        if status == JobStatus::Succeeded && m.window_s == 0.0 {
             warnings.push(EMPTY_WINDOW_WARNING.to_string());
         }
         RunResult {

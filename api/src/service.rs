@@ -383,7 +383,7 @@ pub enum LiveMsg {
         /// Simulated time reached (s).
         t_s: f64,
         /// The latest sample, if any.
-        sample: Option<SampleMsg>,
+        sample: Option<Sample>,
     },
     /// This client read too slowly and lost `missed` messages.
     Lagged {
@@ -396,7 +396,7 @@ pub enum LiveMsg {
         message: String,
     },
     /// A telemetry sample.
-    Sample(SampleMsg),
+    Sample(Sample),
     /// Progress of the simulation.
     Progress {
         /// Simulated time reached (s).
@@ -424,52 +424,52 @@ pub enum LiveMsg {
     },
 }
 
-/// A telemetry sample on the wire.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-pub struct SampleMsg {
-    /// Time (s).
-    pub t: f64,
-    /// Reference (rad).
-    pub phi_d: f64,
-    /// Joint angle (rad).
-    pub phi: f64,
-    /// Error (rad).
-    pub e: f64,
-    /// Joint velocity (rad/s).
-    pub dphi: f64,
-    /// Spring deflection (m).
-    pub delta: f64,
-    /// Its rate (m/s).
-    pub ddelta: f64,
-    /// Control input (m/s^2).
-    pub u_eq: f64,
-    /// Sliding variable (rad/s).
-    pub s: f64,
-    /// Disturbance (N m).
-    pub tau_d: f64,
-    /// Motor input voltage (V), on the electromechanical plant.
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub v_in_v: Option<f64>,
-    /// Armature current (A), on the electromechanical plant.
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub current_a: Option<f64>,
-}
+#[cfg(test)]
+mod tests {
+    use super::LiveMsg;
+    use sim_engine::Sample;
+    use sim_engine::metrics::MotorSample;
 
-impl From<&Sample> for SampleMsg {
-    fn from(s: &Sample) -> Self {
-        Self {
-            t: s.t,
-            phi_d: s.phi_d,
-            phi: s.phi,
-            e: s.e,
-            dphi: s.dphi,
-            delta: s.delta,
-            ddelta: s.ddelta,
-            u_eq: s.u_eq,
-            s: s.s,
-            tau_d: s.tau_d,
-            v_in_v: s.motor.map(|m| m.v_in),
-            current_a: s.motor.map(|m| m.current_a),
+    /// A sample on the stream is the engine's sample as a flat object after its `type`: the
+    /// motor's voltage and current beside the rest on the electromechanical plant, absent on the
+    /// reduced one; it reads back to the same sample.
+    #[test]
+    fn a_sample_message_is_the_samples_fields_flat() {
+        let s = Sample {
+            t: 0.5,
+            phi_d: 0.25,
+            phi: 0.125,
+            e: 0.125,
+            dphi: -1.5,
+            delta: 1e-4,
+            ddelta: 2e-3,
+            u_eq: -3.0,
+            s: 4.0,
+            tau_d: 0.75,
+            motor: None,
+        };
+        let reduced = serde_json::to_string(&LiveMsg::Sample(s)).unwrap_or_default();
+        assert_eq!(
+            reduced,
+            r#"{"type":"sample","t":0.5,"phi_d":0.25,"phi":0.125,"e":0.125,"dphi":-1.5,"delta":0.0001,"ddelta":0.002,"u_eq":-3.0,"s":4.0,"tau_d":0.75}"#
+        );
+        let em = Sample {
+            motor: Some(MotorSample {
+                v_in: 12.5,
+                current_a: -0.5,
+            }),
+            ..s
+        };
+        let text = serde_json::to_string(&LiveMsg::Sample(em)).unwrap_or_default();
+        assert_eq!(
+            text,
+            r#"{"type":"sample","t":0.5,"phi_d":0.25,"phi":0.125,"e":0.125,"dphi":-1.5,"delta":0.0001,"ddelta":0.002,"u_eq":-3.0,"s":4.0,"tau_d":0.75,"v_in_v":12.5,"current_a":-0.5}"#
+        );
+        for (json, want) in [(reduced, s), (text, em)] {
+            match serde_json::from_str::<LiveMsg>(&json) {
+                Ok(LiveMsg::Sample(back)) => assert_eq!(back, want),
+                other => panic!("{json} read back as {other:?}"),
+            }
         }
     }
 }

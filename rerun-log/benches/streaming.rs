@@ -17,7 +17,7 @@ impl Observer for Keep {
     }
 }
 
-struct Stream(Vec<Sample>, seasim_rerun::LiveJob);
+struct Stream(Vec<Sample>, seasim_rerun::JobStream);
 impl Observer for Stream {
     fn sample(&mut self, s: &Sample) {
         self.0.push(*s);

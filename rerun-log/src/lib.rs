@@ -26,7 +26,7 @@ mod recording;
 pub mod summary;
 pub mod sweep;
 
-pub use live::{Hub, LiveJob, LiveReport, LiveStreamer, serve_hub};
+pub use live::{JobStream, LiveReport, LiveStreamer, ViewerHub, serve_hub};
 pub use recording::{
     APP_ID, JobMeta, MOTOR_SERIES, SERIES, Series, TIMELINE, log_end, log_run, log_samples,
     log_static, write_rrd,

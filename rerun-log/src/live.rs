@@ -119,14 +119,14 @@ impl LiveStreamer {
     }
 
     /// Open a job's live recording. Never blocks.
-    pub fn job(&self, meta: JobMeta) -> LiveJob {
+    pub fn job(&self, meta: JobMeta) -> JobStream {
         let counters = Arc::new(Counters::default());
         let id = meta.recording_id.clone();
         let started = self
             .tx
             .try_send(Cmd::Start(Box::new(meta), counters.clone()))
             .is_ok();
-        LiveJob {
+        JobStream {
             tx: self.tx.clone(),
             id,
             buf: Vec::with_capacity(BATCH),
@@ -139,7 +139,7 @@ impl LiveStreamer {
 
 /// One job's side of the live stream, owned by the simulation's observer.
 #[derive(Debug)]
-pub struct LiveJob {
+pub struct JobStream {
     tx: SyncSender<Cmd>,
     id: String,
     buf: Vec<Sample>,
@@ -148,7 +148,7 @@ pub struct LiveJob {
     started: bool,
 }
 
-impl LiveJob {
+impl JobStream {
     /// Add a sample; a full batch goes to the streamer without waiting.
     #[inline]
     pub fn push(&mut self, s: &Sample) {
@@ -328,15 +328,15 @@ fn streamer(rx: Receiver<Cmd>, url: String) {
     }
 }
 
-/// A gRPC hub hosted in this process: viewers connect to [`Hub::url`] whenever they like and get
+/// A gRPC hub hosted in this process: viewers connect to [`ViewerHub::url`] whenever they like and get
 /// what is buffered (up to the memory limit, oldest dropped first).
 #[derive(Debug)]
-pub struct Hub {
+pub struct ViewerHub {
     _rec: RecordingStream,
     url: String,
 }
 
-impl Hub {
+impl ViewerHub {
     /// The URL viewers (and the live streamer) connect to.
     pub fn url(&self) -> &str {
         &self.url
@@ -344,7 +344,7 @@ impl Hub {
 }
 
 /// Host a gRPC hub on `bind_ip:port` buffering at most `memory_limit` (e.g. `25%` or `512MiB`).
-pub fn serve_hub(bind_ip: &str, port: u16, memory_limit: &str) -> Result<Hub, String> {
+pub fn serve_hub(bind_ip: &str, port: u16, memory_limit: &str) -> Result<ViewerHub, String> {
     let limit = MemoryLimit::parse(memory_limit).map_err(|e| format!("rerun memory limit: {e}"))?;
     let ip = bind_ip.to_string();
     // Built on a plain thread: the SDK must not run inside an async runtime's context.
@@ -363,7 +363,7 @@ pub fn serve_hub(bind_ip: &str, port: u16, memory_limit: &str) -> Result<Hub, St
     })
     .join()
     .map_err(|_| "the hub thread panicked".to_string())??;
-    Ok(Hub {
+    Ok(ViewerHub {
         _rec: rec,
         url: format!("rerun+http://{bind_ip}:{port}/proxy"),
     })

@@ -8,7 +8,7 @@
 //! client that joins late start from the current state.
 
 use crate::store::JobStatus;
-pub use seasim_api::{LiveMsg, SampleMsg};
+pub use seasim_api::LiveMsg;
 use sim_engine::Sample;
 use std::collections::HashMap;
 use std::sync::atomic::{AtomicBool, AtomicU8, Ordering};
@@ -29,7 +29,7 @@ pub struct Snapshot {
     /// Simulated time reached (s).
     pub t_s: f64,
     /// The latest sample.
-    pub last_sample: Option<SampleMsg>,
+    pub last_sample: Option<Sample>,
     /// The final message, once sent.
     pub final_msg: Option<Arc<LiveMsg>>,
 }
@@ -103,7 +103,7 @@ impl LiveJob {
 
     /// Publish a sample (never blocks).
     pub fn sample(&self, s: &Sample) {
-        self.sample_msg(SampleMsg::from(s));
+        self.sample_msg(*s);
     }
 
     /// Publish a message relayed from the process that runs the job.
@@ -122,7 +122,7 @@ impl LiveJob {
         }
     }
 
-    fn sample_msg(&self, m: SampleMsg) {
+    fn sample_msg(&self, m: Sample) {
         self.lock().last_sample = Some(m);
         // Nobody watching (the usual case in a sweep): the snapshot is all a late joiner needs.
         self.send(|| LiveMsg::Sample(m));

@@ -216,11 +216,10 @@ async fn resync(state: &AppState) {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::live::SampleMsg;
     use crate::store::JobStatus;
 
     fn sample(t: f64) -> LiveMsg {
-        LiveMsg::Sample(SampleMsg {
+        LiveMsg::Sample(sim_engine::Sample {
             t,
             phi_d: 0.123456789,
             phi: -0.987654321,
@@ -231,8 +230,7 @@ mod tests {
             u_eq: -7e6,
             s: 0.5,
             tau_d: 0.0,
-            v_in_v: None,
-            current_a: None,
+            motor: None,
         })
     }
 

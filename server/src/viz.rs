@@ -1,7 +1,7 @@
 //! Rerun for server jobs (cargo feature `rerun`, on by default): every job streams live to the
 //! configured viewer or the in-process hub, and has a `.rrd` recording.
 //!
-//! The simulation thread only pushes samples into a [`seasim_rerun::LiveJob`] (a bounded,
+//! The simulation thread only pushes samples into a [`seasim_rerun::JobStream`] (a bounded,
 //! never-blocking channel). A job's recording is rendered from its stored trace when it is first
 //! asked for ([`render_recording`]) and kept as `<data dir>/<job id>.rrd`: it holds exactly the
 //! samples of the JSON trace, and a sweep of thousands of jobs, most of which nobody opens in a
@@ -13,7 +13,7 @@ use sim_engine::{Sample, Scenario};
 use std::path::Path;
 
 #[cfg(feature = "rerun")]
-use seasim_rerun::{Hub, JobMeta, LiveJob, LiveStreamer};
+use seasim_rerun::{JobMeta, JobStream, LiveStreamer, ViewerHub};
 
 /// The server's Rerun connections.
 #[derive(Debug, Default)]
@@ -21,14 +21,14 @@ pub struct Viz {
     #[cfg(feature = "rerun")]
     live: Option<LiveStreamer>,
     #[cfg(feature = "rerun")]
-    hub: Option<Hub>,
+    hub: Option<ViewerHub>,
 }
 
 /// One job's Rerun side.
 #[derive(Debug)]
 pub struct JobViz {
     #[cfg(feature = "rerun")]
-    live: Option<LiveJob>,
+    live: Option<JobStream>,
     #[cfg(feature = "rerun")]
     url: Option<String>,
 }

@@ -19,7 +19,7 @@ use crate::stats::Phase;
 use crate::store::now_ms;
 use crate::store::{Completion, JobRecord, JobStatus, Lease};
 use crate::trace;
-use seasim_api::{RunResult, RunStatus};
+use seasim_api::RunResult;
 use sim_engine::{Observer, Progress, Sample};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -160,7 +160,7 @@ impl Observer for JobObserver {
             && s.t + 1e-12 >= tap.next_sample_t
         {
             tap.next_sample_t = s.t + 1.0 / RELAY_HZ;
-            tap.send(LiveMsg::Sample(s.into()));
+            tap.send(LiveMsg::Sample(*s));
         }
     }
 
@@ -541,7 +541,7 @@ async fn attempt(
         state.stats.telemetry_dropped.inc_by(v.samples_dropped);
     }
     result.viewer = viewer;
-    let progress = if result.status == RunStatus::Succeeded {
+    let progress = if result.status == JobStatus::Succeeded {
         1.0
     } else {
         (outcome.end_time_s / duration_s).clamp(0.0, 1.0)
@@ -554,7 +554,7 @@ async fn attempt(
                 "wall-time limit of {} s reached at t = {:.6} s",
                 state.config.max_wall_s, outcome.end_time_s
             );
-            result.status = RunStatus::Failed;
+            result.status = JobStatus::Failed;
             result.message = Some(msg.clone());
             return Fate::Ended(Box::new(Ending {
                 status: JobStatus::Failed,
@@ -565,12 +565,7 @@ async fn attempt(
                 layout,
             }));
         }
-        _ => match result.status {
-            RunStatus::Succeeded => JobStatus::Succeeded,
-            RunStatus::Diverged => JobStatus::Diverged,
-            RunStatus::Cancelled => JobStatus::Cancelled,
-            RunStatus::Failed => JobStatus::Failed,
-        },
+        _ => result.status,
     };
     Fate::Ended(Box::new(Ending {
         status,

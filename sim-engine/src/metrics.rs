@@ -46,8 +46,10 @@ pub struct Node {
 
 /// The motor's input voltage and armature current at one instant.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
 pub struct MotorSample {
     /// `V_in` (V).
+    #[cfg_attr(feature = "serde", serde(rename = "v_in_v"))]
     pub v_in: f64,
     /// `I` (A).
     pub current_a: f64,

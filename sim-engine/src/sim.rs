@@ -539,8 +539,11 @@ impl Scenario {
 /// continuous PID aims at: RK4's local error is then about `(|mu| h)^5 / 120 ~ 3e-9` of the state.
 pub const STEP_PHASE_ADVANCE: f64 = 0.05;
 
-/// One telemetry sample: the CSV columns `t,phi_d,phi,e,dphi,delta,ddelta,u_eq,s,tau_d`.
+/// One telemetry sample: the CSV columns `t,phi_d,phi,e,dphi,delta,ddelta,u_eq,s,tau_d`. With the
+/// `serde` feature it is a JSON object of those fields, and `v_in_v` and `current_a` on the
+/// electromechanical plant (the live stream's samples).
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
 pub struct Sample {
     /// Time (s).
     pub t: f64,
@@ -563,6 +566,7 @@ pub struct Sample {
     /// Disturbance torque (N m).
     pub tau_d: f64,
     /// The motor's voltage and current, on the electromechanical plant.
+    #[cfg_attr(feature = "serde", serde(flatten))]
     pub motor: Option<MotorSample>,
 }
 

@@ -23,13 +23,7 @@ pub fn design(path: &Path, rrd: Option<&Path>, pretty: bool) -> Result<(), CliEr
     if let Some(rrd) = rrd {
         write_recording(rrd, &report)?;
     }
-    let text = if pretty {
-        serde_json::to_string_pretty(&report)
-    } else {
-        serde_json::to_string(&report)
-    }
-    .map_err(|e| CliError::Other(e.to_string()))?;
-    println!("{text}");
+    crate::run::print_json(&report, pretty)?;
     let best = &report.best;
     let values: Vec<String> = best
         .values

@@ -25,12 +25,5 @@ pub fn margin(path: &Path, spec: MarginSpec, pretty: bool) -> Result<(), CliErro
         }
     })?;
     let report = MarginReport::from(&result);
-    let text = if pretty {
-        serde_json::to_string_pretty(&report)
-    } else {
-        serde_json::to_string(&report)
-    }
-    .map_err(|e| CliError::Other(e.to_string()))?;
-    println!("{text}");
-    Ok(())
+    crate::run::print_json(&report, pretty)
 }

@@ -21,6 +21,18 @@ pub fn read_text(path: Option<&Path>) -> Result<String, CliError> {
     }
 }
 
+/// Print `value` as JSON on standard output, indented with `pretty`.
+pub fn print_json(value: &impl serde::Serialize, pretty: bool) -> Result<(), CliError> {
+    let text = if pretty {
+        serde_json::to_string_pretty(value)
+    } else {
+        serde_json::to_string(value)
+    }
+    .map_err(|e| CliError::Other(e.to_string()))?;
+    println!("{text}");
+    Ok(())
+}
+
 /// Read and validate a scenario file (`-`: standard input; `None`: the paper's scenario).
 pub fn load(path: Option<&Path>) -> Result<(ScenarioSpec, Compiled), CliError> {
     let text = read_text(path)?;
@@ -30,13 +42,13 @@ pub fn load(path: Option<&Path>) -> Result<(ScenarioSpec, Compiled), CliError> {
 }
 
 /// Writes telemetry samples as CSV rows as they arrive, and keeps them for a recording.
-struct Telemetry<W: Write> {
+struct CsvTelemetry<W: Write> {
     csv: Option<W>,
     error: Option<std::io::Error>,
     keep: Option<Vec<Sample>>,
 }
 
-impl<W: Write> Observer for Telemetry<W> {
+impl<W: Write> Observer for CsvTelemetry<W> {
     fn sample(&mut self, s: &Sample) {
         if let Some(k) = &mut self.keep {
             k.push(*s);
@@ -86,7 +98,7 @@ pub fn run(
         }
         None => None,
     };
-    let mut obs = Telemetry {
+    let mut obs = CsvTelemetry {
         csv,
         error: None,
         keep: rrd.map(|_| Vec::new()),
@@ -102,14 +114,7 @@ pub fn run(
     if let (Some(rp), Some(samples)) = (rrd, obs.keep.as_ref()) {
         write_recording(rp, &spec, &compiled, samples, &result)?;
     }
-    let text = if pretty {
-        serde_json::to_string_pretty(&result)
-    } else {
-        serde_json::to_string(&result)
-    }
-    .map_err(|e| CliError::Other(e.to_string()))?;
-    println!("{text}");
-    Ok(())
+    print_json(&result, pretty)
 }
 
 #[cfg(feature = "rerun")]
