@@ -273,3 +273,37 @@ async fn a_search_survives_a_killed_worker_and_an_api_restart_on_postgresql() {
     let view = until(&http, &url, 300, search_ended).await;
     assert_matches_local(&view, &body);
 }
+
+/// A stored search is rebuilt under the limits it was accepted under, whatever the server's are
+/// now: one of 5 s cases accepted under a 10 s limit replays on a server whose limit is 2 s; a
+/// search stored before searches kept their limits is rebuilt under the server's, which refuse it.
+#[test]
+fn a_stored_search_is_rebuilt_under_the_limits_it_was_accepted_under() {
+    use seasim_server::store::{DesignRecord, SearchStatus};
+    let spec = parse_design(&request_for(5.0, 6).to_string()).expect("parses");
+    let accepted = Limits {
+        max_duration_s: 10.0,
+        ..Limits::DEFAULT
+    };
+    let today = Limits {
+        max_duration_s: 2.0,
+        ..Limits::DEFAULT
+    };
+    let stored = |limits| DesignRecord {
+        id: uuid::Uuid::new_v4(),
+        name: None,
+        spec: serde_json::to_string(&spec).expect("json"),
+        created_ms: 0,
+        status: SearchStatus::Running,
+        ended_ms: None,
+        error: None,
+        limits,
+        runs: Vec::new(),
+    };
+    let design = seasim_server::designs::rebuild(&today, &stored(Some(accepted))).expect("rebuilt");
+    assert_eq!(design.limits(), &accepted);
+    let Err(refused) = seasim_server::designs::rebuild(&today, &stored(None)) else {
+        panic!("a search without stored limits is rebuilt under the server's, which refuse it");
+    };
+    assert!(refused.contains("duration_s"), "{refused}");
+}

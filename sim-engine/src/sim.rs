@@ -271,16 +271,7 @@ impl Scenario {
             let per_sample = (period / wanted).ceil().max(1.0);
             period / per_sample
         };
-        let steps = (self.duration_s / dt).ceil();
-        if steps > self.max_steps as f64 {
-            return Err(EngineError::new(
-                Refusal::TooManySteps,
-                format!(
-                    "needs {steps:.0} RK4 steps of {dt:.4e} s, over the limit of {}",
-                    self.max_steps
-                ),
-            ));
-        }
+        self.within_max_steps((self.duration_s / dt).ceil(), dt)?;
         Ok((dt, bound))
     }
 
