@@ -86,9 +86,9 @@ use crate::scenario::{check_name, path_error};
 use crate::sweep::{prefix, set_path};
 use crate::{
     FieldError, Limits, METRIC_KEYS, MOTOR_METRIC_KEYS, RunResult, WINDOW_METRIC_KEYS,
-    parse_scenario,
+    parse_scenario_doc,
 };
-use crate::{MetricsReport, ScenarioSpec, SearchStatus};
+use crate::{MetricsReport, SearchStatus};
 use rand_chacha::ChaCha8Rng;
 use rand_chacha::rand_core::SeedableRng;
 use rand_distr::{Distribution, StandardNormal, StandardUniform};
@@ -551,7 +551,7 @@ impl DesignSpec {
         if !self.base.is_object() {
             return Err(FieldError::new("base", "must be a scenario object"));
         }
-        let base_spec = parse_scenario(&self.base.to_string()).map_err(|e| prefix("base", e))?;
+        let base_spec = parse_scenario_doc(&self.base).map_err(|e| prefix("base", e))?;
         base_spec
             .compile_with(limits, &Memo::new())
             .map_err(|e| prefix("base", e))?;
@@ -897,7 +897,7 @@ impl ParameterSpec {
         // The path names a numeric field: the base with a number there parses.
         let mut doc = base.clone();
         set_path(&mut doc, &self.path, lo).map_err(|e| FieldError::new(f("path"), e))?;
-        parse_scenario(&doc.to_string()).map_err(|e| {
+        parse_scenario_doc(&doc).map_err(|e| {
             FieldError::new(
                 f("path"),
                 format!(
@@ -1115,12 +1115,10 @@ fn with_values(doc: &Value, parameters: &[Parameter], values: &[f64]) -> Result<
     Ok(doc)
 }
 
-fn parse_doc(doc: &Value) -> Result<ScenarioSpec, FieldError> {
-    parse_scenario(&doc.to_string())
-}
-
 fn compile_doc(doc: &Value, limits: &Limits, memo: &Memo) -> Result<Scenario, FieldError> {
-    Ok(parse_doc(doc)?.compile_with(limits, memo)?.scenario)
+    Ok(parse_scenario_doc(doc)?
+        .compile_with(limits, memo)?
+        .scenario)
 }
 
 /// What became of one case's run: its result, or why it could not be made.
@@ -1259,7 +1257,7 @@ impl Design {
     pub fn scenario_json(&self, values: &[f64]) -> Result<Value, FieldError> {
         let doc = with_values(&self.base, &self.parameters, values)
             .map_err(|e| FieldError::new("parameters", e))?;
-        let spec = parse_doc(&doc)?;
+        let spec = parse_scenario_doc(&doc)?;
         serde_json::to_value(&spec).map_err(|e| FieldError::new(FieldError::ROOT, e.to_string()))
     }
 
@@ -1303,7 +1301,7 @@ impl Design {
                 let text = with_values(&c.scenario, &self.parameters, values)
                     .map_err(|e| FieldError::new("parameters", e))
                     .and_then(|doc| {
-                        let spec = parse_doc(&doc)?;
+                        let spec = parse_scenario_doc(&doc)?;
                         spec.compile_with(&self.limits, memo)?;
                         serde_json::to_string(&spec)
                             .map_err(|e| FieldError::new(FieldError::ROOT, e.to_string()))

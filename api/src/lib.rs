@@ -26,7 +26,7 @@ pub use result::{
 pub use scenario::{
     Compiled, ControllerSpec, DisturbanceSpec, GainSet, GainsSpec, InitialStateSpec, Limits,
     MetricsSpec, ParamsSpec, ReferenceSpec, SamplingSpec, ScenarioSpec, SensorNoiseSpec, ShapeSpec,
-    SolverSpec, SwitchingSpec, parse_scenario,
+    SolverSpec, SwitchingSpec, parse_scenario, parse_scenario_doc,
 };
 pub use service::{
     CancelAnswer, ErrorBody, JobAccepted, JobLinks, JobPage, JobStatus, JobView, LiveMsg,

@@ -6,7 +6,9 @@
 use crate::bounds::{self, MAX_TORQUE_NM};
 use crate::scenario::{Limits, check_name, path_error};
 use crate::sweep::prefix;
-use crate::{DisturbanceSpec, FieldError, JobStatus, ScenarioSpec, SearchStatus, parse_scenario};
+use crate::{
+    DisturbanceSpec, FieldError, JobStatus, ScenarioSpec, SearchStatus, parse_scenario_doc,
+};
 use serde::{Deserialize, Serialize};
 use serde_json::Value;
 use sim_engine::Memo;
@@ -168,8 +170,7 @@ impl MarginRequest {
     /// and checked again, its scenario not compiled, since each run's job compiles its own.
     pub fn checked(&self) -> Result<MarginPlan, FieldError> {
         check_name("name", self.name.as_deref(), &bounds::MARGIN_NAME)?;
-        let scenario =
-            parse_scenario(&self.scenario.to_string()).map_err(|e| prefix("scenario", e))?;
+        let scenario = parse_scenario_doc(&self.scenario).map_err(|e| prefix("scenario", e))?;
         let mut criterion = self.criterion.criterion(|f| format!("criterion.{f}"))?;
         let n = scenario.disturbances.len();
         let d = scenario.disturbances.get(criterion.disturbance).ok_or_else(|| {

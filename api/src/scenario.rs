@@ -684,6 +684,14 @@ pub fn parse_scenario(json: &str) -> Result<ScenarioSpec, FieldError> {
     Ok(spec)
 }
 
+/// A scenario from a JSON document already read (a sweep's point, a design's case, a margin
+/// search's scenario), with [`parse_scenario`]'s checks and field paths, without writing the
+/// document out as text to read it again.
+pub fn parse_scenario_doc(doc: &serde_json::Value) -> Result<ScenarioSpec, FieldError> {
+    check_objects(doc)?;
+    serde_path_to_error::deserialize(doc).map_err(path_error)
+}
+
 /// The sections that are JSON objects.
 const OBJECT_SECTIONS: [&str; 10] = [
     "gains",

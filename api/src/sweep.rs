@@ -7,7 +7,7 @@
 
 use crate::bounds;
 use crate::scenario::{check_name, path_error};
-use crate::{FieldError, Limits, ScenarioSpec, parse_scenario};
+use crate::{FieldError, Limits, ScenarioSpec, parse_scenario_doc};
 use rand_chacha::ChaCha8Rng;
 use rand_chacha::rand_core::{RngCore, SeedableRng};
 use serde::{Deserialize, Serialize};
@@ -328,8 +328,7 @@ impl SweepSpec {
             .map(|(i, a)| a.check(i))
             .collect::<Result<_, _>>()?;
         // The base must be a valid scenario on its own.
-        let base_text = self.base.to_string();
-        parse_scenario(&base_text).map_err(|e| prefix("base", e))?;
+        parse_scenario_doc(&self.base).map_err(|e| prefix("base", e))?;
         // The points share the base's plant and reference: one memo serves them all.
         let memo = Memo::new();
 
@@ -383,7 +382,7 @@ impl SweepSpec {
                         .collect::<Vec<_>>()
                         .join(", ")
                 };
-                let spec = parse_scenario(&doc.to_string()).map_err(|e| {
+                let spec = parse_scenario_doc(&doc).map_err(|e| {
                     FieldError::new(
                         e.field,
                         format!("at sweep point {index} ({}): {}", describe(), e.reason),

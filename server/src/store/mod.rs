@@ -174,6 +174,109 @@ pub(crate) fn stored_limits(text: Option<&str>) -> StoreResult<Option<Limits>> {
         .transpose()
 }
 
+/// A UUID in a store's column: `uuid` on PostgreSQL, its hyphenated text on SQLite (which has no
+/// UUID type), so that [`Rows`] reads ids the same way from both.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) struct Id(pub Uuid);
+
+impl sqlx::Type<sqlx::Postgres> for Id {
+    fn type_info() -> sqlx::postgres::PgTypeInfo {
+        <Uuid as sqlx::Type<sqlx::Postgres>>::type_info()
+    }
+}
+
+impl sqlx::Decode<'_, sqlx::Postgres> for Id {
+    fn decode(value: sqlx::postgres::PgValueRef<'_>) -> Result<Self, sqlx::error::BoxDynError> {
+        <Uuid as sqlx::Decode<sqlx::Postgres>>::decode(value).map(Id)
+    }
+}
+
+impl sqlx::Type<sqlx::Sqlite> for Id {
+    fn type_info() -> sqlx::sqlite::SqliteTypeInfo {
+        <uuid::fmt::Hyphenated as sqlx::Type<sqlx::Sqlite>>::type_info()
+    }
+}
+
+impl sqlx::Decode<'_, sqlx::Sqlite> for Id {
+    fn decode(value: sqlx::sqlite::SqliteValueRef<'_>) -> Result<Self, sqlx::error::BoxDynError> {
+        <uuid::fmt::Hyphenated as sqlx::Decode<sqlx::Sqlite>>::decode(value)
+            .map(|h| Id(h.into_uuid()))
+    }
+}
+
+/// The records of a backend's rows `R` (`PgRow`, `SqliteRow`), read the same way on both: one
+/// definition of each row's mapping, whatever the database.
+pub(crate) struct Rows<R>(std::marker::PhantomData<R>);
+
+impl<R> Rows<R>
+where
+    R: sqlx::Row,
+    for<'c> &'c str: sqlx::ColumnIndex<R>,
+    Id: sqlx::Type<R::Database> + for<'r> sqlx::Decode<'r, R::Database>,
+    i64: sqlx::Type<R::Database> + for<'r> sqlx::Decode<'r, R::Database>,
+    f64: sqlx::Type<R::Database> + for<'r> sqlx::Decode<'r, R::Database>,
+    String: sqlx::Type<R::Database> + for<'r> sqlx::Decode<'r, R::Database>,
+    for<'r> &'r str: sqlx::Type<R::Database> + sqlx::Decode<'r, R::Database>,
+    JobStatus: sqlx::Type<R::Database> + for<'r> sqlx::Decode<'r, R::Database>,
+    SearchStatus: sqlx::Type<R::Database> + for<'r> sqlx::Decode<'r, R::Database>,
+{
+    /// A job from a row of [`JOB_COLS`].
+    pub(crate) fn job(r: &R) -> StoreResult<JobRecord> {
+        Ok(JobRecord {
+            id: r.try_get::<Id, _>("id")?.0,
+            seq: r.try_get("seq")?,
+            status: r.try_get("status")?,
+            name: r.try_get("name")?,
+            scenario: r.try_get("scenario")?,
+            sweep_id: r.try_get::<Option<Id>, _>("sweep_id")?.map(|s| s.0),
+            created_ms: r.try_get("created_ms")?,
+            started_ms: r.try_get("started_ms")?,
+            finished_ms: r.try_get("finished_ms")?,
+            attempts: r.try_get("attempts")?,
+            result: r.try_get("result")?,
+            error: r.try_get("error")?,
+            worker: r.try_get("lease_worker")?,
+            progress: r.try_get("progress")?,
+            limits: stored_limits(r.try_get("limits")?)?,
+        })
+    }
+
+    /// A search `id`'s own row (`name`, `spec`, `created_ms`, `status`, `ended_ms`, `error`,
+    /// `limits`), with no runs.
+    pub(crate) fn search<Run>(r: &R, id: Uuid) -> StoreResult<SearchRecord<Run>> {
+        Ok(SearchRecord {
+            id,
+            name: r.try_get("name")?,
+            spec: r.try_get("spec")?,
+            created_ms: r.try_get("created_ms")?,
+            status: r.try_get("status")?,
+            ended_ms: r.try_get("ended_ms")?,
+            error: r.try_get("error")?,
+            limits: stored_limits(r.try_get("limits")?)?,
+            runs: Vec::new(),
+        })
+    }
+
+    /// A margin search's run from a row of `idx, scale, job_id`.
+    pub(crate) fn margin_run(r: &R) -> StoreResult<MarginRunRecord> {
+        Ok(MarginRunRecord {
+            index: r.try_get("idx")?,
+            scale: r.try_get("scale")?,
+            job_id: r.try_get::<Id, _>("job_id")?.0,
+        })
+    }
+
+    /// A design search's run from a row of `evaluation, case_idx, job_id, error`.
+    pub(crate) fn design_run(r: &R) -> StoreResult<DesignRunRecord> {
+        Ok(DesignRunRecord {
+            evaluation: r.try_get("evaluation")?,
+            case: r.try_get("case_idx")?,
+            job_id: r.try_get::<Option<Id>, _>("job_id")?.map(|j| j.0),
+            error: r.try_get("error")?,
+        })
+    }
+}
+
 /// A stored job.
 #[derive(Debug, Clone, PartialEq)]
 pub struct JobRecord {

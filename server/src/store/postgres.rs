@@ -30,7 +30,7 @@ use super::{
 use async_trait::async_trait;
 use seasim_api::LiveMsg;
 use serde::{Deserialize, Serialize};
-use sqlx::postgres::{PgConnectOptions, PgPoolOptions, PgRow};
+use sqlx::postgres::{PgConnectOptions, PgPoolOptions};
 use sqlx::{PgPool, Postgres, QueryBuilder, Row};
 use std::str::FromStr;
 use std::time::Duration;
@@ -76,26 +76,6 @@ pub struct PgStore {
 /// Rows per multi-row `INSERT`: with at most 6 parameters a row, a statement stays under
 /// PostgreSQL's limit of 65 535 parameters.
 const ROWS_PER_INSERT: usize = 1000;
-
-fn job_row(r: &PgRow) -> StoreResult<JobRecord> {
-    Ok(JobRecord {
-        id: r.try_get("id")?,
-        seq: r.try_get("seq")?,
-        status: r.try_get("status")?,
-        name: r.try_get("name")?,
-        scenario: r.try_get("scenario")?,
-        sweep_id: r.try_get("sweep_id")?,
-        created_ms: r.try_get("created_ms")?,
-        started_ms: r.try_get("started_ms")?,
-        finished_ms: r.try_get("finished_ms")?,
-        attempts: r.try_get("attempts")?,
-        result: r.try_get("result")?,
-        error: r.try_get("error")?,
-        worker: r.try_get("lease_worker")?,
-        progress: r.try_get("progress")?,
-        limits: super::stored_limits(r.try_get("limits")?)?,
-    })
-}
 
 impl PgStore {
     /// Connect to `url` (`postgres://...`) and bring the schema up to date.
@@ -253,7 +233,7 @@ impl Store for PgStore {
             .bind(id)
             .fetch_optional(&self.pool)
             .await?;
-        row.as_ref().map(job_row).transpose()
+        row.as_ref().map(super::Rows::job).transpose()
     }
 
     async fn get_jobs(&self, ids: &[Uuid]) -> StoreResult<Vec<JobRecord>> {
@@ -262,7 +242,7 @@ impl Store for PgStore {
             .fetch_all(&self.pool)
             .await?
             .iter()
-            .map(job_row)
+            .map(super::Rows::job)
             .collect()
     }
 
@@ -277,7 +257,10 @@ impl Store for PgStore {
         .bind(f.offset)
         .fetch_all(&self.pool)
         .await?;
-        let jobs = rows.iter().map(job_row).collect::<StoreResult<Vec<_>>>()?;
+        let jobs = rows
+            .iter()
+            .map(super::Rows::job)
+            .collect::<StoreResult<Vec<_>>>()?;
         let total: i64 =
             sqlx::query("SELECT COUNT(*) AS n FROM jobs WHERE ($1::text IS NULL OR status = $1)")
                 .bind(status)
@@ -309,7 +292,7 @@ impl Store for PgStore {
         .bind(lease_ms)
         .fetch_optional(&self.attempts_pool)
         .await?;
-        let Some(job) = row.as_ref().map(job_row).transpose()? else {
+        let Some(job) = row.as_ref().map(super::Rows::job).transpose()? else {
             return Ok(None);
         };
         let lease = Lease {
@@ -771,13 +754,7 @@ impl Store for PgStore {
         .fetch_all(&self.pool)
         .await?
         .iter()
-        .map(|r| {
-            Ok(MarginRunRecord {
-                index: r.try_get("idx")?,
-                scale: r.try_get("scale")?,
-                job_id: r.try_get("job_id")?,
-            })
-        })
+        .map(super::Rows::margin_run)
         .collect::<StoreResult<Vec<_>>>()?;
         Ok(Some(search))
     }
@@ -855,14 +832,7 @@ impl Store for PgStore {
         .fetch_all(&self.pool)
         .await?
         .iter()
-        .map(|r| {
-            Ok(DesignRunRecord {
-                evaluation: r.try_get("evaluation")?,
-                case: r.try_get("case_idx")?,
-                job_id: r.try_get("job_id")?,
-                error: r.try_get("error")?,
-            })
-        })
+        .map(super::Rows::design_run)
         .collect::<StoreResult<Vec<_>>>()?;
         Ok(Some(search))
     }
@@ -980,7 +950,7 @@ impl Store for PgStore {
         .fetch_all(&self.pool)
         .await?;
         rows.iter()
-            .map(|row| search_row(row, row.try_get("id")?))
+            .map(|row| super::Rows::search(row, row.try_get("id")?))
             .collect()
     }
 
@@ -1010,7 +980,7 @@ impl PgStore {
         else {
             return Ok(None);
         };
-        Ok(Some(search_row(&row, id)?))
+        Ok(Some(super::Rows::search(&row, id)?))
     }
 
     /// The searches of one kind retention may remove ([`Store::expired`]).
@@ -1027,19 +997,4 @@ impl PgStore {
             .await?;
         Ok(rows.into_iter().map(|(id,)| id).collect())
     }
-}
-
-/// A search's own row (`name`, `spec`, `created_ms`, `status`, `ended_ms`, `error`), with no runs.
-fn search_row<R>(row: &PgRow, id: Uuid) -> StoreResult<SearchRecord<R>> {
-    Ok(SearchRecord {
-        id,
-        name: row.try_get("name")?,
-        spec: row.try_get("spec")?,
-        created_ms: row.try_get("created_ms")?,
-        status: row.try_get("status")?,
-        ended_ms: row.try_get("ended_ms")?,
-        error: row.try_get("error")?,
-        limits: super::stored_limits(row.try_get("limits")?)?,
-        runs: Vec::new(),
-    })
 }

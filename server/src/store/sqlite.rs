@@ -127,27 +127,6 @@ fn uuid(s: &str) -> StoreResult<Uuid> {
     Uuid::parse_str(s).map_err(|e| StoreError(format!("bad uuid {s}: {e}")))
 }
 
-fn job_row(r: &sqlx::sqlite::SqliteRow) -> StoreResult<JobRecord> {
-    let sweep: Option<String> = r.try_get("sweep_id")?;
-    Ok(JobRecord {
-        id: uuid(r.try_get::<&str, _>("id")?)?,
-        seq: r.try_get("seq")?,
-        status: r.try_get("status")?,
-        name: r.try_get("name")?,
-        scenario: r.try_get("scenario")?,
-        sweep_id: sweep.as_deref().map(uuid).transpose()?,
-        created_ms: r.try_get("created_ms")?,
-        started_ms: r.try_get("started_ms")?,
-        finished_ms: r.try_get("finished_ms")?,
-        attempts: r.try_get("attempts")?,
-        result: r.try_get("result")?,
-        error: r.try_get("error")?,
-        worker: r.try_get("lease_worker")?,
-        progress: r.try_get("progress")?,
-        limits: super::stored_limits(r.try_get("limits")?)?,
-    })
-}
-
 /// Rows per multi-row `INSERT`: with at most 5 parameters a row, a statement stays far under
 /// SQLite's limit of 32 766 parameters.
 const ROWS_PER_INSERT: usize = 500;
@@ -293,7 +272,7 @@ impl Store for SqliteStore {
             .bind(id.to_string())
             .fetch_optional(&self.read)
             .await?;
-        row.as_ref().map(job_row).transpose()
+        row.as_ref().map(super::Rows::job).transpose()
     }
 
     async fn get_jobs(&self, ids: &[Uuid]) -> StoreResult<Vec<JobRecord>> {
@@ -307,7 +286,7 @@ impl Store for SqliteStore {
                 q = q.bind(id.to_string());
             }
             for r in q.fetch_all(&self.read).await? {
-                out.push(job_row(&r)?);
+                out.push(super::Rows::job(&r)?);
             }
         }
         Ok(out)
@@ -325,7 +304,10 @@ impl Store for SqliteStore {
             q = q.bind(s);
         }
         let rows = q.bind(f.limit).bind(f.offset).fetch_all(&self.read).await?;
-        let jobs = rows.iter().map(job_row).collect::<StoreResult<Vec<_>>>()?;
+        let jobs = rows
+            .iter()
+            .map(super::Rows::job)
+            .collect::<StoreResult<Vec<_>>>()?;
         let count_sql = format!("SELECT COUNT(*) AS n FROM jobs {where_sql}");
         let mut cq = sqlx::query(&count_sql);
         if let Some(s) = status {
@@ -350,7 +332,7 @@ impl Store for SqliteStore {
         .bind(now + lease_ms)
         .fetch_optional(&self.write)
         .await?;
-        let Some(job) = row.as_ref().map(job_row).transpose()? else {
+        let Some(job) = row.as_ref().map(super::Rows::job).transpose()? else {
             return Ok(None);
         };
         let lease = Lease {
@@ -854,13 +836,7 @@ impl Store for SqliteStore {
         .fetch_all(&self.read)
         .await?
         .iter()
-        .map(|r| {
-            Ok(MarginRunRecord {
-                index: r.try_get("idx")?,
-                scale: r.try_get("scale")?,
-                job_id: uuid(r.try_get::<&str, _>("job_id")?)?,
-            })
-        })
+        .map(super::Rows::margin_run)
         .collect::<StoreResult<Vec<_>>>()?;
         Ok(Some(search))
     }
@@ -931,17 +907,7 @@ impl Store for SqliteStore {
         .fetch_all(&self.read)
         .await?
         .iter()
-        .map(|r| {
-            Ok(DesignRunRecord {
-                evaluation: r.try_get("evaluation")?,
-                case: r.try_get("case_idx")?,
-                job_id: r
-                    .try_get::<Option<&str>, _>("job_id")?
-                    .map(uuid)
-                    .transpose()?,
-                error: r.try_get("error")?,
-            })
-        })
+        .map(super::Rows::design_run)
         .collect::<StoreResult<Vec<_>>>()?;
         Ok(Some(search))
     }
@@ -1050,7 +1016,7 @@ impl Store for SqliteStore {
         .fetch_all(&self.read)
         .await?;
         rows.iter()
-            .map(|row| search_row(row, uuid(row.try_get::<&str, _>("id")?)?))
+            .map(|row| super::Rows::search(row, uuid(row.try_get::<&str, _>("id")?)?))
             .collect()
     }
 
@@ -1088,7 +1054,7 @@ impl SqliteStore {
         else {
             return Ok(None);
         };
-        Ok(Some(search_row(&row, id)?))
+        Ok(Some(super::Rows::search(&row, id)?))
     }
 
     /// The searches of one kind retention may remove ([`Store::expired`]).
@@ -1106,19 +1072,4 @@ impl SqliteStore {
             .await?;
         rows.iter().map(|(id,)| uuid(id)).collect()
     }
-}
-
-/// A search's own row (`name`, `spec`, `created_ms`, `status`, `ended_ms`, `error`), with no runs.
-fn search_row<R>(row: &sqlx::sqlite::SqliteRow, id: Uuid) -> StoreResult<SearchRecord<R>> {
-    Ok(SearchRecord {
-        id,
-        name: row.try_get("name")?,
-        spec: row.try_get("spec")?,
-        created_ms: row.try_get("created_ms")?,
-        status: row.try_get("status")?,
-        ended_ms: row.try_get("ended_ms")?,
-        error: row.try_get("error")?,
-        limits: super::stored_limits(row.try_get("limits")?)?,
-        runs: Vec::new(),
-    })
 }
