@@ -73,7 +73,7 @@ pub struct PgStore {
     origin: Uuid,
 }
 
-/// Rows per multi-row `INSERT`: with at most 6 parameters a row, a statement stays under
+/// Rows per multi-row `INSERT`: with at most 7 parameters a row, a statement stays under
 /// PostgreSQL's limit of 65 535 parameters.
 const ROWS_PER_INSERT: usize = 1000;
 

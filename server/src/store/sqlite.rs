@@ -127,7 +127,7 @@ fn uuid(s: &str) -> StoreResult<Uuid> {
     Uuid::parse_str(s).map_err(|e| StoreError(format!("bad uuid {s}: {e}")))
 }
 
-/// Rows per multi-row `INSERT`: with at most 5 parameters a row, a statement stays far under
+/// Rows per multi-row `INSERT`: with at most 7 parameters a row, a statement stays far under
 /// SQLite's limit of 32 766 parameters.
 const ROWS_PER_INSERT: usize = 500;
 
