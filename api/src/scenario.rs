@@ -33,15 +33,6 @@ impl Limits {
         max_steps: sim_engine::DEFAULT_MAX_STEPS,
         max_samples: 10_000_000.0,
     };
-
-    /// No limit at all: for re-reading a scenario that was accepted under the limits of its day.
-    pub fn unlimited() -> Self {
-        Self {
-            max_duration_s: f64::INFINITY,
-            max_steps: u64::MAX,
-            max_samples: f64::INFINITY,
-        }
-    }
 }
 
 impl Default for Limits {
