@@ -39,6 +39,9 @@ store_forwarding_to_inner! {
         fn shared(&self) -> bool {
             self.inner.shared()
         }
+        fn pools(&self) -> Pools<'_> {
+            self.inner.pools()
+        }
         async fn complete(&self, l: &Lease, c: &Completion<'_>) -> StoreResult<bool> {
             if c.trace.is_some() {
                 self.refused.fetch_add(1, Ordering::Relaxed);

@@ -14,10 +14,15 @@
 //! Each backend's schema is a series of numbered migrations (`server/migrations/<backend>/`), run
 //! at start with `sqlx::migrate!`.
 
+mod columns;
 pub mod postgres;
+pub mod shared;
 pub mod sqlite;
 
 use async_trait::async_trait;
+use columns::Id;
+pub use shared::Pools;
+use shared::shared;
 use std::collections::HashMap;
 use uuid::Uuid;
 
@@ -75,18 +80,6 @@ pub use seasim_api::SearchStatus;
 /// by a test).
 pub const ENDED_SQL: &str = "('succeeded', 'diverged', 'failed', 'cancelled')";
 
-/// [`Store::list_sweeps`]'s query: the newest sweeps first (`{limit}` is the backend's
-/// placeholder), then their points and ended points.
-pub fn list_sweeps_sql(limit: &str) -> String {
-    format!(
-        "SELECT s.id, s.name, s.axes, s.created_ms, COUNT(*) AS points, \
-         SUM(CASE WHEN j.status IN {ENDED_SQL} THEN 1 ELSE 0 END) AS done \
-         FROM (SELECT id, name, axes, created_ms FROM sweeps ORDER BY created_ms DESC LIMIT {limit}) s \
-         JOIN sweep_points p ON p.sweep_id = s.id JOIN jobs j ON j.id = p.job_id \
-         GROUP BY s.id, s.name, s.axes, s.created_ms ORDER BY s.created_ms DESC"
-    )
-}
-
 /// The jobs that belong to no sweep, no margin search and no design search, as an SQL condition
 /// on `jobs`: only those are removed on their own; the others go with their sweep or search.
 pub const OWN_JOB_SQL: &str = "sweep_id IS NULL AND id NOT IN (SELECT job_id FROM margin_runs) \
@@ -122,23 +115,6 @@ impl Expired {
     }
 }
 
-/// [`Store::expired`]'s query for one kind of search: the searches that ended before a cutoff
-/// and whose every job ended before it, oldest first. `cutoff` and `limit` are the backend's
-/// placeholders (each used where it appears: SQLite's `?` is bound once per appearance).
-pub(crate) fn expired_searches_sql(t: &SearchTables, cutoff: [&str; 2], limit: &str) -> String {
-    format!(
-        "SELECT id FROM {table} m WHERE status <> 'running' AND ended_ms < {c0} \
-         AND NOT EXISTS (SELECT 1 FROM {runs} r JOIN jobs j ON j.id = r.job_id \
-         WHERE r.{key} = m.id AND (j.status NOT IN {ENDED_SQL} OR j.finished_ms >= {c1})) \
-         ORDER BY ended_ms LIMIT {limit}",
-        table = t.table,
-        runs = t.runs,
-        key = t.key,
-        c0 = cutoff[0],
-        c1 = cutoff[1],
-    )
-}
-
 /// The columns of [`AttemptRecord`], for `SELECT`.
 pub const ATTEMPT_COLS: &str = "attempt, worker_id, started_ms, ended_ms, outcome";
 
@@ -172,36 +148,6 @@ pub(crate) fn limits_column(limits: &Limits) -> String {
 pub(crate) fn stored_limits(text: Option<&str>) -> StoreResult<Option<Limits>> {
     text.map(|t| serde_json::from_str(t).map_err(|e| StoreError(format!("bad limits {t}: {e}"))))
         .transpose()
-}
-
-/// A UUID in a store's column: `uuid` on PostgreSQL, its hyphenated text on SQLite (which has no
-/// UUID type), so that [`Rows`] reads ids the same way from both.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub(crate) struct Id(pub Uuid);
-
-impl sqlx::Type<sqlx::Postgres> for Id {
-    fn type_info() -> sqlx::postgres::PgTypeInfo {
-        <Uuid as sqlx::Type<sqlx::Postgres>>::type_info()
-    }
-}
-
-impl sqlx::Decode<'_, sqlx::Postgres> for Id {
-    fn decode(value: sqlx::postgres::PgValueRef<'_>) -> Result<Self, sqlx::error::BoxDynError> {
-        <Uuid as sqlx::Decode<sqlx::Postgres>>::decode(value).map(Id)
-    }
-}
-
-impl sqlx::Type<sqlx::Sqlite> for Id {
-    fn type_info() -> sqlx::sqlite::SqliteTypeInfo {
-        <uuid::fmt::Hyphenated as sqlx::Type<sqlx::Sqlite>>::type_info()
-    }
-}
-
-impl sqlx::Decode<'_, sqlx::Sqlite> for Id {
-    fn decode(value: sqlx::sqlite::SqliteValueRef<'_>) -> Result<Self, sqlx::error::BoxDynError> {
-        <uuid::fmt::Hyphenated as sqlx::Decode<sqlx::Sqlite>>::decode(value)
-            .map(|h| Id(h.into_uuid()))
-    }
 }
 
 /// The records of a backend's rows `R` (`PgRow`, `SqliteRow`), read the same way on both: one
@@ -274,6 +220,47 @@ where
             job_id: r.try_get::<Option<Id>, _>("job_id")?.map(|j| j.0),
             error: r.try_get("error")?,
         })
+    }
+
+    /// The job a claim returned (a row of [`JOB_COLS`]; none: the queue was empty), under the
+    /// lease of `worker`'s new attempt.
+    pub(crate) fn claimed(r: Option<&R>, worker: &str) -> StoreResult<Option<Claimed>> {
+        let Some(job) = r.map(Self::job).transpose()? else {
+            return Ok(None);
+        };
+        let lease = Lease {
+            job_id: job.id,
+            attempt: job.attempts,
+            worker: worker.to_string(),
+        };
+        Ok(Some(Claimed { job, lease }))
+    }
+
+    /// What a heartbeat's fenced update returned: its `cancel_requested`, or no row when the
+    /// attempt no longer holds the job.
+    pub(crate) fn beat(r: Option<&R>) -> StoreResult<Beat>
+    where
+        bool: sqlx::Type<R::Database> + for<'r> sqlx::Decode<'r, R::Database>,
+    {
+        Ok(match r {
+            Some(r) => Beat {
+                held: true,
+                cancel_requested: r.try_get("cancel_requested")?,
+            },
+            None => Beat {
+                held: false,
+                cancel_requested: false,
+            },
+        })
+    }
+
+    /// A reaping pass from the `status` of each job it reaped.
+    pub(crate) fn reaped(rows: &[R]) -> StoreResult<Reaped> {
+        let statuses = rows
+            .iter()
+            .map(|r| r.try_get::<JobStatus, _>("status"))
+            .collect::<Result<Vec<_>, _>>()?;
+        Ok(Reaped::from_statuses(&statuses))
     }
 }
 
@@ -499,16 +486,8 @@ pub struct SweepCounts {
     pub by_status: Vec<(JobStatus, usize)>,
 }
 
-/// [`Store::sweep_counts`]'s query of the counts (`{id}` is the backend's placeholder).
-pub fn sweep_counts_sql(id: &str) -> String {
-    format!(
-        "SELECT j.status, COUNT(*) AS points, COUNT(DISTINCT j.id) AS jobs FROM sweep_points p \
-         JOIN jobs j ON j.id = p.job_id WHERE p.sweep_id = {id} GROUP BY j.status"
-    )
-}
-
-/// The counts of a sweep from its head's `name` and `axes` and the rows of [`sweep_counts_sql`]
-/// as `(status, points, jobs)`.
+/// The counts of a sweep from its head's `name` and `axes` and the rows of its points' jobs'
+/// statuses as `(status, points, jobs)`.
 pub fn sweep_counts(
     name: Option<String>,
     axes: Vec<String>,
@@ -669,7 +648,11 @@ pub type DesignRecord = SearchRecord<DesignRunRecord>;
 pub trait Store: Send + Sync + 'static {
     /// Whether several processes may use this store at once. A store that is not shared belongs to
     /// one process, which at start re-queues whatever was running when the last one stopped.
-    fn shared(&self) -> bool;
+    fn shared(&self) -> bool {
+        matches!(self.pools(), Pools::Postgres(_))
+    }
+    /// Its connection pools, on which the statements both backends share run ([`shared`]).
+    fn pools(&self) -> Pools<'_>;
     /// Insert jobs atomically (all or none).
     async fn insert_jobs(&self, jobs: &[NewJob]) -> StoreResult<()>;
     /// Insert a sweep, its points and its (unique) jobs atomically.
@@ -678,9 +661,13 @@ pub trait Store: Send + Sync + 'static {
         sweep: &NewSweep,
         points: &[SweepPointRecord],
         jobs: &[NewJob],
-    ) -> StoreResult<()>;
+    ) -> StoreResult<()> {
+        shared!(self, insert_sweep(sweep, points, jobs))
+    }
     /// One job.
-    async fn get_job(&self, id: Uuid) -> StoreResult<Option<JobRecord>>;
+    async fn get_job(&self, id: Uuid) -> StoreResult<Option<JobRecord>> {
+        shared!(self, get_job(id))
+    }
     /// Several jobs by id (any order).
     async fn get_jobs(&self, ids: &[Uuid]) -> StoreResult<Vec<JobRecord>>;
     /// Several jobs, keyed by id.
@@ -711,9 +698,13 @@ pub trait Store: Send + Sync + 'static {
     async fn cancel_queued(&self, id: Uuid, now_ms: i64) -> StoreResult<bool>;
     /// Ask the attempt running a job to stop (its heartbeat reads the request); returns whether
     /// the job is running.
-    async fn request_cancel(&self, id: Uuid) -> StoreResult<bool>;
+    async fn request_cancel(&self, id: Uuid) -> StoreResult<bool> {
+        shared!(self, request_cancel(id))
+    }
     /// A job's attempts, in order.
-    async fn attempts(&self, id: Uuid) -> StoreResult<Vec<AttemptRecord>>;
+    async fn attempts(&self, id: Uuid) -> StoreResult<Vec<AttemptRecord>> {
+        shared!(self, attempts(id))
+    }
     /// The length, in samples, and the layout of a job's stored trace; `None` when it has none.
     async fn trace_shape(&self, id: Uuid) -> StoreResult<Option<TraceShape>>;
     /// Samples `from .. from + n` of a job's trace, encoded (fewer at its end); `None` when it
@@ -730,20 +721,30 @@ pub trait Store: Send + Sync + 'static {
             .map(|t| (shape, t)))
     }
     /// Job counts by status.
-    async fn count_by_status(&self) -> StoreResult<Vec<(JobStatus, i64)>>;
+    async fn count_by_status(&self) -> StoreResult<Vec<(JobStatus, i64)>> {
+        shared!(self, count_by_status())
+    }
     /// One sweep with its points.
-    async fn get_sweep(&self, id: Uuid) -> StoreResult<Option<SweepRecord>>;
+    async fn get_sweep(&self, id: Uuid) -> StoreResult<Option<SweepRecord>> {
+        shared!(self, get_sweep(id))
+    }
     /// The newest `limit` sweeps, newest first, with their progress.
-    async fn list_sweeps(&self, limit: i64) -> StoreResult<Vec<SweepSummary>>;
+    async fn list_sweeps(&self, limit: i64) -> StoreResult<Vec<SweepSummary>> {
+        shared!(self, list_sweeps(limit))
+    }
     /// One sweep's head and counts by status, in two statements that read no point's job row.
-    async fn sweep_counts(&self, id: Uuid) -> StoreResult<Option<SweepCounts>>;
+    async fn sweep_counts(&self, id: Uuid) -> StoreResult<Option<SweepCounts>> {
+        shared!(self, sweep_counts(id))
+    }
     /// Insert a margin search (`running`) with its first run and that run's job, atomically.
     async fn insert_margin(
         &self,
         margin: &NewSearch,
         run: &MarginRunRecord,
         job: &NewJob,
-    ) -> StoreResult<()>;
+    ) -> StoreResult<()> {
+        shared!(self, insert_margin(margin, run, job))
+    }
     /// Add the next run of a margin search and its job, atomically, if the search is still
     /// running and has no run at `run.index` yet; returns whether it did. Several processes may
     /// try to add the same run: one succeeds.
@@ -752,16 +753,22 @@ pub trait Store: Send + Sync + 'static {
         margin: Uuid,
         run: &MarginRunRecord,
         job: &NewJob,
-    ) -> StoreResult<bool>;
+    ) -> StoreResult<bool> {
+        shared!(self, add_margin_run(margin, run, job))
+    }
     /// One margin search with its runs.
-    async fn get_margin(&self, id: Uuid) -> StoreResult<Option<MarginRecord>>;
+    async fn get_margin(&self, id: Uuid) -> StoreResult<Option<MarginRecord>> {
+        shared!(self, get_margin(id))
+    }
     /// Insert a design search (`running`) with its first runs and their jobs, atomically.
     async fn insert_design(
         &self,
         design: &NewSearch,
         runs: &[DesignRunRecord],
         jobs: &[NewJob],
-    ) -> StoreResult<()>;
+    ) -> StoreResult<()> {
+        shared!(self, insert_design(design, runs, jobs))
+    }
     /// Add the runs of the next candidates of a design search and their jobs, atomically, if the
     /// search is still running and has no run at or after the first of `runs`' evaluations;
     /// returns whether it did. Several processes may try to add the same runs: one succeeds.
@@ -770,9 +777,13 @@ pub trait Store: Send + Sync + 'static {
         design: Uuid,
         runs: &[DesignRunRecord],
         jobs: &[NewJob],
-    ) -> StoreResult<bool>;
+    ) -> StoreResult<bool> {
+        shared!(self, add_design_runs(design, runs, jobs))
+    }
     /// One design search with its runs.
-    async fn get_design(&self, id: Uuid) -> StoreResult<Option<DesignRecord>>;
+    async fn get_design(&self, id: Uuid) -> StoreResult<Option<DesignRecord>> {
+        shared!(self, get_design(id))
+    }
     /// End a running search of `kind` with `status` (and `error`); returns whether it was
     /// running.
     async fn end_search(
@@ -782,12 +793,18 @@ pub trait Store: Send + Sync + 'static {
         status: SearchStatus,
         error: Option<&str>,
         ended_ms: i64,
-    ) -> StoreResult<bool>;
+    ) -> StoreResult<bool> {
+        shared!(self, end_search(kind, id, status, error, ended_ms))
+    }
     /// The search of `kind` a job runs for (a margin search's run, a design search's case), if
     /// it is one.
-    async fn search_of_job(&self, kind: SearchKind, job: Uuid) -> StoreResult<Option<Uuid>>;
+    async fn search_of_job(&self, kind: SearchKind, job: Uuid) -> StoreResult<Option<Uuid>> {
+        shared!(self, search_of_job(kind, job))
+    }
     /// Up to `limit` running searches of `kind`, oldest first.
-    async fn running_searches(&self, kind: SearchKind, limit: i64) -> StoreResult<Vec<Uuid>>;
+    async fn running_searches(&self, kind: SearchKind, limit: i64) -> StoreResult<Vec<Uuid>> {
+        shared!(self, running_searches(kind, limit))
+    }
     /// Remove a search of `kind` that has ended and whose jobs have all ended, with its runs,
     /// jobs, traces and attempts; returns its jobs' ids, or `None` when there is no such search or
     /// it or one of its jobs has not ended.
@@ -797,13 +814,19 @@ pub trait Store: Send + Sync + 'static {
         &self,
         kind: SearchKind,
         limit: i64,
-    ) -> StoreResult<Vec<SearchRecord<()>>>;
+    ) -> StoreResult<Vec<SearchRecord<()>>> {
+        shared!(self, recent_searches(kind, limit))
+    }
     /// Whether the store answers.
-    async fn ping(&self) -> StoreResult<()>;
+    async fn ping(&self) -> StoreResult<()> {
+        shared!(self, ping())
+    }
     /// Up to `limit` jobs of no sweep and no margin search that ended before `cutoff_ms`, up to
     /// `limit` sweeps made before it whose jobs have all ended before it, and up to `limit`
     /// margin searches that ended before it.
-    async fn expired(&self, cutoff_ms: i64, limit: i64) -> StoreResult<Expired>;
+    async fn expired(&self, cutoff_ms: i64, limit: i64) -> StoreResult<Expired> {
+        shared!(self, expired(cutoff_ms, limit))
+    }
     /// Remove the jobs among `ids` that have ended and belong to no sweep and no margin search
     /// (theirs go with them), with their traces and attempts; returns those removed.
     async fn remove_jobs(&self, ids: &[Uuid]) -> StoreResult<Vec<Uuid>>;

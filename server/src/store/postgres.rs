@@ -20,18 +20,17 @@
 //! attempt whose claim was lost cannot write over the attempt that replaced it, and each job's end
 //! is still recorded once.
 
+use super::shared::{Dialect, Shared};
 use super::{
-    ATTEMPT_COLS, AttemptRecord, Beat, Claimed, Completion, DESIGNS, DesignRecord, DesignRunRecord,
-    ENDED_SQL, Expired, JOB_COLS, JobRecord, JobStatus, Lease, ListFilter, MARGINS, MarginRecord,
-    MarginRunRecord, NewJob, NewSearch, NewSweep, OWN_JOB_SQL, Reaped, SearchKind, SearchRecord,
-    SearchStatus, SearchTables, Store, StoreError, StoreResult, SweepCounts, SweepPointRecord,
-    SweepRecord, SweepSummary, TraceShape, expired_searches_sql, stored_layout,
+    Beat, Claimed, Completion, ENDED_SQL, JOB_COLS, JobRecord, JobStatus, Lease, ListFilter,
+    NewJob, OWN_JOB_SQL, Pools, Reaped, SearchKind, SearchStatus, SearchTables, Store, StoreError,
+    StoreResult, TraceShape, stored_layout,
 };
 use async_trait::async_trait;
 use seasim_api::LiveMsg;
 use serde::{Deserialize, Serialize};
 use sqlx::postgres::{PgConnectOptions, PgPoolOptions};
-use sqlx::{PgPool, Postgres, QueryBuilder, Row};
+use sqlx::{PgPool, Postgres, Row};
 use std::str::FromStr;
 use std::time::Duration;
 use uuid::Uuid;
@@ -73,9 +72,20 @@ pub struct PgStore {
     origin: Uuid,
 }
 
-/// Rows per multi-row `INSERT`: with at most 7 parameters a row, a statement stays under
-/// PostgreSQL's limit of 65 535 parameters.
-const ROWS_PER_INSERT: usize = 1000;
+/// Inserts of queued jobs announce them on [`JOBS_CHANNEL`] in the same statement (delivered when
+/// the caller's transaction commits).
+impl Dialect for Postgres {
+    /// A statement stays under PostgreSQL's limit of 65 535 parameters.
+    const ROWS_PER_INSERT: usize = 1000;
+    const LOCK_ROW: &'static str = " FOR UPDATE";
+
+    fn insert_jobs_sql(insert: &str) -> String {
+        format!(
+            "WITH ins AS ({insert} RETURNING 1) \
+             SELECT pg_notify('{JOBS_CHANNEL}', '') WHERE EXISTS (SELECT 1 FROM ins)"
+        )
+    }
+}
 
 impl PgStore {
     /// Connect to `url` (`postgres://...`) and bring the schema up to date.
@@ -131,109 +141,14 @@ impl PgStore {
     }
 }
 
-/// Insert a design search's run rows, [`ROWS_PER_INSERT`] to a statement.
-async fn insert_design_rows(
-    conn: &mut sqlx::PgConnection,
-    design_id: Uuid,
-    runs: &[DesignRunRecord],
-) -> StoreResult<()> {
-    for chunk in runs.chunks(ROWS_PER_INSERT) {
-        let mut q = QueryBuilder::<Postgres>::new(
-            "INSERT INTO design_runs (design_id, evaluation, case_idx, job_id, error) ",
-        );
-        q.push_values(chunk, |mut row, r| {
-            row.push_bind(design_id)
-                .push_bind(r.evaluation)
-                .push_bind(r.case)
-                .push_bind(r.job_id)
-                .push_bind(r.error.as_deref());
-        });
-        q.build().execute(&mut *conn).await?;
-    }
-    Ok(())
-}
-
-/// Insert job rows, [`ROWS_PER_INSERT`] to a statement, each statement announcing the new jobs on
-/// [`JOBS_CHANNEL`] (delivered when the caller's transaction commits).
-async fn insert_job_rows(conn: &mut sqlx::PgConnection, jobs: &[NewJob]) -> StoreResult<()> {
-    for chunk in jobs.chunks(ROWS_PER_INSERT) {
-        let mut q = QueryBuilder::<Postgres>::new(
-            "WITH ins AS (INSERT INTO jobs (id, status, name, scenario, sweep_id, created_ms, limits) ",
-        );
-        q.push_values(chunk, |mut row, j| {
-            row.push_bind(j.id)
-                .push_bind(JobStatus::Queued)
-                .push_bind(j.name.as_deref())
-                .push_bind(j.scenario.as_str())
-                .push_bind(j.sweep_id)
-                .push_bind(j.created_ms)
-                .push_bind(super::limits_column(&j.limits));
-        });
-        q.push(" RETURNING 1) SELECT pg_notify(")
-            .push_bind(JOBS_CHANNEL)
-            .push(", '') WHERE EXISTS (SELECT 1 FROM ins)");
-        q.build().execute(&mut *conn).await?;
-    }
-    Ok(())
-}
-
 #[async_trait]
 impl Store for PgStore {
-    fn shared(&self) -> bool {
-        true
+    fn pools(&self) -> Pools<'_> {
+        Pools::Postgres(&self.pool)
     }
 
     async fn insert_jobs(&self, jobs: &[NewJob]) -> StoreResult<()> {
-        if jobs.len() <= ROWS_PER_INSERT {
-            let mut conn = self.pool.acquire().await?;
-            return insert_job_rows(&mut conn, jobs).await;
-        }
-        let mut tx = self.pool.begin().await?;
-        insert_job_rows(&mut tx, jobs).await?;
-        tx.commit().await?;
-        Ok(())
-    }
-
-    async fn insert_sweep(
-        &self,
-        sweep: &NewSweep,
-        points: &[SweepPointRecord],
-        jobs: &[NewJob],
-    ) -> StoreResult<()> {
-        let mut tx = self.pool.begin().await?;
-        sqlx::query(
-            "INSERT INTO sweeps (id, name, spec, axes, created_ms) VALUES ($1, $2, $3, $4, $5)",
-        )
-        .bind(sweep.id)
-        .bind(&sweep.name)
-        .bind(&sweep.spec)
-        .bind(&sweep.axes)
-        .bind(sweep.created_ms)
-        .execute(&mut *tx)
-        .await?;
-        insert_job_rows(&mut tx, jobs).await?;
-        for chunk in points.chunks(ROWS_PER_INSERT) {
-            let mut q = QueryBuilder::<Postgres>::new(
-                "INSERT INTO sweep_points (sweep_id, idx, vals, job_id) ",
-            );
-            q.push_values(chunk, |mut row, p| {
-                row.push_bind(sweep.id)
-                    .push_bind(p.index)
-                    .push_bind(p.values.clone())
-                    .push_bind(p.job_id);
-            });
-            q.build().execute(&mut *tx).await?;
-        }
-        tx.commit().await?;
-        Ok(())
-    }
-
-    async fn get_job(&self, id: Uuid) -> StoreResult<Option<JobRecord>> {
-        let row = sqlx::query(&format!("SELECT {JOB_COLS} FROM jobs WHERE id = $1"))
-            .bind(id)
-            .fetch_optional(&self.pool)
-            .await?;
-        row.as_ref().map(super::Rows::job).transpose()
+        Shared::<Postgres>::insert_jobs_atomically(&self.pool, jobs).await
     }
 
     async fn get_jobs(&self, ids: &[Uuid]) -> StoreResult<Vec<JobRecord>> {
@@ -292,15 +207,7 @@ impl Store for PgStore {
         .bind(lease_ms)
         .fetch_optional(&self.attempts_pool)
         .await?;
-        let Some(job) = row.as_ref().map(super::Rows::job).transpose()? else {
-            return Ok(None);
-        };
-        let lease = Lease {
-            job_id: job.id,
-            attempt: job.attempts,
-            worker: worker.to_string(),
-        };
-        Ok(Some(Claimed { job, lease }))
+        super::Rows::claimed(row.as_ref(), worker)
     }
 
     async fn heartbeat(&self, lease: &Lease, lease_ms: i64, progress: f64) -> StoreResult<Beat> {
@@ -316,16 +223,7 @@ impl Store for PgStore {
         .bind(&lease.worker)
         .fetch_optional(&self.attempts_pool)
         .await?;
-        Ok(match row {
-            Some(r) => Beat {
-                held: true,
-                cancel_requested: r.try_get("cancel_requested")?,
-            },
-            None => Beat {
-                held: false,
-                cancel_requested: false,
-            },
-        })
+        super::Rows::beat(row.as_ref())
     }
 
     async fn complete(&self, lease: &Lease, c: &Completion<'_>) -> StoreResult<bool> {
@@ -426,11 +324,7 @@ impl Store for PgStore {
         .bind(self.origin)
         .fetch_all(&self.attempts_pool)
         .await?;
-        let statuses = rows
-            .iter()
-            .map(|r| r.try_get::<JobStatus, _>("status"))
-            .collect::<Result<Vec<_>, _>>()?;
-        Ok(Reaped::from_statuses(&statuses))
+        super::Rows::reaped(&rows)
     }
 
     async fn cancel_queued(&self, id: Uuid, now_ms: i64) -> StoreResult<bool> {
@@ -448,25 +342,6 @@ impl Store for PgStore {
         .fetch_one(&self.pool)
         .await?;
         Ok(row.try_get::<i64, _>("n")? == 1)
-    }
-
-    async fn request_cancel(&self, id: Uuid) -> StoreResult<bool> {
-        let r = sqlx::query(
-            "UPDATE jobs SET cancel_requested = TRUE WHERE id = $1 AND status = 'running'",
-        )
-        .bind(id)
-        .execute(&self.pool)
-        .await?;
-        Ok(r.rows_affected() == 1)
-    }
-
-    async fn attempts(&self, id: Uuid) -> StoreResult<Vec<AttemptRecord>> {
-        Ok(sqlx::query_as(&format!(
-            "SELECT {ATTEMPT_COLS} FROM job_attempts WHERE job_id = $1 ORDER BY attempt"
-        ))
-        .bind(id)
-        .fetch_all(&self.pool)
-        .await?)
     }
 
     async fn trace_shape(&self, id: Uuid) -> StoreResult<Option<TraceShape>> {
@@ -507,112 +382,6 @@ impl Store for PgStore {
         .fetch_optional(&self.pool)
         .await?;
         Ok(row.map(|r| r.try_get("part")).transpose()?)
-    }
-
-    async fn count_by_status(&self) -> StoreResult<Vec<(JobStatus, i64)>> {
-        Ok(
-            sqlx::query_as("SELECT status, COUNT(*) FROM jobs GROUP BY status")
-                .fetch_all(&self.pool)
-                .await?,
-        )
-    }
-
-    async fn get_sweep(&self, id: Uuid) -> StoreResult<Option<SweepRecord>> {
-        let Some(row) = sqlx::query("SELECT id, name, axes, created_ms FROM sweeps WHERE id = $1")
-            .bind(id)
-            .fetch_optional(&self.pool)
-            .await?
-        else {
-            return Ok(None);
-        };
-        let points = sqlx::query(
-            "SELECT idx, vals, job_id FROM sweep_points WHERE sweep_id = $1 ORDER BY idx",
-        )
-        .bind(id)
-        .fetch_all(&self.pool)
-        .await?
-        .iter()
-        .map(|r| {
-            Ok(SweepPointRecord {
-                index: r.try_get("idx")?,
-                values: r.try_get("vals")?,
-                job_id: r.try_get("job_id")?,
-            })
-        })
-        .collect::<StoreResult<Vec<_>>>()?;
-        Ok(Some(SweepRecord {
-            id,
-            name: row.try_get("name")?,
-            axes: row.try_get("axes")?,
-            created_ms: row.try_get("created_ms")?,
-            points,
-        }))
-    }
-
-    async fn sweep_counts(&self, id: Uuid) -> StoreResult<Option<SweepCounts>> {
-        let Some((name, axes)): Option<(Option<String>, Vec<String>)> =
-            sqlx::query_as("SELECT name, axes FROM sweeps WHERE id = $1")
-                .bind(id)
-                .fetch_optional(&self.pool)
-                .await?
-        else {
-            return Ok(None);
-        };
-        let rows: Vec<(JobStatus, i64, i64)> = sqlx::query_as(&super::sweep_counts_sql("$1"))
-            .bind(id)
-            .fetch_all(&self.pool)
-            .await?;
-        Ok(Some(super::sweep_counts(name, axes, rows)))
-    }
-
-    async fn list_sweeps(&self, limit: i64) -> StoreResult<Vec<SweepSummary>> {
-        sqlx::query(&super::list_sweeps_sql("$1"))
-            .bind(limit)
-            .fetch_all(&self.pool)
-            .await?
-            .iter()
-            .map(|r| {
-                Ok(SweepSummary {
-                    id: r.try_get("id")?,
-                    name: r.try_get("name")?,
-                    axes: r.try_get("axes")?,
-                    created_ms: r.try_get("created_ms")?,
-                    points: r.try_get("points")?,
-                    done: r.try_get("done")?,
-                })
-            })
-            .collect()
-    }
-
-    async fn ping(&self) -> StoreResult<()> {
-        sqlx::query("SELECT 1").execute(&self.pool).await?;
-        Ok(())
-    }
-
-    async fn expired(&self, cutoff_ms: i64, limit: i64) -> StoreResult<Expired> {
-        let jobs: Vec<(Uuid,)> = sqlx::query_as(&format!(
-            "SELECT id FROM jobs WHERE {OWN_JOB_SQL} AND finished_ms < $1 \
-             AND status IN {ENDED_SQL} ORDER BY finished_ms LIMIT $2"
-        ))
-        .bind(cutoff_ms)
-        .bind(limit)
-        .fetch_all(&self.pool)
-        .await?;
-        let sweeps: Vec<(Uuid,)> = sqlx::query_as(&format!(
-            "SELECT id FROM sweeps s WHERE created_ms < $1 AND NOT EXISTS (SELECT 1 FROM jobs j \
-             WHERE j.sweep_id = s.id AND (j.status NOT IN {ENDED_SQL} OR j.finished_ms >= $1)) \
-             ORDER BY created_ms LIMIT $2"
-        ))
-        .bind(cutoff_ms)
-        .bind(limit)
-        .fetch_all(&self.pool)
-        .await?;
-        Ok(Expired {
-            jobs: jobs.into_iter().map(|(id,)| id).collect(),
-            sweeps: sweeps.into_iter().map(|(id,)| id).collect(),
-            margins: self.expired_searches(&MARGINS, cutoff_ms, limit).await?,
-            designs: self.expired_searches(&DESIGNS, cutoff_ms, limit).await?,
-        })
     }
 
     async fn remove_jobs(&self, ids: &[Uuid]) -> StoreResult<Vec<Uuid>> {
@@ -680,210 +449,6 @@ impl Store for PgStore {
         Ok(removed.then_some(jobs))
     }
 
-    async fn insert_margin(
-        &self,
-        margin: &NewSearch,
-        run: &MarginRunRecord,
-        job: &NewJob,
-    ) -> StoreResult<()> {
-        let mut tx = self.pool.begin().await?;
-        sqlx::query(
-            "INSERT INTO margins (id, name, spec, created_ms, status, limits) VALUES ($1, $2, $3, $4, $5, $6)",
-        )
-        .bind(margin.id)
-        .bind(&margin.name)
-        .bind(&margin.spec)
-        .bind(margin.created_ms)
-        .bind(SearchStatus::Running)
-        .bind(super::limits_column(&margin.limits))
-        .execute(&mut *tx)
-        .await?;
-        insert_job_rows(&mut tx, std::slice::from_ref(job)).await?;
-        sqlx::query(
-            "INSERT INTO margin_runs (margin_id, idx, scale, job_id) VALUES ($1, $2, $3, $4)",
-        )
-        .bind(margin.id)
-        .bind(run.index)
-        .bind(run.scale)
-        .bind(run.job_id)
-        .execute(&mut *tx)
-        .await?;
-        tx.commit().await?;
-        Ok(())
-    }
-
-    async fn add_margin_run(
-        &self,
-        margin: Uuid,
-        run: &MarginRunRecord,
-        job: &NewJob,
-    ) -> StoreResult<bool> {
-        // The job first (the run refers to it), then the run: a second process adding the same
-        // run waits on the first's key, then finds it taken, and its job goes with its rollback.
-        let mut tx = self.pool.begin().await?;
-        insert_job_rows(&mut tx, std::slice::from_ref(job)).await?;
-        let added = sqlx::query(
-            "INSERT INTO margin_runs (margin_id, idx, scale, job_id) SELECT $1, $2, $3, $4 \
-             WHERE EXISTS (SELECT 1 FROM margins WHERE id = $1 AND status = 'running') \
-             ON CONFLICT (margin_id, idx) DO NOTHING",
-        )
-        .bind(margin)
-        .bind(run.index)
-        .bind(run.scale)
-        .bind(run.job_id)
-        .execute(&mut *tx)
-        .await?
-        .rows_affected()
-            == 1;
-        if added {
-            tx.commit().await?;
-        } else {
-            tx.rollback().await?;
-        }
-        Ok(added)
-    }
-
-    async fn get_margin(&self, id: Uuid) -> StoreResult<Option<MarginRecord>> {
-        let Some(mut search) = self.search_head(&MARGINS, id).await? else {
-            return Ok(None);
-        };
-        search.runs = sqlx::query(
-            "SELECT idx, scale, job_id FROM margin_runs WHERE margin_id = $1 ORDER BY idx",
-        )
-        .bind(id)
-        .fetch_all(&self.pool)
-        .await?
-        .iter()
-        .map(super::Rows::margin_run)
-        .collect::<StoreResult<Vec<_>>>()?;
-        Ok(Some(search))
-    }
-
-    async fn insert_design(
-        &self,
-        design: &NewSearch,
-        runs: &[DesignRunRecord],
-        jobs: &[NewJob],
-    ) -> StoreResult<()> {
-        let mut tx = self.pool.begin().await?;
-        sqlx::query(
-            "INSERT INTO designs (id, name, spec, created_ms, status, limits) VALUES ($1, $2, $3, $4, $5, $6)",
-        )
-        .bind(design.id)
-        .bind(&design.name)
-        .bind(&design.spec)
-        .bind(design.created_ms)
-        .bind(SearchStatus::Running)
-        .bind(super::limits_column(&design.limits))
-        .execute(&mut *tx)
-        .await?;
-        insert_job_rows(&mut tx, jobs).await?;
-        insert_design_rows(&mut tx, design.id, runs).await?;
-        tx.commit().await?;
-        Ok(())
-    }
-
-    async fn add_design_runs(
-        &self,
-        design: Uuid,
-        runs: &[DesignRunRecord],
-        jobs: &[NewJob],
-    ) -> StoreResult<bool> {
-        let Some(first) = runs.first() else {
-            return Ok(false);
-        };
-        // The search's row is locked first: a second process adding the same runs waits, then
-        // finds them there, and a cancellation waits for the runs to be stored, so that it sees
-        // their jobs and stops them.
-        let mut tx = self.pool.begin().await?;
-        let status: Option<(SearchStatus,)> =
-            sqlx::query_as("SELECT status FROM designs WHERE id = $1 FOR UPDATE")
-                .bind(design)
-                .fetch_optional(&mut *tx)
-                .await?;
-        if status.is_none_or(|(s,)| s != SearchStatus::Running) {
-            return Ok(false);
-        }
-        let (taken,): (bool,) = sqlx::query_as(
-            "SELECT EXISTS (SELECT 1 FROM design_runs WHERE design_id = $1 AND evaluation >= $2)",
-        )
-        .bind(design)
-        .bind(first.evaluation)
-        .fetch_one(&mut *tx)
-        .await?;
-        if taken {
-            return Ok(false);
-        }
-        insert_job_rows(&mut tx, jobs).await?;
-        insert_design_rows(&mut tx, design, runs).await?;
-        tx.commit().await?;
-        Ok(true)
-    }
-
-    async fn get_design(&self, id: Uuid) -> StoreResult<Option<DesignRecord>> {
-        let Some(mut search) = self.search_head(&DESIGNS, id).await? else {
-            return Ok(None);
-        };
-        search.runs = sqlx::query(
-            "SELECT evaluation, case_idx, job_id, error FROM design_runs WHERE design_id = $1 \
-             ORDER BY evaluation, case_idx",
-        )
-        .bind(id)
-        .fetch_all(&self.pool)
-        .await?
-        .iter()
-        .map(super::Rows::design_run)
-        .collect::<StoreResult<Vec<_>>>()?;
-        Ok(Some(search))
-    }
-
-    async fn end_search(
-        &self,
-        kind: SearchKind,
-        id: Uuid,
-        status: SearchStatus,
-        error: Option<&str>,
-        ended_ms: i64,
-    ) -> StoreResult<bool> {
-        let t = kind.tables();
-        let r = sqlx::query(&format!(
-            "UPDATE {} SET status = $1, error = $2, ended_ms = $3 \
-             WHERE id = $4 AND status = 'running'",
-            t.table
-        ))
-        .bind(status)
-        .bind(error)
-        .bind(ended_ms)
-        .bind(id)
-        .execute(&self.pool)
-        .await?;
-        Ok(r.rows_affected() == 1)
-    }
-
-    async fn search_of_job(&self, kind: SearchKind, job: Uuid) -> StoreResult<Option<Uuid>> {
-        let t = kind.tables();
-        let row: Option<(Uuid,)> = sqlx::query_as(&format!(
-            "SELECT {} FROM {} WHERE job_id = $1",
-            t.key, t.runs
-        ))
-        .bind(job)
-        .fetch_optional(&self.pool)
-        .await?;
-        Ok(row.map(|(id,)| id))
-    }
-
-    async fn running_searches(&self, kind: SearchKind, limit: i64) -> StoreResult<Vec<Uuid>> {
-        let t = kind.tables();
-        let rows: Vec<(Uuid,)> = sqlx::query_as(&format!(
-            "SELECT id FROM {} WHERE status = 'running' ORDER BY created_ms LIMIT $1",
-            t.table
-        ))
-        .bind(limit)
-        .fetch_all(&self.pool)
-        .await?;
-        Ok(rows.into_iter().map(|(id,)| id).collect())
-    }
-
     async fn remove_search(&self, kind: SearchKind, id: Uuid) -> StoreResult<Option<Vec<Uuid>>> {
         let t = kind.tables();
         let SearchTables { table, runs, key } = *t;
@@ -936,65 +501,10 @@ impl Store for PgStore {
         Ok(Some(jobs))
     }
 
-    async fn recent_searches(
-        &self,
-        kind: SearchKind,
-        limit: i64,
-    ) -> StoreResult<Vec<SearchRecord<()>>> {
-        let rows = sqlx::query(&format!(
-            "SELECT id, name, spec, created_ms, status, ended_ms, error, limits FROM {} \
-             ORDER BY created_ms DESC LIMIT $1",
-            kind.tables().table
-        ))
-        .bind(limit)
-        .fetch_all(&self.pool)
-        .await?;
-        rows.iter()
-            .map(|row| super::Rows::search(row, row.try_get("id")?))
-            .collect()
-    }
-
     async fn disk_bytes(&self) -> StoreResult<u64> {
         let (bytes,): (i64,) = sqlx::query_as("SELECT pg_database_size(current_database())")
             .fetch_one(&self.pool)
             .await?;
         Ok(bytes as u64)
-    }
-}
-
-/// The searches' tables, named for the statements that margin and design searches share.
-impl PgStore {
-    /// The search `id`'s own row, with no runs yet.
-    async fn search_head<R: Send>(
-        &self,
-        t: &SearchTables,
-        id: Uuid,
-    ) -> StoreResult<Option<SearchRecord<R>>> {
-        let Some(row) = sqlx::query(&format!(
-            "SELECT name, spec, created_ms, status, ended_ms, error, limits FROM {} WHERE id = $1",
-            t.table
-        ))
-        .bind(id)
-        .fetch_optional(&self.pool)
-        .await?
-        else {
-            return Ok(None);
-        };
-        Ok(Some(super::Rows::search(&row, id)?))
-    }
-
-    /// The searches of one kind retention may remove ([`Store::expired`]).
-    async fn expired_searches(
-        &self,
-        t: &SearchTables,
-        cutoff_ms: i64,
-        limit: i64,
-    ) -> StoreResult<Vec<Uuid>> {
-        let rows: Vec<(Uuid,)> = sqlx::query_as(&expired_searches_sql(t, ["$1", "$1"], "$2"))
-            .bind(cutoff_ms)
-            .bind(limit)
-            .fetch_all(&self.pool)
-            .await?;
-        Ok(rows.into_iter().map(|(id,)| id).collect())
     }
 }

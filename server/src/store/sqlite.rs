@@ -1,11 +1,11 @@
 //! The embedded default store: one SQLite file (WAL mode) through sqlx.
 
+use super::columns::Id;
+use super::shared::{Dialect, Shared};
 use super::{
-    ATTEMPT_COLS, AttemptRecord, Beat, Claimed, Completion, DESIGNS, DesignRecord, DesignRunRecord,
-    ENDED_SQL, Expired, JOB_COLS, JobRecord, JobStatus, Lease, ListFilter, MARGINS, MarginRecord,
-    MarginRunRecord, NewJob, NewSearch, NewSweep, OWN_JOB_SQL, Reaped, SearchKind, SearchRecord,
-    SearchStatus, SearchTables, Store, StoreError, StoreResult, SweepCounts, SweepPointRecord,
-    SweepRecord, SweepSummary, TraceShape, expired_searches_sql, now_ms, stored_layout,
+    Beat, Claimed, Completion, ENDED_SQL, JOB_COLS, JobRecord, Lease, ListFilter, NewJob,
+    OWN_JOB_SQL, Pools, Reaped, SearchKind, SearchTables, Store, StoreError, StoreResult,
+    TraceShape, now_ms, stored_layout,
 };
 use crate::trace::CHUNK_ROWS;
 use async_trait::async_trait;
@@ -56,7 +56,7 @@ async fn group_commits(write: SqlitePool, mut rx: mpsc::Receiver<InsertRequest>)
     let mut group = Vec::with_capacity(GROUP_MAX);
     while rx.recv_many(&mut group, GROUP_MAX).await > 0 {
         let all: Vec<&NewJob> = group.iter().flat_map(|r| r.jobs.iter()).collect();
-        match insert_atomically(&write, &all).await {
+        match Shared::<Sqlite>::insert_jobs_atomically(&write, &all).await {
             Ok(()) => {
                 for req in group.drain(..) {
                     let _ = req.done.send(Ok(()));
@@ -69,27 +69,12 @@ async fn group_commits(write: SqlitePool, mut rx: mpsc::Receiver<InsertRequest>)
             }
             Err(_) => {
                 for req in group.drain(..) {
-                    let rows: Vec<&NewJob> = req.jobs.iter().collect();
-                    let r = insert_atomically(&write, &rows).await;
+                    let r = Shared::<Sqlite>::insert_jobs_atomically(&write, &req.jobs).await;
                     let _ = req.done.send(r);
                 }
             }
         }
     }
-}
-
-/// Insert `jobs` all or none. Up to [`ROWS_PER_INSERT`] rows are one statement, atomic by itself,
-/// so a typical group costs one round trip to the connection's thread instead of one per row plus
-/// `BEGIN` and `COMMIT`; more rows take one transaction.
-async fn insert_atomically(write: &SqlitePool, jobs: &[&NewJob]) -> StoreResult<()> {
-    if jobs.len() <= ROWS_PER_INSERT {
-        let mut conn = write.acquire().await?;
-        return insert_job_rows(&mut conn, jobs).await;
-    }
-    let mut tx = write.begin().await?;
-    insert_job_rows(&mut tx, jobs).await?;
-    tx.commit().await?;
-    Ok(())
 }
 
 impl SqliteStore {
@@ -123,82 +108,18 @@ impl SqliteStore {
     }
 }
 
-fn uuid(s: &str) -> StoreResult<Uuid> {
-    Uuid::parse_str(s).map_err(|e| StoreError(format!("bad uuid {s}: {e}")))
-}
+impl Dialect for Sqlite {
+    /// A statement stays far under SQLite's limit of 32 766 parameters.
+    const ROWS_PER_INSERT: usize = 500;
+    const LOCK_ROW: &'static str = "";
 
-/// Rows per multi-row `INSERT`: with at most 7 parameters a row, a statement stays far under
-/// SQLite's limit of 32 766 parameters.
-const ROWS_PER_INSERT: usize = 500;
-
-/// Insert job rows, [`ROWS_PER_INSERT`] to a statement (atomic only within a statement: callers
-/// with more rows hold a transaction).
-async fn insert_job_rows(conn: &mut SqliteConnection, jobs: &[&NewJob]) -> StoreResult<()> {
-    for chunk in jobs.chunks(ROWS_PER_INSERT) {
-        let mut q = QueryBuilder::<Sqlite>::new(
-            "INSERT INTO jobs (id, status, name, scenario, sweep_id, created_ms, limits) ",
-        );
-        q.push_values(chunk.iter().copied(), |mut row, j| {
-            row.push_bind(j.id.to_string())
-                .push_bind(JobStatus::Queued)
-                .push_bind(j.name.as_deref())
-                .push_bind(j.scenario.as_str())
-                .push_bind(j.sweep_id.map(|s| s.to_string()))
-                .push_bind(j.created_ms)
-                .push_bind(super::limits_column(&j.limits));
-        });
-        q.build().execute(&mut *conn).await?;
+    fn insert_jobs_sql(insert: &str) -> String {
+        insert.to_string()
     }
-    Ok(())
 }
 
-/// Insert a design search's run rows, [`ROWS_PER_INSERT`] to a statement.
-async fn insert_design_rows(
-    conn: &mut SqliteConnection,
-    design_id: Uuid,
-    runs: &[DesignRunRecord],
-) -> StoreResult<()> {
-    let design_id = design_id.to_string();
-    for chunk in runs.chunks(ROWS_PER_INSERT) {
-        let mut q = QueryBuilder::<Sqlite>::new(
-            "INSERT INTO design_runs (design_id, evaluation, case_idx, job_id, error) ",
-        );
-        q.push_values(chunk, |mut row, r| {
-            row.push_bind(design_id.as_str())
-                .push_bind(r.evaluation)
-                .push_bind(r.case)
-                .push_bind(r.job_id.map(|j| j.to_string()))
-                .push_bind(r.error.as_deref());
-        });
-        q.build().execute(&mut *conn).await?;
-    }
-    Ok(())
-}
-
-/// Insert a sweep's point rows, [`ROWS_PER_INSERT`] to a statement.
-async fn insert_point_rows(
-    conn: &mut SqliteConnection,
-    sweep_id: Uuid,
-    points: &[SweepPointRecord],
-) -> StoreResult<()> {
-    let sweep_id = sweep_id.to_string();
-    for chunk in points.chunks(ROWS_PER_INSERT) {
-        let vals = chunk
-            .iter()
-            .map(|p| serde_json::to_string(&p.values).map_err(|e| StoreError(e.to_string())))
-            .collect::<StoreResult<Vec<_>>>()?;
-        let mut q =
-            QueryBuilder::<Sqlite>::new("INSERT INTO sweep_points (sweep_id, idx, vals, job_id) ");
-        q.push_values(chunk.iter().zip(&vals), |mut row, (p, v)| {
-            row.push_bind(sweep_id.as_str())
-                .push_bind(p.index)
-                .push_bind(v.as_str())
-                .push_bind(p.job_id.to_string());
-        });
-        q.build().execute(&mut *conn).await?;
-    }
-    Ok(())
-}
+/// Rows per multi-row statement.
+const ROWS_PER_INSERT: usize = <Sqlite as Dialect>::ROWS_PER_INSERT;
 
 /// The `(job id, attempt)` of rows returned by an update of jobs.
 fn attempt_keys(rows: &[sqlx::sqlite::SqliteRow]) -> StoreResult<Vec<(String, i64)>> {
@@ -230,8 +151,11 @@ async fn end_attempts(
 
 #[async_trait]
 impl Store for SqliteStore {
-    fn shared(&self) -> bool {
-        false
+    fn pools(&self) -> Pools<'_> {
+        Pools::Sqlite {
+            read: &self.read,
+            write: &self.write,
+        }
     }
 
     async fn insert_jobs(&self, jobs: &[NewJob]) -> StoreResult<()> {
@@ -243,36 +167,6 @@ impl Store for SqliteStore {
         let gone = || StoreError("the committing task has stopped".into());
         self.inserts.send(req).await.map_err(|_| gone())?;
         committed.await.map_err(|_| gone())?
-    }
-
-    async fn insert_sweep(
-        &self,
-        sweep: &NewSweep,
-        points: &[SweepPointRecord],
-        jobs: &[NewJob],
-    ) -> StoreResult<()> {
-        let mut tx = self.write.begin().await?;
-        sqlx::query("INSERT INTO sweeps (id, name, spec, axes, created_ms) VALUES (?, ?, ?, ?, ?)")
-            .bind(sweep.id.to_string())
-            .bind(&sweep.name)
-            .bind(&sweep.spec)
-            .bind(serde_json::to_string(&sweep.axes).map_err(|e| StoreError(e.to_string()))?)
-            .bind(sweep.created_ms)
-            .execute(&mut *tx)
-            .await?;
-        let rows: Vec<&NewJob> = jobs.iter().collect();
-        insert_job_rows(&mut tx, &rows).await?;
-        insert_point_rows(&mut tx, sweep.id, points).await?;
-        tx.commit().await?;
-        Ok(())
-    }
-
-    async fn get_job(&self, id: Uuid) -> StoreResult<Option<JobRecord>> {
-        let row = sqlx::query(&format!("SELECT {JOB_COLS} FROM jobs WHERE id = ?"))
-            .bind(id.to_string())
-            .fetch_optional(&self.read)
-            .await?;
-        row.as_ref().map(super::Rows::job).transpose()
     }
 
     async fn get_jobs(&self, ids: &[Uuid]) -> StoreResult<Vec<JobRecord>> {
@@ -332,15 +226,7 @@ impl Store for SqliteStore {
         .bind(now + lease_ms)
         .fetch_optional(&self.write)
         .await?;
-        let Some(job) = row.as_ref().map(super::Rows::job).transpose()? else {
-            return Ok(None);
-        };
-        let lease = Lease {
-            job_id: job.id,
-            attempt: job.attempts,
-            worker: worker.to_string(),
-        };
-        Ok(Some(Claimed { job, lease }))
+        super::Rows::claimed(row.as_ref(), worker)
     }
 
     async fn heartbeat(&self, lease: &Lease, lease_ms: i64, progress: f64) -> StoreResult<Beat> {
@@ -356,16 +242,7 @@ impl Store for SqliteStore {
         .bind(&lease.worker)
         .fetch_optional(&self.write)
         .await?;
-        Ok(match row {
-            Some(r) => Beat {
-                held: true,
-                cancel_requested: r.try_get::<bool, _>("cancel_requested")?,
-            },
-            None => Beat {
-                held: false,
-                cancel_requested: false,
-            },
-        })
+        super::Rows::beat(row.as_ref())
     }
 
     async fn complete(&self, lease: &Lease, c: &Completion<'_>) -> StoreResult<bool> {
@@ -494,11 +371,7 @@ impl Store for SqliteStore {
         // After the trigger, which marks a cancelled job's attempt `ended`.
         end_attempts(&mut tx, &ended, "expired").await?;
         tx.commit().await?;
-        let statuses = rows
-            .iter()
-            .map(|r| r.try_get::<JobStatus, _>("status"))
-            .collect::<Result<Vec<_>, _>>()?;
-        Ok(Reaped::from_statuses(&statuses))
+        super::Rows::reaped(&rows)
     }
 
     async fn cancel_queued(&self, id: Uuid, now_ms: i64) -> StoreResult<bool> {
@@ -510,24 +383,6 @@ impl Store for SqliteStore {
         .execute(&self.write)
         .await?;
         Ok(r.rows_affected() == 1)
-    }
-
-    async fn request_cancel(&self, id: Uuid) -> StoreResult<bool> {
-        let r =
-            sqlx::query("UPDATE jobs SET cancel_requested = 1 WHERE id = ? AND status = 'running'")
-                .bind(id.to_string())
-                .execute(&self.write)
-                .await?;
-        Ok(r.rows_affected() == 1)
-    }
-
-    async fn attempts(&self, id: Uuid) -> StoreResult<Vec<AttemptRecord>> {
-        Ok(sqlx::query_as(&format!(
-            "SELECT {ATTEMPT_COLS} FROM job_attempts WHERE job_id = ? ORDER BY attempt"
-        ))
-        .bind(id.to_string())
-        .fetch_all(&self.read)
-        .await?)
     }
 
     async fn trace_shape(&self, id: Uuid) -> StoreResult<Option<TraceShape>> {
@@ -577,120 +432,6 @@ impl Store for SqliteStore {
         Ok(Some(out))
     }
 
-    async fn count_by_status(&self) -> StoreResult<Vec<(JobStatus, i64)>> {
-        Ok(
-            sqlx::query_as("SELECT status, COUNT(*) FROM jobs GROUP BY status")
-                .fetch_all(&self.read)
-                .await?,
-        )
-    }
-
-    async fn get_sweep(&self, id: Uuid) -> StoreResult<Option<SweepRecord>> {
-        let Some(row) = sqlx::query("SELECT id, name, axes, created_ms FROM sweeps WHERE id = ?")
-            .bind(id.to_string())
-            .fetch_optional(&self.read)
-            .await?
-        else {
-            return Ok(None);
-        };
-        let axes: String = row.try_get("axes")?;
-        let points = sqlx::query(
-            "SELECT idx, vals, job_id FROM sweep_points WHERE sweep_id = ? ORDER BY idx",
-        )
-        .bind(id.to_string())
-        .fetch_all(&self.read)
-        .await?
-        .iter()
-        .map(|r| {
-            let vals: String = r.try_get("vals")?;
-            Ok(SweepPointRecord {
-                index: r.try_get("idx")?,
-                values: serde_json::from_str(&vals).map_err(|e| StoreError(e.to_string()))?,
-                job_id: uuid(r.try_get::<&str, _>("job_id")?)?,
-            })
-        })
-        .collect::<StoreResult<Vec<_>>>()?;
-        Ok(Some(SweepRecord {
-            id,
-            name: row.try_get("name")?,
-            axes: serde_json::from_str(&axes).map_err(|e| StoreError(e.to_string()))?,
-            created_ms: row.try_get("created_ms")?,
-            points,
-        }))
-    }
-
-    async fn sweep_counts(&self, id: Uuid) -> StoreResult<Option<SweepCounts>> {
-        let Some((name, axes)): Option<(Option<String>, String)> =
-            sqlx::query_as("SELECT name, axes FROM sweeps WHERE id = ?")
-                .bind(id.to_string())
-                .fetch_optional(&self.read)
-                .await?
-        else {
-            return Ok(None);
-        };
-        let rows: Vec<(JobStatus, i64, i64)> = sqlx::query_as(&super::sweep_counts_sql("?"))
-            .bind(id.to_string())
-            .fetch_all(&self.read)
-            .await?;
-        let axes = serde_json::from_str(&axes).map_err(|e| StoreError(e.to_string()))?;
-        Ok(Some(super::sweep_counts(name, axes, rows)))
-    }
-
-    async fn list_sweeps(&self, limit: i64) -> StoreResult<Vec<SweepSummary>> {
-        sqlx::query(&super::list_sweeps_sql("?"))
-            .bind(limit)
-            .fetch_all(&self.read)
-            .await?
-            .iter()
-            .map(|r| {
-                let axes: String = r.try_get("axes")?;
-                Ok(SweepSummary {
-                    id: uuid(r.try_get::<&str, _>("id")?)?,
-                    name: r.try_get("name")?,
-                    axes: serde_json::from_str(&axes).map_err(|e| StoreError(e.to_string()))?,
-                    created_ms: r.try_get("created_ms")?,
-                    points: r.try_get("points")?,
-                    done: r.try_get("done")?,
-                })
-            })
-            .collect()
-    }
-
-    async fn ping(&self) -> StoreResult<()> {
-        sqlx::query("SELECT 1").execute(&self.read).await?;
-        Ok(())
-    }
-
-    async fn expired(&self, cutoff_ms: i64, limit: i64) -> StoreResult<Expired> {
-        let jobs: Vec<(String,)> = sqlx::query_as(&format!(
-            "SELECT id FROM jobs WHERE {OWN_JOB_SQL} AND finished_ms < ? \
-             AND status IN {ENDED_SQL} ORDER BY finished_ms LIMIT ?"
-        ))
-        .bind(cutoff_ms)
-        .bind(limit)
-        .fetch_all(&self.read)
-        .await?;
-        let sweeps: Vec<(String,)> = sqlx::query_as(&format!(
-            "SELECT id FROM sweeps s WHERE created_ms < ? AND NOT EXISTS (SELECT 1 FROM jobs j \
-             WHERE j.sweep_id = s.id AND (j.status NOT IN {ENDED_SQL} OR j.finished_ms >= ?)) \
-             ORDER BY created_ms LIMIT ?"
-        ))
-        .bind(cutoff_ms)
-        .bind(cutoff_ms)
-        .bind(limit)
-        .fetch_all(&self.read)
-        .await?;
-        let ids = |rows: &[(String,)]| -> StoreResult<Vec<Uuid>> {
-            rows.iter().map(|(id,)| uuid(id)).collect()
-        };
-        Ok(Expired {
-            jobs: ids(&jobs)?,
-            sweeps: ids(&sweeps)?,
-            margins: self.expired_searches(&MARGINS, cutoff_ms, limit).await?,
-            designs: self.expired_searches(&DESIGNS, cutoff_ms, limit).await?,
-        })
-    }
-
     async fn remove_jobs(&self, ids: &[Uuid]) -> StoreResult<Vec<Uuid>> {
         let mut removed = Vec::with_capacity(ids.len());
         for chunk in ids.chunks(ROWS_PER_INSERT) {
@@ -703,7 +444,7 @@ impl Store for SqliteStore {
             q.push(format!(
                 ") AND {OWN_JOB_SQL} AND status IN {ENDED_SQL} RETURNING id"
             ));
-            let gone: Vec<(String,)> = q.build_query_as().fetch_all(&mut *tx).await?;
+            let gone: Vec<(Id,)> = q.build_query_as().fetch_all(&mut *tx).await?;
             for table in ["trace_chunks", "job_attempts"] {
                 if gone.is_empty() {
                     break;
@@ -712,15 +453,13 @@ impl Store for SqliteStore {
                     QueryBuilder::<Sqlite>::new(format!("DELETE FROM {table} WHERE job_id IN ("));
                 let mut list = q.separated(", ");
                 for (id,) in &gone {
-                    list.push_bind(id.as_str());
+                    list.push_bind(*id);
                 }
                 q.push(")");
                 q.build().execute(&mut *tx).await?;
             }
             tx.commit().await?;
-            for (id,) in &gone {
-                removed.push(uuid(id)?);
-            }
+            removed.extend(gone.iter().map(|(Id(id),)| *id));
         }
         Ok(removed)
     }
@@ -750,212 +489,16 @@ impl Store for SqliteStore {
             .bind(&sid)
             .execute(&mut *tx)
             .await?;
-        let jobs: Vec<(String,)> =
-            sqlx::query_as("DELETE FROM jobs WHERE sweep_id = ? RETURNING id")
-                .bind(&sid)
-                .fetch_all(&mut *tx)
-                .await?;
+        let jobs: Vec<(Id,)> = sqlx::query_as("DELETE FROM jobs WHERE sweep_id = ? RETURNING id")
+            .bind(&sid)
+            .fetch_all(&mut *tx)
+            .await?;
         sqlx::query("DELETE FROM sweeps WHERE id = ?")
             .bind(&sid)
             .execute(&mut *tx)
             .await?;
         tx.commit().await?;
-        Ok(Some(
-            jobs.iter()
-                .map(|(j,)| uuid(j))
-                .collect::<StoreResult<_>>()?,
-        ))
-    }
-
-    async fn insert_margin(
-        &self,
-        margin: &NewSearch,
-        run: &MarginRunRecord,
-        job: &NewJob,
-    ) -> StoreResult<()> {
-        let mut tx = self.write.begin().await?;
-        sqlx::query(
-            "INSERT INTO margins (id, name, spec, created_ms, status, limits) VALUES (?, ?, ?, ?, ?, ?)",
-        )
-        .bind(margin.id.to_string())
-        .bind(&margin.name)
-        .bind(&margin.spec)
-        .bind(margin.created_ms)
-        .bind(SearchStatus::Running)
-        .bind(super::limits_column(&margin.limits))
-        .execute(&mut *tx)
-        .await?;
-        insert_job_rows(&mut tx, &[job]).await?;
-        sqlx::query("INSERT INTO margin_runs (margin_id, idx, scale, job_id) VALUES (?, ?, ?, ?)")
-            .bind(margin.id.to_string())
-            .bind(run.index)
-            .bind(run.scale)
-            .bind(run.job_id.to_string())
-            .execute(&mut *tx)
-            .await?;
-        tx.commit().await?;
-        Ok(())
-    }
-
-    async fn add_margin_run(
-        &self,
-        margin: Uuid,
-        run: &MarginRunRecord,
-        job: &NewJob,
-    ) -> StoreResult<bool> {
-        let id = margin.to_string();
-        let mut tx = self.write.begin().await?;
-        let added = sqlx::query(
-            "INSERT INTO margin_runs (margin_id, idx, scale, job_id) SELECT ?1, ?2, ?3, ?4 \
-             WHERE EXISTS (SELECT 1 FROM margins WHERE id = ?1 AND status = 'running') \
-             AND NOT EXISTS (SELECT 1 FROM margin_runs WHERE margin_id = ?1 AND idx = ?2)",
-        )
-        .bind(&id)
-        .bind(run.index)
-        .bind(run.scale)
-        .bind(run.job_id.to_string())
-        .execute(&mut *tx)
-        .await?
-        .rows_affected()
-            == 1;
-        if added {
-            insert_job_rows(&mut tx, &[job]).await?;
-            tx.commit().await?;
-        }
-        Ok(added)
-    }
-
-    async fn get_margin(&self, id: Uuid) -> StoreResult<Option<MarginRecord>> {
-        let Some(mut search) = self.search_head(&MARGINS, id).await? else {
-            return Ok(None);
-        };
-        search.runs = sqlx::query(
-            "SELECT idx, scale, job_id FROM margin_runs WHERE margin_id = ? ORDER BY idx",
-        )
-        .bind(id.to_string())
-        .fetch_all(&self.read)
-        .await?
-        .iter()
-        .map(super::Rows::margin_run)
-        .collect::<StoreResult<Vec<_>>>()?;
-        Ok(Some(search))
-    }
-
-    async fn insert_design(
-        &self,
-        design: &NewSearch,
-        runs: &[DesignRunRecord],
-        jobs: &[NewJob],
-    ) -> StoreResult<()> {
-        let mut tx = self.write.begin().await?;
-        sqlx::query(
-            "INSERT INTO designs (id, name, spec, created_ms, status, limits) VALUES (?, ?, ?, ?, ?, ?)",
-        )
-        .bind(design.id.to_string())
-        .bind(&design.name)
-        .bind(&design.spec)
-        .bind(design.created_ms)
-        .bind(SearchStatus::Running)
-        .bind(super::limits_column(&design.limits))
-        .execute(&mut *tx)
-        .await?;
-        let jobs: Vec<&NewJob> = jobs.iter().collect();
-        insert_job_rows(&mut tx, &jobs).await?;
-        insert_design_rows(&mut tx, design.id, runs).await?;
-        tx.commit().await?;
-        Ok(())
-    }
-
-    async fn add_design_runs(
-        &self,
-        design: Uuid,
-        runs: &[DesignRunRecord],
-        jobs: &[NewJob],
-    ) -> StoreResult<bool> {
-        let Some(first) = runs.first() else {
-            return Ok(false);
-        };
-        // The one writing connection makes the check and the inserts one step for every caller.
-        let mut tx = self.write.begin().await?;
-        let (free,): (i64,) = sqlx::query_as(
-            "SELECT EXISTS (SELECT 1 FROM designs WHERE id = ?1 AND status = 'running') \
-             AND NOT EXISTS (SELECT 1 FROM design_runs WHERE design_id = ?1 AND evaluation >= ?2)",
-        )
-        .bind(design.to_string())
-        .bind(first.evaluation)
-        .fetch_one(&mut *tx)
-        .await?;
-        if free == 0 {
-            return Ok(false);
-        }
-        let jobs: Vec<&NewJob> = jobs.iter().collect();
-        insert_job_rows(&mut tx, &jobs).await?;
-        insert_design_rows(&mut tx, design, runs).await?;
-        tx.commit().await?;
-        Ok(true)
-    }
-
-    async fn get_design(&self, id: Uuid) -> StoreResult<Option<DesignRecord>> {
-        let Some(mut search) = self.search_head(&DESIGNS, id).await? else {
-            return Ok(None);
-        };
-        search.runs = sqlx::query(
-            "SELECT evaluation, case_idx, job_id, error FROM design_runs WHERE design_id = ? \
-             ORDER BY evaluation, case_idx",
-        )
-        .bind(id.to_string())
-        .fetch_all(&self.read)
-        .await?
-        .iter()
-        .map(super::Rows::design_run)
-        .collect::<StoreResult<Vec<_>>>()?;
-        Ok(Some(search))
-    }
-
-    async fn end_search(
-        &self,
-        kind: SearchKind,
-        id: Uuid,
-        status: SearchStatus,
-        error: Option<&str>,
-        ended_ms: i64,
-    ) -> StoreResult<bool> {
-        let t = kind.tables();
-        let r = sqlx::query(&format!(
-            "UPDATE {} SET status = ?, error = ?, ended_ms = ? WHERE id = ? AND status = 'running'",
-            t.table
-        ))
-        .bind(status)
-        .bind(error)
-        .bind(ended_ms)
-        .bind(id.to_string())
-        .execute(&self.write)
-        .await?;
-        Ok(r.rows_affected() == 1)
-    }
-
-    async fn search_of_job(&self, kind: SearchKind, job: Uuid) -> StoreResult<Option<Uuid>> {
-        let t = kind.tables();
-        let row: Option<(String,)> = sqlx::query_as(&format!(
-            "SELECT {} FROM {} WHERE job_id = ?",
-            t.key, t.runs
-        ))
-        .bind(job.to_string())
-        .fetch_optional(&self.read)
-        .await?;
-        row.map(|(id,)| uuid(&id)).transpose()
-    }
-
-    async fn running_searches(&self, kind: SearchKind, limit: i64) -> StoreResult<Vec<Uuid>> {
-        let t = kind.tables();
-        let rows: Vec<(String,)> = sqlx::query_as(&format!(
-            "SELECT id FROM {} WHERE status = 'running' ORDER BY created_ms LIMIT ?",
-            t.table
-        ))
-        .bind(limit)
-        .fetch_all(&self.read)
-        .await?;
-        rows.iter().map(|(id,)| uuid(id)).collect()
+        Ok(Some(jobs.into_iter().map(|(Id(j),)| j).collect()))
     }
 
     async fn remove_search(&self, kind: SearchKind, id: Uuid) -> StoreResult<Option<Vec<Uuid>>> {
@@ -982,7 +525,7 @@ impl Store for SqliteStore {
             .execute(&mut *tx)
             .await?;
         }
-        let jobs: Vec<(String,)> = sqlx::query_as(&format!(
+        let jobs: Vec<(Id,)> = sqlx::query_as(&format!(
             "DELETE FROM jobs WHERE id IN (SELECT job_id FROM {runs} WHERE {key} = ?) RETURNING id"
         ))
         .bind(&sid)
@@ -995,29 +538,7 @@ impl Store for SqliteStore {
                 .await?;
         }
         tx.commit().await?;
-        Ok(Some(
-            jobs.iter()
-                .map(|(j,)| uuid(j))
-                .collect::<StoreResult<_>>()?,
-        ))
-    }
-
-    async fn recent_searches(
-        &self,
-        kind: SearchKind,
-        limit: i64,
-    ) -> StoreResult<Vec<SearchRecord<()>>> {
-        let rows = sqlx::query(&format!(
-            "SELECT id, name, spec, created_ms, status, ended_ms, error, limits FROM {} \
-             ORDER BY created_ms DESC LIMIT ?",
-            kind.tables().table
-        ))
-        .bind(limit)
-        .fetch_all(&self.read)
-        .await?;
-        rows.iter()
-            .map(|row| super::Rows::search(row, uuid(row.try_get::<&str, _>("id")?)?))
-            .collect()
+        Ok(Some(jobs.into_iter().map(|(Id(j),)| j).collect()))
     }
 
     async fn disk_bytes(&self) -> StoreResult<u64> {
@@ -1033,43 +554,5 @@ impl Store for SqliteStore {
             }
         }
         Ok(total)
-    }
-}
-
-/// The searches' tables, named for the statements that margin and design searches share.
-impl SqliteStore {
-    /// The search `id`'s own row, with no runs yet.
-    async fn search_head<R: Send>(
-        &self,
-        t: &SearchTables,
-        id: Uuid,
-    ) -> StoreResult<Option<SearchRecord<R>>> {
-        let Some(row) = sqlx::query(&format!(
-            "SELECT name, spec, created_ms, status, ended_ms, error, limits FROM {} WHERE id = ?",
-            t.table
-        ))
-        .bind(id.to_string())
-        .fetch_optional(&self.read)
-        .await?
-        else {
-            return Ok(None);
-        };
-        Ok(Some(super::Rows::search(&row, id)?))
-    }
-
-    /// The searches of one kind retention may remove ([`Store::expired`]).
-    async fn expired_searches(
-        &self,
-        t: &SearchTables,
-        cutoff_ms: i64,
-        limit: i64,
-    ) -> StoreResult<Vec<Uuid>> {
-        let rows: Vec<(String,)> = sqlx::query_as(&expired_searches_sql(t, ["?", "?"], "?"))
-            .bind(cutoff_ms)
-            .bind(cutoff_ms)
-            .bind(limit)
-            .fetch_all(&self.read)
-            .await?;
-        rows.iter().map(|(id,)| uuid(id)).collect()
     }
 }
