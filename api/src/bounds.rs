@@ -396,7 +396,7 @@ section!(
 
 section!(
     MOTOR,
-    "MotorSpec",
+    "MotorParams",
     None,
     [
         ("r_ohm", Bound::open(0.0, 1e3)),

@@ -484,7 +484,7 @@ pub struct ParamsSpec {
     /// The motor and drive of the electromechanical plant; missing fields take the paper's
     /// identification.
     #[serde(skip_serializing_if = "Option::is_none")]
-    pub motor: Option<MotorSpec>,
+    pub motor: Option<MotorParams>,
 }
 
 /// Which plant model.
@@ -501,48 +501,6 @@ pub enum PlantKind {
 impl PlantKind {
     fn is_reduced(&self) -> bool {
         *self == PlantKind::Reduced
-    }
-}
-
-/// The SEA's DC motor and drive (docs/model.md section 5); defaults: the paper's identification.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, ToSchema)]
-#[serde(deny_unknown_fields, default)]
-pub struct MotorSpec {
-    /// Armature resistance (ohm), default 5.56.
-    pub r_ohm: f64,
-    /// Armature inductance (H), default 4.6e-3.
-    pub l_h: f64,
-    /// Torque constant (N m/A), default 0.202.
-    pub k_t: f64,
-    /// Back-EMF constant (V s/rad), default 0.202.
-    pub k_emf: f64,
-    /// Motor viscous friction (N m s/rad), default 16.5e-5.
-    pub b_m: f64,
-    /// Equivalent inertia at the motor (kg m^2), default 1.574e-4.
-    pub j_eq: f64,
-    /// Drive ratio `2 pi n / l` (motor rad per m of nut travel), default 1308.
-    pub n_rad_m: f64,
-    /// Gear and screw efficiency, default 1.
-    pub eta: f64,
-    /// Supply limit (V): the input voltage is clipped to `+-v_max`; left out: no limit.
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub v_max: Option<f64>,
-}
-
-impl Default for MotorSpec {
-    fn default() -> Self {
-        let m = MotorParams::default();
-        Self {
-            r_ohm: m.r_ohm,
-            l_h: m.l_h,
-            k_t: m.k_t,
-            k_emf: m.k_emf,
-            b_m: m.b_m,
-            j_eq: m.j_eq,
-            n_rad_m: m.n_rad_m,
-            eta: m.eta,
-            v_max: m.v_max,
-        }
     }
 }
 
@@ -1037,26 +995,31 @@ impl SolverSpec {
                 rtol,
                 atol,
                 max_dt_s,
-            } => {
-                let (rtol, atol, max_dt_s) =
-                    so.tolerances(&bounds::SOLVER_DOPRI5, rtol, atol, max_dt_s)?;
-                Solver::Dopri5 {
-                    rtol,
-                    atol,
-                    max_dt_s,
-                }
             }
-            SolverSpec::Rodas5p {
+            | SolverSpec::Rodas5p {
                 rtol,
                 atol,
                 max_dt_s,
             } => {
-                let (rtol, atol, max_dt_s) =
-                    so.tolerances(&bounds::SOLVER_RODAS5P, rtol, atol, max_dt_s)?;
-                Solver::Rodas5p {
-                    rtol,
-                    atol,
-                    max_dt_s,
+                let rodas = matches!(self, SolverSpec::Rodas5p { .. });
+                let section = if rodas {
+                    &bounds::SOLVER_RODAS5P
+                } else {
+                    &bounds::SOLVER_DOPRI5
+                };
+                let (rtol, atol, max_dt_s) = so.tolerances(section, rtol, atol, max_dt_s)?;
+                if rodas {
+                    Solver::Rodas5p {
+                        rtol,
+                        atol,
+                        max_dt_s,
+                    }
+                } else {
+                    Solver::Dopri5 {
+                        rtol,
+                        atol,
+                        max_dt_s,
+                    }
                 }
             }
         })
@@ -1324,17 +1287,22 @@ impl ParamsSpec {
                 let path = format!("{path}.motor");
                 let c = Check { path: &path };
                 let b = &bounds::MOTOR;
-                Ok(Some(MotorParams {
-                    r_ohm: c.field(b, "r_ohm", m.r_ohm)?,
-                    l_h: c.field(b, "l_h", m.l_h)?,
-                    k_t: c.field(b, "k_t", m.k_t)?,
-                    k_emf: c.field(b, "k_emf", m.k_emf)?,
-                    b_m: c.field(b, "b_m", m.b_m)?,
-                    j_eq: c.field(b, "j_eq", m.j_eq)?,
-                    n_rad_m: c.field(b, "n_rad_m", m.n_rad_m)?,
-                    eta: c.field(b, "eta", m.eta)?,
-                    v_max: m.v_max.map(|v| c.field(b, "v_max", v)).transpose()?,
-                }))
+                for (field, value) in [
+                    ("r_ohm", m.r_ohm),
+                    ("l_h", m.l_h),
+                    ("k_t", m.k_t),
+                    ("k_emf", m.k_emf),
+                    ("b_m", m.b_m),
+                    ("j_eq", m.j_eq),
+                    ("n_rad_m", m.n_rad_m),
+                    ("eta", m.eta),
+                ]
+                .into_iter()
+                .chain(m.v_max.map(|v| ("v_max", v)))
+                {
+                    c.field(b, field, value)?;
+                }
+                Ok(Some(m))
             }
         }
     }

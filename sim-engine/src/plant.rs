@@ -87,27 +87,35 @@ impl Plant {
     }
 }
 
-/// The SEA's motor and drive (docs/model.md section 5; the paper's identification). The controller's
-/// voltage law uses the same values.
+/// The SEA's motor and drive (docs/model.md section 5; defaults: the paper's identification). The
+/// controller's voltage law uses the same values. With the `serde` feature a scenario's
+/// `plant.motor` reads into it, fields left out taking their defaults.
 #[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(
+    feature = "serde",
+    derive(serde::Serialize, serde::Deserialize),
+    serde(deny_unknown_fields, default)
+)]
+#[cfg_attr(feature = "utoipa", derive(utoipa::ToSchema))]
 pub struct MotorParams {
-    /// Armature resistance `R` (ohm).
+    /// Armature resistance `R` (ohm), default 5.56.
     pub r_ohm: f64,
-    /// Armature inductance `L_m` (H).
+    /// Armature inductance `L_m` (H), default 4.6e-3.
     pub l_h: f64,
-    /// Torque constant `K_T` (N m/A).
+    /// Torque constant `K_T` (N m/A), default 0.202.
     pub k_t: f64,
-    /// Back-EMF constant `K_EMF` (V s/rad).
+    /// Back-EMF constant `K_EMF` (V s/rad), default 0.202.
     pub k_emf: f64,
-    /// Motor viscous friction `B_M` (N m s/rad).
+    /// Motor viscous friction `B_M` (N m s/rad), default 16.5e-5.
     pub b_m: f64,
-    /// Equivalent inertia at the motor `J_eq` (kg m^2).
+    /// Equivalent inertia at the motor `J_eq` (kg m^2), default 1.574e-4.
     pub j_eq: f64,
-    /// Drive ratio `N = 2 pi n / l` (motor rad per m of nut travel).
+    /// Drive ratio `N = 2 pi n / l` (motor rad per m of nut travel), default 1308.
     pub n_rad_m: f64,
-    /// Gear and screw efficiency `eta` (the product), in (0, 1].
+    /// Gear and screw efficiency `eta` (the product), in (0, 1], default 1.
     pub eta: f64,
-    /// Supply limit: `V_in` is clipped to `+-v_max` (V); `None`: no limit.
+    /// Supply limit: `V_in` is clipped to `+-v_max` (V); `None` (left out): no limit.
+    #[cfg_attr(feature = "serde", serde(skip_serializing_if = "Option::is_none"))]
     pub v_max: Option<f64>,
 }
 
