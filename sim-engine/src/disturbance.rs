@@ -17,28 +17,19 @@ pub enum PulseShape {
 }
 
 impl PulseShape {
-    /// Unit pulse value at `x = (t - start) / width`, zero outside `[0, 1)`.
+    /// The unit pulse at `x = (t - start) / width` and its slope `d / dx` there, both zero outside
+    /// `[0, 1)` (`Rect`'s slope is zero everywhere but its edges, which are breakpoints).
     #[inline]
-    fn unit(self, x: f64) -> f64 {
+    fn unit(self, x: f64) -> (f64, f64) {
         if !(0.0..1.0).contains(&x) {
-            return 0.0;
+            return (0.0, 0.0);
         }
         match self {
-            PulseShape::Rect => 1.0,
-            PulseShape::HalfSine => (PI * x).sin(),
-        }
-    }
-
-    /// `d unit / dx` at `x`, zero outside `[0, 1)` (and for `Rect` everywhere but its edges,
-    /// which are breakpoints).
-    #[inline]
-    fn unit_rate(self, x: f64) -> f64 {
-        if !(0.0..1.0).contains(&x) {
-            return 0.0;
-        }
-        match self {
-            PulseShape::Rect => 0.0,
-            PulseShape::HalfSine => PI * (PI * x).cos(),
+            PulseShape::Rect => (1.0, 0.0),
+            PulseShape::HalfSine => {
+                let (sin, cos) = (PI * x).sin_cos();
+                (sin, PI * cos)
+            }
         }
     }
 }
@@ -108,22 +99,9 @@ impl Disturbance {
                     0.0
                 }
             }
-            Disturbance::Pulse {
-                shape,
-                torque_nm,
-                start_s,
-                width_s,
-            } => torque_nm * shape.unit((t_s - start_s) / width_s),
-            Disturbance::Periodic {
-                shape,
-                torque_nm,
-                period_s,
-                start_s,
-                width_s,
-            } => match within_period(t_s, *start_s, *period_s) {
-                Some(within) => torque_nm * shape.unit(within / width_s),
-                None => 0.0,
-            },
+            Disturbance::Pulse { .. } | Disturbance::Periodic { .. } => self
+                .pulse_at(t_s)
+                .map_or(0.0, |(torque_nm, _, (unit, _))| torque_nm * unit),
             Disturbance::Sinusoid {
                 amplitude_nm,
                 frequency_hz,
@@ -138,22 +116,11 @@ impl Disturbance {
     pub fn rate(&self, t_s: f64) -> f64 {
         match self {
             Disturbance::Constant { .. } | Disturbance::Step { .. } => 0.0,
-            Disturbance::Pulse {
-                shape,
-                torque_nm,
-                start_s,
-                width_s,
-            } => torque_nm * shape.unit_rate((t_s - start_s) / width_s) / width_s,
-            Disturbance::Periodic {
-                shape,
-                torque_nm,
-                period_s,
-                start_s,
-                width_s,
-            } => match within_period(t_s, *start_s, *period_s) {
-                Some(within) => torque_nm * shape.unit_rate(within / width_s) / width_s,
-                None => 0.0,
-            },
+            Disturbance::Pulse { .. } | Disturbance::Periodic { .. } => self
+                .pulse_at(t_s)
+                .map_or(0.0, |(torque_nm, width_s, (_, slope))| {
+                    torque_nm * slope / width_s
+                }),
             Disturbance::Sinusoid {
                 amplitude_nm,
                 frequency_hz,
@@ -161,6 +128,33 @@ impl Disturbance {
             } => amplitude_nm * TAU * frequency_hz * (TAU * frequency_hz * t_s + phase_rad).cos(),
             Disturbance::Noise(n) => n.rate(t_s),
         }
+    }
+
+    /// A pulse, or the current one of a train, at `t_s`: its peak torque (N m), its width (s) and
+    /// the unit pulse's value and slope there (see [`PulseShape::unit`]); `None` before a train's
+    /// first pulse and for the components that are no pulses.
+    #[inline]
+    fn pulse_at(&self, t_s: f64) -> Option<(f64, f64, (f64, f64))> {
+        let (shape, torque_nm, width_s, x) = match self {
+            Disturbance::Pulse {
+                shape,
+                torque_nm,
+                start_s,
+                width_s,
+            } => (shape, torque_nm, width_s, (t_s - start_s) / width_s),
+            Disturbance::Periodic {
+                shape,
+                torque_nm,
+                period_s,
+                start_s,
+                width_s,
+            } => {
+                let within = within_period(t_s, *start_s, *period_s)?;
+                (shape, torque_nm, width_s, within / width_s)
+            }
+            _ => return None,
+        };
+        Some((*torque_nm, *width_s, shape.unit(x)))
     }
 
     /// The first time after `t_s` where the torque or its rate jumps (a step's time, a pulse's

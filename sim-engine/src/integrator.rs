@@ -52,45 +52,71 @@ pub fn hermite<const N: usize>(
     x0 * h00 + f0 * (h10 * h) + x1 * h01 + f1 * (h11 * h)
 }
 
-// Dormand-Prince 5(4) tableau (Dormand & Prince 1980; Hairer, Norsett & Wanner, Solving ODEs I, II.5).
+// Dormand-Prince 5(4) tableau (Dormand & Prince 1980; Hairer, Norsett & Wanner, Solving ODEs I,
+// II.5): the nodes `c_i` and, row by row, the weights of the stages that enter each combination.
+// The rows leave out the stages whose weight is zero (`k2` in the solution, the error and the
+// dense output).
 const C2: f64 = 1.0 / 5.0;
 const C3: f64 = 3.0 / 10.0;
 const C4: f64 = 4.0 / 5.0;
 const C5: f64 = 8.0 / 9.0;
+/// `a_21`.
 const A21: f64 = 1.0 / 5.0;
-const A31: f64 = 3.0 / 40.0;
-const A32: f64 = 9.0 / 40.0;
-const A41: f64 = 44.0 / 45.0;
-const A42: f64 = -56.0 / 15.0;
-const A43: f64 = 32.0 / 9.0;
-const A51: f64 = 19372.0 / 6561.0;
-const A52: f64 = -25360.0 / 2187.0;
-const A53: f64 = 64448.0 / 6561.0;
-const A54: f64 = -212.0 / 729.0;
-const A61: f64 = 9017.0 / 3168.0;
-const A62: f64 = -355.0 / 33.0;
-const A63: f64 = 46732.0 / 5247.0;
-const A64: f64 = 49.0 / 176.0;
-const A65: f64 = -5103.0 / 18656.0;
-const A71: f64 = 35.0 / 384.0;
-const A73: f64 = 500.0 / 1113.0;
-const A74: f64 = 125.0 / 192.0;
-const A75: f64 = -2187.0 / 6784.0;
-const A76: f64 = 11.0 / 84.0;
-// Error estimate: 5th-order minus embedded 4th-order weights.
-const E1: f64 = 71.0 / 57600.0;
-const E3: f64 = -71.0 / 16695.0;
-const E4: f64 = 71.0 / 1920.0;
-const E5: f64 = -17253.0 / 339200.0;
-const E6: f64 = 22.0 / 525.0;
-const E7: f64 = -1.0 / 40.0;
-// Dense output (Hairer's DOPRI5 `contd5`).
-const D1: f64 = -12715105075.0 / 11282082432.0;
-const D3: f64 = 87487479700.0 / 32700410799.0;
-const D4: f64 = -10690763975.0 / 1880347072.0;
-const D5: f64 = 701980252875.0 / 199316789632.0;
-const D6: f64 = -1453857185.0 / 822651844.0;
-const D7: f64 = 69997945.0 / 29380423.0;
+/// `a_3j` for `k1, k2`.
+const A3: [f64; 2] = [3.0 / 40.0, 9.0 / 40.0];
+/// `a_4j` for `k1 .. k3`.
+const A4: [f64; 3] = [44.0 / 45.0, -56.0 / 15.0, 32.0 / 9.0];
+/// `a_5j` for `k1 .. k4`.
+const A5: [f64; 4] = [
+    19372.0 / 6561.0,
+    -25360.0 / 2187.0,
+    64448.0 / 6561.0,
+    -212.0 / 729.0,
+];
+/// `a_6j` for `k1 .. k5`.
+const A6: [f64; 5] = [
+    9017.0 / 3168.0,
+    -355.0 / 33.0,
+    46732.0 / 5247.0,
+    49.0 / 176.0,
+    -5103.0 / 18656.0,
+];
+/// The 5th-order weights `b_j = a_7j` for `k1, k3 .. k6` (the 7th stage is at the solution: FSAL).
+const B: [f64; 5] = [
+    35.0 / 384.0,
+    500.0 / 1113.0,
+    125.0 / 192.0,
+    -2187.0 / 6784.0,
+    11.0 / 84.0,
+];
+/// Error estimate: the 5th-order minus the embedded 4th-order weights, for `k1, k3 .. k7`.
+const E: [f64; 6] = [
+    71.0 / 57600.0,
+    -71.0 / 16695.0,
+    71.0 / 1920.0,
+    -17253.0 / 339200.0,
+    22.0 / 525.0,
+    -1.0 / 40.0,
+];
+/// Dense output (Hairer's DOPRI5 `contd5`), for `k1, k3 .. k7`.
+const D: [f64; 6] = [
+    -12715105075.0 / 11282082432.0,
+    87487479700.0 / 32700410799.0,
+    -10690763975.0 / 1880347072.0,
+    701980252875.0 / 199316789632.0,
+    -1453857185.0 / 822651844.0,
+    69997945.0 / 29380423.0,
+];
+
+/// `k_1 w_1 + k_2 w_2 + ...`, summed left to right: one row of the tableau applied to its stages.
+#[inline(always)]
+fn weighted<const N: usize, const M: usize>(k: [&State<N>; M], w: [f64; M]) -> State<N> {
+    let mut acc = k[0] * w[0];
+    for (kj, wj) in k.into_iter().zip(w).skip(1) {
+        acc += kj * wj;
+    }
+    acc
+}
 
 /// The result of one attempted Dormand-Prince step.
 #[derive(Debug, Clone, Copy)]
@@ -115,19 +141,13 @@ pub fn dopri5_step<S: System<N>, const N: usize>(
     h: f64,
 ) -> Dopri5Step<N> {
     let k2 = sys.rhs(t + C2 * h, &(x + k1 * (h * A21)));
-    let k3 = sys.rhs(t + C3 * h, &(x + (k1 * A31 + k2 * A32) * h));
-    let k4 = sys.rhs(t + C4 * h, &(x + (k1 * A41 + k2 * A42 + k3 * A43) * h));
-    let k5 = sys.rhs(
-        t + C5 * h,
-        &(x + (k1 * A51 + k2 * A52 + k3 * A53 + k4 * A54) * h),
-    );
-    let k6 = sys.rhs(
-        t + h,
-        &(x + (k1 * A61 + k2 * A62 + k3 * A63 + k4 * A64 + k5 * A65) * h),
-    );
-    let x1 = x + (k1 * A71 + k3 * A73 + k4 * A74 + k5 * A75 + k6 * A76) * h;
+    let k3 = sys.rhs(t + C3 * h, &(x + weighted([k1, &k2], A3) * h));
+    let k4 = sys.rhs(t + C4 * h, &(x + weighted([k1, &k2, &k3], A4) * h));
+    let k5 = sys.rhs(t + C5 * h, &(x + weighted([k1, &k2, &k3, &k4], A5) * h));
+    let k6 = sys.rhs(t + h, &(x + weighted([k1, &k2, &k3, &k4, &k5], A6) * h));
+    let x1 = x + weighted([k1, &k3, &k4, &k5, &k6], B) * h;
     let k7 = sys.rhs(t + h, &x1);
-    let err = (k1 * E1 + k3 * E3 + k4 * E4 + k5 * E5 + k6 * E6 + k7 * E7) * h;
+    let err = weighted([k1, &k3, &k4, &k5, &k6, &k7], E) * h;
     let ydiff = x1 - x;
     let bspl = k1 * h - ydiff;
     let cont = [
@@ -135,7 +155,7 @@ pub fn dopri5_step<S: System<N>, const N: usize>(
         ydiff,
         bspl,
         ydiff - k7 * h - bspl,
-        (k1 * D1 + k3 * D3 + k4 * D4 + k5 * D5 + k6 * D6 + k7 * D7) * h,
+        weighted([k1, &k3, &k4, &k5, &k6, &k7], D) * h,
     ];
     Dopri5Step { x1, k7, err, cont }
 }
@@ -199,32 +219,35 @@ mod tests {
         }
     }
 
-    fn rk4_error(n: usize) -> f64 {
+    /// The error at `t = 2` of `x' = x cos(t)` from `x(0) = 1` in `n` steps, each of them
+    /// `step(sys, t, x, k1, h)`, which gives the new state and its derivative.
+    fn error_at_end(
+        n: usize,
+        step: impl Fn(&mut ExpSin, f64, &State<1>, &State<1>, f64) -> (State<1>, State<1>),
+    ) -> f64 {
         let t_end = 2.0;
         let h = t_end / n as f64;
         let mut sys = ExpSin;
         let mut x = State::<1>::new(1.0);
         let mut k1 = sys.rhs(0.0, &x);
         for i in 0..n {
-            let t = i as f64 * h;
-            x = rk4_step(&mut sys, t, &x, &k1, h);
-            k1 = sys.rhs(t + h, &x);
+            (x, k1) = step(&mut sys, i as f64 * h, &x, &k1, h);
         }
         (x[0] - t_end.sin().exp()).abs()
     }
 
+    fn rk4_error(n: usize) -> f64 {
+        error_at_end(n, |sys, t, x, k1, h| {
+            let x1 = rk4_step(sys, t, x, k1, h);
+            (x1, sys.rhs(t + h, &x1))
+        })
+    }
+
     fn dopri_error(n: usize) -> f64 {
-        let t_end = 2.0;
-        let h = t_end / n as f64;
-        let mut sys = ExpSin;
-        let mut x = State::<1>::new(1.0);
-        let mut k1 = sys.rhs(0.0, &x);
-        for i in 0..n {
-            let st = dopri5_step(&mut sys, i as f64 * h, &x, &k1, h);
-            x = st.x1;
-            k1 = st.k7;
-        }
-        (x[0] - t_end.sin().exp()).abs()
+        error_at_end(n, |sys, t, x, k1, h| {
+            let st = dopri5_step(sys, t, x, k1, h);
+            (st.x1, st.k7)
+        })
     }
 
     fn observed_order(err: impl Fn(usize) -> f64, n: usize) -> f64 {

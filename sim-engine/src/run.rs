@@ -187,13 +187,30 @@ pub(crate) struct Smc {
 impl Dynamics<4> for Smc {
     #[inline(always)]
     fn rate(&self, x: &X, r: &[f64; 5], tau_d: f64) -> (X, ControlOutput, Option<MotorSample>) {
-        let (sin_phi, cos_phi) = x[0].sin_cos();
-        let u = self
-            .ctrl
-            .control_with(self.law, [x[0], x[1], x[2], x[3]], sin_phi, cos_phi, r);
-        let f = self.plant.derivative(x, sin_phi, cos_phi, tau_d, u.u_eq);
-        (f, u, None)
+        reduced_rate(&self.plant, x, tau_d, |sin_phi, cos_phi| {
+            self.ctrl
+                .control_with(self.law, [x[0], x[1], x[2], x[3]], sin_phi, cos_phi, r)
+        })
     }
+}
+
+/// The reduced plant's rate at `x` (eqs 7 and 25) under the controller's output
+/// `output(sin phi, cos phi)`, whose `U_eq` drives it: `phi`'s sine and cosine are taken once for
+/// both.
+#[inline(always)]
+fn reduced_rate(
+    plant: &Plant,
+    x: &X,
+    tau_d: f64,
+    output: impl FnOnce(f64, f64) -> ControlOutput,
+) -> (X, ControlOutput, Option<MotorSample>) {
+    let (sin_phi, cos_phi) = x[0].sin_cos();
+    let u = output(sin_phi, cos_phi);
+    (
+        plant.derivative(x, sin_phi, cos_phi, tau_d, u.u_eq),
+        u,
+        None,
+    )
 }
 
 impl Linearised<4> for ClosedLoop<'_> {
@@ -254,12 +271,11 @@ impl Dynamics<5> for PidLaw {
         r: &[f64; 5],
         tau_d: f64,
     ) -> (State<5>, ControlOutput, Option<MotorSample>) {
-        let u = self.pid.output([x[0], x[1], x[2], x[3]], r, x[4]);
-        let j = self.view(x);
-        let (sin_phi, cos_phi) = x[0].sin_cos();
-        let f = self.plant.derivative(&j, sin_phi, cos_phi, tau_d, u.u_eq);
+        let (f, u, motor) = reduced_rate(&self.plant, &self.view(x), tau_d, |_, _| {
+            self.pid.output([x[0], x[1], x[2], x[3]], r, x[4])
+        });
         let f = State::<5>::new(f[0], f[1], f[2], f[3], self.pid.integral_rate(x[4], u.e1));
-        (f, u, None)
+        (f, u, motor)
     }
 }
 
@@ -284,12 +300,10 @@ pub(crate) struct HeldOutput {
 impl Dynamics<4> for HeldOutput {
     #[inline(always)]
     fn rate(&self, x: &X, r: &[f64; 5], tau_d: f64) -> (X, ControlOutput, Option<MotorSample>) {
-        let (sin_phi, cos_phi) = x[0].sin_cos();
-        let u = held_telemetry(self.held, self.c, x[0], x[1], r);
-        let f = self
-            .plant
-            .derivative(x, sin_phi, cos_phi, tau_d, self.held.u_eq);
-        (f, u, None)
+        // The telemetry's `U_eq` is the held one, which drives the plant.
+        reduced_rate(&self.plant, x, tau_d, |_, _| {
+            held_telemetry(self.held, self.c, x[0], x[1], r)
+        })
     }
 }
 
@@ -315,12 +329,7 @@ impl Dynamics<5> for SmcEm {
         let y = [j[0], j[1], j[2], j[3]];
         let (sin_phi, cos_phi) = j[0].sin_cos();
         let u = self.ctrl.control_with(self.law, y, sin_phi, cos_phi, r);
-        let v_in = self.drive.voltage(y, u.u_eq);
-        let motor = MotorSample {
-            v_in,
-            current_a: x[4],
-        };
-        (self.plant.derivative(x, tau_d, v_in), u, Some(motor))
+        em_rate(&self.plant, x, tau_d, u, self.drive.voltage(y, u.u_eq))
     }
     fn initial(&self, sc: &Scenario) -> Xe {
         self.plant.initial(&X::from(sc.initial_state))
@@ -328,6 +337,23 @@ impl Dynamics<5> for SmcEm {
     fn view(&self, x: &Xe) -> X {
         self.plant.joint(x)
     }
+}
+
+/// The electromechanical plant's rate at `x` with `v_in` at the motor's terminals, with the
+/// controller's output `u` and the motor's sample that telemetry shows.
+#[inline(always)]
+fn em_rate(
+    plant: &Electromechanical,
+    x: &Xe,
+    tau_d: f64,
+    u: ControlOutput,
+    v_in: f64,
+) -> (Xe, ControlOutput, Option<MotorSample>) {
+    let motor = MotorSample {
+        v_in,
+        current_a: x[4],
+    };
+    (plant.derivative(x, tau_d, v_in), u, Some(motor))
 }
 
 /// The sampled controller on the electromechanical plant: the voltage computed at each sample
@@ -345,11 +371,7 @@ impl Dynamics<5> for HeldEm {
     #[inline(always)]
     fn rate(&self, x: &Xe, r: &[f64; 5], tau_d: f64) -> (Xe, ControlOutput, Option<MotorSample>) {
         let u = held_telemetry(self.held, self.c, x[0], x[1], r);
-        let motor = MotorSample {
-            v_in: self.v_held,
-            current_a: x[4],
-        };
-        (self.plant.derivative(x, tau_d, self.v_held), u, Some(motor))
+        em_rate(&self.plant, x, tau_d, u, self.v_held)
     }
     fn initial(&self, sc: &Scenario) -> Xe {
         self.plant.initial(&X::from(sc.initial_state))
@@ -511,25 +533,27 @@ impl<'s> Run<'s> {
         }
     }
 
-    /// Record an accepted step ending at `(t1, x1)` (the state's view), with `aux` holding
+    /// Record an accepted step of `sys` ending at `(t1, x1)`, with its `aux` holding
     /// `f(t1, x1)`'s extras. Returns the status if the run must end here.
     #[inline]
-    fn accept(
+    fn accept<const N: usize>(
         &mut self,
-        aux: &Aux,
+        sys: &impl Loop<N>,
         obs: &mut dyn Observer,
         t1: f64,
-        x1: X,
+        x1: &State<N>,
         h: f64,
     ) -> Option<Status> {
-        let status = self.check(aux, obs, t1, x1, h);
+        let (aux, view) = (sys.aux(), sys.view(x1));
+        let status = self.check(aux, obs, t1, view, h);
         if status.is_none() {
-            self.metrics.push(aux.node(t1, &x1));
+            self.metrics.push(aux.node(t1, &view));
         }
         status
     }
 
-    /// [`Run::accept`] without the metrics node: for a loop that adds nodes between steps too.
+    /// [`Run::accept`] without the metrics node, on the state's view `x1`: for a loop that adds
+    /// nodes between steps too.
     #[inline]
     fn check(
         &mut self,
@@ -642,7 +666,7 @@ pub(crate) fn run_rk4<const N: usize, L: Loop<N>>(
             let h = t1 - t;
             let x1 = rk4_step(sys, t, &x, &k1, h);
             let k1_next = sys.rhs(t1, &x1);
-            if let Some(s) = run.accept(sys.aux(), obs, t1, sys.view(&x1), h) {
+            if let Some(s) = run.accept(sys, obs, t1, &x1, h) {
                 status = s;
                 t = t1;
                 break;
@@ -672,12 +696,71 @@ pub(crate) fn run_dopri5<const N: usize, L: Loop<N>>(
     let (rtol, atol) = tolerance;
     let mut run = Run::new(sc, SolverKind::Dopri5, bound);
     let (mut x, mut k1) = start(sc, sys);
+    let begun = run.begin(sys, obs, &x);
+    let h = (0.5 * bound.dt_max_s).min(max_dt).min(sc.duration_s);
+    let end = adaptive(&mut run, begun, h, max_dt, |run, t, h| {
+        let last = t + *h >= sc.duration_s * (1.0 - 1e-15);
+        let h_try = if last { sc.duration_s - t } else { *h };
+        let st = dopri5_step(sys, t, &x, &k1, h_try);
+        let err = error_norm(&st.err, &x, &st.x1, rtol, atol);
+        if !err.is_finite() || err > 1.0 {
+            return Attempt::Rejected { h_try, err };
+        }
+        let t1 = if last { sc.duration_s } else { t + h_try };
+        if let Some(status) = run.accept(sys, obs, t1, &st.x1, h_try) {
+            return Attempt::Ended { at_s: t1, status };
+        }
+        let cont = st.cont;
+        run.telemetry_evals += run
+            .telemetry
+            .emit(sys, obs, t, h_try, |th| dopri5_dense(&cont, th));
+        x = st.x1;
+        k1 = st.k7;
+        Attempt::Accepted { h_try, err, t1 }
+    });
+    let evals = *sys.evals_mut();
+    run.finish(end.status, end.t, end.h, end.rejected, evals, None)
+}
+
+/// One attempted step of an adaptive run, as the method reports it to [`adaptive`].
+enum Attempt {
+    /// The step of `h_try` was rejected with error norm `err` (not finite when it could not be
+    /// taken).
+    Rejected { h_try: f64, err: f64 },
+    /// The step of `h_try` was accepted with error norm `err`, ending at `t1`.
+    Accepted { h_try: f64, err: f64, t1: f64 },
+    /// The run ends at `at_s` with `status`.
+    Ended { at_s: f64, status: Status },
+}
+
+/// Where an adaptive run ended: its status and time, its next step and its rejected steps.
+struct AdaptiveEnd {
+    status: Status,
+    t: f64,
+    h: f64,
+    rejected: u64,
+}
+
+/// The step control of the adaptive methods. From `t = 0` with the step `h`, `attempt(run, t, h)`
+/// tries a step from `t` (it may shorten `h` itself, as Rodas5P does where it follows the fast
+/// modes); a rejected step is retried shorter ([`after_rejection`]), an accepted one sets the next
+/// step by its error norm ([`next_step_size`], at most `max_dt`, not growing right after a
+/// rejection). The run ends at its duration, where `attempt` ends it, at the scenario's
+/// `max_steps` steps tried, or where the step falls too short; it takes no step when `begun` (the
+/// status of [`Run::begin`]) ends it at the start.
+fn adaptive(
+    run: &mut Run<'_>,
+    begun: Option<Status>,
+    mut h: f64,
+    max_dt: f64,
+    mut attempt: impl FnMut(&mut Run<'_>, f64, &mut f64) -> Attempt,
+) -> AdaptiveEnd {
+    let sc = run.sc;
     let mut t = 0.0;
-    let mut h = (0.5 * bound.dt_max_s).min(max_dt).min(sc.duration_s);
     let mut rejected = 0u64;
     let mut just_rejected = false;
     let mut status = Status::Succeeded;
-    if let Some(s) = run.begin(sys, obs, &x) {
+    if let Some(s) = begun {
         status = s;
     } else {
         while t < sc.duration_s {
@@ -685,41 +768,37 @@ pub(crate) fn run_dopri5<const N: usize, L: Loop<N>>(
                 status = Status::StepLimit { at_s: t };
                 break;
             }
-            let last = t + h >= sc.duration_s * (1.0 - 1e-15);
-            let h_try = if last { sc.duration_s - t } else { h };
-            let st = dopri5_step(sys, t, &x, &k1, h_try);
-            let err = error_norm(&st.err, &x, &st.x1, rtol, atol);
-            if !err.is_finite() || err > 1.0 {
-                rejected += 1;
-                just_rejected = true;
-                match after_rejection(h_try, err, t, sc.duration_s) {
-                    Ok(shorter) => h = shorter,
-                    Err(s) => {
-                        status = s;
-                        break;
+            match attempt(run, t, &mut h) {
+                Attempt::Rejected { h_try, err } => {
+                    rejected += 1;
+                    just_rejected = true;
+                    match after_rejection(h_try, err, t, sc.duration_s) {
+                        Ok(shorter) => h = shorter,
+                        Err(s) => {
+                            status = s;
+                            break;
+                        }
                     }
                 }
-                continue;
+                Attempt::Accepted { h_try, err, t1 } => {
+                    t = t1;
+                    h = next_step_size(h_try, err, just_rejected).min(max_dt);
+                    just_rejected = false;
+                }
+                Attempt::Ended { at_s, status: s } => {
+                    t = at_s;
+                    status = s;
+                    break;
+                }
             }
-            let t1 = if last { sc.duration_s } else { t + h_try };
-            if let Some(s) = run.accept(sys.aux(), obs, t1, sys.view(&st.x1), h_try) {
-                status = s;
-                t = t1;
-                break;
-            }
-            let cont = st.cont;
-            run.telemetry_evals += run
-                .telemetry
-                .emit(sys, obs, t, h_try, |th| dopri5_dense(&cont, th));
-            x = st.x1;
-            k1 = st.k7;
-            t = t1;
-            h = next_step_size(h_try, err, just_rejected).min(max_dt);
-            just_rejected = false;
         }
     }
-    let evals = *sys.evals_mut();
-    run.finish(status, t, h, rejected, evals, None)
+    AdaptiveEnd {
+        status,
+        t,
+        h,
+        rejected,
+    }
 }
 
 /// Adaptive Rodas5P over the whole run (see [`crate::rosenbrock`]). Steps end on every
@@ -767,140 +846,117 @@ pub(crate) fn run_rodas5p(
     let mut ringing = Ringing::excited(&fast, &f0, &f_t);
     let mut start = Point::new(0.0, s_start, fast, &f0, &f_t);
     let mut resolving = false;
-    let mut t = 0.0;
+    let begun = run.begin(sys, obs, &x);
     // A first step well inside the slow dynamics; the controller takes it from there.
-    let mut h = (1e-5_f64).min(max_dt).min(sc.duration_s);
-    let mut rejected = 0u64;
-    let mut just_rejected = false;
-    let mut status = Status::Succeeded;
-    if let Some(s) = run.begin(sys, obs, &x) {
-        status = s;
-    } else {
-        while t < sc.duration_s {
-            if run.steps + rejected >= sc.max_steps {
-                status = Status::StepLimit { at_s: t };
-                break;
-            }
-            let t_break = next_break(t);
-            if ringing.is_none() && fast.growing && !resolving {
-                resolving = true;
-                run.followed_from = Some(t);
-            }
-            if resolving && fast.fastest_rad_s > 0.0 {
-                h = h.min(1.0 / fast.fastest_rad_s);
-            }
-            let to_break = t + h >= t_break - 1e-12 * h;
-            let h_try = if to_break { t_break - t } else { h };
-            // The last stages of a step that ends on a breakpoint see its left side.
-            let t_last = if to_break {
-                t_break.next_down()
-            } else {
-                t + h_try
-            };
-            let step = rodas5p_step(sys, t, &x, &f0, &jac, &f_t, h_try, t_last);
-            let err = step.as_ref().map_or(f64::INFINITY, |st| {
-                let e = if resolving {
-                    st.err
-                } else {
-                    fast.controlled(&st.err)
-                };
-                error_norm(&e, &x, &st.x1, rtol, atol)
-            });
-            let Some(st) = step.filter(|_| err <= 1.0) else {
-                rejected += 1;
-                just_rejected = true;
-                match after_rejection(h_try, err, t, sc.duration_s) {
-                    Ok(shorter) => h = shorter,
-                    Err(s) => {
-                        status = s;
-                        break;
-                    }
-                }
-                continue;
-            };
-            let t1 = if to_break { t_break } else { t + h_try };
-            (f0, jac, f_t) = sys.linearise(t1, &st.x1);
-            run.jacobians += 1;
-            let next = FastModes::of(&jac, fast_rad_s, !resolving);
-            let end = Point::new(1.0, sys.aux().u.s, next, &f0, &f_t);
-            // The ringing is carried over the step, through as many points inside it as the
-            // modes' changing rates need (see `Carrier`), and the limits are checked with it.
-            let mut ring_status = None;
-            let carried = match ringing {
-                Some(r) => {
-                    let end_aux = sys.last;
-                    let dense_at = |th: f64| rodas_dense(&x, &st.x1, &st.dense, th);
-                    let mut carrier = Carrier {
-                        sys: &mut *sys,
-                        t,
-                        h: h_try,
-                        fast_rad_s,
-                        kink,
-                        lim: &sc.divergence,
-                        phase_rad: if next_break(t1) < sc.duration_s {
-                            RINGING_PHASE_RAD
-                        } else {
-                            f64::INFINITY
-                        },
-                        dense_at: &dense_at,
-                        jacobians: 0,
-                    };
-                    let out = carrier.step(r, &start, &end);
-                    run.jacobians += carrier.jacobians;
-                    // The carrier's evaluations inside the step moved the loop's last one: back
-                    // to the step's end, which the metrics and checks below read.
-                    sys.last = end_aux;
-                    match out {
-                        Ok(r) => r,
-                        Err(s) => {
-                            ring_status = Some(s);
-                            None
-                        }
-                    }
-                }
-                None => None,
-            };
-            start = Point { theta: 0.0, ..end };
-            let view = sys.view(&st.x1);
-            let slow_status = run.check(sys.aux(), obs, t1, view, h_try);
-            if let Some(s) = ring_status.or(slow_status) {
-                t = match s {
-                    Status::Diverged { at_s, .. } => at_s,
-                    _ => t1,
-                };
-                status = s;
-                break;
-            }
-            ringing = carried;
-            fast = next;
-            // Steps are long: the metrics also take the telemetry's samples inside them, from the
-            // dense output, then the step's end.
-            let end = sys.aux().node(t1, &view);
-            let (x0, x1, dense) = (x, st.x1, st.dense);
-            run.telemetry_evals += run.telemetry.emit_until(
-                sys,
-                obs,
-                t,
-                h_try,
-                t1 + 1e-9 * h_try,
-                Some(&mut run.metrics),
-                |th| rodas_dense(&x0, &x1, &dense, th),
-            );
-            run.metrics.push(end);
-            // A jump of the rate at the breakpoint (a pulse's edge) excites the fast modes.
-            if to_break && let Some(r) = ringing.as_mut() {
-                let (left, _, left_t) = sys.linearise(t_break.next_down(), &st.x1);
-                run.jacobians += 1;
-                r.kick(&fast, &(f0 - left), &(f_t - left_t));
-            }
-            x = st.x1;
-            t = t1;
-            h = next_step_size(h_try, err, just_rejected).min(max_dt);
-            just_rejected = false;
+    let h = (1e-5_f64).min(max_dt).min(sc.duration_s);
+    let end = adaptive(&mut run, begun, h, max_dt, |run, t, h| {
+        let t_break = next_break(t);
+        if ringing.is_none() && fast.growing && !resolving {
+            resolving = true;
+            run.followed_from = Some(t);
         }
-    }
+        if resolving && fast.fastest_rad_s > 0.0 {
+            *h = h.min(1.0 / fast.fastest_rad_s);
+        }
+        let to_break = t + *h >= t_break - 1e-12 * *h;
+        let h_try = if to_break { t_break - t } else { *h };
+        // The last stages of a step that ends on a breakpoint see its left side.
+        let t_last = if to_break {
+            t_break.next_down()
+        } else {
+            t + h_try
+        };
+        let step = rodas5p_step(sys, t, &x, &f0, &jac, &f_t, h_try, t_last);
+        let err = step.as_ref().map_or(f64::INFINITY, |st| {
+            let e = if resolving {
+                st.err
+            } else {
+                fast.controlled(&st.err)
+            };
+            error_norm(&e, &x, &st.x1, rtol, atol)
+        });
+        let Some(st) = step.filter(|_| err <= 1.0) else {
+            return Attempt::Rejected { h_try, err };
+        };
+        let t1 = if to_break { t_break } else { t + h_try };
+        (f0, jac, f_t) = sys.linearise(t1, &st.x1);
+        run.jacobians += 1;
+        let next = FastModes::of(&jac, fast_rad_s, !resolving);
+        let end = Point::new(1.0, sys.aux().u.s, next, &f0, &f_t);
+        // The ringing is carried over the step, through as many points inside it as the
+        // modes' changing rates need (see `Carrier`), and the limits are checked with it.
+        let mut ring_status = None;
+        let carried = match ringing {
+            Some(r) => {
+                let end_aux = sys.last;
+                let dense_at = |th: f64| rodas_dense(&x, &st.x1, &st.dense, th);
+                let mut carrier = Carrier {
+                    sys: &mut *sys,
+                    t,
+                    h: h_try,
+                    fast_rad_s,
+                    kink,
+                    lim: &sc.divergence,
+                    phase_rad: if next_break(t1) < sc.duration_s {
+                        RINGING_PHASE_RAD
+                    } else {
+                        f64::INFINITY
+                    },
+                    dense_at: &dense_at,
+                    jacobians: 0,
+                };
+                let out = carrier.step(r, &start, &end);
+                run.jacobians += carrier.jacobians;
+                // The carrier's evaluations inside the step moved the loop's last one: back
+                // to the step's end, which the metrics and checks below read.
+                sys.last = end_aux;
+                match out {
+                    Ok(r) => r,
+                    Err(s) => {
+                        ring_status = Some(s);
+                        None
+                    }
+                }
+            }
+            None => None,
+        };
+        start = Point { theta: 0.0, ..end };
+        let view = sys.view(&st.x1);
+        let slow_status = run.check(sys.aux(), obs, t1, view, h_try);
+        if let Some(status) = ring_status.or(slow_status) {
+            let at_s = match status {
+                Status::Diverged { at_s, .. } => at_s,
+                _ => t1,
+            };
+            return Attempt::Ended { at_s, status };
+        }
+        ringing = carried;
+        fast = next;
+        // Steps are long: the metrics also take the telemetry's samples inside them, from the
+        // dense output, then the step's end.
+        let end = sys.aux().node(t1, &view);
+        let (x0, x1, dense) = (x, st.x1, st.dense);
+        run.telemetry_evals += run.telemetry.emit_until(
+            sys,
+            obs,
+            t,
+            h_try,
+            t1 + 1e-9 * h_try,
+            Some(&mut run.metrics),
+            |th| rodas_dense(&x0, &x1, &dense, th),
+        );
+        run.metrics.push(end);
+        // A jump of the rate at the breakpoint (a pulse's edge) excites the fast modes.
+        if to_break && let Some(r) = ringing.as_mut() {
+            let (left, _, left_t) = sys.linearise(t_break.next_down(), &st.x1);
+            run.jacobians += 1;
+            r.kick(&fast, &(f0 - left), &(f_t - left_t));
+        }
+        x = st.x1;
+        Attempt::Accepted { h_try, err, t1 }
+    });
     let evals = *sys.evals_mut();
-    run.finish(status, t, h, rejected, evals, None)
+    run.finish(end.status, end.t, end.h, end.rejected, evals, None)
 }
 
 /// The growth of the carried ringing's error allowed per second of the run: a point is added
@@ -1340,7 +1396,7 @@ fn rk4_interval<const N: usize, L: Held<N>>(
         let h = t1 - t;
         let x1 = rk4_step(sys, t, &x, &f0, h);
         let f1 = sys.rhs(t1, &x1);
-        if let Some(s) = run.accept(sys.aux(), obs, t1, sys.view(&x1), h) {
+        if let Some(s) = run.accept(sys, obs, t1, &x1, h) {
             span.t = t1;
             return Some(s);
         }
@@ -1388,7 +1444,7 @@ fn dopri5_interval<const N: usize, L: Held<N>>(
             continue;
         }
         let t1 = if last { t_end } else { t + h };
-        if let Some(s) = run.accept(sys.aux(), obs, t1, sys.view(&st.x1), h) {
+        if let Some(s) = run.accept(sys, obs, t1, &st.x1, h) {
             span.t = t1;
             return Some(s);
         }

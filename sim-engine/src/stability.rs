@@ -101,50 +101,59 @@ pub fn max_stable_step(method: Method, a: &Matrix4<f64>) -> f64 {
     let mut h_best = f64::INFINITY;
     let eigenvalues = schur.complex_eigenvalues();
     for (i, mu) in eigenvalues.iter().enumerate() {
-        let r = mu.norm();
-        if r == 0.0 {
-            continue;
-        }
         // `R` has real coefficients, so `|R(conj z)| = |R(z)|` bit for bit (negating an imaginary
         // part is exact and every operation is symmetric in it): the conjugate of an eigenvalue
         // already done gives the same step.
         if mu.im != 0.0 && eigenvalues.iter().take(i).any(|m| *m == mu.conj()) {
             continue;
         }
-        let unstable = |h: f64| {
-            let z = mu * h;
-            method.amplification(z) > z.re.exp().max(1.0) * (1.0 + 1e-10)
-        };
-        // Scan out to |z| = 4 (both methods' regions lie inside), then bisect the first crossing.
-        let n = 800;
-        let h_top = 4.0 / r;
-        let mut lo = 0.0;
-        let mut found = None;
-        for i in 1..=n {
-            let h = h_top * f64::from(i) / f64::from(n);
-            if unstable(h) {
-                found = Some(h);
-                break;
-            }
-            lo = h;
-        }
-        if let Some(mut hi) = found {
-            for _ in 0..80 {
-                let mid = 0.5 * (lo + hi);
-                // `lo` and `hi` are adjacent floats: no later iteration can move either.
-                if mid <= lo || mid >= hi {
-                    break;
-                }
-                if unstable(mid) {
-                    hi = mid;
-                } else {
-                    lo = mid;
-                }
-            }
-            h_best = h_best.min(lo);
+        if let Some(h) = ray_step(method, *mu, true) {
+            h_best = h_best.min(h);
         }
     }
     h_best
+}
+
+/// The largest stable step along the ray of one eigenvalue `mu`: the last stable `h` before the
+/// first unstable one (see [`max_stable_step`]), `None` when the ray is stable out to `|z| = 4`
+/// or `mu` is 0. A scan finds the first crossing and 80 bisections refine it; with
+/// `stop_when_adjacent` they end as soon as they can no longer move it, with the same result.
+fn ray_step(method: Method, mu: Complex<f64>, stop_when_adjacent: bool) -> Option<f64> {
+    let r = mu.norm();
+    if r == 0.0 {
+        return None;
+    }
+    let unstable = |h: f64| {
+        let z = mu * h;
+        method.amplification(z) > z.re.exp().max(1.0) * (1.0 + 1e-10)
+    };
+    // Scan out to |z| = 4 (both methods' regions lie inside), then bisect the first crossing.
+    let n = 800;
+    let h_top = 4.0 / r;
+    let mut lo = 0.0;
+    let mut found = None;
+    for i in 1..=n {
+        let h = h_top * f64::from(i) / f64::from(n);
+        if unstable(h) {
+            found = Some(h);
+            break;
+        }
+        lo = h;
+    }
+    let mut hi = found?;
+    for _ in 0..80 {
+        let mid = 0.5 * (lo + hi);
+        // `lo` and `hi` are adjacent floats: no later iteration can move either.
+        if stop_when_adjacent && (mid <= lo || mid >= hi) {
+            break;
+        }
+        if unstable(mid) {
+            hi = mid;
+        } else {
+            lo = mid;
+        }
+    }
+    Some(lo)
 }
 
 /// The largest `|mu|` over the eigenvalues of `a` (1/s); `+inf` when `a` is not finite or its
@@ -256,41 +265,13 @@ mod tests {
         assert_eq!(max_stable_step(Method::Dopri5, &a), 0.0);
     }
 
-    /// `max_stable_step` as first written: every eigenvalue, 80 bisections.
+    /// `max_stable_step` as first written: every eigenvalue of the unbounded Schur iteration,
+    /// conjugates included, and all 80 bisections.
     fn max_stable_step_plain(method: Method, a: &Matrix4<f64>) -> f64 {
-        let mut h_best = f64::INFINITY;
-        for mu in a.complex_eigenvalues().iter() {
-            let r = mu.norm();
-            if r == 0.0 {
-                continue;
-            }
-            let unstable = |h: f64| {
-                let z = mu * h;
-                method.amplification(z) > z.re.exp().max(1.0) * (1.0 + 1e-10)
-            };
-            let (n, h_top) = (800, 4.0 / r);
-            let (mut lo, mut found) = (0.0, None);
-            for i in 1..=n {
-                let h = h_top * f64::from(i) / f64::from(n);
-                if unstable(h) {
-                    found = Some(h);
-                    break;
-                }
-                lo = h;
-            }
-            if let Some(mut hi) = found {
-                for _ in 0..80 {
-                    let mid = 0.5 * (lo + hi);
-                    if unstable(mid) {
-                        hi = mid;
-                    } else {
-                        lo = mid;
-                    }
-                }
-                h_best = h_best.min(lo);
-            }
-        }
-        h_best
+        a.complex_eigenvalues()
+            .iter()
+            .filter_map(|mu| ray_step(method, *mu, false))
+            .fold(f64::INFINITY, f64::min)
     }
 
     /// Controllers over a spread of gains, switching functions and effectiveness values.
