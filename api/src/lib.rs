@@ -21,7 +21,8 @@ mod sweep;
 
 pub use error::FieldError;
 pub use result::{
-    FitReport, METRIC_KEYS, MetricsReport, RunResult, SamplingReport, SolverReport, ViewerReport,
+    FitReport, METRIC_KEYS, MOTOR_METRIC_KEYS, MetricsReport, RunResult, SamplingReport,
+    SolverReport, ViewerReport,
 };
 pub use scenario::{
     Compiled, ControllerSpec, DisturbanceSpec, GainSet, GainsSpec, InitialStateSpec, Limits,
@@ -30,8 +31,7 @@ pub use scenario::{
 };
 pub use service::{
     CancelAnswer, ErrorBody, JobAccepted, JobLinks, JobPage, JobStatus, JobView, LiveMsg,
-    MOTOR_METRIC_KEYS, SearchStatus, SweepAccepted, SweepLinks, SweepPurged, SweepRow, SweepView,
-    WINDOW_METRIC_KEYS,
+    SearchStatus, SweepAccepted, SweepLinks, SweepPurged, SweepRow, SweepView, WINDOW_METRIC_KEYS,
 };
 pub use sweep::{
     Axis, MAX_SWEEP_AXES, MAX_SWEEP_POINTS, RandomSample, Range, SweepMode, SweepPoint, SweepSpec,

@@ -2,7 +2,7 @@
 
 use crate::JobStatus;
 use serde::{Deserialize, Serialize};
-use sim_engine::{FourierFit, Outcome, Status};
+use sim_engine::{FourierFit, Metrics, Outcome, Status};
 use utoipa::ToSchema;
 
 /// A metric's value as a number (`None`: null).
@@ -28,18 +28,31 @@ impl MetricValue for u64 {
     }
 }
 
-/// [`METRIC_KEYS`] and [`MetricsReport::get`] from one list of [`MetricsReport`]'s fields: a
-/// metric's name on the wire is its field's name.
+/// [`METRIC_KEYS`], [`MOTOR_METRIC_KEYS`] and [`MetricsReport::get`] from one list of the
+/// report's fields, by where each is: the engine's [`Metrics`], its [`sim_engine::MotorMetrics`],
+/// or the report itself. A metric's name on the wire is its field's name.
 macro_rules! metric_keys {
-    ($($field:ident),* $(,)?) => {
+    (
+        tracking: [$($tracking:ident),* $(,)?],
+        motor: [$($motor:ident),* $(,)?],
+        cost: [$($cost:ident),* $(,)?] $(,)?
+    ) => {
         /// The metric names a table can be sorted by, in column order: [`MetricsReport`]'s fields.
-        pub const METRIC_KEYS: [&str; [$(stringify!($field)),*].len()] = [$(stringify!($field)),*];
+        pub const METRIC_KEYS: [&str; [$(stringify!($tracking),)* $(stringify!($motor),)* $(stringify!($cost)),*].len()] =
+            [$(stringify!($tracking),)* $(stringify!($motor),)* $(stringify!($cost)),*];
+
+        /// The metrics of [`METRIC_KEYS`] that only a run on the electromechanical plant reports
+        /// (its voltage and current); a reduced-plant run leaves them out.
+        pub const MOTOR_METRIC_KEYS: [&str; [$(stringify!($motor)),*].len()] =
+            [$(stringify!($motor)),*];
 
         impl MetricsReport {
             /// One metric by its name on the wire (`None`: `null`, or no such metric).
             pub fn get(&self, key: &str) -> Option<f64> {
                 match key {
-                    $(stringify!($field) => self.$field.number(),)*
+                    $(stringify!($tracking) => self.tracking.$tracking.number(),)*
+                    $(stringify!($motor) => self.tracking.motor.and_then(|m| m.$motor.number()),)*
+                    $(stringify!($cost) => self.$cost.number(),)*
                     _ => None,
                 }
             }
@@ -48,27 +61,25 @@ macro_rules! metric_keys {
 }
 
 metric_keys!(
-    max_abs_error_rad,
-    max_abs_error_after_transient_rad,
-    rms_error_rad,
-    iae_rad_s,
-    ise_rad2_s,
-    itae_rad_s2,
-    settling_time_s,
-    overshoot_rad,
-    overshoot_ratio,
-    max_rel_error_after_transient,
-    peak_abs_delta_m,
-    peak_abs_u_eq_m_s2,
-    rms_u_eq_m_s2,
-    total_variation_u_eq_m_s2,
-    window_s,
-    peak_abs_v_in_v,
-    rms_v_in_v,
-    peak_abs_current_a,
-    rms_current_a,
-    steps,
-    rhs_evals,
+    tracking: [
+        max_abs_error_rad,
+        max_abs_error_after_transient_rad,
+        rms_error_rad,
+        iae_rad_s,
+        ise_rad2_s,
+        itae_rad_s2,
+        settling_time_s,
+        overshoot_rad,
+        overshoot_ratio,
+        max_rel_error_after_transient,
+        peak_abs_delta_m,
+        peak_abs_u_eq_m_s2,
+        rms_u_eq_m_s2,
+        total_variation_u_eq_m_s2,
+        window_s,
+    ],
+    motor: [peak_abs_v_in_v, rms_v_in_v, peak_abs_current_a, rms_current_a],
+    cost: [steps, rhs_evals],
 );
 
 impl MetricsReport {
@@ -81,55 +92,14 @@ impl MetricsReport {
 
 /// Tracking metrics (units in the names; windowed ones cover `[metrics.transient_s, end]`, where
 /// the end is where the run stopped: a run that did not succeed has the metrics of the time it
-/// ran, over the `window_s` it reached, and `end_time_s` says where it stopped). A window metric of
-/// an empty window (the run ended at or before `metrics.transient_s`) is null: nothing measured.
+/// ran, over the `window_s` it reached, and `end_time_s` says where it stopped), the motor's on the
+/// electromechanical plant, and what the run cost. A window metric of an empty window (the run
+/// ended at or before `metrics.transient_s`) is null: nothing measured.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, ToSchema)]
 pub struct MetricsReport {
-    /// Largest |e| over the whole run (rad).
-    pub max_abs_error_rad: f64,
-    /// Largest |e| after the transient (rad); null when the window is empty.
-    pub max_abs_error_after_transient_rad: Option<f64>,
-    /// RMS error over the window (rad); null when the window is empty.
-    pub rms_error_rad: Option<f64>,
-    /// Integral of |e| over the window (rad s); null when the window is empty.
-    pub iae_rad_s: Option<f64>,
-    /// Integral of e^2 over the window (rad^2 s); null when the window is empty.
-    pub ise_rad2_s: Option<f64>,
-    /// Integral of t |e| over the window (rad s^2); null when the window is empty.
-    pub itae_rad_s2: Option<f64>,
-    /// First time after which |e| stays in the settling band (s); null if it ends outside.
-    pub settling_time_s: Option<f64>,
-    /// Swing of e past zero, opposite to its initial sign (rad); null if e(0) = 0.
-    pub overshoot_rad: Option<f64>,
-    /// `overshoot_rad / |e(0)|`.
-    pub overshoot_ratio: Option<f64>,
-    /// Largest |e| / |phi_d| after the transient where |phi_d| >= `metrics.rel_floor_rad`; null
-    /// when no such instant is in the window.
-    pub max_rel_error_after_transient: Option<f64>,
-    /// Largest |Delta| (m).
-    pub peak_abs_delta_m: f64,
-    /// Largest |U_eq| (m/s^2).
-    pub peak_abs_u_eq_m_s2: f64,
-    /// RMS U_eq over the window (m/s^2); null when the window is empty.
-    pub rms_u_eq_m_s2: Option<f64>,
-    /// Total variation of U_eq over the window (m/s^2): chattering; null when the window is empty.
-    pub total_variation_u_eq_m_s2: Option<f64>,
-    /// Length of the window (s).
-    pub window_s: f64,
-    /// Largest `|V_in|` over the run (V); on the electromechanical plant only.
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub peak_abs_v_in_v: Option<f64>,
-    /// RMS of `V_in` over the window (V); on the electromechanical plant only, and absent when
-    /// the window is empty.
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub rms_v_in_v: Option<f64>,
-    /// Largest `|I|` over the run (A); on the electromechanical plant only.
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub peak_abs_current_a: Option<f64>,
-    /// RMS of the current over the window (A); on the electromechanical plant only, and absent
-    /// when the window is empty.
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub rms_current_a: Option<f64>,
+    /// The engine's metrics of the run.
+    #[serde(flatten)]
+    pub tracking: Metrics,
     /// Integrator steps taken (accepted).
     pub steps: u64,
     /// Right-hand-side evaluations by the integrator.
@@ -279,25 +249,7 @@ impl RunResult {
             diverged_at_s,
             end_time_s: out.end_time_s,
             metrics: MetricsReport {
-                max_abs_error_rad: m.max_abs_error_rad,
-                max_abs_error_after_transient_rad: m.max_abs_error_after_transient_rad,
-                rms_error_rad: m.rms_error_rad,
-                iae_rad_s: m.iae_rad_s,
-                ise_rad2_s: m.ise_rad2_s,
-                itae_rad_s2: m.itae_rad_s2,
-                settling_time_s: m.settling_time_s,
-                overshoot_rad: m.overshoot_rad,
-                overshoot_ratio: m.overshoot_ratio,
-                max_rel_error_after_transient: m.max_rel_error_after_transient,
-                peak_abs_delta_m: m.peak_abs_delta_m,
-                peak_abs_u_eq_m_s2: m.peak_abs_u_eq_m_s2,
-                rms_u_eq_m_s2: m.rms_u_eq_m_s2,
-                total_variation_u_eq_m_s2: m.total_variation_u_eq_m_s2,
-                window_s: m.window_s,
-                peak_abs_v_in_v: m.motor.map(|x| x.peak_abs_v_in_v),
-                rms_v_in_v: m.motor.and_then(|x| x.rms_v_in_v),
-                peak_abs_current_a: m.motor.map(|x| x.peak_abs_current_a),
-                rms_current_a: m.motor.and_then(|x| x.rms_current_a),
+                tracking: out.metrics,
                 steps: st.steps,
                 rhs_evals: st.rhs_evals,
             },
@@ -332,30 +284,35 @@ impl RunResult {
 
 #[cfg(test)]
 mod tests {
-    use super::{METRIC_KEYS, MetricsReport};
+    use super::{METRIC_KEYS, MOTOR_METRIC_KEYS, MetricsReport};
+    use sim_engine::{Metrics, MotorMetrics};
 
     /// A report with every metric set, each to a value of its own.
     fn full() -> MetricsReport {
         MetricsReport {
-            max_abs_error_rad: 1.0,
-            max_abs_error_after_transient_rad: Some(2.0),
-            rms_error_rad: Some(3.0),
-            iae_rad_s: Some(4.0),
-            ise_rad2_s: Some(5.0),
-            itae_rad_s2: Some(6.0),
-            settling_time_s: Some(7.0),
-            overshoot_rad: Some(8.0),
-            overshoot_ratio: Some(9.0),
-            max_rel_error_after_transient: Some(10.0),
-            peak_abs_delta_m: 11.0,
-            peak_abs_u_eq_m_s2: 12.0,
-            rms_u_eq_m_s2: Some(13.0),
-            total_variation_u_eq_m_s2: Some(14.0),
-            window_s: 15.0,
-            peak_abs_v_in_v: Some(16.0),
-            rms_v_in_v: Some(17.0),
-            peak_abs_current_a: Some(18.0),
-            rms_current_a: Some(19.0),
+            tracking: Metrics {
+                max_abs_error_rad: 1.0,
+                max_abs_error_after_transient_rad: Some(2.0),
+                rms_error_rad: Some(3.0),
+                iae_rad_s: Some(4.0),
+                ise_rad2_s: Some(5.0),
+                itae_rad_s2: Some(6.0),
+                settling_time_s: Some(7.0),
+                overshoot_rad: Some(8.0),
+                overshoot_ratio: Some(9.0),
+                max_rel_error_after_transient: Some(10.0),
+                peak_abs_delta_m: 11.0,
+                peak_abs_u_eq_m_s2: 12.0,
+                rms_u_eq_m_s2: Some(13.0),
+                total_variation_u_eq_m_s2: Some(14.0),
+                window_s: 15.0,
+                motor: Some(MotorMetrics {
+                    peak_abs_v_in_v: 16.0,
+                    rms_v_in_v: Some(17.0),
+                    peak_abs_current_a: 18.0,
+                    rms_current_a: Some(19.0),
+                }),
+            },
             steps: 20,
             rhs_evals: 21,
         }
@@ -380,11 +337,17 @@ mod tests {
             assert_eq!(m.get(k), Some((i + 1) as f64), "{k} is field {i}");
         }
         assert_eq!(m.get("no_such_metric"), None);
-        let m = MetricsReport {
-            settling_time_s: None,
-            ..m
-        };
+        let mut m = m;
+        m.tracking.settling_time_s = None;
         assert_eq!(m.get("settling_time_s"), None);
         assert_eq!(m.values()[6], ("settling_time_s", None));
+        m.tracking.motor = None;
+        let json = serde_json::to_value(m).unwrap_or_default();
+        for k in MOTOR_METRIC_KEYS {
+            assert_eq!(m.get(k), None, "{k}");
+            assert!(json.get(k).is_none(), "a reduced-plant run leaves {k} out");
+        }
+        let back: MetricsReport = serde_json::from_value(json).unwrap_or(full());
+        assert_eq!(back, m, "the report reads back as it was written");
     }
 }

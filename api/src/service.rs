@@ -334,15 +334,6 @@ pub struct SweepView {
     pub rows: Vec<SweepRow>,
 }
 
-/// The metrics of [`crate::METRIC_KEYS`] that only a run on the electromechanical plant reports (its
-/// voltage and current); a reduced-plant run leaves them out.
-pub const MOTOR_METRIC_KEYS: [&str; 4] = [
-    "peak_abs_v_in_v",
-    "rms_v_in_v",
-    "peak_abs_current_a",
-    "rms_current_a",
-];
-
 /// The metrics of [`crate::METRIC_KEYS`] measured over the window after `metrics.transient_s`: null when
 /// that window is empty (a run no longer than the transient), so a design's objective or
 /// constraint on one needs `duration_s > metrics.transient_s`.

@@ -9,6 +9,7 @@ use seasim_api::design::{
     CaseOutcome, Design, DesignReport, DesignSearch, MAX_DESIGN_EVALUATIONS, WALL_TIME_STOP,
     engine, parse_design, run_design,
 };
+use serde::Deserialize;
 use serde_json::{Value, json};
 use sim_engine::{Memo, Scenario};
 
@@ -22,230 +23,50 @@ fn short_base() -> Value {
     json!({"duration_s": 1.0, "metrics": {"transient_s": 0.3}, "gains": {"set": "digital"}})
 }
 
-fn minimal(extra: Value) -> Value {
-    let mut body = json!({
-        "base": short_base(),
-        "parameters": [{"path": "gains.c", "range": [1, 100], "log": true}],
-        "budget": {"evaluations": 10}
-    });
+/// `body` with the top-level fields of `extra` set on it (a field it does not have is added last).
+fn with_fields(mut body: Value, extra: Value) -> Value {
     for (k, v) in extra.as_object().unwrap() {
         body[k] = v.clone();
     }
     body
 }
 
+fn minimal(extra: Value) -> Value {
+    with_fields(
+        json!({
+            "base": short_base(),
+            "parameters": [{"path": "gains.c", "range": [1, 100], "log": true}],
+            "budget": {"evaluations": 10}
+        }),
+        extra,
+    )
+}
+
+/// The bad bodies, each case the top-level fields it sets on the `minimal` body (`set`), the field
+/// at fault (`path`) and words the reason contains (`reason`). A case may carry a `note` on what
+/// it shows, which no check reads.
+const BAD_BODIES: &str = include_str!("design_cases.json");
+
+/// A case of [`BAD_BODIES`].
+#[derive(Deserialize)]
+struct BadBody {
+    set: Value,
+    path: String,
+    reason: Vec<String>,
+}
+
 #[test]
 fn bad_bodies_are_refused_naming_the_field() {
-    let p = |path: &str, range: Value| json!([{"path": path, "range": range}]);
-    // (the top-level fields a case sets on the `minimal` body, the field at fault, words the reason
-    // contains)
-    let table: Vec<(Value, &str, &[&str])> = vec![
-        (
-            json!({"parameters": p("gains.cc", json!([1, 2]))}),
-            "parameters[0].path",
-            &["gains.cc", "unknown field"],
-        ),
-        (
-            json!({"parameters": p("gains.set", json!([1, 2]))}),
-            "parameters[0].path",
-            &["not a numeric scenario field"],
-        ),
-        (
-            json!({"parameters": p("disturbances[0].torque_nm", json!([1, 2]))}),
-            "parameters[0].path",
-            &["disturbances"],
-        ),
-        (
-            json!({"parameters": p("gains.c", json!([20, 50]))}),
-            "parameters[0].range",
-            &["does not contain the start", "gains.c = 100"],
-        ),
-        (
-            json!({"parameters":
-                [{"path": "gains.c", "range": [1, 50], "start": 60}]}),
-            "parameters[0].start",
-            &["60 is not in the range [1, 50]"],
-        ),
-        (
-            json!({"parameters": p("gains.c", json!([5, 5]))}),
-            "parameters[0].range",
-            &["lo < hi"],
-        ),
-        (
-            json!({"parameters": p("gains.c", json!([50, 5]))}),
-            "parameters[0].range",
-            &["lo < hi"],
-        ),
-        (
-            json!({"parameters":
-                [{"path": "gains.rho", "range": [0, 10], "log": true}]}),
-            "parameters[0].range",
-            &["log", "lo > 0"],
-        ),
-        (
-            json!({"parameters": p("gains.c", json!([1e-3, 10001]))}),
-            "parameters[0].range",
-            &["at hi = 10001: gains.c: must be in (0, 10000]"],
-        ),
-        (
-            json!({"parameters": p("sampling.period_s", json!([1e-4, 1e-2]))}),
-            "parameters[0].start",
-            &["leaves `sampling.period_s` out", "give a start"],
-        ),
-        (
-            json!({"parameters": [
-                {"path": "gains.c", "range": [1, 200]},
-                {"path": "gains.c", "range": [1, 300]}]}),
-            "parameters[1].path",
-            &["already parameters[0]"],
-        ),
-        (json!({"parameters": []}), "parameters", &["at least one"]),
-        (
-            json!({"constraints": ["peak_speed <= 3"]}),
-            "constraints[0]",
-            &["unknown metric `peak_speed`"],
-        ),
-        (
-            json!({"constraints": ["settling_time_s < 1"]}),
-            "constraints[0]",
-            &["expected `METRIC <= NUMBER`"],
-        ),
-        (
-            json!({"constraints": ["settling_time_s <= 1", "peak_abs_v_in_v <= 24"]}),
-            "constraints[1]",
-            &["electromechanical plant only", "nominal"],
-        ),
-        (
-            json!({"objective": {"metric": "fastness"}}),
-            "objective.metric",
-            &["unknown metric `fastness`"],
-        ),
-        (
-            json!({"objective": {"metric": "rms_error_rad", "over": "p150"}}),
-            "objective.over",
-            &["pNN", "p150"],
-        ),
-        (
-            json!({"objective": {"metric": "rms_error_rad", "over": "median"}}),
-            "objective.over",
-            &["`max`, `mean` or `pNN`"],
-        ),
-        (
-            json!({"objective": {"parameter": "gains.k2"}}),
-            "objective.parameter",
-            &["not one of the parameters' paths", "gains.c"],
-        ),
-        (
-            json!({"objective": {"metric": "rms_error_rad", "parameter": "gains.c"}}),
-            "objective",
-            &["exactly one of `metric` and `parameter`"],
-        ),
-        (
-            json!({"base": {"duration_s": 1.0, "gains": {"set": "digital"}}}),
-            "objective.metric",
-            &["measured after metrics.transient_s", "lengthen duration_s"],
-        ),
-        (
-            json!({"budget": {"evaluations": MAX_DESIGN_EVALUATIONS + 1}}),
-            "budget.evaluations",
-            &["at most 10000"],
-        ),
-        (
-            json!({"budget": {"evaluations": 0}}),
-            "budget.evaluations",
-            &["at least 1"],
-        ),
-        (
-            json!({"budget": {"evaluations": 2.5}}),
-            "budget.evaluations",
-            &["invalid value"],
-        ),
-        (
-            json!({"budget": {"evaluations": 10, "wall_time_s": 0}}),
-            "budget.wall_time_s",
-            &["must be in (0, 604800], got 0"],
-        ),
-        (
-            json!({"budget": {"evaluations": 10, "wall_time_s": 1e6}}),
-            "budget.wall_time_s",
-            &["must be in (0, 604800]"],
-        ),
-        (
-            json!({"budget": {"evaluations": 10, "hours": 1}}),
-            "budget.hours",
-            &["unknown field"],
-        ),
-        (
-            json!({"optimizer": {"kind": "simulated-annealing"}}),
-            "optimizer.kind",
-            &["unknown variant `simulated-annealing`", "cma-es"],
-        ),
-        (
-            json!({"optimizer": {"kind": "cma-es", "population": 1}}),
-            "optimizer.population",
-            &["[2, 10000]", "got 1"],
-        ),
-        (
-            json!({"optimizer": {"kind": "nelder-mead", "population": 4}}),
-            "optimizer.population",
-            &["does not apply to nelder-mead"],
-        ),
-        (
-            json!({"cases": [{"name": "a"}, {"name": "a"}]}),
-            "cases[1].name",
-            &["already the name of cases[0]"],
-        ),
-        (
-            json!({"cases": [{"name": "a", "overlay": {"plant": {"m": -1}}}]}),
-            "cases[0].overlay.plant.m",
-            &["must be in"],
-        ),
-        (
-            json!({"cases": [{"name": "a", "overlay": {"plant": {"mass": 2}}}]}),
-            "cases[0].overlay.plant.mass",
-            &["unknown field"],
-        ),
-        (
-            json!({"uncertainty": {"parameters": {"plant.m": {"kind": "normal", "mean": 2.0, "sd": -1}}, "samples": 4}}),
-            "uncertainty.parameters.plant.m.sd",
-            &["sd >= 0"],
-        ),
-        (
-            json!({"uncertainty": {"parameters": {"plant.m": {"kind": "uniform", "lo": 3, "hi": 1}},
-                "samples": 4}}),
-            "uncertainty.parameters.plant.m.hi",
-            &["lo <= hi"],
-        ),
-        (
-            json!({"uncertainty": {"parameters": {"gains.c": {"kind": "uniform", "lo": 1, "hi": 2}},
-                "samples": 4}}),
-            "uncertainty.parameters.gains.c",
-            &["design parameter"],
-        ),
-        (
-            // Every draw of a mass around 0 is refused somewhere among 20 samples.
-            json!({"uncertainty": {"parameters": {"plant.m": {"kind": "normal", "mean": 0.0, "sd": 1.0}}, "samples": 20, "seed": 3}}),
-            "uncertainty.parameters.plant.m",
-            &["Monte Carlo case mc-", "seed 3", "plant.m"],
-        ),
-        (
-            json!({"uncertainty": {"parameters": {"plant.m": {"kind": "gamma", "lo": 1}},
-                "samples": 4}}),
-            "uncertainty.parameters.plant.m.kind",
-            &["unknown variant `gamma`"],
-        ),
-        (
-            json!({"base": {"gains": {"rho": -3}}}),
-            "base.gains.rho",
-            &["must be in"],
-        ),
-        (json!({"budgets": 3}), "budgets", &["unknown field"]),
-    ];
-    for (overrides, field, words) in table {
-        let body = minimal(overrides);
+    let table: Vec<BadBody> =
+        serde_json::from_str(BAD_BODIES).unwrap_or_else(|e| panic!("design_cases.json: {e}"));
+    assert_eq!(table.len(), 40, "the cases of design_cases.json");
+    // The case of a budget one over the limit asks for 10001 evaluations.
+    assert_eq!(MAX_DESIGN_EVALUATIONS, 10_000);
+    for case in table {
+        let body = minimal(case.set);
         let e = design(&body).expect_err(&format!("refused: {body}"));
-        assert_eq!(e.field, field, "{body}: {e}");
-        for w in words {
+        assert_eq!(e.field, case.path, "{body}: {e}");
+        for w in &case.reason {
             assert!(e.reason.contains(w), "{body}: {e} should contain {w:?}");
         }
     }
@@ -339,14 +160,25 @@ fn cases_and_samples_expand_deterministically() {
     }
 }
 
+/// A search of `gains.c` and `gains.k2` on the short base over a nominal and a heavy case, as
+/// [`design_quick`] validates it; `extra` gives the fields that follow (objective, constraints,
+/// budget, optimizer).
+fn two_gains(extra: Value) -> Design {
+    design_quick(&with_fields(
+        json!({
+            "base": short_base(),
+            "parameters": [
+                {"path": "gains.c", "range": [3, 300], "log": true},
+                {"path": "gains.k2", "range": [3, 3000], "log": true}
+            ],
+            "cases": [{"name": "nominal"}, {"name": "heavy", "overlay": {"plant": {"m": 3.0}}}]
+        }),
+        extra,
+    ))
+}
+
 fn search(kind: &str, seed: u64) -> DesignReport {
-    let d = design_quick(&json!({
-        "base": short_base(),
-        "parameters": [
-            {"path": "gains.c", "range": [3, 300], "log": true},
-            {"path": "gains.k2", "range": [3, 3000], "log": true}
-        ],
-        "cases": [{"name": "nominal"}, {"name": "heavy", "overlay": {"plant": {"m": 3.0}}}],
+    let d = two_gains(json!({
         "objective": {"metric": "max_abs_error_after_transient_rad", "over": "max"},
         "constraints": ["peak_abs_u_eq_m_s2 <= 2000"],
         "budget": {"evaluations": 40},
@@ -400,6 +232,7 @@ fn random_and_cma_es_improve_on_the_start() {
             .map(|c| {
                 c.metrics
                     .unwrap()
+                    .tracking
                     .max_abs_error_after_transient_rad
                     .unwrap()
             })
@@ -413,6 +246,7 @@ fn random_and_cma_es_improve_on_the_start() {
             best.cases[0]
                 .metrics
                 .unwrap()
+                .tracking
                 .max_abs_error_after_transient_rad
         );
         assert_eq!(best.constraints.len(), 1);
@@ -549,13 +383,7 @@ fn the_example_design_validates() {
 
 #[test]
 fn a_search_replayed_from_its_recorded_outcomes_goes_on_as_the_original() {
-    let d = design_quick(&json!({
-        "base": short_base(),
-        "parameters": [
-            {"path": "gains.c", "range": [3, 300], "log": true},
-            {"path": "gains.k2", "range": [3, 3000], "log": true}
-        ],
-        "cases": [{"name": "nominal"}, {"name": "heavy", "overlay": {"plant": {"m": 3.0}}}],
+    let d = two_gains(json!({
         "constraints": ["peak_abs_u_eq_m_s2 <= 2000"],
         "budget": {"evaluations": 23},
         "optimizer": {"kind": "cma-es", "seed": 3}

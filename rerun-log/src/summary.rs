@@ -224,7 +224,7 @@ impl About {
                     md,
                     "\nThe Control view's scale is set by peak |U_eq| = {} m/s^2; \"U_eq after \
                      the transient\" shows t >= {} s.\n",
-                    short(r.metrics.peak_abs_u_eq_m_s2),
+                    short(r.metrics.tracking.peak_abs_u_eq_m_s2),
                     g(self.transient_s)
                 );
             }

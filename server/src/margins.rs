@@ -113,7 +113,7 @@ async fn replay(state: &AppState, m: &MarginRecord) -> StoreResult<Result<Replay
                 search.record_end(
                     run.scale,
                     r.status.as_str(),
-                    r.metrics.max_abs_error_after_transient_rad,
+                    r.metrics.tracking.max_abs_error_after_transient_rad,
                 );
                 continue;
             }

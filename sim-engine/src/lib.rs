@@ -44,7 +44,7 @@ pub use controller::{ControlOutput, Controller, Gains, Switching, SwitchingLaw};
 pub use disturbance::{Disturbance, Noise, Profile, PulseShape};
 pub use error::{EngineError, Refusal};
 pub use memo::Memo;
-pub use metrics::{Metrics, MetricsConfig};
+pub use metrics::{Metrics, MetricsConfig, MotorMetrics};
 pub use params::{Geometry, Linkage, PlantParams};
 pub use pid::{Pid, PidGains};
 pub use reference::{FourierFit, FourierSeries, Reference, SmoothStep, fit_fourier};

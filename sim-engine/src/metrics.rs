@@ -57,14 +57,26 @@ pub struct MotorSample {
 
 /// Voltage and current metrics of a run on the electromechanical plant.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+#[cfg_attr(feature = "utoipa", derive(utoipa::ToSchema))]
 pub struct MotorMetrics {
-    /// Largest `|V_in|` over the whole run (V).
+    /// Largest `|V_in|` over the whole run (V); absent on the reduced plant.
+    #[cfg_attr(feature = "utoipa", schema(required = false))]
     pub peak_abs_v_in_v: f64,
-    /// RMS of `V_in` over the window (V); `None` when the window is empty.
+    /// RMS of `V_in` over the window (V); `None` (absent) when the window is empty.
+    #[cfg_attr(
+        feature = "serde",
+        serde(default, skip_serializing_if = "Option::is_none")
+    )]
     pub rms_v_in_v: Option<f64>,
-    /// Largest `|I|` over the whole run (A).
+    /// Largest `|I|` over the whole run (A); absent on the reduced plant.
+    #[cfg_attr(feature = "utoipa", schema(required = false))]
     pub peak_abs_current_a: f64,
-    /// RMS of `I` over the window (A); `None` when the window is empty.
+    /// RMS of `I` over the window (A); `None` (absent) when the window is empty.
+    #[cfg_attr(
+        feature = "serde",
+        serde(default, skip_serializing_if = "Option::is_none")
+    )]
     pub rms_current_a: Option<f64>,
 }
 
@@ -73,8 +85,11 @@ pub struct MotorMetrics {
 /// The window metrics cover `[transient_s, end]`, where the end is where the run stopped: a run
 /// that diverged or was cancelled has the metrics of the time it ran, over the `window_s` it
 /// reached. A window that is empty (the run ended at or before `transient_s`) measured nothing:
-/// its metrics are `None`, never a zero that would read as perfect tracking.
+/// its metrics are `None` (null), never a zero that would read as perfect tracking. With the
+/// `serde` feature the motor's metrics are fields of the same object, absent for the reduced plant.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+#[cfg_attr(feature = "utoipa", derive(utoipa::ToSchema))]
 pub struct Metrics {
     /// Largest `|e|` over the whole run (rad).
     pub max_abs_error_rad: f64,
@@ -108,7 +123,10 @@ pub struct Metrics {
     pub total_variation_u_eq_m_s2: Option<f64>,
     /// Length of the evaluation window (s).
     pub window_s: f64,
-    /// Voltage and current, on the electromechanical plant.
+    /// Voltage and current, on the electromechanical plant: with the `serde` feature, fields of
+    /// the metrics' own object, absent on the reduced plant.
+    #[cfg_attr(feature = "serde", serde(flatten))]
+    #[cfg_attr(feature = "utoipa", schema(nullable = false))]
     pub motor: Option<MotorMetrics>,
 }
 
@@ -281,15 +299,20 @@ mod tests {
         (a - b).abs() <= tol * (1.0 + b.abs())
     }
 
+    /// The window from `transient_s` on, the settling band at 0.02 rad and the relative error's
+    /// floor at 0.05 rad, which the closed forms below assume.
+    fn window_from(transient_s: f64) -> MetricsConfig {
+        MetricsConfig {
+            transient_s,
+            settle_band_rad: 0.02,
+            rel_floor_rad: 0.05,
+        }
+    }
+
     /// `e = 0.5 e^{-t}` over [0, 4] with the window from 1 s: every integral in closed form.
     #[test]
     fn exponential_decay_in_closed_form() {
-        let cfg = MetricsConfig {
-            transient_s: 1.0,
-            settle_band_rad: 0.02,
-            rel_floor_rad: 0.05,
-        };
-        let m = run(cfg, 400_000, 4.0, |t| Node {
+        let m = run(window_from(1.0), 400_000, 4.0, |t| Node {
             t,
             e: 0.5 * (-t).exp(),
             phi_d: 1.0,
@@ -390,11 +413,7 @@ mod tests {
     /// A damped oscillation: overshoot, relative error floor and an unsettled end.
     #[test]
     fn overshoot_and_unsettled_runs() {
-        let cfg = MetricsConfig {
-            transient_s: 0.0,
-            settle_band_rad: 0.02,
-            rel_floor_rad: 0.05,
-        };
+        let cfg = window_from(0.0);
         // e = 0.4 cos(pi t): swings to -0.4 at t = 1.
         let m = run(cfg, 15_000, 1.5, |t| Node {
             t,

@@ -437,7 +437,7 @@ fn print_job(job: &JobView, body: &str, json: bool) {
             t.add_row(["warning", w]);
         }
         // A reduced-plant run has no motor: no rows for its voltage and current.
-        let motor = r.metrics.peak_abs_v_in_v.is_some();
+        let motor = r.metrics.tracking.motor.is_some();
         for (k, v) in r.metrics.values() {
             if motor || !MOTOR_METRIC_KEYS.contains(&k) {
                 t.add_row([k, &metric_text(v)]);
