@@ -4,7 +4,8 @@
 //!
 //! Most tests check a table of cases: a bad document (or a change to the default spec) with the
 //! field its error names and a substring of the error's reason, or a good document with the engine
-//! value it compiles to. A failing case's message names the case.
+//! value it compiles to. A failing case's message names the case. The tables of bad documents are
+//! in `validation_cases.json`, beside this file.
 //!
 //! Tests marked `#[ignore]` state the documented contract where the current code falls short; run
 //! them with `cargo test -p seasim-api --test validation -- --ignored`.
@@ -16,17 +17,28 @@ use seasim_api::{
     MetricsSpec, ParamsSpec, ReferenceSpec, SamplingSpec, ScenarioSpec, SensorNoiseSpec, ShapeSpec,
     SolverSpec, SwitchingSpec, parse_scenario,
 };
+use serde::Deserialize;
 use sim_engine::{
     Gains, Law, Memo, Method, PidGains, PlantParams, Reference, Scenario, Solver, Switching,
 };
+use std::collections::HashMap;
 
 // ---------------------------------------------------------------------------------------------
 // Helpers
 // ---------------------------------------------------------------------------------------------
 
-/// A case of bad input: the JSON document, the field its error names, and a substring of the
-/// error's reason.
-type Refusal = (&'static str, &'static str, &'static str);
+/// The tables of bad documents, by name: each case a document (`body`), the field its error names
+/// (`path`) and a substring of the error's reason (`reason`). A case may carry a `note` on what it
+/// shows, which no check reads.
+const CASES: &str = include_str!("validation_cases.json");
+
+/// A case of bad input from [`CASES`].
+#[derive(Deserialize)]
+struct Refusal {
+    body: String,
+    path: String,
+    reason: String,
+}
 
 /// `json` must fail to parse; returns the error.
 fn parse_err(json: &str) -> FieldError {
@@ -78,33 +90,18 @@ fn assert_compile_err(json: &str, field: &str, reason: &str) {
     assert_field(&compile_err_json(json), field, reason, json);
 }
 
+/// Each case of the table `table` of [`CASES`] must be refused by `refuse`, with the case's field
+/// and reason. The table must hold `count` cases, so that a case lost from the file fails the test.
 #[track_caller]
-fn assert_refused(json: &str, field: &str, reason: &str) {
-    assert_field(&refusal(json), field, reason, json);
-}
-
-/// Each case's document must fail to parse, with the case's field and reason.
-#[track_caller]
-fn assert_parse_errs(cases: &[Refusal]) {
-    for &(json, field, reason) in cases {
-        assert_parse_err(json, field, reason);
-    }
-}
-
-/// Each case's document must parse and then fail to compile, with the case's field and reason.
-#[track_caller]
-fn assert_compile_errs(cases: &[Refusal]) {
-    for &(json, field, reason) in cases {
-        assert_compile_err(json, field, reason);
-    }
-}
-
-/// Each case's document must be refused, by the parser or else by `compile`, with the case's field
-/// and reason.
-#[track_caller]
-fn assert_refusals(cases: &[Refusal]) {
-    for &(json, field, reason) in cases {
-        assert_refused(json, field, reason);
+fn assert_cases(table: &str, count: usize, refuse: fn(&str) -> FieldError) {
+    let mut tables: HashMap<String, Vec<Refusal>> =
+        serde_json::from_str(CASES).unwrap_or_else(|e| panic!("validation_cases.json: {e}"));
+    let cases = tables
+        .remove(table)
+        .unwrap_or_else(|| panic!("validation_cases.json has no table {table:?}"));
+    assert_eq!(cases.len(), count, "the cases of the table {table:?}");
+    for case in &cases {
+        assert_field(&refuse(&case.body), &case.path, &case.reason, &case.body);
     }
 }
 
@@ -161,36 +158,9 @@ fn field_error_displays_as_field_colon_reason() {
 
 /// Malformed JSON is an error of the document as a whole: its field is `$` and its reason says
 /// where the JSON broke.
-const MALFORMED_DOCUMENTS: &[Refusal] = &[
-    ("", "$", "EOF while parsing a value at line 1 column 0"),
-    ("not json", "$", "expected ident at line 1 column 2"),
-    ("   ", "$", "EOF while parsing"),
-    (
-        "{\"duration_s\" 1}",
-        "$",
-        "expected `:` at line 1 column 15",
-    ),
-    ("{1: 2}", "$", "key must be a string at line 1 column 2"),
-    // A document that is not an object at all.
-    ("null", "$", "invalid type: null"),
-    ("6", "$", "invalid type: integer `6`"),
-    ("\"paper\"", "$", "invalid type: string"),
-    // A truncated document is malformed as a whole: the error does not point at a made-up path.
-    ("{", "$", "EOF while parsing"),
-    ("{\"duration_s\": 6,", "$", "EOF while parsing"),
-    // Trailing characters after the document.
-    ("{} x", "$", "trailing characters"),
-    ("{}{}", "$", "trailing characters"),
-    (
-        "{\"duration_s\": 1} {\"duration_s\": 2}",
-        "$",
-        "trailing characters",
-    ),
-];
-
 #[test]
 fn malformed_json_names_the_document_and_where_it_broke() {
-    assert_parse_errs(MALFORMED_DOCUMENTS);
+    assert_cases("malformed_documents", 13, parse_err);
 }
 
 /// Whatever the field of a malformed document is, it is never a path with a `?` in it.
@@ -214,46 +184,9 @@ fn trailing_whitespace_is_fine() {
 
 /// Unknown fields are named by their JSON path, inside `kind`-tagged sections too, and the reason
 /// names the key.
-const UNKNOWN_FIELDS: &[Refusal] = &[
-    (r#"{"foo": 1}"#, "foo", "unknown field `foo`"),
-    // The reason lists what is allowed.
-    (r#"{"foo": 1}"#, "foo", "`duration_s`"),
-    (r#"{"gains": {"cc": 1}}"#, "gains.cc", "unknown field `cc`"),
-    (r#"{"plant": {"kk": 1}}"#, "plant.kk", "unknown field `kk`"),
-    // `B` is spelled as in the paper; the Rust name is not accepted.
-    (r#"{"plant": {"b": 1}}"#, "plant.b", "unknown field `b`"),
-    (
-        r#"{"initial_state": {"phi": 1}}"#,
-        "initial_state.phi",
-        "unknown field `phi`",
-    ),
-    (
-        r#"{"metrics": {"transient": 1}}"#,
-        "metrics.transient",
-        "unknown field `transient`",
-    ),
-    // The documented contract: errors name the JSON path of the field at fault, inside tagged
-    // sections as in plain ones.
-    (
-        r#"{"solver": {"kind": "rk4", "dtt": 1e-6}}"#,
-        "solver.dtt",
-        "unknown field `dtt`",
-    ),
-    (
-        r#"{"disturbances": [{"kind": "constant", "torque_nm": 1, "foo": 2}]}"#,
-        "disturbances[0].foo",
-        "unknown field `foo`",
-    ),
-    (
-        r#"{"reference": {"kind": "gait", "period": 1.0}}"#,
-        "reference.period",
-        "unknown field `period`",
-    ),
-];
-
 #[test]
 fn unknown_fields_are_named_with_their_full_path() {
-    assert_parse_errs(UNKNOWN_FIELDS);
+    assert_cases("unknown_fields", 10, parse_err);
 }
 
 /// Unknown fields inside `kind`-tagged sections are refused, and the reason names the key:
@@ -308,287 +241,138 @@ fn parameters_on_sign_switching_are_refused() {
 }
 
 /// A value of the wrong type is named by its field and the type it has.
-const WRONG_TYPES: &[Refusal] = &[
-    // A scenario and its nested sections are JSON objects; arrays are not objects.
-    ("[]", "", "invalid type: sequence"),
-    (r#"{"gains":[20]}"#, "gains", "invalid type: sequence"),
-    (r#"{"plant":[2.0]}"#, "plant", "invalid type: sequence"),
-    (
-        r#"{"gains": {"c": "ten"}}"#,
-        "gains.c",
-        "invalid type: string \"ten\", expected f64",
-    ),
-    (
-        r#"{"duration_s": true}"#,
-        "duration_s",
-        "invalid type: boolean `true`, expected f64",
-    ),
-    (
-        r#"{"duration_s": null}"#,
-        "duration_s",
-        "invalid type: null, expected f64",
-    ),
-    (
-        r#"{"seed": -1}"#,
-        "seed",
-        "invalid value: integer `-1`, expected a non-negative integer",
-    ),
-    (
-        r#"{"seed": 1.5}"#,
-        "seed",
-        "invalid value: floating point `1.5`, expected a non-negative integer",
-    ),
-    (
-        r#"{"seed": 18446744073709551616}"#,
-        "seed",
-        "expected a non-negative integer",
-    ),
-    (
-        r#"{"disturbances": [{"kind": "noise", "rms_nm": 1, "cutoff_hz": 10, "components": 2.5}]}"#,
-        "disturbances[0]",
-        "invalid value: floating point `2.5`, expected a non-negative integer",
-    ),
-    (r#"{"name": 7}"#, "name", "expected a string"),
-    (r#"{"gains": 3}"#, "gains", "invalid type: integer `3`"),
-    (
-        r#"{"disturbances": {}}"#,
-        "disturbances",
-        "expected a sequence",
-    ),
-    (
-        r#"{"switching": "sign"}"#,
-        "switching",
-        "invalid type: string \"sign\"",
-    ),
-];
-
 #[test]
 fn wrong_types_are_named() {
-    assert_parse_errs(WRONG_TYPES);
+    assert_cases("wrong_types", 14, parse_err);
 }
 
 /// A `kind`-tagged section without its `kind` or a field its kind requires is named by the
 /// section.
-const MISSING_VARIANT_FIELDS: &[Refusal] = &[
-    (
-        r#"{"switching": {"kind": "sat"}}"#,
-        "switching",
-        "missing field `eps`",
-    ),
-    (r#"{"switching": {}}"#, "switching", "missing field `kind`"),
-    (
-        r#"{"disturbances": [{"kind": "constant"}]}"#,
-        "disturbances[0]",
-        "missing field `torque_nm`",
-    ),
-    (
-        r#"{"reference": {"kind": "sinusoid", "amplitude_rad": 0.1}}"#,
-        "reference",
-        "missing field `frequency_hz`",
-    ),
-];
-
 #[test]
 fn missing_required_variant_fields_are_named() {
-    assert_parse_errs(MISSING_VARIANT_FIELDS);
+    assert_cases("missing_variant_fields", 4, parse_err);
 }
 
 /// An unknown `kind` is named, and the reason lists the kinds there are.
-const UNKNOWN_KINDS: &[Refusal] = &[
-    (
-        r#"{"switching": {"kind": "signum"}}"#,
-        "switching.kind",
-        "unknown variant `signum`, expected one of `sign`, `sat`, `tanh`",
-    ),
-    (
-        r#"{"reference": {"kind": "square"}}"#,
-        "reference.kind",
-        "unknown variant `square`, expected one of `gait`, `sinusoid`, `smooth_step`, `fourier_fit`",
-    ),
-    (
-        r#"{"disturbances": [{"kind": "constant", "torque_nm": 1}, {"kind": "impulse"}]}"#,
-        "disturbances[1].kind",
-        "unknown variant `impulse`",
-    ),
-    (
-        r#"{"solver": {"kind": "euler"}}"#,
-        "solver.kind",
-        "unknown variant `euler`, expected one of `auto`, `rk4`, `dopri5`, `rodas5p`",
-    ),
-    (
-        r#"{"disturbances": [{"kind": "pulse", "shape": "square", "torque_nm": 1, "start_s": 0, "width_s": 1}]}"#,
-        "disturbances[0]",
-        "unknown variant `square`, expected `rect` or `half_sine`",
-    ),
-];
-
 #[test]
 fn unknown_kind_tags_are_named() {
-    assert_parse_errs(UNKNOWN_KINDS);
+    assert_cases("unknown_kinds", 5, parse_err);
 }
 
 /// serde_json refuses numbers beyond f64 (it does not round them to infinity): the error names the
-/// field, inside tagged sections too. `(document, field)`; the reason is `number out of range`.
-const OUT_OF_F64_RANGE: &[(&str, &str)] = &[
-    (r#"{"duration_s": 1e999}"#, "duration_s"),
-    (r#"{"duration_s": -1e999}"#, "duration_s"),
-    (r#"{"gains": {"c": 1e999}}"#, "gains.c"),
-    (r#"{"plant": {"k": 1e400}}"#, "plant.k"),
-    (
-        r#"{"solver": {"kind": "rk4", "dt_s": 1e999}}"#,
-        "solver.dt_s",
-    ),
-    (
-        r#"{"reference": {"kind": "sinusoid", "amplitude_rad": 0.1, "frequency_hz": 1e999}}"#,
-        "reference.frequency_hz",
-    ),
-    (
-        r#"{"disturbances": [{"kind": "constant", "torque_nm": 1e999}]}"#,
-        "disturbances[0].torque_nm",
-    ),
-];
-
+/// field, inside tagged sections too.
 #[test]
 fn numbers_out_of_f64_range_are_refused_with_their_field() {
-    for &(json, field) in OUT_OF_F64_RANGE {
-        assert_parse_err(json, field, "number out of range");
-    }
+    assert_cases("out_of_f64_range", 7, parse_err);
 }
 
 // ---------------------------------------------------------------------------------------------
 // Non-finite values (impossible in JSON, possible for a Rust caller)
 // ---------------------------------------------------------------------------------------------
 
-/// A case of a bad spec: a change to the default spec, the field its error names, and a substring
-/// of the error's reason.
-type SpecChange = (fn(&mut ScenarioSpec), &'static str, &'static str);
+/// A case of a bad spec: a change to the default spec that puts a number into one field, the
+/// field its error names, and the number.
+type SpecChange = (fn(&mut ScenarioSpec, f64), &'static str, f64);
 
 /// Changes that put a non-finite number into one field of the default spec.
 const NON_FINITE: &[SpecChange] = &[
+    (|s, x| s.gains.c = x, "gains.c", f64::NAN),
+    (|s, x| s.gains.rho = x, "gains.rho", f64::INFINITY),
+    (|s, x| s.plant.k = x, "plant.k", f64::INFINITY),
+    (|s, x| s.nominal.k = x, "nominal.k", f64::NEG_INFINITY),
+    (|s, x| s.plant.b = x, "plant.B", f64::NAN),
     (
-        |s| s.gains.c = f64::NAN,
-        "gains.c",
-        "must be a finite number, got NaN",
-    ),
-    (
-        |s| s.gains.rho = f64::INFINITY,
-        "gains.rho",
-        "must be a finite number, got inf",
-    ),
-    (
-        |s| s.plant.k = f64::INFINITY,
-        "plant.k",
-        "must be a finite number, got inf",
-    ),
-    (
-        |s| s.nominal.k = f64::NEG_INFINITY,
-        "nominal.k",
-        "must be a finite number, got -inf",
-    ),
-    (
-        |s| s.plant.b = f64::NAN,
-        "plant.B",
-        "must be a finite number, got NaN",
-    ),
-    (
-        |s| {
+        |s, x| {
             s.disturbances = vec![
                 DisturbanceSpec::Constant { torque_nm: 1.0 },
                 DisturbanceSpec::Step {
-                    torque_nm: f64::NAN,
+                    torque_nm: x,
                     start_s: 1.0,
                 },
             ];
         },
         "disturbances[1].torque_nm",
-        "must be a finite number, got NaN",
+        f64::NAN,
     ),
     (
-        |s| {
+        |s, x| {
             s.disturbances = vec![DisturbanceSpec::Noise {
                 rms_nm: 1.0,
-                cutoff_hz: f64::INFINITY,
+                cutoff_hz: x,
                 components: 8,
             }];
         },
         "disturbances[0].cutoff_hz",
-        "must be a finite number, got inf",
+        f64::INFINITY,
     ),
     (
-        |s| {
+        |s, x| {
             s.reference = ReferenceSpec::Sinusoid {
                 offset_rad: 0.0,
                 amplitude_rad: 0.2,
-                frequency_hz: f64::INFINITY,
+                frequency_hz: x,
                 phase_rad: 0.0,
             };
         },
         "reference.frequency_hz",
-        "must be a finite number, got inf",
+        f64::INFINITY,
     ),
     (
-        |s| s.reference = ReferenceSpec::Gait { period_s: f64::NAN },
+        |s, x| s.reference = ReferenceSpec::Gait { period_s: x },
         "reference.period_s",
-        "must be a finite number, got NaN",
+        f64::NAN,
     ),
     (
-        |s| *s = fourier_fit(replaced(cycle(16), 3, f64::NAN), None, 2),
+        |s, x| *s = fourier_fit(replaced(cycle(16), 3, x), None, 2),
         "reference.values_rad[3]",
-        "must be a finite number, got NaN",
+        f64::NAN,
     ),
+    (|s, x| s.duration_s = x, "duration_s", f64::NAN),
+    (|s, x| s.telemetry_hz = x, "telemetry_hz", f64::INFINITY),
     (
-        |s| s.duration_s = f64::NAN,
-        "duration_s",
-        "must be a finite number, got NaN",
-    ),
-    (
-        |s| s.telemetry_hz = f64::INFINITY,
-        "telemetry_hz",
-        "must be a finite number, got inf",
-    ),
-    (
-        |s| s.initial_state.dphi_rad_s = f64::NAN,
+        |s, x| s.initial_state.dphi_rad_s = x,
         "initial_state.dphi_rad_s",
-        "must be a finite number, got NaN",
+        f64::NAN,
     ),
     (
-        |s| {
-            s.solver = SolverSpec::Rk4 {
-                dt_s: Some(f64::NAN),
-            };
+        |s, x| {
+            s.solver = SolverSpec::Rk4 { dt_s: Some(x) };
         },
         "solver.dt_s",
-        "must be a finite number, got NaN",
+        f64::NAN,
     ),
     (
-        |s| {
+        |s, x| {
             s.solver = SolverSpec::Dopri5 {
-                rtol: f64::NAN,
+                rtol: x,
                 atol: 1e-9,
                 max_dt_s: None,
             };
         },
         "solver.rtol",
-        "must be a finite number, got NaN",
+        f64::NAN,
     ),
     (
-        |s| s.switching = SwitchingSpec::Tanh { eps: f64::NAN },
+        |s, x| s.switching = SwitchingSpec::Tanh { eps: x },
         "switching.eps",
-        "must be a finite number, got NaN",
+        f64::NAN,
     ),
     (
-        |s| s.metrics.transient_s = f64::INFINITY,
+        |s, x| s.metrics.transient_s = x,
         "metrics.transient_s",
-        "must be a finite number, got inf",
+        f64::INFINITY,
     ),
 ];
 
+/// Each case's change to the default spec is refused by `compile`, naming the field and the
+/// number.
 #[test]
 fn non_finite_numbers_are_refused_by_compile() {
-    for &(change, field, reason) in NON_FINITE {
+    for &(change, field, x) in NON_FINITE {
         let mut spec = ScenarioSpec::default();
-        change(&mut spec);
-        assert_field(&compile_err(&spec), field, reason, field);
+        change(&mut spec, x);
+        let reason = format!("must be a finite number, got {x}");
+        assert_field(&compile_err(&spec), field, &reason, field);
     }
 }
 
@@ -666,42 +450,9 @@ fn zero_is_accepted_where_allowed() {
 }
 
 /// Values far outside their ranges.
-const ABSURD_VALUES: &[Refusal] = &[
-    (
-        r#"{"duration_s": 1e6}"#,
-        "duration_s",
-        "must be in (0, 3600], got 1000000",
-    ),
-    (
-        r#"{"telemetry_hz": 1e9}"#,
-        "telemetry_hz",
-        "must be in (0, 100000], got 1000000000",
-    ),
-    (
-        r#"{"disturbances": [{"kind": "constant", "torque_nm": 1e9}]}"#,
-        "disturbances[0].torque_nm",
-        "must be in [-10000, 10000], got 1000000000",
-    ),
-    (
-        r#"{"disturbances": [{"kind": "step", "torque_nm": 1, "start_s": 0}, {"kind": "sinusoid", "amplitude_nm": -1e9, "frequency_hz": 1}]}"#,
-        "disturbances[1].amplitude_nm",
-        "must be in [-10000, 10000], got -1000000000",
-    ),
-    (
-        r#"{"plant": {"k": 1e12}}"#,
-        "plant.k",
-        "must be in (0, 1000000000], got 1000000000000",
-    ),
-    (
-        r#"{"gains": {"c": 1e5}}"#,
-        "gains.c",
-        "must be in (0, 10000], got 100000",
-    ),
-];
-
 #[test]
 fn absurd_values_are_refused() {
-    assert_compile_errs(ABSURD_VALUES);
+    assert_cases("absurd_values", 6, compile_err_json);
     let long = "x".repeat(201);
     assert_compile_err(
         &format!(r#"{{"name": "{long}"}}"#),
@@ -744,32 +495,9 @@ fn integer_fields_take_integral_numbers_in_any_notation() {
 }
 
 /// An initial state past its range.
-const INITIAL_STATE_OUT_OF_RANGE: &[Refusal] = &[
-    (
-        r#"{"initial_state": {"phi_rad": 4}}"#,
-        "initial_state.phi_rad",
-        "must be in [-3.141592653589793, 3.141592653589793], got 4",
-    ),
-    (
-        r#"{"initial_state": {"dphi_rad_s": -101}}"#,
-        "initial_state.dphi_rad_s",
-        "must be in [-100, 100], got -101",
-    ),
-    (
-        r#"{"initial_state": {"delta_m": 0.2}}"#,
-        "initial_state.delta_m",
-        "must be in [-0.1, 0.1], got 0.2",
-    ),
-    (
-        r#"{"initial_state": {"ddelta_m_s": 1e3}}"#,
-        "initial_state.ddelta_m_s",
-        "must be in [-100, 100], got 1000",
-    ),
-];
-
 #[test]
 fn initial_state_out_of_range_is_refused() {
-    assert_compile_errs(INITIAL_STATE_OUT_OF_RANGE);
+    assert_cases("initial_state_out_of_range", 4, compile_err_json);
     let sc = compile_json(r#"{"initial_state": {"phi_rad": 0.1, "delta_m": -0.001}}"#);
     assert_eq!(sc.initial_state, [0.1, 0.0, -0.001, 0.0]);
 }
@@ -1018,45 +746,9 @@ fn fourier_fit_of_the_gait_recovers_it() {
 // ---------------------------------------------------------------------------------------------
 
 /// Disturbances whose parameters do not fit together or with the reference.
-const BAD_DISTURBANCES: &[Refusal] = &[
-    // A periodic disturbance wider than its period: the gait's (1.2 s) or its own.
-    (
-        r#"{"disturbances": [{"kind": "periodic", "torque_nm": 5, "width_s": 2}]}"#,
-        "disturbances[0].width_s",
-        "2 s is longer than the period of 1.2 s",
-    ),
-    (
-        r#"{"disturbances": [{"kind": "constant", "torque_nm": 1}, {"kind": "periodic", "torque_nm": 5, "period_s": 0.5, "width_s": 0.6}]}"#,
-        "disturbances[1].width_s",
-        "0.6 s is longer than the period of 0.5 s",
-    ),
-    // A periodic disturbance needs a period of its own with a step reference, and a positive one.
-    (
-        r#"{"reference": {"kind": "smooth_step", "final_rad": 0.3, "rise_s": 0.5}, "disturbances": [{"kind": "periodic", "torque_nm": 5, "width_s": 0.1}]}"#,
-        "disturbances[0].period_s",
-        "is required: the reference is not periodic",
-    ),
-    (
-        r#"{"disturbances": [{"kind": "periodic", "torque_nm": 5, "period_s": 0, "width_s": 0.1}]}"#,
-        "disturbances[0].period_s",
-        "must be in (0, 10000], got 0",
-    ),
-    // Noise has 1 to 1024 components.
-    (
-        r#"{"disturbances": [{"kind": "noise", "rms_nm": 1, "cutoff_hz": 20, "components": 0}]}"#,
-        "disturbances[0].components",
-        "must be between 1 and 1024, got 0",
-    ),
-    (
-        r#"{"disturbances": [{"kind": "noise", "rms_nm": 1, "cutoff_hz": 20, "components": 2000}]}"#,
-        "disturbances[0].components",
-        "must be between 1 and 1024, got 2000",
-    ),
-];
-
 #[test]
 fn bad_disturbances_are_refused_with_their_field() {
-    assert_compile_errs(BAD_DISTURBANCES);
+    assert_cases("bad_disturbances", 6, compile_err_json);
 }
 
 /// A periodic disturbance as wide as its period compiles, with the gait's period when it gives
@@ -1586,68 +1278,9 @@ fn sampling_compiles_to_the_engine_sampling_with_the_scenario_seed() {
 }
 
 /// Bad `sampling` sections, refused by the parser or by `compile`.
-const BAD_SAMPLING: &[Refusal] = &[
-    (
-        r#"{"sampling": {}}"#,
-        "sampling",
-        "missing field `period_s`",
-    ),
-    (
-        r#"{"sampling": {"period_s": 0}}"#,
-        "sampling.period_s",
-        "must be in (0, 1]",
-    ),
-    (
-        r#"{"sampling": {"period_s": -1e-3}}"#,
-        "sampling.period_s",
-        "must be in (0, 1]",
-    ),
-    (
-        r#"{"sampling": {"period_s": 2}}"#,
-        "sampling.period_s",
-        "must be in (0, 1]",
-    ),
-    (
-        r#"{"sampling": {"period_s": "1ms"}}"#,
-        "sampling.period_s",
-        "invalid type",
-    ),
-    (
-        r#"{"sampling": {"period_s": 1e-3, "hold": "foh"}}"#,
-        "sampling.hold",
-        "unknown field",
-    ),
-    (r#"{"sampling": []}"#, "sampling", "expected an object"),
-    (
-        r#"{"sampling": {"period_s": 1e-3, "sensor_noise": {"phi_rad": -1e-4}}}"#,
-        "sampling.sensor_noise.phi_rad",
-        "must be in [0, 1]",
-    ),
-    (
-        r#"{"sampling": {"period_s": 1e-3, "sensor_noise": {"dphi_rad_s": 1000}}}"#,
-        "sampling.sensor_noise.dphi_rad_s",
-        "must be in [0, 100]",
-    ),
-    (
-        r#"{"sampling": {"period_s": 1e-3, "sensor_noise": {"delta_m": 0.5}}}"#,
-        "sampling.sensor_noise.delta_m",
-        "must be in [0, 0.01]",
-    ),
-    (
-        r#"{"sampling": {"period_s": 1e-3, "sensor_noise": {"ddelta_m_s": -1}}}"#,
-        "sampling.sensor_noise.ddelta_m_s",
-        "must be in [0, 10]",
-    ),
-    (
-        r#"{"sampling": {"period_s": 1e-3, "sensor_noise": {"phi": 1}}}"#,
-        "sampling.sensor_noise.phi",
-        "unknown field",
-    ),
-];
-
 #[test]
 fn bad_sampling_input_is_refused_with_its_field() {
-    assert_refusals(BAD_SAMPLING);
+    assert_cases("bad_sampling", 12, refusal);
 }
 
 #[test]
@@ -1716,24 +1349,9 @@ fn the_digital_gain_set_fills_the_gains_left_out() {
 }
 
 /// Bad `gains` sections, refused by the parser.
-const BAD_GAINS: &[Refusal] = &[
-    (
-        r#"{"gains": {"set": "fast"}}"#,
-        "gains.set",
-        "unknown variant `fast`",
-    ),
-    (r#"{"gains": {"set": 1}}"#, "gains.set", "invalid type"),
-    (r#"{"gains": {"kp": 1}}"#, "gains.kp", "unknown field"),
-    (
-        r#"{"gains": {"lambda": null}}"#,
-        "gains.lambda",
-        "invalid type: null",
-    ),
-];
-
 #[test]
 fn bad_gains_are_refused_with_their_field() {
-    assert_parse_errs(BAD_GAINS);
+    assert_cases("bad_gains", 4, parse_err);
     // A gain given is checked whatever the set.
     assert_compile_err(
         r#"{"gains": {"set": "digital", "lambda": 0}}"#,
@@ -1785,69 +1403,9 @@ fn the_pid_controller_compiles_with_its_defaults_and_overrides() {
 }
 
 /// Bad `controller` sections, refused by the parser or by `compile`.
-const BAD_CONTROLLERS: &[Refusal] = &[
-    (
-        r#"{"controller": {"kind": "lqr"}}"#,
-        "controller.kind",
-        "unknown variant `lqr`",
-    ),
-    (
-        r#"{"controller": {}}"#,
-        "controller",
-        "missing field `kind`",
-    ),
-    (
-        r#"{"controller": {"kind": "smc", "kp": 1}}"#,
-        "controller.kp",
-        "unknown field",
-    ),
-    (
-        r#"{"controller": {"kind": "pid", "rho": 3}}"#,
-        "controller.rho",
-        "unknown field",
-    ),
-    (r#"{"controller": []}"#, "controller", "expected an object"),
-    (
-        r#"{"controller": {"kind": "pid", "kp": -1}}"#,
-        "controller.kp",
-        "must be in [0, 10000]",
-    ),
-    (
-        r#"{"controller": {"kind": "pid", "ki": 1e6}}"#,
-        "controller.ki",
-        "must be in [0, 100000]",
-    ),
-    (
-        r#"{"controller": {"kind": "pid", "kd": -0.1}}"#,
-        "controller.kd",
-        "must be in [0, 1000]",
-    ),
-    (
-        r#"{"controller": {"kind": "pid", "kp_delta": 1e10}}"#,
-        "controller.kp_delta",
-        "must be in [0, 1000000000]",
-    ),
-    (
-        r#"{"controller": {"kind": "pid", "kd_delta": -5}}"#,
-        "controller.kd_delta",
-        "must be in [0, 1000000]",
-    ),
-    (
-        r#"{"controller": {"kind": "pid", "integral_limit_nm": -1}}"#,
-        "controller.integral_limit_nm",
-        "must be in [0, 1000]",
-    ),
-    // The known limitation of kind-tagged sections: a wrong type is named on the section.
-    (
-        r#"{"controller": {"kind": "pid", "kp": "5"}}"#,
-        "controller",
-        "invalid type: string \"5\"",
-    ),
-];
-
 #[test]
 fn bad_controller_input_is_refused_with_its_field() {
-    assert_refusals(BAD_CONTROLLERS);
+    assert_cases("bad_controllers", 12, refusal);
 }
 
 #[test]
@@ -1909,60 +1467,7 @@ fn the_metric_keys_are_the_metrics_a_run_reports() {
 }
 
 /// Bad electromechanical plants and motors, refused by the parser or by `compile`.
-const BAD_ELECTROMECHANICAL: &[Refusal] = &[
-    (
-        r#"{"plant": {"kind": "hydraulic"}}"#,
-        "plant.kind",
-        "unknown variant `hydraulic`",
-    ),
-    (
-        r#"{"plant": {"motor": {}}}"#,
-        "plant.motor",
-        "only for a plant of kind `electromechanical`",
-    ),
-    (
-        r#"{"nominal": {"kind": "electromechanical"}}"#,
-        "nominal.kind",
-        "nominal model is the reduced plant",
-    ),
-    (
-        r#"{"plant": {"kind": "electromechanical", "motor": {"r_ohm": 0}}}"#,
-        "plant.motor.r_ohm",
-        "must be in (0, 1000]",
-    ),
-    (
-        r#"{"plant": {"kind": "electromechanical", "motor": {"l_h": 2}}}"#,
-        "plant.motor.l_h",
-        "must be in (0, 1]",
-    ),
-    (
-        r#"{"plant": {"kind": "electromechanical", "motor": {"eta": 1.5}}}"#,
-        "plant.motor.eta",
-        "must be in (0, 1]",
-    ),
-    (
-        r#"{"plant": {"kind": "electromechanical", "motor": {"v_max": -12}}}"#,
-        "plant.motor.v_max",
-        "must be in (0, 10000]",
-    ),
-    (
-        r#"{"plant": {"kind": "electromechanical", "motor": {"b_m": -1}}}"#,
-        "plant.motor.b_m",
-        "must be in [0, 10]",
-    ),
-    (
-        r#"{"plant": {"kind": "electromechanical", "motor": {"R": 5}}}"#,
-        "plant.motor.R",
-        "unknown field",
-    ),
-    (
-        r#"{"plant": {"kind": "electromechanical"}, "controller": {"kind": "pid"}}"#,
-        "controller",
-        "digital controller only",
-    ),
-];
-
 #[test]
 fn bad_electromechanical_input_is_refused_with_its_field() {
-    assert_refusals(BAD_ELECTROMECHANICAL);
+    assert_cases("bad_electromechanical", 10, refusal);
 }
