@@ -20,17 +20,13 @@ import re
 import subprocess
 import sys
 import time
-import urllib.request
-from collections.abc import Callable, Iterator
-from contextlib import contextmanager
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 import pytest
 
-HERE = Path(__file__).resolve().parent
-sys.path.insert(0, str(HERE.parents[1] / "tests" / "support"))
-from seasim_process import ServerProcess  # noqa: E402
+from openapi_server import served
 
 # A short run whose metrics window is not empty (the default transient is 1 s).
 DURATION_S = 0.3
@@ -58,20 +54,6 @@ def run(cmd: list[str], cwd: Path, exe: Path) -> str:
     out = p.stdout + p.stderr
     assert p.returncode == 0, f"{cmd[0]} failed ({p.returncode}):\n{out}"
     return out
-
-
-@contextmanager
-def served(tmp_path: Path) -> Iterator[tuple[str, Path]]:
-    """A server and its OpenAPI document, written to a file."""
-    server = ServerProcess(tmp_path / "data", "--workers", "2")
-    try:
-        with urllib.request.urlopen(f"{server.url}/openapi.json", timeout=10) as r:
-            doc = json.load(r)
-        path = tmp_path / "openapi.json"
-        path.write_text(json.dumps(doc))
-        yield server.url, path
-    finally:
-        server.stop()
 
 
 def import_fresh(package: str, parent: Path) -> Any:
@@ -139,12 +121,6 @@ def check_sweep(view: Any) -> None:
         check_metrics(row.metrics, f"row {row.index}")
 
 
-def test_an_openapi_generator_client_submits_waits_and_reads(tmp_path: Path) -> None:
-    exe = tool("SEASIM_OPENAPI_GENERATOR")
-    with served(tmp_path) as (url, doc):
-        use_openapi_generator(exe, url, doc, tmp_path)
-
-
 def use_openapi_generator(exe: Path, url: str, doc: Path, tmp_path: Path) -> None:
     out = tmp_path / "oag"
     log = run(
@@ -203,12 +179,6 @@ def use_openapi_generator(exe: Path, url: str, doc: Path, tmp_path: Path) -> Non
         )
         check_sweep(view)
         print(f"openapi-generator: sweep {sweep.id} of {view.points} points succeeded")
-
-
-def test_an_openapi_python_client_submits_waits_and_reads(tmp_path: Path) -> None:
-    exe = tool("SEASIM_OPENAPI_PYTHON_CLIENT")
-    with served(tmp_path) as (url, doc):
-        use_openapi_python_client(exe, url, doc, tmp_path)
 
 
 def use_openapi_python_client(exe: Path, url: str, doc: Path, tmp_path: Path) -> None:
@@ -282,3 +252,21 @@ def use_openapi_python_client(exe: Path, url: str, doc: Path, tmp_path: Path) ->
         assert isinstance(view, SweepView), view
         check_sweep(view)
         print(f"openapi-python-client: sweep {sweep.id} of {view.points} points succeeded")
+
+
+# Each generator: the variable naming its executable, and how its client is generated and used.
+GENERATORS = {
+    "openapi-generator": ("SEASIM_OPENAPI_GENERATOR", use_openapi_generator),
+    "openapi-python-client": ("SEASIM_OPENAPI_PYTHON_CLIENT", use_openapi_python_client),
+}
+
+
+@pytest.mark.parametrize("generator", GENERATORS)
+def test_a_generated_client_submits_waits_and_reads(tmp_path: Path, generator: str) -> None:
+    variable, use = GENERATORS[generator]
+    exe = tool(variable)
+    # A server and its OpenAPI document, written to the file the generator reads.
+    with served(tmp_path, "--workers", "2") as (server, doc):
+        path = tmp_path / "openapi.json"
+        path.write_text(json.dumps(doc))
+        use(exe, server.url, path, tmp_path)

@@ -12,16 +12,15 @@ import json
 import os
 import shutil
 import subprocess
-import sys
 import urllib.error
 import urllib.request
 from pathlib import Path
 
 import pytest
 
+from openapi_server import ServerProcess, served
+
 HERE = Path(__file__).resolve().parent
-sys.path.insert(0, str(HERE.parents[1] / "tests" / "support"))
-from seasim_process import ServerProcess  # noqa: E402
 
 
 def schemathesis() -> str:
@@ -33,14 +32,9 @@ def schemathesis() -> str:
 
 def test_the_document_is_valid_openapi(tmp_path: Path) -> None:
     validator = pytest.importorskip("openapi_spec_validator")
-    server = ServerProcess(tmp_path / "data", "--workers", "1")
-    try:
-        with urllib.request.urlopen(f"{server.url}/openapi.json", timeout=10) as r:
-            doc = json.load(r)
-    finally:
-        server.stop()
-    assert doc["openapi"].startswith("3.1")
-    validator.validate(doc)
+    with served(tmp_path, "--workers", "1") as (_, doc):
+        assert doc["openapi"].startswith("3.1")
+        validator.validate(doc)
 
 
 # Sweep axes, each on its own in a sweep over a short base scenario: whether the schema admits
@@ -64,10 +58,7 @@ AXES = [
 
 def test_the_sweep_schema_admits_the_axes_the_server_takes(tmp_path: Path) -> None:
     jsonschema = pytest.importorskip("jsonschema")
-    server = ServerProcess(tmp_path / "data", "--workers", "1")
-    try:
-        with urllib.request.urlopen(f"{server.url}/openapi.json", timeout=10) as r:
-            doc = json.load(r)
+    with served(tmp_path, "--workers", "1") as (server, doc):
         schema = {"$ref": "#/components/schemas/SweepSpec", "components": doc["components"]}
         validator = jsonschema.Draft202012Validator(schema)
         seen = []
@@ -85,8 +76,6 @@ def test_the_sweep_schema_admits_the_axes_the_server_takes(tmp_path: Path) -> No
                 status = e.code
             assert status in (202, 400, 422), (axis, status)
             seen.append((axis, admitted, status))
-    finally:
-        server.stop()
     disagree = [(a, admitted, status) for a, admitted, status in seen if admitted != (status == 202)]
     assert not disagree, f"schema and server disagree (axis, admitted, status): {disagree}"
     assert sum(admitted for _, admitted, _ in seen) == 4, seen

@@ -5,21 +5,17 @@
 
 from __future__ import annotations
 
-import argparse
+# First: it selects matplotlib's Agg backend before pyplot is imported.
+from example_cli import argument_parser
 
-import matplotlib
+import matplotlib.pyplot as plt
+import numpy as np
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-
-import seasim  # noqa: E402
+import seasim
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--out", default="heatmap.png", help="PNG file to write")
-    ap.add_argument("--url", default=None, help="server URL (default: SEASIM_URL)")
+    ap = argument_parser(__doc__, "heatmap.png")
     ap.add_argument("--metric", default="rms_error_rad", choices=seasim.METRIC_KEYS)
     ap.add_argument("--duration-s", type=float, default=2.0, help="simulated time of each point")
     ap.add_argument("--points", type=int, default=6, help="values per axis")

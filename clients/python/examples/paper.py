@@ -6,20 +6,16 @@ error as a PNG.
 
 from __future__ import annotations
 
-import argparse
+# First: it selects matplotlib's Agg backend before pyplot is imported.
+from example_cli import argument_parser
 
-import matplotlib
+import matplotlib.pyplot as plt
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-
-import seasim  # noqa: E402
+import seasim
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--out", default="paper.png", help="PNG file to write")
-    ap.add_argument("--url", default=None, help="server URL (default: SEASIM_URL)")
+    ap = argument_parser(__doc__, "paper.png")
     args = ap.parse_args()
 
     with seasim.Client(args.url) as client:
