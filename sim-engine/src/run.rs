@@ -684,25 +684,38 @@ pub(crate) fn run_rk4<const N: usize, L: Loop<N>>(
     run.finish(status, t, dt, 0, evals, None)
 }
 
+/// What an adaptive run takes besides its loop: its tolerances, its largest step (s) and the
+/// explicit-step stability bound it reports (Dormand-Prince also starts from it).
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct Adaptive {
+    /// Relative tolerance.
+    pub(crate) rtol: f64,
+    /// Absolute tolerance.
+    pub(crate) atol: f64,
+    /// Largest step (s).
+    pub(crate) max_dt: f64,
+    /// The stability bound.
+    pub(crate) bound: StabilityBound,
+}
+
 /// Adaptive Dormand-Prince 5(4) over the whole run.
 pub(crate) fn run_dopri5<const N: usize, L: Loop<N>>(
     sc: &Scenario,
     sys: &mut L,
     obs: &mut dyn Observer,
-    tolerance: (f64, f64),
-    max_dt: f64,
-    bound: StabilityBound,
+    settings: Adaptive,
 ) -> Outcome {
-    let (rtol, atol) = tolerance;
-    let mut run = Run::new(sc, SolverKind::Dopri5, bound);
+    let mut run = Run::new(sc, SolverKind::Dopri5, settings.bound);
     let (mut x, mut k1) = start(sc, sys);
     let begun = run.begin(sys, obs, &x);
-    let h = (0.5 * bound.dt_max_s).min(max_dt).min(sc.duration_s);
-    let end = adaptive(&mut run, begun, h, max_dt, |run, t, h| {
+    let h = (0.5 * settings.bound.dt_max_s)
+        .min(settings.max_dt)
+        .min(sc.duration_s);
+    let end = adaptive(&mut run, begun, h, settings.max_dt, |run, t, h| {
         let last = t + *h >= sc.duration_s * (1.0 - 1e-15);
         let h_try = if last { sc.duration_s - t } else { *h };
         let st = dopri5_step(sys, t, &x, &k1, h_try);
-        let err = error_norm(&st.err, &x, &st.x1, rtol, atol);
+        let err = error_norm(&st.err, &x, &st.x1, settings.rtol, settings.atol);
         if !err.is_finite() || err > 1.0 {
             return Attempt::Rejected { h_try, err };
         }
@@ -812,12 +825,9 @@ pub(crate) fn run_rodas5p(
     sc: &Scenario,
     sys: &mut ClosedLoop<'_>,
     obs: &mut dyn Observer,
-    tolerance: (f64, f64),
-    max_dt: f64,
-    bound: StabilityBound,
+    settings: Adaptive,
 ) -> Outcome {
-    let (rtol, atol) = tolerance;
-    let mut run = Run::new(sc, SolverKind::Rodas5p, bound);
+    let mut run = Run::new(sc, SolverKind::Rodas5p, settings.bound);
     // The next breakpoint (or the end), found as the run reaches it: no list to build.
     let next_break = |t: f64| {
         [
@@ -848,8 +858,8 @@ pub(crate) fn run_rodas5p(
     let mut resolving = false;
     let begun = run.begin(sys, obs, &x);
     // A first step well inside the slow dynamics; the controller takes it from there.
-    let h = (1e-5_f64).min(max_dt).min(sc.duration_s);
-    let end = adaptive(&mut run, begun, h, max_dt, |run, t, h| {
+    let h = (1e-5_f64).min(settings.max_dt).min(sc.duration_s);
+    let end = adaptive(&mut run, begun, h, settings.max_dt, |run, t, h| {
         let t_break = next_break(t);
         if ringing.is_none() && fast.growing && !resolving {
             resolving = true;
@@ -873,7 +883,7 @@ pub(crate) fn run_rodas5p(
             } else {
                 fast.controlled(&st.err)
             };
-            error_norm(&e, &x, &st.x1, rtol, atol)
+            error_norm(&e, &x, &st.x1, settings.rtol, settings.atol)
         });
         let Some(st) = step.filter(|_| err <= 1.0) else {
             return Attempt::Rejected { h_try, err };

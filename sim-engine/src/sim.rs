@@ -13,8 +13,8 @@ pub use crate::plant::X;
 use crate::plant::{Drive, Electromechanical, MotorParams, Plant};
 use crate::reference::Reference;
 use crate::run::{
-    Between, ClosedLoop, Digital, Driven, HeldEm, HeldOutput, Loop, PidLaw, Smc, SmcEm, run_dopri5,
-    run_rk4, run_rodas5p, run_sampled,
+    Adaptive, Between, ClosedLoop, Digital, Driven, HeldEm, HeldOutput, Loop, PidLaw, Smc, SmcEm,
+    run_dopri5, run_rk4, run_rodas5p, run_sampled,
 };
 use crate::sampling::{Feedback, Linearised, PeriodRange, Sampling};
 use crate::stability::{
@@ -791,14 +791,13 @@ pub fn simulate_in(
                 max_dt_s,
             } = solver
             {
-                return Ok(run_rodas5p(
-                    scenario,
-                    &mut sys,
-                    obs,
-                    (rtol, atol),
-                    max_dt_s.unwrap_or(f64::INFINITY),
-                    scenario.stability_bound(Method::Rk4, memo),
-                ));
+                let settings = Adaptive {
+                    rtol,
+                    atol,
+                    max_dt: max_dt_s.unwrap_or(f64::INFINITY),
+                    bound: scenario.stability_bound(Method::Rk4, memo),
+                };
+                return Ok(run_rodas5p(scenario, &mut sys, obs, settings));
             }
             run_continuous(scenario, solver, &mut sys, obs, memo, || {
                 scenario.stability_bound(Method::Dopri5, memo)
@@ -837,15 +836,13 @@ fn run_continuous<const N: usize, L: Loop<N>>(
             atol,
             max_dt_s,
         } => {
-            let max_dt = max_dt_s.unwrap_or(1.0 / scenario.telemetry_hz);
-            Ok(run_dopri5(
-                scenario,
-                sys,
-                obs,
-                (rtol, atol),
-                max_dt,
-                dopri5_bound(),
-            ))
+            let settings = Adaptive {
+                rtol,
+                atol,
+                max_dt: max_dt_s.unwrap_or(1.0 / scenario.telemetry_hz),
+                bound: dopri5_bound(),
+            };
+            Ok(run_dopri5(scenario, sys, obs, settings))
         }
         Solver::Rodas5p { .. } => Err(rodas5p_refusal(scenario)),
         Solver::Auto { .. } => unreachable!("simulate runs the chosen solver, never auto"),
