@@ -12,12 +12,9 @@ use seasim_client::Client;
 use seasim_server::{Config, engine_runner, start};
 use std::process::ExitCode;
 
+/// Run the paper's scenario through a seasim server of its own, end to end.
 #[derive(Debug, Parser)]
-#[command(
-    name = "seasim-demo",
-    version,
-    about = "Run the paper's scenario through a seasim server of its own, end to end"
-)]
+#[command(version)]
 struct Cli {
     #[command(flatten)]
     config: Config,

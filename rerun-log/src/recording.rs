@@ -31,67 +31,49 @@ pub struct Series {
     pub get: fn(&Sample) -> f64,
 }
 
+impl Series {
+    /// The series at `path`, shown as `name` in `color`, with the values `get` reads.
+    const fn new(
+        path: &'static str,
+        name: &'static str,
+        color: [u8; 3],
+        get: fn(&Sample) -> f64,
+    ) -> Self {
+        Series {
+            path,
+            name,
+            color,
+            get,
+        }
+    }
+}
+
 /// The series of a recording.
 pub const SERIES: [Series; 7] = [
-    Series {
-        path: "joint/phi",
-        name: "phi (rad)",
-        color: [31, 119, 180],
-        get: |s| s.phi,
-    },
-    Series {
-        path: "joint/phi_d",
-        name: "phi_d (rad)",
-        color: [60, 60, 60],
-        get: |s| s.phi_d,
-    },
-    Series {
-        path: "joint/error",
-        name: "e = phi_d - phi (rad)",
-        color: [214, 39, 40],
-        get: |s| s.e,
-    },
-    Series {
-        path: "actuator/delta_mm",
-        name: "Delta (mm)",
-        color: [44, 160, 44],
-        get: |s| s.delta * 1e3,
-    },
-    Series {
-        path: "control/u_eq",
-        name: "U_eq (m/s^2)",
-        color: [148, 103, 189],
-        get: |s| s.u_eq,
-    },
-    Series {
-        path: "control/s",
-        name: "s (rad/s)",
-        color: [255, 127, 14],
-        get: |s| s.s,
-    },
-    Series {
-        path: "disturbance/tau_d",
-        name: "tau_D (N m)",
-        color: [140, 86, 75],
-        get: |s| s.tau_d,
-    },
+    Series::new("joint/phi", "phi (rad)", [31, 119, 180], |s| s.phi),
+    Series::new("joint/phi_d", "phi_d (rad)", [60, 60, 60], |s| s.phi_d),
+    Series::new("joint/error", "e = phi_d - phi (rad)", [214, 39, 40], |s| {
+        s.e
+    }),
+    Series::new("actuator/delta_mm", "Delta (mm)", [44, 160, 44], |s| {
+        s.delta * 1e3
+    }),
+    Series::new("control/u_eq", "U_eq (m/s^2)", [148, 103, 189], |s| s.u_eq),
+    Series::new("control/s", "s (rad/s)", [255, 127, 14], |s| s.s),
+    Series::new("disturbance/tau_d", "tau_D (N m)", [140, 86, 75], |s| {
+        s.tau_d
+    }),
 ];
 
 /// The motor's series, logged for runs on the electromechanical plant (their samples carry the
 /// motor's voltage and current).
 pub const MOTOR_SERIES: [Series; 2] = [
-    Series {
-        path: "motor/v_in",
-        name: "V_in (V)",
-        color: [23, 190, 207],
-        get: |s| s.motor.map_or(f64::NAN, |m| m.v_in),
-    },
-    Series {
-        path: "motor/current",
-        name: "I (A)",
-        color: [188, 189, 34],
-        get: |s| s.motor.map_or(f64::NAN, |m| m.current_a),
-    },
+    Series::new("motor/v_in", "V_in (V)", [23, 190, 207], |s| {
+        s.motor.map_or(f64::NAN, |m| m.v_in)
+    }),
+    Series::new("motor/current", "I (A)", [188, 189, 34], |s| {
+        s.motor.map_or(f64::NAN, |m| m.current_a)
+    }),
 ];
 
 /// What identifies a run in the viewer and what its recording shows.

@@ -8,12 +8,9 @@ use seasim_server::{Config, engine_runner, start};
 use std::process::ExitCode;
 use std::time::Duration;
 
+/// Simulation service for an SEA-driven humanoid hip joint.
 #[derive(Debug, Parser)]
-#[command(
-    name = "seasim-server",
-    version,
-    about = "Simulation service for an SEA-driven humanoid hip joint"
-)]
+#[command(version)]
 struct Cli {
     #[command(flatten)]
     config: Config,

@@ -163,6 +163,15 @@ pub struct Stats {
     registry: Registry,
 }
 
+/// Registers each listed metric field of `$s` (a [`Stats`]) on `$s.registry`, under its name and
+/// help, in the order listed, which is the order a scrape lists them in. The registry gets a
+/// clone, which shares the field's value.
+macro_rules! register {
+    ($s:ident; $($field:ident: $name:literal, $help:literal;)*) => {
+        $($s.registry.register($name, $help, $s.$field.clone());)*
+    };
+}
+
 impl Default for Stats {
     fn default() -> Self {
         let requests =
@@ -188,85 +197,41 @@ impl Default for Stats {
             disk: Family::default(),
             registry: Registry::default(),
         };
-        {
-            let r = &mut s.registry;
-            r.register(
-                "seasim_disk_bytes",
-                "Disk in use: the store's data and this process's recordings",
-                s.disk.clone(),
-            );
-            r.register("seasim_jobs", "Jobs in the store by status", s.jobs.clone());
-            r.register(
-                "seasim_queue_depth",
-                "Jobs waiting for a worker",
-                s.queue_depth.clone(),
-            );
-            r.register(
-                "seasim_queue_capacity",
-                "Most jobs the queue takes",
-                s.queue_capacity.clone(),
-            );
-            r.register("seasim_workers", "Worker tasks", s.workers.clone());
-            r.register(
-                "seasim_workers_busy",
-                "Workers simulating now",
-                s.busy_workers.clone(),
-            );
-            r.register(
-                "seasim_sim_steps",
-                "Integrator steps of finished attempts",
-                s.steps.clone(),
-            );
-            r.register(
-                "seasim_sim_busy_seconds",
-                "Wall time spent simulating, summed over workers",
-                s.sim_busy_s.clone(),
-            );
-            r.register(
-                "seasim_sim_steps_per_second",
-                "Steps per busy worker-second, over all finished attempts",
-                s.steps_per_second.clone(),
-            );
-            r.register(
-                "seasim_telemetry_dropped",
-                "Telemetry samples a live viewer did not get",
-                s.telemetry_dropped.clone(),
-            );
-            r.register(
-                "seasim_attempts_superseded",
-                "Attempts whose lease expired before their end was stored (end discarded)",
-                s.attempts_superseded.clone(),
-            );
-            r.register(
-                "seasim_leases_reaped",
-                "Jobs put back in the queue by this process after their lease expired",
-                s.leases_reaped.clone(),
-            );
-            r.register(
-                "seasim_relay_dropped",
-                "Live messages not relayed to other processes (relay queue full)",
-                s.relay_dropped.clone(),
-            );
-            r.register(
-                "seasim_retention_jobs_removed",
-                "Ended jobs removed by retention (with their traces and recordings)",
-                s.jobs_removed.clone(),
-            );
-            r.register(
-                "seasim_retention_sweeps_removed",
-                "Sweeps removed by retention, with their jobs",
-                s.sweeps_removed.clone(),
-            );
-            r.register(
-                "seasim_http_request_duration_seconds",
-                "Request latency",
-                s.requests.clone(),
-            );
-            r.register(
-                "seasim_job_phase_seconds",
-                "Wall time of each part of a job's way through this process's workers",
-                s.phases.clone(),
-            );
+        register! { s;
+            disk: "seasim_disk_bytes",
+                "Disk in use: the store's data and this process's recordings";
+            jobs: "seasim_jobs",
+                "Jobs in the store by status";
+            queue_depth: "seasim_queue_depth",
+                "Jobs waiting for a worker";
+            queue_capacity: "seasim_queue_capacity",
+                "Most jobs the queue takes";
+            workers: "seasim_workers",
+                "Worker tasks";
+            busy_workers: "seasim_workers_busy",
+                "Workers simulating now";
+            steps: "seasim_sim_steps",
+                "Integrator steps of finished attempts";
+            sim_busy_s: "seasim_sim_busy_seconds",
+                "Wall time spent simulating, summed over workers";
+            steps_per_second: "seasim_sim_steps_per_second",
+                "Steps per busy worker-second, over all finished attempts";
+            telemetry_dropped: "seasim_telemetry_dropped",
+                "Telemetry samples a live viewer did not get";
+            attempts_superseded: "seasim_attempts_superseded",
+                "Attempts whose lease expired before their end was stored (end discarded)";
+            leases_reaped: "seasim_leases_reaped",
+                "Jobs put back in the queue by this process after their lease expired";
+            relay_dropped: "seasim_relay_dropped",
+                "Live messages not relayed to other processes (relay queue full)";
+            jobs_removed: "seasim_retention_jobs_removed",
+                "Ended jobs removed by retention (with their traces and recordings)";
+            sweeps_removed: "seasim_retention_sweeps_removed",
+                "Sweeps removed by retention, with their jobs";
+            requests: "seasim_http_request_duration_seconds",
+                "Request latency";
+            phases: "seasim_job_phase_seconds",
+                "Wall time of each part of a job's way through this process's workers";
         }
         // Every phase is made at the start, so that a scrape lists them all whatever has
         // happened yet, and an observation needs no look-up.

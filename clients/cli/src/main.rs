@@ -23,12 +23,9 @@ use clap::{Parser, Subcommand};
 use std::path::PathBuf;
 use std::process::ExitCode;
 
+/// Simulate an SEA-driven humanoid hip joint under backstepping sliding-mode control.
 #[derive(Debug, Parser)]
-#[command(
-    name = "seasim",
-    version,
-    about = "Simulate an SEA-driven humanoid hip joint under backstepping sliding-mode control"
-)]
+#[command(version)]
 struct Cli {
     #[command(subcommand)]
     command: Command,

@@ -104,16 +104,11 @@ pub struct TableQuery {
     pub order: Option<String>,
 }
 
-/// `GET /v1/sweeps/{id}` parameters: the table's, and whether to send the table at all.
+/// The `GET /v1/sweeps/{id}` parameter besides the table's ([`TableQuery`], read from the same
+/// query): whether to send the table at all.
 #[derive(Debug, Deserialize, IntoParams)]
 #[into_params(parameter_in = Query)]
 pub struct ViewQuery {
-    /// Sort rows by this metric (any key of the metrics object); default by point index.
-    #[param(schema_with = super::metric_param)]
-    pub sort: Option<String>,
-    /// `asc` (default) or `desc`.
-    #[param(schema_with = super::order_param)]
-    pub order: Option<String>,
     /// `false`: the counts only, with `rows` empty: what a poll of a sweep's progress needs,
     /// answered without reading any point's job (default `true`).
     #[param(value_type = Option<bool>)]
@@ -256,19 +251,16 @@ pub async fn build(state: &AppState, id: &str, q: &TableQuery) -> Result<SweepVi
 }
 
 /// A sweep's progress and results table (with `?rows=false`, its progress only).
-#[utoipa::path(get, path = "/v1/sweeps/{id}", operation_id = "get_sweep", params(("id" = Uuid, Path, description = "Sweep id"), ViewQuery),
+#[utoipa::path(get, path = "/v1/sweeps/{id}", operation_id = "get_sweep", params(("id" = Uuid, Path, description = "Sweep id"), TableQuery, ViewQuery),
     responses((status = 200, body = SweepView), (status = 400, description = "A bad `sort`, `order` or `rows`, named"),
               (status = 404, description = "No such sweep")), tag = "sweeps")]
 pub async fn get(
     State(state): State<AppState>,
     Path(id): Path<String>,
+    ApiQuery(table): ApiQuery<TableQuery>,
     ApiQuery(q): ApiQuery<ViewQuery>,
 ) -> Result<Json<SweepView>, AppError> {
     let rows = super::query_value::<bool>("rows", q.rows.as_deref())?.unwrap_or(true);
-    let table = TableQuery {
-        sort: q.sort,
-        order: q.order,
-    };
     if rows {
         return Ok(Json(build(&state, &id, &table).await?));
     }

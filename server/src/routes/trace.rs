@@ -166,9 +166,15 @@ pub fn body(
 ) -> Body {
     let (tx, rx) = mpsc::channel(2);
     tokio::spawn(async move {
+        let trace = Served {
+            store: &*store,
+            id,
+            shape,
+            tx: &tx,
+        };
         let served = match format {
-            Format::Csv => csv(&*store, id, shape, sel, &tx).await,
-            Format::Json => json(&*store, id, shape, sel, &tx).await,
+            Format::Csv => csv(trace, sel).await,
+            Format::Json => json(trace, sel).await,
         };
         match served {
             Ok(()) | Err(StreamError::Closed) => {}
@@ -189,27 +195,34 @@ async fn send(tx: &Pieces, piece: &mut Vec<u8>) -> Result<(), StreamError> {
     tx.send(Ok(bytes)).await.map_err(|_| StreamError::Closed)
 }
 
+/// The trace being served: the store it is read from, the job and the trace's shape, and the
+/// channel its pieces go to.
+#[derive(Clone, Copy)]
+struct Served<'a> {
+    store: &'a dyn Store,
+    id: Uuid,
+    shape: TraceShape,
+    tx: &'a Pieces,
+}
+
 /// Read the trace in chunks and hand each chunk's rows, [`PIECE_ROWS`] at a time, to `encode`;
 /// stop early once the pass is done.
 async fn each_piece(
-    store: &dyn Store,
-    id: Uuid,
-    shape: TraceShape,
+    trace: Served<'_>,
     pass: &mut Pass,
-    tx: &Pieces,
     mut encode: impl FnMut(&mut Pass, &[u8], &mut Vec<u8>),
 ) -> Result<(), StreamError> {
-    let rows = shape.rows;
+    let rows = trace.shape.rows;
     let mut from = 0;
     while from < rows && !pass.done {
         let n = CHUNK_ROWS.min(rows - from);
-        let chunk: StoreResult<Option<Vec<u8>>> = store.trace_rows(id, from, n).await;
-        let chunk = chunk?.ok_or(StreamError::Gone(id))?;
-        for part in chunk.chunks(PIECE_ROWS * shape.layout.row_bytes()) {
+        let chunk: StoreResult<Option<Vec<u8>>> = trace.store.trace_rows(trace.id, from, n).await;
+        let chunk = chunk?.ok_or(StreamError::Gone(trace.id))?;
+        for part in chunk.chunks(PIECE_ROWS * trace.shape.layout.row_bytes()) {
             let mut piece = Vec::with_capacity(part.len() * 3);
             encode(pass, part, &mut piece);
             if !piece.is_empty() {
-                send(tx, &mut piece).await?;
+                send(trace.tx, &mut piece).await?;
             }
             if pass.done {
                 break;
@@ -220,18 +233,12 @@ async fn each_piece(
     Ok(())
 }
 
-async fn csv(
-    store: &dyn Store,
-    id: Uuid,
-    shape: TraceShape,
-    sel: Selection,
-    tx: &Pieces,
-) -> Result<(), StreamError> {
-    let layout = shape.layout;
+async fn csv(trace: Served<'_>, sel: Selection) -> Result<(), StreamError> {
+    let layout = trace.shape.layout;
     let mut head = format!("{}\n", layout.csv_header()).into_bytes();
-    send(tx, &mut head).await?;
+    send(trace.tx, &mut head).await?;
     let mut pass = Pass::new(sel);
-    each_piece(store, id, shape, &mut pass, tx, |pass, part, out| {
+    each_piece(trace, &mut pass, |pass, part, out| {
         for r in rows(part, layout) {
             if !pass.keep(r[0]) {
                 continue;
@@ -249,20 +256,14 @@ async fn csv(
     .await
 }
 
-async fn json(
-    store: &dyn Store,
-    id: Uuid,
-    shape: TraceShape,
-    sel: Selection,
-    tx: &Pieces,
-) -> Result<(), StreamError> {
-    let layout = shape.layout;
+async fn json(trace: Served<'_>, sel: Selection) -> Result<(), StreamError> {
+    let layout = trace.shape.layout;
     for (c, name) in layout.columns().enumerate() {
         let mut head = format!("{}\"{name}\":[", if c == 0 { "{" } else { "]," }).into_bytes();
-        send(tx, &mut head).await?;
+        send(trace.tx, &mut head).await?;
         let mut pass = Pass::new(sel);
         let mut first = true;
-        each_piece(store, id, shape, &mut pass, tx, |pass, part, out| {
+        each_piece(trace, &mut pass, |pass, part, out| {
             for r in rows(part, layout) {
                 if !pass.keep(r[0]) {
                     continue;
@@ -276,7 +277,7 @@ async fn json(
         })
         .await?;
     }
-    send(tx, &mut b"]}".to_vec()).await
+    send(trace.tx, &mut b"]}".to_vec()).await
 }
 
 #[cfg(test)]
