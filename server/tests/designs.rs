@@ -5,15 +5,14 @@
 
 mod common;
 
-use common::pg::{TestDb, kill_worker_when_count};
 use common::{
-    edited, search_across_a_killed_server, search_ended, spawn_app, submit_search, until, without,
+    assert_search_refusals, search_across_a_killed_server, search_across_a_killed_worker,
+    search_ended, spawn_app, submit_search, until,
 };
 use seasim_api::Limits;
 use seasim_api::design::{engine, parse_design, run_design};
 use serde_json::{Value, json};
 use sim_engine::Memo;
-use std::time::Duration;
 
 /// Two gains of the digital set searched over a nominal and a heavy leg, for `duration_s`, with
 /// a budget of `evaluations`: CMA-ES's generations of 6 candidates, 2 jobs each.
@@ -116,57 +115,46 @@ async fn a_search_on_the_server_equals_the_local_search_evaluation_for_evaluatio
 
 #[tokio::test]
 async fn bad_requests_are_refused_naming_the_field() {
-    let app = spawn_app().await;
-    let cases: Vec<(Value, u16, &str)> = vec![
+    let cases = [
         (
-            edited(request(), |r| {
-                r["parameters"][0]["path"] = json!("gains.cc");
-            }),
+            "/parameters/0/path",
+            json!("gains.cc"),
             422,
             "parameters[0].path",
         ),
         (
-            edited(request(), |r| {
-                r["parameters"][0]["range"] = json!([200, 300]);
-            }),
+            "/parameters/0/range",
+            json!([200, 300]),
             422,
             "parameters[0].range",
         ),
         (
-            edited(request(), |r| {
-                r["constraints"] = json!(["peak_abs_speed <= 1"]);
-            }),
+            "/constraints",
+            json!(["peak_abs_speed <= 1"]),
             422,
             "constraints[0]",
         ),
         (
-            edited(request(), |r| r["budget"]["evaluations"] = json!(10_001)),
+            "/budget/evaluations",
+            json!(10_001),
             422,
             "budget.evaluations",
         ),
         (
-            edited(request(), |r| {
-                r["objective"] = json!({"metric": "rms_error_rad", "over": "p100"});
-            }),
+            "/objective",
+            json!({"metric": "rms_error_rad", "over": "p100"}),
             422,
             "objective.over",
         ),
         (
-            edited(request(), |r| {
-                r["cases"][1]["overlay"] = json!({"plant": {"m": -1}});
-            }),
+            "/cases/1/overlay",
+            json!({"plant": {"m": -1}}),
             422,
             "cases[1].overlay.plant.m",
         ),
-        (
-            edited(request(), |r| r["optimizer"]["kind"] = json!("bfgs")),
-            400,
-            "optimizer.kind",
-        ),
-        (without(request(), "budget"), 400, ""),
+        ("/optimizer/kind", json!("bfgs"), 400, "optimizer.kind"),
     ];
-    app.assert_search_refusals("/v1/designs", cases).await;
-    app.stop().await;
+    assert_search_refusals("/v1/designs", &request(), "budget", &cases).await;
 }
 
 #[tokio::test]
@@ -207,28 +195,11 @@ async fn a_search_can_be_cancelled_then_purged_with_its_jobs() {
     let path = format!("/v1/designs/{id}");
     app.cancel_search(&path).await;
     // Its two jobs stop; no further candidate is added.
-    let (_, jobs) = app.get_json("/v1/jobs").await;
-    assert_eq!(jobs["total"], 2, "{jobs}");
-    let ids: Vec<String> = jobs["jobs"]
-        .as_array()
-        .expect("jobs")
-        .iter()
-        .map(|j| j["id"].as_str().expect("id").to_string())
-        .collect();
-    for job in &ids {
-        assert_eq!(app.wait(job).await["status"], "cancelled");
-    }
-    tokio::time::sleep(Duration::from_millis(300)).await;
-    let (_, jobs) = app.get_json("/v1/jobs").await;
-    assert_eq!(jobs["total"], 2, "no candidate after the cancel: {jobs}");
+    let jobs = app.assert_all_jobs_cancelled(2).await;
     let (_, v) = app.get_json(&path).await;
     assert_eq!(v["pending"], json!([]), "{v}");
 
-    app.purge_search(&path).await;
-    for job in &ids {
-        let (code, _) = app.get_json(&format!("/v1/jobs/{job}")).await;
-        assert_eq!(code, 404);
-    }
+    app.purge_search(&path, &jobs).await;
     app.stop().await;
 }
 
@@ -252,25 +223,21 @@ async fn a_search_survives_a_server_killed_in_the_middle_of_it() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_search_survives_a_killed_worker_and_an_api_restart_on_postgresql() {
-    let Some(db) = TestDb::create("a_design_survives_a_killed_worker_and_an_api_restart").await
+    let body = request_for(LONG_S, 13);
+    let Some((accepted, _, view)) = search_across_a_killed_worker(
+        "a_design_survives_a_killed_worker_and_an_api_restart",
+        "designs",
+        &body,
+        // The worker is killed once one of the search's jobs runs: no view to wait for before.
+        |_| true,
+        MID_RUN_SQL,
+        true,
+    )
+    .await
     else {
         return;
     };
-    let http = reqwest::Client::new();
-    let api = db.api();
-    let doomed = db.worker("1");
-    let body = request_for(LONG_S, 13);
-    let id = submit(&http, &api.url, &body).await;
-    // Killed while it runs one of the search's jobs, as the database says.
-    let sql = format!("{MID_RUN_SQL} AND j.lease_worker LIKE $1 || '%'");
-    kill_worker_when_count(&doomed, &db, &sql, 1).await;
-    // The API process is killed too, while the search runs, and another takes its place.
-    api.signal("KILL");
-    api.wait();
-    let api = db.api();
-    let _spare = db.worker("2");
-    let url = format!("{}/v1/designs/{id}", api.url);
-    let view = until(&http, &url, 300, search_ended).await;
+    assert_eq!(accepted["cases"], json!(["nominal", "heavy"]), "{accepted}");
     assert_matches_local(&view, &body);
 }
 

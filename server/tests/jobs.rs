@@ -2,7 +2,7 @@
 
 mod common;
 
-use common::{local_result, spawn_app, spawn_app_with};
+use common::{local_result, slow_scenario, spawn_app, spawn_app_with};
 use futures_util::StreamExt;
 use seasim_server::engine_runner;
 use serde_json::Value;
@@ -235,9 +235,9 @@ async fn bad_input_gets_json_errors_naming_the_field() {
 #[tokio::test]
 async fn cancel_running_and_queued_jobs() {
     let app = spawn_app_with(|c| c.workers = Some(1), engine_runner()).await;
-    let long = r#"{"duration_s": 600, "solver": {"kind": "rk4"}}"#;
-    let running = app.submit(long).await;
-    let queued = app.submit(long).await;
+    let long = slow_scenario(600);
+    let running = app.submit(&long).await;
+    let queued = app.submit(&long).await;
     app.wait_running(&running).await;
     // No trace is served before a job ends.
     for id in [&running, &queued] {
@@ -339,13 +339,13 @@ async fn queue_full_gets_429_with_retry_after_and_stores_nothing() {
         engine_runner(),
     )
     .await;
-    let long = r#"{"duration_s": 600, "solver": {"kind": "rk4"}}"#;
-    let first = app.submit(long).await;
+    let long = slow_scenario(600);
+    let first = app.submit(&long).await;
     // Let the worker claim the first, then fill the queue.
     app.wait_running(&first).await;
-    app.submit(long).await;
-    app.submit(long).await;
-    let r = app.post("/v1/jobs", long).await;
+    app.submit(&long).await;
+    app.submit(&long).await;
+    let r = app.post("/v1/jobs", &long).await;
     assert_eq!(r.status().as_u16(), 429);
     assert_eq!(
         r.headers().get("retry-after").and_then(|v| v.to_str().ok()),
@@ -390,9 +390,7 @@ async fn a_panicking_job_fails_alone() {
 #[tokio::test]
 async fn wall_time_limit_fails_the_job_with_the_reason() {
     let app = spawn_app_with(|c| c.max_wall_s = 0.2, engine_runner()).await;
-    let id = app
-        .submit(r#"{"duration_s": 600, "solver": {"kind": "rk4"}}"#)
-        .await;
+    let id = app.submit(&slow_scenario(600)).await;
     let v = app.wait(&id).await;
     assert_eq!(v["status"], "failed");
     assert!(
@@ -487,9 +485,7 @@ async fn health_readiness_metrics_and_openapi() {
 #[tokio::test]
 async fn graceful_shutdown_requeues_running_jobs_and_a_restart_finishes_them() {
     let app = spawn_app_with(|c| c.workers = Some(1), engine_runner()).await;
-    let id = app
-        .submit(r#"{"duration_s": 20, "solver": {"kind": "rk4"}}"#)
-        .await;
+    let id = app.submit(&slow_scenario(20)).await;
     // About a second of simulation: still running when the shutdown comes right after.
     common::until(&app.http, &format!("{}/v1/jobs/{id}", app.url), 60, |v| {
         v["status"] == "running"

@@ -4,12 +4,11 @@
 
 mod common;
 
-use common::pg::{TestDb, kill_worker_when_count};
 use common::{
-    edited, search_across_a_killed_server, search_ended, spawn_app, submit_search, until, without,
+    assert_search_refusals, search_across_a_killed_server, search_across_a_killed_worker,
+    search_ended, spawn_app, submit_search, until,
 };
 use serde_json::{Value, json};
-use std::time::Duration;
 
 /// The digital gain set at 1 kHz under heel strikes of 1 N m, for `duration_s`: a search of
 /// about a dozen runs.
@@ -135,67 +134,50 @@ async fn a_search_on_the_server_equals_the_local_search_run_for_run() {
 
 #[tokio::test]
 async fn bad_requests_are_refused_naming_the_field() {
-    let app = spawn_app().await;
-    let cases: Vec<(Value, u16, &str)> = vec![
+    let cases = [
         (
-            edited(request(), |r| r["criterion"]["disturbance"] = json!(2)),
+            "/criterion/disturbance",
+            json!(2),
             422,
             "criterion.disturbance",
         ),
         (
-            edited(request(), |r| r["criterion"]["disturbance"] = json!(0)),
+            "/criterion/disturbance",
+            json!(0),
             422,
             "criterion.disturbance",
         ),
         (
-            edited(request(), |r| r["criterion"]["disturbance"] = json!(-1)),
+            "/criterion/disturbance",
+            json!(-1),
             400,
             "criterion.disturbance",
         ),
         (
-            edited(request(), |r| r["criterion"]["tolerance_rad"] = json!(0.0)),
+            "/criterion/tolerance_rad",
+            json!(0.0),
             422,
             "criterion.tolerance_rad",
         ),
+        ("/criterion/rel_tol", json!(2.0), 422, "criterion.rel_tol"),
         (
-            edited(request(), |r| r["criterion"]["rel_tol"] = json!(2.0)),
-            422,
-            "criterion.rel_tol",
-        ),
-        (
-            edited(request(), |r| r["criterion"]["max_scale"] = json!(0.5)),
+            "/criterion/max_scale",
+            json!(0.5),
             422,
             "criterion.max_scale",
         ),
         (
-            edited(request(), |r| r["criterion"]["tolerance"] = json!(1.0)),
+            "/criterion/tolerance",
+            json!(1.0),
             400,
             "criterion.tolerance",
         ),
-        (
-            edited(request(), |r| r["scenario"]["gains"]["k1"] = json!(-1.0)),
-            422,
-            "scenario.gains.k1",
-        ),
-        (
-            edited(request(), |r| r["scenario"]["gainz"] = json!({})),
-            422,
-            "scenario.gainz",
-        ),
-        (
-            edited(request(), |r| r["scenario"] = json!([1])),
-            422,
-            "scenario",
-        ),
-        (
-            edited(request(), |r| r["name"] = json!("x".repeat(201))),
-            422,
-            "name",
-        ),
-        (without(request(), "criterion"), 400, ""),
+        ("/scenario/gains/k1", json!(-1.0), 422, "scenario.gains.k1"),
+        ("/scenario/gainz", json!({}), 422, "scenario.gainz"),
+        ("/scenario", json!([1]), 422, "scenario"),
+        ("/name", json!("x".repeat(201)), 422, "name"),
     ];
-    app.assert_search_refusals("/v1/margins", cases).await;
-    app.stop().await;
+    assert_search_refusals("/v1/margins", &request(), "criterion", &cases).await;
 }
 
 #[tokio::test]
@@ -215,17 +197,9 @@ async fn a_search_can_be_cancelled_then_purged_with_its_jobs() {
     // Its one run's job stops; no further run is added.
     let (_, v) = app.get_json(&path).await;
     assert_eq!(v.get("pending"), Some(&Value::Null), "{v}");
-    let (_, jobs) = app.get_json("/v1/jobs").await;
-    assert_eq!(jobs["total"], 1, "{jobs}");
-    let job = jobs["jobs"][0]["id"].as_str().expect("job").to_string();
-    assert_eq!(app.wait(&job).await["status"], "cancelled");
-    tokio::time::sleep(Duration::from_millis(300)).await;
-    let (_, jobs) = app.get_json("/v1/jobs").await;
-    assert_eq!(jobs["total"], 1, "no run after the cancel: {jobs}");
+    let jobs = app.assert_all_jobs_cancelled(1).await;
 
-    app.purge_search(&path).await;
-    let (code, _) = app.get_json(&format!("/v1/jobs/{job}")).await;
-    assert_eq!(code, 404);
+    app.purge_search(&path, &jobs).await;
     app.stop().await;
 }
 
@@ -243,25 +217,19 @@ async fn a_search_survives_a_server_killed_in_the_middle_of_it() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_search_survives_a_killed_worker_process_on_postgresql() {
-    let Some(db) = TestDb::create("a_search_survives_a_killed_worker_process_on_postgresql").await
+    let started = |v: &Value| v["runs"].as_array().is_some_and(|r| r.len() >= 2);
+    let Some((_, before, view)) = search_across_a_killed_worker(
+        "a_search_survives_a_killed_worker_process_on_postgresql",
+        "margins",
+        &request_for(LONG_S),
+        started,
+        MID_RUN_SQL,
+        false,
+    )
+    .await
     else {
         return;
     };
-    let http = reqwest::Client::new();
-    let api = db.api();
-    let doomed = db.worker("1");
-    let id = submit(&http, &api.url, &request_for(LONG_S)).await;
-    let url = format!("{}/v1/margins/{id}", api.url);
-    let before = until(&http, &url, 120, |v| {
-        v["runs"].as_array().is_some_and(|r| r.len() >= 2)
-    })
-    .await;
-    assert_eq!(before["status"], "running", "{before}");
-    // Killed while it runs one of the search's jobs, as the database says.
-    let sql = format!("{MID_RUN_SQL} AND j.lease_worker LIKE $1 || '%'");
-    kill_worker_when_count(&doomed, &db, &sql, 1).await;
-    let _spare = db.worker("2");
-    let view = until(&http, &url, 300, search_ended).await;
     assert_matches_local(&view, LONG_S);
     assert!(
         view["runs"].as_array().expect("runs").len()

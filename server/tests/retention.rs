@@ -6,7 +6,8 @@ mod common;
 
 use common::pg::with_pg_store;
 use common::{
-    ended_job, spawn_app, spawn_app_on_store, spawn_app_with, sqlite_store, with_sqlite_store,
+    ended_job, slow_scenario, spawn_app, spawn_app_on_store, spawn_app_with, sqlite_store,
+    with_sqlite_store,
 };
 use seasim_server::engine_runner;
 use seasim_server::store::{
@@ -76,6 +77,14 @@ async fn sweep(store: &dyn Store, n: usize, created_ms: i64) -> (Uuid, Vec<Uuid>
 const OLD: i64 = 1_000;
 const CUTOFF: i64 = 10_000;
 const FRESH: i64 = 20_000;
+
+/// End the search `id` of `kind` as succeeded at [`OLD`]: whether the store ended it.
+async fn end_succeeded(store: &dyn Store, kind: SearchKind, id: Uuid) -> bool {
+    store
+        .end_search(kind, id, SearchStatus::Succeeded, None, OLD)
+        .await
+        .expect("end")
+}
 
 async fn removal(store: Arc<dyn Store>) {
     let s = &*store;
@@ -216,17 +225,7 @@ async fn margin_removal(store: Arc<dyn Store>) {
     assert_eq!(s.get_job(twin.id).await.expect("get"), None);
     assert_eq!(end_next(s, OLD).await, j3.id);
 
-    assert!(
-        s.end_search(
-            SearchKind::Margin,
-            done.id,
-            SearchStatus::Succeeded,
-            None,
-            OLD
-        )
-        .await
-        .expect("end")
-    );
+    assert!(end_succeeded(s, SearchKind::Margin, done.id).await);
     assert!(
         !s.end_search(
             SearchKind::Margin,
@@ -336,17 +335,7 @@ async fn design_removal(store: Arc<dyn Store>) {
     for _ in 0..3 {
         end_next(s, OLD).await;
     }
-    assert!(
-        s.end_search(
-            SearchKind::Design,
-            done.id,
-            SearchStatus::Succeeded,
-            None,
-            OLD
-        )
-        .await
-        .expect("end")
-    );
+    assert!(end_succeeded(s, SearchKind::Design, done.id).await);
     assert_eq!(
         s.expired(CUTOFF, 100).await.expect("expired"),
         Expired {
@@ -537,9 +526,7 @@ async fn purge_removes_one_ended_job_or_sweep_now() {
 async fn a_job_not_ended_is_not_purged() {
     let app = spawn_app_with(|c| c.workers = Some(1), engine_runner()).await;
     // Long enough to be running when it is asked for.
-    let id = app
-        .submit(r#"{"duration_s": 1000, "solver": {"kind": "rk4"}}"#)
-        .await;
+    let id = app.submit(&slow_scenario(1000)).await;
     let (code, v) = app.delete(&format!("/v1/jobs/{id}?purge=true")).await;
     assert_eq!(code, 409, "{v}");
     assert!(

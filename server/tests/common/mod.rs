@@ -3,6 +3,7 @@
 #![allow(dead_code)]
 
 pub mod pg;
+mod server_process;
 
 use seasim_server::store::sqlite::SqliteStore;
 use seasim_server::store::{Completion, JobStatus, NewJob, Store};
@@ -180,33 +181,6 @@ impl TestApp {
         panic!("job {id} did not end in 60 s");
     }
 
-    /// Post each of `cases` (a body, the status it gets, the field its error names or "" for
-    /// none) to the search collection `collection` (`/v1/designs`, `/v1/margins`): each is
-    /// refused with that status, a message and that field. Then nothing was queued, and an
-    /// unknown id and one that is no UUID are not found.
-    pub async fn assert_search_refusals(&self, collection: &str, cases: Vec<(Value, u16, &str)>) {
-        for (body, code, field) in cases {
-            let r = self.post(collection, &body.to_string()).await;
-            assert_eq!(r.status().as_u16(), code, "{body}");
-            let e: Value = r.json().await.expect("json");
-            if !field.is_empty() {
-                assert_eq!(e["field"], field, "{e}");
-            }
-            assert!(e["message"].as_str().is_some_and(|m| !m.is_empty()), "{e}");
-        }
-        // Nothing was queued.
-        let (_, jobs) = self.get_json("/v1/jobs").await;
-        assert_eq!(jobs["total"], 0, "{jobs}");
-        let (code, _) = self
-            .get_json(&format!(
-                "{collection}/00000000-0000-0000-0000-000000000000"
-            ))
-            .await;
-        assert_eq!(code, 404);
-        let (code, _) = self.get_json(&format!("{collection}/not-a-uuid")).await;
-        assert_eq!(code, 404);
-    }
-
     /// Cancel the running search at `path` (`/v1/designs/ID`, `/v1/margins/ID`): it answers
     /// cancelled by a user, and a second cancel is refused (409).
     pub async fn cancel_search(&self, path: &str) {
@@ -231,13 +205,80 @@ impl TestApp {
         );
     }
 
-    /// Purge the ended search at `path`: it answers 200, and the search is not found after.
-    pub async fn purge_search(&self, path: &str) {
+    /// The ids of the server's jobs, which are `n`, once each has ended cancelled; 300 ms on
+    /// there is still no other. For a cancelled search, whose jobs these are: it adds none after.
+    pub async fn assert_all_jobs_cancelled(&self, n: u64) -> Vec<String> {
+        let (_, jobs) = self.get_json("/v1/jobs").await;
+        assert_eq!(jobs["total"], n, "{jobs}");
+        let ids: Vec<String> = jobs["jobs"]
+            .as_array()
+            .expect("jobs")
+            .iter()
+            .map(|j| j["id"].as_str().expect("id").to_string())
+            .collect();
+        for job in &ids {
+            assert_eq!(self.wait(job).await["status"], "cancelled");
+        }
+        tokio::time::sleep(Duration::from_millis(300)).await;
+        let (_, jobs) = self.get_json("/v1/jobs").await;
+        assert_eq!(jobs["total"], n, "no job after the cancel: {jobs}");
+        ids
+    }
+
+    /// Purge the ended search at `path`, whose jobs are `jobs`: it answers 200, and neither it
+    /// nor its jobs are found after.
+    pub async fn purge_search(&self, path: &str, jobs: &[String]) {
         let (code, v) = self.delete(&format!("{path}?purge=true")).await;
         assert_eq!(code, 200, "{v}");
         let (code, _) = self.get_json(path).await;
         assert_eq!(code, 404);
+        for job in jobs {
+            let (code, _) = self.get_json(&format!("/v1/jobs/{job}")).await;
+            assert_eq!(code, 404);
+        }
     }
+}
+
+/// A request a search collection refuses: the JSON pointer of a member of a valid request, the
+/// value it is set to, the status the request gets and the field its error names.
+pub type Refusal<'a> = (&'a str, Value, u16, &'a str);
+
+/// On a fresh server, post to the search collection `collection` (`/v1/designs`, `/v1/margins`)
+/// the valid request `request` edited as each of `cases` says, then `request` without its member
+/// `required`: each is refused with its status (400 without `required`), a message and its field
+/// (none without `required`). Then nothing was queued, and an unknown id and one that is no UUID
+/// are not found.
+pub async fn assert_search_refusals(
+    collection: &str,
+    request: &Value,
+    required: &str,
+    cases: &[Refusal<'_>],
+) {
+    let app = spawn_app().await;
+    let edited = cases.iter().map(|(at, value, code, field)| {
+        (set_at(request.clone(), at, value.clone()), *code, *field)
+    });
+    for (body, code, field) in edited.chain([(without(request.clone(), required), 400, "")]) {
+        let r = app.post(collection, &body.to_string()).await;
+        assert_eq!(r.status().as_u16(), code, "{body}");
+        let e: Value = r.json().await.expect("json");
+        if !field.is_empty() {
+            assert_eq!(e["field"], field, "{e}");
+        }
+        assert!(e["message"].as_str().is_some_and(|m| !m.is_empty()), "{e}");
+    }
+    // Nothing was queued.
+    let (_, jobs) = app.get_json("/v1/jobs").await;
+    assert_eq!(jobs["total"], 0, "{jobs}");
+    let (code, _) = app
+        .get_json(&format!(
+            "{collection}/00000000-0000-0000-0000-000000000000"
+        ))
+        .await;
+    assert_eq!(code, 404);
+    let (code, _) = app.get_json(&format!("{collection}/not-a-uuid")).await;
+    assert_eq!(code, 404);
+    app.stop().await;
 }
 
 /// POST the JSON `body` to `url`.
@@ -282,6 +323,23 @@ pub async fn submit_search(
     (id, v)
 }
 
+/// Submit the search `body` (`kind` is `designs` or `margins`) to the server at `base` as
+/// [`submit_search`] does, and wait (120 s at most) until its view satisfies `started`: it still
+/// runs then. Returns its path (`/v1/{kind}/{id}`), its answer at submission and that view.
+async fn started_search(
+    http: &reqwest::Client,
+    base: &str,
+    kind: &str,
+    body: &Value,
+    started: impl Fn(&Value) -> bool,
+) -> (String, Value, Value) {
+    let (id, accepted) = submit_search(http, base, kind, body).await;
+    let path = format!("/v1/{kind}/{id}");
+    let before = until(http, &format!("{base}{path}"), 120, started).await;
+    assert_eq!(before["status"], "running", "{before}");
+    (path, accepted, before)
+}
+
 /// Run the search `body` (`kind` is `designs` or `margins`) on a `seasim-server` process of one
 /// worker on a fresh data directory. Once its view satisfies `started` (within 120 s) it still
 /// runs; the process is killed while it runs one of the search's jobs (`mid_run_sql` counts
@@ -296,17 +354,47 @@ pub async fn search_across_a_killed_server(
     let data = pg::DataDir::new("1");
     let http = reqwest::Client::new();
     let first = data.start();
-    let (id, accepted) = submit_search(&http, &first.url, kind, body).await;
-    let url = format!("{}/v1/{kind}/{id}", first.url);
-    let before = until(&http, &url, 120, started).await;
-    assert_eq!(before["status"], "running", "{before}");
+    let (path, accepted, before) = started_search(&http, &first.url, kind, body, started).await;
     // Killed while the search runs one of its jobs, as the database says.
     data.kill_when_count(first, mid_run_sql, 1).await;
 
     let second = data.start();
-    let url = format!("{}/v1/{kind}/{id}", second.url);
-    let after = until(&http, &url, 300, search_ended).await;
+    let after = until(&http, &format!("{}{path}", second.url), 300, search_ended).await;
     (accepted, before, after)
+}
+
+/// Run the search `body` (`kind` is `designs` or `margins`) on PostgreSQL, in a database of its
+/// own for `test`, with an API process and a worker process of one worker. Once its view
+/// satisfies `started` (within 120 s) it still runs; the worker is killed while it runs one of
+/// the search's jobs (`mid_run_sql` counts the search's running jobs), and where `restart_api`
+/// the API process is killed too and another takes its place. A worker process of two workers
+/// ends it (within 300 s). Returns the search's answer at submission, its view before the kill
+/// and its ended view; `None` when PostgreSQL tests are not enabled.
+pub async fn search_across_a_killed_worker(
+    test: &str,
+    kind: &str,
+    body: &Value,
+    started: impl Fn(&Value) -> bool,
+    mid_run_sql: &str,
+    restart_api: bool,
+) -> Option<(Value, Value, Value)> {
+    let db = pg::TestDb::create(test).await?;
+    let http = reqwest::Client::new();
+    let mut api = db.api();
+    let doomed = db.worker("1");
+    let (path, accepted, before) = started_search(&http, &api.url, kind, body, started).await;
+    // Killed while it runs one of the search's jobs, as the database says.
+    let sql = format!("{mid_run_sql} AND j.lease_worker LIKE $1 || '%'");
+    pg::kill_worker_when_count(&doomed, &db, &sql, 1).await;
+    if restart_api {
+        // The API process is killed too, while the search runs, and another takes its place.
+        api.signal("KILL");
+        api.wait();
+        api = db.api();
+    }
+    let _spare = db.worker("2");
+    let after = until(&http, &format!("{}{path}", api.url), 300, search_ended).await;
+    Some((accepted, before, after))
 }
 
 /// Whether a job's view says it has ended (it is neither queued nor running).
@@ -319,9 +407,17 @@ pub fn search_ended(v: &Value) -> bool {
     v["status"] != "running"
 }
 
-/// `v` after `edit`.
-pub fn edited(mut v: Value, edit: impl FnOnce(&mut Value)) -> Value {
-    edit(&mut v);
+/// `v` with the member at the JSON pointer `pointer` set to `value`: an object's member added or
+/// replaced, an array's element replaced.
+pub fn set_at(mut v: Value, pointer: &str, value: Value) -> Value {
+    let (parent, key) = pointer.rsplit_once('/').expect("a JSON pointer");
+    match v
+        .pointer_mut(parent)
+        .expect("the pointer's parent is in the value")
+    {
+        Value::Array(items) => items[key.parse::<usize>().expect("an index")] = value,
+        object => object[key] = value,
+    }
     v
 }
 
@@ -357,6 +453,12 @@ pub async fn until(
         );
         tokio::time::sleep(Duration::from_millis(20)).await;
     }
+}
+
+/// The default scenario for `duration_s` seconds at RK4's step: slow to simulate (about a second
+/// for 20 s), for tests that act on a job while it is queued or running.
+pub fn slow_scenario(duration_s: u32) -> String {
+    format!(r#"{{"duration_s": {duration_s}, "solver": {{"kind": "rk4"}}}}"#)
 }
 
 /// The result `seasim run` gives for a scenario, as JSON.

@@ -5,9 +5,11 @@ use seasim_server::store::Store;
 use seasim_server::store::postgres::PgStore;
 use sqlx::Connection;
 use std::future::Future;
-use std::process::{Child, Command, Stdio};
+use std::process::Command;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
+
+pub use super::server_process::Proc;
 
 /// Leases short enough for a test: a dead worker's job is back in the queue within 2.5 s.
 pub const LEASE_S: &str = "2";
@@ -79,6 +81,7 @@ impl TestDb {
             "--lease-s",
             LEASE_S,
         ])
+        .expect("server starts")
     }
 
     /// A `--role worker` process of `workers` workers on this database, with leases of
@@ -94,6 +97,7 @@ impl TestDb {
             "--lease-s",
             LEASE_S,
         ])
+        .expect("server starts")
     }
 }
 
@@ -180,7 +184,7 @@ impl DataDir {
     /// Start a process on it (`--workers N --data-dir DIR`).
     pub fn start(&self) -> Proc {
         let data = self.dir.path().to_str().expect("utf-8 path");
-        Proc::start(&["--workers", &self.workers, "--data-dir", data])
+        Proc::start(&["--workers", &self.workers, "--data-dir", data]).expect("server starts")
     }
 
     /// Stop `server`, a process on this directory, at a moment when `count_sql`, a
@@ -199,40 +203,9 @@ impl DataDir {
     }
 }
 
-/// A `seasim-server` process, killed when dropped.
-pub struct Proc {
-    pub child: Child,
-    /// Its base URL, from its first stdout line.
-    pub url: String,
-}
-
+/// What the tests do with a running server process: signal it, stop it in a state they need, ask
+/// after it.
 impl Proc {
-    /// Start the server binary with `args` on loopback port 0.
-    pub fn start(args: &[&str]) -> Self {
-        use std::io::{BufRead, BufReader};
-        let mut child = Command::new(env!("CARGO_BIN_EXE_seasim-server"))
-            .args(["--addr", "127.0.0.1:0"])
-            .args(args)
-            .env("RUST_LOG", "error")
-            .env_remove("DATABASE_URL")
-            .stdout(Stdio::piped())
-            .stderr(Stdio::inherit())
-            .spawn()
-            .expect("server starts");
-        let stdout = child.stdout.take().expect("stdout");
-        let mut out = BufReader::new(stdout);
-        let mut line = String::new();
-        out.read_line(&mut line).expect("address line");
-        // Keep the pipe open (and drained) for the process's life.
-        std::thread::spawn(move || std::io::copy(&mut out, &mut std::io::sink()));
-        let url = line
-            .trim()
-            .strip_prefix("seasim-server listening on ")
-            .unwrap_or_else(|| panic!("address line, got {line:?}"))
-            .to_string();
-        Self { child, url }
-    }
-
     /// Send a signal (`TERM`, `KILL`, `STOP`, `CONT`).
     pub fn signal(&self, sig: &str) {
         let ok = Command::new("kill")
@@ -300,13 +273,6 @@ impl Proc {
 
     /// Wait for it to exit (after TERM).
     pub fn wait(mut self) {
-        let _ = self.child.wait();
-    }
-}
-
-impl Drop for Proc {
-    fn drop(&mut self) {
-        let _ = self.child.kill();
         let _ = self.child.wait();
     }
 }
