@@ -22,7 +22,8 @@ use crate::error::AppError;
 use crate::state::AppState;
 use crate::store::now_ms;
 use crate::store::{
-    DesignRecord, DesignRunRecord, JobRecord, NewJob, SearchKind, SearchStatus, StoreResult,
+    DesignRecord, DesignRunRecord, JobRecord, NewJob, SearchEnd, SearchKind, SearchStatus,
+    StoreResult,
 };
 use seasim_api::design::{
     CaseOutcome, Design, DesignLinks, DesignSearch, DesignSpec, DesignView, WALL_TIME_STOP,
@@ -251,10 +252,14 @@ pub async fn advance(state: &AppState, id: Uuid) -> StoreResult<()> {
                 if let Some(e) = &error {
                     tracing::error!(design = %id, error = %e, "a design search cannot go on");
                 }
-                state
-                    .store
-                    .end_search(SearchKind::Design, id, status, error.as_deref(), now_ms())
-                    .await?;
+                let end = SearchEnd {
+                    kind: SearchKind::Design,
+                    id,
+                    status,
+                    error: error.as_deref(),
+                    ended_ms: now_ms(),
+                };
+                state.store.end_search(&end).await?;
                 tracing::info!(design = %id, status = status.as_str(), "design search ended");
                 return Ok(());
             }

@@ -15,7 +15,8 @@ use crate::error::AppError;
 use crate::state::AppState;
 use crate::store::now_ms;
 use crate::store::{
-    JobStatus, MarginRecord, MarginRunRecord, NewJob, SearchKind, SearchStatus, StoreResult,
+    JobStatus, MarginRecord, MarginRunRecord, NewJob, SearchEnd, SearchKind, SearchStatus,
+    StoreResult,
 };
 use seasim_api::Limits;
 use seasim_api::margin::{
@@ -186,11 +187,14 @@ pub async fn advance(state: &AppState, id: Uuid) -> StoreResult<()> {
         return Ok(());
     }
     let end = async |status: SearchStatus, error: Option<&str>| {
-        state
-            .store
-            .end_search(SearchKind::Margin, id, status, error, now_ms())
-            .await
-            .map(|_| ())
+        let end = SearchEnd {
+            kind: SearchKind::Margin,
+            id,
+            status,
+            error,
+            ended_ms: now_ms(),
+        };
+        state.store.end_search(&end).await.map(|_| ())
     };
     let r = match replay(state, &m).await? {
         Ok(r) => r,

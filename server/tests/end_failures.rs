@@ -79,7 +79,7 @@ store_forwarding_to_inner! {
     fn insert_design(d: &NewSearch, r: &[DesignRunRecord], j: &[NewJob]) -> ();
     fn add_design_runs(d: Uuid, r: &[DesignRunRecord], j: &[NewJob]) -> bool;
     fn get_design(id: Uuid) -> Option<DesignRecord>;
-    fn end_search(k: SearchKind, id: Uuid, s: SearchStatus, e: Option<&str>, at: i64) -> bool;
+    fn end_search(end: &SearchEnd<'_>) -> bool;
     fn search_of_job(k: SearchKind, job: Uuid) -> Option<Uuid>;
     fn running_searches(k: SearchKind, limit: i64) -> Vec<Uuid>;
     fn remove_search(k: SearchKind, id: Uuid) -> Option<Vec<Uuid>>;

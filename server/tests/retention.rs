@@ -12,7 +12,7 @@ use common::{
 use seasim_server::engine_runner;
 use seasim_server::store::{
     Completion, DesignRunRecord, Expired, JobStatus, MarginRunRecord, NewJob, NewSearch, NewSweep,
-    SearchKind, SearchStatus, Store, SweepPointRecord,
+    SearchEnd, SearchKind, SearchStatus, Store, SweepPointRecord,
 };
 use serde_json::Value;
 use std::sync::Arc;
@@ -80,10 +80,14 @@ const FRESH: i64 = 20_000;
 
 /// End the search `id` of `kind` as succeeded at [`OLD`]: whether the store ended it.
 async fn end_succeeded(store: &dyn Store, kind: SearchKind, id: Uuid) -> bool {
-    store
-        .end_search(kind, id, SearchStatus::Succeeded, None, OLD)
-        .await
-        .expect("end")
+    let end = SearchEnd {
+        kind,
+        id,
+        status: SearchStatus::Succeeded,
+        error: None,
+        ended_ms: OLD,
+    };
+    store.end_search(&end).await.expect("end")
 }
 
 async fn removal(store: Arc<dyn Store>) {
@@ -227,13 +231,13 @@ async fn margin_removal(store: Arc<dyn Store>) {
 
     assert!(end_succeeded(s, SearchKind::Margin, done.id).await);
     assert!(
-        !s.end_search(
-            SearchKind::Margin,
-            done.id,
-            SearchStatus::Failed,
-            Some("late"),
-            OLD
-        )
+        !s.end_search(&SearchEnd {
+            kind: SearchKind::Margin,
+            id: done.id,
+            status: SearchStatus::Failed,
+            error: Some("late"),
+            ended_ms: OLD,
+        })
         .await
         .expect("end"),
         "an ended search stays as it ended"

@@ -7,7 +7,9 @@ mod common;
 
 use common::pg::with_pg_store;
 use common::with_sqlite_store;
-use seasim_server::store::{DesignRunRecord, NewJob, NewSearch, SearchKind, SearchStatus, Store};
+use seasim_server::store::{
+    DesignRunRecord, NewJob, NewSearch, SearchEnd, SearchKind, SearchStatus, Store,
+};
 use std::sync::Arc;
 use uuid::Uuid;
 
@@ -101,24 +103,24 @@ async fn design_bookkeeping(store: Arc<dyn Store>) {
 
     let error = Some("stopped by the test");
     assert!(
-        s.end_search(
-            SearchKind::Design,
-            older.id,
-            SearchStatus::Failed,
+        s.end_search(&SearchEnd {
+            kind: SearchKind::Design,
+            id: older.id,
+            status: SearchStatus::Failed,
             error,
-            300
-        )
+            ended_ms: 300,
+        })
         .await
         .expect("end")
     );
     assert!(
-        !s.end_search(
-            SearchKind::Design,
-            older.id,
-            SearchStatus::Succeeded,
-            None,
-            400
-        )
+        !s.end_search(&SearchEnd {
+            kind: SearchKind::Design,
+            id: older.id,
+            status: SearchStatus::Succeeded,
+            error: None,
+            ended_ms: 400,
+        })
         .await
         .expect("end"),
         "an ended search ends once"

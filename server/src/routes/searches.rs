@@ -4,7 +4,9 @@
 use crate::error::AppError;
 use crate::routes::jobs::stop;
 use crate::state::AppState;
-use crate::store::{DesignRecord, MarginRecord, SearchKind, SearchStatus, StoreResult, now_ms};
+use crate::store::{
+    DesignRecord, MarginRecord, SearchEnd, SearchKind, SearchStatus, StoreResult, now_ms,
+};
 use crate::{designs, margins};
 use seasim_api::design::DesignView;
 use seasim_api::margin::MarginView;
@@ -96,16 +98,14 @@ pub(crate) async fn remove<S: Search>(
         crate::retention::remove_recordings(state, &jobs).await;
         return Ok(view);
     }
-    let cancelled = state
-        .store
-        .end_search(
-            S::KIND,
-            id,
-            SearchStatus::Cancelled,
-            Some("cancelled by a user"),
-            now_ms(),
-        )
-        .await?;
+    let end = SearchEnd {
+        kind: S::KIND,
+        id,
+        status: SearchStatus::Cancelled,
+        error: Some("cancelled by a user"),
+        ended_ms: now_ms(),
+    };
+    let cancelled = state.store.end_search(&end).await?;
     if !cancelled {
         return Err(AppError::Conflict(format!(
             "{what} {id} has already ended ({}): nothing to cancel; purge it with \

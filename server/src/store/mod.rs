@@ -591,6 +591,21 @@ pub(crate) struct SearchTables {
     pub key: &'static str,
 }
 
+/// How a search ends ([`Store::end_search`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct SearchEnd<'a> {
+    /// The search's kind.
+    pub kind: SearchKind,
+    /// The search.
+    pub id: Uuid,
+    /// Its final status.
+    pub status: SearchStatus,
+    /// Why it failed or was cancelled.
+    pub error: Option<&'a str>,
+    /// When (ms since the Unix epoch).
+    pub ended_ms: i64,
+}
+
 /// A kind of search.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum SearchKind {
@@ -784,17 +799,9 @@ pub trait Store: Send + Sync + 'static {
     async fn get_design(&self, id: Uuid) -> StoreResult<Option<DesignRecord>> {
         shared!(self, get_design(id))
     }
-    /// End a running search of `kind` with `status` (and `error`); returns whether it was
-    /// running.
-    async fn end_search(
-        &self,
-        kind: SearchKind,
-        id: Uuid,
-        status: SearchStatus,
-        error: Option<&str>,
-        ended_ms: i64,
-    ) -> StoreResult<bool> {
-        shared!(self, end_search(kind, id, status, error, ended_ms))
+    /// End a running search as `end` says; returns whether it was running.
+    async fn end_search(&self, end: &SearchEnd<'_>) -> StoreResult<bool> {
+        shared!(self, end_search(end))
     }
     /// The search of `kind` a job runs for (a margin search's run, a design search's case), if
     /// it is one.

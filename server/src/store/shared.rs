@@ -13,8 +13,8 @@ use super::columns::{Id, List};
 use super::{
     ATTEMPT_COLS, AttemptRecord, DESIGNS, DesignRecord, DesignRunRecord, ENDED_SQL, Expired,
     JOB_COLS, JobRecord, JobStatus, MARGINS, MarginRecord, MarginRunRecord, NewJob, NewSearch,
-    NewSweep, OWN_JOB_SQL, Rows, SearchKind, SearchRecord, SearchStatus, SearchTables, StoreResult,
-    SweepCounts, SweepPointRecord, SweepRecord, SweepSummary, limits_column,
+    NewSweep, OWN_JOB_SQL, Rows, SearchEnd, SearchKind, SearchRecord, SearchStatus, SearchTables,
+    StoreResult, SweepCounts, SweepPointRecord, SweepRecord, SweepSummary, limits_column,
 };
 use sqlx::{ColumnIndex, Database, Decode, Encode, Executor, IntoArguments, Pool, Row, Type};
 use std::borrow::Borrow;
@@ -430,24 +430,17 @@ where
         Ok(Some(search))
     }
 
-    pub(crate) async fn end_search(
-        &self,
-        kind: SearchKind,
-        id: Uuid,
-        status: SearchStatus,
-        error: Option<&str>,
-        ended_ms: i64,
-    ) -> StoreResult<bool> {
+    pub(crate) async fn end_search(&self, end: &SearchEnd<'_>) -> StoreResult<bool> {
         let sql = format!(
             "UPDATE {} SET status = $1, error = $2, ended_ms = $3 \
              WHERE id = $4 AND status = 'running' RETURNING id",
-            kind.tables().table
+            end.kind.tables().table
         );
         let running = sqlx::query(&sql)
-            .bind(status)
-            .bind(error)
-            .bind(ended_ms)
-            .bind(Id(id))
+            .bind(end.status)
+            .bind(end.error)
+            .bind(end.ended_ms)
+            .bind(Id(end.id))
             .fetch_optional(self.write)
             .await?;
         Ok(running.is_some())
