@@ -86,6 +86,8 @@ type SummaryRow = (Id, Option<String>, List<String>, i64, i64, i64);
 /// The columns of a search's own row.
 const SEARCH_COLS: &str = "name, spec, created_ms, status, ended_ms, error, limits";
 
+/// Each public method is the [`Store`](super::Store) method of its name, which documents it. The
+/// bounds say what both backends bind and read: they hold for `Postgres` and `Sqlite`.
 impl<'a, DB> Shared<'a, DB>
 where
     DB: Dialect,
